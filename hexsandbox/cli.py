@@ -1,0 +1,44 @@
+"""The ``hexsandbox`` command. Each subcommand lives in its own module, which provides
+``add_arguments(parser)`` and ``run(args) -> int``; modules are imported only when needed so that
+``hexsandbox --help`` is instant and ``serve`` does not pay for the trainer's imports."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# name -> (module, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "serve": ("hexsandbox.app.server", "run the browser sandbox: world, 3-D scene, editing, training"),
+    "train": ("hexsandbox.rl.train", "train a high-level controller (DDPG / TD3)"),
+    "eval": ("hexsandbox.rl.evaluate", "evaluate a policy on maps; print a table or JSON, draw a top view"),
+    "plot": ("hexsandbox.rl.plot", "draw learning curves of training runs as PNG"),
+    "train-llc": ("hexsandbox.controllers.llc_train", "train the learned low-level (leg) controller"),
+    "bench": ("hexsandbox.bench", "benchmarks: env, llc, serve"),
+}
+
+
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="hexsandbox",
+        description="A hexapod with parallel legs that learns to walk to targets through obstacles. "
+        "Run 'hexsandbox COMMAND --help' for the options of a command.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name, (module, help_text) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        if name == only:
+            importlib.import_module(module).add_arguments(p)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    command = next((a for a in argv if a in COMMANDS), None)
+    args = build_parser(command).parse_args(argv)
+    return int(importlib.import_module(COMMANDS[args.command][0]).run(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,265 @@
+"""The robot: geometry of the parallel-legged hexapod and the kinematics of its UP + 2-UPS legs.
+
+Everything here is pure numpy and batched: a foot array has shape ``(..., 3)`` and an actuator
+array ``(..., 3)`` with the same leading shape, so ``(N, 6, 3)`` serves N robots of six legs.
+
+Frames (SPEC §1):
+- BCS (body): x forward, y left, z up, origin at the hip plane centre.
+- leg frame: origin at the leg's U1 joint; ``p_body = hip + R_leg @ p_leg``; its x axis runs along
+  actuator 1 at its home direction (down and 20 deg outward).
+- thigh frame: U1 moved by ``l1`` along the thigh axis, rotated from the leg frame by
+  ``Ry(alpha1) @ Rz(beta1)``, the two angles of universal joint U1.
+
+Inverse kinematics is closed form. Forward kinematics has none; it is Newton's method on the IK,
+warm-started from a nearby foot position.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from functools import lru_cache
+from importlib import resources
+
+import numpy as np
+
+LEG_NAMES = ("left_front", "left_middle", "left_rear", "right_front", "right_middle", "right_rear")
+GROUP_A = (0, 4, 2)  # left_front, right_middle, left_rear: swing when phase == 0
+GROUP_B = (3, 1, 5)  # right_front, left_middle, right_rear: swing when phase == 1
+
+
+@dataclass(frozen=True)
+class Robot:
+    """Geometry of one hexapod, read from ``pp-hexapod.json``. Arrays are read-only."""
+
+    hips: np.ndarray  # (6, 3) U1 joint of each leg in BCS [m]
+    leg_to_body: np.ndarray  # (6, 3, 3) rotation leg frame -> BCS
+    u2: np.ndarray  # (3,) U2 in the leg frame [m]
+    u3: np.ndarray  # (3,) U3 in the leg frame [m]
+    s2: np.ndarray  # (3,) S2 in the thigh frame [m]
+    s3: np.ndarray  # (3,) S3 in the thigh frame [m]
+    foot: np.ndarray  # (3,) foot point in the thigh frame [m]
+    home: np.ndarray  # (3,) actuator lengths at the bottom of the stroke [m]
+    stroke: float  # usable stroke of each actuator [m]
+    joint_limit: float  # universal-joint angle limit [rad]
+    reference_feet: np.ndarray  # (6, 3) reference stance feet in BCS [m]
+    reference_lengths: np.ndarray  # (6, 3) listed actuator lengths at the reference stance [m]
+    mass: float  # [kg]
+
+    @property
+    def hip_height(self) -> float:
+        """Hip-plane height above flat ground in the reference stance [m]."""
+        return float(-self.reference_feet[0, 2])
+
+    @property
+    def groups(self) -> tuple[tuple[int, ...], tuple[int, ...]]:
+        """Leg indices of tripod group A and B; ``groups[phase]`` swings."""
+        return GROUP_A, GROUP_B
+
+
+def _ro(a: list | np.ndarray) -> np.ndarray:
+    arr = np.array(a, dtype=np.float64)
+    arr.setflags(write=False)
+    return arr
+
+
+def _nearest_rotation(m: np.ndarray) -> np.ndarray:
+    """The json lists rotations to 6 digits; snap them to the nearest orthonormal matrix so that
+    frame changes round-trip exactly (the change is below 1e-6)."""
+    u, _, vt = np.linalg.svd(m)
+    return u @ vt
+
+
+@lru_cache(maxsize=1)
+def load_robot() -> Robot:
+    """Read the shipped hexapod geometry (a copy of ``shared/robot/pp-hexapod.json``)."""
+    raw = json.loads(resources.files("hexsandbox.data").joinpath("pp-hexapod.json").read_text())
+    legs = {leg["name"]: leg for leg in raw["legs"]}
+    if tuple(legs) != LEG_NAMES:
+        raise ValueError(f"pp-hexapod.json: legs must be {LEG_NAMES}, got {tuple(legs)}")
+    for name, group in zip(LEG_NAMES, ("A", "B", "A", "B", "A", "B"), strict=True):
+        if legs[name]["tripod_group"] != group:
+            raise ValueError(f"pp-hexapod.json: leg {name} must be in tripod group {group}")
+    c = raw["leg_constants_in_leg_frame"]
+    ref = raw["reference_stance"]
+    return Robot(
+        hips=_ro([legs[n]["hip"] for n in LEG_NAMES]),
+        leg_to_body=_ro(_nearest_rotation(np.array([legs[n]["leg_to_body_rotation"] for n in LEG_NAMES]))),
+        u2=_ro(c["U2"]),
+        u3=_ro(c["U3"]),
+        s2=_ro(c["S2_in_thigh_frame"]),
+        s3=_ro(c["S3_in_thigh_frame"]),
+        foot=_ro(c["foot_in_thigh_frame"]),
+        home=_ro(c["home_lengths"]),
+        stroke=float(c["stroke"]),
+        joint_limit=float(np.deg2rad(c["universal_joint_limit_deg"])),
+        reference_feet=_ro([ref["feet_body"][n] for n in LEG_NAMES]),
+        reference_lengths=_ro([ref["actuator_lengths"][n] for n in LEG_NAMES]),
+        mass=float(raw["paper_facts"]["mass_kg"]),
+    )
+
+
+# --- frame changes -------------------------------------------------------------------------
+
+
+def body_to_leg(robot: Robot, p_body: np.ndarray) -> np.ndarray:
+    """Points ``(..., 6, 3)`` in BCS -> each leg's own frame ``(..., 6, 3)``."""
+    return np.einsum("lji,...lj->...li", robot.leg_to_body, p_body - robot.hips)
+
+
+def leg_to_body(robot: Robot, p_leg: np.ndarray) -> np.ndarray:
+    """Points ``(..., 6, 3)`` in each leg's frame -> BCS ``(..., 6, 3)``."""
+    return np.einsum("lij,...lj->...li", robot.leg_to_body, p_leg) + robot.hips
+
+
+# --- inverse kinematics --------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class LegIK:
+    """Everything the closed-form IK finds for feet ``(..., 3)`` in the leg frame."""
+
+    lengths: np.ndarray  # (..., 3) actuator lengths [m]
+    angles: np.ndarray  # (..., 3, 2) universal-joint angles (alpha, beta) of U1, U2, U3 [rad]
+    thigh: np.ndarray  # (..., 3, 3) thigh rotation Ry(alpha1) @ Rz(beta1)
+    s2: np.ndarray  # (..., 3) S2 in the leg frame [m]
+    s3: np.ndarray  # (..., 3) S3 in the leg frame [m]
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def _ry_rz(alpha: np.ndarray, beta: np.ndarray) -> np.ndarray:
+    ca, sa, cb, sb = np.cos(alpha), np.sin(alpha), np.cos(beta), np.sin(beta)
+    return np.stack(
+        [
+            np.stack([ca * cb, -ca * sb, sa], -1),
+            np.stack([sb, cb, np.zeros_like(cb)], -1),
+            np.stack([-sa * cb, sa * sb, ca], -1),
+        ],
+        -2,
+    )
+
+
+def _direction_angles(d: np.ndarray) -> np.ndarray:
+    """Angles (alpha, beta) with ``d / |d| = Ry(alpha) @ Rz(beta) @ e_x``; shape ``(..., 2)``."""
+    n = np.linalg.norm(d, axis=-1)
+    beta = np.arcsin(np.clip(d[..., 1] / n, -1.0, 1.0))
+    alpha = np.arctan2(-d[..., 2], d[..., 0])
+    return np.stack([alpha, beta], -1)
+
+
+def ik_leg(robot: Robot, p: np.ndarray) -> LegIK:
+    """Closed-form IK (SPEC §1) for feet ``p`` ``(..., 3)`` in the leg frame.
+
+    Points the leg cannot reach at all (closer to U1 than the foot offset) give NaN lengths.
+    """
+    fx, fy, fz = robot.foot
+    r2 = np.einsum("...i,...i->...", p, p)
+    with np.errstate(invalid="ignore"):
+        l1 = np.sqrt(r2 - fy * fy - fz * fz) - fx
+    vx = l1 + fx
+    # Rz(beta) carries v's y onto p's y: vx sin(b) + fy cos(b) = py.
+    rv = np.hypot(vx, fy)
+    with np.errstate(invalid="ignore"):
+        beta = np.arcsin(np.clip(p[..., 1] / rv, -1.0, 1.0)) - np.arctan2(fy, vx)
+    cb, sb = np.cos(beta), np.sin(beta)
+    wx = cb * vx - sb * fy
+    # Ry(alpha) turns (wx, fz) onto (px, pz) in the x-z plane.
+    alpha = _wrap(np.arctan2(fz, wx) - np.arctan2(p[..., 2], p[..., 0]))
+    rot = _ry_rz(alpha, beta)
+    offset = np.stack([l1, np.zeros_like(l1), np.zeros_like(l1)], -1)
+    s2 = np.einsum("...ij,...j->...i", rot, robot.s2 + offset)
+    s3 = np.einsum("...ij,...j->...i", rot, robot.s3 + offset)
+    d2, d3 = s2 - robot.u2, s3 - robot.u3
+    lengths = np.stack([l1, np.linalg.norm(d2, axis=-1), np.linalg.norm(d3, axis=-1)], -1)
+    angles = np.stack([np.stack([alpha, beta], -1), _direction_angles(d2), _direction_angles(d3)], -2)
+    return LegIK(lengths=lengths, angles=angles, thigh=rot, s2=s2, s3=s3)
+
+
+def ik(robot: Robot, feet_body: np.ndarray) -> np.ndarray:
+    """Actuator lengths ``(..., 6, 3)`` for feet ``(..., 6, 3)`` in BCS."""
+    return ik_leg(robot, body_to_leg(robot, feet_body)).lengths
+
+
+def feasible_leg(robot: Robot, sol: LegIK, tol: float = 1e-9) -> np.ndarray:
+    """Whether every actuator is within its stroke and every joint within its limit: ``(...)`` bool."""
+    ext = sol.lengths - robot.home
+    in_stroke = np.all((ext >= -tol) & (ext <= robot.stroke + tol), axis=-1)
+    in_joint = np.all(np.abs(sol.angles) <= robot.joint_limit + tol, axis=(-1, -2))
+    return in_stroke & in_joint
+
+
+def feasible(robot: Robot, feet_body: np.ndarray) -> np.ndarray:
+    """Feasibility of feet ``(..., 6, 3)`` in BCS, per leg ``(..., 6)``."""
+    return feasible_leg(robot, ik_leg(robot, body_to_leg(robot, feet_body)))
+
+
+# --- forward kinematics --------------------------------------------------------------------
+
+
+def fk_leg(
+    robot: Robot,
+    lengths: np.ndarray,
+    guess: np.ndarray,
+    tol: float = 1e-12,
+    max_iter: int = 30,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Feet ``(..., 3)`` in the leg frame for actuator ``lengths`` ``(..., 3)``, by Newton's method.
+
+    ``guess`` ``(..., 3)`` is the warm start (the previous foot position). Returns the feet and a
+    bool array ``(...)`` telling which converged to ``tol`` in every length [m].
+    """
+    shape = lengths.shape
+    ls = lengths.reshape(-1, 3)
+    p = np.array(guess, dtype=np.float64).reshape(-1, 3)
+    eps = 1e-7
+    done = np.zeros(len(p), dtype=bool)
+    idx = np.arange(len(p))
+    for _ in range(max_iter):
+        q = p[idx]
+        # One IK call on the point and its three forward-difference neighbours.
+        probe = np.concatenate([q[None], q[None] + eps * np.eye(3)[:, None, :]], 0)
+        lp = ik_leg(robot, probe).lengths
+        res = lp[0] - ls[idx]
+        ok = np.all(np.abs(res) < tol, axis=-1)
+        done[idx[ok]] = True
+        keep = ~ok & np.all(np.isfinite(res), axis=-1)
+        if not keep.any():
+            break
+        jac = ((lp[1:] - lp[0]) / eps).transpose(1, 2, 0)[keep]  # (M, 3 lengths, 3 coords)
+        step = np.linalg.solve(jac, res[keep][..., None])[..., 0]
+        idx = idx[keep]
+        p[idx] -= step
+    return p.reshape(shape), done.reshape(shape[:-1])
+
+
+def fk(robot: Robot, lengths: np.ndarray, guess_body: np.ndarray) -> np.ndarray:
+    """Feet ``(..., 6, 3)`` in BCS for actuator lengths ``(..., 6, 3)``, warm-started at ``guess_body``."""
+    p_leg, _ = fk_leg(robot, lengths, body_to_leg(robot, guess_body))
+    return leg_to_body(robot, p_leg)
+
+
+# --- the rest of the leg, for drawing and clash tests ----------------------------------------
+
+
+def leg_points(robot: Robot, feet_body: np.ndarray) -> dict[str, np.ndarray]:
+    """Joint points of every leg in BCS, each ``(..., 6, 3)``.
+
+    Keys: ``u1``, ``u2``, ``u3`` (base joints), ``knee`` (end of actuator 1, the thigh-frame origin),
+    ``s2``, ``s3`` (moving joints of actuators 2 and 3), ``foot``.
+    """
+    p = body_to_leg(robot, feet_body)
+    sol = ik_leg(robot, p)
+    knee = sol.thigh[..., :, 0] * sol.lengths[..., :1]
+    zeros = np.zeros_like(p)
+    return {
+        "u1": leg_to_body(robot, zeros),
+        "u2": leg_to_body(robot, zeros + robot.u2),
+        "u3": leg_to_body(robot, zeros + robot.u3),
+        "knee": leg_to_body(robot, knee),
+        "s2": leg_to_body(robot, sol.s2),
+        "s3": leg_to_body(robot, sol.s3),
+        "foot": feet_body,
+    }
