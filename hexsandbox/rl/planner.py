@@ -1,0 +1,273 @@
+"""The classical baseline: A* on an occupancy grid of the obstacles, followed with nominal footholds.
+
+What the learned HLC must beat. The planner sees the world's exact obstacles (not the height map),
+treats every obstacle as impassable (it never steps over a low one: that is the HLC's advantage),
+finds a path for the body centre on a grid of ``cell``-sized cells, and walks it with the greedy
+baseline's stepping rule aimed at a look-ahead point on the path.
+
+Clearance: a cell whose centre is closer than ``hard_clearance`` to an obstacle is impassable; one
+between ``hard_clearance`` and ``clearance`` is passable at a higher cost (up to ``1 +
+soft_weight`` per metre). A hard inflation by the full body half-width would block every cell the
+robot starts in when it stands near an obstacle, and a target close to a wall would become
+unreachable; the graded band keeps the path a full half-width away wherever there is room and still
+lets it through where there is not.
+
+A path is planned once per world for each target and each set of obstacles (the cache key is the
+obstacle arrays and the target), and again when the body strays more than ``replan_distance`` from
+it. Without a path (target walled in, or inside an obstacle) the planner falls back to greedy
+toward the target.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import heapq
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+OCTILE = math.sqrt(2.0)
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Grid and path-following settings of the planner baseline."""
+
+    cell: float = 0.1  # grid cell edge [m]
+    clearance: float = 1.0  # preferred body-centre distance to any obstacle [m]: half-width + margin
+    hard_clearance: float = 0.8  # body-centre distance below which a cell is impassable [m] (feet reach 0.8)
+    soft_weight: float = 4.0  # extra cost per metre at hard_clearance, falling linearly to 0 at clearance
+    escape_weight: float = 20.0  # extra cost per metre inside the hard band around the start or goal
+    margin: float = 4.0  # the grid spans start and goal plus this much on every side [m]
+    lookahead: float = 1.0  # the stepping goal is this far ahead along the path [m]
+    replan_distance: float = 0.8  # re-plan when the body is farther than this from the path [m]
+
+    def __post_init__(self) -> None:
+        if self.cell <= 0 or self.lookahead <= 0 or self.margin < 0 or self.replan_distance <= 0:
+            raise ValueError(
+                f"PlannerConfig: cell, lookahead, replan_distance must be > 0, margin >= 0: {self}"
+            )
+        if not 0 <= self.hard_clearance <= self.clearance:
+            raise ValueError(f"PlannerConfig: need 0 <= hard_clearance <= clearance, got {self}")
+
+
+# --- the grid -------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Grid:
+    """A cost grid over the ground. Cell ``[i, j]`` has its centre at ``origin + cell * (i, j)``:
+    ``i`` runs along world x, ``j`` along world y."""
+
+    origin: np.ndarray  # (2,) world xy of cell [0, 0]'s centre [m]
+    cell: float  # cell edge [m]
+    cost: np.ndarray  # (nx, ny) cost per metre of crossing the cell; inf = impassable
+    distance: np.ndarray  # (nx, ny) distance from the cell centre to the nearest obstacle [m]
+
+    def to_cell(self, xy: np.ndarray) -> tuple[int, int]:
+        """The cell holding world point ``xy`` ``(2,)``, clipped onto the grid."""
+        ij = np.rint((np.asarray(xy, dtype=np.float64) - self.origin) / self.cell).astype(int)
+        ij = np.clip(ij, 0, np.array(self.cost.shape) - 1)
+        return int(ij[0]), int(ij[1])
+
+    def to_world(self, cells: np.ndarray) -> np.ndarray:
+        """Cell indices ``(K, 2)`` -> world xy of their centres ``(K, 2)`` [m]."""
+        return self.origin + self.cell * np.asarray(cells, dtype=np.float64)
+
+
+def obstacle_distance(
+    points: np.ndarray,
+    kind: np.ndarray,
+    center: np.ndarray,
+    yaw: np.ndarray,
+    half: np.ndarray,
+) -> np.ndarray:
+    """Horizontal distance ``(P,)`` [m] from points ``(P, 2)`` to the nearest obstacle footprint
+    (0 inside one; inf without obstacles).
+
+    Obstacles of one world, padded as in ``hexsandbox.world.obstacles``: ``kind (M,)`` 0 cylinder,
+    1 wall, -1 empty slot; ``center (M, 2)``; ``yaw (M,)`` [rad]; ``half (M, 2)`` (radius, radius)
+    for a cylinder, (length/2, thickness/2) for a wall [m].
+    """
+    kind = np.asarray(kind)
+    best = np.full(len(points), np.inf)
+    for k in np.flatnonzero(kind >= 0):
+        rel = points - center[k]
+        if kind[k] == 0:
+            d = np.linalg.norm(rel, axis=-1) - half[k, 0]
+        else:
+            c, s = math.cos(yaw[k]), math.sin(yaw[k])
+            local = np.stack([c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]], -1)
+            d = np.linalg.norm(np.maximum(np.abs(local) - half[k], 0.0), axis=-1)
+        np.minimum(best, np.maximum(d, 0.0), out=best)
+    return best
+
+
+def cost_grid(
+    kind: np.ndarray,
+    center: np.ndarray,
+    yaw: np.ndarray,
+    half: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    cfg: PlannerConfig,
+) -> Grid:
+    """The cost grid over the box ``lo``..``hi`` (world xy, ``(2,)`` each) for one world's obstacles
+    (arrays as in :func:`obstacle_distance`)."""
+    lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+    if np.any(hi < lo):
+        raise ValueError(f"cost_grid: box upper corner {hi} below lower corner {lo}")
+    shape = (np.floor((hi - lo) / cfg.cell).astype(int) + 1).tolist()
+    gx, gy = np.meshgrid(
+        lo[0] + cfg.cell * np.arange(shape[0]), lo[1] + cfg.cell * np.arange(shape[1]), indexing="ij"
+    )
+    d = obstacle_distance(np.stack([gx.ravel(), gy.ravel()], -1), kind, center, yaw, half).reshape(shape)
+    band = max(cfg.clearance - cfg.hard_clearance, 1e-9)
+    cost = 1.0 + cfg.soft_weight * np.clip((cfg.clearance - d) / band, 0.0, 1.0)
+    cost[d < cfg.hard_clearance] = np.inf
+    return Grid(origin=lo, cell=cfg.cell, cost=cost, distance=d)
+
+
+def open_escape(grid: Grid, cell: tuple[int, int], escape_cost: float) -> None:
+    """Make the impassable band region around ``cell`` passable at ``escape_cost`` (in place).
+
+    A robot may stand (or a target lie) closer to an obstacle than ``hard_clearance``; the cells of
+    the hard band connected to it (outside every obstacle's footprint) become passable so that the
+    path can leave (or reach) it, at a cost high enough that the path spends as little as it can
+    there. Nothing happens when ``cell`` is passable or inside an obstacle.
+    """
+    cost, dist = grid.cost, grid.distance
+    if np.isfinite(cost[cell]) or dist[cell] <= 0.0:
+        return
+    nx, ny = cost.shape
+    todo = [cell]
+    cost[cell] = escape_cost
+    while todo:
+        i, j = todo.pop()
+        for vi, vj in ((i + 1, j), (i - 1, j), (i, j + 1), (i, j - 1)):
+            if 0 <= vi < nx and 0 <= vj < ny and cost[vi, vj] == math.inf and dist[vi, vj] > 0.0:
+                cost[vi, vj] = escape_cost
+                todo.append((vi, vj))
+
+
+def astar(cost: np.ndarray, start: tuple[int, int], goal: tuple[int, int]) -> np.ndarray | None:
+    """Cheapest 8-connected path of cells from ``start`` to ``goal`` on ``cost`` ``(nx, ny)`` (cost
+    per cell edge length; inf impassable). A step costs its length times the mean cost of the two
+    cells. Returns the cells ``(K, 2)`` from start to goal, or None when the goal cannot be reached.
+    See :func:`open_escape` for a start or goal inside the impassable band."""
+    nx, ny = cost.shape
+    if not (0 <= start[0] < nx and 0 <= start[1] < ny and 0 <= goal[0] < nx and 0 <= goal[1] < ny):
+        raise ValueError(f"astar: start {start} or goal {goal} outside the grid {cost.shape}")
+    flat = cost.ravel()
+    src, dst = start[0] * ny + start[1], goal[0] * ny + goal[1]
+    if not (np.isfinite(flat[dst]) and np.isfinite(flat[src])):
+        return None
+    gx, gy = goal
+    steps = [(di, dj, math.hypot(di, dj)) for di in (-1, 0, 1) for dj in (-1, 0, 1) if di or dj]
+    g = {src: 0.0}
+    parent = {src: -1}
+    done = set()
+    heap = [(0.0, src)]
+    while heap:
+        _, u = heapq.heappop(heap)
+        if u in done:
+            continue
+        if u == dst:
+            break
+        done.add(u)
+        ui, uj = divmod(u, ny)
+        cu = flat[u]
+        for di, dj, length in steps:
+            vi, vj = ui + di, uj + dj
+            if not (0 <= vi < nx and 0 <= vj < ny):
+                continue
+            v = vi * ny + vj
+            cv = flat[v]
+            if cv == math.inf or v in done:
+                continue
+            gv = g[u] + 0.5 * length * (cu + cv)
+            if gv < g.get(v, math.inf):
+                g[v] = gv
+                parent[v] = u
+                ddx, ddy = abs(vi - gx), abs(vj - gy)
+                # Octile distance at the minimum cost 1: admissible, so the path is the cheapest.
+                h = max(ddx, ddy) + (OCTILE - 1.0) * min(ddx, ddy)
+                heapq.heappush(heap, (gv + h, v))
+    if dst not in parent:
+        return None
+    path = [dst]
+    while parent[path[-1]] >= 0:
+        path.append(parent[path[-1]])
+    return np.array([divmod(p, ny) for p in reversed(path)], dtype=int)
+
+
+def plan_path(
+    kind: np.ndarray,
+    center: np.ndarray,
+    yaw: np.ndarray,
+    half: np.ndarray,
+    start: np.ndarray,
+    goal: np.ndarray,
+    cfg: PlannerConfig | None = None,
+) -> np.ndarray | None:
+    """A body path ``(K, 2)`` (world xy [m], from ``start`` to ``goal``, both ``(2,)``) around one
+    world's obstacles (arrays as in :func:`obstacle_distance`), or None when there is none."""
+    cfg = cfg or PlannerConfig()
+    start, goal = np.asarray(start, dtype=np.float64), np.asarray(goal, dtype=np.float64)
+    lo = np.minimum(start, goal) - cfg.margin
+    hi = np.maximum(start, goal) + cfg.margin
+    grid = cost_grid(kind, center, yaw, half, lo, hi, cfg)
+    src, dst = grid.to_cell(start), grid.to_cell(goal)
+    for c in (src, dst):
+        open_escape(grid, c, 1.0 + cfg.escape_weight)
+    cells = astar(grid.cost, src, dst)
+    if cells is None:
+        return None
+    path = grid.to_world(cells)
+    path[0], path[-1] = start, goal
+    return path
+
+
+def lookahead_point(path: np.ndarray, xy: np.ndarray, distance: float) -> tuple[np.ndarray, float]:
+    """The point ``distance`` [m] further along ``path`` ``(K, 2)`` than the path vertex nearest
+    ``xy`` ``(2,)`` (the path's end if it is closer), and how far ``xy`` is from that vertex [m]."""
+    gaps = np.linalg.norm(path - xy, axis=-1)
+    k = int(np.argmin(gaps))
+    seg = np.linalg.norm(np.diff(path[k:], axis=0), axis=-1)
+    along = np.concatenate([[0.0], np.cumsum(seg)])
+    m = int(np.searchsorted(along, distance))
+    if m >= len(along):
+        return path[-1].copy(), float(gaps[k])
+    t = (distance - along[m - 1]) / max(seg[m - 1], 1e-12)
+    return path[k + m - 1] + t * (path[k + m] - path[k + m - 1]), float(gaps[k])
+
+
+# --- the policy -----------------------------------------------------------------------------
+
+
+@dataclass
+class _WorldPlan:
+    """What the planner remembers about one world."""
+
+    key: bytes  # digest of the obstacle arrays and the target the path was planned for
+    path: np.ndarray | None  # (K, 2) world xy [m]; None: no path, go greedy
+
+
+@dataclass
+class PlanCache:
+    """Paths of N worlds, kept until a world's obstacles or target change."""
+
+    plans: dict[int, _WorldPlan] = field(default_factory=dict)
+    plans_made: int = 0  # how many A* searches ran (for tests and benchmarks)
+
+
+def world_key(
+    kind: np.ndarray, center: np.ndarray, yaw: np.ndarray, half: np.ndarray, target: np.ndarray
+) -> bytes:
+    """Digest of one world's obstacle arrays and target: equal digests mean the same plan."""
+    h = hashlib.blake2b(digest_size=16)
+    for a in (kind, center, yaw, half):
+        h.update(np.ascontiguousarray(a).tobytes())
+    h.update(np.round(np.asarray(target, dtype=np.float64), 6).tobytes())
+    return h.digest()
