@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -25,7 +27,7 @@ WALL = dict(
 
 
 def _min_clearance(path: np.ndarray, obstacles: dict) -> float:
-    dense = np.concatenate([np.linspace(a, b, 10) for a, b in zip(path[:-1], path[1:], strict=True)])
+    dense = np.concatenate([np.linspace(a, b, 10) for a, b in itertools.pairwise(path)])
     return float(obstacle_distance(dense, **obstacles).min())
 
 
@@ -33,7 +35,7 @@ def test_obstacle_distance_matches_the_shapes() -> None:
     pts = np.array([[2.0, 0.0], [2.5, 0.0], [2.0, 3.0], [0.0, 5.0]])
     d = obstacle_distance(pts, **WALL)
     np.testing.assert_allclose(d, [0.0, 0.4, 1.0, np.hypot(1.9, 3.0)])
-    cyl = dict(kind=np.array([0]), center=np.array([[1.0, 1.0]]), yaw=np.zeros(1), half=np.array([[0.3, 0.3]]))
+    cyl = dict(kind=np.array([0]), center=np.array([[1.0, 1.0]]), yaw=np.zeros(1), half=np.full((1, 2), 0.3))
     np.testing.assert_allclose(obstacle_distance(np.array([[1.0, 2.0]]), **cyl), [0.7])
 
 
