@@ -1,0 +1,99 @@
+"""High-level policies: what picks the footholds each step.
+
+A policy maps observations ``(N, 1759)`` (and, for baselines that plan on the map, the world state)
+to actions ``(N, 6)``. Learned policies ignore the state.
+
+- :class:`Greedy` — the floor every learned policy must beat: it steps straight toward the target
+  with nominal footholds and ignores obstacles.
+- ``planner`` — a grid path search round every obstacle, followed with the greedy stepping rule
+  (``hexsandbox.rl.planner``).
+- ``shipped`` — the trained HLC in ``policies/hlc.pt`` (``hexsandbox.rl.policy``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+
+from hexsandbox.obs import OBS_SLICES, footholds_to_action
+from hexsandbox.paths import POLICY_DIR
+from hexsandbox.robot import Robot, load_robot
+from hexsandbox.world.step import WorldState
+
+
+class Policy(Protocol):
+    name: str
+
+    def act(self, obs: np.ndarray, state: WorldState | None = None) -> np.ndarray:
+        """Actions ``(N, 6)`` in [-1, 1] for observations ``(N, 1759)``."""
+        ...
+
+
+def step_toward(
+    robot: Robot,
+    goal: np.ndarray,
+    phase: np.ndarray,
+    max_advance: float = 0.25,
+    max_turn: float = 0.15,
+) -> np.ndarray:
+    """The greedy stepping rule: actions ``(N, 6)`` that move the body straight toward ``goal``
+    ``(N, 2)`` (BCS) by up to ``max_advance`` [m] per step while turning to face it by up to
+    ``max_turn`` [rad] per step, with the swing feet at their nominal spots.
+
+    The swing footholds are the nominal stance seen from the intended end pose, moved half a step
+    ahead; with the stance feet half a step behind, the body's fit lands on that end pose, which
+    makes the gait converge to a steady stride within a couple of steps.
+    """
+    dist = np.linalg.norm(goal, axis=-1)
+    heading = np.arctan2(goal[:, 1], goal[:, 0])
+    advance = np.minimum(max_advance, dist)
+    move = goal / np.maximum(dist, 1e-9)[:, None] * advance[:, None]  # (N, 2) in BCS
+    turn = np.clip(heading, -max_turn, max_turn)
+    c1, s1 = np.cos(turn), np.sin(turn)
+    # The move seen from the end pose, and the nominal feet half a turn on.
+    move_end = np.stack([c1 * move[:, 0] + s1 * move[:, 1], -s1 * move[:, 0] + c1 * move[:, 1]], -1)
+    swing = np.array(robot.groups)[np.asarray(phase, dtype=int)]
+    nominal = robot.reference_feet[swing, :2]  # (N, 3, 2)
+    ch, sh = np.cos(turn / 2), np.sin(turn / 2)
+    half = np.stack([ch[:, None] * nominal[..., 0] - sh[:, None] * nominal[..., 1],
+                     sh[:, None] * nominal[..., 0] + ch[:, None] * nominal[..., 1]], -1)  # fmt: skip
+    local = half + 0.5 * move_end[:, None]
+    footholds = np.stack([c1[:, None] * local[..., 0] - s1[:, None] * local[..., 1],
+                          s1[:, None] * local[..., 0] + c1[:, None] * local[..., 1]], -1) + move[:, None]  # fmt: skip
+    return footholds_to_action(robot, footholds, phase)
+
+
+class Greedy:
+    """Straight toward the target with nominal footholds; blind to obstacles."""
+
+    name = "greedy"
+
+    def __init__(self, robot: Robot | None = None, max_advance: float = 0.25, max_turn: float = 0.15) -> None:
+        self.robot = robot or load_robot()
+        self.max_advance = max_advance
+        self.max_turn = max_turn
+
+    def act(self, obs: np.ndarray, state: WorldState | None = None) -> np.ndarray:
+        obs = np.atleast_2d(obs)
+        goal = obs[:, OBS_SLICES["goal"]].astype(np.float64)
+        phase = obs[:, OBS_SLICES["phase"]][:, 0].round().astype(int)
+        return step_toward(self.robot, goal, phase, self.max_advance, self.max_turn)
+
+
+BASELINES = ("greedy", "planner")
+
+
+def load_policy(name: str | Path) -> Policy:
+    """``"greedy"``, ``"planner"``, ``"shipped"`` (``policies/hlc.pt``) or a path to an HLC checkpoint."""
+    if name == "greedy":
+        return Greedy()
+    if name == "planner":
+        from hexsandbox.rl.planner import Planner
+
+        return Planner()
+    from hexsandbox.rl.policy import LearnedPolicy
+
+    path = POLICY_DIR / "hlc.pt" if name == "shipped" else Path(name)
+    return LearnedPolicy.load(path)

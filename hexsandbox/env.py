@@ -1,0 +1,391 @@
+"""The navigation task as Gymnasium environments: walk to targets through obstacles (paper §IV-C).
+
+:class:`NavCore` is the task over N worlds at once: the world state, the targets, the rewards, the
+observation. :class:`HexapodNavEnv` (``hexsandbox/HexapodNav-v0``) and
+:class:`HexapodNavVectorEnv` are thin wrappers over it (N = 1 and N = num_envs); there is no
+second physics.
+
+Observation: ``Box(1759,)`` float32, laid out by ``hexsandbox.obs.OBS_SLICES`` (height map, feet in
+BCS, phase, target in BCS). Action: ``Box(-1, 1, (6,))``, the three swing footholds as scaled
+offsets from the nominal stance (``hexsandbox.obs.action_to_footholds``).
+
+Reward: eq. 1 of the paper (``"paper"``, default) or eq. 2-3 (``"deeploco"``); both are always in
+``info["reward_terms"]``.
+
+Episode: starts at the map's start pose and pursues the map's targets in order, then random ones
+(``EnvConfig.target_distance`` away, clear of obstacles). A target is reached when the body centre
+comes within 0.5 m (horizontal); the next one appears at once, and the episode goes on. It ends
+(terminated) on a clash event — ``"collision"``, ``"fall"``, ``"unsafe"`` — and is truncated after
+``EnvConfig.max_steps`` HLC steps (default 200).
+
+``reset(seed=..., options={"map": Map | dict | path, "reward": "paper" | "deeploco"})``; without a
+map, a fresh ``hexsandbox.maps.random_map`` is drawn from the env's seeded generator. Same seed,
+same episode.
+
+``info``: ``body_pose`` (x, y, z, roll, pitch, yaw), ``feet_body`` (6, 3), ``feet_world`` (6, 3),
+``actuator_lengths`` (6, 3), ``targets_reached``, ``event`` (None, "target", "collision", "fall",
+"unsafe"), ``detail`` (what clashed), ``reward_terms``, ``llc_error`` [m], ``foot_slip`` [m],
+``target`` (x, y), ``steps``; with ``record_ticks=True`` also ``ticks``: the tick-by-tick
+``body_pose`` (T, 6), ``feet_body`` (T, 6, 3), ``actuator_lengths`` (T, 6, 3) of the step.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import replace
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+
+from hexsandbox.controllers.leg import LegController, make_leg_controller
+from hexsandbox.maps import Map, clearance, load_map, random_map
+from hexsandbox.obs import ACT_SIZE, OBS_SIZE, action_to_footholds, build_obs
+from hexsandbox.robot import load_robot
+from hexsandbox.world import step as world
+from hexsandbox.world.heightmap import height_map
+from hexsandbox.world.obstacles import Obstacles
+from hexsandbox.world.rewards import REWARDS, RewardConfig, reward_terms
+
+MapSource = Map | dict | str | os.PathLike
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """The task's settings."""
+
+    max_steps: int = 200  # HLC steps before an episode is truncated
+    target_radius: float = 0.5  # a target is reached within this horizontal distance [m]
+    target_distance: tuple[float, float] = (2.5, 5.0)  # random targets this far from the body [m]
+    target_clearance: float = 0.6  # random targets at least this far from any obstacle [m]
+    density: float = 0.08  # obstacles per m^2 of the random maps drawn when no map is given
+    world: world.WorldConfig = field(default_factory=world.WorldConfig)
+    rewards: RewardConfig = field(default_factory=RewardConfig)
+
+
+def observation_space() -> gym.spaces.Box:
+    return gym.spaces.Box(-np.inf, np.inf, (OBS_SIZE,), np.float32)
+
+
+def action_space() -> gym.spaces.Box:
+    return gym.spaces.Box(-1.0, 1.0, (ACT_SIZE,), np.float32)
+
+
+class NavCore:
+    """The task over N worlds: one batched ``step(actions)`` that both envs wrap."""
+
+    def __init__(
+        self,
+        n: int,
+        leg_controller: str | LegController = "learned",
+        reward: str = "paper",
+        config: EnvConfig | None = None,
+        record_ticks: bool = False,
+    ) -> None:
+        self.robot = load_robot()
+        self.config = config or EnvConfig()
+        self.controller = make_leg_controller(leg_controller, self.robot)
+        self.reward = _check_reward(reward)
+        self.record_ticks = record_ticks
+        self.n = n
+        self.maps: list[Map] = [Map.from_dict(_EMPTY)] * n
+        self.rngs = [np.random.default_rng(i) for i in range(n)]
+        self.queues: list[list[tuple[float, float]]] = [[] for _ in range(n)]
+        self.target = np.zeros((n, 2))
+        self.d_best = np.zeros(n)
+        self.steps = np.zeros(n, dtype=np.int64)
+        self.targets_reached = np.zeros(n, dtype=np.int64)
+        self.state = world.reset_state(self.robot, np.zeros((n, 3)), Obstacles.from_maps(self.maps), self.config.world)
+
+    # --- episodes and maps ------------------------------------------------------------------
+
+    def reset_worlds(self, idx: Sequence[int], maps: Sequence[Map], rngs: Sequence[np.random.Generator]) -> None:
+        """Start new episodes in worlds ``idx`` on ``maps``, drawing random targets from ``rngs``."""
+        idx = np.asarray(idx, dtype=int)
+        if len(idx) == 0:
+            return
+        for i, m, rng in zip(idx, maps, rngs, strict=True):
+            self.maps[i], self.rngs[i] = m, rng
+            self.queues[i] = [(t.x, t.y) for t in m.targets]
+        starts = np.array([[m.start.x, m.start.y, m.start.yaw] for m in maps])
+        fresh = world.reset_state(self.robot, starts, Obstacles.from_maps(maps), self.config.world)
+        self.state = _merge(self.state, fresh, idx, Obstacles.from_maps(self.maps))
+        self.steps[idx] = 0
+        self.targets_reached[idx] = 0
+        for i in idx:
+            self._next_target(i)
+
+    def set_map(self, i: int, m: Map) -> None:
+        """Replace world i's obstacles and targets while its robot stays where it is (a live edit).
+        The current target becomes the map's first one (or stays, if the map has none)."""
+        self.maps[i] = m
+        self.state = replace(self.state, obstacles=Obstacles.from_maps(self.maps))
+        self.queues[i] = [(t.x, t.y) for t in m.targets]
+        if self.queues[i]:
+            self._next_target(i)
+
+    def _next_target(self, i: int) -> None:
+        if self.queues[i]:
+            self.target[i] = self.queues[i].pop(0)
+        else:
+            self.target[i] = self._random_target(i)
+        self.d_best[i] = np.linalg.norm(self.target[i] - self.state.position[i, :2])
+
+    def _random_target(self, i: int) -> tuple[float, float]:
+        """A point ``target_distance`` away, clear of obstacles (the clearest of a few tries)."""
+        rng, cfg = self.rngs[i], self.config
+        body = self.state.position[i, :2]
+        best, best_clear = (body[0] + cfg.target_distance[1], body[1]), -1.0
+        for _ in range(32):
+            angle = rng.uniform(-np.pi, np.pi)
+            dist = rng.uniform(*cfg.target_distance)
+            p = (float(body[0] + dist * np.cos(angle)), float(body[1] + dist * np.sin(angle)))
+            c = clearance(self.maps[i], *p)
+            if c >= cfg.target_clearance:
+                return p
+            if c > best_clear:
+                best, best_clear = p, c
+        return best
+
+    # --- stepping -----------------------------------------------------------------------------
+
+    def observe(self) -> np.ndarray:
+        """Observations ``(N, 1759)`` of the current state."""
+        s = self.state
+        yaw = np.arctan2(s.rotation[:, 1, 0], s.rotation[:, 0, 0])
+        hm = height_map(s.obstacles, s.position[:, :2], yaw)
+        rel = np.concatenate([self.target - s.position[:, :2], -s.position[:, 2:]], -1)
+        goal = np.einsum("nji,nj->ni", s.rotation, rel)[:, :2]
+        return build_obs(hm, s.feet_body, s.phase, goal)
+
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """One HLC step in every world. Returns obs, reward, terminated, truncated, info (batched)."""
+        s0 = self.state
+        footholds = action_to_footholds(self.robot, actions, s0.phase)
+        to_target = self.target - s0.position[:, :2]
+        d_prev = np.linalg.norm(to_target, axis=-1)
+        toward = to_target / np.maximum(d_prev, 1e-9)[:, None]
+        self.state, info = world.step(self.robot, s0, footholds, self.controller, self.config.world, self.record_ticks)
+        s1 = self.state
+        d_new = np.linalg.norm(self.target - s1.position[:, :2], axis=-1)
+        clash = np.isin(info.event, world.CLASH_EVENTS)
+        terms = reward_terms(
+            d_prev, d_new, self.d_best, clash, s1.position[:, :2] - s0.position[:, :2], toward, self.config.rewards
+        )
+        self.d_best = np.minimum(self.d_best, d_new)
+        event = info.event.copy()
+        for i in np.flatnonzero(~clash & (d_new < self.config.target_radius)):
+            event[i] = "target"
+            self.targets_reached[i] += 1
+            self._next_target(i)
+        self.steps += 1
+        terminated = clash
+        truncated = ~clash & (self.steps >= self.config.max_steps)
+        out = {
+            "body_pose": s1.body_pose,
+            "feet_body": s1.feet_body,
+            "feet_world": s1.feet_in_world(),
+            "actuator_lengths": s1.lengths,
+            "targets_reached": self.targets_reached.copy(),
+            "event": event,
+            "detail": info.detail,
+            "reward_terms": terms,
+            "llc_error": info.llc_error,
+            "foot_slip": info.foot_slip,
+            "target": self.target.copy(),
+            "steps": self.steps.copy(),
+        }
+        if info.trajectory is not None:
+            out["ticks"] = info.trajectory
+        return self.observe(), terms[self.reward], terminated, truncated, out
+
+
+_EMPTY = {"format": "hexsandbox.map/1", "name": "empty", "start": {"x": 0.0, "y": 0.0, "yaw": 0.0},
+          "targets": [], "obstacles": []}  # fmt: skip
+
+
+def _check_reward(reward: str) -> str:
+    if reward not in REWARDS:
+        raise ValueError(f"reward must be one of {REWARDS}, got {reward!r}")
+    return reward
+
+
+def _merge(old: world.WorldState, fresh: world.WorldState, idx: np.ndarray, obstacles: Obstacles) -> world.WorldState:
+    """``old`` with worlds ``idx`` replaced by ``fresh`` (in order) and the given obstacles."""
+    arrays = {}
+    for name in ("position", "rotation", "lengths", "feet_body", "feet_world", "phase"):
+        a = getattr(old, name).copy()
+        a[idx] = getattr(fresh, name)
+        arrays[name] = a
+    return world.WorldState(obstacles=obstacles, **arrays)
+
+
+def _as_map(source: MapSource) -> Map:
+    return source if isinstance(source, Map) else load_map(source)
+
+
+def _unbatch(info: dict[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in info.items():
+        if isinstance(v, dict):
+            out[k] = {kk: vv[:, 0] if k == "ticks" else vv[0] for kk, vv in v.items()}
+        else:
+            out[k] = v[0]
+    out["targets_reached"] = int(out["targets_reached"])
+    out["steps"] = int(out["steps"])
+    for k in ("llc_error", "foot_slip"):
+        out[k] = float(out[k])
+    out["reward_terms"] = {k: float(v) for k, v in out["reward_terms"].items()}
+    return out
+
+
+class HexapodNavEnv(gym.Env):
+    """One hexapod walking to targets: ``hexsandbox/HexapodNav-v0``. See the module docstring.
+
+    Args:
+        map: the map of every episode (a Map, a dict or a path); None draws a random map per reset.
+        reward: ``"paper"`` (eq. 1) or ``"deeploco"`` (eq. 2-3).
+        leg_controller: ``"learned"`` (the shipped LLC, default), ``"exact"`` (closed-form IK), a
+            path to LLC weights, or a controller object.
+        config: task settings (step limit, target placement, random-map density, world geometry).
+        record_ticks: put the tick-by-tick trajectory of each step in ``info["ticks"]``.
+    """
+
+    metadata = {"render_modes": []}  # noqa: RUF012 (gymnasium's convention)
+
+    def __init__(
+        self,
+        map: MapSource | None = None,
+        reward: str = "paper",
+        leg_controller: str | LegController = "learned",
+        config: EnvConfig | None = None,
+        record_ticks: bool = False,
+    ) -> None:
+        self.core = NavCore(1, leg_controller, reward, config, record_ticks)
+        self.observation_space = observation_space()
+        self.action_space = action_space()
+        self._map = None if map is None else _as_map(map)
+
+    @property
+    def state(self) -> world.WorldState:
+        return self.core.state
+
+    @property
+    def world_map(self) -> Map:
+        return self.core.maps[0]
+
+    def set_map(self, m: MapSource) -> None:
+        """Change the obstacles and targets now; the robot stays where it is (live editing)."""
+        self.core.set_map(0, _as_map(m))
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        options = options or {}
+        unknown = set(options) - {"map", "reward"}
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; known: 'map', 'reward'")
+        if "reward" in options:
+            self.core.reward = _check_reward(options["reward"])
+        if "map" in options:
+            m = _as_map(options["map"])
+        elif self._map is not None:
+            m = self._map
+        else:
+            m = random_map(int(self.np_random.integers(2**31)), density=self.core.config.density)
+        rng = np.random.default_rng(int(self.np_random.integers(2**63)))
+        self.core.reset_worlds([0], [m], [rng])
+        return self.core.observe()[0], {"target": self.core.target[0].copy(), "body_pose": self.state.body_pose[0]}
+
+    def step(self, action: np.ndarray):
+        obs, reward, terminated, truncated, info = self.core.step(np.asarray(action)[None])
+        return obs[0], float(reward[0]), bool(terminated[0]), bool(truncated[0]), _unbatch(info)
+
+
+class HexapodNavVectorEnv(VectorEnv):
+    """N hexapods stepped together by one batched call (same-step autoreset).
+
+    When world i ends, the returned ``obs[i]`` is already the first observation of its next episode
+    and ``info["final_obs"]`` holds every world's last observation of the step (equal to ``obs``
+    where nothing ended); ``info["_final_obs"]`` marks the worlds that ended.
+
+    Args:
+        num_envs: number of worlds.
+        maps: ``"random"`` draws a fresh random map per episode (``density`` obstacles per m^2);
+            a sequence of maps (Map, dict or path) is cycled through, one per episode.
+        reward, leg_controller, config, record_ticks: as for :class:`HexapodNavEnv`.
+        seed: seeds the maps and targets; ``reset(seed=...)`` reseeds.
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}  # noqa: RUF012
+
+    def __init__(
+        self,
+        num_envs: int,
+        maps: str | Sequence[MapSource] = "random",
+        reward: str = "paper",
+        leg_controller: str | LegController = "learned",
+        density: float | None = None,
+        max_steps: int | None = None,
+        config: EnvConfig | None = None,
+        seed: int | None = None,
+        record_ticks: bool = False,
+    ) -> None:
+        cfg = config or EnvConfig()
+        overrides = {k: v for k, v in (("density", density), ("max_steps", max_steps)) if v is not None}
+        cfg = EnvConfig(**{**cfg.__dict__, **overrides})
+        self.core = NavCore(num_envs, leg_controller, reward, cfg, record_ticks)
+        self.num_envs = num_envs
+        self.single_observation_space = observation_space()
+        self.single_action_space = action_space()
+        self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, num_envs)
+        self.action_space = gym.vector.utils.batch_space(self.single_action_space, num_envs)
+        if isinstance(maps, str):
+            if maps != "random":
+                raise ValueError(f"maps must be 'random' or a sequence of maps, got {maps!r}")
+            self._maps: list[Map] | None = None
+        else:
+            self._maps = [_as_map(m) for m in maps]
+            if not self._maps:
+                raise ValueError("maps is an empty sequence")
+        self._episodes = 0
+        self._rng = np.random.default_rng(seed)
+
+    @property
+    def state(self) -> world.WorldState:
+        return self.core.state
+
+    def _new_episodes(self, idx: np.ndarray) -> None:
+        maps, rngs = [], []
+        for _ in idx:
+            if self._maps is None:
+                maps.append(random_map(int(self._rng.integers(2**31)), density=self.core.config.density))
+            else:
+                maps.append(self._maps[self._episodes % len(self._maps)])
+            rngs.append(np.random.default_rng(int(self._rng.integers(2**63))))
+            self._episodes += 1
+        self.core.reset_worlds(idx, maps, rngs)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+            self._episodes = 0
+        if options and "reward" in options:
+            self.core.reward = _check_reward(options["reward"])
+        self._new_episodes(np.arange(self.num_envs))
+        return self.core.observe(), {"target": self.core.target.copy()}
+
+    def step(self, actions: np.ndarray):
+        obs, reward, terminated, truncated, info = self.core.step(np.asarray(actions))
+        done = terminated | truncated
+        info["final_obs"] = obs.copy()
+        info["_final_obs"] = done
+        if done.any():
+            self._new_episodes(np.flatnonzero(done))
+            obs = self.core.observe()
+        return obs, reward, terminated, truncated, info
+
+
+gym.register(id="hexsandbox/HexapodNav-v0", entry_point="hexsandbox.env:HexapodNavEnv")

@@ -1,0 +1,61 @@
+"""The HLC's observation and action, laid out once (SPEC §4, paper §IV-A/B).
+
+The observation is ``o_H`` (height map, feet, phase: 1757 values) followed by the goal ``g_H``
+(2 values): 1759 float32 values in all. Every consumer (the env, the networks, the replay buffer,
+the app) slices it with :data:`OBS_SLICES`, never with literal offsets.
+
+The action is six values in [-1, 1]: the three swing footholds (x, y) in BCS, in the order of the
+swinging tripod group (``hexsandbox.robot.GROUP_A`` or ``GROUP_B``), as offsets from the nominal
+(reference-stance) footholds scaled by :data:`ACTION_SCALE`. In a steady tripod gait the swing foot
+lands 1.5 body advances ahead of its nominal spot, so 0.40 m allows an advance of 0.27 m per step
+(SPEC asks for at least 0.2 m).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hexsandbox.robot import Robot
+from hexsandbox.world.heightmap import HEIGHT_MAP_SIZE
+
+OBS_SLICES: dict[str, slice] = {
+    "height_map": slice(0, HEIGHT_MAP_SIZE),  # obstacle heights, fine 40x40 then coarse 12x12 [m]
+    "feet": slice(HEIGHT_MAP_SIZE, HEIGHT_MAP_SIZE + 12),  # six feet (x, y) in BCS, leg order [m]
+    "phase": slice(HEIGHT_MAP_SIZE + 12, HEIGHT_MAP_SIZE + 13),  # 0: group A swings next, 1: group B
+    "goal": slice(HEIGHT_MAP_SIZE + 13, HEIGHT_MAP_SIZE + 15),  # current target (x, y) in BCS [m]
+}
+OBS_SIZE = HEIGHT_MAP_SIZE + 15
+ACT_SIZE = 6
+ACTION_SCALE = np.array([0.40, 0.25])  # foothold offset at |a| = 1, (x, y) in BCS [m]
+
+
+def build_obs(height_map: np.ndarray, feet_body: np.ndarray, phase: np.ndarray, goal_body: np.ndarray) -> np.ndarray:
+    """Observation ``(N, 1759)`` float32 from the height map ``(N, 1744)``, feet ``(N, 6, 3)`` in BCS,
+    phase ``(N,)`` and the target ``(N, 2)`` in BCS."""
+    n = len(phase)
+    obs = np.empty((n, OBS_SIZE), dtype=np.float32)
+    obs[:, OBS_SLICES["height_map"]] = height_map
+    obs[:, OBS_SLICES["feet"]] = feet_body[:, :, :2].reshape(n, 12)
+    obs[:, OBS_SLICES["phase"]] = phase[:, None]
+    obs[:, OBS_SLICES["goal"]] = goal_body
+    return obs
+
+
+def swing_legs(robot: Robot, phase: np.ndarray) -> np.ndarray:
+    """Indices ``(N, 3)`` of the legs that swing in this step."""
+    groups = np.array(robot.groups)
+    return groups[np.asarray(phase, dtype=int)]
+
+
+def action_to_footholds(robot: Robot, action: np.ndarray, phase: np.ndarray) -> np.ndarray:
+    """Swing footholds ``(N, 3, 2)`` in BCS from actions ``(N, 6)`` (clipped to [-1, 1])."""
+    a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0).reshape(-1, 3, 2)
+    nominal = robot.reference_feet[swing_legs(robot, phase), :2]
+    return nominal + a * ACTION_SCALE
+
+
+def footholds_to_action(robot: Robot, footholds: np.ndarray, phase: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`action_to_footholds`: actions ``(N, 6)``, clipped to [-1, 1]."""
+    nominal = robot.reference_feet[swing_legs(robot, phase), :2]
+    a = (np.asarray(footholds) - nominal) / ACTION_SCALE
+    return np.clip(a, -1.0, 1.0).reshape(-1, 6)

@@ -1,0 +1,154 @@
+"""The tripod gait: what one HLC step asks of the six legs (SPEC §2, paper §III).
+
+One step is planned as a list of waypoints, all legs at once:
+- the swing feet follow a rectangle in the world frame: straight up by ``swing_lift`` from where
+  they stand, straight across at that height to above the foothold, straight down onto it;
+- the body travels, uniformly over the waypoints, from its pose at the start of the step to the
+  planar pose (x, y, yaw) that best fits the nominal stance pattern to the six footholds after the
+  step (2-D least-squares rigid fit), at the nominal hip height, level;
+- the stance feet stay where they are in the world, so in BCS they move opposite to the body.
+
+Everything is batched over N worlds; poses are ``(N, 3)`` positions with ``(N, 3, 3)`` rotations.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class GaitConfig:
+    """The hand-designed part of the controller."""
+
+    hip_height: float = 0.96  # nominal hip-plane height above the ground [m] (json reference stance)
+    swing_lift: float = 0.14  # height of the swing rectangle [m]; clears obstacles up to ~0.10 m
+    lift_waypoints: int = 2  # waypoints on the way up
+    across_waypoints: int = 5  # waypoints across
+    down_waypoints: int = 2  # waypoints on the way down
+    stability_margin: float = 0.04  # the COM must stay this far inside the stance triangle [m]
+    min_foot_distance: float = 0.25  # footholds closer than this are a dangerous state [m]
+
+    @property
+    def waypoints(self) -> int:
+        return self.lift_waypoints + self.across_waypoints + self.down_waypoints
+
+
+def rot_z(yaw: np.ndarray) -> np.ndarray:
+    """Rotations ``(..., 3, 3)`` about z."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    z, o = np.zeros_like(c), np.ones_like(c)
+    return np.stack([np.stack([c, -s, z], -1), np.stack([s, c, z], -1), np.stack([z, z, o], -1)], -2)
+
+
+def rpy_to_matrix(rpy: np.ndarray) -> np.ndarray:
+    """``Rz(yaw) @ Ry(pitch) @ Rx(roll)`` from ``(..., 3)`` roll, pitch, yaw."""
+    r, p, y = rpy[..., 0], rpy[..., 1], rpy[..., 2]
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    return np.stack(
+        [
+            np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], -1),
+            np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], -1),
+            np.stack([-sp, cp * sr, cp * cr], -1),
+        ],
+        -2,
+    )
+
+
+def matrix_to_rpy(rot: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`rpy_to_matrix`: ``(..., 3)`` roll, pitch, yaw."""
+    roll = np.arctan2(rot[..., 2, 1], rot[..., 2, 2])
+    pitch = np.arcsin(np.clip(-rot[..., 2, 0], -1.0, 1.0))
+    yaw = np.arctan2(rot[..., 1, 0], rot[..., 0, 0])
+    return np.stack([roll, pitch, yaw], -1)
+
+
+def fit_planar(pattern: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """2-D least-squares rigid fit carrying ``pattern`` ``(P, 2)`` onto ``points`` ``(N, P, 2)``.
+
+    Returns translation ``(N, 2)`` and yaw ``(N,)``.
+    """
+    cp = pattern.mean(0)
+    cq = points.mean(1)
+    a = pattern - cp
+    b = points - cq[:, None]
+    sxx = np.einsum("p,np->n", a[:, 0], b[..., 0]) + np.einsum("p,np->n", a[:, 1], b[..., 1])
+    sxy = np.einsum("p,np->n", a[:, 0], b[..., 1]) - np.einsum("p,np->n", a[:, 1], b[..., 0])
+    yaw = np.arctan2(sxy, sxx)
+    c, s = np.cos(yaw), np.sin(yaw)
+    t = cq - np.stack([c * cp[0] - s * cp[1], s * cp[0] + c * cp[1]], -1)
+    return t, yaw
+
+
+def fit_rigid(body_pts: np.ndarray, world_pts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """3-D least-squares rigid fit (Kabsch) with ``world ≈ R @ body + t``.
+
+    ``body_pts``, ``world_pts``: ``(N, P, 3)``. Returns ``t (N, 3)``, ``R (N, 3, 3)`` and the largest
+    residual distance ``(N,)`` [m] — the foot slip.
+    """
+    cb = body_pts.mean(1)
+    cw = world_pts.mean(1)
+    h = np.einsum("npi,npj->nij", body_pts - cb[:, None], world_pts - cw[:, None])
+    u, _, vt = np.linalg.svd(h)
+    d = np.sign(np.linalg.det(np.einsum("nij,njk->nik", u, vt)))
+    u[:, :, 2] *= d[:, None]
+    rot = np.einsum("nij,njk->nki", u, vt)
+    t = cw - np.einsum("nij,nj->ni", rot, cb)
+    fitted = np.einsum("nij,npj->npi", rot, body_pts) + t[:, None]
+    residual = np.linalg.norm(fitted - world_pts, axis=-1).max(1)
+    return t, rot, residual
+
+
+def swing_path(start: np.ndarray, end: np.ndarray, cfg: GaitConfig) -> np.ndarray:
+    """Waypoints ``(N, K, L, 3)`` of the rectangular swing path from ground points ``start`` to
+    ``end`` ``(N, L, 3)`` (world frame, z = ground)."""
+    up = np.linspace(0.0, 1.0, cfg.lift_waypoints + 1)[1:]
+    across = np.linspace(0.0, 1.0, cfg.across_waypoints + 1)[1:]
+    down = np.linspace(1.0, 0.0, cfg.down_waypoints + 1)[1:]
+    lift = np.array([0.0, 0.0, cfg.swing_lift])
+    top0, top1 = start + lift, end + lift
+    legs_up = start[:, None] + up[None, :, None, None] * lift
+    legs_across = top0[:, None] + across[None, :, None, None] * (top1 - top0)[:, None]
+    legs_down = end[:, None] + down[None, :, None, None] * lift
+    return np.concatenate([legs_up, legs_across, legs_down], axis=1)
+
+
+def body_path(
+    p0: np.ndarray, rpy0: np.ndarray, p1: np.ndarray, rpy1: np.ndarray, k: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Planned body poses at the ``k`` waypoints, uniformly from pose 0 to pose 1 (both ``(N, 3)``
+    positions and roll-pitch-yaw). Returns positions ``(N, K, 3)`` and rotations ``(N, K, 3, 3)``."""
+    s = np.arange(1, k + 1) / k
+    d_rpy = rpy1 - rpy0
+    d_rpy[:, 2] = (d_rpy[:, 2] + np.pi) % (2 * np.pi) - np.pi
+    pos = p0[:, None] + s[None, :, None] * (p1 - p0)[:, None]
+    rpy = rpy0[:, None] + s[None, :, None] * d_rpy[:, None]
+    return pos, rpy_to_matrix(rpy)
+
+
+def stability_margin(com_xy: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    """Signed distance ``(N,)`` from the COM's ground projection ``(N, 2)`` to the edges of the
+    stance triangle ``(N, 3, 2)``: positive inside [m]."""
+    a = tri
+    b = np.roll(tri, -1, axis=1)
+    edge = b - a
+    # Orientation of the triangle, so that 'inside' is positive whichever way it winds.
+    area2 = edge[:, 0, 0] * edge[:, 1, 1] - edge[:, 0, 1] * edge[:, 1, 0]
+    rel = com_xy[:, None] - a
+    cross = edge[..., 0] * rel[..., 1] - edge[..., 1] * rel[..., 0]
+    dist = cross / np.maximum(np.linalg.norm(edge, axis=-1), 1e-12)
+    return (dist * np.sign(area2)[:, None]).min(1)
+
+
+def segments_cross(p1: np.ndarray, p2: np.ndarray, q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
+    """Whether 2-D segments p1-p2 and q1-q2 ``(..., 2)`` properly intersect."""
+
+    def orient(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+        return (b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (
+            c[..., 0] - a[..., 0]
+        )
+
+    d1, d2 = orient(q1, q2, p1), orient(q1, q2, p2)
+    d3, d4 = orient(p1, p2, q1), orient(p1, p2, q2)
+    return (d1 * d2 < 0) & (d3 * d4 < 0)

@@ -1,0 +1,308 @@
+"""The toy world of the paper (§VI-A, SPEC §2): one batched stepping function over N worlds.
+
+``step(robot, state, footholds, controller)`` executes one HLC step (one tripod step) in every
+world: it plans the gait (``gait.py``), then, waypoint by waypoint, runs the leg controller's closed
+loop tick by tick. After each tick:
+
+- the feet follow from forward kinematics of the actual actuator lengths;
+- the body pose is the rigid transform that best maps the stance feet's BCS positions onto their
+  fixed world positions (3-D least squares); its residual is the foot slip;
+- the robot is tested against the obstacles' exact shapes (actuators, feet including the swing
+  foot's path since the last tick, the body), and for static stability.
+
+Events end a world's step where they happen and freeze it there: ``"collision"`` (any part touching
+an obstacle, or a foothold on an obstacle's footprint), ``"fall"`` (the COM leaves the stance
+triangle by less than the margin), ``"unsafe"`` (footholds closer than the minimum distance, legs
+crossing, or a waypoint outside the feasible workspace). Targets and rewards are not the world's
+business: see ``hexsandbox.env``.
+
+The world is headless: nothing here imports a GUI or web framework.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from hexsandbox.controllers.leg import LegController
+from hexsandbox.robot import LEG_NAMES, Robot, body_to_leg, feasible_leg, fk_leg, ik_leg, leg_points, leg_to_body
+from hexsandbox.world import geometry
+from hexsandbox.world.gait import (
+    GaitConfig,
+    body_path,
+    fit_planar,
+    fit_rigid,
+    matrix_to_rpy,
+    rot_z,
+    segments_cross,
+    stability_margin,
+    swing_path,
+)
+from hexsandbox.world.obstacles import Obstacles
+
+EVENTS = (None, "target", "collision", "fall", "unsafe")
+CLASH_EVENTS = ("collision", "fall", "unsafe")
+# Neighbouring legs around the body, for the legs-crossing test (leg order of LEG_NAMES).
+NEIGHBOURS = ((0, 1), (1, 2), (2, 5), (5, 4), (4, 3), (3, 0))
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """Geometry of the robot's parts for clash tests, and the gait."""
+
+    gait: GaitConfig = field(default_factory=GaitConfig)
+    actuator_radius: float = 0.04  # actuators as capsules of this radius [m]
+    foot_radius: float = 0.03  # foot (and lower leg) capsule radius [m]
+    body_radius: float = 0.55  # the body as a disc round the hips [m]
+    body_below_hips: float = 0.10  # body bottom below the hip plane [m]
+    cull_radius: float = 2.2  # obstacles farther from the body at step start cannot be reached [m]
+
+
+@dataclass(frozen=True)
+class WorldState:
+    """The robots of N worlds and their obstacles."""
+
+    position: np.ndarray  # (N, 3) body origin in the world [m]
+    rotation: np.ndarray  # (N, 3, 3) body -> world
+    lengths: np.ndarray  # (N, 6, 3) actuator lengths [m]
+    feet_body: np.ndarray  # (N, 6, 3) feet in BCS, forward kinematics of ``lengths`` [m]
+    feet_world: np.ndarray  # (N, 6, 3) where each foot last stood on the ground [m]
+    phase: np.ndarray  # (N,) int: 0 -> group A swings next, 1 -> group B
+    obstacles: Obstacles
+
+    @property
+    def n(self) -> int:
+        return len(self.phase)
+
+    @property
+    def body_pose(self) -> np.ndarray:
+        """``(N, 6)``: x, y, z [m], roll, pitch, yaw [rad]."""
+        return np.concatenate([self.position, matrix_to_rpy(self.rotation)], -1)
+
+    def feet_in_world(self) -> np.ndarray:
+        """Current feet ``(N, 6, 3)`` in the world (from the body pose and BCS feet)."""
+        return np.einsum("nij,nlj->nli", self.rotation, self.feet_body) + self.position[:, None]
+
+    def take(self, idx: np.ndarray) -> WorldState:
+        """The worlds ``idx`` only."""
+        return WorldState(
+            self.position[idx], self.rotation[idx], self.lengths[idx], self.feet_body[idx],
+            self.feet_world[idx], self.phase[idx], self.obstacles.take(idx),
+        )  # fmt: skip
+
+
+@dataclass
+class StepInfo:
+    """What happened in one step, per world."""
+
+    event: np.ndarray  # (N,) object: None, "collision", "fall" or "unsafe"
+    detail: np.ndarray  # (N,) object: a sentence saying what clashed, or ""
+    foot_slip: np.ndarray  # (N,) largest stance-fit residual over the step [m]
+    llc_error: np.ndarray  # (N,) mean final foot-to-waypoint distance over the step [m]
+    llc_error_max: np.ndarray  # (N,) largest final foot-to-waypoint distance [m]
+    ticks: np.ndarray  # (N,) controller ticks this step took
+    trajectory: dict[str, np.ndarray] | None = None  # per tick, (T, N, ...), when recorded
+
+
+def reset_state(robot: Robot, start: np.ndarray, obstacles: Obstacles, cfg: WorldConfig) -> WorldState:
+    """Robots standing in the reference stance at the nominal hip height, at planar poses ``start``
+    ``(N, 3)`` (x, y, yaw)."""
+    n = len(start)
+    feet = np.broadcast_to(robot.reference_feet, (n, 6, 3)).copy()
+    feet[..., 2] = -cfg.gait.hip_height
+    rot = rot_z(start[:, 2])
+    pos = np.stack([start[:, 0], start[:, 1], np.full(n, cfg.gait.hip_height)], -1)
+    lengths = ik_leg(robot, body_to_leg(robot, feet)).lengths
+    feet_world = np.einsum("nij,nlj->nli", rot, feet) + pos[:, None]
+    return WorldState(pos, rot, lengths, feet, feet_world, np.zeros(n, dtype=np.int64), obstacles)
+
+
+def robot_hits(
+    robot: Robot,
+    position: np.ndarray,
+    rotation: np.ndarray,
+    feet_body: np.ndarray,
+    obstacles: Obstacles,
+    cfg: WorldConfig,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The obstacle touching each robot as it stands, or -1, and a sentence saying which part.
+
+    Inputs ``(N, 3)``, ``(N, 3, 3)``, ``(N, 6, 3)``. Returns ``(N,)`` int and ``(N,)`` object.
+    """
+    n = len(position)
+    pts = leg_points(robot, feet_body)
+    world = {k: np.einsum("nij,nlj->nli", rotation, v) + position[:, None] for k, v in pts.items()}
+    a = np.concatenate([world["u1"], world["knee"], world["u2"], world["u3"]], 1)
+    b = np.concatenate([world["knee"], world["foot"], world["s2"], world["s3"]], 1)
+    radius = np.repeat([cfg.actuator_radius, cfg.foot_radius, cfg.actuator_radius, cfg.actuator_radius], 6)
+    seg = geometry.segment_hits(obstacles, a, b, radius)  # (N, 24)
+    body = geometry.disc_hits(
+        obstacles, position[:, :2], cfg.body_radius, position[:, 2] - cfg.body_below_hips
+    )
+    hit = np.full(n, -1)
+    detail = np.full(n, "", dtype=object)
+    parts = ("actuator 1", "foot", "actuator 2", "actuator 3")
+    for i in np.flatnonzero((seg >= 0).any(1) | (body >= 0)):
+        if body[i] >= 0:
+            hit[i], detail[i] = body[i], f"the body touched obstacle {body[i]}"
+            continue
+        j = int(np.flatnonzero(seg[i] >= 0)[0])
+        hit[i] = seg[i, j]
+        detail[i] = f"{LEG_NAMES[j % 6]} {parts[j // 6]} touched obstacle {seg[i, j]}"
+    return hit, detail
+
+
+def _plan_checks(
+    robot: Robot, state: WorldState, after: np.ndarray, swing: np.ndarray, p1: np.ndarray, yaw1: np.ndarray,
+    cfg: WorldConfig,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """Events known before the step starts: footholds on obstacles, too close, legs crossing."""
+    n = state.n
+    event = np.full(n, None, dtype=object)
+    detail = np.full(n, "", dtype=object)
+    rows = np.arange(n)[:, None]
+    on = geometry.footprint_hits(state.obstacles, after[rows, swing, :2], cfg.foot_radius)  # (N, 3)
+    d = np.linalg.norm(after[:, :, None, :2] - after[:, None, :, :2], axis=-1) + 1e9 * np.eye(6)
+    close = d.min((1, 2)) < cfg.gait.min_foot_distance
+    # Legs crossing: hip-to-foot lines of neighbouring legs intersect, in the end pose's frame.
+    c, s = np.cos(yaw1), np.sin(yaw1)
+    rel = after[..., :2] - p1[:, None, :2]
+    feet_end = np.stack([c[:, None] * rel[..., 0] + s[:, None] * rel[..., 1],
+                         -s[:, None] * rel[..., 0] + c[:, None] * rel[..., 1]], -1)  # fmt: skip
+    i, j = np.array(NEIGHBOURS).T
+    hips = robot.hips[:, :2]
+    crossing = segments_cross(hips[i], feet_end[:, i], hips[j], feet_end[:, j]).any(1)
+    for w in range(n):
+        if (on[w] >= 0).any():
+            k = int(np.flatnonzero(on[w] >= 0)[0])
+            event[w] = "collision"
+            detail[w] = f"the {LEG_NAMES[swing[w, k]]} foothold is on obstacle {on[w, k]}"
+        elif close[w]:
+            event[w], detail[w] = "unsafe", "two footholds are closer than the minimum distance"
+        elif crossing[w]:
+            event[w], detail[w] = "unsafe", "the legs would cross"
+    return event, detail
+
+
+def step(
+    robot: Robot,
+    state: WorldState,
+    footholds: np.ndarray,
+    controller: LegController,
+    cfg: WorldConfig,
+    record: bool = False,
+) -> tuple[WorldState, StepInfo]:
+    """One tripod step in every world. ``footholds`` ``(N, 3, 2)``: the swing feet's footholds
+    (x, y) in BCS at the step's start, for the legs ``robot.groups[phase]`` in that order."""
+    gait = cfg.gait
+    n = state.n
+    rows = np.arange(n)[:, None]
+    swing = np.array(robot.groups)[state.phase]  # (N, 3)
+    stance = np.array(robot.groups)[1 - state.phase]
+    rpy0 = matrix_to_rpy(state.rotation)
+    pos0 = state.position
+
+    # The footholds in the world, on the ground, and the body's target pose after the step.
+    c, s = np.cos(rpy0[:, 2]), np.sin(rpy0[:, 2])
+    fx, fy = footholds[..., 0], footholds[..., 1]
+    fh_world = np.stack(
+        [pos0[:, None, 0] + c[:, None] * fx - s[:, None] * fy, pos0[:, None, 1] + s[:, None] * fx + c[:, None] * fy,
+         np.zeros_like(fx)], -1,
+    )  # fmt: skip
+    after = state.feet_world.copy()
+    after[rows, swing] = fh_world
+    t1, yaw1 = fit_planar(robot.reference_feet[:, :2], after[..., :2])
+    p1 = np.concatenate([t1, np.full((n, 1), gait.hip_height)], -1)
+    rpy1 = np.stack([np.zeros(n), np.zeros(n), yaw1], -1)
+    event, detail = _plan_checks(robot, state, after, swing, p1, yaw1, cfg)
+    alive = event == None  # noqa: E711 (elementwise on an object array)
+
+    # Waypoints of all six feet in BCS: swing rectangles, stance feet fixed in the world.
+    k_total = gait.waypoints
+    bpos, brot = body_path(pos0, rpy0, p1, rpy1, k_total)
+    world_wp = np.broadcast_to(state.feet_world[:, None], (n, k_total, 6, 3)).copy()
+    world_wp[rows, :, swing] = swing_path(state.feet_world[rows, swing], fh_world, gait).transpose(0, 2, 1, 3)
+    body_wp = np.einsum("nkji,nklj->nkli", brot, world_wp - bpos[:, :, None])
+    leg_wp = body_to_leg(robot, body_wp)  # (N, K, 6, 3)
+    reachable = feasible_leg(robot, ik_leg(robot, leg_wp)).all(-1)  # (N, K)
+
+    obstacles = state.obstacles.near(pos0[:, :2], cfg.cull_radius)
+    home, top = robot.home, robot.home + robot.stroke
+    lengths = state.lengths.copy()
+    feet_leg = body_to_leg(robot, state.feet_body)
+    position, rotation = pos0.copy(), state.rotation.copy()
+    stance_world = state.feet_world[rows, stance]
+    swing_prev = state.feet_world[rows, swing]
+    slip = np.zeros(n)
+    err_sum, err_max, ticks = np.zeros(n), np.zeros(n), np.zeros(n, dtype=np.int64)
+    traj: dict[str, list[np.ndarray]] = {"body_pose": [], "feet_body": [], "actuator_lengths": []}
+
+    for k in range(k_total):
+        unreachable = alive & ~reachable[:, k]
+        event[unreachable], detail[unreachable] = "unsafe", f"a waypoint is outside the workspace (waypoint {k})"
+        alive &= ~unreachable
+        target = leg_wp[:, k]
+        for _ in range(controller.max_ticks):
+            active = alive[:, None] & (np.linalg.norm(target - feet_leg, axis=-1) > controller.tolerance)
+            if not active.any():
+                break
+            new = np.clip(controller.tick(lengths[active], feet_leg[active], target[active]), home, top)
+            lengths[active] = new
+            feet_leg[active] = fk_leg(robot, new, target[active])[0]
+            ticks += active.any(1)
+
+            # Toy physics: the stance feet do not move in the world; the body follows them.
+            feet_body = leg_to_body(robot, feet_leg)
+            t, r, residual = fit_rigid(feet_body[rows, stance], stance_world)
+            position[alive], rotation[alive] = t[alive], r[alive]
+            slip = np.where(alive, np.maximum(slip, residual), slip)
+
+            feet_now = np.einsum("nij,nlj->nli", rotation, feet_body) + position[:, None]
+            swing_now = feet_now[rows, swing]
+            hit, why = robot_hits(robot, position, rotation, feet_body, obstacles, cfg)
+            path = geometry.segment_hits(obstacles, swing_prev, swing_now, cfg.foot_radius)  # (N, 3)
+            swing_prev = swing_now
+            margin = stability_margin(position[:, :2], stance_world[..., :2])
+            for w in np.flatnonzero(alive):
+                if hit[w] >= 0:
+                    event[w], detail[w] = "collision", why[w]
+                elif (path[w] >= 0).any():
+                    j = int(np.flatnonzero(path[w] >= 0)[0])
+                    event[w] = "collision"
+                    detail[w] = f"the {LEG_NAMES[swing[w, j]]} swing foot touched obstacle {path[w, j]}"
+                elif margin[w] < gait.stability_margin:
+                    event[w] = "fall"
+                    detail[w] = f"the centre of mass left the stance triangle (margin {margin[w]:.3f} m)"
+            alive &= event == None  # noqa: E711
+            if record:
+                traj["body_pose"].append(np.concatenate([position, matrix_to_rpy(rotation)], -1))
+                traj["feet_body"].append(feet_body)
+                traj["actuator_lengths"].append(lengths.copy())
+        err = np.linalg.norm(target - feet_leg, axis=-1)
+        err_sum += err.mean(1)
+        err_max = np.maximum(err_max, err.max(1))
+
+    feet_body = leg_to_body(robot, feet_leg)
+    feet_world = state.feet_world.copy()
+    landed = np.einsum("nij,nlj->nli", rotation, feet_body[rows, swing]) + position[:, None]
+    feet_world[rows, swing] = np.where(alive[:, None, None], landed, feet_world[rows, swing])
+    new_state = replace(
+        state,
+        position=position,
+        rotation=rotation,
+        lengths=lengths,
+        feet_body=feet_body,
+        feet_world=feet_world,
+        phase=np.where(alive, 1 - state.phase, state.phase),
+    )
+    info = StepInfo(
+        event=event,
+        detail=detail,
+        foot_slip=slip,
+        llc_error=err_sum / k_total,
+        llc_error_max=err_max,
+        ticks=ticks,
+        trajectory={key: np.array(v) for key, v in traj.items()} if record else None,
+    )
+    return new_state, info
