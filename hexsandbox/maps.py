@@ -29,7 +29,7 @@ import numpy as np
 FORMAT = "hexsandbox.map/1"
 
 # random_map: obstacle ranges, each (min, max)
-LOW_HEIGHTS = (0.04, 0.10)  # steppable obstacles: the swing lift clears them [m]
+LOW_HEIGHTS = (0.04, 0.10)  # obstacles to step over, below the gait's swing lift (0.14 m) [m]
 TALL_HEIGHTS = (0.5, 1.2)  # obstacles to walk round [m]
 CYLINDER_RADII = (0.1, 0.4)  # [m]
 WALL_LENGTHS = (0.5, 2.5)  # [m]
@@ -51,6 +51,9 @@ class MapError(ValueError):
         self.field, self.problem, self.source = field, problem, source
         where = ": ".join(part for part in (source, field) if part)
         super().__init__(f"{where}: {problem}" if where else problem)
+
+    def __reduce__(self) -> tuple:  # keeps field and problem across processes (pickle)
+        return MapError, (self.field, self.problem, self.source)
 
 
 def _number(value: Any, field: str, positive: bool = False) -> float:
@@ -201,10 +204,7 @@ class Map:
                 raise MapError(key, f"must be a list, got {type(d[key]).__name__}")
         targets = tuple(_build(Target, t, f"targets[{i}]") for i, t in enumerate(d["targets"]))
         obstacles = tuple(_build_obstacle(o, f"obstacles[{i}]") for i, o in enumerate(d["obstacles"]))
-        try:
-            return cls(d["name"], _build(Pose2, d["start"], "start"), targets, obstacles)
-        except MapError as e:  # only the name is left to check
-            raise MapError(e.field, e.problem) from None
+        return cls(d["name"], _build(Pose2, d["start"], "start"), targets, obstacles)
 
 
 def _build_obstacle(o: Any, path: str) -> Obstacle:
@@ -385,7 +385,7 @@ def random_map(
         h = round(float(rng.uniform(*(LOW_HEIGHTS if is_low[i] else TALL_HEIGHTS))), DECIMALS)
         if is_wall[i]:
             shape = dict(
-                yaw=rng.uniform(0, math.pi),
+                yaw=rng.uniform(0, math.pi),  # a wall turned by pi is the same wall
                 length=rng.uniform(*WALL_LENGTHS),
                 thickness=rng.uniform(*WALL_THICKNESSES),
             )

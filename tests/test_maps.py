@@ -7,6 +7,7 @@ import dataclasses
 import json
 import math
 import os
+import pickle
 
 import numpy as np
 import pytest
@@ -136,6 +137,12 @@ def test_bad_files_are_refused_naming_the_file(tmp_path):
     with pytest.raises(MapError, match="must be an object") as e:
         load_map(listing)
     assert e.value.field == ""
+
+
+def test_map_error_survives_pickling():
+    e = pickle.loads(pickle.dumps(MapError("obstacles[2].radius", "must be > 0, got -1.0", "m.json")))
+    assert (e.field, e.problem, e.source) == ("obstacles[2].radius", "must be > 0, got -1.0", "m.json")
+    assert str(e) == "m.json: obstacles[2].radius: must be > 0, got -1.0"
 
 
 def test_constructors_validate():
