@@ -1,0 +1,160 @@
+"""Learner configurations for the high-level controller (HLC).
+
+One code path serves DDPG and TD3 (as in Stable-Baselines3): DDPG is TD3 with one critic
+(``twin_critics=False``), the actor updated after every critic update (``policy_delay=1``) and no
+target policy smoothing (``target_noise=0``).
+
+The paper's numbers (§VI: batch 128, replay 10k, Adam 1e-4 / 1e-3 with betas (0.9, 0.999),
+gamma 0.99, OU noise mu 0 / theta 0.15 / sigma 0.2, Gaussian noise sd 0.01 on the network's input
+and output, 4-layer FC networks) live in ``PAPER`` below and nowhere else. The paper is silent on
+the soft target update rate, the hidden widths and the warm-up; the choices are tau 0.005 (the
+usual DDPG/TD3 value), three hidden layers of 256 (4 linear layers) and 1000 warm-up transitions.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+
+@dataclass(frozen=True)
+class LearnerConfig:
+    """Everything the HLC learner and its training loop need, besides the env's own options."""
+
+    name: str
+    """preset name, stored in checkpoints and metrics"""
+    num_envs: int = 1
+    """worlds stepping in parallel (one vector env); each vector step gives num_envs transitions"""
+    buffer_size: int = 10_000
+    """replay memory D: the most recent transitions kept [transitions]"""
+    batch_size: int = 128
+    """transitions per gradient update"""
+    gamma: float = 0.99
+    """discount factor per HLC step (one tripod step)"""
+    actor_lr: float = 1e-4
+    """Adam learning rate of the actor"""
+    critic_lr: float = 1e-3
+    """Adam learning rate of the critic(s)"""
+    adam_betas: tuple[float, float] = (0.9, 0.999)
+    """Adam momentum factors beta1, beta2 (actor and critics)"""
+    tau: float = 0.005
+    """soft target update rate: target <- tau * online + (1 - tau) * target"""
+    hidden: tuple[int, ...] = (256, 256, 256)
+    """hidden layer widths of actor and critic; len(hidden) + 1 linear layers"""
+    ou_mu: float = 0.0
+    """Ornstein-Uhlenbeck exploration noise: mean (action units, [-1, 1] scale)"""
+    ou_theta: float = 0.15
+    """Ornstein-Uhlenbeck exploration noise: pull towards the mean per HLC step"""
+    ou_sigma: float = 0.2
+    """Ornstein-Uhlenbeck exploration noise: sd of the per-step increment"""
+    input_noise: float = 0.01
+    """sd of Gaussian noise on the actor's input (raw observation units, m) while training"""
+    output_noise: float = 0.01
+    """sd of Gaussian noise on the actor's output (action units) while training"""
+    twin_critics: bool = False
+    """TD3: two critics, the target is the smaller of their target values"""
+    policy_delay: int = 1
+    """critic updates per actor (and target network) update; TD3 uses 2"""
+    target_noise: float = 0.0
+    """TD3 target policy smoothing: sd of the noise on the target action (0 = off)"""
+    target_noise_clip: float = 0.5
+    """TD3 target policy smoothing: the noise is clipped to +-this"""
+    updates_per_transition: float = 1.0
+    """gradient (critic) updates per collected transition; the paper does one per env step"""
+    learning_starts: int = 1000
+    """transitions collected with uniform random actions before the first update"""
+    checkpoint_every_s: float = 120.0
+    """wall-clock seconds between checkpoint.pt writes"""
+    log_every_s: float = 10.0
+    """wall-clock seconds between 'train' lines (losses, steps/s) in metrics.jsonl"""
+    best_window: int = 50
+    """best.pt is the policy with the highest mean training return over this many last episodes"""
+
+    def __post_init__(self) -> None:
+        positive = ("num_envs", "buffer_size", "batch_size", "policy_delay", "best_window")
+        for field in positive:
+            if getattr(self, field) < 1:
+                raise ValueError(f"LearnerConfig.{field} must be >= 1, got {getattr(self, field)}")
+        if self.batch_size > self.buffer_size:
+            raise ValueError(f"LearnerConfig.batch_size {self.batch_size} > buffer_size {self.buffer_size}")
+        if not 0.0 <= self.gamma < 1.0:
+            raise ValueError(f"LearnerConfig.gamma must be in [0, 1), got {self.gamma}")
+        if not 0.0 < self.tau <= 1.0:
+            raise ValueError(f"LearnerConfig.tau must be in (0, 1], got {self.tau}")
+        if not self.hidden or min(self.hidden) < 1:
+            raise ValueError(f"LearnerConfig.hidden must be non-empty positive widths, got {self.hidden}")
+        if self.updates_per_transition <= 0.0:
+            raise ValueError(
+                f"LearnerConfig.updates_per_transition must be > 0, got {self.updates_per_transition}"
+            )
+        noises = ("ou_sigma", "input_noise", "output_noise", "target_noise", "target_noise_clip")
+        for field in noises:
+            if getattr(self, field) < 0.0:
+                raise ValueError(f"LearnerConfig.{field} must be >= 0, got {getattr(self, field)}")
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict (tuples become lists)."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> LearnerConfig:
+        """Inverse of ``to_dict``; unknown keys are refused by name."""
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"LearnerConfig: unknown field(s) {unknown}")
+        values = dict(data)
+        for key in ("adam_betas", "hidden"):
+            if key in values:
+                values[key] = tuple(values[key])
+        return cls(**values)
+
+
+PAPER = LearnerConfig(
+    name="paper",
+    num_envs=1,
+    buffer_size=10_000,
+    batch_size=128,
+    gamma=0.99,
+    actor_lr=1e-4,
+    critic_lr=1e-3,
+    adam_betas=(0.9, 0.999),
+    ou_mu=0.0,
+    ou_theta=0.15,
+    ou_sigma=0.2,
+    input_noise=0.01,
+    output_noise=0.01,
+    twin_critics=False,
+    policy_delay=1,
+    target_noise=0.0,
+    updates_per_transition=1.0,
+)
+"""DDPG exactly as the paper (§VI), one world, one update per env step."""
+
+FAST = dataclasses.replace(
+    PAPER,
+    name="fast",
+    num_envs=16,
+    buffer_size=100_000,
+    batch_size=256,
+    actor_lr=3e-4,
+    critic_lr=1e-3,
+    twin_critics=True,
+    policy_delay=2,
+    target_noise=0.2,
+    target_noise_clip=0.5,
+    updates_per_transition=0.25,
+    learning_starts=2000,
+)
+"""TD3 for a small CPU machine: 16 worlds in parallel, a replay of 100k (about 1.4 GB of float32
+observations), one critic update per 4 transitions, the paper's exploration noise kept."""
+
+CONFIGS: dict[str, LearnerConfig] = {c.name: c for c in (PAPER, FAST)}
+
+
+def get_config(name: str) -> LearnerConfig:
+    """The preset called ``name``; an unknown name is refused with the list of presets."""
+    if name not in CONFIGS:
+        raise ValueError(f"unknown learner config {name!r}; choose one of {sorted(CONFIGS)}")
+    return CONFIGS[name]

@@ -1,0 +1,293 @@
+"""The HLC learner: DDPG (paper §IV, §VI) and TD3 on one code path.
+
+``LearnerConfig`` flags pick the algorithm: DDPG is one critic, an actor update after every critic
+update and no target smoothing; TD3 adds a twin critic (the target takes the smaller value), delayed
+actor/target updates and clipped Gaussian noise on the target action. Reads top to bottom:
+observation scaling, networks, exploration noise, the learner (act, update, state).
+
+Noise (paper §VI): exploration adds Ornstein-Uhlenbeck noise to the action, one process per world.
+Besides, while training, the actor adds Gaussian noise (sd 0.01) to its input, in raw observation
+units (metres), and to its output, for robustness; a deterministic ``act`` (evaluation, playing a
+policy) adds none.
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from hexsandbox.obs import ACT_SIZE, OBS_SIZE, OBS_SLICES
+from hexsandbox.rl.buffer import ReplaySample
+from hexsandbox.rl.config import LearnerConfig
+
+# Fixed observation scaling, so that the networks see values of order 1: the scale of each slice
+# [1/unit]. Heights: low obstacles 0.1 m -> 0.2, tall ones 0.5-1.5 m -> 1-3. Feet: the reference
+# stance reaches 0.8 m sideways -> 1. Goal: targets are up to ~8 m away -> 2. Phase 0/1 -> -1/+1.
+OBS_SCALE_BY_SLICE: dict[str, tuple[float, float]] = {  # name -> (offset, scale)
+    "height_map": (0.0, 1.0 / 0.5),
+    "feet": (0.0, 1.0 / 0.8),
+    "phase": (0.5, 2.0),
+    "goal": (0.0, 1.0 / 4.0),
+}
+
+
+def obs_scaling() -> tuple[np.ndarray, np.ndarray]:
+    """``(offset, scale)``, each ``(OBS_SIZE,)`` float32: the network sees ``(obs - offset) * scale``."""
+    if set(OBS_SCALE_BY_SLICE) != set(OBS_SLICES):
+        raise RuntimeError(
+            f"obs scaling covers {sorted(OBS_SCALE_BY_SLICE)}, OBS_SLICES has {sorted(OBS_SLICES)}"
+        )
+    offset = np.zeros(OBS_SIZE, dtype=np.float32)
+    scale = np.ones(OBS_SIZE, dtype=np.float32)
+    for name, sl in OBS_SLICES.items():
+        offset[sl], scale[sl] = OBS_SCALE_BY_SLICE[name]
+    return offset, scale
+
+
+def mlp(in_size: int, hidden: tuple[int, ...], out_size: int) -> nn.Sequential:
+    """Fully connected ReLU network with ``len(hidden) + 1`` linear layers."""
+    layers: list[nn.Module] = []
+    for width in hidden:
+        layers += [nn.Linear(in_size, width), nn.ReLU()]
+        in_size = width
+    layers.append(nn.Linear(in_size, out_size))
+    return nn.Sequential(*layers)
+
+
+class Actor(nn.Module):
+    """Deterministic policy: raw observation ``(B, obs_size)`` -> action ``(B, act_size)`` in [-1, 1].
+
+    The observation scaling is a fixed (non-learned) part of the network, kept as buffers
+    (``obs_offset``, ``obs_scale``) so that checkpoints carry it with the weights. In training mode
+    the paper's Gaussian noise is added to input and output.
+    """
+
+    def __init__(
+        self,
+        obs_size: int,
+        act_size: int,
+        hidden: tuple[int, ...],
+        obs_offset: np.ndarray,
+        obs_scale: np.ndarray,
+        input_noise: float = 0.0,
+        output_noise: float = 0.0,
+    ) -> None:
+        super().__init__()
+        self.register_buffer("obs_offset", torch.as_tensor(obs_offset, dtype=torch.float32))
+        self.register_buffer("obs_scale", torch.as_tensor(obs_scale, dtype=torch.float32))
+        self.net = mlp(obs_size, hidden, act_size)
+        self.input_noise = input_noise
+        self.output_noise = output_noise
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        if self.training and self.input_noise > 0.0:
+            obs = obs + self.input_noise * torch.randn_like(obs)
+        action = torch.tanh(self.net((obs - self.obs_offset) * self.obs_scale))
+        if self.training and self.output_noise > 0.0:
+            action = (action + self.output_noise * torch.randn_like(action)).clamp(-1.0, 1.0)
+        return action
+
+
+class Critic(nn.Module):
+    """Action value: ``Q(obs (B, obs_size), action (B, act_size)) -> (B,)``."""
+
+    def __init__(
+        self,
+        obs_size: int,
+        act_size: int,
+        hidden: tuple[int, ...],
+        obs_offset: np.ndarray,
+        obs_scale: np.ndarray,
+    ) -> None:
+        super().__init__()
+        self.register_buffer("obs_offset", torch.as_tensor(obs_offset, dtype=torch.float32))
+        self.register_buffer("obs_scale", torch.as_tensor(obs_scale, dtype=torch.float32))
+        self.net = mlp(obs_size + act_size, hidden, 1)
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        x = torch.cat([(obs - self.obs_offset) * self.obs_scale, action], dim=-1)
+        return self.net(x).squeeze(-1)
+
+
+class OUNoise:
+    """Ornstein-Uhlenbeck processes, one per world and action dimension, discretised with one HLC
+    step as the time unit: ``x <- x + theta (mu - x) + sigma eps``, ``eps ~ N(0, 1)``. Stationary sd
+    ``sigma / sqrt(1 - (1 - theta)^2)`` (0.38 for the paper's 0.15 / 0.2), lag-1 correlation
+    ``1 - theta``; a world's process restarts at ``mu`` when its episode ends."""
+
+    def __init__(
+        self, num_envs: int, act_size: int, mu: float, theta: float, sigma: float, rng: np.random.Generator
+    ) -> None:
+        self.mu, self.theta, self.sigma = mu, theta, sigma
+        self.rng = rng
+        self.x = np.full((num_envs, act_size), mu, dtype=np.float64)
+
+    def sample(self) -> np.ndarray:
+        """Advance every process one step; the new values ``(num_envs, act_size)``."""
+        self.x += self.theta * (self.mu - self.x) + self.sigma * self.rng.standard_normal(self.x.shape)
+        return self.x.copy()
+
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """Restart the processes of the worlds where ``mask`` ``(num_envs,)`` is true (all if None)."""
+        if mask is None:
+            self.x[:] = self.mu
+        else:
+            self.x[np.asarray(mask, dtype=bool)] = self.mu
+
+
+def soft_update(target: nn.Module, online: nn.Module, tau: float) -> None:
+    """Polyak averaging ``target <- tau online + (1 - tau) target``."""
+    with torch.no_grad():
+        for t, o in zip(target.parameters(), online.parameters(), strict=True):
+            t.lerp_(o, tau)
+
+
+class Learner:
+    """Actor, critic(s), their targets and optimisers, and the exploration noise of N worlds."""
+
+    def __init__(
+        self, config: LearnerConfig, seed: int = 0, obs_size: int = OBS_SIZE, act_size: int = ACT_SIZE
+    ) -> None:
+        self.config = config
+        self.obs_size, self.act_size = obs_size, act_size
+        torch.manual_seed(seed)
+        self.rng = np.random.default_rng(seed)
+        if obs_size == OBS_SIZE:
+            self.obs_offset, self.obs_scale = obs_scaling()
+        else:  # unit tests on small problems: no scaling
+            self.obs_offset, self.obs_scale = np.zeros(obs_size, np.float32), np.ones(obs_size, np.float32)
+        c = config
+        scaling = (self.obs_offset, self.obs_scale)
+        self.actor = Actor(obs_size, act_size, c.hidden, *scaling, c.input_noise, c.output_noise)
+        self.actor_target = copy.deepcopy(self.actor).eval()
+        self.critics = nn.ModuleList(
+            Critic(obs_size, act_size, c.hidden, *scaling) for _ in range(2 if c.twin_critics else 1)
+        )
+        self.critic_targets = copy.deepcopy(self.critics).eval()
+        for p in [*self.actor_target.parameters(), *self.critic_targets.parameters()]:
+            p.requires_grad_(False)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=c.actor_lr, betas=c.adam_betas)
+        self.critic_opt = torch.optim.Adam(self.critics.parameters(), lr=c.critic_lr, betas=c.adam_betas)
+        self.ou = OUNoise(c.num_envs, act_size, c.ou_mu, c.ou_theta, c.ou_sigma, self.rng)
+        self.updates = 0  # critic updates so far
+        self.actor_updates = 0
+
+    def act(self, obs: np.ndarray, explore: bool) -> np.ndarray:
+        """Actions ``(N, act_size)`` in [-1, 1] for observations ``(N, obs_size)``. With ``explore``
+        the actor runs in training mode (input/output noise) and OU noise is added; N must then be
+        ``config.num_envs``."""
+        obs_t = torch.as_tensor(np.asarray(obs, dtype=np.float32))
+        self.actor.train(explore)
+        with torch.no_grad():
+            action = self.actor(obs_t).numpy().astype(np.float64)
+        self.actor.train(True)
+        if explore:
+            if action.shape != self.ou.x.shape:
+                raise ValueError(
+                    f"Learner.act: {action.shape[0]} observations, but OU noise is for "
+                    f"{self.ou.x.shape[0]} worlds"
+                )
+            action = action + self.ou.sample()
+        return np.clip(action, -1.0, 1.0).astype(np.float32)
+
+    def update(self, batch: ReplaySample) -> dict[str, float]:
+        """One critic update, and every ``policy_delay``-th call an actor update plus soft target
+        updates. Returns the losses of this call: ``critic_loss``, ``q_mean`` and, when the actor
+        was updated, ``actor_loss``."""
+        c = self.config
+        with torch.no_grad():
+            next_action = self.actor_target(batch.next_obs)
+            if c.target_noise > 0.0:
+                noise = (c.target_noise * torch.randn_like(next_action)).clamp(
+                    -c.target_noise_clip, c.target_noise_clip
+                )
+                next_action = (next_action + noise).clamp(-1.0, 1.0)
+            next_q = (
+                torch.stack([q(batch.next_obs, next_action) for q in self.critic_targets]).min(dim=0).values
+            )
+            target_q = batch.rewards + c.gamma * (1.0 - batch.dones) * next_q
+        qs = [q(batch.obs, batch.actions) for q in self.critics]
+        critic_loss = sum(nn.functional.mse_loss(q, target_q) for q in qs)
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        self.critic_opt.step()
+        self.updates += 1
+        out = {"critic_loss": critic_loss.item() / len(qs), "q_mean": qs[0].mean().item()}
+
+        if self.updates % c.policy_delay == 0:
+            actor_loss = -self.critics[0](batch.obs, self.actor(batch.obs)).mean()
+            self.actor_opt.zero_grad(set_to_none=True)
+            actor_loss.backward()
+            self.actor_opt.step()
+            self.actor_updates += 1
+            soft_update(self.actor_target, self.actor, c.tau)
+            soft_update(self.critic_targets, self.critics, c.tau)
+            out["actor_loss"] = actor_loss.item()
+        return out
+
+    def networks(self) -> dict[str, torch.Tensor]:
+        """All network tensors in one flat dict: ``actor.*``, ``actor_target.*``, ``critics.*``,
+        ``critic_targets.*``."""
+        return {
+            f"{m}.{k}": v for m, module in self._modules().items() for k, v in module.state_dict().items()
+        }
+
+    def _modules(self) -> dict[str, nn.Module]:
+        return {
+            "actor": self.actor,
+            "actor_target": self.actor_target,
+            "critics": self.critics,
+            "critic_targets": self.critic_targets,
+        }
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to resume: ``networks`` (flat tensors), ``optimizers``, ``counters``,
+        ``rng`` (numpy, torch, OU state). Tensors, plain containers and numbers only, so that
+        ``torch.load(weights_only=True)`` reads it back."""
+        return {
+            "networks": self.networks(),
+            "optimizers": {"actor": self.actor_opt.state_dict(), "critic": self.critic_opt.state_dict()},
+            "counters": {"updates": self.updates, "actor_updates": self.actor_updates},
+            "rng": {
+                "numpy": self.rng.bit_generator.state,
+                "torch": torch.get_rng_state(),
+                "ou_x": torch.from_numpy(self.ou.x.copy()),
+            },
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore ``state_dict()`` output of a learner with the same networks and observation
+        scaling (a mismatch raises ``ValueError`` naming it). The OU state is restored when the
+        number of worlds matches, else restarted."""
+        mine = self.networks()
+        theirs = state["networks"]
+        if set(theirs) != set(mine):
+            raise ValueError(
+                f"learner state networks differ: missing {sorted(set(mine) - set(theirs))}, "
+                f"unexpected {sorted(set(theirs) - set(mine))}"
+            )
+        for k, v in mine.items():
+            if theirs[k].shape != v.shape:
+                raise ValueError(
+                    f"learner state tensor {k} has shape {tuple(theirs[k].shape)}, expected {tuple(v.shape)}"
+                )
+        for k in ("actor.obs_offset", "actor.obs_scale"):
+            if not torch.equal(theirs[k], mine[k]):
+                raise ValueError("learner state was trained with a different observation scaling")
+        for m, module in self._modules().items():
+            module.load_state_dict({k[len(m) + 1 :]: v for k, v in theirs.items() if k.startswith(m + ".")})
+        self.actor_opt.load_state_dict(state["optimizers"]["actor"])
+        self.critic_opt.load_state_dict(state["optimizers"]["critic"])
+        self.updates = int(state["counters"]["updates"])
+        self.actor_updates = int(state["counters"]["actor_updates"])
+        self.rng.bit_generator.state = state["rng"]["numpy"]
+        torch.set_rng_state(state["rng"]["torch"])
+        ou_x = state["rng"]["ou_x"].numpy()
+        if ou_x.shape == self.ou.x.shape:
+            self.ou.x[:] = ou_x
+        else:
+            self.ou.reset()

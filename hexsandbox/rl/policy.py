@@ -1,0 +1,127 @@
+"""A trained HLC as a ``Policy``: the policy checkpoint format and its strict loader.
+
+A policy checkpoint (``best.pt``, ``final.pt``, the shipped ``policies/hlc.pt``) is a
+``hexsandbox.checkpoint`` file of kind ``hlc``, version 1 (format tag ``hexsandbox.hlc/1``):
+
+- ``state_dict``: the actor's tensors, the fixed observation scaling included
+  (``obs_offset``, ``obs_scale``, ``(1759,)``: the network sees ``(obs - offset) * scale``);
+- ``meta``: ``hidden`` (layer widths), ``obs_size`` 1759, ``act_size`` 6, ``obs_slices``
+  (``{name: [start, stop]}``, the layout it was trained on), ``config`` (learner preset name),
+  ``reward`` ("paper" | "deeploco") and ``run`` (plain values: seed, episodes, env_steps,
+  mean_return, leg_controller, ...).
+
+Loading refuses, naming the reason, any file that is not such a checkpoint, was trained on another
+observation layout, or whose tensors do not fit the network its meta describes.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from hexsandbox.checkpoint import CheckpointError, load_checkpoint, require_shapes, save_checkpoint
+from hexsandbox.obs import ACT_SIZE, OBS_SIZE, OBS_SLICES
+from hexsandbox.rl.ddpg import Actor
+
+POLICY_KIND = "hlc"
+POLICY_VERSION = 1
+POLICY_FORMAT = f"hexsandbox.{POLICY_KIND}/{POLICY_VERSION}"
+POLICY_META = ("hidden", "obs_size", "act_size", "obs_slices", "config", "reward", "run")
+
+
+def obs_slices_table() -> dict[str, list[int]]:
+    """``OBS_SLICES`` as plain lists, for storing in checkpoints."""
+    return {name: [sl.start, sl.stop] for name, sl in OBS_SLICES.items()}
+
+
+def save_policy(
+    path: str | os.PathLike,
+    actor: Actor,
+    hidden: tuple[int, ...],
+    config: str,
+    reward: str,
+    run: dict[str, Any],
+) -> Path:
+    """Write ``actor`` as a policy checkpoint (atomically); ``run`` holds plain metadata values."""
+    meta = {
+        "hidden": list(hidden),
+        "obs_size": OBS_SIZE,
+        "act_size": ACT_SIZE,
+        "obs_slices": obs_slices_table(),
+        "config": config,
+        "reward": reward,
+        "run": dict(run),
+    }
+    return save_checkpoint(path, POLICY_KIND, actor.state_dict(), meta, version=POLICY_VERSION)
+
+
+def _check_meta(meta: dict[str, Any], source: str) -> None:
+    missing = [k for k in POLICY_META if k not in meta]
+    if missing:
+        raise CheckpointError(f"{source}: HLC policy meta lacks {missing}")
+    if (meta["obs_size"], meta["act_size"]) != (OBS_SIZE, ACT_SIZE):
+        raise CheckpointError(
+            f"{source}: obs/act sizes {meta['obs_size']}/{meta['act_size']}, "
+            f"this build uses {OBS_SIZE}/{ACT_SIZE}"
+        )
+    if meta["obs_slices"] != obs_slices_table():
+        raise CheckpointError(
+            f"{source}: trained on observation layout {meta['obs_slices']}, "
+            f"this build uses {obs_slices_table()}"
+        )
+    hidden = meta["hidden"]
+    if not (isinstance(hidden, list) and hidden and all(isinstance(h, int) and h > 0 for h in hidden)):
+        raise CheckpointError(f"{source}: meta 'hidden' must be a list of positive ints, got {hidden!r}")
+    for key in ("config", "reward"):
+        if not isinstance(meta[key], str):
+            raise CheckpointError(f"{source}: meta {key!r} must be a string, got {meta[key]!r}")
+    if not isinstance(meta["run"], dict):
+        raise CheckpointError(f"{source}: meta 'run' must be a dict")
+
+
+class LearnedPolicy:
+    """A trained HLC actor; ``act`` is deterministic (no exploration or training noise) and ignores
+    the world state (it sees only the observation, as on the robot)."""
+
+    def __init__(self, actor: Actor, name: str, config: str, reward: str, run: dict[str, Any]) -> None:
+        self.actor = actor.eval()
+        self.name = name
+        self.config = config
+        self.reward = reward
+        self.run = run
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> LearnedPolicy:
+        """Read and validate a policy checkpoint; ``CheckpointError`` names what is wrong."""
+        source = str(path)
+        ckpt = load_checkpoint(path, POLICY_KIND, version=POLICY_VERSION)
+        meta = ckpt["meta"]
+        _check_meta(meta, source)
+        state = ckpt["state_dict"]
+        for key in ("obs_offset", "obs_scale"):
+            if key not in state:
+                raise CheckpointError(f"{source}: state_dict lacks the observation scaling {key!r}")
+        actor = Actor(
+            OBS_SIZE, ACT_SIZE, tuple(meta["hidden"]), state["obs_offset"].numpy(), state["obs_scale"].numpy()
+        )
+        require_shapes(path, state, {k: tuple(v.shape) for k, v in actor.state_dict().items()})
+        actor.load_state_dict(state)
+        return cls(
+            actor,
+            f"{meta['config']}/{meta['reward']} ({Path(path).name})",
+            meta["config"],
+            meta["reward"],
+            meta["run"],
+        )
+
+    def act(self, obs: np.ndarray, state: object = None) -> np.ndarray:
+        """Actions ``(N, 6)`` in [-1, 1] for observations ``(N, 1759)``."""
+        obs = np.asarray(obs, dtype=np.float32)
+        if obs.ndim != 2 or obs.shape[1] != OBS_SIZE:
+            raise ValueError(f"LearnedPolicy.act: observations must be (N, {OBS_SIZE}), got {obs.shape}")
+        with torch.no_grad():
+            return self.actor(torch.from_numpy(obs)).numpy()

@@ -1,0 +1,530 @@
+"""``hexsandbox train``: train the high-level controller on the toy world (paper §IV, §VI).
+
+One loop serves every preset of ``hexsandbox.rl.config``: N worlds (``HexapodNavVectorEnv`` with
+random maps) step together; each vector step stores N transitions and earns
+``N * updates_per_transition`` gradient updates. The first ``learning_starts`` transitions of a
+fresh run use uniform random actions; after that the actor acts, with the paper's noise.
+
+A run directory holds:
+
+- ``metrics.jsonl``: one JSON object per line, told apart by ``type``: ``"start"`` (the session's
+  settings), ``"episode"`` (one per finished episode: episode, env_steps, wall_s, return (the
+  training reward), return_paper, return_deeploco, targets_reached, clash (the ending event or
+  null), steps, world), ``"train"`` (every ``log_every_s``: losses, q_mean, steps/s, buffer size)
+  and ``"end"`` (why the session stopped);
+- ``config.json``: the learner config and the run's settings;
+- ``checkpoint.pt``: everything needed to resume (networks, targets, optimisers, counters, RNG
+  states), written every ``checkpoint_every_s`` and at the end. The replay memory is not saved (up
+  to GBs): a resumed run refills it from the current actor, with its exploration noise, before
+  updating again;
+- ``best.pt``: the policy with the highest mean training return over the last ``best_window``
+  finished episodes (noisy training episodes, no separate evaluation: it costs no extra env steps);
+  if the run ends before a full window, the final policy;
+- ``final.pt``: the policy when the session stops.
+
+Budgets: ``episodes`` counts all episodes of the run, earlier sessions included (so resuming an
+interrupted run with the same command finishes it); ``minutes`` counts this session's wall clock.
+SIGINT (Ctrl-C) or SIGTERM stops cleanly after the current step: checkpoint, final policy, exit 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import signal
+import sys
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from hexsandbox.checkpoint import CheckpointError, load_checkpoint
+from hexsandbox.obs import ACT_SIZE, OBS_SIZE
+from hexsandbox.rl.buffer import ReplayBuffer
+from hexsandbox.rl.config import CONFIGS, LearnerConfig, get_config
+from hexsandbox.rl.ddpg import Learner
+from hexsandbox.rl.policy import save_policy
+
+REWARDS = ("paper", "deeploco")
+LEG_CONTROLLERS = ("learned", "exact")
+TRAIN_KIND = "hlc-train"  # checkpoint.pt format tag: hexsandbox.hlc-train, version 1
+MetricsCallback = Callable[[dict[str, Any]], None]
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    """What a training session did."""
+
+    out: Path  # the run directory
+    episodes: int  # finished episodes of the run, all sessions
+    env_steps: int  # transitions collected, all sessions
+    stopped: str  # "episodes" | "minutes" | "interrupted"
+    best_mean_return: float | None  # the best window mean of the training return, if a window filled
+
+
+def default_out(config: str, reward: str, seed: int) -> Path:
+    """``runs/<config>-<reward>-<seed>-<YYYYmmdd-HHMMSS>``."""
+    return Path("runs") / f"{config}-{reward}-{seed}-{datetime.now():%Y%m%d-%H%M%S}"
+
+
+class _StopOnSignal:
+    """While active (main thread only), SIGINT/SIGTERM set ``requested`` instead of killing the
+    loop mid-update; a second SIGINT interrupts at once."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._previous: dict[int, Any] = {}
+
+    def _handle(self, signum: int, frame: object) -> None:
+        if self.requested and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def __enter__(self) -> _StopOnSignal:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+
+class _MetricsLog:
+    """Appends JSON lines to ``metrics.jsonl`` (flushed per line, so a reader can stream them) and
+    hands each line to the callback."""
+
+    def __init__(self, path: Path, callback: MetricsCallback | None) -> None:
+        self.file = path.open("a", encoding="utf-8")
+        self.callback = callback
+
+    def write(self, line: dict[str, Any]) -> None:
+        self.file.write(json.dumps(line) + "\n")
+        self.file.flush()
+        if self.callback is not None:
+            self.callback(line)
+
+    def close(self) -> None:
+        self.file.close()
+
+
+def _save_training(path: Path, learner: Learner, meta: dict[str, Any]) -> None:
+    """checkpoint.pt in the ``hexsandbox.checkpoint`` envelope: the networks as ``state_dict``,
+    the run's counters as ``meta``, optimiser and RNG states beside them. Written atomically."""
+    state = learner.state_dict()
+    payload = {
+        "format": f"hexsandbox.{TRAIN_KIND}",
+        "version": 1,
+        "state_dict": state["networks"],
+        "meta": meta,
+        "optimizers": state["optimizers"],
+        "counters": state["counters"],
+        "rng": state["rng"],
+    }
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(payload, tmp)
+    os.replace(tmp, path)
+
+
+def _load_training(path: str | os.PathLike) -> dict[str, Any]:
+    ckpt = load_checkpoint(path, TRAIN_KIND)
+    missing = [k for k in ("optimizers", "counters", "rng") if k not in ckpt]
+    missing += [
+        f"meta.{k}"
+        for k in (
+            "config",
+            "reward",
+            "seed",
+            "episodes",
+            "env_steps",
+            "wall_s",
+            "leg_controller",
+            "density",
+            "max_steps",
+            "best_mean_return",
+            "recent_returns",
+        )
+        if k not in ckpt["meta"]
+    ]
+    if missing:
+        raise CheckpointError(f"{path}: training checkpoint lacks {missing}")
+    return ckpt
+
+
+def _resolve_resume(
+    ckpt: dict[str, Any], config: LearnerConfig | None, reward: str | None, source: str
+) -> tuple[LearnerConfig, str]:
+    """The resumed run's config and reward; a different one asked for is refused (only the number
+    of worlds may change)."""
+    saved = LearnerConfig.from_dict(ckpt["meta"]["config"])
+    if config is not None:
+        differ = [
+            f.name
+            for f in dataclasses.fields(LearnerConfig)
+            if f.name != "num_envs" and getattr(config, f.name) != getattr(saved, f.name)
+        ]
+        if differ:
+            raise ValueError(
+                f"{source} was trained with config {saved.name!r}; the config asked for differs in "
+                f"{differ} (only num_envs may change on resume)"
+            )
+        saved = dataclasses.replace(saved, num_envs=config.num_envs)
+    if reward is not None and reward != ckpt["meta"]["reward"]:
+        raise ValueError(f"{source} was trained with reward {ckpt['meta']['reward']!r}, not {reward!r}")
+    return saved, ckpt["meta"]["reward"]
+
+
+def train(
+    config: LearnerConfig | None = None,
+    reward: str | None = None,
+    seed: int | None = None,
+    out: str | os.PathLike | None = None,
+    episodes: int | None = None,
+    minutes: float | None = None,
+    resume: str | os.PathLike | None = None,
+    leg_controller: str | None = None,
+    density: float | None = None,
+    max_steps: int | None = None,
+    on_metrics: MetricsCallback | None = None,
+    progress: bool = True,
+    threads: int = 2,
+) -> TrainResult:
+    """Train (or resume training) an HLC; see the module docstring for what is written.
+
+    Args:
+        config: learner preset (required unless resuming; on resume only ``num_envs`` may differ).
+        reward: ``"paper"`` (eq. 1, default) or ``"deeploco"`` (eq. 2-3).
+        seed: seeds networks, noise and maps (default 0; on resume the saved one).
+        out: run directory (default ``runs/<config>-<reward>-<seed>-<time>``; on resume the
+            checkpoint's directory).
+        episodes: stop when the run has this many finished episodes.
+        minutes: stop after this many minutes of this session.
+        resume: a ``checkpoint.pt`` to continue from.
+        leg_controller: ``"learned"`` (default) or ``"exact"``.
+        density, max_steps: random-map obstacle density [1/m^2] and episode step limit; None keeps
+            the env's defaults (or, on resume, the saved values).
+        on_metrics: called with every metrics line as it is written.
+        progress: show a tqdm progress bar (stderr).
+        threads: torch CPU threads (1 or 2; the machine is shared).
+    """
+    from tqdm import tqdm
+
+    from hexsandbox.env import HexapodNavVectorEnv
+
+    if episodes is None and minutes is None:
+        raise ValueError("give a budget: episodes and/or minutes")
+    if episodes is not None and episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    if minutes is not None and minutes <= 0:
+        raise ValueError(f"minutes must be > 0, got {minutes}")
+    if threads not in (1, 2):
+        raise ValueError(f"threads must be 1 or 2, got {threads}")
+    ckpt = _load_training(resume) if resume is not None else None
+    if ckpt is not None:
+        config, reward = _resolve_resume(ckpt, config, reward, str(resume))
+        saved = ckpt["meta"]
+        seed = saved["seed"] if seed is None else seed
+        leg_controller = leg_controller or saved["leg_controller"]
+        density = saved["density"] if density is None else density
+        max_steps = saved["max_steps"] if max_steps is None else max_steps
+        out_dir = Path(out) if out is not None else Path(resume).parent
+    else:
+        if config is None:
+            raise ValueError("config is required for a fresh run")
+        reward = reward or "paper"
+        seed = 0 if seed is None else seed
+        leg_controller = leg_controller or "learned"
+        out_dir = Path(out) if out is not None else default_out(config.name, reward, seed)
+    if reward not in REWARDS:
+        raise ValueError(f"reward must be one of {REWARDS}, got {reward!r}")
+    if leg_controller not in LEG_CONTROLLERS:
+        raise ValueError(f"leg_controller must be one of {LEG_CONTROLLERS}, got {leg_controller!r}")
+    torch.set_num_threads(threads)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    c = config
+    n = c.num_envs
+
+    learner = Learner(c, seed=seed)
+    episode = env_steps = 0
+    wall_before = 0.0
+    best_mean: float | None = None
+    recent: deque[float] = deque(maxlen=c.best_window)
+    if ckpt is not None:
+        learner.load_state_dict(
+            {"networks": ckpt["state_dict"], **{k: ckpt[k] for k in ("optimizers", "counters", "rng")}}
+        )
+        episode, env_steps, wall_before = (
+            ckpt["meta"]["episodes"],
+            ckpt["meta"]["env_steps"],
+            ckpt["meta"]["wall_s"],
+        )
+        best_mean = ckpt["meta"]["best_mean_return"]
+        recent.extend(ckpt["meta"]["recent_returns"])
+    # A resumed session draws other maps than the first one did.
+    env_seed = int(np.random.SeedSequence([seed, episode]).generate_state(1)[0])
+    env = HexapodNavVectorEnv(
+        n,
+        maps="random",
+        reward=reward,
+        leg_controller=leg_controller,
+        density=density,
+        max_steps=max_steps,
+        seed=env_seed,
+    )
+    run_info = {
+        "config": c.to_dict(),
+        "reward": reward,
+        "seed": seed,
+        "leg_controller": leg_controller,
+        "density": env.core.config.density,
+        "max_steps": env.core.config.max_steps,
+    }
+    (out_dir / "config.json").write_text(json.dumps(run_info, indent=2) + "\n")
+    buffer = ReplayBuffer(c.buffer_size, OBS_SIZE, ACT_SIZE)
+    log = _MetricsLog(out_dir / "metrics.jsonl", on_metrics)
+    log.write(
+        {
+            "type": "start",
+            **run_info,
+            "num_envs": n,
+            "resumed_from": None if resume is None else str(resume),
+            "episodes": episode,
+            "env_steps": env_steps,
+            "time": datetime.now().isoformat(timespec="seconds"),
+        }
+    )
+
+    def policy_run_info(mean_return: float | None) -> dict[str, Any]:
+        return {
+            "seed": seed,
+            "episodes": episode,
+            "env_steps": env_steps,
+            "mean_return": mean_return,
+            "leg_controller": leg_controller,
+            "density": run_info["density"],
+            "max_steps": run_info["max_steps"],
+            "saved": datetime.now().isoformat(timespec="seconds"),
+        }
+
+    def save_state() -> None:
+        meta = {
+            **run_info,
+            "episodes": episode,
+            "env_steps": env_steps,
+            "wall_s": wall_s(),
+            "best_mean_return": best_mean,
+            "recent_returns": list(recent),
+        }
+        _save_training(out_dir / "checkpoint.pt", learner, meta)
+
+    t0 = time.monotonic()
+
+    def wall_s() -> float:
+        return wall_before + time.monotonic() - t0
+
+    obs, _ = env.reset(seed=env_seed)
+    ep_return = np.zeros(n)
+    ep_paper = np.zeros(n)
+    ep_deeploco = np.zeros(n)
+    random_until = 0 if ckpt is not None else c.learning_starts
+    update_from = max(c.batch_size, c.learning_starts)
+    credit = 0.0
+    losses: dict[str, list[float]] = {}
+    last_log = last_ckpt = last_bar = time.monotonic()
+    steps_at_log = env_steps
+    clashes: deque[bool] = deque(maxlen=c.best_window)
+    targets: deque[int] = deque(maxlen=c.best_window)
+    stopped = ""
+    bar = tqdm(total=episodes, initial=episode, unit="ep", disable=not progress, dynamic_ncols=True)
+    try:
+        with _StopOnSignal() as stop:
+            while not stopped:
+                if env_steps < random_until:
+                    action = learner.rng.uniform(-1.0, 1.0, (n, ACT_SIZE)).astype(np.float32)
+                else:
+                    action = learner.act(obs, explore=True)
+                next_obs, rew, terminated, truncated, info = env.step(action)
+                buffer.add(obs, action, rew, info["final_obs"], terminated)
+                obs = next_obs
+                env_steps += n
+                ep_return += rew
+                ep_paper += info["reward_terms"]["paper"]
+                ep_deeploco += info["reward_terms"]["deeploco"]
+                done = terminated | truncated
+                for i in np.flatnonzero(done):
+                    episode += 1
+                    event = info["event"][i]
+                    clash = event if terminated[i] else None
+                    log.write(
+                        {
+                            "type": "episode",
+                            "episode": episode,
+                            "env_steps": env_steps,
+                            "wall_s": wall_s(),
+                            "return": float(ep_return[i]),
+                            "return_paper": float(ep_paper[i]),
+                            "return_deeploco": float(ep_deeploco[i]),
+                            "targets_reached": int(info["targets_reached"][i]),
+                            "clash": clash,
+                            "steps": int(info["steps"][i]),
+                            "world": int(i),
+                        }
+                    )
+                    recent.append(float(ep_return[i]))
+                    clashes.append(clash is not None)
+                    targets.append(int(info["targets_reached"][i]))
+                    bar.update(1)
+                if done.any():
+                    ep_return[done] = ep_paper[done] = ep_deeploco[done] = 0.0
+                    learner.ou.reset(done)
+                    if len(recent) == c.best_window and (best_mean is None or np.mean(recent) > best_mean):
+                        best_mean = float(np.mean(recent))
+                        save_policy(
+                            out_dir / "best.pt",
+                            learner.actor,
+                            c.hidden,
+                            c.name,
+                            reward,
+                            policy_run_info(best_mean),
+                        )
+
+                credit += n * c.updates_per_transition
+                if len(buffer) >= update_from:
+                    while credit >= 1.0:
+                        for key, value in learner.update(buffer.sample(c.batch_size, learner.rng)).items():
+                            losses.setdefault(key, []).append(value)
+                        credit -= 1.0
+                else:
+                    credit = 0.0
+
+                now = time.monotonic()
+                if now - last_log >= c.log_every_s:
+                    sps = (env_steps - steps_at_log) / (now - last_log)
+                    log.write(
+                        {
+                            "type": "train",
+                            "env_steps": env_steps,
+                            "episodes": episode,
+                            "wall_s": wall_s(),
+                            "sps": sps,
+                            "updates": learner.updates,
+                            "buffer": len(buffer),
+                            **{k: float(np.mean(v)) for k, v in losses.items()},
+                        }
+                    )
+                    losses.clear()
+                    last_log, steps_at_log = now, env_steps
+                    bar.set_postfix(sps=f"{sps:.0f}", refresh=False)
+                if recent and now - last_bar >= 1.0:
+                    bar.set_postfix(
+                        ret=f"{np.mean(list(recent)[-20:]):.2f}",
+                        tgt=f"{np.mean(targets):.2f}",
+                        clash=f"{np.mean(clashes):.2f}",
+                    )
+                    last_bar = now
+                if now - last_ckpt >= c.checkpoint_every_s:
+                    save_state()
+                    last_ckpt = now
+
+                if stop.requested:
+                    stopped = "interrupted"
+                elif episodes is not None and episode >= episodes:
+                    stopped = "episodes"
+                elif minutes is not None and now - t0 >= 60.0 * minutes:
+                    stopped = "minutes"
+    finally:
+        bar.close()
+        env.close()
+    save_state()
+    final_mean = float(np.mean(recent)) if recent else None
+    save_policy(out_dir / "final.pt", learner.actor, c.hidden, c.name, reward, policy_run_info(final_mean))
+    if not (out_dir / "best.pt").exists():
+        save_policy(out_dir / "best.pt", learner.actor, c.hidden, c.name, reward, policy_run_info(final_mean))
+    log.write(
+        {
+            "type": "end",
+            "stopped": stopped,
+            "episodes": episode,
+            "env_steps": env_steps,
+            "wall_s": wall_s(),
+            "best_mean_return": best_mean,
+        }
+    )
+    log.close()
+    return TrainResult(out_dir, episode, env_steps, stopped, best_mean)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--config",
+        choices=sorted(CONFIGS),
+        default=None,
+        help="learner preset (default: paper; on --resume the checkpoint's)",
+    )
+    parser.add_argument(
+        "--reward", choices=REWARDS, default=None, help="training reward: eq. 1 or eq. 2-3 (default: paper)"
+    )
+    parser.add_argument("--seed", type=int, default=None, help="seed of networks, noise and maps (default 0)")
+    parser.add_argument("--episodes", type=int, default=None, help="stop when the run has this many episodes")
+    parser.add_argument("--minutes", type=float, default=None, help="stop after this many minutes")
+    parser.add_argument(
+        "--out", default=None, help="run directory (default runs/<config>-<reward>-<seed>-<time>)"
+    )
+    parser.add_argument("--resume", default=None, metavar="CHECKPOINT", help="continue from a checkpoint.pt")
+    parser.add_argument(
+        "--leg-controller",
+        choices=LEG_CONTROLLERS,
+        default=None,
+        help="leg controller inside the world (default: learned)",
+    )
+    parser.add_argument("--density", type=float, default=None, help="obstacles per m^2 of the random maps")
+    parser.add_argument(
+        "--num-envs", type=int, default=None, help="worlds stepping in parallel (overrides the preset)"
+    )
+    parser.add_argument(
+        "--max-steps", type=int, default=None, help="HLC steps before an episode is truncated"
+    )
+    parser.add_argument("--threads", type=int, choices=(1, 2), default=2, help="torch CPU threads")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        config = get_config(args.config or "paper") if args.config or not args.resume else None
+        if args.num_envs is not None:
+            if config is None:
+                config = LearnerConfig.from_dict(_load_training(args.resume)["meta"]["config"])
+            config = dataclasses.replace(config, num_envs=args.num_envs)
+        result = train(
+            config,
+            args.reward,
+            args.seed,
+            args.out,
+            args.episodes,
+            args.minutes,
+            args.resume,
+            args.leg_controller,
+            args.density,
+            args.max_steps,
+            progress=not args.no_progress,
+            threads=args.threads,
+        )
+    except (ValueError, CheckpointError) as err:
+        print(f"hexsandbox train: {err}", file=sys.stderr)
+        return 2
+    best = "none" if result.best_mean_return is None else f"{result.best_mean_return:.3f}"
+    print(
+        f"{result.stopped}: {result.episodes} episodes, {result.env_steps} env steps; "
+        f"best mean return {best}; run in {result.out}"
+    )
+    return 0
