@@ -1,0 +1,139 @@
+"""``hexsandbox plot``: learning curves of training runs (paper Fig. 5) as one PNG.
+
+Three panels against the episode number: an episode metric (default the training return;
+``--metric`` picks another column of the ``"episode"`` lines of ``metrics.jsonl``), the targets
+reached per episode, and the clash rate (the share of episodes that ended in a clash). Curves are
+trailing moving averages over ``--smooth`` episodes, the raw values drawn faintly beneath; one
+colour per run, labelled config/reward/seed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+EPISODE_METRICS = ("return", "return_paper", "return_deeploco", "targets_reached", "steps")
+
+
+def metrics_path(run: str | os.PathLike) -> Path:
+    """The ``metrics.jsonl`` of a run directory (or the file itself)."""
+    path = Path(run)
+    path = path / "metrics.jsonl" if path.is_dir() else path
+    if not path.is_file():
+        raise FileNotFoundError(f"{run}: no metrics.jsonl (give a run directory or its metrics.jsonl)")
+    return path
+
+
+def read_metrics(run: str | os.PathLike) -> list[dict[str, Any]]:
+    """All lines of a run's ``metrics.jsonl``; a torn last line (a run still writing) is skipped."""
+    lines = metrics_path(run).read_text(encoding="utf-8").splitlines()
+    out = []
+    for k, text in enumerate(lines):
+        try:
+            out.append(json.loads(text))
+        except json.JSONDecodeError as err:
+            if k != len(lines) - 1:
+                raise ValueError(f"{run}: metrics.jsonl line {k + 1} is not JSON: {err}") from err
+    return out
+
+
+def run_label(lines: list[dict[str, Any]], fallback: str) -> str:
+    """config/reward/seed from the run's first ``"start"`` line."""
+    start = next((line for line in lines if line.get("type") == "start"), None)
+    if start is None:
+        return fallback
+    return f"{start['config']['name']}/{start['reward']}/seed {start['seed']}"
+
+
+def smooth(values: np.ndarray, window: int) -> np.ndarray:
+    """Trailing moving average ``(len(values),)``; the first points average what exists so far."""
+    csum = np.concatenate([[0.0], np.cumsum(values, dtype=np.float64)])
+    idx = np.arange(1, len(values) + 1)
+    lo = np.maximum(idx - window, 0)
+    return (csum[idx] - csum[lo]) / (idx - lo)
+
+
+def plot_runs(
+    runs: list[str | os.PathLike], out: str | os.PathLike, metric: str = "return", window: int = 50
+) -> Path:
+    """Draw the learning curves of ``runs`` (run directories or metrics.jsonl files) into ``out``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if metric not in EPISODE_METRICS:
+        raise ValueError(f"metric must be one of {EPISODE_METRICS}, got {metric!r}")
+    if window < 1:
+        raise ValueError(f"smoothing window must be >= 1, got {window}")
+    if not runs:
+        raise ValueError("give at least one run")
+    panels = (
+        (metric, metric.replace("_", " ")),
+        ("targets_reached", "targets reached"),
+        ("clash", "clash rate"),
+    )
+    fig, axes = plt.subplots(len(panels), 1, figsize=(8, 9), sharex=True)
+    for k, run in enumerate(runs):
+        lines = read_metrics(run)
+        episodes = [line for line in lines if line.get("type") == "episode"]
+        if not episodes:
+            raise ValueError(f"{run}: no finished episodes in metrics.jsonl yet")
+        x = np.array([e["episode"] for e in episodes])
+        colour = f"C{k % 10}"
+        for ax, (key, _) in zip(axes, panels, strict=True):
+            if key == "clash":
+                y = np.array([e["clash"] is not None for e in episodes], dtype=float)
+            else:
+                y = np.array([e[key] for e in episodes], dtype=float)
+                ax.plot(x, y, color=colour, alpha=0.15, linewidth=0.8)
+            ax.plot(
+                x,
+                smooth(y, window),
+                color=colour,
+                linewidth=1.8,
+                label=run_label(lines, str(run)) if ax is axes[0] else None,
+            )
+    for ax, (_, title) in zip(axes, panels, strict=True):
+        ax.set_ylabel(title)
+        ax.grid(alpha=0.3)
+    axes[-1].set_ylim(-0.02, 1.02)
+    axes[-1].set_xlabel("episode")
+    axes[0].set_title(f"HLC learning curves (moving average over {window} episodes)")
+    axes[0].legend(loc="best", fontsize="small")
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return out
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("runs", nargs="+", metavar="RUN", help="run directories (or their metrics.jsonl)")
+    parser.add_argument(
+        "--out", default="learning_curves.png", help="PNG to write (default learning_curves.png)"
+    )
+    parser.add_argument(
+        "--metric",
+        choices=EPISODE_METRICS,
+        default="return",
+        help="episode metric of the first panel (default: the training return)",
+    )
+    parser.add_argument("--smooth", type=int, default=50, help="moving-average window [episodes]")
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        out = plot_runs(args.runs, args.out, args.metric, args.smooth)
+    except (ValueError, FileNotFoundError) as err:
+        print(f"hexsandbox plot: {err}", file=sys.stderr)
+        return 2
+    print(out)
+    return 0
