@@ -32,9 +32,8 @@ same episode.
 from __future__ import annotations
 
 import os
-from dataclasses import replace
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import gymnasium as gym
@@ -98,11 +97,15 @@ class NavCore:
         self.d_best = np.zeros(n)
         self.steps = np.zeros(n, dtype=np.int64)
         self.targets_reached = np.zeros(n, dtype=np.int64)
-        self.state = world.reset_state(self.robot, np.zeros((n, 3)), Obstacles.from_maps(self.maps), self.config.world)
+        self.state = world.reset_state(
+            self.robot, np.zeros((n, 3)), Obstacles.from_maps(self.maps), self.config.world
+        )
 
     # --- episodes and maps ------------------------------------------------------------------
 
-    def reset_worlds(self, idx: Sequence[int], maps: Sequence[Map], rngs: Sequence[np.random.Generator]) -> None:
+    def reset_worlds(
+        self, idx: Sequence[int], maps: Sequence[Map], rngs: Sequence[np.random.Generator]
+    ) -> None:
         """Start new episodes in worlds ``idx`` on ``maps``, drawing random targets from ``rngs``."""
         idx = np.asarray(idx, dtype=int)
         if len(idx) == 0:
@@ -161,19 +164,29 @@ class NavCore:
         goal = np.einsum("nji,nj->ni", s.rotation, rel)[:, :2]
         return build_obs(hm, s.feet_body, s.phase, goal)
 
-    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+    def step(
+        self, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """One HLC step in every world. Returns obs, reward, terminated, truncated, info (batched)."""
         s0 = self.state
         footholds = action_to_footholds(self.robot, actions, s0.phase)
         to_target = self.target - s0.position[:, :2]
         d_prev = np.linalg.norm(to_target, axis=-1)
         toward = to_target / np.maximum(d_prev, 1e-9)[:, None]
-        self.state, info = world.step(self.robot, s0, footholds, self.controller, self.config.world, self.record_ticks)
+        self.state, info = world.step(
+            self.robot, s0, footholds, self.controller, self.config.world, self.record_ticks
+        )
         s1 = self.state
         d_new = np.linalg.norm(self.target - s1.position[:, :2], axis=-1)
         clash = np.isin(info.event, world.CLASH_EVENTS)
         terms = reward_terms(
-            d_prev, d_new, self.d_best, clash, s1.position[:, :2] - s0.position[:, :2], toward, self.config.rewards
+            d_prev,
+            d_new,
+            self.d_best,
+            clash,
+            s1.position[:, :2] - s0.position[:, :2],
+            toward,
+            self.config.rewards,
         )
         self.d_best = np.minimum(self.d_best, d_new)
         event = info.event.copy()
@@ -213,7 +226,9 @@ def _check_reward(reward: str) -> str:
     return reward
 
 
-def _merge(old: world.WorldState, fresh: world.WorldState, idx: np.ndarray, obstacles: Obstacles) -> world.WorldState:
+def _merge(
+    old: world.WorldState, fresh: world.WorldState, idx: np.ndarray, obstacles: Obstacles
+) -> world.WorldState:
     """``old`` with worlds ``idx`` replaced by ``fresh`` (in order) and the given obstacles."""
     arrays = {}
     for name in ("position", "rotation", "lengths", "feet_body", "feet_world", "phase"):
@@ -297,7 +312,10 @@ class HexapodNavEnv(gym.Env):
             m = random_map(int(self.np_random.integers(2**31)), density=self.core.config.density)
         rng = np.random.default_rng(int(self.np_random.integers(2**63)))
         self.core.reset_worlds([0], [m], [rng])
-        return self.core.observe()[0], {"target": self.core.target[0].copy(), "body_pose": self.state.body_pose[0]}
+        return self.core.observe()[0], {
+            "target": self.core.target[0].copy(),
+            "body_pose": self.state.body_pose[0],
+        }
 
     def step(self, action: np.ndarray):
         obs, reward, terminated, truncated, info = self.core.step(np.asarray(action)[None])

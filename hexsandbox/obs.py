@@ -29,7 +29,9 @@ ACT_SIZE = 6
 ACTION_SCALE = np.array([0.40, 0.25])  # foothold offset at |a| = 1, (x, y) in BCS [m]
 
 
-def build_obs(height_map: np.ndarray, feet_body: np.ndarray, phase: np.ndarray, goal_body: np.ndarray) -> np.ndarray:
+def build_obs(
+    height_map: np.ndarray, feet_body: np.ndarray, phase: np.ndarray, goal_body: np.ndarray
+) -> np.ndarray:
     """Observation ``(N, 1759)`` float32 from the height map ``(N, 1744)``, feet ``(N, 6, 3)`` in BCS,
     phase ``(N,)`` and the target ``(N, 2)`` in BCS."""
     n = len(phase)

@@ -38,7 +38,9 @@ def random_feasible_feet(robot, n, rng):
 
 
 def test_package_json_is_the_shared_one():
-    packaged = json.loads((Path(__file__).resolve().parents[1] / "hexsandbox/data/pp-hexapod.json").read_text())
+    packaged = json.loads(
+        (Path(__file__).resolve().parents[1] / "hexsandbox/data/pp-hexapod.json").read_text()
+    )
     if SHARED_JSON.exists():
         assert packaged == json.loads(SHARED_JSON.read_text())
     assert [leg["name"] for leg in packaged["legs"]] == list(LEG_NAMES)

@@ -10,8 +10,8 @@ import argparse
 import importlib
 
 TARGETS = {
-    "env": ("hexsandbox.bench.env", "HLC steps per second of the world, at N = 1 and N = 64, and the time split"),
-    "llc": ("hexsandbox.bench.llc", "learned leg controller: foot error, ticks, cost, env steps/s vs exact IK"),
+    "env": ("hexsandbox.bench.env", "HLC steps per second of the world at N = 1 and 64, and the time split"),
+    "llc": ("hexsandbox.bench.llc", "learned leg controller: foot error, ticks, cost, steps/s vs exact IK"),
     "serve": ("hexsandbox.bench.serve", "web app: scene update rate and step latency with clients connected"),
 }
 

@@ -16,8 +16,6 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
-import numpy as np
-
 from hexsandbox.controllers.policies import Greedy
 from hexsandbox.env import HexapodNavVectorEnv
 from hexsandbox.world import geometry, heightmap
@@ -96,16 +94,16 @@ def bench(sizes: list[int], seconds: float, leg_controller: str, seed: int) -> d
         tick_ctrl = env.core.controller.tick
         ctrl_time = [0.0]
 
-        def timed_tick(*a: Any, _tick: Callable = tick_ctrl) -> Any:
+        def timed_tick(*a: Any, _tick: Callable = tick_ctrl, _acc: list[float] = ctrl_time) -> Any:
             t = time.perf_counter()
             out = _tick(*a)
-            ctrl_time[0] += time.perf_counter() - t
+            _acc[0] += time.perf_counter() - t
             return out
 
         env.core.controller.tick = timed_tick
         with _timed(parts):
             t0 = time.perf_counter()
-            isteps, _ = _run_steps(env, max(1.0, seconds / 2), seed + 1)
+            _run_steps(env, max(1.0, seconds / 2), seed + 1)
             iwall = time.perf_counter() - t0
         del env.core.controller.tick
         parts["leg controller"] = ctrl_time[0]

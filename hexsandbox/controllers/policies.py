@@ -20,6 +20,7 @@ import numpy as np
 from hexsandbox.obs import OBS_SLICES, footholds_to_action
 from hexsandbox.paths import POLICY_DIR
 from hexsandbox.robot import Robot, load_robot
+from hexsandbox.world.gait import rotate2
 from hexsandbox.world.step import WorldState
 
 
@@ -40,7 +41,9 @@ def step_toward(
 ) -> np.ndarray:
     """The greedy stepping rule: actions ``(N, 6)`` that move the body straight toward ``goal``
     ``(N, 2)`` (BCS) by up to ``max_advance`` [m] per step while turning to face it by up to
-    ``max_turn`` [rad] per step, with the swing feet at their nominal spots.
+    ``max_turn`` [rad] per step, with the swing feet at their nominal spots. A target to the side or
+    behind shortens the stride (to 30 % straight behind), so that the feet of one side do not land
+    on each other while the body turns round.
 
     The swing footholds are the nominal stance seen from the intended end pose, moved half a step
     ahead; with the stance feet half a step behind, the body's fit lands on that end pose, which
@@ -48,20 +51,14 @@ def step_toward(
     """
     dist = np.linalg.norm(goal, axis=-1)
     heading = np.arctan2(goal[:, 1], goal[:, 0])
-    advance = np.minimum(max_advance, dist)
+    advance = np.minimum(max_advance, dist) * np.maximum(0.3, np.cos(heading))
     move = goal / np.maximum(dist, 1e-9)[:, None] * advance[:, None]  # (N, 2) in BCS
-    turn = np.clip(heading, -max_turn, max_turn)
-    c1, s1 = np.cos(turn), np.sin(turn)
-    # The move seen from the end pose, and the nominal feet half a turn on.
-    move_end = np.stack([c1 * move[:, 0] + s1 * move[:, 1], -s1 * move[:, 0] + c1 * move[:, 1]], -1)
+    turn = np.clip(heading, -max_turn, max_turn)[:, None]
     swing = np.array(robot.groups)[np.asarray(phase, dtype=int)]
     nominal = robot.reference_feet[swing, :2]  # (N, 3, 2)
-    ch, sh = np.cos(turn / 2), np.sin(turn / 2)
-    half = np.stack([ch[:, None] * nominal[..., 0] - sh[:, None] * nominal[..., 1],
-                     sh[:, None] * nominal[..., 0] + ch[:, None] * nominal[..., 1]], -1)  # fmt: skip
-    local = half + 0.5 * move_end[:, None]
-    footholds = np.stack([c1[:, None] * local[..., 0] - s1[:, None] * local[..., 1],
-                          s1[:, None] * local[..., 0] + c1[:, None] * local[..., 1]], -1) + move[:, None]  # fmt: skip
+    # In the end pose's frame: the nominal feet half a turn on, half a move ahead.
+    local = rotate2(nominal, turn / 2) + 0.5 * rotate2(move, -turn[:, 0])[:, None]
+    footholds = rotate2(local, turn) + move[:, None]
     return footholds_to_action(robot, footholds, phase)
 
 

@@ -28,11 +28,17 @@ class GaitConfig:
     across_waypoints: int = 5  # waypoints across
     down_waypoints: int = 2  # waypoints on the way down
     stability_margin: float = 0.04  # the COM must stay this far inside the stance triangle [m]
-    min_foot_distance: float = 0.25  # footholds closer than this are a dangerous state [m]
+    min_foot_distance: float = 0.15  # footholds closer than this are a dangerous state [m]
 
     @property
     def waypoints(self) -> int:
         return self.lift_waypoints + self.across_waypoints + self.down_waypoints
+
+
+def rotate2(xy: np.ndarray, angle: np.ndarray | float) -> np.ndarray:
+    """Planar vectors ``(..., 2)`` turned by ``angle`` [rad] (broadcast against ``xy[..., 0]``)."""
+    c, s = np.cos(angle), np.sin(angle)
+    return np.stack([c * xy[..., 0] - s * xy[..., 1], s * xy[..., 0] + c * xy[..., 1]], -1)
 
 
 def rot_z(yaw: np.ndarray) -> np.ndarray:

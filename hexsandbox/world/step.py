@@ -26,7 +26,16 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from hexsandbox.controllers.leg import LegController
-from hexsandbox.robot import LEG_NAMES, Robot, body_to_leg, feasible_leg, fk_leg, ik_leg, leg_points, leg_to_body
+from hexsandbox.robot import (
+    LEG_NAMES,
+    Robot,
+    body_to_leg,
+    feasible_leg,
+    fk_leg,
+    ik_leg,
+    leg_points,
+    leg_to_body,
+)
 from hexsandbox.world import geometry
 from hexsandbox.world.gait import (
     GaitConfig,
@@ -35,6 +44,7 @@ from hexsandbox.world.gait import (
     fit_rigid,
     matrix_to_rpy,
     rot_z,
+    rotate2,
     segments_cross,
     stability_margin,
     swing_path,
@@ -166,10 +176,7 @@ def _plan_checks(
     d = np.linalg.norm(after[:, :, None, :2] - after[:, None, :, :2], axis=-1) + 1e9 * np.eye(6)
     close = d.min((1, 2)) < cfg.gait.min_foot_distance
     # Legs crossing: hip-to-foot lines of neighbouring legs intersect, in the end pose's frame.
-    c, s = np.cos(yaw1), np.sin(yaw1)
-    rel = after[..., :2] - p1[:, None, :2]
-    feet_end = np.stack([c[:, None] * rel[..., 0] + s[:, None] * rel[..., 1],
-                         -s[:, None] * rel[..., 0] + c[:, None] * rel[..., 1]], -1)  # fmt: skip
+    feet_end = rotate2(after[..., :2] - p1[:, None, :2], -yaw1[:, None])
     i, j = np.array(NEIGHBOURS).T
     hips = robot.hips[:, :2]
     crossing = segments_cross(hips[i], feet_end[:, i], hips[j], feet_end[:, j]).any(1)
@@ -204,12 +211,8 @@ def step(
     pos0 = state.position
 
     # The footholds in the world, on the ground, and the body's target pose after the step.
-    c, s = np.cos(rpy0[:, 2]), np.sin(rpy0[:, 2])
-    fx, fy = footholds[..., 0], footholds[..., 1]
-    fh_world = np.stack(
-        [pos0[:, None, 0] + c[:, None] * fx - s[:, None] * fy, pos0[:, None, 1] + s[:, None] * fx + c[:, None] * fy,
-         np.zeros_like(fx)], -1,
-    )  # fmt: skip
+    xy = pos0[:, None, :2] + rotate2(footholds, rpy0[:, 2:3])
+    fh_world = np.concatenate([xy, np.zeros_like(xy[..., :1])], -1)
     after = state.feet_world.copy()
     after[rows, swing] = fh_world
     t1, yaw1 = fit_planar(robot.reference_feet[:, :2], after[..., :2])
@@ -240,7 +243,10 @@ def step(
 
     for k in range(k_total):
         unreachable = alive & ~reachable[:, k]
-        event[unreachable], detail[unreachable] = "unsafe", f"a waypoint is outside the workspace (waypoint {k})"
+        event[unreachable], detail[unreachable] = (
+            "unsafe",
+            f"a waypoint is outside the workspace (waypoint {k})",
+        )
         alive &= ~unreachable
         target = leg_wp[:, k]
         for _ in range(controller.max_ticks):

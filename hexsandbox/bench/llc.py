@@ -1,0 +1,171 @@
+"""``hexsandbox bench llc``: the learned leg controller against the bars of its issue.
+
+Three figures, all from one process so that the ratios mean something on a shared machine:
+
+- closed-loop accuracy on held-out tripod-gait waypoint sequences (``llc_train.gait_motions``, run
+  exactly as the world runs them): final foot error mean / p95 / max [m], ticks per waypoint;
+- the cost of one batched tick (all rows through the network in one call) at M = 6, 64 and 384
+  rows, numpy forward pass (the one the controller uses) beside a torch forward pass [us];
+- HLC env steps/s at N worlds with the learned LLC and with exact IK, measured in alternating
+  rounds on the same random maps walked by the greedy baseline, with the env's own
+  ``info["llc_error"]`` (mean final foot-to-waypoint distance over a step) and the world's ticks
+  per waypoint (calls of ``controller.tick`` per waypoint).
+
+Bars (issue): error mean <= 0.005 m, p95 <= 0.010 m; learned env throughput >= 50 % of exact IK.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from hexsandbox.controllers.llc import LearnedLLC, load_llc
+from hexsandbox.controllers.llc_train import evaluate, gait_motions
+from hexsandbox.robot import Robot, feasible_leg, ik_leg, load_robot
+
+ERROR_MEAN_BAR = 0.005  # [m]
+ERROR_P95_BAR = 0.010  # [m]
+THROUGHPUT_BAR = 0.5  # learned / exact env steps per second
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+    parser.add_argument("--motions", type=int, default=2000, help="held-out gait motions (default 2000)")
+    parser.add_argument("--weights", type=Path, default=None, help="LLC weights (default: policies/llc.pt)")
+    parser.add_argument("--envs", type=int, default=64, help="worlds in the env comparison (default 64)")
+    parser.add_argument("--seconds", type=float, default=4.0, help="timed seconds per controller (default 4)")
+    parser.add_argument("--seed", type=int, default=12345, help="seed of the motions and maps")
+
+
+def tick_cost(controller: LearnedLLC, robot: Robot, rows: int, seed: int, repeats: int = 200) -> dict[str, float]:
+    """Median wall time [us] of one ``controller.tick`` and of the torch forward pass on ``rows``
+    random feasible leg states with ~5 cm foot errors."""
+    rng = np.random.default_rng(seed)
+    # Around the reference stance foot in the leg frame (about (1.01, -0.02, 0) for every leg).
+    feet = np.array([1.0, 0.0, 0.0]) + rng.uniform(-0.15, 0.15, size=(8 * rows, 3))
+    feet = feet[feasible_leg(robot, ik_leg(robot, feet))][:rows]
+    if len(feet) < rows:
+        raise RuntimeError(f"tick_cost: found only {len(feet)} feasible states of {rows}")
+    lengths = ik_leg(robot, feet).lengths
+    targets = feet + rng.normal(scale=0.03, size=feet.shape)
+    x = torch.from_numpy(np.concatenate([lengths, targets - feet], -1).astype(np.float32))
+
+    def torch_forward() -> np.ndarray:
+        with torch.no_grad():
+            return controller.net(x).numpy()
+
+    out = {}
+    for name, fn in (("numpy", lambda: controller.tick(lengths, feet, targets)), ("torch", torch_forward)):
+        for _ in range(20):
+            fn()
+        times = np.empty(repeats)
+        for i in range(repeats):
+            t = time.perf_counter()
+            fn()
+            times[i] = time.perf_counter() - t
+        out[f"{name}_us"] = float(np.median(times) * 1e6)
+    return out
+
+
+def env_throughput(weights: Path | None, n: int, seconds: float, seed: int, rounds: int = 4) -> dict[str, Any]:
+    """HLC steps/s of ``HexapodNavVectorEnv(n)`` with the learned LLC and exact IK, in alternating
+    rounds of ``seconds / rounds`` each; also the env's ``llc_error`` and world ticks per waypoint."""
+    from hexsandbox.controllers.leg import ExactIK
+    from hexsandbox.controllers.policies import Greedy
+    from hexsandbox.env import HexapodNavVectorEnv
+
+    robot = load_robot()
+    controllers = {"learned": load_llc(weights, robot), "exact": ExactIK(robot)}
+    stats = {k: {"steps": 0, "wall_s": 0.0, "ticks": 0, "waypoints": 0, "llc_error": []} for k in controllers}
+    envs = {}
+    for name, ctrl in controllers.items():
+        env = HexapodNavVectorEnv(n, leg_controller=ctrl, seed=seed)
+        calls = [0]
+        tick = ctrl.tick
+
+        def counted(*a: np.ndarray, _tick=tick, _calls=calls) -> np.ndarray:
+            _calls[0] += 1
+            return _tick(*a)
+
+        ctrl.tick = counted
+        obs, _ = env.reset(seed=seed)
+        envs[name] = (env, Greedy(robot), [obs], calls)
+    waypoints = envs["learned"][0].core.config.world.gait.waypoints
+    for _ in range(rounds):
+        for name, (env, policy, holder, calls) in envs.items():
+            s, start_calls = stats[name], calls[0]
+            t0 = time.perf_counter()
+            while time.perf_counter() - t0 < seconds / rounds:
+                holder[0], _, _, _, info = env.step(policy.act(holder[0]))
+                s["steps"] += n
+                s["waypoints"] += waypoints
+                s["llc_error"].append(np.asarray(info["llc_error"]))
+            s["wall_s"] += time.perf_counter() - t0
+            s["ticks"] += calls[0] - start_calls
+    out: dict[str, Any] = {"envs": n}
+    for name, s in stats.items():
+        err = np.concatenate(s["llc_error"])
+        out[name] = {
+            "steps_per_s": s["steps"] / s["wall_s"],
+            "llc_error_mean_m": float(err.mean()),
+            "llc_error_p95_m": float(np.quantile(err, 0.95)),
+            "ticks_per_waypoint": s["ticks"] / s["waypoints"],
+        }
+    out["ratio"] = out["learned"]["steps_per_s"] / out["exact"]["steps_per_s"]
+    return out
+
+
+def bench(args: argparse.Namespace) -> dict[str, Any]:
+    robot = load_robot()
+    controller = load_llc(args.weights, robot)
+    torch.set_num_threads(1)
+    closed = evaluate(controller, robot, gait_motions(robot, args.motions, seed=args.seed))
+    cost = {str(m): tick_cost(controller, robot, m, args.seed) for m in (6, 64, 384)}
+    env = env_throughput(args.weights, args.envs, args.seconds, args.seed)
+    return {
+        "weights": str(args.weights or "policies/llc.pt"),
+        "tolerance_m": controller.tolerance,
+        "max_ticks": controller.max_ticks,
+        "motions": args.motions,
+        "closed_loop": closed,
+        "tick_cost_us": cost,
+        "env": env,
+        "bars": {
+            "error_mean": closed["error_mean_m"] <= ERROR_MEAN_BAR,
+            "error_p95": closed["error_p95_m"] <= ERROR_P95_BAR,
+            "throughput": env["ratio"] >= THROUGHPUT_BAR,
+        },
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    result = bench(args)
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return 0
+    c, e = result["closed_loop"], result["env"]
+    ok = {k: "ok" if v else "FAILS" for k, v in result["bars"].items()}
+    print(f"hexsandbox bench llc — {result['weights']}, tolerance {1000 * result['tolerance_m']:.1f} mm, "
+          f"at most {result['max_ticks']} ticks per waypoint")  # fmt: skip
+    print(f"\nclosed loop, {c['waypoints']} waypoints of {result['motions']} held-out gait motions")
+    print(f"  final foot error  mean {1000 * c['error_mean_m']:6.2f} mm   (bar <= 5 mm: {ok['error_mean']})")
+    print(f"                    p95  {1000 * c['error_p95_m']:6.2f} mm   (bar <= 10 mm: {ok['error_p95']})")
+    print(f"                    max  {1000 * c['error_max_m']:6.2f} mm")
+    print(f"  ticks per waypoint mean {c['ticks_mean']:.2f}, p95 {c['ticks_p95']:.0f}; "
+          f"{100 * c['within_tolerance']:.1f} % end within tolerance")  # fmt: skip
+    print("\none batched tick [us]      numpy    torch")
+    for m, t in result["tick_cost_us"].items():
+        print(f"  M = {m:>4} rows         {t['numpy_us']:7.1f}  {t['torch_us']:7.1f}")
+    print(f"\nenv, N = {e['envs']} worlds      steps/s   llc_error mean / p95 [mm]   ticks/waypoint")
+    for name in ("learned", "exact"):
+        r = e[name]
+        print(f"  {name:<20} {r['steps_per_s']:8.1f}   {1000 * r['llc_error_mean_m']:6.2f} / "
+              f"{1000 * r['llc_error_p95_m']:6.2f}            {r['ticks_per_waypoint']:.2f}")  # fmt: skip
+    print(f"  learned / exact      {100 * e['ratio']:7.1f} %  (bar >= 50 %: {ok['throughput']})")
+    return 0
