@@ -35,23 +35,6 @@ import numpy as np
 from hexsandbox.world.obstacles import Obstacles
 
 
-def _frame(obs: Obstacles) -> tuple[np.ndarray, ...]:
-    """Obstacle fields as ``(N, 1, M)`` views, to broadcast against ``(N, S, 1)`` queries:
-    centre x, y, axis x, y, core half extents x, y, rounding."""
-    c, u, h = obs.center[:, None], obs.axis[:, None], obs.core[:, None]
-    return c[..., 0], c[..., 1], u[..., 0], u[..., 1], h[..., 0], h[..., 1], obs.rounding[:, None]
-
-
-def _core_dist2(obs: Obstacles, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Squared distance ``(N, P, M)`` [m²] from ground points ``x, y`` ``(N, P, 1)`` to each core
-    rectangle (0 inside)."""
-    cx, cy, ux, uy, hx, hy, _ = _frame(obs)
-    rx, ry = x - cx, y - cy
-    dx = np.maximum(np.abs(rx * ux + ry * uy) - hx, 0.0)
-    dy = np.maximum(np.abs(ry * ux - rx * uy) - hy, 0.0)
-    return dx * dx + dy * dy
-
-
 def _first(obs: Obstacles, hit: np.ndarray) -> np.ndarray:
     """``source`` index of the first slot hit along the last axis of ``hit`` ``(N, S, M)``, or -1."""
     slot = hit.argmax(-1)  # (N, S): the first True, or 0 when none
@@ -68,34 +51,63 @@ def _points(xy: np.ndarray, n: int, name: str) -> np.ndarray:
 
 def segment_hits(obs: Obstacles, a: np.ndarray, b: np.ndarray, radius: float | np.ndarray) -> np.ndarray:
     """For each capsule ``a -> b`` (``(N, S, 3)`` each [m]) of ``radius`` [m] (a float or ``(S,)``),
-    the index of an obstacle it touches, or -1: ``(N, S)`` int. Method in the module docstring."""
+    the index of an obstacle it touches, or -1: ``(N, S)`` int. Method in the module docstring.
+
+    A cheap bounding test (the segment's bounding disc against the footprint's, its lowest point
+    against the top) picks the candidate (segment, obstacle) pairs; only those get the exact test.
+    """
     a = np.asarray(a, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
     if a.ndim != 3 or a.shape[2] != 3 or a.shape[0] != obs.n or b.shape != a.shape:
         raise ValueError(f"segment_hits: a and b must both have shape ({obs.n}, S, 3), "
                          f"got {a.shape}, {b.shape}")
+    n, s = a.shape[:2]
     r = np.asarray(radius, dtype=np.float64)
-    if r.ndim > 1 or (r.ndim == 1 and len(r) != a.shape[1]) or (r < 0).any():
-        raise ValueError(f"segment_hits: radius must be >= 0, a float or of shape ({a.shape[1]},), "
+    if r.ndim > 1 or (r.ndim == 1 and len(r) != s) or (r < 0).any():
+        raise ValueError(f"segment_hits: radius must be >= 0, a float or of shape ({s},), "
                          f"got shape {r.shape}")
-    r = r[:, None] if r.ndim == 1 else r  # (S, 1) or scalar
+    r = np.broadcast_to(r, (s,))
 
+    mid = 0.5 * (a[..., :2] + b[..., :2])  # (N, S, 2)
+    reach = (0.5 * np.hypot(b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]) + r)[..., None] + obs.bound[:, None]
+    dx = mid[..., 0, None] - obs.center[:, None, :, 0]
+    dy = mid[..., 1, None] - obs.center[:, None, :, 1]
+    top = np.where(obs.valid, obs.height, -np.inf)[:, None]  # (N, 1, M); empty slots never pass
+    low = (np.minimum(a[..., 2], b[..., 2]) - r)[..., None]
+    ni, si, mi = np.nonzero((dx * dx + dy * dy <= reach * reach) & (low <= top))
+
+    hit = _capsule_touches(a[ni, si], b[ni, si], r[si], obs.center[ni, mi], obs.axis[ni, mi],
+                           obs.core[ni, mi], obs.rounding[ni, mi], obs.height[ni, mi])  # fmt: skip
+    out = np.full((n, s), -1, dtype=np.int64)
+    key = (ni * s + si)[hit]  # sorted, and within one segment by slot: the first of each is the lowest
+    first = np.ones(len(key), dtype=bool)
+    first[1:] = key[1:] != key[:-1]
+    out.flat[key[first]] = obs.source[ni[hit][first], mi[hit][first]]
+    return out
+
+
+def _capsule_touches(
+    a: np.ndarray, b: np.ndarray, r: np.ndarray, center: np.ndarray, axis: np.ndarray, core: np.ndarray,
+    rounding: np.ndarray, height: np.ndarray,
+) -> np.ndarray:  # fmt: skip
+    """The exact test for K (segment, obstacle) pairs: segments ``a, b`` ``(K, 3)``, radii ``(K,)``,
+    obstacle fields as in ``Obstacles`` (``(K, 2)`` or ``(K,)``). Returns ``(K,)`` bool."""
     # Clip to z <= height + radius: the parameter range [t0, t1] of a -> b below the top.
-    top = obs.height[:, None] + r  # (N, S or 1, M)
-    az, bz = a[..., 2:3], b[..., 2:3]  # (N, S, 1)
+    top = height + r
+    az, bz = a[:, 2], b[:, 2]
     dz = bz - az
     below_a, below_b = az <= top, bz <= top
     tc = np.clip((top - az) / np.where(dz == 0.0, 1.0, dz), 0.0, 1.0)  # dz == 0: below_a == below_b, unused
     t0 = np.where(below_a, 0.0, tc)
     t1 = np.where(below_b, 1.0, tc)
 
-    # The clipped part's ground projection, q0 -> q1 = q0 + e, in each obstacle's frame.
-    cx, cy, ux, uy, hx, hy, rho = _frame(obs)
-    rx, ry = a[..., 0:1] - cx, a[..., 1:2] - cy
-    ax_, ay_ = rx * ux + ry * uy, ry * ux - rx * uy
-    wx, wy = b[..., 0:1] - a[..., 0:1], b[..., 1:2] - a[..., 1:2]
+    # The clipped part's ground projection, q0 -> q1 = q0 + e, in the obstacle's frame.
+    ux, uy = axis[:, 0], axis[:, 1]
+    hx, hy = core[:, 0], core[:, 1]
+    rx, ry = a[:, 0] - center[:, 0], a[:, 1] - center[:, 1]
+    wx, wy = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
     dx, dy = wx * ux + wy * uy, wy * ux - wx * uy
-    q0x, q0y = ax_ + t0 * dx, ay_ + t0 * dy
+    q0x, q0y = rx * ux + ry * uy + t0 * dx, ry * ux - rx * uy + t0 * dy
     span = t1 - t0
     ex, ey = span * dx, span * dy
     q1x, q1y = q0x + ex, q0y + ey
@@ -117,10 +129,8 @@ def segment_hits(obs: Obstacles, a: np.ndarray, b: np.ndarray, radius: float | n
     t = np.clip((kx * ex + ky * ey) / np.maximum(ee, 1e-300), 0.0, 1.0)
     dk = (kx - t * ex) ** 2 + (ky - t * ey) ** 2
     dist2 = np.where(crosses, 0.0, np.minimum(np.minimum(d0, d1), dk))
-
-    reach = r + rho
-    hit = obs.valid[:, None] & (below_a | below_b) & (dist2 <= reach * reach)
-    return _first(obs, hit)
+    reach = r + rounding
+    return (below_a | below_b) & (dist2 <= reach * reach)
 
 
 def footprint_hits(obs: Obstacles, xy: np.ndarray, margin: float) -> np.ndarray:
@@ -128,9 +138,7 @@ def footprint_hits(obs: Obstacles, xy: np.ndarray, margin: float) -> np.ndarray:
     within ``margin`` [m] of it (at any height), or -1: ``(N, P)`` int. For feet landing on
     obstacles."""
     xy = _points(xy, obs.n, "footprint_hits")
-    d2 = _core_dist2(obs, xy[..., 0:1], xy[..., 1:2])
-    reach = margin + obs.rounding[:, None]
-    return _first(obs, obs.valid[:, None] & (d2 <= reach * reach))
+    return _first(obs, obs.footprint_distance(xy[..., 0], xy[..., 1]) <= margin)
 
 
 def disc_hits(obs: Obstacles, center: np.ndarray, radius: float, z_bottom: np.ndarray) -> np.ndarray:
@@ -142,16 +150,12 @@ def disc_hits(obs: Obstacles, center: np.ndarray, radius: float, z_bottom: np.nd
     if center.shape != (obs.n, 2) or z_bottom.shape != (obs.n,):
         raise ValueError(f"disc_hits: center must have shape ({obs.n}, 2) and z_bottom ({obs.n},), "
                          f"got {center.shape}, {z_bottom.shape}")
-    d2 = _core_dist2(obs, center[:, None, 0:1], center[:, None, 1:2])[:, 0]  # (N, M)
-    reach = radius + obs.rounding
-    hit = obs.valid & (obs.height > z_bottom[:, None]) & (d2 <= reach * reach)
-    return _first(obs, hit[:, None])[:, 0]
+    d = obs.footprint_distance(center[:, :1], center[:, 1:])  # (N, 1, M)
+    return _first(obs, (d <= radius) & (obs.height > z_bottom[:, None])[:, None])[:, 0]
 
 
 def clearance(obs: Obstacles, xy: np.ndarray) -> np.ndarray:
     """Distance ``(N, P)`` [m] from ground points ``xy`` ``(N, P, 2)`` [m] to the nearest obstacle
     footprint of their world: 0 inside one, inf in a world without obstacles."""
     xy = _points(xy, obs.n, "clearance")
-    d = np.sqrt(_core_dist2(obs, xy[..., 0:1], xy[..., 1:2])) - obs.rounding[:, None]
-    d = np.where(obs.valid[:, None], np.maximum(d, 0.0), np.inf)
-    return d.min(-1)
+    return obs.footprint_distance(xy[..., 0], xy[..., 1]).min(-1)

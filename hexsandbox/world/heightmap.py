@@ -14,11 +14,12 @@ A cell holds the largest height of any obstacle whose footprint overlaps the cel
 0 for bare ground. This conservative rasterisation keeps a wall thinner than a cell in every cell it
 crosses, so a thin wall never vanishes from the coarse grid.
 
-Method: obstacles are culled with ``Obstacles.near`` and moved into BCS. For each obstacle and grid
-row ``i`` the cells it overlaps form one run of ``j`` (both shapes are convex), found in closed form:
-a circle against a square by the clamped distance, an oriented rectangle against a square by the
-separating-axis test on its four axes, each axis giving an interval of the cell centre's y. The runs
-are painted at once by broadcasting ``(N, M, rows, 1)`` against ``(cols,)``.
+Method: obstacles farther than the grid's half diagonal are culled (the test of ``Obstacles.near``)
+and the rest moved into BCS. For each obstacle and grid row ``i`` the cells it overlaps form one run
+of ``j`` (both shapes are convex), found in closed form: a circle against a square by the clamped
+distance, an oriented rectangle against a square by the separating-axis test on its four axes, each
+axis giving an interval of the cell centre's y. The runs are then painted sparsely: only the cells
+they cover are touched, with ``np.maximum.at`` keeping the tallest.
 """
 
 from __future__ import annotations
@@ -64,12 +65,29 @@ def height_map(obs: Obstacles, xy: np.ndarray, yaw: np.ndarray) -> np.ndarray:
     if xy.shape != (obs.n, 2) or yaw.shape != (obs.n,):
         raise ValueError(f"height_map: xy must have shape ({obs.n}, 2) and yaw ({obs.n},), "
                          f"got {xy.shape}, {yaw.shape}")
-    out = np.empty((obs.n, HEIGHT_MAP_SIZE), dtype=np.float32)
-    # Every point of a square of half side h lies within h * sqrt(2) of its centre.
-    coarse = obs.near(xy, COARSE_CELLS * COARSE_RES / 2 * np.sqrt(2) + 1e-6)
-    fine = coarse.near(xy, FINE_CELLS * FINE_RES / 2 * np.sqrt(2) + 1e-6)
-    out[:, :FINE_SIZE] = _raster(fine, xy, yaw, FINE_CELLS, FINE_RES).reshape(obs.n, -1)
-    out[:, FINE_SIZE:] = _raster(coarse, xy, yaw, COARSE_CELLS, COARSE_RES).reshape(obs.n, -1)
+    # Cull as Obstacles.near does, but into a flat list of (world, slot) pairs: every point of a
+    # square of half side h lies within h sqrt(2) of its centre.
+    d = obs.footprint_distance(xy[:, :1], xy[:, 1:])[:, 0]  # (N, M)
+    w, m = np.nonzero(d <= COARSE_CELLS * COARSE_RES / 2 * np.sqrt(2) + 1e-6)
+    fine = d[w, m] <= FINE_CELLS * FINE_RES / 2 * np.sqrt(2) + 1e-6
+
+    # The K obstacles in their body's frame.
+    c, s = np.cos(yaw[w]), np.sin(yaw[w])
+    rx, ry = obs.center[w, m, 0] - xy[w, 0], obs.center[w, m, 1] - xy[w, 1]
+    ox, oy = obs.axis[w, m, 0], obs.axis[w, m, 1]
+    shape = {
+        "cx": c * rx + s * ry, "cy": c * ry - s * rx, "ux": c * ox + s * oy, "uy": c * oy - s * ox,
+        "a": obs.core[w, m, 0], "b": obs.core[w, m, 1], "rho": obs.rounding[w, m],
+        "wall": obs.kind[w, m] == WALL,
+    }  # fmt: skip
+    heights = obs.height[w, m].astype(np.float32)
+
+    out = np.zeros((obs.n, HEIGHT_MAP_SIZE), dtype=np.float32)
+    flat = out.reshape(-1)
+    base = w * HEIGHT_MAP_SIZE
+    _paint(flat, base + FINE_SIZE, heights, *_runs(COARSE_CELLS, COARSE_RES, **shape), COARSE_CELLS)
+    fine_shape = {k: v[fine] for k, v in shape.items()}
+    _paint(flat, base[fine], heights[fine], *_runs(FINE_CELLS, FINE_RES, **fine_shape), FINE_CELLS)
     return out
 
 
@@ -78,21 +96,21 @@ def _centers(cells: int, res: float) -> np.ndarray:
     return -cells * res / 2 + res * (np.arange(cells) + 0.5)
 
 
-def _raster(obs: Obstacles, xy: np.ndarray, yaw: np.ndarray, cells: int, res: float) -> np.ndarray:
-    """One grid ``(N, cells, cells)`` float32: per cell the tallest footprint overlapping it."""
-    # Obstacles in BCS, each field (N, M, 1) to broadcast against the rows (cells,).
-    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
-    rx, ry = obs.center[..., 0] - xy[:, None, 0], obs.center[..., 1] - xy[:, None, 1]
-    cx, cy = (c * rx + s * ry)[..., None], (c * ry - s * rx)[..., None]
-    ux = (obs.axis[..., 0] * c + obs.axis[..., 1] * s)[..., None]
-    uy = (obs.axis[..., 1] * c - obs.axis[..., 0] * s)[..., None]
-    a, b = obs.core[..., 0, None], obs.core[..., 1, None]
-    rho = obs.rounding[..., None]
+def _runs(
+    cells: int, res: float, cx: np.ndarray, cy: np.ndarray, ux: np.ndarray, uy: np.ndarray, a: np.ndarray,
+    b: np.ndarray, rho: np.ndarray, wall: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """The cells of one grid that each of K footprints overlaps: per row i the run of columns
+    ``j_lo[k, i] <= j <= j_hi[k, i]`` (empty when j_lo > j_hi), each ``(K, cells)`` int.
+
+    Footprint k, in BCS: centre (cx, cy), axis (ux, uy), core half extents (a, b), rounding rho
+    (``obstacles.py``), a wall when ``wall`` (else a cylinder, core 0); all ``(K,)`` [m]."""
+    cx, cy, ux, uy, a, b, rho, wall = (v[:, None] for v in (cx, cy, ux, uy, a, b, rho, wall))
     g = _centers(cells, res)  # row centres x_i = column centres y_j
     h = res / 2 + _TOL  # half side of a cell's square
 
     # Cylinders: the clamped x gap leaves a y half-width of sqrt(rho² - gap²) beyond the square.
-    gap = np.maximum(np.abs(cx - g) - h, 0.0)  # (N, M, cells)
+    gap = np.maximum(np.abs(cx - g) - h, 0.0)  # (K, cells)
     room = rho * rho - gap * gap
     w = np.sqrt(np.maximum(room, 0.0))
     cyl_ok = room >= 0.0
@@ -113,23 +131,24 @@ def _raster(obs: Obstacles, xy: np.ndarray, yaw: np.ndarray, cells: int, res: fl
     wall_lo = np.maximum(np.maximum(cy - ty, su - tu), sv - tv)
     wall_hi = np.minimum(np.minimum(cy + ty, su + tu), sv + tv)
 
-    is_wall = (obs.kind == WALL)[..., None]
-    ok = obs.valid[..., None] & np.where(is_wall, wall_ok, cyl_ok)
-    lo = np.where(is_wall, wall_lo, cyl_lo)
-    hi = np.where(is_wall, wall_hi, cyl_hi)
-    # Columns j whose centre g0 + res j lies in [lo, hi]; rows that miss get an empty run.
-    g0 = g[0]
-    j_lo = np.where(ok, np.ceil(np.clip((lo - g0) / res, -1, cells)), cells).astype(np.int16)
-    j_hi = np.where(ok, np.floor(np.clip((hi - g0) / res, -1, cells)), -1).astype(np.int16)
+    ok = np.where(wall, wall_ok, cyl_ok)
+    lo = np.where(wall, wall_lo, cyl_lo)
+    hi = np.where(wall, wall_hi, cyl_hi)
+    # Columns j whose centre g0 + res j lies in [lo, hi], clipped to the grid.
+    j_lo = np.where(ok, np.ceil(np.clip((lo - g[0]) / res, 0, cells)), cells).astype(np.int64)
+    j_hi = np.where(ok, np.floor(np.clip((hi - g[0]) / res, -1, cells - 1)), -1).astype(np.int64)
+    return j_lo, j_hi
 
-    # Paint the runs: rank the obstacles by height so that one max over M of small ints picks the tallest.
-    order = np.argsort(obs.height, axis=1)
-    rank = np.empty_like(order)
-    np.put_along_axis(rank, order, np.arange(1, obs.slots + 1), 1)
-    dtype = np.uint8 if obs.slots < 256 else np.uint16
-    rank = rank.astype(dtype)[..., None, None]
-    col = np.arange(cells, dtype=np.int16)
-    cover = (col >= j_lo[..., None]) & (col <= j_hi[..., None])  # (N, M, cells, cells)
-    level = (cover * rank).max(1)  # (N, cells, cells): 0 ground, k the k-th lowest obstacle
-    heights = np.concatenate([np.zeros((obs.n, 1)), np.take_along_axis(obs.height, order, 1)], 1)
-    return np.take_along_axis(heights.astype(np.float32), level.reshape(obs.n, -1), 1).reshape(level.shape)
+
+def _paint(
+    flat: np.ndarray, base: np.ndarray, heights: np.ndarray, j_lo: np.ndarray, j_hi: np.ndarray, cells: int
+) -> None:
+    """Raise the cells of runs ``j_lo, j_hi`` ``(K, cells)`` to ``heights`` ``(K,)``, in place, in
+    the flat height maps ``flat``; grid k starts at ``flat[base[k]]`` ``(K,)``, row-major."""
+    length = j_hi - j_lo + 1
+    k, i = np.nonzero(length > 0)
+    run = length[k, i]
+    start = base[k] + i * cells + j_lo[k, i]  # flat index of each run's first cell
+    offset = np.cumsum(run) - run  # where each run begins in the list of all painted cells
+    cell = np.repeat(start - offset, run) + np.arange(run.sum())
+    np.maximum.at(flat, cell, np.repeat(heights[k], run))

@@ -155,6 +155,16 @@ class Obstacles:
             a[i] = b[0]
         return Obstacles(*arrays, validate=False)
 
+    def footprint_distance(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Distance ``(N, P, M)`` [m] from ground points ``x, y`` ``(N, P)`` [m] to each footprint of
+        their world: 0 inside, inf for empty slots."""
+        ux, uy = self.axis[:, None, :, 0], self.axis[:, None, :, 1]
+        rx, ry = x[..., None] - self.center[:, None, :, 0], y[..., None] - self.center[:, None, :, 1]
+        dx = np.maximum(np.abs(rx * ux + ry * uy) - self.core[:, None, :, 0], 0.0)
+        dy = np.maximum(np.abs(ry * ux - rx * uy) - self.core[:, None, :, 1], 0.0)
+        d = np.maximum(np.sqrt(dx * dx + dy * dy) - self.rounding[:, None], 0.0)
+        return np.where(self.valid[:, None], d, np.inf)
+
     def near(self, xy: np.ndarray, radius: float) -> Obstacles:
         """A culled copy: per world, the obstacles whose footprint comes within ``radius`` [m] of
         the point ``xy`` ``(N, 2)`` [m], in their original order, packed into as few slots as the
@@ -162,13 +172,7 @@ class Obstacles:
         xy = np.asarray(xy, dtype=np.float64)
         if xy.shape != (self.n, 2):
             raise ValueError(f"Obstacles.near: xy must have shape ({self.n}, 2), got {xy.shape}")
-        rx = xy[:, None, 0] - self.center[..., 0]
-        ry = xy[:, None, 1] - self.center[..., 1]
-        ux, uy = self.axis[..., 0], self.axis[..., 1]
-        dx = np.maximum(np.abs(rx * ux + ry * uy) - self.core[..., 0], 0.0)
-        dy = np.maximum(np.abs(ry * ux - rx * uy) - self.core[..., 1], 0.0)
-        reach = radius + self.rounding
-        keep = self.valid & (dx * dx + dy * dy <= reach * reach)
+        keep = self.footprint_distance(xy[:, :1], xy[:, 1:])[:, 0] <= radius  # (N, M)
         m = max(1, int(keep.sum(1).max(initial=0)))
         order = np.argsort(~keep, axis=1, kind="stable")[:, :m]  # kept slots first, in order
         kept = np.take_along_axis(keep, order, 1)
