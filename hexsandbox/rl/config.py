@@ -8,7 +8,8 @@ The paper's numbers (§VI: batch 128, replay 10k, Adam 1e-4 / 1e-3 with betas (0
 gamma 0.99, OU noise mu 0 / theta 0.15 / sigma 0.2, Gaussian noise sd 0.01 on the network's input
 and output, 4-layer FC networks) live in ``PAPER`` below and nowhere else. The paper is silent on
 the soft target update rate, the hidden widths and the warm-up; the choices are tau 0.005 (the
-usual DDPG/TD3 value), three hidden layers of 256 (4 linear layers) and 1000 warm-up transitions.
+usual DDPG/TD3 value), three hidden layers of 256 (4 linear layers) and 1000 transitions before
+the first update.
 """
 
 from __future__ import annotations
@@ -63,7 +64,7 @@ class LearnerConfig:
     updates_per_transition: float = 1.0
     """gradient (critic) updates per collected transition; the paper does one per env step"""
     learning_starts: int = 1000
-    """transitions collected with uniform random actions before the first update"""
+    """transitions in the replay memory before the first update (the actor explores meanwhile)"""
     checkpoint_every_s: float = 120.0
     """wall-clock seconds between checkpoint.pt writes"""
     log_every_s: float = 10.0
@@ -76,6 +77,10 @@ class LearnerConfig:
         for field in positive:
             if getattr(self, field) < 1:
                 raise ValueError(f"LearnerConfig.{field} must be >= 1, got {getattr(self, field)}")
+        if self.learning_starts > self.buffer_size:
+            raise ValueError(
+                f"LearnerConfig.learning_starts {self.learning_starts} > buffer_size {self.buffer_size}"
+            )
         if self.batch_size > self.buffer_size:
             raise ValueError(f"LearnerConfig.batch_size {self.batch_size} > buffer_size {self.buffer_size}")
         if not 0.0 <= self.gamma < 1.0:

@@ -2,8 +2,10 @@
 
 One loop serves every preset of ``hexsandbox.rl.config``: N worlds (``HexapodNavVectorEnv`` with
 random maps) step together; each vector step stores N transitions and earns
-``N * updates_per_transition`` gradient updates. The first ``learning_starts`` transitions of a
-fresh run use uniform random actions; after that the actor acts, with the paper's noise.
+``N * updates_per_transition`` gradient updates, once the replay memory holds
+``learning_starts`` transitions. The actor acts from the first step, with the paper's exploration
+noise (as in the original DDPG): uniform random footholds almost always make the robot unsafe
+within a step or two, so they would fill the memory with one kind of ending only.
 
 A run directory holds:
 
@@ -336,7 +338,6 @@ def train(
     ep_return = np.zeros(n)
     ep_paper = np.zeros(n)
     ep_deeploco = np.zeros(n)
-    random_until = 0 if ckpt is not None else c.learning_starts
     update_from = max(c.batch_size, c.learning_starts)
     credit = 0.0
     losses: dict[str, list[float]] = {}
@@ -349,10 +350,7 @@ def train(
     try:
         with _StopOnSignal() as stop:
             while not stopped:
-                if env_steps < random_until:
-                    action = learner.rng.uniform(-1.0, 1.0, (n, ACT_SIZE)).astype(np.float32)
-                else:
-                    action = learner.act(obs, explore=True)
+                action = learner.act(obs, explore=True)
                 next_obs, rew, terminated, truncated, info = env.step(action)
                 buffer.add(obs, action, rew, info["final_obs"], terminated)
                 obs = next_obs

@@ -1,0 +1,342 @@
+"""The HLC learner: configs, replay buffer, DDPG/TD3 learner, OU noise, train / resume / Ctrl-C,
+policy checkpoints and learning-curve plots."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from hexsandbox import cli
+from hexsandbox.checkpoint import CheckpointError, save_checkpoint
+from hexsandbox.obs import ACT_SIZE, OBS_SIZE, OBS_SLICES
+from hexsandbox.rl.buffer import ReplayBuffer
+from hexsandbox.rl.config import CONFIGS, LearnerConfig, get_config
+from hexsandbox.rl.ddpg import Learner, OUNoise, obs_scaling
+from hexsandbox.rl.plot import plot_runs, smooth
+from hexsandbox.rl.policy import LearnedPolicy, save_policy
+from hexsandbox.rl.train import train
+
+torch.set_num_threads(1)
+SMALL = LearnerConfig(name="small", buffer_size=256, batch_size=32, hidden=(32, 32, 32), learning_starts=32)
+
+
+def linear_layers(module: nn.Module) -> list[nn.Linear]:
+    return [m for m in module.modules() if isinstance(m, nn.Linear)]
+
+
+# --- configs ----------------------------------------------------------------------------------
+
+
+def test_paper_config_is_the_paper() -> None:
+    c = get_config("paper")
+    assert (c.batch_size, c.buffer_size, c.gamma) == (128, 10_000, 0.99)
+    assert (c.actor_lr, c.critic_lr, c.adam_betas) == (1e-4, 1e-3, (0.9, 0.999))
+    assert (c.ou_mu, c.ou_theta, c.ou_sigma) == (0.0, 0.15, 0.2)
+    assert (c.input_noise, c.output_noise) == (0.01, 0.01)
+    assert (c.twin_critics, c.policy_delay, c.target_noise, c.num_envs) == (False, 1, 0.0, 1)
+    assert c.updates_per_transition == 1.0 and len(c.hidden) + 1 == 4
+
+
+def test_config_round_trip_and_errors() -> None:
+    fast = CONFIGS["fast"]
+    assert LearnerConfig.from_dict(json.loads(json.dumps(fast.to_dict()))) == fast
+    with pytest.raises(ValueError, match="batch_size"):
+        LearnerConfig(name="x", buffer_size=10, batch_size=20, learning_starts=5)
+    with pytest.raises(ValueError, match="tau"):
+        LearnerConfig(name="x", tau=0.0)
+    with pytest.raises(ValueError, match="unknown field"):
+        LearnerConfig.from_dict({"name": "x", "lr": 1.0})
+    with pytest.raises(ValueError, match="paper"):
+        get_config("nope")
+
+
+# --- replay buffer ------------------------------------------------------------------------------
+
+
+def test_buffer_ring_wraps_and_keeps_the_newest() -> None:
+    buf = ReplayBuffer(5, obs_size=3, act_size=2)
+    for start in (0, 3):  # 3 then 4 transitions: the ring wraps once
+        n = 3 if start == 0 else 4
+        ids = np.arange(start, start + n, dtype=np.float32)
+        buf.add(
+            np.repeat(ids[:, None], 3, 1),
+            np.zeros((n, 2)),
+            ids,
+            np.repeat(ids[:, None] + 0.5, 3, 1),
+            np.zeros(n, dtype=bool),
+        )
+    assert len(buf) == 5 and buf.pos == 2
+    assert sorted(buf.rewards.tolist()) == [2.0, 3.0, 4.0, 5.0, 6.0]  # 0 and 1 were overwritten
+    np.testing.assert_array_equal(buf.next_obs[:, 0], buf.obs[:, 0] + 0.5)
+
+
+def test_buffer_sample_shapes_and_done_handling() -> None:
+    buf = ReplayBuffer(100, obs_size=OBS_SIZE, act_size=ACT_SIZE)
+    rng = np.random.default_rng(0)
+    n = 4
+    terminated = np.array([True, False, False, False])  # world 1 is truncated: not a terminal
+    buf.add(
+        rng.normal(size=(n, OBS_SIZE)),
+        rng.uniform(-1, 1, (n, ACT_SIZE)),
+        np.arange(n),
+        rng.normal(size=(n, OBS_SIZE)),
+        terminated,
+    )
+    batch = buf.sample(64, rng)
+    assert batch.obs.shape == batch.next_obs.shape == (64, OBS_SIZE)
+    assert batch.actions.shape == (64, ACT_SIZE) and batch.rewards.shape == batch.dones.shape == (64,)
+    assert all(t.dtype == torch.float32 for t in batch)
+    np.testing.assert_array_equal(batch.dones.numpy(), (batch.rewards.numpy() == 0).astype(np.float32))
+    with pytest.raises(ValueError, match="next_obs has shape"):
+        buf.add(np.zeros((2, OBS_SIZE)), np.zeros((2, 6)), np.zeros(2), np.zeros((3, OBS_SIZE)), np.zeros(2))
+
+
+# --- learner ------------------------------------------------------------------------------------
+
+
+def test_ddpg_and_td3_flags_build_the_expected_networks() -> None:
+    ddpg, td3 = Learner(CONFIGS["paper"]), Learner(CONFIGS["fast"])
+    assert len(ddpg.critics) == 1 and len(td3.critics) == 2
+    for learner in (ddpg, td3):
+        actor, critic = linear_layers(learner.actor), linear_layers(learner.critics[0])
+        assert [layer.out_features for layer in actor] == [256, 256, 256, ACT_SIZE]
+        assert [layer.out_features for layer in critic] == [256, 256, 256, 1]
+        assert actor[0].in_features == OBS_SIZE and critic[0].in_features == OBS_SIZE + ACT_SIZE
+    obs = np.random.default_rng(0).normal(0, 3, (16, OBS_SIZE)).astype(np.float32)
+    action = ddpg.act(obs, explore=False)
+    assert action.shape == (16, ACT_SIZE) and np.abs(action).max() <= 1.0
+    np.testing.assert_array_equal(action, ddpg.act(obs, explore=False))  # deterministic without explore
+
+
+def test_obs_scaling_covers_every_slice() -> None:
+    offset, scale = obs_scaling()
+    assert offset.shape == scale.shape == (OBS_SIZE,)
+    phase = OBS_SLICES["phase"]
+    np.testing.assert_allclose((np.array([0.0, 1.0]) - offset[phase]) * scale[phase], [-1.0, 1.0])
+    assert np.all(scale > 0)
+
+
+def fixed_batch(learner: Learner, rng: np.random.Generator):
+    buf = ReplayBuffer(256, learner.obs_size, learner.act_size)
+    obs = rng.normal(size=(256, learner.obs_size))
+    actions = rng.uniform(-1, 1, (256, learner.act_size))
+    rewards = obs[:, 0] - actions[:, 0]  # a learnable value function
+    buf.add(obs, actions, rewards, rng.normal(size=(256, learner.obs_size)), rng.random(256) < 0.5)
+    return buf.sample(128, rng)
+
+
+@pytest.mark.parametrize("twin", [False, True])
+def test_update_lowers_the_critic_loss_on_a_fixed_batch(twin: bool) -> None:
+    config = dataclasses.replace(SMALL, twin_critics=twin, policy_delay=2 if twin else 1)
+    learner = Learner(config, seed=0, obs_size=8, act_size=2)
+    batch = fixed_batch(learner, np.random.default_rng(0))
+    first = learner.update(batch)
+    for _ in range(150):
+        last = learner.update(batch)
+    assert last["critic_loss"] < 0.5 * first["critic_loss"]
+
+
+def test_policy_delay_updates_the_actor_every_other_step() -> None:
+    learner = Learner(dataclasses.replace(SMALL, twin_critics=True, policy_delay=2), obs_size=8, act_size=2)
+    batch = fixed_batch(learner, np.random.default_rng(1))
+    before = [p.clone() for p in learner.actor.parameters()]
+    assert "actor_loss" not in learner.update(batch)
+    assert all(torch.equal(a, b) for a, b in zip(before, learner.actor.parameters(), strict=True))
+    assert "actor_loss" in learner.update(batch)
+    assert learner.actor_updates == 1
+
+
+def test_learner_state_round_trip() -> None:
+    a = Learner(SMALL, seed=0, obs_size=8, act_size=2)
+    a.update(fixed_batch(a, np.random.default_rng(2)))
+    b = Learner(SMALL, seed=5, obs_size=8, act_size=2)
+    state = a.state_dict()
+    b.load_state_dict(state)
+    obs = np.random.default_rng(3).normal(size=(1, 8))
+    from_b = b.act(obs, explore=True)
+    torch.set_rng_state(state["rng"]["torch"])  # the training noise draws from torch's global generator
+    np.testing.assert_array_equal(a.act(obs, explore=True), from_b)  # same weights, same noise
+    assert b.updates == 1
+    c = Learner(dataclasses.replace(SMALL, hidden=(16, 16, 16)), obs_size=8, act_size=2)
+    with pytest.raises(ValueError, match="shape"):
+        c.load_state_dict(a.state_dict())
+
+
+def test_ou_noise_statistics() -> None:
+    theta, sigma = 0.15, 0.2
+    ou = OUNoise(8, 6, 0.0, theta, sigma, np.random.default_rng(0))
+    for _ in range(200):  # burn in to the stationary distribution
+        ou.sample()
+    xs = np.stack([ou.sample() for _ in range(5000)])  # (T, 8, 6)
+    sd = sigma / np.sqrt(1 - (1 - theta) ** 2)
+    assert abs(xs.mean()) < 0.05
+    assert xs.std() == pytest.approx(sd, rel=0.05)
+    lag1 = np.mean(xs[1:] * xs[:-1]) / np.mean(xs * xs)
+    assert lag1 == pytest.approx(1 - theta, abs=0.02)
+    ou.reset(np.array([True] + [False] * 7))
+    assert np.all(ou.x[0] == 0.0) and np.all(ou.x[1:] != 0.0)
+
+
+# --- train, resume, policy, plot ----------------------------------------------------------------
+
+SMOKE = dataclasses.replace(CONFIGS["paper"], batch_size=32, learning_starts=32, log_every_s=0.5)
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("run")
+    lines: list[dict] = []
+    result = train(
+        SMOKE,
+        "paper",
+        seed=3,
+        out=out,
+        episodes=6,
+        leg_controller="exact",
+        max_steps=8,
+        on_metrics=lines.append,
+        progress=False,
+        threads=1,
+    )
+    assert result.episodes >= 6 and result.stopped == "episodes"
+    assert lines[0]["type"] == "start" and lines[-1]["type"] == "end"
+    return out
+
+
+def read_lines(run: Path) -> list[dict]:
+    return [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+
+
+def test_train_writes_metrics_checkpoints_and_policies(smoke_run: Path) -> None:
+    for name in ("config.json", "checkpoint.pt", "best.pt", "final.pt"):
+        assert (smoke_run / name).is_file(), name
+    episodes = [line for line in read_lines(smoke_run) if line["type"] == "episode"]
+    assert [e["episode"] for e in episodes] == list(range(1, len(episodes) + 1))
+    keys = {
+        "env_steps",
+        "wall_s",
+        "return",
+        "return_paper",
+        "return_deeploco",
+        "targets_reached",
+        "clash",
+        "steps",
+    }
+    assert all(keys <= set(e) for e in episodes)
+    assert all(e["steps"] <= 8 and (e["clash"] is not None or e["steps"] == 8) for e in episodes)
+    assert all(e["return"] == e["return_paper"] for e in episodes)  # trained on eq. 1
+    assert json.loads((smoke_run / "config.json").read_text())["config"]["name"] == "paper"
+    ckpt = torch.load(smoke_run / "checkpoint.pt", weights_only=True)
+    assert ckpt["meta"]["env_steps"] == episodes[-1]["env_steps"]
+    assert ckpt["counters"]["updates"] == ckpt["meta"]["env_steps"] - SMOKE.learning_starts + 1  # 1 per step
+
+
+def test_policy_checkpoint_loads_and_acts(smoke_run: Path) -> None:
+    from hexsandbox.env import HexapodNavVectorEnv
+
+    policy = LearnedPolicy.load(smoke_run / "final.pt")
+    assert policy.config == "paper" and policy.reward == "paper" and policy.run["episodes"] >= 6
+    env = HexapodNavVectorEnv(2, leg_controller="exact", seed=0)
+    obs, _ = env.reset(seed=0)
+    action = policy.act(obs, env.state)
+    assert action.shape == (2, ACT_SIZE) and np.abs(action).max() <= 1.0
+    np.testing.assert_array_equal(action, policy.act(obs, env.state))
+
+
+def test_policy_loader_refuses_bad_files(smoke_run: Path, tmp_path: Path) -> None:
+    other = tmp_path / "llc.pt"
+    save_checkpoint(other, "llc", {"w": torch.zeros(2)}, {})
+    with pytest.raises(CheckpointError, match="format"):
+        LearnedPolicy.load(other)
+    with pytest.raises(CheckpointError, match=r"hexsandbox\.hlc"):
+        LearnedPolicy.load(smoke_run / "checkpoint.pt")  # the training checkpoint is not a policy
+    policy = LearnedPolicy.load(smoke_run / "best.pt")
+    wrong = tmp_path / "wrong.pt"
+    save_policy(wrong, policy.actor, (64, 64, 64), "paper", "paper", {})  # meta disagrees with the weights
+    with pytest.raises(CheckpointError, match="shape"):
+        LearnedPolicy.load(wrong)
+    with pytest.raises(ValueError, match="1759"):
+        policy.act(np.zeros((1, 12)))
+
+
+def test_resume_continues_the_run(smoke_run: Path) -> None:
+    before = [line for line in read_lines(smoke_run) if line["type"] == "episode"]
+    result = train(
+        None, resume=smoke_run / "checkpoint.pt", episodes=len(before) + 3, progress=False, threads=1
+    )
+    assert result.out == smoke_run and result.episodes >= len(before) + 3
+    lines = read_lines(smoke_run)
+    starts = [line for line in lines if line["type"] == "start"]
+    assert starts[-1]["resumed_from"] is not None and starts[-1]["episodes"] == len(before)
+    assert starts[-1]["leg_controller"] == "exact" and starts[-1]["max_steps"] == 8
+    episodes = [line["episode"] for line in lines if line["type"] == "episode"]
+    assert episodes == list(range(1, len(episodes) + 1))
+    with pytest.raises(ValueError, match="config"):
+        train(CONFIGS["fast"], resume=smoke_run / "checkpoint.pt", episodes=100, progress=False)
+
+
+def test_train_needs_a_budget(capsys: pytest.CaptureFixture[str]) -> None:
+    assert cli.main(["train", "--config", "paper"]) == 2
+    assert "budget" in capsys.readouterr().err
+
+
+def test_plot_writes_a_png(smoke_run: Path, tmp_path: Path) -> None:
+    out = plot_runs(
+        [smoke_run, smoke_run / "metrics.jsonl"], tmp_path / "curves.png", metric="return_deeploco", window=3
+    )
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(ValueError, match="metric"):
+        plot_runs([smoke_run], tmp_path / "x.png", metric="nope")
+    np.testing.assert_allclose(smooth(np.array([1.0, 3.0, 5.0, 7.0]), 2), [1.0, 2.0, 4.0, 6.0])
+
+
+def test_sigint_stops_cleanly(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    cmd = [
+        sys.executable,
+        "-m",
+        "hexsandbox.cli",
+        "train",
+        "--config",
+        "paper",
+        "--minutes",
+        "2",
+        "--out",
+        str(out),
+        "--leg-controller",
+        "exact",
+        "--max-steps",
+        "8",
+        "--threads",
+        "1",
+        "--no-progress",
+    ]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            metrics = out / "metrics.jsonl"
+            if metrics.is_file() and '"type": "episode"' in metrics.read_text():
+                break
+            assert proc.poll() is None, proc.communicate()
+            time.sleep(0.2)
+        os.kill(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert read_lines(out)[-1]["stopped"] == "interrupted"
+    assert (out / "checkpoint.pt").is_file() and (out / "final.pt").is_file()
+    LearnedPolicy.load(out / "final.pt")
