@@ -1,0 +1,276 @@
+"""Training runs started from the page: one ``hexsandbox train`` subprocess at a time.
+
+A run is a child process (its own session, so the terminal's Ctrl-C reaches only the server, which
+then stops the run itself) writing into ``DATA_DIR/runs/NAME/``: the trainer's ``metrics.jsonl``
+and checkpoints, plus ``stdout.log``, ``stderr.log`` and ``run.json`` (request and outcome, kept so
+that a restarted server still lists finished runs and their policies). A watcher thread per run
+waits for the exit, records the outcome (``finished``, ``stopped`` or ``failed`` with the stderr
+tail) and tells the server, which adds the run's policy to the menu. Stopping sends SIGINT (the
+trainer saves ``final.pt`` and exits) and kills the process if it has not gone after a grace time.
+The world loop never waits on any of this.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from hexsandbox.app.store import DataStore, check_name
+
+CONFIGS = ("paper", "fast")
+REWARDS = ("paper", "deeploco")
+MAX_MINUTES = 30.0  # budget cap of a run started from the page [min]
+STOP_GRACE_S = 15.0  # time between SIGINT and SIGKILL when a run is stopped [s]
+STDERR_TAIL = 2000  # characters of stderr kept in the report of a failed run
+
+RunStatus = Literal["running", "stopping", "finished", "stopped", "failed"]
+
+
+class RunError(ValueError):
+    """A run request the manager refuses (bad field, a run already going, unknown name)."""
+
+
+@dataclass(frozen=True)
+class RunRequest:
+    """What the page asks for."""
+
+    config: str = "fast"  # trainer configuration, one of CONFIGS
+    reward: str = "paper"  # reward, one of REWARDS (eq. 1 or eq. 2-3)
+    minutes: float = 5.0  # wall-clock budget, (0, MAX_MINUTES] [min]
+
+    def check(self) -> None:
+        if self.config not in CONFIGS:
+            raise RunError(f"config must be one of {CONFIGS}, got {self.config!r}")
+        if self.reward not in REWARDS:
+            raise RunError(f"reward must be one of {REWARDS}, got {self.reward!r}")
+        if not 0.0 < self.minutes <= MAX_MINUTES:
+            raise RunError(f"minutes must be in (0, {MAX_MINUTES:g}], got {self.minutes!r}")
+
+
+@dataclass
+class RunInfo:
+    """A run's record, as ``run.json`` and ``GET /api/runs/{name}`` show it."""
+
+    name: str
+    request: RunRequest
+    status: RunStatus = "running"
+    started: float = field(default_factory=time.time)  # unix time [s]
+    ended: float | None = None  # unix time [s]
+    returncode: int | None = None
+    error: str | None = None  # stderr tail of a failed run
+    policy: str | None = None  # checkpoint path once the run has produced one
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> RunInfo:
+        return cls(**{**d, "request": RunRequest(**d["request"])})
+
+
+def train_command(request: RunRequest, out: Path) -> list[str]:
+    """The trainer's command line for one run."""
+    return [
+        sys.executable, "-m", "hexsandbox.cli", "train",
+        "--config", request.config, "--reward", request.reward,
+        "--minutes", f"{request.minutes:g}", "--out", str(out),
+    ]  # fmt: skip
+
+
+def run_policy(run_dir: Path) -> Path | None:
+    """The checkpoint a run offers to the policy menu: ``best.pt``, else ``final.pt``."""
+    for name in ("best.pt", "final.pt"):
+        if (run_dir / name).exists():
+            return run_dir / name
+    return None
+
+
+class RunManager:
+    """Starts, watches, stops and lists runs; thread-safe.
+
+    ``command`` builds the child's argv from the request and the run dir (tests inject a fake
+    trainer); ``on_end(info)`` is called from the watcher thread when a run has ended.
+    """
+
+    def __init__(
+        self,
+        store: DataStore,
+        command: Callable[[RunRequest, Path], list[str]] = train_command,
+        on_end: Callable[[RunInfo], None] | None = None,
+        stop_grace_s: float = STOP_GRACE_S,
+    ) -> None:
+        self.store = store
+        self.command = command
+        self.on_end = on_end
+        self.stop_grace_s = stop_grace_s
+        self._lock = threading.Lock()
+        self._runs: dict[str, RunInfo] = {}
+        self._procs: dict[str, subprocess.Popen[bytes]] = {}
+        self._watchers: list[threading.Thread] = []
+        self._load_finished()
+
+    # --- queries ------------------------------------------------------------------------
+
+    def runs(self) -> list[RunInfo]:
+        with self._lock:
+            return sorted(self._runs.values(), key=lambda r: r.started)
+
+    def get(self, name: str) -> RunInfo:
+        check_name(name, "run name")
+        with self._lock:
+            if name not in self._runs:
+                raise KeyError(f"no run named {name!r}")
+            return self._runs[name]
+
+    def active(self) -> RunInfo | None:
+        with self._lock:
+            return next((r for r in self._runs.values() if r.status in ("running", "stopping")), None)
+
+    def metrics_path(self, name: str) -> Path:
+        return self.store.run_dir(self.get(name).name) / "metrics.jsonl"
+
+    def read_metrics(self, name: str, offset: int = 0) -> tuple[list[dict[str, Any]], int]:
+        """Complete ``metrics.jsonl`` lines after byte ``offset``, and the offset to read on from.
+        A line the trainer is still writing (no newline yet) waits for the next call."""
+        path = self.metrics_path(name)
+        if not path.exists():
+            return [], offset
+        with path.open("rb") as f:
+            f.seek(offset)
+            chunk = f.read()
+        end = chunk.rfind(b"\n") + 1
+        lines = []
+        for raw in chunk[:end].splitlines():
+            try:
+                lines.append(json.loads(raw))
+            except json.JSONDecodeError:
+                continue  # a trainer may print a stray non-JSON line; the curves skip it
+        return lines, offset + end
+
+    # --- control ------------------------------------------------------------------------
+
+    def start(self, request: RunRequest, name: str | None = None) -> RunInfo:
+        request.check()
+        name = check_name(name, "run name") if name else self._fresh_name(request)
+        run_dir = self.store.run_dir(name)
+        with self._lock:
+            busy = next((r for r in self._runs.values() if r.status in ("running", "stopping")), None)
+            if busy is not None:
+                raise RunError(f"run {busy.name!r} is still going; stop it first (one run at a time)")
+            if name in self._runs or run_dir.exists():
+                raise RunError(f"a run named {name!r} exists already")
+            run_dir.mkdir(parents=True)
+            info = RunInfo(name=name, request=request)
+            argv = self.command(request, run_dir)
+            with (run_dir / "stdout.log").open("wb") as out, (run_dir / "stderr.log").open("wb") as err:
+                proc = subprocess.Popen(argv, stdout=out, stderr=err, stdin=subprocess.DEVNULL,
+                                        start_new_session=True)  # fmt: skip
+            self._runs[name] = info
+            self._procs[name] = proc
+            self._save(info)
+        watcher = threading.Thread(target=self._watch, args=(name, proc), name=f"run-{name}", daemon=True)
+        watcher.start()
+        self._watchers.append(watcher)
+        return info
+
+    def stop(self, name: str) -> RunInfo:
+        """SIGINT now, SIGKILL after the grace time; returns at once (the watcher records the end)."""
+        info = self.get(name)
+        with self._lock:
+            proc = self._procs.get(name)
+            if proc is None or info.status != "running":
+                return info
+            info.status = "stopping"
+            self._save(info)
+        _signal(proc, signal.SIGINT)
+        killer = threading.Timer(self.stop_grace_s, _signal, args=(proc, signal.SIGKILL))
+        killer.daemon = True
+        killer.start()
+        return info
+
+    def shutdown(self, timeout: float = 20.0) -> None:
+        """Stop any active run and wait for the watchers (server exit)."""
+        active = self.active()
+        if active is not None:
+            self.stop(active.name)
+        deadline = time.monotonic() + timeout
+        for w in self._watchers:
+            w.join(max(0.0, deadline - time.monotonic()))
+
+    def wait(self, name: str, timeout: float) -> RunInfo:
+        """Block until the run has ended (tests, ``bench serve``); returns its record."""
+        deadline = time.monotonic() + timeout
+        while self.get(name).status in ("running", "stopping"):
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"run {name!r} still going after {timeout} s")
+            time.sleep(0.05)
+        return self.get(name)
+
+    # --- internals ----------------------------------------------------------------------
+
+    def _fresh_name(self, request: RunRequest) -> str:
+        base = f"{request.config}-{request.reward}-{time.strftime('%Y%m%d-%H%M%S')}"
+        name, k = base, 1
+        while name in self._runs or self.store.run_dir(name).exists():
+            k += 1
+            name = f"{base}-{k}"
+        return name
+
+    def _watch(self, name: str, proc: subprocess.Popen[bytes]) -> None:
+        rc = proc.wait()
+        run_dir = self.store.run_dir(name)
+        with self._lock:
+            info = self._runs[name]
+            info.returncode = rc
+            info.ended = time.time()
+            policy = run_policy(run_dir)
+            info.policy = str(policy) if policy else None
+            if info.status == "stopping":
+                info.status = "stopped"
+            elif rc == 0:
+                info.status = "finished"
+            else:
+                info.status = "failed"
+                tail = (run_dir / "stderr.log").read_bytes()[-STDERR_TAIL:].decode("utf-8", "replace")
+                info.error = f"exit code {rc}: {tail.strip() or '(no stderr)'}"
+            self._procs.pop(name, None)
+            self._save(info)
+        if self.on_end is not None:
+            self.on_end(info)
+
+    def _save(self, info: RunInfo) -> None:
+        path = self.store.run_dir(info.name) / "run.json"
+        tmp = path.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(info.to_dict(), indent=1))
+        os.replace(tmp, path)
+
+    def _load_finished(self) -> None:
+        """Runs of earlier sessions; one that was going when its server died counts as stopped."""
+        for path in sorted(self.store.runs_dir.glob("*/run.json")):
+            try:
+                info = RunInfo.from_dict(json.loads(path.read_text()))
+                check_name(info.name, "run name")
+            except (ValueError, TypeError, KeyError):
+                continue  # a hand-edited or foreign folder is not a run of ours; leave it alone
+            if info.status in ("running", "stopping"):
+                info.status = "stopped"
+            policy = run_policy(path.parent)
+            info.policy = str(policy) if policy else None
+            self._runs[info.name] = info
+
+
+def _signal(proc: subprocess.Popen[bytes], sig: int) -> None:
+    if proc.poll() is None:
+        try:
+            os.killpg(proc.pid, sig)  # the whole session: the trainer may have its own workers
+        except ProcessLookupError:
+            pass

@@ -1,0 +1,259 @@
+"""The sandbox's headless core: data dir, world loop, policy menu and training runs in one object.
+
+Both faces of the app -- the HTTP API (``api.py``) and the viser scene (``scene.py``) -- call the
+methods here, so an edit made in the page and one made with ``curl`` go through the same
+validation and the same command queue into the world loop. Nothing here imports viser or FastAPI.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import warnings
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hexsandbox.app.loop import EditError, MapItem, Snapshot, WorldLoop
+from hexsandbox.app.runs import RunInfo, RunManager, RunRequest, train_command
+from hexsandbox.app.store import DataStore
+from hexsandbox.controllers.policies import BASELINES, Policy, load_policy
+from hexsandbox.env import EnvConfig, HexapodNavEnv
+from hexsandbox.maps import OBSTACLE_KINDS, Map, MapError, Target, builtin_map, load_map, save_map
+from hexsandbox.paths import POLICY_DIR
+
+SANDBOX_MAX_STEPS = 1000  # HLC steps before an episode is cut and the robot starts over
+AHEAD = {"cylinder": 2.0, "wall": 2.0, "target": 3.5}  # placement ahead of the body when no x, y [m]
+DEFAULTS: dict[str, dict[str, float]] = {  # sizes of a new object when the request leaves them out [m]
+    "cylinder": {"radius": 0.25, "height": 0.6},
+    "wall": {"length": 1.5, "thickness": 0.15, "height": 0.08},
+    "target": {},
+}
+RUN_PREFIX = "run:"  # policy-menu names of training runs: "run:NAME"
+
+
+class PolicyError(ValueError):
+    """A policy the menu does not have, or whose checkpoint cannot be loaded."""
+
+
+def item_fields(item: MapItem) -> dict[str, Any]:
+    """An obstacle or target as JSON fields, with its ``kind``."""
+    kind = "target" if isinstance(item, Target) else item.kind
+    return {"kind": kind, **{k: float(v) for k, v in vars(item).items()}}
+
+
+def build_item(kind: str, fields: dict[str, Any]) -> MapItem:
+    """An obstacle or target from its fields; :class:`EditError` names a bad or missing field."""
+    cls = Target if kind == "target" else OBSTACLE_KINDS.get(kind)
+    if cls is None:
+        raise EditError(f"kind: unknown kind {kind!r}, expected cylinder, wall or target")
+    names = [f.name for f in dataclasses.fields(cls)]
+    for key in fields:
+        if key not in names:
+            raise EditError(f"{key}: a {kind} has no field {key!r} (fields: {', '.join(names)})")
+    for key in names:
+        if key not in fields:
+            raise EditError(f"{key}: missing")
+    try:
+        return cls(**fields)
+    except MapError as e:
+        raise EditError(str(e)) from None
+
+
+class Sandbox:
+    """Everything ``hexsandbox serve`` runs, minus the web servers. :meth:`start` / :meth:`stop`.
+
+    Args:
+        data_dir: where the live map, named maps and runs are kept (``store.py``).
+        map_source: a map file to start with; None takes the data dir's map, else the ``demo`` map.
+        policy: the policy-menu name to start with; ``"shipped"`` falls back to ``"greedy"`` (with a
+            warning) when ``policies/hlc.pt`` does not exist yet.
+        leg_controller: ``"learned"`` (``policies/llc.pt``; falls back to ``"exact"`` with a warning
+            when missing) or ``"exact"``.
+        train_command: builds a run's argv (tests inject a fake trainer).
+    """
+
+    def __init__(
+        self,
+        data_dir: str | os.PathLike[str],
+        map_source: str | os.PathLike[str] | None = None,
+        policy: str = "shipped",
+        leg_controller: str = "learned",
+        train_command: Callable[[RunRequest, Path], list[str]] = train_command,
+        stop_grace_s: float = 15.0,
+        fps: float | None = None,
+    ) -> None:
+        self.store = DataStore(data_dir)
+        self.warnings: list[str] = []  # said once at start-up (printed by ``serve``)
+        world_map = self._initial_map(map_source)
+        self.env = HexapodNavEnv(
+            leg_controller=self._leg_controller(leg_controller),
+            record_ticks=True,
+            config=EnvConfig(max_steps=SANDBOX_MAX_STEPS),
+        )
+        self.run_listeners: list[Callable[[RunInfo], None]] = []
+        self.runs = RunManager(self.store, train_command, on_end=self._run_ended, stop_grace_s=stop_grace_s)
+        name, pol = self._initial_policy(policy)
+        kwargs = {} if fps is None else {"fps": fps}
+        self.loop = WorldLoop(self.env, world_map, pol, name, on_edit=self.store.save_current, **kwargs)
+        self.store.save_current(world_map)
+
+    def start(self) -> None:
+        self.loop.start()
+
+    def stop(self) -> None:
+        self.runs.shutdown()
+        self.loop.stop()
+
+    # --- start-up -----------------------------------------------------------------------
+
+    def _initial_map(self, map_source: str | os.PathLike[str] | None) -> Map:
+        if map_source is not None:
+            return load_map(map_source)  # the user asked for this file: a bad one is an error
+        try:
+            saved = self.store.load_current()
+        except MapError as e:
+            self.warnings.append(f"the saved map is unreadable ({e}); starting with the demo map")
+            saved = None
+        return saved if saved is not None else builtin_map("demo")
+
+    def _leg_controller(self, name: str) -> str:
+        from hexsandbox.controllers.llc import DEFAULT_WEIGHTS
+
+        if name == "learned" and not Path(DEFAULT_WEIGHTS).exists():
+            self.warnings.append(f"{DEFAULT_WEIGHTS} does not exist yet: legs use the exact IK controller")
+            return "exact"
+        return name
+
+    def _initial_policy(self, name: str) -> tuple[str, Policy]:
+        try:
+            return name, self._load(name)
+        except PolicyError as e:
+            if name != "shipped":
+                raise
+            self.warnings.append(f"{e}; playing the greedy baseline instead")
+            return "greedy", self._load("greedy")
+
+    # --- reading --------------------------------------------------------------------------
+
+    def snapshot(self) -> Snapshot:
+        return self.loop.snapshot()
+
+    def state(self) -> dict[str, Any]:
+        """The world as ``GET /api/state`` reports it (JSON-ready)."""
+        s = self.snapshot()
+        return {
+            "frame": s.frame,
+            **dataclasses.asdict(s.counters),
+            "body_pose": s.body_pose.tolist(),
+            "feet_body": s.feet_body.tolist(),
+            "target": s.target.tolist(),
+            "playing": s.playing,
+            "speed": s.speed,
+            "policy": s.policy,
+            "map_version": s.map_version,
+            "objects": self.objects(s),
+            "performance": self.loop.latency_stats(),
+            "run": None if (r := self.runs.active()) is None else r.name,
+        }
+
+    def objects(self, snap: Snapshot | None = None) -> list[dict[str, Any]]:
+        items = snap.objects if snap is not None else self.loop.objects()
+        return [{"id": i, **item_fields(item)} for i, item in items]
+
+    def object(self, obj_id: int) -> dict[str, Any]:
+        for i, item in self.loop.objects():
+            if i == obj_id:
+                return {"id": i, **item_fields(item)}
+        raise KeyError(f"no object with id {obj_id}")
+
+    # --- editing (each one a command for the world loop) ----------------------------------
+
+    def add_object(self, kind: str, fields: dict[str, Any]) -> dict[str, Any]:
+        """Add a cylinder, wall or target; without x, y it goes ahead of the robot."""
+        def command() -> int:
+            f = {**DEFAULTS.get(kind, {}), **{k: v for k, v in fields.items() if v is not None}}
+            x, y, yaw = self.loop.snapshot().body_pose[[0, 1, 5]]
+            if "x" not in f and "y" not in f:
+                d = AHEAD.get(kind, 2.0)
+                f["x"], f["y"] = float(x + d * math.cos(yaw)), float(y + d * math.sin(yaw))
+            if kind == "wall" and "yaw" not in f:
+                f["yaw"] = float(np.round((yaw + math.pi / 2) % math.pi, 3))  # across the robot's path
+            return self.loop.add_object(build_item(kind, f))
+
+        return self.object(self.loop.call(command))
+
+    def update_object(self, obj_id: int, changes: dict[str, Any]) -> dict[str, Any]:
+        self.loop.call(lambda: self.loop.update_object(obj_id, changes))
+        return self.object(obj_id)
+
+    def delete_object(self, obj_id: int) -> None:
+        self.loop.call(lambda: self.loop.delete_object(obj_id))
+
+    def clear(self) -> None:
+        self.loop.call(self.loop.clear_objects)
+
+    def load_map(self, source: Map | dict[str, Any]) -> Map:
+        """Play a new map from its start; MapError names a bad field, EditError a blocked start."""
+        world_map = source if isinstance(source, Map) else load_map(source)
+        self.loop.call(lambda: self.loop.load_map(world_map))
+        return world_map
+
+    def save_map_as(self, name: str) -> Path:
+        path = self.store.map_path(name)
+        save_map(self.snapshot().map, path)
+        return path
+
+    def load_named_map(self, name: str) -> Map:
+        path = self.store.map_path(name)
+        if not path.exists():
+            raise KeyError(f"no saved map named {name!r}")
+        return self.load_map(load_map(path))
+
+    def playback(self, action: str, speed: float | None = None) -> None:
+        self.loop.call(lambda: self.loop.playback(action, speed))
+
+    # --- policies ---------------------------------------------------------------------------
+
+    def policy_names(self) -> list[str]:
+        names = ["shipped"] if (POLICY_DIR / "hlc.pt").exists() else []
+        names += list(BASELINES)
+        names += [RUN_PREFIX + r.name for r in self.runs.runs() if r.policy and r.status != "running"]
+        return names
+
+    def set_policy(self, name: str) -> None:
+        policy = self._load(name)  # loading a checkpoint takes a while: not on the loop thread
+        self.loop.call(lambda: self.loop.set_policy(policy, name))
+
+    def _load(self, name: str) -> Policy:
+        if name.startswith(RUN_PREFIX):
+            run = self.runs.get(name[len(RUN_PREFIX):])
+            if not run.policy:
+                raise PolicyError(f"run {run.name!r} has no checkpoint yet")
+            source: str | Path = run.policy
+        elif name == "shipped":
+            source = "shipped"
+            if not (POLICY_DIR / "hlc.pt").exists():
+                raise PolicyError(f"{POLICY_DIR / 'hlc.pt'} does not exist yet")
+        elif name in BASELINES:
+            source = name
+        else:
+            raise PolicyError(f"name: unknown policy {name!r}, expected one of {self.policy_names()}")
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # torch's load warnings say nothing to a page user
+                return load_policy(source)
+        except (OSError, ValueError, KeyError, RuntimeError) as e:
+            raise PolicyError(f"policy {name!r} cannot be loaded: {e}") from None
+
+    # --- runs -------------------------------------------------------------------------------
+
+    def start_run(self, request: RunRequest, name: str | None = None) -> RunInfo:
+        return self.runs.start(request, name)
+
+    def _run_ended(self, info: RunInfo) -> None:
+        for fn in self.run_listeners:
+            fn(info)
