@@ -13,7 +13,7 @@ Reward: eq. 1 of the paper (``"paper"``, default) or eq. 2-3 (``"deeploco"``); b
 ``info["reward_terms"]``.
 
 Episode: starts at the map's start pose and pursues the map's targets in order, then random ones
-(``EnvConfig.target_distance`` away, clear of obstacles). A target is reached when the body centre
+(anywhere in the arena, clear of obstacles). A target is reached when the body centre
 comes within 0.5 m (horizontal); the next one appears at once, and the episode goes on. It ends
 (terminated) on a clash event — ``"collision"``, ``"fall"``, ``"unsafe"`` — and is truncated after
 ``EnvConfig.max_steps`` HLC steps (default 200).
@@ -41,7 +41,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 
 from hexsandbox.controllers.leg import LegController, make_leg_controller
-from hexsandbox.maps import Map, clearance, load_map, random_map
+from hexsandbox.maps import Map, load_map, random_map, random_target
 from hexsandbox.obs import ACT_SIZE, OBS_SIZE, action_to_footholds, build_obs
 from hexsandbox.robot import load_robot
 from hexsandbox.world import step as world
@@ -58,7 +58,8 @@ class EnvConfig:
 
     max_steps: int = 200  # HLC steps before an episode is truncated
     target_radius: float = 0.5  # a target is reached within this horizontal distance [m]
-    target_distance: tuple[float, float] = (2.5, 5.0)  # random targets this far from the body [m]
+    target_distance: float = 2.5  # random targets at least this far from the body [m]
+    arena: float = 12.0  # random targets inside |x|, |y| <= arena / 2 - target_clearance [m]
     target_clearance: float = 0.6  # random targets at least this far from any obstacle [m]
     density: float = 0.08  # obstacles per m^2 of the random maps drawn when no map is given
     world: world.WorldConfig = field(default_factory=world.WorldConfig)
@@ -114,8 +115,9 @@ class NavCore:
             self.maps[i], self.rngs[i] = m, rng
             self.queues[i] = [(t.x, t.y) for t in m.targets]
         starts = np.array([[m.start.x, m.start.y, m.start.yaw] for m in maps])
-        fresh = world.reset_state(self.robot, starts, Obstacles.from_maps(maps), self.config.world)
-        self.state = _merge(self.state, fresh, idx, Obstacles.from_maps(self.maps))
+        obstacles = self.state.obstacles.set_worlds(idx, maps)
+        fresh = world.reset_state(self.robot, starts, obstacles.take(idx), self.config.world)
+        self.state = _merge(self.state, fresh, idx, obstacles)
         self.steps[idx] = 0
         self.targets_reached[idx] = 0
         for i in idx:
@@ -125,7 +127,7 @@ class NavCore:
         """Replace world i's obstacles and targets while its robot stays where it is (a live edit).
         The current target becomes the map's first one (or stays, if the map has none)."""
         self.maps[i] = m
-        self.state = replace(self.state, obstacles=Obstacles.from_maps(self.maps))
+        self.state = replace(self.state, obstacles=self.state.obstacles.set_world(i, m))
         self.queues[i] = [(t.x, t.y) for t in m.targets]
         if self.queues[i]:
             self._next_target(i)
@@ -138,20 +140,17 @@ class NavCore:
         self.d_best[i] = np.linalg.norm(self.target[i] - self.state.position[i, :2])
 
     def _random_target(self, i: int) -> tuple[float, float]:
-        """A point ``target_distance`` away, clear of obstacles (the clearest of a few tries)."""
-        rng, cfg = self.rngs[i], self.config
-        body = self.state.position[i, :2]
-        best, best_clear = (body[0] + cfg.target_distance[1], body[1]), -1.0
-        for _ in range(32):
-            angle = rng.uniform(-np.pi, np.pi)
-            dist = rng.uniform(*cfg.target_distance)
-            p = (float(body[0] + dist * np.cos(angle)), float(body[1] + dist * np.sin(angle)))
-            c = clearance(self.maps[i], *p)
-            if c >= cfg.target_clearance:
-                return p
-            if c > best_clear:
-                best, best_clear = p, c
-        return best
+        """A random point of the arena, clear of obstacles, at least ``target_distance`` from the body
+        (paper §IV-C: placed randomly in the map); 3 m ahead if the map is too crowded for one."""
+        cfg, body = self.config, self.state.position[i, :2]
+        try:
+            t = random_target(
+                self.maps[i], self.rngs[i], cfg.arena / 2, [tuple(body)], cfg.target_distance, cfg.target_clearance
+            )
+        except ValueError:
+            yaw = np.arctan2(self.state.rotation[i, 1, 0], self.state.rotation[i, 0, 0])
+            return float(body[0] + 3 * np.cos(yaw)), float(body[1] + 3 * np.sin(yaw))
+        return t.x, t.y
 
     # --- stepping -----------------------------------------------------------------------------
 
@@ -161,7 +160,7 @@ class NavCore:
         yaw = np.arctan2(s.rotation[:, 1, 0], s.rotation[:, 0, 0])
         hm = height_map(s.obstacles, s.position[:, :2], yaw)
         rel = np.concatenate([self.target - s.position[:, :2], -s.position[:, 2:]], -1)
-        goal = np.einsum("nji,nj->ni", s.rotation, rel)[:, :2]
+        goal = np.matmul(rel[:, None], s.rotation)[:, 0, :2]  # R^T rel
         return build_obs(hm, s.feet_body, s.phase, goal)
 
     def step(

@@ -104,12 +104,12 @@ def load_robot() -> Robot:
 
 def body_to_leg(robot: Robot, p_body: np.ndarray) -> np.ndarray:
     """Points ``(..., 6, 3)`` in BCS -> each leg's own frame ``(..., 6, 3)``."""
-    return np.einsum("lji,...lj->...li", robot.leg_to_body, p_body - robot.hips)
+    return np.matmul((p_body - robot.hips)[..., None, :], robot.leg_to_body)[..., 0, :]
 
 
 def leg_to_body(robot: Robot, p_leg: np.ndarray) -> np.ndarray:
     """Points ``(..., 6, 3)`` in each leg's frame -> BCS ``(..., 6, 3)``."""
-    return np.einsum("lij,...lj->...li", robot.leg_to_body, p_leg) + robot.hips
+    return np.matmul(p_leg[..., None, :], robot.leg_to_body.transpose(0, 2, 1))[..., 0, :] + robot.hips
 
 
 # --- inverse kinematics --------------------------------------------------------------------
@@ -156,7 +156,7 @@ def ik_leg(robot: Robot, p: np.ndarray) -> LegIK:
     Points the leg cannot reach at all (closer to U1 than the foot offset) give NaN lengths.
     """
     fx, fy, fz = robot.foot
-    r2 = np.einsum("...i,...i->...", p, p)
+    r2 = (p * p).sum(-1)
     with np.errstate(invalid="ignore"):
         l1 = np.sqrt(r2 - fy * fy - fz * fz) - fx
     vx = l1 + fx
@@ -170,8 +170,8 @@ def ik_leg(robot: Robot, p: np.ndarray) -> LegIK:
     alpha = _wrap(np.arctan2(fz, wx) - np.arctan2(p[..., 2], p[..., 0]))
     rot = _ry_rz(alpha, beta)
     offset = np.stack([l1, np.zeros_like(l1), np.zeros_like(l1)], -1)
-    s2 = np.einsum("...ij,...j->...i", rot, robot.s2 + offset)
-    s3 = np.einsum("...ij,...j->...i", rot, robot.s3 + offset)
+    s2 = np.matmul(rot, (robot.s2 + offset)[..., None])[..., 0]
+    s3 = np.matmul(rot, (robot.s3 + offset)[..., None])[..., 0]
     d2, d3 = s2 - robot.u2, s3 - robot.u3
     lengths = np.stack([l1, np.linalg.norm(d2, axis=-1), np.linalg.norm(d3, axis=-1)], -1)
     angles = np.stack([np.stack([alpha, beta], -1), _direction_angles(d2), _direction_angles(d3)], -2)
@@ -219,19 +219,17 @@ def fk_leg(
     idx = np.arange(len(p))
     for _ in range(max_iter):
         q = p[idx]
-        # One IK call on the point and its three forward-difference neighbours.
-        probe = np.concatenate([q[None], q[None] + eps * np.eye(3)[:, None, :]], 0)
-        lp = ik_leg(robot, probe).lengths
-        res = lp[0] - ls[idx]
+        res = ik_leg(robot, q).lengths - ls[idx]
         ok = np.all(np.abs(res) < tol, axis=-1)
         done[idx[ok]] = True
         keep = ~ok & np.all(np.isfinite(res), axis=-1)
         if not keep.any():
             break
-        jac = ((lp[1:] - lp[0]) / eps).transpose(1, 2, 0)[keep]  # (M, 3 lengths, 3 coords)
-        step = np.linalg.solve(jac, res[keep][..., None])[..., 0]
-        idx = idx[keep]
-        p[idx] -= step
+        idx, q, res = idx[keep], q[keep], res[keep]
+        # Forward-difference Jacobian: one IK call on the three shifted points.
+        probe = q[None] + eps * np.eye(3)[:, None, :]
+        jac = ((ik_leg(robot, probe).lengths - (res + ls[idx])) / eps).transpose(1, 2, 0)  # (M, 3, 3)
+        p[idx] -= np.linalg.solve(jac, res[..., None])[..., 0]
     return p.reshape(shape), done.reshape(shape[:-1])
 
 

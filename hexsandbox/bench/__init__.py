@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import sys
 
 TARGETS = {
     "env": ("hexsandbox.bench.env", "HLC steps per second of the world at N = 1 and 64, and the time split"),
@@ -17,10 +18,13 @@ TARGETS = {
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    # Only the chosen target's module is imported (the serve benchmark pulls in the web stack).
+    chosen = next((a for a in sys.argv[1:] if a in TARGETS), None)
     sub = parser.add_subparsers(dest="target", metavar="TARGET", required=True)
     for name, (module, help_text) in TARGETS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
-        importlib.import_module(module).add_arguments(p)
+        if name == chosen:
+            importlib.import_module(module).add_arguments(p)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -9,11 +9,12 @@ lengths within the stroke, runs forward kinematics and repeats until the foot is
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
 
-from hexsandbox.robot import Robot, ik_leg
+from hexsandbox.robot import Robot, fk_leg, ik_leg
 
 
 class LegController(Protocol):
@@ -29,8 +30,57 @@ class LegController(Protocol):
         ...
 
 
+@dataclass(frozen=True)
+class Trace:
+    """Every tick of a closed-loop run over a list of waypoints, for M legs."""
+
+    lengths: np.ndarray  # (T, M, 3) actuator lengths after each tick [m]
+    feet: np.ndarray  # (T, M, 3) feet after each tick, leg frame [m]
+    waypoint: np.ndarray  # (T,) int: the waypoint each tick worked toward
+    error: np.ndarray  # (K, M) distance from each waypoint when the loop left it [m]
+
+
+def track(
+    controller: LegController, robot: Robot, lengths: np.ndarray, feet: np.ndarray, waypoints: np.ndarray
+) -> Trace:
+    """The closed loop (SPEC §5) through waypoints ``(K, M, 3)`` from lengths and feet ``(M, 3)``
+    (leg frame): per tick, the legs farther than the tolerance from their waypoint get new lengths
+    from the controller, clipped to the stroke; forward kinematics (Newton, warm-started at the
+    waypoint) gives the feet; a waypoint is left when every foot is within tolerance or after
+    ``max_ticks`` ticks. Ticks are shared by all legs: a leg that has arrived waits."""
+    lengths = np.array(lengths, dtype=np.float64)
+    feet = np.array(feet, dtype=np.float64)
+    out_l, out_f, out_k, errors = [], [], [], []
+    for k, target in enumerate(waypoints):
+        error = np.linalg.norm(target - feet, axis=-1)
+        for _ in range(controller.max_ticks):
+            active = np.flatnonzero(error > controller.tolerance)
+            if active.size == 0:
+                break
+            new = np.clip(controller.tick(lengths[active], feet[active], target[active]), robot.home,
+                          robot.home + robot.stroke)  # fmt: skip
+            lengths[active] = new
+            feet[active] = fk_leg(robot, new, target[active])[0]
+            error[active] = np.linalg.norm(target[active] - feet[active], axis=-1)
+            out_l.append(lengths.copy())
+            out_f.append(feet.copy())
+            out_k.append(k)
+        errors.append(error)
+    m = len(lengths)
+    return Trace(
+        lengths=np.array(out_l).reshape(-1, m, 3),
+        feet=np.array(out_f).reshape(-1, m, 3),
+        waypoint=np.array(out_k, dtype=np.int64),
+        error=np.array(errors).reshape(-1, m),
+    )
+
+
 class ExactIK:
-    """The kinematic reference: the closed-form IK of the waypoint, reached in one tick."""
+    """The kinematic reference: the closed-form IK of the waypoint, reached in one tick.
+
+    Its :meth:`track` gives what the generic closed loop gives with this controller (one tick per
+    waypoint, the feet exactly on reachable waypoints), computed for all waypoints at once.
+    """
 
     name = "exact"
 
@@ -41,6 +91,21 @@ class ExactIK:
 
     def tick(self, lengths: np.ndarray, feet: np.ndarray, targets: np.ndarray) -> np.ndarray:
         return ik_leg(self.robot, targets).lengths
+
+    def track(self, robot: Robot, lengths: np.ndarray, feet: np.ndarray, waypoints: np.ndarray) -> Trace:
+        r = self.robot
+        new = np.clip(ik_leg(r, waypoints).lengths, r.home, r.home + r.stroke)
+        reached = fk_leg(r, new, waypoints)[0]
+        k = len(waypoints)
+        return Trace(new, reached, np.arange(k), np.linalg.norm(waypoints - reached, axis=-1))
+
+
+def run_track(
+    controller: LegController, robot: Robot, lengths: np.ndarray, feet: np.ndarray, waypoints: np.ndarray
+) -> Trace:
+    """The controller's own vectorised :meth:`track` where it has one, else the generic loop."""
+    own = getattr(controller, "track", None)
+    return own(robot, lengths, feet, waypoints) if own else track(controller, robot, lengths, feet, waypoints)
 
 
 LEG_CONTROLLERS = ("learned", "exact")

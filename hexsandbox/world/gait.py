@@ -24,9 +24,9 @@ class GaitConfig:
 
     hip_height: float = 0.96  # nominal hip-plane height above the ground [m] (json reference stance)
     swing_lift: float = 0.14  # height of the swing rectangle [m]; clears obstacles up to ~0.10 m
-    lift_waypoints: int = 2  # waypoints on the way up
+    lift_waypoints: int = 1  # waypoints on the way up (the path between ticks is clash-tested)
     across_waypoints: int = 5  # waypoints across
-    down_waypoints: int = 2  # waypoints on the way down
+    down_waypoints: int = 1  # waypoints on the way down
     stability_margin: float = 0.04  # the COM must stay this far inside the stance triangle [m]
     min_foot_distance: float = 0.15  # footholds closer than this are a dangerous state [m]
 
@@ -39,6 +39,11 @@ def rotate2(xy: np.ndarray, angle: np.ndarray | float) -> np.ndarray:
     """Planar vectors ``(..., 2)`` turned by ``angle`` [rad] (broadcast against ``xy[..., 0]``)."""
     c, s = np.cos(angle), np.sin(angle)
     return np.stack([c * xy[..., 0] - s * xy[..., 1], s * xy[..., 0] + c * xy[..., 1]], -1)
+
+
+def transform(rot: np.ndarray, t: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """``rot @ p + t`` for points ``(..., P, 3)``, rotations ``(..., 3, 3)``, translations ``(..., 3)``."""
+    return np.matmul(pts, np.swapaxes(rot, -1, -2)) + t[..., None, :]
 
 
 def rot_z(yaw: np.ndarray) -> np.ndarray:
@@ -95,13 +100,13 @@ def fit_rigid(body_pts: np.ndarray, world_pts: np.ndarray) -> tuple[np.ndarray, 
     """
     cb = body_pts.mean(1)
     cw = world_pts.mean(1)
-    h = np.einsum("npi,npj->nij", body_pts - cb[:, None], world_pts - cw[:, None])
+    h = np.matmul(np.swapaxes(body_pts - cb[:, None], 1, 2), world_pts - cw[:, None])
     u, _, vt = np.linalg.svd(h)
-    d = np.sign(np.linalg.det(np.einsum("nij,njk->nik", u, vt)))
+    d = np.sign(np.linalg.det(np.matmul(u, vt)))
     u[:, :, 2] *= d[:, None]
-    rot = np.einsum("nij,njk->nki", u, vt)
-    t = cw - np.einsum("nij,nj->ni", rot, cb)
-    fitted = np.einsum("nij,npj->npi", rot, body_pts) + t[:, None]
+    rot = np.swapaxes(np.matmul(u, vt), 1, 2)
+    t = cw - np.matmul(rot, cb[..., None])[..., 0]
+    fitted = transform(rot, t, body_pts)
     residual = np.linalg.norm(fitted - world_pts, axis=-1).max(1)
     return t, rot, residual
 

@@ -147,12 +147,17 @@ class Obstacles:
         :meth:`from_maps`); the slots grow if it needs more."""
         if not -self.n <= i < self.n:
             raise IndexError(f"Obstacles.set_world: world {i} out of range for {self.n} worlds")
-        new = Obstacles.from_maps([world])
+        return self.set_worlds([i], [world])
+
+    def set_worlds(self, idx: Sequence[int], worlds: Sequence[Any]) -> Obstacles:
+        """A copy with worlds ``idx`` replaced by ``worlds`` (in order); the slots grow if needed.
+        Only the new worlds are converted, so resetting a few of many worlds stays cheap."""
+        new = Obstacles.from_maps(worlds)
         m = max(self.slots, new.slots)
         out, new = self.padded(m), new.padded(m)
         arrays = [a.copy() for a in out._primary()]
         for a, b in zip(arrays, new._primary(), strict=True):
-            a[i] = b[0]
+            a[np.asarray(idx, dtype=int)] = b
         return Obstacles(*arrays, validate=False)
 
     def footprint_distance(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:

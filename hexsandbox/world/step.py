@@ -25,7 +25,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from hexsandbox.controllers.leg import LegController
+from hexsandbox.controllers.leg import LegController, run_track
 from hexsandbox.robot import (
     LEG_NAMES,
     Robot,
@@ -45,6 +45,7 @@ from hexsandbox.world.gait import (
     matrix_to_rpy,
     rot_z,
     rotate2,
+    transform,
     segments_cross,
     stability_margin,
     swing_path,
@@ -92,7 +93,7 @@ class WorldState:
 
     def feet_in_world(self) -> np.ndarray:
         """Current feet ``(N, 6, 3)`` in the world (from the body pose and BCS feet)."""
-        return np.einsum("nij,nlj->nli", self.rotation, self.feet_body) + self.position[:, None]
+        return transform(self.rotation, self.position, self.feet_body)
 
     def take(self, idx: np.ndarray) -> WorldState:
         """The worlds ``idx`` only."""
@@ -124,7 +125,7 @@ def reset_state(robot: Robot, start: np.ndarray, obstacles: Obstacles, cfg: Worl
     rot = rot_z(start[:, 2])
     pos = np.stack([start[:, 0], start[:, 1], np.full(n, cfg.gait.hip_height)], -1)
     lengths = ik_leg(robot, body_to_leg(robot, feet)).lengths
-    feet_world = np.einsum("nij,nlj->nli", rot, feet) + pos[:, None]
+    feet_world = transform(rot, pos, feet)
     return WorldState(pos, rot, lengths, feet, feet_world, np.zeros(n, dtype=np.int64), obstacles)
 
 
@@ -142,7 +143,7 @@ def robot_hits(
     """
     n = len(position)
     pts = leg_points(robot, feet_body)
-    world = {k: np.einsum("nij,nlj->nli", rotation, v) + position[:, None] for k, v in pts.items()}
+    world = {k: transform(rotation, position, v) for k, v in pts.items()}
     a = np.concatenate([world["u1"], world["knee"], world["u2"], world["u3"]], 1)
     b = np.concatenate([world["knee"], world["foot"], world["s2"], world["s3"]], 1)
     radius = np.repeat([cfg.actuator_radius, cfg.foot_radius, cfg.actuator_radius, cfg.actuator_radius], 6)
@@ -226,89 +227,102 @@ def step(
     bpos, brot = body_path(pos0, rpy0, p1, rpy1, k_total)
     world_wp = np.broadcast_to(state.feet_world[:, None], (n, k_total, 6, 3)).copy()
     world_wp[rows, :, swing] = swing_path(state.feet_world[rows, swing], fh_world, gait).transpose(0, 2, 1, 3)
-    body_wp = np.einsum("nkji,nklj->nkli", brot, world_wp - bpos[:, :, None])
+    body_wp = np.matmul(world_wp - bpos[:, :, None], brot)  # R^T (p - t), row-vector form
     leg_wp = body_to_leg(robot, body_wp)  # (N, K, 6, 3)
     reachable = feasible_leg(robot, ik_leg(robot, leg_wp)).all(-1)  # (N, K)
 
-    obstacles = state.obstacles.near(pos0[:, :2], cfg.cull_radius)
-    home, top = robot.home, robot.home + robot.stroke
-    lengths = state.lengths.copy()
-    feet_leg = body_to_leg(robot, state.feet_body)
-    position, rotation = pos0.copy(), state.rotation.copy()
-    stance_world = state.feet_world[rows, stance]
-    swing_prev = state.feet_world[rows, swing]
-    slip = np.zeros(n)
-    err_sum, err_max, ticks = np.zeros(n), np.zeros(n), np.zeros(n, dtype=np.int64)
-    traj: dict[str, list[np.ndarray]] = {"body_pose": [], "feet_body": [], "actuator_lengths": []}
+    # The leg controller's closed loop through all waypoints (it only sees BCS targets).
+    trace = run_track(
+        controller, robot, state.lengths.reshape(-1, 3), body_to_leg(robot, state.feet_body).reshape(-1, 3),
+        leg_wp.transpose(1, 0, 2, 3).reshape(k_total, -1, 3),
+    )  # fmt: skip
+    t_total = len(trace.waypoint)
+    feet_body = leg_to_body(robot, trace.feet.reshape(t_total, n, 6, 3))  # (T, N, 6, 3)
 
-    for k in range(k_total):
-        unreachable = alive & ~reachable[:, k]
-        event[unreachable], detail[unreachable] = (
-            "unsafe",
-            f"a waypoint is outside the workspace (waypoint {k})",
-        )
-        alive &= ~unreachable
-        target = leg_wp[:, k]
-        for _ in range(controller.max_ticks):
-            active = alive[:, None] & (np.linalg.norm(target - feet_leg, axis=-1) > controller.tolerance)
-            if not active.any():
-                break
-            new = np.clip(controller.tick(lengths[active], feet_leg[active], target[active]), home, top)
-            lengths[active] = new
-            feet_leg[active] = fk_leg(robot, new, target[active])[0]
-            ticks += active.any(1)
+    # Toy physics, for every tick at once (a tick's body pose depends only on that tick's feet):
+    # the stance feet do not move in the world, the body is their 3-D least-squares fit.
+    stance_world = state.feet_world[rows, stance]  # (N, 3, 3)
+    flat = feet_body.reshape(t_total * n, 6, 3)
+    tile = np.tile(np.arange(n), t_total)
+    every = np.arange(t_total * n)[:, None]
+    position, rotation, slip = fit_rigid(flat[every, stance[tile]], stance_world[tile])
+    # Clash tests against the obstacles the robot can reach during this step, for every tick.
+    near = state.obstacles.near(pos0[:, :2], cfg.cull_radius).take(tile)
+    hit, why = robot_hits(robot, position, rotation, flat, near, cfg)
+    # The swing feet's path since the previous tick.
+    swing_world = transform(rotation, np.zeros_like(position), flat[every, swing[tile]])
+    swing_world = swing_world.reshape(t_total, n, 3, 3) + position.reshape(t_total, n, 1, 3)
+    swing_prev = np.concatenate([state.feet_world[rows, swing][None], swing_world[:-1]], 0)
+    path = geometry.segment_hits(near, swing_prev.reshape(-1, 3, 3), swing_world.reshape(-1, 3, 3), cfg.foot_radius)
+    path = path.reshape(t_total, n, 3)
+    margin = stability_margin(position[:, :2], stance_world[tile][..., :2]).reshape(t_total, n)
+    hit, why = hit.reshape(t_total, n), why.reshape(t_total, n)
 
-            # Toy physics: the stance feet do not move in the world; the body follows them.
-            feet_body = leg_to_body(robot, feet_leg)
-            t, r, residual = fit_rigid(feet_body[rows, stance], stance_world)
-            position[alive], rotation[alive] = t[alive], r[alive]
-            slip = np.where(alive, np.maximum(slip, residual), slip)
+    # The first event of each world, tick by tick; collision before fall before unsafe.
+    ticks_k = trace.waypoint
+    never = t_total
+    collide = (hit >= 0) | (path >= 0).any(-1)
+    unsafe_tick = np.where(~reachable, np.searchsorted(ticks_k, np.arange(k_total))[None], never)  # (N, K)
+    falling = margin < gait.stability_margin
+    first = {
+        "collision": np.where(collide.any(0), collide.argmax(0), never),
+        "fall": np.where(falling.any(0), falling.argmax(0), never),
+        "unsafe": unsafe_tick.min(1) if k_total else np.full(n, never),
+    }
+    end = np.where(alive, t_total - 1, -1)  # the tick each world stops at; -1: it never moved
+    for w in np.flatnonzero(alive):
+        name = min(first, key=lambda e: first[e][w])
+        t = int(first[name][w])
+        if t >= never:
+            continue
+        event[w], end[w] = name, t
+        if name == "collision" and hit[t, w] >= 0:
+            detail[w] = why[t, w]
+        elif name == "collision":
+            j = int(np.flatnonzero(path[t, w] >= 0)[0])
+            detail[w] = f"the {LEG_NAMES[swing[w, j]]} swing foot touched obstacle {path[t, w, j]}"
+        elif name == "fall":
+            detail[w] = f"the centre of mass left the stance triangle (margin {margin[t, w]:.3f} m)"
+        else:
+            detail[w] = f"a waypoint is outside the workspace (waypoint {int(ticks_k[t])})"
+    alive = event == None  # noqa: E711
 
-            feet_now = np.einsum("nij,nlj->nli", rotation, feet_body) + position[:, None]
-            swing_now = feet_now[rows, swing]
-            hit, why = robot_hits(robot, position, rotation, feet_body, obstacles, cfg)
-            path = geometry.segment_hits(obstacles, swing_prev, swing_now, cfg.foot_radius)  # (N, 3)
-            swing_prev = swing_now
-            margin = stability_margin(position[:, :2], stance_world[..., :2])
-            for w in np.flatnonzero(alive):
-                if hit[w] >= 0:
-                    event[w], detail[w] = "collision", why[w]
-                elif (path[w] >= 0).any():
-                    j = int(np.flatnonzero(path[w] >= 0)[0])
-                    event[w] = "collision"
-                    detail[w] = f"the {LEG_NAMES[swing[w, j]]} swing foot touched obstacle {path[w, j]}"
-                elif margin[w] < gait.stability_margin:
-                    event[w] = "fall"
-                    detail[w] = f"the centre of mass left the stance triangle (margin {margin[w]:.3f} m)"
-            alive &= event == None  # noqa: E711
-            if record:
-                traj["body_pose"].append(np.concatenate([position, matrix_to_rpy(rotation)], -1))
-                traj["feet_body"].append(feet_body)
-                traj["actuator_lengths"].append(lengths.copy())
-        err = np.linalg.norm(target - feet_leg, axis=-1)
-        err_sum += err.mean(1)
-        err_max = np.maximum(err_max, err.max(1))
+    # Each world's state at the tick it stopped at (its last tick, or its event's).
+    position = position.reshape(t_total, n, 3)
+    rotation = rotation.reshape(t_total, n, 3, 3)
+    lengths_t = trace.lengths.reshape(t_total, n, 6, 3)
+    moved = end >= 0
+    at = np.maximum(end, 0), np.arange(n)
 
-    feet_body = leg_to_body(robot, feet_leg)
+    def pick(per_tick: np.ndarray, before: np.ndarray) -> np.ndarray:
+        return np.where(moved.reshape((n,) + (1,) * (before.ndim - 1)), per_tick[at], before)
+
     feet_world = state.feet_world.copy()
-    landed = np.einsum("nij,nlj->nli", rotation, feet_body[rows, swing]) + position[:, None]
-    feet_world[rows, swing] = np.where(alive[:, None, None], landed, feet_world[rows, swing])
+    feet_world[rows, swing] = np.where(alive[:, None, None], swing_world[at], feet_world[rows, swing])
     new_state = replace(
         state,
-        position=position,
-        rotation=rotation,
-        lengths=lengths,
-        feet_body=feet_body,
+        position=pick(position, pos0),
+        rotation=pick(rotation, state.rotation),
+        lengths=pick(lengths_t, state.lengths),
+        feet_body=pick(feet_body, state.feet_body),
         feet_world=feet_world,
         phase=np.where(alive, 1 - state.phase, state.phase),
     )
+    upto = np.arange(t_total)[:, None] <= end[None]
+    err = trace.error.reshape(k_total, n, 6)
     info = StepInfo(
         event=event,
         detail=detail,
-        foot_slip=slip,
-        llc_error=err_sum / k_total,
-        llc_error_max=err_max,
-        ticks=ticks,
-        trajectory={key: np.array(v) for key, v in traj.items()} if record else None,
+        foot_slip=np.where(upto, slip.reshape(t_total, n), 0.0).max(0, initial=0.0),
+        llc_error=err.mean((0, 2)),
+        llc_error_max=err.max((0, 2)),
+        ticks=end + 1,
+        trajectory={
+            "body_pose": np.concatenate([position, matrix_to_rpy(rotation)], -1),
+            "feet_body": feet_body,
+            "actuator_lengths": lengths_t,
+        }
+        if record
+        else None,
     )
     return new_state, info
