@@ -23,11 +23,17 @@ from __future__ import annotations
 import hashlib
 import heapq
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
+from hexsandbox.controllers.policies import Greedy, step_toward
+from hexsandbox.obs import OBS_SLICES
+from hexsandbox.robot import Robot
+from hexsandbox.world.step import WorldState
+
 OCTILE = math.sqrt(2.0)
+TARGET_MOVED = 0.05  # a target that moved farther than this is a new target: re-plan [m]
 
 
 @dataclass(frozen=True)
@@ -35,12 +41,13 @@ class PlannerConfig:
     """Grid and path-following settings of the planner baseline."""
 
     cell: float = 0.1  # grid cell edge [m]
-    clearance: float = 1.0  # preferred body-centre distance to any obstacle [m]: half-width + margin
-    hard_clearance: float = 0.8  # body-centre distance below which a cell is impassable [m] (feet reach 0.8)
+    clearance: float = 1.3  # preferred body-centre distance to any obstacle [m]: half-width + margin
+    hard_clearance: float = 0.95  # body-centre distance below which a cell is impassable [m]
     soft_weight: float = 4.0  # extra cost per metre at hard_clearance, falling linearly to 0 at clearance
     escape_weight: float = 20.0  # extra cost per metre inside the hard band around the start or goal
     margin: float = 4.0  # the grid spans start and goal plus this much on every side [m]
-    lookahead: float = 1.0  # the stepping goal is this far ahead along the path [m]
+    lookahead: float = 0.6  # the stepping goal is this far ahead along the path [m]
+    turn_slowdown: float = 0.5  # the stride shrinks by this share at a full-rate turn
     replan_distance: float = 0.8  # re-plan when the body is farther than this from the path [m]
 
     def __post_init__(self) -> None:
@@ -229,18 +236,17 @@ def plan_path(
     return path
 
 
-def lookahead_point(path: np.ndarray, xy: np.ndarray, distance: float) -> tuple[np.ndarray, float]:
-    """The point ``distance`` [m] further along ``path`` ``(K, 2)`` than the path vertex nearest
-    ``xy`` ``(2,)`` (the path's end if it is closer), and how far ``xy`` is from that vertex [m]."""
-    gaps = np.linalg.norm(path - xy, axis=-1)
-    k = int(np.argmin(gaps))
+def lookahead_point(path: np.ndarray, xy: np.ndarray, distance: float) -> np.ndarray:
+    """The point ``(2,)`` ``distance`` [m] further along ``path`` ``(K, 2)`` than the path vertex
+    nearest ``xy`` ``(2,)``, or the path's end if that is closer."""
+    k = int(np.argmin(np.linalg.norm(path - xy, axis=-1)))
     seg = np.linalg.norm(np.diff(path[k:], axis=0), axis=-1)
     along = np.concatenate([[0.0], np.cumsum(seg)])
     m = int(np.searchsorted(along, distance))
     if m >= len(along):
-        return path[-1].copy(), float(gaps[k])
+        return path[-1].copy()
     t = (distance - along[m - 1]) / max(seg[m - 1], 1e-12)
-    return path[k + m - 1] + t * (path[k + m] - path[k + m - 1]), float(gaps[k])
+    return path[k + m - 1] + t * (path[k + m] - path[k + m - 1])
 
 
 # --- the policy -----------------------------------------------------------------------------
@@ -250,24 +256,89 @@ def lookahead_point(path: np.ndarray, xy: np.ndarray, distance: float) -> tuple[
 class _WorldPlan:
     """What the planner remembers about one world."""
 
-    key: bytes  # digest of the obstacle arrays and the target the path was planned for
-    path: np.ndarray | None  # (K, 2) world xy [m]; None: no path, go greedy
+    key: bytes  # digest of the obstacle arrays the path was planned on
+    target: np.ndarray  # (2,) world xy of the target it leads to [m]
+    origin: np.ndarray  # (2,) body xy when it was planned [m]
+    path: np.ndarray | None  # (K, 2) world xy [m]; None: there was no path, go greedy
 
 
-@dataclass
-class PlanCache:
-    """Paths of N worlds, kept until a world's obstacles or target change."""
-
-    plans: dict[int, _WorldPlan] = field(default_factory=dict)
-    plans_made: int = 0  # how many A* searches ran (for tests and benchmarks)
-
-
-def world_key(
-    kind: np.ndarray, center: np.ndarray, yaw: np.ndarray, half: np.ndarray, target: np.ndarray
-) -> bytes:
-    """Digest of one world's obstacle arrays and target: equal digests mean the same plan."""
+def obstacle_key(kind: np.ndarray, center: np.ndarray, yaw: np.ndarray, half: np.ndarray) -> bytes:
+    """Digest of one world's obstacle arrays: equal digests, same obstacles."""
     h = hashlib.blake2b(digest_size=16)
     for a in (kind, center, yaw, half):
         h.update(np.ascontiguousarray(a).tobytes())
-    h.update(np.round(np.asarray(target, dtype=np.float64), 6).tobytes())
     return h.digest()
+
+
+def _target_world(state: WorldState, i: int, goal: np.ndarray) -> np.ndarray:
+    """World xy ``(2,)`` of the target from its BCS (x, y) ``goal`` ``(2,)`` in world ``i``.
+
+    The observation holds ``(R^T (target - body))[:2]`` with the target on the ground; the BCS z
+    that is left out follows from the target's world height being 0, which inverts it exactly."""
+    r, p = state.rotation[i], state.position[i]
+    gz = (-p[2] - r[2, 0] * goal[0] - r[2, 1] * goal[1]) / r[2, 2]
+    return p[:2] + (r @ np.array([goal[0], goal[1], gz]))[:2]
+
+
+def _to_body(state: WorldState, i: int, xy: np.ndarray) -> np.ndarray:
+    """A ground point ``(2,)`` in the world -> its (x, y) in world ``i``'s BCS ``(2,)``."""
+    p = state.position[i]
+    return (state.rotation[i].T @ np.array([xy[0] - p[0], xy[1] - p[1], -p[2]]))[:2]
+
+
+class Planner:
+    """The planner baseline as a ``Policy``: A* round every obstacle, then the greedy stepping rule
+    (``hexsandbox.controllers.policies.step_toward``) toward a look-ahead point on the path.
+
+    The stride shrinks while the body turns (``turn_slowdown``), the one change to the greedy rule.
+    It needs the world state (``state.obstacles``, the body pose) and keeps one path per world (see
+    the module docstring for when it re-plans). ``plans_made`` counts the A* searches run.
+    """
+
+    name = "planner"
+
+    def __init__(self, config: PlannerConfig | None = None, robot: Robot | None = None) -> None:
+        self.config = config or PlannerConfig()
+        self.greedy = Greedy(robot)
+        self.plans: dict[int, _WorldPlan] = {}
+        self.plans_made = 0
+
+    def _plan(self, state: WorldState, i: int, target: np.ndarray) -> _WorldPlan:
+        ob = state.obstacles
+        args = (ob.kind[i], ob.center[i], ob.yaw[i], ob.half[i])
+        key = obstacle_key(*args)
+        body = state.position[i, :2]
+        old = self.plans.get(i)
+        if old is not None and old.key == key and np.linalg.norm(old.target - target) < TARGET_MOVED:
+            if old.path is None:
+                stale = np.linalg.norm(body - old.origin) > self.config.replan_distance
+            else:
+                stale = np.linalg.norm(old.path - body, axis=-1).min() > self.config.replan_distance
+            if not stale:
+                return old
+        self.plans_made += 1
+        plan = _WorldPlan(key, target.copy(), body.copy(), plan_path(*args, body, target, self.config))
+        self.plans[i] = plan
+        return plan
+
+    def act(self, obs: np.ndarray, state: WorldState | None = None) -> np.ndarray:
+        """Actions ``(N, 6)`` for observations ``(N, 1759)`` of the worlds in ``state``."""
+        if state is None:
+            raise ValueError("Planner.act needs the world state (obstacles and body pose), got None")
+        obs = np.atleast_2d(obs)
+        if len(obs) != state.n:
+            raise ValueError(f"Planner.act: {len(obs)} observations for {state.n} worlds")
+        goal = obs[:, OBS_SLICES["goal"]].astype(np.float64)
+        phase = obs[:, OBS_SLICES["phase"]][:, 0].round().astype(int)
+        aim = goal.copy()
+        for i in range(state.n):
+            plan = self._plan(state, i, _target_world(state, i, goal[i]))
+            if plan.path is not None:
+                point = lookahead_point(plan.path, state.position[i, :2], self.config.lookahead)
+                aim[i] = _to_body(state, i, point)
+        g = self.greedy
+        # Shorter strides while turning: from rest, a full stride with a turn of 0.1-0.6 rad to the
+        # left sets the right middle foothold within min_foot_distance of the right front foot.
+        heading = np.abs(np.arctan2(aim[:, 1], aim[:, 0]))
+        advance = g.max_advance * (1.0 - self.config.turn_slowdown * np.minimum(heading / g.max_turn, 1.0))
+        return step_toward(g.robot, aim, phase, advance, g.max_turn)

@@ -1,0 +1,386 @@
+"""``hexsandbox eval``: score a policy on maps, print a table or JSON, draw top views.
+
+An episode starts at its map's start pose and pursues the map's targets (random ones after them, or
+from the start if it has none) until a clash ends it or the step limit truncates it. Episodes run
+in batches over the one batched task core (``hexsandbox.env.NavCore``): each world is reset by hand
+to the next pending episode when its episode ends, so every episode is counted exactly once and
+episode ``k`` always runs on map ``k`` with its own seeded random targets, whatever the batch size.
+
+Metrics (:meth:`EvalResult.metrics`, the ``--json`` keys):
+
+- ``episodes``: episodes run.
+- ``success_rate``: share of episodes that reached their first target (a clash ends an episode, so
+  a target reached is a target reached without a clash).
+- ``targets_per_episode``: mean targets reached per episode.
+- ``clash_rate`` / ``fall_rate``: share of episodes ended by any clash (collision, fall, unsafe) /
+  by a fall.
+- ``mean_steps``: mean episode length in HLC steps.
+- ``reward_paper`` / ``reward_deeploco``: mean episode return under eq. 1 / eq. 2-3.
+- ``llc_error_mean``: mean LLC error over every step of every episode [m].
+
+Code (the web app, the README tables) calls :func:`evaluate`; the CLI calls :func:`run`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from hexsandbox.controllers.leg import LEG_CONTROLLERS
+from hexsandbox.controllers.policies import Policy, load_policy
+from hexsandbox.env import EnvConfig, NavCore
+from hexsandbox.maps import Map, builtin_map, builtin_map_names, load_map, random_map
+from hexsandbox.rl.suite import suite_maps
+from hexsandbox.rl.topview import EpisodeRecord, plot_topview
+from hexsandbox.world.step import CLASH_EVENTS
+
+METRIC_KEYS = (
+    "episodes",
+    "success_rate",
+    "targets_per_episode",
+    "clash_rate",
+    "fall_rate",
+    "mean_steps",
+    "reward_paper",
+    "reward_deeploco",
+    "llc_error_mean",
+)
+DEFAULT_RANDOM_EPISODES = 20  # ``--maps random`` without ``--episodes``
+
+
+@dataclass(frozen=True)
+class EpisodeSummary:
+    """The numbers of one evaluated episode."""
+
+    map_name: str
+    steps: int  # HLC steps taken
+    targets: int  # targets reached
+    event: str | None  # the clash that ended it ("collision", "fall", "unsafe"), None if truncated
+    reward_paper: float  # return under eq. 1
+    reward_deeploco: float  # return under eq. 2-3
+    llc_error: float  # mean LLC error over its steps [m]
+
+
+@dataclass(frozen=True)
+class EvalResult:
+    """Every episode of one evaluation, in episode order; ``records`` with ``record=True``."""
+
+    policy: str
+    episodes: list[EpisodeSummary]
+    records: list[EpisodeRecord] | None = None
+
+    def metrics(self) -> dict[str, float | int]:
+        """The summary, keyed by :data:`METRIC_KEYS` (see the module docstring)."""
+        eps = self.episodes
+        steps = np.array([e.steps for e in eps], dtype=np.float64)
+        events = [e.event for e in eps]
+        return {
+            "episodes": len(eps),
+            "success_rate": float(np.mean([e.targets >= 1 for e in eps])),
+            "targets_per_episode": float(np.mean([e.targets for e in eps])),
+            "clash_rate": float(np.mean([ev in CLASH_EVENTS for ev in events])),
+            "fall_rate": float(np.mean([ev == "fall" for ev in events])),
+            "mean_steps": float(steps.mean()),
+            "reward_paper": float(np.mean([e.reward_paper for e in eps])),
+            "reward_deeploco": float(np.mean([e.reward_deeploco for e in eps])),
+            # Weighted by steps: the mean over every step taken, as the paper's figure.
+            "llc_error_mean": float(np.sum([e.llc_error * e.steps for e in eps]) / max(steps.sum(), 1.0)),
+        }
+
+
+@dataclass
+class _Running:
+    """One episode in progress in one world of the batch."""
+
+    index: int  # episode number
+    map: Map
+    steps: int = 0
+    targets: int = 0
+    reward_paper: float = 0.0
+    reward_deeploco: float = 0.0
+    llc_error_sum: float = 0.0  # [m]
+    body: list[np.ndarray] = field(default_factory=list)  # (3,) x, y, yaw per step
+    contact_leg: list[int] = field(default_factory=list)
+    contact_xy: list[np.ndarray] = field(default_factory=list)  # (2,) each
+    targets_xy: list[np.ndarray] = field(default_factory=list)  # (2,) each
+
+
+def _pose3(pose6: np.ndarray) -> np.ndarray:
+    return np.array([pose6[0], pose6[1], pose6[5]])
+
+
+def evaluate(
+    policy: Policy,
+    maps: Sequence[Map],
+    episodes: int | None = None,
+    *,
+    seed: int = 0,
+    leg_controller: str = "learned",
+    max_steps: int | None = None,
+    num_envs: int = 16,
+    record: bool = False,
+    config: EnvConfig | None = None,
+) -> EvalResult:
+    """Run ``episodes`` episodes (default ``len(maps)``; episode ``k`` on ``maps[k % len(maps)]``)
+    of ``policy``, ``num_envs`` at a time. ``seed`` seeds the random targets (episode ``k`` draws
+    from ``default_rng([seed, k])``). ``record=True`` keeps each episode's trajectory in
+    ``EvalResult.records`` (for :func:`hexsandbox.rl.topview.plot_topview`)."""
+    maps = list(maps)
+    if not maps:
+        raise ValueError("evaluate: no maps given")
+    episodes = len(maps) if episodes is None else episodes
+    if episodes < 1 or num_envs < 1:
+        raise ValueError(f"evaluate: episodes and num_envs must be >= 1, got {episodes}, {num_envs}")
+    cfg = config or EnvConfig()
+    if max_steps is not None:
+        if max_steps < 1:
+            raise ValueError(f"evaluate: max_steps must be >= 1, got {max_steps}")
+        cfg = EnvConfig(**{**cfg.__dict__, "max_steps": max_steps})
+    n = min(num_envs, episodes)
+    core = NavCore(n, leg_controller, "paper", cfg)
+    running: list[_Running | None] = [None] * n
+    summaries: list[EpisodeSummary | None] = [None] * episodes
+    records: list[EpisodeRecord | None] = [None] * episodes
+    pending = iter(range(episodes))
+
+    def start(worlds: Sequence[int]) -> None:
+        """Begin the next pending episodes in ``worlds``; worlds left over go idle (reset to their
+        last map so that they step from a sound state, their steps ignored)."""
+        fresh, idle = [], []
+        for w in worlds:
+            k = next(pending, None)
+            if k is None:
+                idle.append(w)
+                continue
+            running[w] = _Running(k, maps[k % len(maps)])
+            fresh.append(w)
+        core.reset_worlds(
+            fresh,
+            [running[w].map for w in fresh],
+            [np.random.default_rng([seed, running[w].index]) for w in fresh],
+        )
+        core.reset_worlds(idle, [core.maps[w] for w in idle], [np.random.default_rng(0) for _ in idle])
+        for w in fresh if record else ():
+            ep = running[w]
+            ep.body.append(_pose3(core.state.body_pose[w]))
+            ep.targets_xy.append(core.target[w].copy())
+            ep.contact_leg.extend(range(6))
+            ep.contact_xy.extend(core.state.feet_world[w, :, :2].copy())
+
+    start(range(n))
+    groups = np.array(core.robot.groups)
+    while any(r is not None for r in running):
+        active = np.array([r is not None for r in running])
+        phase = core.state.phase.copy()
+        actions = np.asarray(policy.act(core.observe(), core.state), dtype=np.float64)
+        # Idle worlds (no episode left) take the rest pose's action; their steps are ignored.
+        actions[~active] = 0.0
+        _, _, terminated, truncated, info = core.step(actions)
+        ended = []
+        for w in np.flatnonzero(active):
+            ep = running[w]
+            ep.steps += 1
+            ep.reward_paper += float(info["reward_terms"]["paper"][w])
+            ep.reward_deeploco += float(info["reward_terms"]["deeploco"][w])
+            ep.llc_error_sum += float(info["llc_error"][w])
+            ep.targets = int(info["targets_reached"][w])
+            event = info["event"][w]
+            if record:
+                ep.body.append(_pose3(info["body_pose"][w]))
+                if not terminated[w]:
+                    for leg in groups[phase[w]]:
+                        ep.contact_leg.append(int(leg))
+                        ep.contact_xy.append(core.state.feet_world[w, leg, :2].copy())
+                if event == "target":
+                    ep.targets_xy.append(info["target"][w].copy())
+            if terminated[w] or truncated[w]:
+                clash = event if terminated[w] else None
+                summaries[ep.index] = EpisodeSummary(
+                    ep.map.name,
+                    ep.steps,
+                    ep.targets,
+                    clash,
+                    ep.reward_paper,
+                    ep.reward_deeploco,
+                    ep.llc_error_sum / ep.steps,
+                )
+                if record:
+                    records[ep.index] = _record(ep, core, w, clash)
+                running[w] = None
+                ended.append(int(w))
+        start(ended)
+    return EvalResult(policy.name, list(summaries), list(records) if record else None)
+
+
+def _record(ep: _Running, core: NavCore, w: int, clash: str | None) -> EpisodeRecord:
+    ob = core.state.obstacles
+    keep = ob.kind[w] >= 0
+    body = np.array(ep.body)
+    reached = np.arange(len(ep.targets_xy)) < ep.targets
+    return EpisodeRecord(
+        name=ep.map.name,
+        obstacle_kind=ob.kind[w][keep].copy(),
+        obstacle_center=ob.center[w][keep].copy(),
+        obstacle_yaw=ob.yaw[w][keep].copy(),
+        obstacle_half=ob.half[w][keep].copy(),
+        obstacle_height=ob.height[w][keep].copy(),
+        body_path=body,
+        contact_leg=np.array(ep.contact_leg, dtype=int),
+        contact_xy=np.array(ep.contact_xy).reshape(-1, 2),
+        targets=np.array(ep.targets_xy).reshape(-1, 2),
+        reached=reached,
+        event=clash,
+        clash_xy=body[-1, :2].copy() if clash else None,
+        steps=ep.steps,
+        reward_paper=ep.reward_paper,
+        reward_deeploco=ep.reward_deeploco,
+    )
+
+
+# --- the command ------------------------------------------------------------------------------
+
+
+def resolve_maps(specs: Sequence[str], episodes: int | None, seed: int, density: float) -> list[Map]:
+    """The maps named on the command line: ``["random"]`` (``episodes`` fresh random maps drawn
+    from ``seed``), ``["suite"]`` (the standard suite), or built-in map names and map files."""
+    specs = list(specs)
+    if specs == ["random"]:
+        n = episodes or DEFAULT_RANDOM_EPISODES
+        seeds = np.random.default_rng(seed).integers(2**31, size=n)
+        return [random_map(int(s), density=density) for s in seeds]
+    if specs == ["suite"]:
+        return suite_maps(episodes)
+    if {"random", "suite"} & set(specs):
+        raise ValueError(f"--maps: 'random' and 'suite' stand alone, not among other maps: {specs}")
+    names = builtin_map_names()
+    return [builtin_map(s) if s in names else load_map(s) for s in specs]
+
+
+def metrics_table(rows: dict[str, dict[str, float | int]]) -> str:
+    """A markdown table of the metrics of several policies (name -> :meth:`EvalResult.metrics`)."""
+    head = (
+        "policy",
+        "episodes",
+        "success",
+        "targets/ep",
+        "clash",
+        "fall",
+        "steps",
+        "return eq.1",
+        "return eq.2",
+        "LLC error [m]",
+    )
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for name, m in rows.items():
+        cells = [
+            name,
+            f"{m['episodes']}",
+            f"{m['success_rate']:.0%}",
+            f"{m['targets_per_episode']:.2f}",
+            f"{m['clash_rate']:.0%}",
+            f"{m['fall_rate']:.0%}",
+            f"{m['mean_steps']:.1f}",
+            f"{m['reward_paper']:.2f}",
+            f"{m['reward_deeploco']:.2f}",
+            f"{m['llc_error_mean']:.4f}",
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--policy",
+        default="shipped",
+        help="'shipped' (policies/hlc.pt), 'greedy', 'planner' or a checkpoint path",
+    )
+    parser.add_argument(
+        "--compare",
+        metavar="A,B,...",
+        help="evaluate several policies (comma-separated, as --policy) and print a markdown table",
+    )
+    parser.add_argument(
+        "--maps",
+        nargs="+",
+        default=["suite"],
+        metavar="MAP",
+        help="'random', 'suite' (the standard suite, default), or built-in names / map files",
+    )
+    parser.add_argument("--episodes", type=int, help="episodes to run (default: one per map; 20 for random)")
+    parser.add_argument("--seed", type=int, default=0, help="seeds random maps and random targets")
+    parser.add_argument(
+        "--leg-controller",
+        default="learned",
+        choices=LEG_CONTROLLERS,
+        help="leg controller: the learned LLC (default) or exact IK (faster)",
+    )
+    parser.add_argument("--max-steps", type=int, default=EnvConfig().max_steps, help="HLC steps per episode")
+    parser.add_argument("--num-envs", type=int, default=16, help="worlds stepped together")
+    parser.add_argument("--json", action="store_true", help="print one JSON object of metrics")
+    parser.add_argument("--plot", metavar="FILE.png", help="draw top views of the first six episodes")
+
+
+def _report(result: EvalResult, maps_label: str, args: argparse.Namespace) -> str:
+    m = result.metrics()
+    lines = [
+        f"policy {result.policy} on {maps_label}: {m['episodes']} episodes, "
+        f"leg controller {args.leg_controller}, up to {args.max_steps} steps"
+    ]
+    labels = {
+        "success_rate": "success rate",
+        "targets_per_episode": "targets per episode",
+        "clash_rate": "clash rate",
+        "fall_rate": "fall rate",
+        "mean_steps": "mean steps",
+        "reward_paper": "return, eq. 1",
+        "reward_deeploco": "return, eq. 2-3",
+        "llc_error_mean": "LLC error [m]",
+    }
+    lines += [f"  {label:<22}{m[key]:.4g}" for key, label in labels.items()]
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    names = args.compare.split(",") if args.compare else [args.policy]
+    if args.compare and args.plot:
+        print("hexsandbox eval: --plot draws one policy's episodes; use it with --policy", file=sys.stderr)
+        return 2
+    try:
+        maps = resolve_maps(args.maps, args.episodes, args.seed, EnvConfig().density)
+        policies = [load_policy(name.strip()) for name in names]
+    except (ValueError, OSError) as err:  # MapError and CheckpointError are ValueErrors
+        print(f"hexsandbox eval: {err}", file=sys.stderr)
+        return 2
+    label = " ".join(args.maps)
+    results = {}
+    for name, policy in zip(names, policies, strict=True):
+        result = evaluate(
+            policy,
+            maps,
+            args.episodes,
+            seed=args.seed,
+            leg_controller=args.leg_controller,
+            max_steps=args.max_steps,
+            num_envs=args.num_envs,
+            record=bool(args.plot),
+        )
+        results[name.strip()] = result
+    if args.plot:
+        path = plot_topview(results[names[0].strip()].records, Path(args.plot))
+        print(f"top view written to {path}", file=sys.stderr)
+    if args.json:
+        if args.compare:
+            print(json.dumps({k: r.metrics() for k, r in results.items()}))
+        else:
+            print(json.dumps(results[names[0].strip()].metrics()))
+    elif args.compare:
+        print(metrics_table({k: r.metrics() for k, r in results.items()}))
+    else:
+        print(_report(results[names[0].strip()], label, args))
+    return 0

@@ -1,0 +1,115 @@
+"""``hexsandbox eval``: the metrics, exact episode counting, the CLI's JSON and table, the top view,
+and the standard suite. Runs use the exact leg controller and short step limits to stay fast."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from hexsandbox.cli import main
+from hexsandbox.controllers.policies import Greedy
+from hexsandbox.maps import Map, builtin_map, load_map
+from hexsandbox.rl.evaluate import evaluate, metrics_table
+from hexsandbox.rl.suite import HANDMADE, SUITE_SEEDS, suite_maps
+from hexsandbox.rl.topview import plot_topview
+
+JSON_KEYS = {
+    "episodes", "success_rate", "targets_per_episode", "clash_rate", "fall_rate", "mean_steps",
+    "reward_paper", "reward_deeploco", "llc_error_mean",
+}  # fmt: skip
+
+
+def _open_map(name: str, target_x: float) -> Map:
+    return load_map({"format": "hexsandbox.map/1", "name": name, "start": {"x": 0.0, "y": 0.0, "yaw": 0.0},
+                     "targets": [{"x": target_x, "y": 0.0}], "obstacles": []})  # fmt: skip
+
+
+def test_each_episode_is_counted_once_in_map_order() -> None:
+    # Greedy clashes on wall_gap after a few steps and walks the open maps to the step limit, so
+    # worlds end at different times and get re-assigned while others are still running.
+    maps = [builtin_map("wall_gap"), _open_map("near", 1.5), _open_map("far", 30.0)]
+    small = evaluate(Greedy(), maps, episodes=5, leg_controller="exact", max_steps=12, num_envs=2)
+    names = [e.map_name for e in small.episodes]
+    assert names == ["wall_gap", "near", "far", "wall_gap", "near"]
+    m = small.metrics()
+    assert m["episodes"] == 5
+    walls = [e for e in small.episodes if e.map_name == "wall_gap"]
+    assert all(e.event == "collision" and e.steps < 12 for e in walls)
+    far = small.episodes[2]
+    assert far.event is None and far.steps == 12 and far.targets == 0
+    near = small.episodes[1]
+    assert near.targets >= 1  # 1.5 m straight ahead: reached, then random targets follow
+    assert m["clash_rate"] == pytest.approx(2 / 5)
+    assert m["success_rate"] == pytest.approx(np.mean([e.targets >= 1 for e in small.episodes]))
+    assert m["mean_steps"] == pytest.approx(np.mean([e.steps for e in small.episodes]))
+    # The batch size does not change any episode (each has its own seeded targets).
+    wide = evaluate(Greedy(), maps, episodes=5, leg_controller="exact", max_steps=12, num_envs=5)
+    assert wide.episodes == small.episodes
+
+
+def test_eval_json_has_exactly_the_keys(capsys: pytest.CaptureFixture[str]) -> None:
+    rc = main(["eval", "--policy", "greedy", "--maps", "wall_gap", "behind_wall", "--episodes", "3",
+               "--leg-controller", "exact", "--max-steps", "15", "--json"])  # fmt: skip
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    assert set(out) == JSON_KEYS
+    assert out["episodes"] == 3
+    assert out["clash_rate"] == 1.0  # greedy walks into both walls
+    assert out["success_rate"] == 0.0
+    assert out["reward_paper"] < 0  # the clash penalty outweighs the approach
+
+
+def test_compare_prints_a_markdown_table(capsys: pytest.CaptureFixture[str]) -> None:
+    rc = main(["eval", "--compare", "greedy,planner", "--maps", "wall_gap", "--leg-controller", "exact",
+               "--max-steps", "5"])  # fmt: skip
+    assert rc == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert len(lines) == 4
+    assert lines[0].startswith("| policy | episodes | success")
+    assert lines[2].startswith("| greedy | 1 |") and lines[3].startswith("| planner | 1 |")
+
+
+def test_metrics_table_formats_rates_as_percent() -> None:
+    m = dict.fromkeys(JSON_KEYS, 0.5) | {"episodes": 4}
+    assert "| x | 4 | 50% | 0.50 | 50% | 50% | 0.5 |" in metrics_table({"x": m})
+
+
+def test_bad_maps_are_refused(capsys: pytest.CaptureFixture[str], tmp_path) -> None:
+    assert main(["eval", "--policy", "greedy", "--maps", "random", "wall_gap"]) == 2
+    assert "stand alone" in capsys.readouterr().err
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"format": "hexsandbox.map/1", "name": "x"}')
+    assert main(["eval", "--policy", "greedy", "--maps", str(bad)]) == 2
+    assert "bad.json" in capsys.readouterr().err
+
+
+def test_plot_writes_a_png_of_the_recorded_episodes(tmp_path) -> None:
+    maps = [builtin_map("wall_gap"), _open_map("open", 30.0)]
+    result = evaluate(Greedy(), maps, leg_controller="exact", max_steps=12, record=True)
+    wall, open_ = result.records
+    assert wall.event == "collision" and wall.clash_xy is not None
+    assert open_.event is None and open_.clash_xy is None
+    for rec, ep in zip(result.records, result.episodes, strict=True):
+        assert rec.body_path.shape == (ep.steps + 1, 3)
+        # Six feet at the start, then three per completed step (none for the step that clashed).
+        completed = ep.steps - (ep.event is not None)
+        assert len(rec.contact_xy) == len(rec.contact_leg) == 6 + 3 * completed
+    assert open_.body_path[-1, 0] > 1.0  # it walked forward
+    path = plot_topview(result.records, tmp_path / "top.png")
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert main(["eval", "--policy", "greedy", "--maps", "behind_wall", "--leg-controller", "exact",
+                 "--max-steps", "4", "--plot", str(tmp_path / "cli.png")]) == 0  # fmt: skip
+    assert (tmp_path / "cli.png").stat().st_size > 10_000
+
+
+def test_suite_is_fixed_and_starts_with_the_handmade_maps() -> None:
+    full = suite_maps()
+    assert len(full) == len(HANDMADE) + len(SUITE_SEEDS)
+    assert [m.name for m in full[: len(HANDMADE)]] == list(HANDMADE)
+    assert all(len(m.targets) == 1 for m in full)
+    assert [m.to_dict() for m in suite_maps(6)] == [m.to_dict() for m in full[:6]]
+    assert suite_maps(len(full) + 1)[-1] == full[0]
+    with pytest.raises(ValueError, match="episodes"):
+        suite_maps(0)
