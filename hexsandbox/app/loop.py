@@ -289,10 +289,10 @@ class WorldLoop:
                 self.playing, self._single_step = True, False
             elif action == "pause":
                 self.playing, self._single_step = False, False
-            elif action == "step":  # finish the step on screen, or show the next one if it is done
+            elif action == "step":  # the rest of the step on screen at once, then one more step
                 rec = self._records[0]
-                done = self._t >= rec.duration_s + rec.hold_s or rec.duration_s == 0.0
-                self.playing, self._single_step, self._pause_at = True, True, self._seq + int(done)
+                self._t = max(self._t, rec.duration_s + rec.hold_s)
+                self.playing, self._single_step, self._pause_at = True, True, self._seq + 1
             elif action == "speed":
                 if speed is None or not SPEEDS[0] <= speed <= SPEEDS[1]:
                     raise EditError(f"speed: must be in [{SPEEDS[0]}, {SPEEDS[1]}], got {speed!r}")

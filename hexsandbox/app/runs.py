@@ -36,7 +36,11 @@ RunStatus = Literal["running", "stopping", "finished", "stopped", "failed"]
 
 
 class RunError(ValueError):
-    """A run request the manager refuses (bad field, a run already going, unknown name)."""
+    """A run request the manager refuses; the message names the field."""
+
+
+class RunConflict(RunError):
+    """A run is going already, or the name is taken."""
 
 
 @dataclass(frozen=True)
@@ -165,9 +169,9 @@ class RunManager:
         with self._lock:
             busy = next((r for r in self._runs.values() if r.status in ("running", "stopping")), None)
             if busy is not None:
-                raise RunError(f"run {busy.name!r} is still going; stop it first (one run at a time)")
+                raise RunConflict(f"run {busy.name!r} is still going; stop it first (one run at a time)")
             if name in self._runs or run_dir.exists():
-                raise RunError(f"a run named {name!r} exists already")
+                raise RunConflict(f"name: a run named {name!r} exists already")
             run_dir.mkdir(parents=True)
             info = RunInfo(name=name, request=request)
             argv = self.command(request, run_dir)

@@ -151,7 +151,7 @@ class Sandbox:
             "body_pose": s.body_pose.tolist(),
             "feet_body": s.feet_body.tolist(),
             "target": s.target.tolist(),
-            "playing": s.playing,
+            "playing": self.loop.playing,  # live, not a frame behind: a script polls it after a command
             "speed": s.speed,
             "policy": s.policy,
             "map_version": s.map_version,
