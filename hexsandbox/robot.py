@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 from importlib import resources
 
 import numpy as np
@@ -115,15 +115,28 @@ def leg_to_body(robot: Robot, p_leg: np.ndarray) -> np.ndarray:
 # --- inverse kinematics --------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
 class LegIK:
-    """Everything the closed-form IK finds for feet ``(..., 3)`` in the leg frame."""
+    """Everything the closed-form IK finds for feet ``(..., 3)`` in the leg frame.
 
-    lengths: np.ndarray  # (..., 3) actuator lengths [m]
-    angles: np.ndarray  # (..., 3, 2) universal-joint angles (alpha, beta) of U1, U2, U3 [rad]
-    thigh: np.ndarray  # (..., 3, 3) thigh rotation Ry(alpha1) @ Rz(beta1)
-    s2: np.ndarray  # (..., 3) S2 in the leg frame [m]
-    s3: np.ndarray  # (..., 3) S3 in the leg frame [m]
+    The universal-joint angles are only worked out when asked for (the hot paths need lengths).
+    """
+
+    def __init__(self, lengths: np.ndarray, alpha: np.ndarray, beta: np.ndarray, thigh: np.ndarray,
+                 s2: np.ndarray, s3: np.ndarray, d2: np.ndarray, d3: np.ndarray) -> None:  # fmt: skip
+        self.lengths = lengths  # (..., 3) actuator lengths [m]
+        self.thigh = thigh  # (..., 3, 3) thigh rotation Ry(alpha1) @ Rz(beta1)
+        self.s2 = s2  # (..., 3) S2 in the leg frame [m]
+        self.s3 = s3  # (..., 3) S3 in the leg frame [m]
+        self._alpha, self._beta, self._d2, self._d3 = alpha, beta, d2, d3
+
+    @cached_property
+    def angles(self) -> np.ndarray:
+        """``(..., 3, 2)`` universal-joint angles (alpha, beta) of U1, U2, U3 [rad]."""
+        out = np.empty((*self.lengths.shape, 2))
+        out[..., 0, 0], out[..., 0, 1] = self._alpha, self._beta
+        for i, (d, n) in enumerate(((self._d2, self.lengths[..., 1]), (self._d3, self.lengths[..., 2])), 1):
+            out[..., i, 0], out[..., i, 1] = _direction_angles(d, n)
+        return out
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
@@ -132,22 +145,18 @@ def _wrap(a: np.ndarray) -> np.ndarray:
 
 def _ry_rz(alpha: np.ndarray, beta: np.ndarray) -> np.ndarray:
     ca, sa, cb, sb = np.cos(alpha), np.sin(alpha), np.cos(beta), np.sin(beta)
-    return np.stack(
-        [
-            np.stack([ca * cb, -ca * sb, sa], -1),
-            np.stack([sb, cb, np.zeros_like(cb)], -1),
-            np.stack([-sa * cb, sa * sb, ca], -1),
-        ],
-        -2,
-    )
+    rot = np.empty((*np.shape(alpha), 3, 3))
+    rot[..., 0, 0], rot[..., 0, 1], rot[..., 0, 2] = ca * cb, -ca * sb, sa
+    rot[..., 1, 0], rot[..., 1, 1], rot[..., 1, 2] = sb, cb, 0.0
+    rot[..., 2, 0], rot[..., 2, 1], rot[..., 2, 2] = -sa * cb, sa * sb, ca
+    return rot
 
 
-def _direction_angles(d: np.ndarray) -> np.ndarray:
-    """Angles (alpha, beta) with ``d / |d| = Ry(alpha) @ Rz(beta) @ e_x``; shape ``(..., 2)``."""
-    n = np.linalg.norm(d, axis=-1)
-    beta = np.arcsin(np.clip(d[..., 1] / n, -1.0, 1.0))
+def _direction_angles(d: np.ndarray, norm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Angles (alpha, beta) with ``d / |d| = Ry(alpha) @ Rz(beta) @ e_x``, given ``|d|``."""
+    beta = np.arcsin(np.clip(d[..., 1] / norm, -1.0, 1.0))
     alpha = np.arctan2(-d[..., 2], d[..., 0])
-    return np.stack([alpha, beta], -1)
+    return alpha, beta
 
 
 def ik_leg(robot: Robot, p: np.ndarray) -> LegIK:
@@ -156,26 +165,26 @@ def ik_leg(robot: Robot, p: np.ndarray) -> LegIK:
     Points the leg cannot reach at all (closer to U1 than the foot offset) give NaN lengths.
     """
     fx, fy, fz = robot.foot
-    r2 = (p * p).sum(-1)
+    px, py, pz = p[..., 0], p[..., 1], p[..., 2]
     with np.errstate(invalid="ignore"):
-        l1 = np.sqrt(r2 - fy * fy - fz * fz) - fx
-    vx = l1 + fx
-    # Rz(beta) carries v's y onto p's y: vx sin(b) + fy cos(b) = py.
-    rv = np.hypot(vx, fy)
-    with np.errstate(invalid="ignore"):
-        beta = np.arcsin(np.clip(p[..., 1] / rv, -1.0, 1.0)) - np.arctan2(fy, vx)
+        l1 = np.sqrt(px * px + py * py + pz * pz - fy * fy - fz * fz) - fx
+        vx = l1 + fx
+        # Rz(beta) carries v's y onto p's y: vx sin(b) + fy cos(b) = py.
+        beta = np.arcsin(np.clip(py / np.hypot(vx, fy), -1.0, 1.0)) - np.arctan2(fy, vx)
     cb, sb = np.cos(beta), np.sin(beta)
     wx = cb * vx - sb * fy
     # Ry(alpha) turns (wx, fz) onto (px, pz) in the x-z plane.
-    alpha = _wrap(np.arctan2(fz, wx) - np.arctan2(p[..., 2], p[..., 0]))
+    alpha = _wrap(np.arctan2(fz, wx) - np.arctan2(pz, px))
     rot = _ry_rz(alpha, beta)
-    offset = np.stack([l1, np.zeros_like(l1), np.zeros_like(l1)], -1)
-    s2 = np.matmul(rot, (robot.s2 + offset)[..., None])[..., 0]
-    s3 = np.matmul(rot, (robot.s3 + offset)[..., None])[..., 0]
+    knee = rot[..., 0] * l1[..., None]  # the thigh-frame origin, l1 along the thigh axis
+    s2 = knee + rot @ robot.s2
+    s3 = knee + rot @ robot.s3
     d2, d3 = s2 - robot.u2, s3 - robot.u3
-    lengths = np.stack([l1, np.linalg.norm(d2, axis=-1), np.linalg.norm(d3, axis=-1)], -1)
-    angles = np.stack([np.stack([alpha, beta], -1), _direction_angles(d2), _direction_angles(d3)], -2)
-    return LegIK(lengths=lengths, angles=angles, thigh=rot, s2=s2, s3=s3)
+    lengths = np.empty(p.shape)
+    lengths[..., 0] = l1
+    lengths[..., 1] = np.sqrt((d2 * d2).sum(-1))
+    lengths[..., 2] = np.sqrt((d3 * d3).sum(-1))
+    return LegIK(lengths, alpha, beta, rot, s2, s3, d2, d3)
 
 
 def ik(robot: Robot, feet_body: np.ndarray) -> np.ndarray:
@@ -250,7 +259,7 @@ def leg_points(robot: Robot, feet_body: np.ndarray) -> dict[str, np.ndarray]:
     """
     p = body_to_leg(robot, feet_body)
     sol = ik_leg(robot, p)
-    knee = sol.thigh[..., :, 0] * sol.lengths[..., :1]
+    knee = sol.thigh[..., :, 0] * sol.lengths[..., :1]  # l1 along the thigh axis
     zeros = np.zeros_like(p)
     return {
         "u1": leg_to_body(robot, zeros),
