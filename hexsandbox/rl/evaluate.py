@@ -32,12 +32,13 @@ from pathlib import Path
 
 import numpy as np
 
-from hexsandbox.controllers.leg import LEG_CONTROLLERS
+from hexsandbox.controllers.leg import LEG_CONTROLLERS, LegController, make_leg_controller
 from hexsandbox.controllers.policies import Policy, load_policy
 from hexsandbox.env import EnvConfig, NavCore
 from hexsandbox.maps import Map, builtin_map, builtin_map_names, load_map, random_map
 from hexsandbox.rl.suite import suite_maps
 from hexsandbox.rl.topview import EpisodeRecord, plot_topview
+from hexsandbox.robot import load_robot
 from hexsandbox.world.step import CLASH_EVENTS
 
 METRIC_KEYS = (
@@ -121,7 +122,7 @@ def evaluate(
     episodes: int | None = None,
     *,
     seed: int = 0,
-    leg_controller: str = "learned",
+    leg_controller: str | LegController = "learned",
     max_steps: int | None = None,
     num_envs: int = 16,
     record: bool = False,
@@ -347,13 +348,14 @@ def _report(result: EvalResult, maps_label: str, args: argparse.Namespace) -> st
 
 
 def run(args: argparse.Namespace) -> int:
-    names = args.compare.split(",") if args.compare else [args.policy]
+    names = [n.strip() for n in (args.compare.split(",") if args.compare else [args.policy])]
     if args.compare and args.plot:
         print("hexsandbox eval: --plot draws one policy's episodes; use it with --policy", file=sys.stderr)
         return 2
     try:
         maps = resolve_maps(args.maps, args.episodes, args.seed, EnvConfig().density)
-        policies = [load_policy(name.strip()) for name in names]
+        policies = [load_policy(name) for name in names]
+        controller = make_leg_controller(args.leg_controller, load_robot())
     except (ValueError, OSError) as err:  # MapError and CheckpointError are ValueErrors
         print(f"hexsandbox eval: {err}", file=sys.stderr)
         return 2
@@ -365,22 +367,22 @@ def run(args: argparse.Namespace) -> int:
             maps,
             args.episodes,
             seed=args.seed,
-            leg_controller=args.leg_controller,
+            leg_controller=controller,
             max_steps=args.max_steps,
             num_envs=args.num_envs,
             record=bool(args.plot),
         )
-        results[name.strip()] = result
+        results[name] = result
     if args.plot:
-        path = plot_topview(results[names[0].strip()].records, Path(args.plot))
+        path = plot_topview(results[names[0]].records, Path(args.plot))
         print(f"top view written to {path}", file=sys.stderr)
     if args.json:
         if args.compare:
             print(json.dumps({k: r.metrics() for k, r in results.items()}))
         else:
-            print(json.dumps(results[names[0].strip()].metrics()))
+            print(json.dumps(results[names[0]].metrics()))
     elif args.compare:
         print(metrics_table({k: r.metrics() for k, r in results.items()}))
     else:
-        print(_report(results[names[0].strip()], label, args))
+        print(_report(results[names[0]], label, args))
     return 0
