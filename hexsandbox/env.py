@@ -24,7 +24,8 @@ same episode.
 
 ``info``: ``body_pose`` (x, y, z, roll, pitch, yaw), ``feet_body`` (6, 3), ``feet_world`` (6, 3),
 ``actuator_lengths`` (6, 3), ``targets_reached``, ``event`` (None, "target", "collision", "fall",
-"unsafe"), ``detail`` (what clashed), ``reward_terms``, ``llc_error`` [m], ``foot_slip`` [m],
+"unsafe"), ``detail`` (what clashed), ``reward_terms``, ``llc_error`` [m] (mean distance between
+a foot and its waypoint when the leg controller left it), ``llc_ticks``, ``foot_slip`` [m],
 ``target`` (x, y), ``steps``; with ``record_ticks=True`` also ``ticks``: the tick-by-tick
 ``body_pose`` (T, 6), ``feet_body`` (T, 6, 3), ``actuator_lengths`` (T, 6, 3) of the step.
 """
@@ -144,8 +145,9 @@ class NavCore:
         (paper §IV-C: placed randomly in the map); 3 m ahead if the map is too crowded for one."""
         cfg, body = self.config, self.state.position[i, :2]
         try:
+            away = [(float(body[0]), float(body[1]))]
             t = random_target(
-                self.maps[i], self.rngs[i], cfg.arena / 2, [tuple(body)], cfg.target_distance, cfg.target_clearance
+                self.maps[i], self.rngs[i], cfg.arena / 2, away, cfg.target_distance, cfg.target_clearance
             )
         except ValueError:
             yaw = np.arctan2(self.state.rotation[i, 1, 0], self.state.rotation[i, 0, 0])
@@ -206,6 +208,7 @@ class NavCore:
             "detail": info.detail,
             "reward_terms": terms,
             "llc_error": info.llc_error,
+            "llc_ticks": info.ticks,
             "foot_slip": info.foot_slip,
             "target": self.target.copy(),
             "steps": self.steps.copy(),
@@ -242,17 +245,14 @@ def _as_map(source: MapSource) -> Map:
 
 
 def _unbatch(info: dict[str, Any]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for k, v in info.items():
-        if isinstance(v, dict):
-            out[k] = {kk: vv[:, 0] if k == "ticks" else vv[0] for kk, vv in v.items()}
-        else:
-            out[k] = v[0]
-    out["targets_reached"] = int(out["targets_reached"])
-    out["steps"] = int(out["steps"])
+    out: dict[str, Any] = {k: v[0] for k, v in info.items() if not isinstance(v, dict)}
+    out["reward_terms"] = {k: float(v[0]) for k, v in info["reward_terms"].items()}
+    if "ticks" in info:  # the ticks this world actually ran (it stops at its event)
+        out["ticks"] = {k: v[: out["llc_ticks"], 0] for k, v in info["ticks"].items()}
+    for k in ("targets_reached", "steps", "llc_ticks"):
+        out[k] = int(out[k])
     for k in ("llc_error", "foot_slip"):
         out[k] = float(out[k])
-    out["reward_terms"] = {k: float(v) for k, v in out["reward_terms"].items()}
     return out
 
 
