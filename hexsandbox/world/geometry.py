@@ -10,11 +10,13 @@ formula for cylinders and walls alike.
 Segments against solids (:func:`segment_hits`): a robot part is a capsule, the segment a -> b
 thickened by ``radius``. Per obstacle the segment is clipped to its part with z <= height + radius,
 and the capsule touches the obstacle when the ground projection of that part comes within
-``radius`` of the footprint. This is exact for the segment itself and conservative near the top
-edge, where it treats the capsule's end as a vertical cylinder instead of a sphere: a capsule
-passing over an edge diagonally may be reported up to radius * (sqrt(2) - 1) further away than it is
-(at most radius * (1 - 1 / sqrt(2)) in the capsule's radial direction at 45 degrees). Segments are
-taken to be above the ground (the robot never goes below z = 0).
+``radius`` of the footprint. This is exact for the segment itself and conservative only above the
+top edge, where the capsule is treated as reaching a full ``radius`` sideways at every height up to
+``radius`` above the top instead of rounding off: at radius / sqrt(2) above the top it reaches
+radius * (1 - 1 / sqrt(2)) further sideways than the true capsule, and a segment passing diagonally
+over the edge is reported touching while its true clearance is up to radius * (sqrt(2) - 1). Robot
+parts are a few cm thick, so this errs by millimetres, on the safe side. Segments are taken to be
+above the ground (the robot never goes below z = 0).
 
 2-D segment to rectangle distance, in the rectangle's frame: 0 when they intersect (separating-axis
 test on the rectangle's two axes and the segment's normal); otherwise the closest pair involves a

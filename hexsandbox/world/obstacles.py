@@ -30,9 +30,11 @@ CYLINDER, WALL, EMPTY = 0, 1, -1
 _KINDS = {"cylinder": CYLINDER, "wall": WALL}
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Obstacles:
-    """Obstacles of N worlds padded to M slots (module docstring). Build with :meth:`from_maps`."""
+    """Obstacles of N worlds padded to M slots (module docstring). Build with :meth:`from_maps`.
+    Not comparable with ``==`` (its fields are arrays); its methods return new instances and never
+    write into its arrays."""
 
     kind: np.ndarray  # (N, M) int8: 0 cylinder, 1 wall, -1 empty slot
     center: np.ndarray  # (N, M, 2) footprint centre (x, y) in the world [m]
