@@ -12,6 +12,7 @@ raises :class:`CheckpointError` with a message that names the file and the probl
 
 from __future__ import annotations
 
+import json
 import os
 from collections.abc import Mapping
 from pathlib import Path
@@ -32,14 +33,16 @@ def save_checkpoint(
     version: int = 1,
 ) -> Path:
     """Write a checkpoint of ``kind`` (e.g. ``"llc"``) atomically (temporary file, then rename),
-    so that a reader never sees half a file. Tensors are stored detached, contiguous, on the CPU."""
+    so that a reader never sees half a file. Tensors are stored detached, contiguous, on the CPU;
+    ``meta`` must be JSON-like and is stored as plain JSON types (``weights_only`` loading refuses
+    other objects, e.g. ``torch.__version__``'s ``TorchVersion``)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     payload = {
         "format": f"hexsandbox.{kind}",
         "version": int(version),
         "state_dict": {k: v.detach().cpu().contiguous().clone() for k, v in state_dict.items()},
-        "meta": dict(meta),
+        "meta": json.loads(json.dumps(dict(meta))),
     }
     tmp = path.with_name(path.name + ".tmp")
     torch.save(payload, tmp)

@@ -43,7 +43,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=12345, help="seed of the motions and maps")
 
 
-def tick_cost(controller: LearnedLLC, robot: Robot, rows: int, seed: int, repeats: int = 200) -> dict[str, float]:
+def tick_cost(
+    controller: LearnedLLC, robot: Robot, rows: int, seed: int, repeats: int = 200
+) -> dict[str, float]:
     """Median wall time [us] of one ``controller.tick`` and of the torch forward pass on ``rows``
     random feasible leg states with ~5 cm foot errors."""
     rng = np.random.default_rng(seed)
@@ -73,7 +75,9 @@ def tick_cost(controller: LearnedLLC, robot: Robot, rows: int, seed: int, repeat
     return out
 
 
-def env_throughput(weights: Path | None, n: int, seconds: float, seed: int, rounds: int = 4) -> dict[str, Any]:
+def env_throughput(
+    weights: Path | None, n: int, seconds: float, seed: int, rounds: int = 4
+) -> dict[str, Any]:
     """HLC steps/s of ``HexapodNavVectorEnv(n)`` with the learned LLC and exact IK, in alternating
     rounds of ``seconds / rounds`` each; also the env's ``llc_error`` and world ticks per waypoint."""
     from hexsandbox.controllers.leg import ExactIK

@@ -12,11 +12,16 @@ network with each layer has a dimension of 128". A fixed input normalisation, st
 weights, comes first: lengths are centred on mid-stroke and divided by half the stroke, the foot
 error is divided by ``ERROR_SCALE``.
 
-Closed loop (:class:`LearnedLLC`, :func:`run_closed_loop`): per tick every active leg's row goes
-through the network in one batched call, the world adds ``dl`` (clipped to the stroke), runs
-forward kinematics and repeats until the foot is within ``tolerance`` of its waypoint or
-``max_ticks`` ticks have passed. The per-tick forward pass is plain numpy float32 (four matmuls):
-on this project's CPUs it is faster than a torch call at every batch size we use (6 to 384 rows).
+Closed loop (:class:`LearnedLLC` in ``hexsandbox.controllers.leg.track``, the world's loop): per
+tick every active leg's row goes through the network in one batched call, the world adds ``dl``
+(clipped to the stroke), runs forward kinematics and repeats until the foot is within
+``tolerance`` of its waypoint or ``max_ticks`` ticks have passed.
+
+Forward pass per tick: torch float32 on one thread (default), or the same four matmuls in numpy
+(``backend="numpy"``). Unloaded, numpy is faster (about 20 vs 50 us at 6 rows, 220 vs 260 us at
+384); but numpy's OpenBLAS cannot be held to one thread per call, and on a loaded machine its
+second thread stalls a tick for milliseconds, so torch is the default (``hexsandbox bench llc``
+measures both).
 """
 
 from __future__ import annotations
@@ -28,7 +33,7 @@ import torch
 from torch import nn
 
 from hexsandbox.checkpoint import CheckpointError, load_checkpoint, require_shapes
-from hexsandbox.robot import Robot, fk_leg
+from hexsandbox.robot import Robot
 
 HIDDEN = 128  # width of the three hidden layers
 DL_MAX = 0.1  # largest actuator change per tick [m] (paper: outputs in [-0.1, 0.1])
@@ -119,15 +124,20 @@ class LearnedLLC:
 
     name = "learned"
 
-    def __init__(self, net: LLCNet, robot: Robot, tolerance: float = 0.002, max_ticks: int = 10) -> None:
+    def __init__(
+        self, net: LLCNet, robot: Robot, tolerance: float = 0.002, max_ticks: int = 10, backend: str = "torch"
+    ) -> None:
         if tolerance <= 0 or max_ticks < 1:
             raise ValueError(
-                f"LearnedLLC: tolerance must be > 0 and max_ticks >= 1, got {tolerance}, {max_ticks}"
+                f"LearnedLLC: need tolerance > 0 and max_ticks >= 1, got {tolerance}, {max_ticks}"
             )
+        if backend not in ("torch", "numpy"):
+            raise ValueError(f"LearnedLLC: backend must be 'torch' or 'numpy', got {backend!r}")
         self.net = net.eval()
         self.robot = robot
         self.tolerance = tolerance
         self.max_ticks = max_ticks
+        self.backend = backend
         self._mlp = NumpyMLP(net)
 
     def delta(self, lengths: np.ndarray, feet: np.ndarray, targets: np.ndarray) -> np.ndarray:
@@ -140,7 +150,17 @@ class LearnedLLC:
         x = np.empty((len(lengths), 6), dtype=np.float32)
         x[:, :3] = lengths
         np.subtract(targets, feet, out=x[:, 3:], casting="same_kind")
-        return self._mlp(x).astype(np.float64)
+        if self.backend == "numpy":
+            return self._mlp(x).astype(np.float64)
+        # One thread for this small call: on a loaded machine a 2-thread pool waits for a core that
+        # another process holds, and a 200 us tick becomes milliseconds.
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            with torch.inference_mode():
+                return self.net(torch.from_numpy(x)).numpy().astype(np.float64)
+        finally:
+            torch.set_num_threads(threads)
 
     def tick(self, lengths: np.ndarray, feet: np.ndarray, targets: np.ndarray) -> np.ndarray:
         """New actuator lengths ``(M, 3)`` [m]; the caller clips them to the stroke."""
@@ -162,34 +182,3 @@ def load_llc(path: str | Path | None, robot: Robot, **controller_kwargs: float) 
     net = LLCNet(state["in_offset"].numpy(), state["in_scale"].numpy())
     net.load_state_dict({k: v.float() for k, v in state.items()})
     return LearnedLLC(net, robot, **controller_kwargs)
-
-
-def run_closed_loop(
-    controller, robot: Robot, lengths: np.ndarray, feet: np.ndarray, targets: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The world's per-waypoint loop on ``(M, 3)`` leg-frame arrays, for tests and benchmarks.
-
-    Each tick the legs farther than ``controller.tolerance`` from their waypoint get new lengths
-    from ``controller.tick``, clipped to the stroke ``[home, home + stroke]``; forward kinematics
-    (Newton, warm-started at the current foot) gives the new feet. Stops when every foot is within
-    tolerance or after ``controller.max_ticks`` ticks.
-
-    Returns the final lengths ``(M, 3)`` [m], feet ``(M, 3)`` [m], ticks spent per leg ``(M,)`` and
-    the final foot-to-waypoint distance ``(M,)`` [m].
-    """
-    lengths = np.array(lengths, dtype=np.float64)
-    feet = np.array(feet, dtype=np.float64)
-    targets = np.asarray(targets, dtype=np.float64)
-    ticks = np.zeros(len(lengths), dtype=np.int64)
-    error = np.linalg.norm(targets - feet, axis=-1)
-    for _ in range(controller.max_ticks):
-        active = np.flatnonzero(error > controller.tolerance)
-        if active.size == 0:
-            break
-        new = controller.tick(lengths[active], feet[active], targets[active])
-        new = np.clip(new, robot.home, robot.home + robot.stroke)
-        feet[active], _ = fk_leg(robot, new, feet[active])
-        lengths[active] = new
-        ticks[active] += 1
-        error[active] = np.linalg.norm(targets[active] - feet[active], axis=-1)
-    return lengths, feet, ticks, error

@@ -16,11 +16,13 @@ Data (:func:`generate_data`, seeded). Every sample is one leg in its own frame:
   finishes the move.
 
 Loss: the foot-position error the predicted change causes, to first order, relative to the move
-the label makes: ``|J_fk (dl_pred - dl)|^2 / (|J_fk dl|^2 + eps^2)``, where ``J_fk`` is the
-forward-kinematics Jacobian at ``p``. The leg is about five times more sensitive to actuator
-changes across the leg than along it, and an absolute loss in ``dl`` would ignore exactly the
-errors that move the foot most; the relative form keeps 1 mm corrections as accurate as 0.1 m
-moves, which is what the closed loop needs to converge.
+the label makes, with a floor: ``|J_fk (dl_pred - dl)|^2 / (|J_fk dl|^2 + eps^2)``, where ``J_fk``
+is the forward-kinematics Jacobian at ``p`` and ``eps`` = 2 cm. The leg is about five times more
+sensitive to actuator changes across the leg than along it, and a loss in ``dl`` would ignore
+exactly the errors that move the foot most. Above ``eps`` the loss is relative (a 0.1 m swing
+waypoint must land within the tolerance in one tick, i.e. to ~2 %); below it, absolute (a 3 mm
+correction only has to halve the error). A purely relative loss (``eps`` 0.2 mm) was measured to
+need about 30 % more ticks per waypoint.
 
 Evaluation (:func:`gait_motions`, :func:`evaluate`): held-out tripod-gait waypoint sequences
 (swing rectangles, stance lines under a moving body) run through the closed loop exactly as the
@@ -44,8 +46,8 @@ import numpy as np
 import torch
 
 from hexsandbox.checkpoint import save_checkpoint
-from hexsandbox.controllers.leg import LegController
-from hexsandbox.controllers.llc import DL_MAX, KIND, LLCNet, input_normalisation, run_closed_loop
+from hexsandbox.controllers.leg import LegController, run_track
+from hexsandbox.controllers.llc import DL_MAX, KIND, LLCNet, input_normalisation
 from hexsandbox.robot import Robot, body_to_leg, feasible_leg, ik_leg, load_robot
 
 # --- data --------------------------------------------------------------------------------------
@@ -57,7 +59,7 @@ class DataConfig:
 
     samples: int = 1_000_000  # number of (state, move, label) samples
     seed: int = 0  # seed of the numpy generator
-    move_min: float = 3e-4  # shortest foot move [m] (final-convergence corrections)
+    move_min: float = 1e-3  # shortest foot move [m] (final-convergence corrections)
     move_max: float = 0.15  # longest foot move [m] (a swing waypoint is up to ~0.12 m)
     frac_gait: float = 0.4  # share of states around the reference stance (the gait's region)
     frac_limits: float = 0.3  # share of states near a stroke end or joint limit (rest: whole workspace)
@@ -243,29 +245,37 @@ def gait_motions(
     return Motions(start=np.stack(starts), waypoints=waypoints, mask=mask)
 
 
-def evaluate(controller: LegController, robot: Robot, motions: Motions) -> dict[str, float]:
-    """Run ``motions`` through the closed loop, each waypoint from where the last one ended.
+def evaluate(controller: LegController, robot: Robot, motions: Motions, batch: int = 384) -> dict[str, float]:
+    """Run ``motions`` through the world's closed loop (``leg.run_track``), ``batch`` legs at a time
+    (384 = 64 worlds of 6 legs, as the env runs them: ticks are shared by the legs of a batch).
 
-    Returns final foot-to-waypoint error mean / p95 / max [m], ticks per waypoint mean / p95, the
+    Returns the final foot-to-waypoint error mean / p95 / max [m], the ticks each leg spends per
+    waypoint (mean / p95 / max), the batch's ticks per waypoint (what the world pays for), the
     share of waypoints that ended within tolerance, and the number of waypoints.
     """
-    feet = motions.start.copy()
-    lengths = ik_leg(robot, feet).lengths
-    errors, ticks = [], []
-    for k in range(motions.waypoints.shape[1]):
-        rows = np.flatnonzero(motions.mask[:, k])
-        lengths[rows], feet[rows], t, e = run_closed_loop(
-            controller, robot, lengths[rows], feet[rows], motions.waypoints[rows, k]
-        )
-        errors.append(e)
-        ticks.append(t)
-    err, tk = np.concatenate(errors), np.concatenate(ticks)
+    errors, leg_ticks, batch_ticks = [], [], []
+    for lo in range(0, len(motions.start), batch):
+        start = motions.start[lo : lo + batch]
+        wps = motions.waypoints[lo : lo + batch].transpose(1, 0, 2)  # (K, M, 3)
+        mask = motions.mask[lo : lo + batch].T  # (K, M)
+        trace = run_track(controller, robot, ik_leg(robot, start).lengths, start, wps)
+        # A leg works in a tick when it was farther than the tolerance before it.
+        before = np.concatenate([start[None], trace.feet[:-1]], 0)
+        active = np.linalg.norm(wps[trace.waypoint] - before, axis=-1) > controller.tolerance  # (T, M)
+        ticks = np.zeros(mask.shape)
+        np.add.at(ticks, trace.waypoint, active)
+        errors.append(trace.error[mask])
+        leg_ticks.append(ticks[mask])
+        batch_ticks.append(np.bincount(trace.waypoint, minlength=len(wps))[mask.any(1)])
+    err, tk, bt = np.concatenate(errors), np.concatenate(leg_ticks), np.concatenate(batch_ticks)
     return {
         "error_mean_m": float(err.mean()),
         "error_p95_m": float(np.quantile(err, 0.95)),
         "error_max_m": float(err.max()),
         "ticks_mean": float(tk.mean()),
         "ticks_p95": float(np.quantile(tk, 0.95)),
+        "ticks_max": float(tk.max()),
+        "batch_ticks_per_waypoint": float(bt.mean()),
         "within_tolerance": float((err <= controller.tolerance).mean()),
         "waypoints": len(err),
     }
@@ -283,7 +293,7 @@ class TrainConfig:
     lr: float = 1e-3  # initial Adam learning rate, decayed to lr_final on a cosine
     lr_final: float = 1e-5  # learning rate at the end of training
     minutes: float = 9.0  # wall-time budget of the fit [min]; the schedule follows whichever ends first
-    loss_eps: float = 2e-4  # floor of the relative loss's denominator [m]
+    loss_eps: float = 0.02  # move length [m] below which the loss weighs absolute foot error
     threads: int = 1  # torch threads (the machines are shared)
     seed: int = 0  # torch seed: initial weights and batch order
 
@@ -432,7 +442,7 @@ def run(args: argparse.Namespace) -> int:
         "train_minutes": round(fit_minutes, 3),
         "total_minutes": round((time.perf_counter() - start) / 60.0, 3),
         "git_commit": _git_commit(),
-        "torch_version": torch.__version__,
+        "torch_version": str(torch.__version__),
         "data_config": asdict(data_cfg),
         "train_config": asdict(train_cfg),
         "final_train_loss": curves["train_loss"][-1] if curves["train_loss"] else None,
