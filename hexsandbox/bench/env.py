@@ -48,7 +48,7 @@ def _run_steps(env: HexapodNavVectorEnv, seconds: float, seed: int) -> tuple[int
 def _timed(parts: dict[str, float]) -> Iterator[None]:
     """Wrap the world step's parts with timers for the duration of the block."""
     targets: list[tuple[Any, str, str]] = [
-        (world_step, "fk_leg", "forward kinematics"),
+        (world_step, "run_track", "leg controller (closed loop with FK)"),
         (world_step, "fit_rigid", "body fit"),
         (world_step, "robot_hits", "clash tests"),
         (geometry, "segment_hits", "clash tests"),
@@ -91,22 +91,10 @@ def bench(sizes: list[int], seconds: float, leg_controller: str, seed: int) -> d
         env = HexapodNavVectorEnv(n, leg_controller=leg_controller, seed=seed)
         steps, wall = _run_steps(env, seconds, seed)
         parts: dict[str, float] = defaultdict(float)
-        tick_ctrl = env.core.controller.tick
-        ctrl_time = [0.0]
-
-        def timed_tick(*a: Any, _tick: Callable = tick_ctrl, _acc: list[float] = ctrl_time) -> Any:
-            t = time.perf_counter()
-            out = _tick(*a)
-            _acc[0] += time.perf_counter() - t
-            return out
-
-        env.core.controller.tick = timed_tick
         with _timed(parts):
             t0 = time.perf_counter()
             _run_steps(env, max(1.0, seconds / 2), seed + 1)
             iwall = time.perf_counter() - t0
-        del env.core.controller.tick
-        parts["leg controller"] = ctrl_time[0]
         parts["other (gait plan, bookkeeping, obs)"] = iwall - sum(parts.values())
         result["sizes"][str(n)] = {
             "steps_per_s": steps / wall,

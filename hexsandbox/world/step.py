@@ -31,7 +31,6 @@ from hexsandbox.robot import (
     Robot,
     body_to_leg,
     feasible_leg,
-    fk_leg,
     ik_leg,
     leg_points,
     leg_to_body,
@@ -45,10 +44,10 @@ from hexsandbox.world.gait import (
     matrix_to_rpy,
     rot_z,
     rotate2,
-    transform,
     segments_cross,
     stability_margin,
     swing_path,
+    transform,
 )
 from hexsandbox.world.obstacles import Obstacles
 
@@ -253,7 +252,8 @@ def step(
     swing_world = transform(rotation, np.zeros_like(position), flat[every, swing[tile]])
     swing_world = swing_world.reshape(t_total, n, 3, 3) + position.reshape(t_total, n, 1, 3)
     swing_prev = np.concatenate([state.feet_world[rows, swing][None], swing_world[:-1]], 0)
-    path = geometry.segment_hits(near, swing_prev.reshape(-1, 3, 3), swing_world.reshape(-1, 3, 3), cfg.foot_radius)
+    a, b = swing_prev.reshape(-1, 3, 3), swing_world.reshape(-1, 3, 3)
+    path = geometry.segment_hits(near, a, b, cfg.foot_radius)
     path = path.reshape(t_total, n, 3)
     margin = stability_margin(position[:, :2], stance_world[tile][..., :2]).reshape(t_total, n)
     hit, why = hit.reshape(t_total, n), why.reshape(t_total, n)
