@@ -47,6 +47,12 @@ class Robot:
     mass: float  # [kg]
 
     @property
+    def base_joints(self) -> np.ndarray:
+        """U1, U2, U3 of every leg in BCS ``(6, 3, 3)``: fixed to the body."""
+        local = np.stack([np.zeros(3), self.u2, self.u3])  # (3 joints, 3)
+        return np.matmul(local, self.leg_to_body.transpose(0, 2, 1)) + self.hips[:, None]
+
+    @property
     def hip_height(self) -> float:
         """Hip-plane height above flat ground in the reference stance [m]."""
         return float(-self.reference_feet[0, 2])
@@ -257,16 +263,13 @@ def leg_points(robot: Robot, feet_body: np.ndarray) -> dict[str, np.ndarray]:
     Keys: ``u1``, ``u2``, ``u3`` (base joints), ``knee`` (end of actuator 1, the thigh-frame origin),
     ``s2``, ``s3`` (moving joints of actuators 2 and 3), ``foot``.
     """
-    p = body_to_leg(robot, feet_body)
-    sol = ik_leg(robot, p)
+    sol = ik_leg(robot, body_to_leg(robot, feet_body))
     knee = sol.thigh[..., :, 0] * sol.lengths[..., :1]  # l1 along the thigh axis
-    zeros = np.zeros_like(p)
+    moving = np.stack([knee, sol.s2, sol.s3], -2)  # (..., 6, 3 joints, 3) in the leg frames
+    body = np.matmul(moving, robot.leg_to_body.transpose(0, 2, 1)) + robot.hips[:, None]
+    base = np.broadcast_to(robot.base_joints, (*feet_body.shape[:-2], 6, 3, 3))
     return {
-        "u1": leg_to_body(robot, zeros),
-        "u2": leg_to_body(robot, zeros + robot.u2),
-        "u3": leg_to_body(robot, zeros + robot.u3),
-        "knee": leg_to_body(robot, knee),
-        "s2": leg_to_body(robot, sol.s2),
-        "s3": leg_to_body(robot, sol.s3),
+        "u1": base[..., 0, :], "u2": base[..., 1, :], "u3": base[..., 2, :],
+        "knee": body[..., 0, :], "s2": body[..., 1, :], "s3": body[..., 2, :],
         "foot": feet_body,
-    }
+    }  # fmt: skip

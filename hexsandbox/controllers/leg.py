@@ -94,8 +94,13 @@ class ExactIK:
 
     def track(self, robot: Robot, lengths: np.ndarray, feet: np.ndarray, waypoints: np.ndarray) -> Trace:
         r = self.robot
-        new = np.clip(ik_leg(r, waypoints).lengths, r.home, r.home + r.stroke)
-        reached = fk_leg(r, new, waypoints)[0]
+        exact = ik_leg(r, waypoints).lengths
+        new = np.clip(exact, r.home, r.home + r.stroke)
+        # Where the stroke did not clip, the feet are exactly on the waypoints (FK inverts the IK).
+        reached = waypoints.copy()
+        clipped = np.any(new != exact, axis=-1)
+        if clipped.any():
+            reached[clipped] = fk_leg(r, new[clipped], waypoints[clipped])[0]
         k = len(waypoints)
         return Trace(new, reached, np.arange(k), np.linalg.norm(waypoints - reached, axis=-1))
 

@@ -142,14 +142,14 @@ def robot_hits(
     """
     n = len(position)
     pts = leg_points(robot, feet_body)
-    world = {k: transform(rotation, position, v) for k, v in pts.items()}
-    a = np.concatenate([world["u1"], world["knee"], world["u2"], world["u3"]], 1)
-    b = np.concatenate([world["knee"], world["foot"], world["s2"], world["s3"]], 1)
+    # The four capsules of each leg: u1-knee, knee-foot, u2-s2, u3-s3 (six legs each), in the world.
+    ends = np.concatenate([pts[k] for k in ("u1", "knee", "u2", "u3", "knee", "foot", "s2", "s3")], -2)
+    ends = transform(rotation, position, ends)
+    a, b = ends[:, :24], ends[:, 24:]
     radius = np.repeat([cfg.actuator_radius, cfg.foot_radius, cfg.actuator_radius, cfg.actuator_radius], 6)
     seg = geometry.segment_hits(obstacles, a, b, radius)  # (N, 24)
-    body = geometry.disc_hits(
-        obstacles, position[:, :2], cfg.body_radius, position[:, 2] - cfg.body_below_hips
-    )
+    bottom = position[:, 2] - cfg.body_below_hips
+    body = geometry.disc_hits(obstacles, position[:, :2], cfg.body_radius, bottom)
     hit = np.full(n, -1)
     detail = np.full(n, "", dtype=object)
     parts = ("actuator 1", "foot", "actuator 2", "actuator 3")
