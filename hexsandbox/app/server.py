@@ -1,0 +1,152 @@
+"""``hexsandbox serve``: the browser sandbox in one process.
+
+Three parts run side by side: the world loop (two threads, ``loop.py``), the viser scene (its own
+HTTP + websocket server, on ``--port + 1`` or the next free port: viser takes the next one silently
+when a port is busy, so the real port is read back with ``get_port()``), and the FastAPI app under
+uvicorn on ``--port``.
+
+Why the printed URL is FastAPI's: viser has no ASGI app to mount the API in, so the two need two
+ports; the FastAPI root serves a page that frames the viser scene full-window (scene and every
+control live in viser's panel, where its GUI handles keep them in sync with the server), and the same
+origin serves ``/api`` and ``/docs``. One URL gives the page, the API and its documentation.
+
+Data dir (``--data-dir``, default ``~/.hexsandbox``): the live map (saved after every accepted edit
+and brought back at the next start), maps saved by name, and training runs.
+
+Ctrl-C stops it cleanly: uvicorn shuts down, then the training run (if any) is stopped, the world
+loop's threads are joined and the viser server is stopped.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import socket
+import sys
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+
+import uvicorn
+import viser
+
+from hexsandbox.app.api import create_app
+from hexsandbox.app.sandbox import Sandbox
+from hexsandbox.app.scene import SceneView
+from hexsandbox.app.store import DEFAULT_DATA_DIR
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)"
+    )
+    parser.add_argument(
+        "--port",
+        type=int,
+        default=8080,
+        help="port of the page and the API (the 3-D scene takes the next free port above it); default 8080",
+    )
+    parser.add_argument(
+        "--map",
+        type=Path,
+        default=None,
+        help="map file to start with (default: the data dir's saved map, else the shipped demo map)",
+    )
+    parser.add_argument(
+        "--policy",
+        default="shipped",
+        help="policy to start with: shipped (default; greedy "
+        "while policies/hlc.pt does not exist), greedy, planner, or run:NAME",
+    )
+    parser.add_argument(
+        "--data-dir",
+        type=Path,
+        default=DEFAULT_DATA_DIR,
+        help=f"where maps and training runs are kept (default {DEFAULT_DATA_DIR})",
+    )
+    parser.add_argument(
+        "--leg-controller",
+        default="learned",
+        choices=("learned", "exact"),
+        help="leg controller: the learned LLC (default) or the exact IK",
+    )
+
+
+@dataclass
+class Servers:
+    """A running sandbox: the core, the scene, the web servers. :meth:`stop` ends them all."""
+
+    sandbox: Sandbox
+    viser: viser.ViserServer
+    scene: SceneView
+    uvicorn: uvicorn.Server
+    thread: threading.Thread  # uvicorn's, when started with ``start_servers(..., background=True)``
+    url: str
+
+    def stop(self) -> None:
+        self.uvicorn.should_exit = True
+        if self.thread is not threading.current_thread():
+            self.thread.join(10.0)
+        self.sandbox.stop()
+        self.viser.stop()
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    with socket.socket() as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
+def start_servers(sandbox: Sandbox, host: str = "127.0.0.1", port: int = 8080) -> Servers:
+    """Start the loop, the scene and the API (uvicorn in a thread); returns once the API answers."""
+    if port == 0:
+        port = free_port(host)
+    with contextlib.redirect_stdout(io.StringIO()):  # viser's banner shows its own URL: one URL is ours
+        vs = viser.ViserServer(host=host, port=port + 1, verbose=False)
+    scene = SceneView(vs, sandbox)
+    sandbox.start()
+    app = create_app(sandbox, viser_port=vs.get_port())
+    config = uvicorn.Config(app, host=host, port=port, log_level="warning", lifespan="off")
+    server = uvicorn.Server(config)
+    server.install_signal_handlers = lambda: None  # type: ignore[method-assign]  # Ctrl-C is ours
+    thread = threading.Thread(target=server.run, name="uvicorn", daemon=True)
+    thread.start()
+    while not server.started:
+        if not thread.is_alive():
+            sandbox.stop()
+            vs.stop()
+            raise OSError(f"the API could not listen on {host}:{port} (in use?)")
+        thread.join(0.05)
+    shown = "127.0.0.1" if host in ("0.0.0.0", "") else host
+    return Servers(sandbox, vs, scene, server, thread, f"http://{shown}:{port}/")
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        sandbox = Sandbox(
+            args.data_dir, map_source=args.map, policy=args.policy, leg_controller=args.leg_controller
+        )
+    except (ValueError, OSError) as e:
+        print(f"hexsandbox serve: {e}", file=sys.stderr)
+        return 2
+    for warning in sandbox.warnings:
+        print(f"warning: {warning}", file=sys.stderr)
+    try:
+        servers = start_servers(sandbox, args.host, args.port)
+    except OSError as e:
+        print(f"hexsandbox serve: {e}", file=sys.stderr)
+        return 2
+    print(
+        f"hexsandbox: open {servers.url}  (API docs: {servers.url}docs; data: {sandbox.store.root}; "
+        "Ctrl-C to stop)",
+        flush=True,
+    )
+    try:
+        while servers.thread.is_alive():
+            servers.thread.join(0.5)
+    except KeyboardInterrupt:
+        print("\nhexsandbox: stopping...", flush=True)
+    finally:
+        servers.stop()
+    return 0

@@ -1,0 +1,96 @@
+"""The sandbox in a real headless Chromium: the page loads the scene, a cylinder added from the panel
+reaches the world, a mouse drag on its gizmo moves it, and the world keeps stepping. Saves
+``docs/screenshot.png``."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import pytest
+
+from hexsandbox.app.sandbox import Sandbox
+from hexsandbox.app.server import start_servers
+
+CHROMIUM = Path("/usr/bin/chromium")
+ARGS = ["--no-sandbox", "--disable-gpu", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+        "--disable-background-networking", "--disable-component-update", "--no-first-run"]  # fmt: skip
+SCREENSHOT = Path(__file__).resolve().parents[1] / "docs" / "screenshot.png"
+# Screen pixels of points given in a scene node's local frame (three.js, inside the viser frame).
+PROJECT = """([name, pts]) => {
+  const m = window.__viserMutable, node = m.nodeRefFromName[name];
+  if (!node) return null;
+  const rect = m.canvas.getBoundingClientRect();
+  node.updateWorldMatrix(true, false);
+  return pts.map(([x, y, z]) => {
+    const v = node.localToWorld(new node.position.constructor(x, y, z)).project(m.camera);
+    return [rect.left + (v.x + 1) / 2 * rect.width, rect.top + (1 - v.y) / 2 * rect.height];
+  });
+}"""
+READY = "() => !!(window.__viserMutable && window.__viserMutable.nodeRefFromName['/robot/body'])"
+
+
+def wait_for(predicate, timeout: float, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.2)
+
+
+@pytest.mark.skipif(not CHROMIUM.exists(), reason="/usr/bin/chromium is not installed")
+def test_page_edit_and_drag(tmp_path: Path) -> None:
+    from playwright.sync_api import sync_playwright
+
+    sb = Sandbox(tmp_path, policy="greedy", leg_controller="exact")
+    servers = start_servers(sb, port=0)
+    try:
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
+            page = browser.new_page(viewport={"width": 1280, "height": 800})
+            page.goto(servers.url)
+            frame = page.frame_locator("#scene")
+            frame.get_by_text("Connecting...").wait_for(state="detached", timeout=30_000)
+            scene = next(f for f in page.frames if f is not page.main_frame)
+            wait_for(lambda: scene.evaluate(READY), 30, "the robot in the scene")
+
+            n_before = len(sb.snapshot().map.obstacles)
+            frame.get_by_role("button", name="Add cylinder").click()
+            wait_for(lambda: len(sb.snapshot().map.obstacles) == n_before + 1, 10, "the new cylinder")
+            assert len(sb.env.world_map.obstacles) == n_before + 1  # the world has it, not only the page
+            added = [o for o in sb.objects() if o["kind"] == "cylinder"][-1]
+            name = f"/objects/o{added['id']}"
+            wait_for(lambda: scene.evaluate(PROJECT, [name, [[0, 0, 0]]]) is not None, 10, "its scene node")
+
+            # Drag the gizmo's X arrow by 0.5 m. The arrow is grabbed near its tip (0.75 of the gizmo's
+            # scale); a miss orbits the camera instead, so a few grab points are tried.
+            sb.playback("pause")  # a still scene: the gizmo stays where it was projected
+            moved = False
+            for grab in (0.6, 0.75, 0.9):
+                (x1, y1), (x2, y2) = scene.evaluate(PROJECT, [name, [[grab, 0, 0], [grab + 0.5, 0, 0]]])
+                page.mouse.move(x1, y1)
+                page.mouse.down()
+                for k in range(1, 13):
+                    page.mouse.move(x1 + (x2 - x1) * k / 12, y1 + (y2 - y1) * k / 12)
+                    time.sleep(0.03)
+                page.mouse.up()
+                deadline = time.monotonic() + 2.0
+                while time.monotonic() < deadline and not moved:
+                    moved = sb.object(added["id"])["x"] > added["x"] + 0.2
+                    time.sleep(0.1)
+                if moved:
+                    break
+            assert moved, "the drag on the gizmo did not move the cylinder"
+            now = sb.object(added["id"])
+            assert abs(now["y"] - added["y"]) < 0.05  # X arrow only
+            world = [o for o in sb.env.world_map.obstacles if o.kind == "cylinder"]
+            assert any(abs(o.x - now["x"]) < 1e-9 for o in world)
+
+            sb.playback("play")
+            step0 = sb.snapshot().counters.step
+            wait_for(lambda: sb.snapshot().counters.step >= step0 + 2, 20, "the world to keep stepping")
+            page.wait_for_timeout(500)
+            SCREENSHOT.parent.mkdir(exist_ok=True)
+            page.screenshot(path=str(SCREENSHOT))
+            browser.close()
+    finally:
+        servers.stop()
