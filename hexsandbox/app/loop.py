@@ -233,6 +233,11 @@ class WorldLoop:
             "fps": (len(times) - 1) / span if span > 0 else 0.0,
         }
 
+    def reset_stats(self) -> None:
+        """Start the latency and frame-rate statistics afresh (benchmark windows)."""
+        self._latencies.clear()
+        self._frame_times.clear()
+
     # --- commands: run them through call() ------------------------------------------------
 
     def add_object(self, item: MapItem) -> int:

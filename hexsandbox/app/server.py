@@ -89,7 +89,8 @@ class Servers:
         if self.thread is not threading.current_thread():
             self.thread.join(10.0)
         self.sandbox.stop()
-        self.viser.stop()
+        with contextlib.redirect_stdout(io.StringIO()):  # viser says "Server stopped" on stdout
+            self.viser.stop()
 
 
 def free_port(host: str = "127.0.0.1") -> int:
