@@ -42,8 +42,8 @@ def step_toward(
     """The greedy stepping rule: actions ``(N, 6)`` that move the body straight toward ``goal``
     ``(N, 2)`` (BCS) by up to ``max_advance`` [m] per step while turning to face it by up to
     ``max_turn`` [rad] per step, with the swing feet at their nominal spots. A target to the side or
-    behind shortens the stride (to 30 % straight behind), so that the feet of one side do not land
-    on each other while the body turns round.
+    behind shortens the stride (to 30 % straight behind, and by up to half while turning), so that
+    the feet of one side do not land on each other while the body turns round.
 
     The swing footholds are the nominal stance seen from the intended end pose, moved half a step
     ahead; with the stance feet half a step behind, the body's fit lands on that end pose, which
@@ -51,9 +51,11 @@ def step_toward(
     """
     dist = np.linalg.norm(goal, axis=-1)
     heading = np.arctan2(goal[:, 1], goal[:, 0])
-    advance = np.minimum(max_advance, dist) * np.maximum(0.3, np.cos(heading))
+    turn = np.clip(heading, -max_turn, max_turn)
+    slow = np.maximum(0.3, np.cos(heading)) * (1 - 0.5 * np.abs(turn) / max_turn)
+    advance = np.minimum(max_advance, dist) * slow
     move = goal / np.maximum(dist, 1e-9)[:, None] * advance[:, None]  # (N, 2) in BCS
-    turn = np.clip(heading, -max_turn, max_turn)[:, None]
+    turn = turn[:, None]
     swing = np.array(robot.groups)[np.asarray(phase, dtype=int)]
     nominal = robot.reference_feet[swing, :2]  # (N, 3, 2)
     # In the end pose's frame: the nominal feet half a turn on, half a move ahead.

@@ -47,7 +47,6 @@ class PlannerConfig:
     escape_weight: float = 20.0  # extra cost per metre inside the hard band around the start or goal
     margin: float = 4.0  # the grid spans start and goal plus this much on every side [m]
     lookahead: float = 0.6  # the stepping goal is this far ahead along the path [m]
-    turn_slowdown: float = 0.5  # the stride shrinks by this share at a full-rate turn
     replan_distance: float = 0.8  # re-plan when the body is farther than this from the path [m]
 
     def __post_init__(self) -> None:
@@ -290,7 +289,6 @@ class Planner:
     """The planner baseline as a ``Policy``: A* round every obstacle, then the greedy stepping rule
     (``hexsandbox.controllers.policies.step_toward``) toward a look-ahead point on the path.
 
-    The stride shrinks while the body turns (``turn_slowdown``), the one change to the greedy rule.
     It needs the world state (``state.obstacles``, the body pose) and keeps one path per world (see
     the module docstring for when it re-plans). ``plans_made`` counts the A* searches run.
     """
@@ -337,8 +335,4 @@ class Planner:
                 point = lookahead_point(plan.path, state.position[i, :2], self.config.lookahead)
                 aim[i] = _to_body(state, i, point)
         g = self.greedy
-        # Shorter strides while turning: from rest, a full stride with a turn of 0.1-0.6 rad to the
-        # left sets the right middle foothold within min_foot_distance of the right front foot.
-        heading = np.abs(np.arctan2(aim[:, 1], aim[:, 0]))
-        advance = g.max_advance * (1.0 - self.config.turn_slowdown * np.minimum(heading / g.max_turn, 1.0))
-        return step_toward(g.robot, aim, phase, advance, g.max_turn)
+        return step_toward(g.robot, aim, phase, g.max_advance, g.max_turn)

@@ -18,8 +18,8 @@ from hexsandbox.maps import Map, builtin_map, random_map
 # Obstacles per m² of the 12 m arena (about 17 obstacles, half of them low). Measured on seeds
 # 1000-1099 with the exact leg controller, up to 200 steps (success = first target reached): greedy
 # 53 % at 0.08, 48 % at 0.10, 47 % at 0.12, 41 % at 0.15; the planner 97 %, 98 %, 94 %, 92 %.
-# Greedy's failures include its own turning clashes (see hexsandbox.rl.planner.PlannerConfig
-# .turn_slowdown), so the gap shrinks where that is fixed; 0.12 keeps most maps passable round
+# (Measured before the greedy rule learned to shorten its stride while turning; re-measure with
+# `hexsandbox eval --compare planner,greedy --maps suite`.) 0.12 keeps most maps passable round
 # every obstacle while straight lines mostly fail.
 SUITE_DENSITY = 0.12
 SUITE_SEEDS = tuple(range(1000, 1100))  # seeds of the suite's random maps; training uses other seeds
