@@ -142,18 +142,21 @@ FAST = dataclasses.replace(
     name="fast",
     num_envs=16,
     buffer_size=100_000,
-    batch_size=256,
+    batch_size=128,
     actor_lr=3e-4,
     critic_lr=1e-3,
     twin_critics=True,
     policy_delay=2,
     target_noise=0.2,
     target_noise_clip=0.5,
+    ou_sigma=0.1,
     updates_per_transition=0.25,
     learning_starts=2000,
 )
 """TD3 for a small CPU machine: 16 worlds in parallel, a replay of 100k (about 1.4 GB of float32
-observations), one critic update per 4 transitions, the paper's exploration noise kept."""
+observations), one critic update per 4 transitions. OU sigma is halved: with the paper's 0.2
+(stationary sd 0.38 of the action range) random footholds made the robot unsafe (footholds too
+close) within ~30 steps even on empty maps; with 0.1, none of 16 worlds clashed in 150 steps."""
 
 CONFIGS: dict[str, LearnerConfig] = {c.name: c for c in (PAPER, FAST)}
 
