@@ -138,29 +138,66 @@ def _save_training(path: Path, learner: Learner, meta: dict[str, Any]) -> None:
     os.replace(tmp, path)
 
 
+TRAIN_META = ("config", "reward", "seed", "leg_controller", "density", "max_steps", "episodes", "env_steps",
+              "wall_s", "best_mean_return", "recent_returns")  # fmt: skip
+
+
 def _load_training(path: str | os.PathLike) -> dict[str, Any]:
     ckpt = load_checkpoint(path, TRAIN_KIND)
     missing = [k for k in ("optimizers", "counters", "rng") if k not in ckpt]
-    missing += [
-        f"meta.{k}"
-        for k in (
-            "config",
-            "reward",
-            "seed",
-            "episodes",
-            "env_steps",
-            "wall_s",
-            "leg_controller",
-            "density",
-            "max_steps",
-            "best_mean_return",
-            "recent_returns",
-        )
-        if k not in ckpt["meta"]
-    ]
+    missing += [f"meta.{k}" for k in TRAIN_META if k not in ckpt["meta"]]
     if missing:
         raise CheckpointError(f"{path}: training checkpoint lacks {missing}")
     return ckpt
+
+
+@dataclass(frozen=True)
+class _Settings:
+    """One session's settings: the caller's, with defaults filled in or taken from the checkpoint."""
+
+    config: LearnerConfig
+    reward: str
+    seed: int
+    out: Path
+    leg_controller: str
+    density: float | None  # obstacles per m^2 of the random maps; None: the env's default
+    max_steps: int | None  # episode step limit; None: the env's default
+
+
+def _settings(
+    config: LearnerConfig | None,
+    reward: str | None,
+    seed: int | None,
+    out: str | os.PathLike | None,
+    leg_controller: str | None,
+    density: float | None,
+    max_steps: int | None,
+    resume: str | os.PathLike | None,
+    ckpt: dict[str, Any] | None,
+) -> _Settings:
+    if ckpt is None:
+        if config is None:
+            raise ValueError("config is required for a fresh run")
+        reward, seed = reward or "paper", 0 if seed is None else seed
+        out = out if out is not None else default_out(config.name, reward, seed)
+        settings = _Settings(config, reward, seed, Path(out), leg_controller or "learned", density, max_steps)
+    else:
+        meta = ckpt["meta"]
+        config, reward = _resolve_resume(ckpt, config, reward, str(resume))
+        settings = _Settings(
+            config,
+            reward,
+            meta["seed"] if seed is None else seed,
+            Path(out) if out is not None else Path(resume).parent,
+            leg_controller or meta["leg_controller"],
+            meta["density"] if density is None else density,
+            meta["max_steps"] if max_steps is None else max_steps,
+        )
+    if settings.reward not in REWARDS:
+        raise ValueError(f"reward must be one of {REWARDS}, got {settings.reward!r}")
+    if settings.leg_controller not in LEG_CONTROLLERS:
+        raise ValueError(f"leg_controller must be one of {LEG_CONTROLLERS}, got {settings.leg_controller!r}")
+    return settings
 
 
 def _resolve_resume(
@@ -184,6 +221,50 @@ def _resolve_resume(
     if reward is not None and reward != ckpt["meta"]["reward"]:
         raise ValueError(f"{source} was trained with reward {ckpt['meta']['reward']!r}, not {reward!r}")
     return saved, ckpt["meta"]["reward"]
+
+
+class _EpisodeStats:
+    """Running sums of the N worlds' current episodes and a window of the last finished ones."""
+
+    def __init__(self, n: int, window: int, recent_returns: list[float]) -> None:
+        self.sums = {key: np.zeros(n) for key in ("return", "return_paper", "return_deeploco")}
+        self.returns: deque[float] = deque(recent_returns, maxlen=window)  # training return
+        self.targets: deque[int] = deque(maxlen=window)
+        self.clashes: deque[bool] = deque(maxlen=window)
+
+    def add(self, reward: np.ndarray, info: dict[str, Any]) -> None:
+        """Accumulate one vector step: training rewards ``(N,)`` and the info's reward terms."""
+        self.sums["return"] += reward
+        self.sums["return_paper"] += info["reward_terms"]["paper"]
+        self.sums["return_deeploco"] += info["reward_terms"]["deeploco"]
+
+    def finish(self, i: int, terminated: bool, info: dict[str, Any]) -> dict[str, Any]:
+        """Close world i's episode; its metrics line fields."""
+        line: dict[str, Any] = {key: float(total[i]) for key, total in self.sums.items()}
+        line["targets_reached"] = int(info["targets_reached"][i])
+        line["clash"] = info["event"][i] if terminated else None
+        line["steps"] = int(info["steps"][i])
+        for total in self.sums.values():
+            total[i] = 0.0
+        self.returns.append(line["return"])
+        self.targets.append(line["targets_reached"])
+        self.clashes.append(line["clash"] is not None)
+        return line
+
+    def window_mean(self) -> float | None:
+        """Mean training return over the window, once it is full."""
+        full = len(self.returns) == self.returns.maxlen
+        return float(np.mean(self.returns)) if full else None
+
+    def summary(self) -> dict[str, str]:
+        """Progress-bar fields: return of the last 20 episodes, targets and clash rate of the window."""
+        if not self.returns:
+            return {}
+        return {
+            "ret": f"{np.mean(list(self.returns)[-20:]):.2f}",
+            "tgt": f"{np.mean(self.targets):.2f}" if self.targets else "-",
+            "clash": f"{np.mean(self.clashes):.2f}" if self.clashes else "-",
+        }
 
 
 def train(
@@ -233,119 +314,53 @@ def train(
     if threads not in (1, 2):
         raise ValueError(f"threads must be 1 or 2, got {threads}")
     ckpt = _load_training(resume) if resume is not None else None
-    if ckpt is not None:
-        config, reward = _resolve_resume(ckpt, config, reward, str(resume))
-        saved = ckpt["meta"]
-        seed = saved["seed"] if seed is None else seed
-        leg_controller = leg_controller or saved["leg_controller"]
-        density = saved["density"] if density is None else density
-        max_steps = saved["max_steps"] if max_steps is None else max_steps
-        out_dir = Path(out) if out is not None else Path(resume).parent
-    else:
-        if config is None:
-            raise ValueError("config is required for a fresh run")
-        reward = reward or "paper"
-        seed = 0 if seed is None else seed
-        leg_controller = leg_controller or "learned"
-        out_dir = Path(out) if out is not None else default_out(config.name, reward, seed)
-    if reward not in REWARDS:
-        raise ValueError(f"reward must be one of {REWARDS}, got {reward!r}")
-    if leg_controller not in LEG_CONTROLLERS:
-        raise ValueError(f"leg_controller must be one of {LEG_CONTROLLERS}, got {leg_controller!r}")
+    s = _settings(config, reward, seed, out, leg_controller, density, max_steps, resume, ckpt)
+    c, n = s.config, s.config.num_envs
     torch.set_num_threads(threads)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    c = config
-    n = c.num_envs
+    s.out.mkdir(parents=True, exist_ok=True)
 
-    learner = Learner(c, seed=seed)
-    episode = env_steps = 0
-    wall_before = 0.0
-    best_mean: float | None = None
-    recent: deque[float] = deque(maxlen=c.best_window)
+    learner = Learner(c, seed=s.seed)
+    episode, env_steps, wall_before, best_mean, recent = 0, 0, 0.0, None, []
     if ckpt is not None:
         learner.load_state_dict(
             {"networks": ckpt["state_dict"], **{k: ckpt[k] for k in ("optimizers", "counters", "rng")}}
         )
-        episode, env_steps, wall_before = (
-            ckpt["meta"]["episodes"],
-            ckpt["meta"]["env_steps"],
-            ckpt["meta"]["wall_s"],
-        )
-        best_mean = ckpt["meta"]["best_mean_return"]
-        recent.extend(ckpt["meta"]["recent_returns"])
+        meta = ckpt["meta"]
+        episode, env_steps, wall_before = meta["episodes"], meta["env_steps"], meta["wall_s"]
+        best_mean, recent = meta["best_mean_return"], meta["recent_returns"]
+    stats = _EpisodeStats(n, c.best_window, recent)
     # A resumed session draws other maps than the first one did.
-    env_seed = int(np.random.SeedSequence([seed, episode]).generate_state(1)[0])
-    env = HexapodNavVectorEnv(
-        n,
-        maps="random",
-        reward=reward,
-        leg_controller=leg_controller,
-        density=density,
-        max_steps=max_steps,
-        seed=env_seed,
-    )
-    run_info = {
-        "config": c.to_dict(),
-        "reward": reward,
-        "seed": seed,
-        "leg_controller": leg_controller,
-        "density": env.core.config.density,
-        "max_steps": env.core.config.max_steps,
-    }
-    (out_dir / "config.json").write_text(json.dumps(run_info, indent=2) + "\n")
+    env_seed = int(np.random.SeedSequence([s.seed, episode]).generate_state(1)[0])
+    env = HexapodNavVectorEnv(n, maps="random", reward=s.reward, leg_controller=s.leg_controller,
+                              density=s.density, max_steps=s.max_steps, seed=env_seed)  # fmt: skip
+    run_info = {"config": c.to_dict(), "reward": s.reward, "seed": s.seed, "leg_controller": s.leg_controller,
+                "density": env.core.config.density, "max_steps": env.core.config.max_steps}  # fmt: skip
+    (s.out / "config.json").write_text(json.dumps(run_info, indent=2) + "\n")
     buffer = ReplayBuffer(c.buffer_size, OBS_SIZE, ACT_SIZE)
-    log = _MetricsLog(out_dir / "metrics.jsonl", on_metrics)
-    log.write(
-        {
-            "type": "start",
-            **run_info,
-            "num_envs": n,
-            "resumed_from": None if resume is None else str(resume),
-            "episodes": episode,
-            "env_steps": env_steps,
-            "time": datetime.now().isoformat(timespec="seconds"),
-        }
-    )
-
-    def policy_run_info(mean_return: float | None) -> dict[str, Any]:
-        return {
-            "seed": seed,
-            "episodes": episode,
-            "env_steps": env_steps,
-            "mean_return": mean_return,
-            "leg_controller": leg_controller,
-            "density": run_info["density"],
-            "max_steps": run_info["max_steps"],
-            "saved": datetime.now().isoformat(timespec="seconds"),
-        }
-
-    def save_state() -> None:
-        meta = {
-            **run_info,
-            "episodes": episode,
-            "env_steps": env_steps,
-            "wall_s": wall_s(),
-            "best_mean_return": best_mean,
-            "recent_returns": list(recent),
-        }
-        _save_training(out_dir / "checkpoint.pt", learner, meta)
-
+    log = _MetricsLog(s.out / "metrics.jsonl", on_metrics)
+    log.write({"type": "start", **run_info, "num_envs": n, "episodes": episode, "env_steps": env_steps,
+               "resumed_from": None if resume is None else str(resume), "time": _now()})  # fmt: skip
     t0 = time.monotonic()
 
     def wall_s() -> float:
         return wall_before + time.monotonic() - t0
 
+    def save_policy_as(name: str, mean_return: float | None) -> None:
+        run = {**run_info, "config": c.name, "episodes": episode, "env_steps": env_steps,
+               "mean_return": mean_return, "saved": _now()}  # fmt: skip
+        save_policy(s.out / name, learner.actor, c.hidden, c.name, s.reward, run)
+
+    def save_state() -> None:
+        meta = {**run_info, "episodes": episode, "env_steps": env_steps, "wall_s": wall_s(),
+                "best_mean_return": best_mean, "recent_returns": list(stats.returns)}  # fmt: skip
+        _save_training(s.out / "checkpoint.pt", learner, meta)
+
     obs, _ = env.reset(seed=env_seed)
-    ep_return = np.zeros(n)
-    ep_paper = np.zeros(n)
-    ep_deeploco = np.zeros(n)
     update_from = max(c.batch_size, c.learning_starts)
-    credit = 0.0
+    credit = 0.0  # gradient updates earned and not yet done
     losses: dict[str, list[float]] = {}
     last_log = last_ckpt = last_bar = time.monotonic()
-    steps_at_log = env_steps
-    clashes: deque[bool] = deque(maxlen=c.best_window)
-    targets: deque[int] = deque(maxlen=c.best_window)
+    steps_at_log, sps = env_steps, 0.0
     stopped = ""
     bar = tqdm(total=episodes, initial=episode, unit="ep", disable=not progress, dynamic_ncols=True)
     try:
@@ -356,46 +371,20 @@ def train(
                 buffer.add(obs, action, rew, info["final_obs"], terminated)
                 obs = next_obs
                 env_steps += n
-                ep_return += rew
-                ep_paper += info["reward_terms"]["paper"]
-                ep_deeploco += info["reward_terms"]["deeploco"]
+                stats.add(rew, info)
                 done = terminated | truncated
                 for i in np.flatnonzero(done):
                     episode += 1
-                    event = info["event"][i]
-                    clash = event if terminated[i] else None
-                    log.write(
-                        {
-                            "type": "episode",
-                            "episode": episode,
-                            "env_steps": env_steps,
-                            "wall_s": wall_s(),
-                            "return": float(ep_return[i]),
-                            "return_paper": float(ep_paper[i]),
-                            "return_deeploco": float(ep_deeploco[i]),
-                            "targets_reached": int(info["targets_reached"][i]),
-                            "clash": clash,
-                            "steps": int(info["steps"][i]),
-                            "world": int(i),
-                        }
-                    )
-                    recent.append(float(ep_return[i]))
-                    clashes.append(clash is not None)
-                    targets.append(int(info["targets_reached"][i]))
+                    line = stats.finish(i, bool(terminated[i]), info)
+                    log.write({"type": "episode", "episode": episode, "env_steps": env_steps,
+                               "wall_s": wall_s(), **line, "world": int(i)})  # fmt: skip
                     bar.update(1)
                 if done.any():
-                    ep_return[done] = ep_paper[done] = ep_deeploco[done] = 0.0
                     learner.ou.reset(done)
-                    if len(recent) == c.best_window and (best_mean is None or np.mean(recent) > best_mean):
-                        best_mean = float(np.mean(recent))
-                        save_policy(
-                            out_dir / "best.pt",
-                            learner.actor,
-                            c.hidden,
-                            c.name,
-                            reward,
-                            policy_run_info(best_mean),
-                        )
+                    mean = stats.window_mean()
+                    if mean is not None and (best_mean is None or mean > best_mean):
+                        best_mean = mean
+                        save_policy_as("best.pt", best_mean)
 
                 credit += n * c.updates_per_transition
                 if len(buffer) >= update_from:
@@ -409,27 +398,13 @@ def train(
                 now = time.monotonic()
                 if now - last_log >= c.log_every_s:
                     sps = (env_steps - steps_at_log) / (now - last_log)
-                    log.write(
-                        {
-                            "type": "train",
-                            "env_steps": env_steps,
-                            "episodes": episode,
-                            "wall_s": wall_s(),
-                            "sps": sps,
-                            "updates": learner.updates,
-                            "buffer": len(buffer),
-                            **{k: float(np.mean(v)) for k, v in losses.items()},
-                        }
-                    )
+                    log.write({"type": "train", "env_steps": env_steps, "episodes": episode, "sps": sps,
+                               "wall_s": wall_s(), "updates": learner.updates, "buffer": len(buffer),
+                               **{k: float(np.mean(v)) for k, v in losses.items()}})  # fmt: skip
                     losses.clear()
                     last_log, steps_at_log = now, env_steps
-                    bar.set_postfix(sps=f"{sps:.0f}", refresh=False)
-                if recent and now - last_bar >= 1.0:
-                    bar.set_postfix(
-                        ret=f"{np.mean(list(recent)[-20:]):.2f}",
-                        tgt=f"{np.mean(targets):.2f}",
-                        clash=f"{np.mean(clashes):.2f}",
-                    )
+                if now - last_bar >= 1.0:
+                    bar.set_postfix(**stats.summary(), sps=f"{sps:.0f}")
                     last_bar = now
                 if now - last_ckpt >= c.checkpoint_every_s:
                     save_state()
@@ -445,22 +420,18 @@ def train(
         bar.close()
         env.close()
     save_state()
-    final_mean = float(np.mean(recent)) if recent else None
-    save_policy(out_dir / "final.pt", learner.actor, c.hidden, c.name, reward, policy_run_info(final_mean))
-    if not (out_dir / "best.pt").exists():
-        save_policy(out_dir / "best.pt", learner.actor, c.hidden, c.name, reward, policy_run_info(final_mean))
-    log.write(
-        {
-            "type": "end",
-            "stopped": stopped,
-            "episodes": episode,
-            "env_steps": env_steps,
-            "wall_s": wall_s(),
-            "best_mean_return": best_mean,
-        }
-    )
+    final_mean = float(np.mean(stats.returns)) if stats.returns else None
+    save_policy_as("final.pt", final_mean)
+    if best_mean is None:  # the window never filled: the final policy is the best there is
+        save_policy_as("best.pt", final_mean)
+    log.write({"type": "end", "stopped": stopped, "episodes": episode, "env_steps": env_steps,
+               "wall_s": wall_s(), "best_mean_return": best_mean})  # fmt: skip
     log.close()
-    return TrainResult(out_dir, episode, env_steps, stopped, best_mean)
+    return TrainResult(s.out, episode, env_steps, stopped, best_mean)
+
+
+def _now() -> str:
+    return datetime.now().isoformat(timespec="seconds")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
