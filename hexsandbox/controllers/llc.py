@@ -86,9 +86,10 @@ class LLCNet(nn.Module):
         return DL_MAX * torch.tanh(self.layers((x - self.in_offset) / self.in_scale))
 
 
-class NumpyMLP:
-    """The same forward pass as :class:`LLCNet` in numpy float32, the normalisation folded into the
-    first layer. This is the hot path of the closed loop."""
+class FoldedMLP:
+    """The forward pass of :class:`LLCNet` with the normalisation folded into the first layer, as
+    four plain matmuls in numpy or torch float32: the hot path of the closed loop, without the
+    per-module overhead of ``nn.Sequential``."""
 
     def __init__(self, net: LLCNet) -> None:
         lin = [m for m in net.layers if isinstance(m, nn.Linear)]
@@ -101,8 +102,10 @@ class NumpyMLP:
         w[0] = w[0] / scale[:, None]
         self.weights = [np.ascontiguousarray(a, dtype=np.float32) for a in w]
         self.biases = [a.astype(np.float32) for a in b]
+        self.weights_t = [torch.from_numpy(a) for a in self.weights]
+        self.biases_t = [torch.from_numpy(a) for a in self.biases]
 
-    def __call__(self, x: np.ndarray) -> np.ndarray:
+    def numpy(self, x: np.ndarray) -> np.ndarray:
         """``(M, 6)`` float32 -> ``(M, 3)`` float32 actuator changes [m]."""
         h = x
         for w, b in zip(self.weights[:-1], self.biases[:-1], strict=True):
@@ -113,13 +116,31 @@ class NumpyMLP:
         out += self.biases[-1]
         return DL_MAX * np.tanh(out)
 
+    def torch(self, x: np.ndarray) -> np.ndarray:
+        """``(M, 6)`` float32 -> ``(M, 3)`` float32 actuator changes [m], on one torch thread."""
+        # One thread for this small call: on a loaded machine a 2-thread pool waits for a core that
+        # another process holds, and a 200 us tick becomes milliseconds.
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            with torch.inference_mode():
+                h = torch.from_numpy(x)
+                for w, b in zip(self.weights_t[:-1], self.biases_t[:-1], strict=True):
+                    h = torch.addmm(b, h, w).relu_()
+                return torch.addmm(self.biases_t[-1], h, self.weights_t[-1]).tanh_().mul_(DL_MAX).numpy()
+        finally:
+            torch.set_num_threads(threads)
+
 
 class LearnedLLC:
     """The learned leg controller (``LegController`` protocol of ``hexsandbox.controllers.leg``).
 
-    ``tolerance`` 2 mm and ``max_ticks`` 10 are the defaults: the shipped network brings a gait
-    waypoint within 2 mm in about two ticks (moves up to 0.12 m need two, since one tick changes an
-    actuator by at most 0.1 m), and ten ticks leave room for moves near the stroke and joint limits.
+    Defaults: ``tolerance`` 2 mm, ``max_ticks`` 10. With the shipped network a gait waypoint is
+    reached within 2 mm in one tick by most legs (1.15 ticks per leg per waypoint on held-out gait
+    motions, never more than 2); a waypoint that needs an actuator to move more than ``DL_MAX``
+    (the gait's 0.146 m lift) takes two, as one tick changes an actuator by at most 0.1 m. Ten ticks
+    leave room for waypoints near the stroke and joint limits. ``backend``: ``"torch"`` (default)
+    or ``"numpy"`` for the forward pass, see the module docstring.
     """
 
     name = "learned"
@@ -138,7 +159,7 @@ class LearnedLLC:
         self.tolerance = tolerance
         self.max_ticks = max_ticks
         self.backend = backend
-        self._mlp = NumpyMLP(net)
+        self._mlp = FoldedMLP(net)
 
     def delta(self, lengths: np.ndarray, feet: np.ndarray, targets: np.ndarray) -> np.ndarray:
         """Actuator changes ``(M, 3)`` [m] for lengths, feet and waypoints ``(M, 3)`` (leg frame)."""
@@ -150,17 +171,8 @@ class LearnedLLC:
         x = np.empty((len(lengths), 6), dtype=np.float32)
         x[:, :3] = lengths
         np.subtract(targets, feet, out=x[:, 3:], casting="same_kind")
-        if self.backend == "numpy":
-            return self._mlp(x).astype(np.float64)
-        # One thread for this small call: on a loaded machine a 2-thread pool waits for a core that
-        # another process holds, and a 200 us tick becomes milliseconds.
-        threads = torch.get_num_threads()
-        torch.set_num_threads(1)
-        try:
-            with torch.inference_mode():
-                return self.net(torch.from_numpy(x)).numpy().astype(np.float64)
-        finally:
-            torch.set_num_threads(threads)
+        out = self._mlp.numpy(x) if self.backend == "numpy" else self._mlp.torch(x)
+        return out.astype(np.float64)
 
     def tick(self, lengths: np.ndarray, feet: np.ndarray, targets: np.ndarray) -> np.ndarray:
         """New actuator lengths ``(M, 3)`` [m]; the caller clips them to the stroke."""
