@@ -89,7 +89,7 @@ def test_gait_motions_are_feasible_and_gait_sized(robot):
     assert feasible_leg(robot, ik_leg(robot, m.waypoints[m.mask])).all()
     path = np.concatenate([m.start[:, None], m.waypoints], 1)
     steps = np.linalg.norm(np.diff(path, axis=1), axis=-1)[m.mask]
-    assert steps.max() <= 0.12 + 1e-9 and steps.min() > 0
+    assert steps.max() <= 0.15 + 1e-9 and steps.min() > 0
 
 
 # --- network and training --------------------------------------------------------------------

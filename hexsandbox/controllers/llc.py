@@ -18,10 +18,12 @@ tick every active leg's row goes through the network in one batched call, the wo
 ``tolerance`` of its waypoint or ``max_ticks`` ticks have passed.
 
 Forward pass per tick: torch float32 on one thread (default), or the same four matmuls in numpy
-(``backend="numpy"``). Unloaded, numpy is faster (about 20 vs 50 us at 6 rows, 220 vs 260 us at
-384); but numpy's OpenBLAS cannot be held to one thread per call, and on a loaded machine its
-second thread stalls a tick for milliseconds, so torch is the default (``hexsandbox bench llc``
-measures both).
+(``backend="numpy"``), both with the normalisation folded into the first layer. Measured with
+``hexsandbox bench llc``: about 30 / 20 us at 6 rows and 250 / 225 us at 384 rows (torch /
+numpy). Numpy's OpenBLAS cannot be held to one thread per call, though, and on a loaded machine
+its second thread stalls a tick for milliseconds (seen: 16 ms at 384 rows), so torch, pinned to
+one thread for the call, is the default. A 384-row tick is about 26 MFLOP, near what one core
+does in 150 us, which is why the tick does not get much below 200 us on this hardware.
 """
 
 from __future__ import annotations

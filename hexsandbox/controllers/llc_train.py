@@ -7,8 +7,8 @@ Data (:func:`generate_data`, seeded). Every sample is one leg in its own frame:
   (the reference stance feet of all six legs, shifted in BCS) and states near a limit (within
   ``limit_band`` of a stroke end or ``limit_band_deg`` of a joint limit), which are oversampled;
 - a foot move ``d`` in a uniformly random direction with a log-uniform length between
-  ``move_min`` and ``move_max``: the gait's waypoints move a swing foot up to ~0.12 m and a stance
-  foot up to ~0.05 m per waypoint, and the last ticks of every waypoint correct ~1 mm errors;
+  ``move_min`` and ``move_max``: the gait's waypoints move a swing foot up to ~0.15 m (its lift)
+  and a stance foot a few cm, and the last ticks of a waypoint correct ~1 mm errors;
 - the label ``dl = ik(p + d) - ik(p)`` from exact IK. A target beyond the stroke gets the lengths
   clipped to the stroke (the world clips there too), so the network learns to push into the
   limit, not past it. Where a component of ``dl`` exceeds ``DL_MAX`` the whole label is scaled
@@ -21,8 +21,8 @@ is the forward-kinematics Jacobian at ``p`` and ``eps`` = 2 cm. The leg is about
 sensitive to actuator changes across the leg than along it, and a loss in ``dl`` would ignore
 exactly the errors that move the foot most. Above ``eps`` the loss is relative (a 0.1 m swing
 waypoint must land within the tolerance in one tick, i.e. to ~2 %); below it, absolute (a 3 mm
-correction only has to halve the error). A purely relative loss (``eps`` 0.2 mm) was measured to
-need about 30 % more ticks per waypoint.
+correction only has to halve the error). In a short trial (200k samples, 5 epochs) a purely
+relative loss (``eps`` 0.2 mm) needed about 30 % more ticks per waypoint.
 
 Evaluation (:func:`gait_motions`, :func:`evaluate`): held-out tripod-gait waypoint sequences
 (swing rectangles, stance lines under a moving body) run through the closed loop exactly as the
@@ -194,13 +194,14 @@ def _pieces(a: np.ndarray, b: np.ndarray, step: float) -> list[np.ndarray]:
 
 
 def gait_motions(
-    robot: Robot, n: int, seed: int, swing_piece: float = 0.12, stance_piece: float = 0.05
+    robot: Robot, n: int, seed: int, swing_piece: float = 0.15, stance_piece: float = 0.05
 ) -> Motions:
     """``n`` random tripod-gait leg motions (half swing, half stance), every waypoint feasible.
 
     Swing: from a foot near its reference stance (BCS offsets up to 0.12 m forward, 0.08 m
     sideways, hip height 0.88-1.04 m), up by a lift of 0.06-0.15 m, across to a foothold up to
-    0.4 m away, down to the ground; pieces of at most ``swing_piece`` [m]. Stance: the body moves up
+    0.4 m away, down to the ground; pieces of at most ``swing_piece`` [m] (the world's gait lifts
+    0.14 m in one waypoint, so a lift is one piece as there). Stance: the body moves up
     to 0.25 m and turns up to 0.15 rad; the foot, fixed in the world, moves the other way in BCS
     along the interpolated body pose, in pieces of at most ``stance_piece`` [m].
     """
