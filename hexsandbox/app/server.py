@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import io
+import signal
 import socket
 import sys
 import threading
@@ -123,6 +124,10 @@ def start_servers(sandbox: Sandbox, host: str = "127.0.0.1", port: int = 8080) -
     return Servers(sandbox, vs, scene, server, thread, f"http://{shown}:{port}/")
 
 
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
 def run(args: argparse.Namespace) -> int:
     try:
         sandbox = Sandbox(
@@ -143,6 +148,7 @@ def run(args: argparse.Namespace) -> int:
         "Ctrl-C to stop)",
         flush=True,
     )
+    signal.signal(signal.SIGTERM, _interrupt)  # `kill` stops it as cleanly as Ctrl-C
     try:
         while servers.thread.is_alive():
             servers.thread.join(0.5)
