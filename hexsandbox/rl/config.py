@@ -142,21 +142,20 @@ FAST = dataclasses.replace(
     name="fast",
     num_envs=16,
     buffer_size=100_000,
-    batch_size=128,
-    actor_lr=3e-4,
-    critic_lr=1e-3,
     twin_critics=True,
     policy_delay=2,
     target_noise=0.2,
     target_noise_clip=0.5,
     ou_sigma=0.1,
     updates_per_transition=0.25,
-    learning_starts=2000,
+    learning_starts=5000,
 )
 """TD3 for a small CPU machine: 16 worlds in parallel, a replay of 100k (about 1.4 GB of float32
-observations), one critic update per 4 transitions. OU sigma is halved: with the paper's 0.2
-(stationary sd 0.38 of the action range) random footholds made the robot unsafe (footholds too
-close) within ~30 steps even on empty maps; with 0.1, none of 16 worlds clashed in 150 steps."""
+observations), one critic update per 4 transitions (an update of batch 128 takes ~25 ms on one
+busy core, the 16 worlds ~3 ms per transition), 5000 transitions before the first update. OU sigma
+is halved: with the paper's 0.2 (stationary sd 0.38 of the action range) random footholds made
+the robot unsafe (footholds too close) within ~30 steps even on empty maps; with 0.1, none of 16
+worlds clashed in 150 steps. Learning rates, batch and networks are the paper's."""
 
 CONFIGS: dict[str, LearnerConfig] = {c.name: c for c in (PAPER, FAST)}
 
