@@ -80,8 +80,12 @@ def plot_runs(
         ("clash", "clash rate"),
     )
     fig, axes = plt.subplots(len(panels), 1, figsize=(8, 9), sharex=True)
-    for k, run in enumerate(runs):
-        lines = read_metrics(run)
+    all_lines = [read_metrics(run) for run in runs]
+    labels = [run_label(lines, str(run)) for run, lines in zip(runs, all_lines, strict=True)]
+    # Runs of the same config/reward/seed are told apart by their directory.
+    labels = [f"{label} ({metrics_path(run).parent.name})" if labels.count(label) > 1 else label
+              for label, run in zip(labels, runs, strict=True)]  # fmt: skip
+    for k, (run, lines, label) in enumerate(zip(runs, all_lines, labels, strict=True)):
         episodes = [line for line in lines if line.get("type") == "episode"]
         if not episodes:
             raise ValueError(f"{run}: no finished episodes in metrics.jsonl yet")
@@ -98,7 +102,7 @@ def plot_runs(
                 smooth(y, window),
                 color=colour,
                 linewidth=1.8,
-                label=run_label(lines, str(run)) if ax is axes[0] else None,
+                label=label if ax is axes[0] else None,
             )
     for ax, (_, title) in zip(axes, panels, strict=True):
         ax.set_ylabel(title)
