@@ -35,12 +35,13 @@ import torch
 from torch import nn
 
 from hexsandbox.checkpoint import CheckpointError, load_checkpoint, require_shapes
+from hexsandbox.paths import POLICY_DIR
 from hexsandbox.robot import Robot
 
 HIDDEN = 128  # width of the three hidden layers
 DL_MAX = 0.1  # largest actuator change per tick [m] (paper: outputs in [-0.1, 0.1])
 ERROR_SCALE = 0.05  # foot-error normalisation [m]: a typical stance waypoint move
-DEFAULT_WEIGHTS = Path(__file__).resolve().parents[2] / "policies" / "llc.pt"
+DEFAULT_WEIGHTS = POLICY_DIR / "llc.pt"  # the shipped weights (HEXSANDBOX_POLICIES overrides the folder)
 KIND = "llc"  # checkpoint format tag "hexsandbox.llc"
 
 # Tensor names and shapes of a valid LLC checkpoint's state dict (6 -> 128 -> 128 -> 128 -> 3).
@@ -138,7 +139,7 @@ class LearnedLLC:
     """The learned leg controller (``LegController`` protocol of ``hexsandbox.controllers.leg``).
 
     Defaults: ``tolerance`` 2 mm, ``max_ticks`` 10. With the shipped network a gait waypoint is
-    reached within 2 mm in one tick by most legs (1.15 ticks per leg per waypoint on held-out gait
+    reached within 2 mm in one tick by most legs (1.24 ticks per leg per waypoint on held-out gait
     motions, never more than 2); a waypoint that needs an actuator to move more than ``DL_MAX``
     (the gait's 0.146 m lift) takes two, as one tick changes an actuator by at most 0.1 m. Ten ticks
     leave room for waypoints near the stroke and joint limits. ``backend``: ``"torch"`` (default)
