@@ -120,6 +120,16 @@ def test_bad_inputs_are_refused(robot):
         LearnedLLC(_random_net(robot), robot, backend="jax")
 
 
+def test_bad_configs_are_refused(robot):
+    with pytest.raises(ValueError, match="samples"):
+        llc_train.generate_data(robot, llc_train.DataConfig(samples=0))
+    with pytest.raises(ValueError, match="move_min"):
+        llc_train.generate_data(robot, llc_train.DataConfig(samples=10, move_min=0.2))
+    data = llc_train.generate_data(robot, llc_train.DataConfig(samples=100))
+    with pytest.raises(ValueError, match="epochs"):
+        llc_train.train(_random_net(robot), data, data, llc_train.TrainConfig(epochs=0), progress=False)
+
+
 def test_training_smoke_lowers_the_loss(robot):
     data = llc_train.generate_data(robot, llc_train.DataConfig(samples=8000, seed=1))
     val = llc_train.generate_data(robot, llc_train.DataConfig(samples=2000, seed=2))

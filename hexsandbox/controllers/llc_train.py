@@ -314,6 +314,8 @@ def train(
     ``val_loss`` and ``minutes``."""
     from tqdm import tqdm
 
+    if cfg.epochs < 1 or cfg.batch_size < 1 or cfg.minutes <= 0 or cfg.threads < 1:
+        raise ValueError(f"TrainConfig: need epochs, batch_size, threads >= 1 and minutes > 0, got {cfg}")
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(cfg.threads)
     x, y, jac = (torch.from_numpy(a) for a in data)
