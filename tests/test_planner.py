@@ -1,4 +1,5 @@
-"""The planner baseline: the grid search on its own, then the policy walking a wall-gap map."""
+"""The planner baseline: the grid search on its own, the safety filter, then the policy walking a
+wall-gap map."""
 
 from __future__ import annotations
 
@@ -7,19 +8,22 @@ import itertools
 import numpy as np
 import pytest
 
-from hexsandbox.controllers.policies import Greedy
-from hexsandbox.maps import builtin_map
-from hexsandbox.obs import OBS_SIZE
+from hexsandbox.controllers.policies import Greedy, step_toward
+from hexsandbox.env import NavCore
+from hexsandbox.maps import builtin_map, load_map, random_map
+from hexsandbox.obs import OBS_SIZE, action_to_footholds
 from hexsandbox.rl.evaluate import evaluate
 from hexsandbox.rl.planner import (
     Planner,
     PlannerConfig,
+    approach_point,
     astar,
     cost_grid,
     lookahead_point,
     obstacle_distance,
     plan_path,
 )
+from hexsandbox.world import step as world
 
 # One wall along world y at x = 2 from y = -2 to 2, in the padded layout of world.obstacles
 # (a second, empty slot checks that padding is ignored).
@@ -89,6 +93,32 @@ def test_start_and_goal_near_an_obstacle_are_left_and_reached() -> None:
     assert plan_path(**enclosed, start=np.array([0.0, 0.0]), goal=np.array([3.0, 0.0])) is None
 
 
+def test_a_target_near_an_obstacle_is_approached_from_the_free_side() -> None:
+    cfg = PlannerConfig()
+    far = np.array([4.0, 0.0])
+    np.testing.assert_allclose(approach_point(**WALL, target=far, cfg=cfg), far)  # clear: unchanged
+    near = np.array([2.4, 0.0])  # 0.3 m from the wall's face
+    p = approach_point(**WALL, target=near, cfg=cfg)
+    assert np.linalg.norm(p - near) <= cfg.approach + 1e-9  # still within reach of the target
+    assert obstacle_distance(p[None], **WALL)[0] == pytest.approx(0.3 + cfg.approach)  # straight away
+
+
+def test_escape_from_the_band_does_not_follow_it_through_a_narrow_gap() -> None:
+    # A 1.4 m gap (narrower than 2 * hard_clearance) at y = 0; the start 0.6 m in front of it,
+    # 0.92 m from the walls' ends (in the band). Leaving the band backwards is fine; following it
+    # through the gap is not.
+    gap = dict(
+        kind=np.array([1, 1]),
+        center=np.array([[2.0, -2.2], [2.0, 2.2]]),
+        yaw=np.full(2, np.pi / 2),
+        half=np.array([[1.5, 0.1], [1.5, 0.1]]),
+    )
+    cfg = PlannerConfig(margin=6.0)
+    path = plan_path(**gap, start=np.array([1.3, 0.0]), goal=np.array([4.0, 0.0]), cfg=cfg)
+    assert path is not None
+    assert np.abs(path[:, 1]).max() > 3.7 + cfg.hard_clearance - cfg.cell  # round a wall's end
+
+
 def test_lookahead_point_walks_along_the_path() -> None:
     path = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [1.0, 2.0]])
     np.testing.assert_allclose(lookahead_point(path, np.array([0.1, 0.2]), 1.5), [1.0, 0.5])
@@ -102,6 +132,38 @@ def test_bad_config_is_refused() -> None:
         PlannerConfig(clearance=0.5, hard_clearance=0.8)
     with pytest.raises(ValueError, match="cell"):
         PlannerConfig(cell=0.0)
+
+
+def test_safety_filter_replaces_a_clashing_step() -> None:
+    # A tall post 0.7 m in front of the body's centre: the stepping rule's full step forward brings
+    # the body disc onto it; the filter picks a step that the world accepts.
+    post = {"kind": "cylinder", "x": 0.9, "y": 0.0, "radius": 0.2, "height": 1.0}
+    m = load_map({
+        "format": "hexsandbox.map/1", "name": "post", "start": {"x": 0.0, "y": 0.0, "yaw": 0.0},
+        "targets": [{"x": 4.0, "y": 0.0}], "obstacles": [post],
+    })  # fmt: skip
+    core = NavCore(1, "exact")
+    core.reset_worlds([0], [m], [np.random.default_rng(0)])
+    planner, state, aim = Planner(), core.state, np.array([[1.0, 0.0]])
+    robot = planner.greedy.robot
+
+    def event(action: np.ndarray) -> str | None:
+        footholds = action_to_footholds(robot, action, state.phase)
+        return world.step(robot, state, footholds, planner.exact, world.WorldConfig())[1].event[0]
+
+    assert event(step_toward(robot, aim, state.phase)) == "collision"
+    assert event(planner._safe_actions(state, aim, state.phase)) is None
+    assert planner.filtered == 1
+
+
+def test_planner_no_longer_lands_two_feet_together() -> None:
+    # Seed 1061 of the old suite: the rule alone, zig-zagging along the grid path, put two
+    # footholds closer than the minimum distance at step 18.
+    m = random_map(1061, density=0.12, n_targets=1)
+    rule = Planner(PlannerConfig(check=False))
+    assert evaluate(rule, [m], leg_controller="exact", max_steps=20, num_envs=1).episodes[0].event == "unsafe"
+    ep = evaluate(Planner(), [m], leg_controller="exact", max_steps=20, num_envs=1).episodes[0]
+    assert ep.event is None and ep.steps == 20
 
 
 def test_planner_goes_through_the_wall_gap_where_greedy_hits_the_wall() -> None:

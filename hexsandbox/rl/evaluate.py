@@ -66,6 +66,7 @@ class EpisodeSummary:
     reward_paper: float  # return under eq. 1
     reward_deeploco: float  # return under eq. 2-3
     llc_error: float  # mean LLC error over its steps [m]
+    detail: str = ""  # the world's sentence saying what clashed ("" if truncated)
 
 
 @dataclass(frozen=True)
@@ -210,6 +211,7 @@ def evaluate(
                     ep.reward_paper,
                     ep.reward_deeploco,
                     ep.llc_error_sum / ep.steps,
+                    str(info["detail"][w]) if terminated[w] else "",
                 )
                 if record:
                     records[ep.index] = _record(ep, core, w, clash)

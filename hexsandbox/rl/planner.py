@@ -16,6 +16,21 @@ A path is planned once per world for each target and each set of obstacles (the 
 obstacle arrays and the target), and again when the body strays more than ``replan_distance`` from
 it. Without a path (target walled in, or inside an obstacle) the planner falls back to greedy
 toward the target.
+
+Safety filter (``check``): the stepping rule alone clashes in about a third of the suite's episodes
+-- mostly "two footholds closer than the minimum distance" when the look-ahead point zig-zags
+along the grid path and the turn flips from step to step, the rest feet and actuators touching
+obstacles the path passes close by. So each step the planner proposes a short list of candidate
+steps (see :data:`CANDIDATES`: the rule's step, shorter ones, turning in place, side-stepping,
+standing, backing away from the nearest obstacle) and simulates them with the world's own step
+function and exact IK, on robot parts inflated by ``check_margin`` (the learned leg controller
+does not land exactly where exact IK does). It takes the first candidate that neither clashes nor
+leaves the robot where both standing and turning in place would clash next step; when none passes
+with the margin, the first that passes without it; when none passes at all, the rule's step.
+
+A target closer than ``hard_clearance`` to an obstacle is approached at the point within
+``approach`` of it that lies farthest from the obstacles (capped at ``hard_clearance``): the
+robot reaches a target within 0.5 m of its centre, so it need not stand on it.
 """
 
 from __future__ import annotations
@@ -23,14 +38,16 @@ from __future__ import annotations
 import hashlib
 import heapq
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
+from hexsandbox.controllers.leg import ExactIK
 from hexsandbox.controllers.policies import Greedy, step_toward
-from hexsandbox.obs import OBS_SLICES
+from hexsandbox.obs import OBS_SLICES, action_to_footholds
 from hexsandbox.robot import Robot
-from hexsandbox.world.step import WorldState
+from hexsandbox.world import step as world
+from hexsandbox.world.step import WorldConfig, WorldState
 
 OCTILE = math.sqrt(2.0)
 TARGET_MOVED = 0.05  # a target that moved farther than this is a new target: re-plan [m]
@@ -48,8 +65,13 @@ class PlannerConfig:
     margin: float = 4.0  # the grid spans start and goal plus this much on every side [m]
     lookahead: float = 0.6  # the stepping goal is this far ahead along the path [m]
     replan_distance: float = 0.8  # re-plan when the body is farther than this from the path [m]
+    check: bool = True  # simulate candidate steps and take the first without a clash (docstring)
+    check_margin: float = 0.04  # the check inflates the robot's parts and foothold spacing by this [m]
+    approach: float = 0.4  # a target near an obstacle is approached up to this far from it [m]
 
     def __post_init__(self) -> None:
+        if self.check_margin < 0 or not 0 <= self.approach < 0.5:
+            raise ValueError(f"PlannerConfig: need check_margin >= 0 and 0 <= approach < 0.5 m: {self}")
         if self.cell <= 0 or self.lookahead <= 0 or self.margin < 0 or self.replan_distance <= 0:
             raise ValueError(
                 f"PlannerConfig: cell, lookahead, replan_distance must be > 0, margin >= 0: {self}"
@@ -135,24 +157,36 @@ def cost_grid(
     return Grid(origin=lo, cell=cfg.cell, cost=cost, distance=d)
 
 
-def open_escape(grid: Grid, cell: tuple[int, int], escape_cost: float) -> None:
+def open_escape(grid: Grid, cell: tuple[int, int], escape_cost: float, reach: float = math.inf) -> None:
     """Make the impassable band region around ``cell`` passable at ``escape_cost`` (in place).
 
     A robot may stand (or a target lie) closer to an obstacle than ``hard_clearance``; the cells of
     the hard band connected to it (outside every obstacle's footprint) become passable so that the
     path can leave (or reach) it, at a cost high enough that the path spends as little as it can
-    there. Nothing happens when ``cell`` is passable or inside an obstacle.
+    there. Only cells at least as far from the obstacles as ``cell`` open (less one cell edge, for
+    the grid's rounding) and within ``reach`` [m] of it: the path may climb out of the band,
+    never go deeper into it nor follow it far, so that a robot standing in the band is not routed
+    along it through a gap too narrow to pass. Nothing happens when ``cell`` is passable or inside
+    an obstacle.
     """
     cost, dist = grid.cost, grid.distance
     if np.isfinite(cost[cell]) or dist[cell] <= 0.0:
         return
+    floor = max(dist[cell] - grid.cell, 1e-9)
+    ci, cj = cell
     nx, ny = cost.shape
     todo = [cell]
     cost[cell] = escape_cost
     while todo:
         i, j = todo.pop()
         for vi, vj in ((i + 1, j), (i - 1, j), (i, j + 1), (i, j - 1)):
-            if 0 <= vi < nx and 0 <= vj < ny and cost[vi, vj] == math.inf and dist[vi, vj] > 0.0:
+            if (
+                0 <= vi < nx
+                and 0 <= vj < ny
+                and cost[vi, vj] == math.inf
+                and dist[vi, vj] >= floor
+                and math.hypot(vi - ci, vj - cj) * grid.cell <= reach
+            ):
                 cost[vi, vj] = escape_cost
                 todo.append((vi, vj))
 
@@ -208,6 +242,29 @@ def astar(cost: np.ndarray, start: tuple[int, int], goal: tuple[int, int]) -> np
     return np.array([divmod(p, ny) for p in reversed(path)], dtype=int)
 
 
+def approach_point(
+    kind: np.ndarray,
+    center: np.ndarray,
+    yaw: np.ndarray,
+    half: np.ndarray,
+    target: np.ndarray,
+    cfg: PlannerConfig | None = None,
+) -> np.ndarray:
+    """Where the body should head for ``target`` ``(2,)``: the target itself when it is at least
+    ``hard_clearance`` from every obstacle, else the point within ``cfg.approach`` of it farthest
+    from the obstacles (up to ``hard_clearance``; the nearest such point to the target)."""
+    cfg = cfg or PlannerConfig()
+    target = np.asarray(target, dtype=np.float64)
+    if obstacle_distance(target[None], kind, center, yaw, half)[0] >= cfg.hard_clearance or cfg.approach <= 0:
+        return target
+    r = np.arange(-cfg.approach, cfg.approach + 1e-9, 0.05)
+    off = np.stack(np.meshgrid(r, r, indexing="ij"), -1).reshape(-1, 2)
+    off = off[np.linalg.norm(off, axis=-1) <= cfg.approach + 1e-9]
+    d = np.minimum(obstacle_distance(target + off, kind, center, yaw, half), cfg.hard_clearance)
+    score = d - 1e-3 * np.linalg.norm(off, axis=-1)  # ties: the point nearest the target
+    return target + off[int(np.argmax(score))]
+
+
 def plan_path(
     kind: np.ndarray,
     center: np.ndarray,
@@ -218,15 +275,17 @@ def plan_path(
     cfg: PlannerConfig | None = None,
 ) -> np.ndarray | None:
     """A body path ``(K, 2)`` (world xy [m], from ``start`` to ``goal``, both ``(2,)``) around one
-    world's obstacles (arrays as in :func:`obstacle_distance`), or None when there is none."""
+        world's obstacles (arrays as in :func:`obstacle_distance`), or None when there is none. A goal
+    near an obstacle is replaced by its :func:`approach_point`, where the path then ends."""
     cfg = cfg or PlannerConfig()
-    start, goal = np.asarray(start, dtype=np.float64), np.asarray(goal, dtype=np.float64)
+    start = np.asarray(start, dtype=np.float64)
+    goal = approach_point(kind, center, yaw, half, goal, cfg)
     lo = np.minimum(start, goal) - cfg.margin
     hi = np.maximum(start, goal) + cfg.margin
     grid = cost_grid(kind, center, yaw, half, lo, hi, cfg)
     src, dst = grid.to_cell(start), grid.to_cell(goal)
     for c in (src, dst):
-        open_escape(grid, c, 1.0 + cfg.escape_weight)
+        open_escape(grid, c, 1.0 + cfg.escape_weight, cfg.hard_clearance)
     cells = astar(grid.cost, src, dst)
     if cells is None:
         return None
@@ -285,21 +344,60 @@ def _to_body(state: WorldState, i: int, xy: np.ndarray) -> np.ndarray:
     return (state.rotation[i].T @ np.array([xy[0] - p[0], xy[1] - p[1], -p[2]]))[:2]
 
 
+# The candidate steps of the safety filter, in order of preference: (what to aim at, share of the
+# greedy rule's max advance, share of its max turn). "aim": the look-ahead point; "stand": the
+# body's own centre (nominal footholds, no move); "away": 1 m away from the nearest obstacle.
+CANDIDATES = (
+    ("aim", 1.0, 1.0),
+    ("aim", 0.5, 1.0),
+    ("aim", 0.5, 0.5),
+    ("aim", 0.0, 1.0),  # turn in place
+    ("aim", 0.5, 0.0),  # side-step without turning
+    ("away", 0.5, 0.0),  # out of the clearance band, so that the aim's steps become safe again
+    ("stand", 0.0, 0.0),
+)
+NO_TURN = 1e-6  # the stepping rule's max turn when a candidate must not turn [rad]
+
+
+def inflated(cfg: WorldConfig, margin: float) -> WorldConfig:
+    """``cfg`` with the robot's capsules, body disc and foothold spacing grown by ``margin`` [m]."""
+    if margin == 0:
+        return cfg
+    return replace(
+        cfg,
+        actuator_radius=cfg.actuator_radius + margin,
+        foot_radius=cfg.foot_radius + margin,
+        body_radius=cfg.body_radius + margin,
+        gait=replace(cfg.gait, min_foot_distance=cfg.gait.min_foot_distance + margin),
+    )
+
+
 class Planner:
     """The planner baseline as a ``Policy``: A* round every obstacle, then the greedy stepping rule
     (``hexsandbox.controllers.policies.step_toward``) toward a look-ahead point on the path.
 
     It needs the world state (``state.obstacles``, the body pose) and keeps one path per world (see
-    the module docstring for when it re-plans). ``plans_made`` counts the A* searches run.
+    the module docstring for when it re-plans). ``plans_made`` counts the A* searches run. The
+    safety filter simulates steps under ``world_config`` (the env's ``EnvConfig().world`` by
+    default); ``filtered`` counts the steps where it chose another step than the rule's.
     """
 
     name = "planner"
 
-    def __init__(self, config: PlannerConfig | None = None, robot: Robot | None = None) -> None:
+    def __init__(
+        self,
+        config: PlannerConfig | None = None,
+        robot: Robot | None = None,
+        world_config: WorldConfig | None = None,
+    ) -> None:
         self.config = config or PlannerConfig()
         self.greedy = Greedy(robot)
+        self.world_config = world_config or WorldConfig()
+        self.check_config = inflated(self.world_config, self.config.check_margin)
+        self.exact = ExactIK(self.greedy.robot)
         self.plans: dict[int, _WorldPlan] = {}
         self.plans_made = 0
+        self.filtered = 0
 
     def _plan(self, state: WorldState, i: int, target: np.ndarray) -> _WorldPlan:
         ob = state.obstacles
@@ -335,4 +433,55 @@ class Planner:
                 point = lookahead_point(plan.path, state.position[i, :2], self.config.lookahead)
                 aim[i] = _to_body(state, i, point)
         g = self.greedy
-        return step_toward(g.robot, aim, phase, g.max_advance, g.max_turn)
+        if not self.config.check:
+            return step_toward(g.robot, aim, phase, g.max_advance, g.max_turn)
+        return self._safe_actions(state, aim, phase)
+
+    def _candidate_actions(self, state: WorldState, aim: np.ndarray, phase: np.ndarray) -> np.ndarray:
+        """The :data:`CANDIDATES` as actions ``(N, K, 6)`` for BCS aims ``(N, 2)``."""
+        g = self.greedy
+        ob = state.obstacles
+        away = np.zeros_like(aim)
+        for i in range(state.n):
+            p = state.position[i, :2]
+            e = 0.01 * np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+            d = obstacle_distance(p + e, ob.kind[i], ob.center[i], ob.yaw[i], ob.half[i])
+            grad = np.array([d[0] - d[1], d[2] - d[3]])
+            if np.all(np.isfinite(grad)) and np.linalg.norm(grad) > 1e-9:
+                away[i] = _to_body(state, i, p + grad / np.linalg.norm(grad))
+        goals = {"aim": aim, "stand": np.zeros_like(aim), "away": away}
+        acts = [
+            step_toward(g.robot, goals[what], phase, g.max_advance * adv, max(g.max_turn * turn, NO_TURN))
+            for what, adv, turn in CANDIDATES
+        ]
+        return np.stack(acts, 1)
+
+    def _clashes(self, state: WorldState, actions: np.ndarray, cfg: WorldConfig) -> tuple:
+        """Simulate ``actions`` ``(N, 6)`` one step from ``state``; (clashed ``(N,)``, next state)."""
+        footholds = action_to_footholds(self.greedy.robot, actions, state.phase)
+        nxt, info = world.step(self.greedy.robot, state, footholds, self.exact, cfg)
+        return np.isin(info.event, world.CLASH_EVENTS), nxt
+
+    def _safe_actions(self, state: WorldState, aim: np.ndarray, phase: np.ndarray) -> np.ndarray:
+        """Per world, the first candidate step that passes the check (module docstring)."""
+        n, k = state.n, len(CANDIDATES)
+        cand = self._candidate_actions(state, aim, phase)  # (N, K, 6)
+        tiled = state.take(np.repeat(np.arange(n), k))
+        flat = cand.reshape(n * k, 6)
+        # The follow-ups from each candidate's end state: stand, and turn in place toward the aim.
+        g = self.greedy
+        aim_k = np.repeat(aim, k, axis=0)
+        ok = np.zeros((n, k), dtype=bool)
+        for cfg in (self.check_config, self.world_config):
+            clash, nxt = self._clashes(tiled, flat, cfg)
+            stand = step_toward(g.robot, np.zeros_like(aim_k), nxt.phase, 0.0, NO_TURN)
+            turn = step_toward(g.robot, aim_k, nxt.phase, 0.0, g.max_turn)
+            after = nxt.take(np.concatenate([np.arange(n * k)] * 2))
+            clash2, _ = self._clashes(after, np.concatenate([stand, turn]), cfg)
+            stuck = clash2[: n * k] & clash2[n * k :]
+            ok |= ~(clash | stuck).reshape(n, k) & ~ok.any(1, keepdims=True)
+            if ok.any(1).all():
+                break
+        pick = np.where(ok.any(1), ok.argmax(1), 0)
+        self.filtered += int((pick > 0).sum())
+        return cand[np.arange(n), pick]

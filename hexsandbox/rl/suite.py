@@ -2,9 +2,11 @@
 
 ``hexsandbox eval --maps suite`` and the README's tables use it. It has two parts:
 
-- :data:`SUITE_SEEDS` random maps (``hexsandbox.maps.random_map``) at :data:`SUITE_DENSITY`, each
-  with one random target: the bulk of the score, on the training distribution's kind of map but
-  denser, where walking straight at the target usually fails.
+- :data:`SUITE_SEEDS` random maps (``hexsandbox.maps.random_map(seed, SUITE_DENSITY)``), each with
+  one target drawn by ``hexsandbox.maps.random_target`` from ``default_rng(seed)`` at least
+  :data:`SUITE_TARGET_DISTANCE` from the start (and 0.6 m from every footprint): the bulk of the
+  score, on the training distribution's kind of map but denser and with the target far enough that
+  walking straight at it usually meets an obstacle on the way.
 - :data:`HANDMADE`, the shipped maps that each test one skill the paper claims (listed there).
 
 The hand-made maps come first, then the random ones, so that even a short run (``suite_maps(8)``)
@@ -13,15 +15,24 @@ tests every skill; the full suite is ``len(HANDMADE) + len(SUITE_SEEDS)`` = 104 
 
 from __future__ import annotations
 
-from hexsandbox.maps import Map, builtin_map, random_map
+import numpy as np
 
-# Obstacles per m² of the 12 m arena (about 17 obstacles, half of them low). Measured on seeds
-# 1000-1099 with the exact leg controller, up to 200 steps (success = first target reached): greedy
-# 53 % at 0.08, 48 % at 0.10, 47 % at 0.12, 41 % at 0.15; the planner 97 %, 98 %, 94 %, 92 %.
-# (Measured before the greedy rule learned to shorten its stride while turning; re-measure with
-# `hexsandbox eval --compare planner,greedy --maps suite`.) 0.12 keeps most maps passable round
-# every obstacle while straight lines mostly fail.
+from hexsandbox.maps import Map, builtin_map, random_map, random_target
+
+SUITE_HALF_EXTENT = 6.0  # half the side of the random maps' arena (``random_map``'s default 12 m) [m]
+
+# Why these numbers: the suite should be hard for the greedy baseline (so that "at least twice the
+# greedy baseline's success" means something) and still passable round every obstacle (so that the
+# planner baseline succeeds). Density is obstacles per m² of the 12 m arena (0.12: about 17, half of
+# them low). Greedy's success on the 100 random maps alone, first target only, exact leg
+# controller, 200 steps, at 0.12 with the target at least 2.5 / 3 / 3.5 / 4 / 5 / 6 m away:
+# 50 / 46 / 42 / 37 / 34 / 29 %. With random_map's usual 2 m, most first targets lie before the
+# first obstacle. Measured on the suite's first 100 episodes (4 hand-made + 96 random maps, seed 0,
+# learned leg controller), `hexsandbox eval --compare planner,greedy --maps suite --episodes 100`:
+#   planner: success 97 %, targets/ep 3.45, clash 0 %;  greedy: success 38 %, targets/ep 0.66,
+#   clash 98 % (greedy with the exact leg controller: 39 %).
 SUITE_DENSITY = 0.12
+SUITE_TARGET_DISTANCE = 3.5  # the suite's target at least this far from the start [m]
 SUITE_SEEDS = tuple(range(1000, 1100))  # seeds of the suite's random maps; training uses other seeds
 
 # The hand-made maps and the skill each one tests.
@@ -37,9 +48,19 @@ def suite_maps(episodes: int | None = None) -> list[Map]:
     """The first ``episodes`` maps of the suite (all 104 when None): the hand-made ones, then the
     random ones. Beyond the suite's length the maps repeat in order."""
     full = [builtin_map(name) for name in HANDMADE]
-    full += [random_map(seed, density=SUITE_DENSITY, n_targets=1) for seed in SUITE_SEEDS]
+    full += [suite_random_map(seed) for seed in SUITE_SEEDS]
     if episodes is None:
         return full
     if episodes < 1:
         raise ValueError(f"suite_maps: episodes must be >= 1, got {episodes}")
     return [full[i % len(full)] for i in range(episodes)]
+
+
+def suite_random_map(seed: int) -> Map:
+    """The suite's random map of ``seed``: ``random_map(seed, SUITE_DENSITY)`` with one target
+    at least :data:`SUITE_TARGET_DISTANCE` from the start, drawn from ``default_rng(seed)``."""
+    m = random_map(seed, density=SUITE_DENSITY, n_targets=0)
+    rng = np.random.default_rng(seed)
+    start = [(m.start.x, m.start.y)]
+    target = random_target(m, rng, SUITE_HALF_EXTENT, away_from=start, min_distance=SUITE_TARGET_DISTANCE)
+    return m.with_targets([target])
