@@ -60,7 +60,7 @@ class DataConfig:
     samples: int = 1_000_000  # number of (state, move, label) samples
     seed: int = 0  # seed of the numpy generator
     move_min: float = 1e-3  # shortest foot move [m] (final-convergence corrections)
-    move_max: float = 0.15  # longest foot move [m] (a swing waypoint is up to ~0.12 m)
+    move_max: float = 0.15  # longest foot move [m] (the gait lifts a swing foot 0.14 m in one waypoint)
     frac_gait: float = 0.4  # share of states around the reference stance (the gait's region)
     frac_limits: float = 0.3  # share of states near a stroke end or joint limit (rest: whole workspace)
     limit_band: float = 0.02  # "near a stroke end": this close to it [m]
@@ -92,7 +92,9 @@ def _limit_margin(robot: Robot, p: np.ndarray, cfg: DataConfig) -> np.ndarray:
     return np.minimum(stroke, joint)
 
 
-def _feasible_in_box(robot: Robot, rng: np.random.Generator, n: int, near_limits: bool, cfg: DataConfig):
+def _feasible_in_box(
+    robot: Robot, rng: np.random.Generator, n: int, near_limits: bool, cfg: DataConfig
+) -> np.ndarray:
     """``n`` feasible feet ``(n, 3)`` uniform in the workspace box, or only those near a limit."""
     out, have = [], 0
     while have < n:
@@ -289,11 +291,14 @@ def evaluate(controller: LegController, robot: Robot, motions: Motions, batch: i
 class TrainConfig:
     """How the network is fitted."""
 
-    epochs: int = 30  # passes over the data (fewer if the time budget runs out first)
+    epochs: int = 60  # passes over the data (fewer if the time budget runs out first)
     batch_size: int = 1024  # samples per Adam step
     lr: float = 1e-3  # initial Adam learning rate, decayed to lr_final on a cosine
     lr_final: float = 1e-5  # learning rate at the end of training
-    minutes: float = 9.0  # wall-time budget of the fit [min]; the schedule follows whichever ends first
+    # Wall-time budget of the fit [min]. The cosine schedule follows whichever of steps and time is
+    # used up faster, so a run is bit-reproducible only while it stays ahead of the time budget
+    # (the shipped run, these defaults, took 5.2 of its 8.5 minutes).
+    minutes: float = 8.5
     loss_eps: float = 0.02  # move length [m] below which the loss weighs absolute foot error
     threads: int = 1  # torch threads (the machines are shared)
     seed: int = 0  # torch seed: initial weights and batch order
