@@ -214,6 +214,39 @@ def feasible(robot: Robot, feet_body: np.ndarray) -> np.ndarray:
 # --- forward kinematics --------------------------------------------------------------------
 
 
+def _newton_step(sol: LegIK, p: np.ndarray, res: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """The Newton step ``J^-1 res`` of the IK at feet ``p`` ``(M, 3)``, for the rows ``rows``.
+
+    The IK's Jacobian comes in closed form through the joint coordinates (alpha1, beta1, l1): the
+    foot is ``p = R(alpha1, beta1) v(l1)``, so ``dp = A [dalpha, dbeta, dl1]`` with the columns
+    ``e_y x p``, ``k x p`` (``k = Ry(alpha1) e_z``) and the thigh axis; and each length changes by
+    ``dl = C [dalpha, dbeta, dl1]``, the rows of C being ``(0, 0, 1)`` for actuator 1 and
+    ``d_i . (e_y x S_i, k x S_i, axis) / l_i`` for actuators 2 and 3. So ``J^-1 res = A C^-1 res``.
+    """
+    p, res = p[rows], res[rows]
+    alpha = sol._alpha[rows]
+    ca, sa = np.cos(alpha), np.sin(alpha)
+    axis = sol.thigh[rows, :, 0]
+
+    def spin(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``e_y x x`` and ``k x x`` for points ``(M, 3)``."""
+        ey_x = np.stack([x[:, 2], np.zeros_like(ca), -x[:, 0]], -1)
+        k_x = np.stack([-ca * x[:, 1], ca * x[:, 0] - sa * x[:, 2], sa * x[:, 1]], -1)
+        return ey_x, k_x
+
+    a_cols = np.stack([*spin(p), axis], -1)  # (M, 3, 3), columns
+    c = np.zeros((len(p), 3, 3))
+    c[:, 0, 2] = 1.0
+    for i, (d, s_i) in enumerate(((sol._d2[rows], sol.s2[rows]), (sol._d3[rows], sol.s3[rows])), 1):
+        ey_s, k_s = spin(s_i)
+        inv = 1.0 / sol.lengths[rows, i]
+        c[:, i, 0] = (d * ey_s).sum(-1) * inv
+        c[:, i, 1] = (d * k_s).sum(-1) * inv
+        c[:, i, 2] = (d * axis).sum(-1) * inv
+    x = np.linalg.solve(c, res[..., None])
+    return np.matmul(a_cols, x)[..., 0]
+
+
 def fk_leg(
     robot: Robot,
     lengths: np.ndarray,
@@ -229,22 +262,19 @@ def fk_leg(
     shape = lengths.shape
     ls = lengths.reshape(-1, 3)
     p = np.array(guess, dtype=np.float64).reshape(-1, 3)
-    eps = 1e-7
     done = np.zeros(len(p), dtype=bool)
     idx = np.arange(len(p))
     for _ in range(max_iter):
         q = p[idx]
-        res = ik_leg(robot, q).lengths - ls[idx]
+        sol = ik_leg(robot, q)
+        res = sol.lengths - ls[idx]
         ok = np.all(np.abs(res) < tol, axis=-1)
         done[idx[ok]] = True
         keep = ~ok & np.all(np.isfinite(res), axis=-1)
         if not keep.any():
             break
-        idx, q, res = idx[keep], q[keep], res[keep]
-        # Forward-difference Jacobian: one IK call on the three shifted points.
-        probe = q[None] + eps * np.eye(3)[:, None, :]
-        jac = ((ik_leg(robot, probe).lengths - (res + ls[idx])) / eps).transpose(1, 2, 0)  # (M, 3, 3)
-        p[idx] -= np.linalg.solve(jac, res[..., None])[..., 0]
+        idx = idx[keep]
+        p[idx] -= _newton_step(sol, q, res, keep)
     return p.reshape(shape), done.reshape(shape[:-1])
 
 

@@ -38,6 +38,7 @@ class Trace:
     feet: np.ndarray  # (T, M, 3) feet after each tick, leg frame [m]
     waypoint: np.ndarray  # (T,) int: the waypoint each tick worked toward
     error: np.ndarray  # (K, M) distance from each waypoint when the loop left it [m]
+    moved: np.ndarray  # (T, M) bool: the legs that got new lengths in each tick
 
 
 def track(
@@ -50,7 +51,7 @@ def track(
     ``max_ticks`` ticks. Ticks are shared by all legs: a leg that has arrived waits."""
     lengths = np.array(lengths, dtype=np.float64)
     feet = np.array(feet, dtype=np.float64)
-    out_l, out_f, out_k, errors = [], [], [], []
+    out_l, out_f, out_k, out_m, errors = [], [], [], [], []
     for k, target in enumerate(waypoints):
         error = np.linalg.norm(target - feet, axis=-1)
         for _ in range(controller.max_ticks):
@@ -60,11 +61,15 @@ def track(
             new = np.clip(controller.tick(lengths[active], feet[active], target[active]), robot.home,
                           robot.home + robot.stroke)  # fmt: skip
             lengths[active] = new
-            feet[active] = fk_leg(robot, new, target[active])[0]
+            # Nanometre convergence is plenty for a tick (FK's default 1e-12 is for round trips).
+            feet[active] = fk_leg(robot, new, target[active], tol=1e-9)[0]
             error[active] = np.linalg.norm(target[active] - feet[active], axis=-1)
+            moved = np.zeros(len(feet), dtype=bool)
+            moved[active] = True
             out_l.append(lengths.copy())
             out_f.append(feet.copy())
             out_k.append(k)
+            out_m.append(moved)
         errors.append(error)
     m = len(lengths)
     return Trace(
@@ -72,6 +77,7 @@ def track(
         feet=np.array(out_f).reshape(-1, m, 3),
         waypoint=np.array(out_k, dtype=np.int64),
         error=np.array(errors).reshape(-1, m),
+        moved=np.array(out_m, dtype=bool).reshape(-1, m),
     )
 
 
@@ -102,7 +108,8 @@ class ExactIK:
         if clipped.any():
             reached[clipped] = fk_leg(r, new[clipped], waypoints[clipped])[0]
         k = len(waypoints)
-        return Trace(new, reached, np.arange(k), np.linalg.norm(waypoints - reached, axis=-1))
+        error = np.linalg.norm(waypoints - reached, axis=-1)
+        return Trace(new, reached, np.arange(k), error, np.ones(waypoints.shape[:2], dtype=bool))
 
 
 def run_track(

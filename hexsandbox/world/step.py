@@ -239,36 +239,47 @@ def step(
     feet_body = leg_to_body(robot, trace.feet.reshape(t_total, n, 6, 3))  # (T, N, 6, 3)
 
     # Toy physics, for every tick at once (a tick's body pose depends only on that tick's feet):
-    # the stance feet do not move in the world, the body is their 3-D least-squares fit.
+    # the stance feet do not move in the world, the body is their 3-D least-squares fit. Only the
+    # (tick, world) pairs where some leg moved are worked out; in the others nothing changed.
     stance_world = state.feet_world[rows, stance]  # (N, 3, 3)
-    flat = feet_body.reshape(t_total * n, 6, 3)
-    tile = np.tile(np.arange(n), t_total)
-    every = np.arange(t_total * n)[:, None]
-    position, rotation, slip = fit_rigid(flat[every, stance[tile]], stance_world[tile])
-    # Clash tests against the obstacles the robot can reach during this step, for every tick.
-    near = state.obstacles.near(pos0[:, :2], cfg.cull_radius).take(tile)
-    hit, why = robot_hits(robot, position, rotation, flat, near, cfg)
+    tt, ww = np.nonzero(trace.moved.reshape(t_total, n, 6).any(-1))  # the P pairs, tick-major
+    pairs = np.arange(len(tt))
+    feet_p = feet_body[tt, ww]  # (P, 6, 3)
+    pos_p, rot_p, slip_p = fit_rigid(feet_p[pairs[:, None], stance[ww]], stance_world[ww])
+    # The pose at every (tick, world): that of the world's latest pair so far, or the start pose.
+    latest = np.full((t_total, n), -1)
+    latest[tt, ww] = pairs
+    latest = np.maximum.accumulate(latest, axis=0)
+    started = (latest >= 0)[..., None]
+    position = np.where(started, pos_p[latest], pos0)  # (T, N, 3)
+    rotation = np.where(started[..., None], rot_p[latest], state.rotation)  # (T, N, 3, 3)
+    # Clash tests against the obstacles the robot can reach during this step.
+    near = state.obstacles.near(pos0[:, :2], cfg.cull_radius).take(ww)
+    hit_p, why_p = robot_hits(robot, pos_p, rot_p, feet_p, near, cfg)
     # The swing feet's path since the previous tick.
-    swing_world = transform(rotation, np.zeros_like(position), flat[every, swing[tile]])
-    swing_world = swing_world.reshape(t_total, n, 3, 3) + position.reshape(t_total, n, 1, 3)
+    swing_world = transform(rotation, position, feet_body[:, np.arange(n)[:, None], swing])  # (T, N, 3, 3)
     swing_prev = np.concatenate([state.feet_world[rows, swing][None], swing_world[:-1]], 0)
-    a, b = swing_prev.reshape(-1, 3, 3), swing_world.reshape(-1, 3, 3)
-    path = geometry.segment_hits(near, a, b, cfg.foot_radius)
-    path = path.reshape(t_total, n, 3)
-    margin = stability_margin(position[:, :2], stance_world[tile][..., :2]).reshape(t_total, n)
-    hit, why = hit.reshape(t_total, n), why.reshape(t_total, n)
+    path_p = geometry.segment_hits(near, swing_prev[tt, ww], swing_world[tt, ww], cfg.foot_radius)  # (P, 3)
+    margin_p = stability_margin(pos_p[:, :2], stance_world[ww][..., :2])
 
     # The first event of each world, tick by tick; collision before fall before unsafe.
     ticks_k = trace.waypoint
     never = t_total
-    collide = (hit >= 0) | (path >= 0).any(-1)
+
+    def first_tick(flags: np.ndarray) -> np.ndarray:
+        out = np.full(n, never)
+        np.minimum.at(out, ww[flags], tt[flags])
+        return out
+
+    collide = (hit_p >= 0) | (path_p >= 0).any(-1)
     unsafe_tick = np.where(~reachable, np.searchsorted(ticks_k, np.arange(k_total))[None], never)  # (N, K)
-    falling = margin < gait.stability_margin
     first = {
-        "collision": np.where(collide.any(0), collide.argmax(0), never),
-        "fall": np.where(falling.any(0), falling.argmax(0), never),
+        "collision": first_tick(collide),
+        "fall": first_tick(margin_p < gait.stability_margin),
         "unsafe": unsafe_tick.min(1) if k_total else np.full(n, never),
     }
+    pair_at = np.full((t_total, n), -1)
+    pair_at[tt, ww] = pairs
     end = np.where(alive, t_total - 1, -1)  # the tick each world stops at; -1: it never moved
     for w in np.flatnonzero(alive):
         name = min(first, key=lambda e: first[e][w])
@@ -276,20 +287,19 @@ def step(
         if t >= never:
             continue
         event[w], end[w] = name, t
-        if name == "collision" and hit[t, w] >= 0:
-            detail[w] = why[t, w]
+        j = pair_at[t, w]
+        if name == "collision" and hit_p[j] >= 0:
+            detail[w] = why_p[j]
         elif name == "collision":
-            j = int(np.flatnonzero(path[t, w] >= 0)[0])
-            detail[w] = f"the {LEG_NAMES[swing[w, j]]} swing foot touched obstacle {path[t, w, j]}"
+            leg = int(np.flatnonzero(path_p[j] >= 0)[0])
+            detail[w] = f"the {LEG_NAMES[swing[w, leg]]} swing foot touched obstacle {path_p[j, leg]}"
         elif name == "fall":
-            detail[w] = f"the centre of mass left the stance triangle (margin {margin[t, w]:.3f} m)"
+            detail[w] = f"the centre of mass left the stance triangle (margin {margin_p[j]:.3f} m)"
         else:
             detail[w] = f"a waypoint is outside the workspace (waypoint {int(ticks_k[t])})"
     alive = event == None  # noqa: E711
 
     # Each world's state at the tick it stopped at (its last tick, or its event's).
-    position = position.reshape(t_total, n, 3)
-    rotation = rotation.reshape(t_total, n, 3, 3)
     lengths_t = trace.lengths.reshape(t_total, n, 6, 3)
     moved = end >= 0
     at = np.maximum(end, 0), np.arange(n)
@@ -308,12 +318,14 @@ def step(
         feet_world=feet_world,
         phase=np.where(alive, 1 - state.phase, state.phase),
     )
-    upto = np.arange(t_total)[:, None] <= end[None]
+    slip = np.zeros(n)
+    upto = tt <= end[ww]
+    np.maximum.at(slip, ww[upto], slip_p[upto])
     err = trace.error.reshape(k_total, n, 6)
     info = StepInfo(
         event=event,
         detail=detail,
-        foot_slip=np.where(upto, slip.reshape(t_total, n), 0.0).max(0, initial=0.0),
+        foot_slip=slip,
         llc_error=err.mean((0, 2)),
         llc_error_max=err.max((0, 2)),
         ticks=end + 1,
