@@ -227,21 +227,19 @@ def _newton_step(sol: LegIK, p: np.ndarray, res: np.ndarray, rows: np.ndarray) -
     alpha = sol._alpha[rows]
     ca, sa = np.cos(alpha), np.sin(alpha)
     axis = sol.thigh[rows, :, 0]
-
-    def spin(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``e_y x x`` and ``k x x`` for points ``(M, 3)``."""
-        ey_x = np.stack([x[:, 2], np.zeros_like(ca), -x[:, 0]], -1)
-        k_x = np.stack([-ca * x[:, 1], ca * x[:, 0] - sa * x[:, 2], sa * x[:, 1]], -1)
-        return ey_x, k_x
-
-    a_cols = np.stack([*spin(p), axis], -1)  # (M, 3, 3), columns
+    a_cols = np.empty((len(p), 3, 3))  # columns: e_y x p, k x p, axis
+    a_cols[:, 0, 0], a_cols[:, 1, 0], a_cols[:, 2, 0] = p[:, 2], 0.0, -p[:, 0]
+    a_cols[:, 0, 1], a_cols[:, 2, 1] = -ca * p[:, 1], sa * p[:, 1]
+    a_cols[:, 1, 1] = ca * p[:, 0] - sa * p[:, 2]
+    a_cols[:, :, 2] = axis
     c = np.zeros((len(p), 3, 3))
     c[:, 0, 2] = 1.0
-    for i, (d, s_i) in enumerate(((sol._d2[rows], sol.s2[rows]), (sol._d3[rows], sol.s3[rows])), 1):
-        ey_s, k_s = spin(s_i)
+    for i, (d, x) in enumerate(((sol._d2[rows], sol.s2[rows]), (sol._d3[rows], sol.s3[rows])), 1):
         inv = 1.0 / sol.lengths[rows, i]
-        c[:, i, 0] = (d * ey_s).sum(-1) * inv
-        c[:, i, 1] = (d * k_s).sum(-1) * inv
+        # d . (e_y x x) and d . (k x x), written out.
+        c[:, i, 0] = (d[:, 0] * x[:, 2] - d[:, 2] * x[:, 0]) * inv
+        k_x = (-ca * x[:, 1], ca * x[:, 0] - sa * x[:, 2], sa * x[:, 1])
+        c[:, i, 1] = (d[:, 0] * k_x[0] + d[:, 1] * k_x[1] + d[:, 2] * k_x[2]) * inv
         c[:, i, 2] = (d * axis).sum(-1) * inv
     x = np.linalg.solve(c, res[..., None])
     return np.matmul(a_cols, x)[..., 0]
@@ -296,7 +294,8 @@ def leg_points(robot: Robot, feet_body: np.ndarray) -> dict[str, np.ndarray]:
     sol = ik_leg(robot, body_to_leg(robot, feet_body))
     knee = sol.thigh[..., :, 0] * sol.lengths[..., :1]  # l1 along the thigh axis
     moving = np.stack([knee, sol.s2, sol.s3], -2)  # (..., 6, 3 joints, 3) in the leg frames
-    body = np.matmul(moving, robot.leg_to_body.transpose(0, 2, 1)) + robot.hips[:, None]
+    rot = robot.leg_to_body[:, None]  # (6, 1, 3, 3): p_body = hip + R @ p_leg, written out
+    body = robot.hips[:, None] + sum(moving[..., k, None] * rot[..., k] for k in range(3))
     base = np.broadcast_to(robot.base_joints, (*feet_body.shape[:-2], 6, 3, 3))
     return {
         "u1": base[..., 0, :], "u2": base[..., 1, :], "u3": base[..., 2, :],
