@@ -21,6 +21,18 @@ class ReplaySample(NamedTuple):
     rewards: torch.Tensor  # (B,)
     next_obs: torch.Tensor  # (B, obs_size)
     dones: torch.Tensor  # (B,) 1.0 where the episode terminated (no bootstrap), else 0.0
+    demo: torch.Tensor | None = None  # (B,) 1.0 for transitions from the demonstration memory
+
+
+def mixed_sample(
+    memory: ReplayBuffer, demos: ReplayBuffer, batch_size: int, demo_fraction: float, rng: np.random.Generator
+) -> ReplaySample:
+    """A batch with ``round(demo_fraction * batch_size)`` transitions from ``demos`` and the rest
+    from ``memory`` (all from ``demos`` while ``memory`` is empty), flagged in ``demo``."""
+    k = batch_size if len(memory) == 0 else round(demo_fraction * batch_size)
+    parts = [demos.sample(k, rng)] + ([memory.sample(batch_size - k, rng)] if k < batch_size else [])
+    flags = torch.cat([torch.ones(k), torch.zeros(batch_size - k)])
+    return ReplaySample(*(torch.cat([getattr(p, f) for p in parts]) for f in ReplaySample._fields[:5]), flags)
 
 
 class ReplayBuffer:

@@ -63,6 +63,20 @@ class LearnerConfig:
     """TD3 target policy smoothing: the noise is clipped to +-this"""
     updates_per_transition: float = 1.0
     """gradient (critic) updates per collected transition; the paper does one per env step"""
+    demo_transitions: int = 0
+    """transitions of the planner baseline collected before training into a permanent demonstration
+    memory (DDPGfD, Vecerik et al. 2017); 0: none, as in the paper"""
+    demo_noise: float = 0.1
+    """sd of the Gaussian noise on the planner's actions while collecting demonstrations, so that
+    they cover more than one path (action units)"""
+    demo_fraction: float = 0.25
+    """share of every batch drawn from the demonstration memory"""
+    bc_weight: float = 0.0
+    """weight of the behaviour-cloning term (squared action error on demonstration samples) in the
+    actor loss; with it the Q term is divided by the batch's mean |Q| (TD3+BC, Fujimoto & Gu 2021)
+    so that the weight does not depend on the reward scale; 0: the plain DDPG/TD3 actor loss"""
+    pretrain_updates: int = 0
+    """gradient updates on the demonstrations alone before the first env step"""
     learning_starts: int = 1000
     """transitions in the replay memory before the first update (the actor explores meanwhile)"""
     checkpoint_every_s: float = 120.0
@@ -74,6 +88,11 @@ class LearnerConfig:
 
     def __post_init__(self) -> None:
         positive = ("num_envs", "buffer_size", "batch_size", "policy_delay", "best_window")
+        if not 0.0 <= self.demo_fraction <= 1.0:
+            raise ValueError(f"LearnerConfig.demo_fraction must be in [0, 1], got {self.demo_fraction}")
+        for field in ("demo_transitions", "pretrain_updates"):
+            if getattr(self, field) < 0:
+                raise ValueError(f"LearnerConfig.{field} must be >= 0, got {getattr(self, field)}")
         for field in positive:
             if getattr(self, field) < 1:
                 raise ValueError(f"LearnerConfig.{field} must be >= 1, got {getattr(self, field)}")
@@ -94,6 +113,7 @@ class LearnerConfig:
                 f"LearnerConfig.updates_per_transition must be > 0, got {self.updates_per_transition}"
             )
         noises = ("ou_sigma", "input_noise", "output_noise", "target_noise", "target_noise_clip")
+        noises += ("demo_noise", "bc_weight")
         for field in noises:
             if getattr(self, field) < 0.0:
                 raise ValueError(f"LearnerConfig.{field} must be >= 0, got {getattr(self, field)}")
@@ -157,7 +177,22 @@ is halved: with the paper's 0.2 (stationary sd 0.38 of the action range) random 
 the robot unsafe (footholds too close) within ~30 steps even on empty maps; with 0.1, none of 16
 worlds clashed in 150 steps. Learning rates, batch and networks are the paper's."""
 
-CONFIGS: dict[str, LearnerConfig] = {c.name: c for c in (PAPER, FAST)}
+DEMO = dataclasses.replace(
+    FAST,
+    name="demo",
+    demo_transitions=30_000,
+    demo_fraction=0.25,
+    bc_weight=2.5,
+    pretrain_updates=5000,
+    learning_starts=2000,
+)
+"""``fast`` started from demonstrations: 30k transitions of the planner baseline (with action noise)
+kept for good in a demonstration memory, a quarter of every batch drawn from it, a behaviour-cloning
+term in the actor loss (TD3+BC's weight 2.5) and 5000 updates on the demonstrations before the
+first env step. The policy then learns by TD3 what the planner cannot teach it: the planner walks
+round every obstacle, stepping over the low ones earns more eq.-1 reward."""
+
+CONFIGS: dict[str, LearnerConfig] = {c.name: c for c in (PAPER, FAST, DEMO)}
 
 
 def get_config(name: str) -> LearnerConfig:

@@ -219,7 +219,16 @@ class Learner:
         out = {"critic_loss": critic_loss.item() / len(qs), "q_mean": qs[0].mean().item()}
 
         if self.updates % c.policy_delay == 0:
-            actor_loss = -self.critics[0](batch.obs, self.actor(batch.obs)).mean()
+            action = self.actor(batch.obs)
+            q = self.critics[0](batch.obs, action)
+            if c.bc_weight > 0.0 and batch.demo is not None and bool(batch.demo.any()):
+                # TD3+BC: the Q term normalised by the batch's mean |Q|, plus cloning on demos.
+                clone = ((action - batch.actions) ** 2).sum(-1)
+                bc = (clone * batch.demo).sum() / batch.demo.sum()
+                actor_loss = -q.mean() / q.abs().mean().detach().clamp_min(1e-6) + c.bc_weight * bc
+                out["bc_loss"] = bc.item()
+            else:
+                actor_loss = -q.mean()
             self.actor_opt.zero_grad(set_to_none=True)
             actor_loss.backward()
             self.actor_opt.step()

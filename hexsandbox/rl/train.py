@@ -51,9 +51,10 @@ import torch
 
 from hexsandbox.checkpoint import CheckpointError, load_checkpoint
 from hexsandbox.obs import ACT_SIZE, OBS_SIZE
-from hexsandbox.rl.buffer import ReplayBuffer
+from hexsandbox.rl.buffer import ReplayBuffer, ReplaySample, mixed_sample
 from hexsandbox.rl.config import CONFIGS, LearnerConfig, get_config
 from hexsandbox.rl.ddpg import Learner
+from hexsandbox.rl.demos import collect_demonstrations
 from hexsandbox.rl.policy import save_policy
 
 REWARDS = ("paper", "deeploco")
@@ -355,6 +356,23 @@ def train(
                 "best_mean_return": best_mean, "recent_returns": list(stats.returns)}  # fmt: skip
         _save_training(s.out / "checkpoint.pt", learner, meta)
 
+    demos = None
+    if c.demo_transitions > 0:  # not saved in checkpoints (like the replay memory): collected anew
+        t_demo = time.monotonic()
+        demos, summary = collect_demonstrations(c.demo_transitions, n, c.demo_noise, env_seed + 1, s.reward,
+                                                s.leg_controller, s.density, s.max_steps)  # fmt: skip
+        log.write({"type": "demos", **summary, "wall_s": time.monotonic() - t_demo})
+        if ckpt is None:
+            for _ in range(c.pretrain_updates):
+                only_demos = demos.sample(c.batch_size, learner.rng)._replace(demo=torch.ones(c.batch_size))
+                learner.update(only_demos)
+            log.write({"type": "pretrain", "updates": c.pretrain_updates, "wall_s": wall_s()})
+
+    def batch() -> ReplaySample:
+        if demos is None:
+            return buffer.sample(c.batch_size, learner.rng)
+        return mixed_sample(buffer, demos, c.batch_size, c.demo_fraction, learner.rng)
+
     obs, _ = env.reset(seed=env_seed)
     update_from = max(c.batch_size, c.learning_starts)
     credit = 0.0  # gradient updates earned and not yet done
@@ -389,7 +407,7 @@ def train(
                 credit += n * c.updates_per_transition
                 if len(buffer) >= update_from:
                     while credit >= 1.0:
-                        for key, value in learner.update(buffer.sample(c.batch_size, learner.rng)).items():
+                        for key, value in learner.update(batch()).items():
                             losses.setdefault(key, []).append(value)
                         credit -= 1.0
                 else:

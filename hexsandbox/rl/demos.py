@@ -1,0 +1,65 @@
+"""Demonstrations for the learner: transitions of the planner baseline (DDPGfD-style).
+
+The planner (``hexsandbox.rl.planner``) walks round every obstacle on the global map; its actions,
+with a little Gaussian noise so that the memory covers more than one path, are what the actor is
+taught to imitate at first and what the critic first learns from. The learned policy sees only its
+height map, so it must then learn by itself — and it can do better than the planner: stepping over
+low obstacles is shorter, and eq. 1 pays for progress.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hexsandbox.obs import ACT_SIZE, OBS_SIZE
+from hexsandbox.rl.buffer import ReplayBuffer
+
+
+def collect_demonstrations(
+    transitions: int,
+    num_envs: int,
+    noise: float,
+    seed: int,
+    reward: str,
+    leg_controller: str,
+    density: float | None,
+    max_steps: int | None,
+) -> tuple[ReplayBuffer, dict[str, float]]:
+    """Run the planner in ``num_envs`` random worlds until ``transitions`` are stored.
+
+    Returns the demonstration memory and a summary (episodes, mean return, clash rate, targets per
+    episode) for the run's metrics.
+    """
+    from hexsandbox.env import HexapodNavVectorEnv
+    from hexsandbox.rl.planner import Planner
+
+    env = HexapodNavVectorEnv(num_envs, maps="random", reward=reward, leg_controller=leg_controller,
+                              density=density, max_steps=max_steps, seed=seed)  # fmt: skip
+    planner = Planner()
+    rng = np.random.default_rng(seed)
+    memory = ReplayBuffer(transitions, OBS_SIZE, ACT_SIZE)
+    obs, _ = env.reset(seed=seed)
+    returns, clashes, targets = [], [], []
+    running = np.zeros(num_envs)
+    while len(memory) < transitions:
+        action = planner.act(obs, env.state)
+        action = np.clip(action + noise * rng.standard_normal(action.shape), -1.0, 1.0).astype(np.float32)
+        next_obs, rew, terminated, truncated, info = env.step(action)
+        keep = min(num_envs, transitions - len(memory))
+        memory.add(obs[:keep], action[:keep], rew[:keep], info["final_obs"][:keep], terminated[:keep])
+        running += rew
+        for i in np.flatnonzero(terminated | truncated):
+            returns.append(running[i])
+            clashes.append(bool(terminated[i]))
+            targets.append(int(info["targets_reached"][i]))
+            running[i] = 0.0
+        obs = next_obs
+    env.close()
+    summary = {
+        "transitions": len(memory),
+        "episodes": len(returns),
+        "mean_return": float(np.mean(returns)) if returns else float("nan"),
+        "clash_rate": float(np.mean(clashes)) if clashes else float("nan"),
+        "targets_per_episode": float(np.mean(targets)) if targets else float("nan"),
+    }
+    return memory, summary
