@@ -340,3 +340,42 @@ def test_sigint_stops_cleanly(tmp_path: Path) -> None:
     assert read_lines(out)[-1]["stopped"] == "interrupted"
     assert (out / "checkpoint.pt").is_file() and (out / "final.pt").is_file()
     LearnedPolicy.load(out / "final.pt")
+
+
+# --- demonstrations -----------------------------------------------------------------------------
+
+
+def test_mixed_sample_draws_the_demo_share_and_flags_it() -> None:
+    from hexsandbox.rl.buffer import mixed_sample
+
+    rng = np.random.default_rng(0)
+    memory, demos = ReplayBuffer(64, 4, 2), ReplayBuffer(64, 4, 2)
+    memory.add(np.zeros((8, 4)), np.zeros((8, 2)), np.zeros(8), np.zeros((8, 4)), np.zeros(8, bool))
+    demos.add(np.ones((8, 4)), np.ones((8, 2)), np.ones(8), np.ones((8, 4)), np.zeros(8, bool))
+    batch = mixed_sample(memory, demos, 32, 0.25, rng)
+    assert batch.demo.sum() == 8 and batch.obs.shape == (32, 4)
+    torch.testing.assert_close(batch.actions[batch.demo.bool()], torch.ones(8, 2))
+    torch.testing.assert_close(batch.actions[~batch.demo.bool()], torch.zeros(24, 2))
+    # Before the agent has collected anything, the batch is all demonstrations.
+    only = mixed_sample(ReplayBuffer(64, 4, 2), demos, 16, 0.25, rng)
+    assert only.demo.sum() == 16
+
+
+def test_behaviour_cloning_pulls_the_actor_to_the_demonstrations() -> None:
+    config = dataclasses.replace(SMALL, bc_weight=2.5, actor_lr=1e-3)
+    learner = Learner(config, seed=0, obs_size=8, act_size=2)
+    rng = np.random.default_rng(2)
+    demo = ReplayBuffer(256, 8, 2)
+    obs = rng.normal(size=(128, 8)).astype(np.float32)
+    act = np.tanh(obs[:, :2]).astype(np.float32)  # the demonstrator: a fixed function of the state
+    demo.add(obs, act, np.zeros(128), obs, np.zeros(128, bool))
+
+    def error() -> float:
+        with torch.no_grad():
+            return float(((learner.actor.eval()(torch.from_numpy(obs)) - torch.from_numpy(act)) ** 2).mean())
+
+    before = error()
+    for _ in range(300):
+        learner.update(demo.sample(64, rng)._replace(demo=torch.ones(64)))
+    assert error() < 0.25 * before
+    assert get_config("demo").bc_weight > 0 and get_config("paper").bc_weight == 0
