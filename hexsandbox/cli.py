@@ -14,6 +14,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("hexsandbox.rl.train", "train a high-level controller (DDPG / TD3)"),
     "eval": ("hexsandbox.rl.evaluate", "evaluate a policy on maps; print a table or JSON, draw a top view"),
     "plot": ("hexsandbox.rl.plot", "draw learning curves of training runs as PNG"),
+    "ship": ("hexsandbox.rl.ship", "make a training run's policy the shipped one, with its evaluation"),
     "train-llc": ("hexsandbox.controllers.llc_train", "train the learned low-level (leg) controller"),
     "bench": ("hexsandbox.bench", "benchmarks: env, llc, serve"),
 }

@@ -34,8 +34,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import shlex
-import subprocess
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -48,6 +46,7 @@ import torch
 from hexsandbox.checkpoint import save_checkpoint
 from hexsandbox.controllers.leg import LegController, run_track
 from hexsandbox.controllers.llc import DL_MAX, KIND, LLCNet, input_normalisation
+from hexsandbox.provenance import command_line, git_commit
 from hexsandbox.robot import Robot, body_to_leg, feasible_leg, ik_leg, load_robot
 
 # --- data --------------------------------------------------------------------------------------
@@ -366,20 +365,6 @@ def train(
     return curves
 
 
-def _git_commit() -> str | None:
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "HEAD"],
-            capture_output=True,
-            text=True,
-            timeout=10,
-            cwd=Path(__file__).resolve().parent,
-        )
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return out.stdout.strip() if out.returncode == 0 else None
-
-
 def plot_losses(curves: dict[str, list], path: Path) -> None:
     """Training and validation loss per epoch, log scale, as a PNG."""
     import matplotlib
@@ -442,14 +427,14 @@ def run(args: argparse.Namespace) -> int:
     controller = LearnedLLC(net.eval(), robot)
     figures = evaluate(controller, robot, gait_motions(robot, args.eval_motions, seed=args.seed + 20_000))
     meta = {
-        "command": shlex.join(["hexsandbox", *sys.argv[1:]]),
+        "command": command_line(),
         "seed": args.seed,
         "samples": len(data.x),
         "epochs_run": len(curves["epoch"]),
         "epochs_requested": args.epochs,
         "train_minutes": round(fit_minutes, 3),
         "total_minutes": round((time.perf_counter() - start) / 60.0, 3),
-        "git_commit": _git_commit(),
+        "git_commit": git_commit(),
         "torch_version": str(torch.__version__),
         "data_config": asdict(data_cfg),
         "train_config": asdict(train_cfg),

@@ -51,6 +51,7 @@ import torch
 
 from hexsandbox.checkpoint import CheckpointError, load_checkpoint
 from hexsandbox.obs import ACT_SIZE, OBS_SIZE
+from hexsandbox.provenance import command_line, git_commit
 from hexsandbox.rl.buffer import ReplayBuffer, ReplaySample, mixed_sample
 from hexsandbox.rl.config import CONFIGS, LearnerConfig, get_config
 from hexsandbox.rl.ddpg import Learner
@@ -340,7 +341,8 @@ def train(
     buffer = ReplayBuffer(c.buffer_size, OBS_SIZE, ACT_SIZE)
     log = _MetricsLog(s.out / "metrics.jsonl", on_metrics)
     log.write({"type": "start", **run_info, "num_envs": n, "episodes": episode, "env_steps": env_steps,
-               "resumed_from": None if resume is None else str(resume), "time": _now()})  # fmt: skip
+               "resumed_from": None if resume is None else str(resume), "time": _now(),
+               "command": command_line(), "git_commit": git_commit()})  # fmt: skip
     t0 = time.monotonic()
 
     def wall_s() -> float:

@@ -1,0 +1,108 @@
+"""``hexsandbox ship RUN``: make a training run's policy the shipped one, with its provenance.
+
+Copies the run's policy (``best.pt`` by default) to ``policies/hlc.pt`` after loading it strictly,
+evaluates it on the standard suite and on each hand-made map, and writes ``policies/hlc.json``:
+the training command, config, reward, seed, git commit, wall time and episodes of the run, and the
+evaluation figures (the keys of ``hexsandbox eval --json``), beside those of the greedy and planner
+baselines on the same episodes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+from pathlib import Path
+from typing import Any
+
+from hexsandbox.controllers.leg import make_leg_controller
+from hexsandbox.controllers.policies import load_policy
+from hexsandbox.maps import builtin_map
+from hexsandbox.paths import POLICY_DIR
+from hexsandbox.provenance import command_line, git_commit
+from hexsandbox.rl.evaluate import evaluate
+from hexsandbox.rl.policy import LearnedPolicy
+from hexsandbox.rl.suite import HANDMADE, suite_maps
+from hexsandbox.robot import load_robot
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("run", type=Path, help="a training run directory (hexsandbox train --out)")
+    parser.add_argument("--policy", default="best.pt", help="which policy of the run (default best.pt)")
+    parser.add_argument("--episodes", type=int, default=100, help="suite episodes to evaluate (default 100)")
+    parser.add_argument("--out", type=Path, default=POLICY_DIR / "hlc.pt", help="where to ship it")
+    parser.add_argument(
+        "--command",
+        default=None,
+        help="the run's training command, for runs whose metrics do not record it",
+    )
+    parser.add_argument("--no-baselines", action="store_true", help="skip evaluating greedy and planner")
+
+
+def _run_lines(run: Path) -> tuple[dict[str, Any], dict[str, Any] | None]:
+    lines = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines() if line.strip()]
+    starts = [line for line in lines if line["type"] == "start"]
+    ends = [line for line in lines if line["type"] == "end"]
+    if not starts:
+        raise ValueError(f"{run / 'metrics.jsonl'} has no start line: not a training run")
+    return starts[0], (ends[-1] if ends else None)
+
+
+def ship(run: Path, policy_name: str, out: Path, episodes: int, command: str | None, baselines: bool) -> dict:
+    start, end = _run_lines(run)
+    source = run / policy_name
+    LearnedPolicy.load(source)  # refuses a bad file before anything is written
+    command = command or start.get("command")
+    if not command:
+        raise ValueError(f"{run}: its metrics do not record the training command; pass --command")
+    controller = make_leg_controller(start["leg_controller"], load_robot())
+    names = ["learned", *(("planner", "greedy") if baselines else ())]
+    suite, figures = suite_maps(episodes), {}
+    for name in names:
+        policy = LearnedPolicy.load(source) if name == "learned" else load_policy(name)
+        row = {"suite": evaluate(policy, suite, episodes, leg_controller=controller).metrics()}
+        for map_name in HANDMADE:
+            row[map_name] = evaluate(policy, [builtin_map(map_name)], 1, leg_controller=controller).metrics()
+        figures[name] = row
+        m = row["suite"]
+        print(f"{name}: suite success {m['success_rate']:.2f}, clash {m['clash_rate']:.2f}", file=sys.stderr)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(source, out)
+    meta = {
+        "policy": out.name,
+        "source": str(source),
+        "training": {
+            "command": command,
+            "config": start["config"],
+            "reward": start["reward"],
+            "seed": start["seed"],
+            "leg_controller": start["leg_controller"],
+            "density": start["density"],
+            "max_steps": start["max_steps"],
+            "git_commit": start.get("git_commit"),
+            "started": start.get("time"),
+            "wall_minutes": None if end is None else round(end["wall_s"] / 60, 2),
+            "episodes": None if end is None else end["episodes"],
+            "env_steps": None if end is None else end["env_steps"],
+        },
+        "evaluation": {
+            "suite": f"hexsandbox.rl.suite: {episodes} episodes (hand-made maps first, then random maps)",
+            "handmade": "one episode on each hand-made map",
+            "figures": figures,
+            "shipped_by": command_line(),
+            "shipped_at_commit": git_commit(),
+        },
+    }
+    out.with_suffix(".json").write_text(json.dumps(meta, indent=1) + "\n")
+    return meta
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        ship(args.run, args.policy, args.out, args.episodes, args.command, not args.no_baselines)
+    except (ValueError, OSError) as err:
+        print(f"hexsandbox ship: {err}", file=sys.stderr)
+        return 2
+    print(f"shipped {args.run / args.policy} as {args.out} (metadata in {args.out.with_suffix('.json')})")
+    return 0
