@@ -212,7 +212,8 @@ def test_run_start_stream_stop_and_crash(app) -> None:
     events = [json.loads(line[6:]) for line in body.splitlines() if line.startswith("data: {\"type\"")]
     assert events[0]["type"] == "episode" and events[0]["episode"] == 0
     steps_before = client.get("/api/state").json()["frame"]
-    assert client.post("/api/runs/fake1/stop").json()["status"] == "stopping"
+    # The fake trainer may already have exited by the time the reply is written.
+    assert client.post("/api/runs/fake1/stop").json()["status"] in {"stopping", "stopped"}
     info = sb.runs.wait("fake1", timeout=10)
     assert info.status == "stopped" and info.policy and info.policy.endswith("final.pt")
     assert "run:fake1" in client.get("/api/policies").json()["available"]

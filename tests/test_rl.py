@@ -96,7 +96,7 @@ def test_buffer_sample_shapes_and_done_handling() -> None:
     batch = buf.sample(64, rng)
     assert batch.obs.shape == batch.next_obs.shape == (64, OBS_SIZE)
     assert batch.actions.shape == (64, ACT_SIZE) and batch.rewards.shape == batch.dones.shape == (64,)
-    assert all(t.dtype == torch.float32 for t in batch)
+    assert all(t.dtype == torch.float32 for t in batch[:5]) and batch.demo is None
     np.testing.assert_array_equal(batch.dones.numpy(), (batch.rewards.numpy() == 0).astype(np.float32))
     with pytest.raises(ValueError, match="next_obs has shape"):
         buf.add(np.zeros((2, OBS_SIZE)), np.zeros((2, 6)), np.zeros(2), np.zeros((3, OBS_SIZE)), np.zeros(2))
