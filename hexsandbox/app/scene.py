@@ -255,41 +255,18 @@ class SceneView:
             gui.add_button("Start run").on_click(lambda e: self._start_run(e.client))
             gui.add_button("Stop run").on_click(lambda e: self._stop_run(e.client))
             self.run_status = gui.add_markdown("*No run yet*")
-            empty = (np.zeros(0), np.zeros(0), np.zeros(0))
-            axes = {"x": {"time": False}}
-            self.plot_return = gui.add_uplot(
-                empty,
-                (
-                    {"label": "episode"},
-                    {"label": "return", "stroke": "blue"},
-                    {"label": "eq. 1 return", "stroke": "green"},
-                ),
-                title="Episode return",
-                scales=axes,
-                aspect=1.6,
+            def curves(title: str, x: str, *lines: tuple[str, str]) -> viser.GuiUplotHandle:
+                series = ({"label": x}, *({"label": label, "stroke": color} for label, color in lines))
+                empty = tuple(np.zeros(0) for _ in series)
+                return gui.add_uplot(empty, series, title=title, scales={"x": {"time": False}}, aspect=1.6)
+
+            self.plot_return = curves(
+                "Episode return", "episode", ("return", "blue"), ("eq. 1 return", "green")
             )
-            self.plot_targets = gui.add_uplot(
-                empty,
-                (
-                    {"label": "episode"},
-                    {"label": "targets", "stroke": "green"},
-                    {"label": "clashes (all)", "stroke": "red"},
-                ),
-                title="Targets reached / clashes",
-                scales=axes,
-                aspect=1.6,
+            self.plot_targets = curves(
+                "Targets reached / clashes", "episode", ("targets", "green"), ("clashes (all)", "red")
             )
-            self.plot_loss = gui.add_uplot(
-                empty,
-                (
-                    {"label": "update"},
-                    {"label": "critic loss", "stroke": "red"},
-                    {"label": "actor loss", "stroke": "blue"},
-                ),
-                title="Losses",
-                scales=axes,
-                aspect=1.6,
-            )
+            self.plot_loss = curves("Losses", "update", ("critic loss", "red"), ("actor loss", "blue"))
 
     # --- per frame (the world loop's frame thread) -----------------------------------------------
 
