@@ -45,12 +45,7 @@ class Robot:
     reference_feet: np.ndarray  # (6, 3) reference stance feet in BCS [m]
     reference_lengths: np.ndarray  # (6, 3) listed actuator lengths at the reference stance [m]
     mass: float  # [kg]
-
-    @property
-    def base_joints(self) -> np.ndarray:
-        """U1, U2, U3 of every leg in BCS ``(6, 3, 3)``: fixed to the body."""
-        local = np.stack([np.zeros(3), self.u2, self.u3])  # (3 joints, 3)
-        return np.matmul(local, self.leg_to_body.transpose(0, 2, 1)) + self.hips[:, None]
+    base_joints: np.ndarray  # (6, 3, 3) U1, U2, U3 of every leg in BCS, fixed to the body [m]
 
     @property
     def hip_height(self) -> float:
@@ -88,9 +83,11 @@ def load_robot() -> Robot:
             raise ValueError(f"pp-hexapod.json: leg {name} must be in tripod group {group}")
     c = raw["leg_constants_in_leg_frame"]
     ref = raw["reference_stance"]
+    hips = np.array([legs[n]["hip"] for n in LEG_NAMES], dtype=np.float64)
+    rotations = _nearest_rotation(np.array([legs[n]["leg_to_body_rotation"] for n in LEG_NAMES]))
     return Robot(
-        hips=_ro([legs[n]["hip"] for n in LEG_NAMES]),
-        leg_to_body=_ro(_nearest_rotation(np.array([legs[n]["leg_to_body_rotation"] for n in LEG_NAMES]))),
+        hips=_ro(hips),
+        leg_to_body=_ro(rotations),
         u2=_ro(c["U2"]),
         u3=_ro(c["U3"]),
         s2=_ro(c["S2_in_thigh_frame"]),
@@ -102,6 +99,9 @@ def load_robot() -> Robot:
         reference_feet=_ro([ref["feet_body"][n] for n in LEG_NAMES]),
         reference_lengths=_ro([ref["actuator_lengths"][n] for n in LEG_NAMES]),
         mass=float(raw["paper_facts"]["mass_kg"]),
+        base_joints=_ro(
+            np.matmul(np.stack([np.zeros(3), c["U2"], c["U3"]]), rotations.transpose(0, 2, 1)) + hips[:, None]
+        ),
     )
 
 

@@ -61,8 +61,9 @@ def track(
             new = np.clip(controller.tick(lengths[active], feet[active], target[active]), robot.home,
                           robot.home + robot.stroke)  # fmt: skip
             lengths[active] = new
-            # Nanometre convergence is plenty for a tick (FK's default 1e-12 is for round trips).
-            feet[active] = fk_leg(robot, new, target[active], tol=1e-9)[0]
+            # Micrometre convergence: three orders below any controller tolerance, and reached in one
+            # Newton step from the waypoint once the foot is near it (1e-12, FK's default, needs two).
+            feet[active] = fk_leg(robot, new, target[active], tol=1e-6)[0]
             error[active] = np.linalg.norm(target[active] - feet[active], axis=-1)
             moved = np.zeros(len(feet), dtype=bool)
             moved[active] = True
