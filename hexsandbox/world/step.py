@@ -180,7 +180,7 @@ def _plan_checks(
     i, j = np.array(NEIGHBOURS).T
     hips = robot.hips[:, :2]
     crossing = segments_cross(hips[i], feet_end[:, i], hips[j], feet_end[:, j]).any(1)
-    for w in range(n):
+    for w in np.flatnonzero((on >= 0).any(1) | close | crossing):
         if (on[w] >= 0).any():
             k = int(np.flatnonzero(on[w] >= 0)[0])
             event[w] = "collision"
