@@ -379,3 +379,21 @@ def test_behaviour_cloning_pulls_the_actor_to_the_demonstrations() -> None:
         learner.update(demo.sample(64, rng)._replace(demo=torch.ones(64)))
     assert error() < 0.25 * before
     assert get_config("demo").bc_weight > 0 and get_config("paper").bc_weight == 0
+
+
+def test_ship_copies_the_policy_with_its_provenance(smoke_run: Path, tmp_path: Path) -> None:
+    from hexsandbox.rl.ship import ship
+
+    out = tmp_path / "hlc.pt"
+    meta = ship(smoke_run, "best.pt", out, episodes=1, command="hexsandbox train --test", baselines=False)
+    assert out.read_bytes() == (smoke_run / "best.pt").read_bytes()
+    saved = json.loads(out.with_suffix(".json").read_text())
+    assert saved == json.loads(json.dumps(meta))
+    assert saved["training"]["command"] == "hexsandbox train --test" and saved["training"]["seed"] == 3
+    suite = saved["evaluation"]["figures"]["learned"]["suite"]
+    assert set(suite) >= {"episodes", "success_rate", "clash_rate", "reward_paper", "llc_error_mean"}
+    assert set(saved["evaluation"]["figures"]["learned"]) == {"suite", "low_barriers", "wall_gap",
+                                                              "cylinder_forest", "behind_wall"}  # fmt: skip
+    with pytest.raises(CheckpointError):
+        ship(smoke_run, "checkpoint.pt", tmp_path / "bad.pt", 1, "x", False)  # a training state, not a policy
+    assert not (tmp_path / "bad.pt").exists()
