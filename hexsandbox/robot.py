@@ -17,6 +17,7 @@ warm-started from a nearby foot position.
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
 from importlib import resources
@@ -134,6 +135,11 @@ class LegIK:
         self.s2 = s2  # (..., 3) S2 in the leg frame [m]
         self.s3 = s3  # (..., 3) S3 in the leg frame [m]
         self._alpha, self._beta, self._d2, self._d3 = alpha, beta, d2, d3
+
+    def map(self, fn: Callable[[np.ndarray], np.ndarray]) -> LegIK:
+        """A LegIK of ``fn(array)`` for every array, e.g. to index or reshape the leading dims."""
+        parts = (self.lengths, self._alpha, self._beta, self.thigh, self.s2, self.s3, self._d2, self._d3)
+        return LegIK(*(fn(a) for a in parts))
 
     @cached_property
     def angles(self) -> np.ndarray:
@@ -285,13 +291,14 @@ def fk(robot: Robot, lengths: np.ndarray, guess_body: np.ndarray) -> np.ndarray:
 # --- the rest of the leg, for drawing and clash tests ----------------------------------------
 
 
-def leg_points(robot: Robot, feet_body: np.ndarray) -> dict[str, np.ndarray]:
+def leg_points(robot: Robot, feet_body: np.ndarray, sol: LegIK | None = None) -> dict[str, np.ndarray]:
     """Joint points of every leg in BCS, each ``(..., 6, 3)``.
 
     Keys: ``u1``, ``u2``, ``u3`` (base joints), ``knee`` (end of actuator 1, the thigh-frame origin),
-    ``s2``, ``s3`` (moving joints of actuators 2 and 3), ``foot``.
+    ``s2``, ``s3`` (moving joints of actuators 2 and 3), ``foot``. ``sol``: the IK of these feet,
+    when the caller already has it.
     """
-    sol = ik_leg(robot, body_to_leg(robot, feet_body))
+    sol = ik_leg(robot, body_to_leg(robot, feet_body)) if sol is None else sol
     knee = sol.thigh[..., :, 0] * sol.lengths[..., :1]  # l1 along the thigh axis
     moving = np.stack([knee, sol.s2, sol.s3], -2)  # (..., 6, 3 joints, 3) in the leg frames
     rot = robot.leg_to_body[:, None]  # (6, 1, 3, 3): p_body = hip + R @ p_leg, written out

@@ -238,3 +238,23 @@ def test_batched_step_equals_single_steps(robot):
             singles[i], inf1 = step(robot, singles[i], fh[i : i + 1], ctrl, CFG)
             np.testing.assert_allclose(singles[i].position, both.position[i : i + 1], atol=1e-12)
             assert inf1.event[0] == info.event[i]
+
+
+def test_exact_controller_fast_path_equals_the_generic_closed_loop(robot):
+    """ExactIK.track (all waypoints at once) gives what the tick-by-tick loop gives with it."""
+    from hexsandbox.controllers.leg import track
+
+    rng = np.random.default_rng(4)
+    state = make(robot)
+    feet = body_to_leg(robot, state.feet_body).reshape(-1, 3)
+    waypoints = feet[None] + rng.uniform(-0.08, 0.08, (5, 6, 3)).cumsum(0)
+    waypoints[3, 2] += [0.6, 0.0, 0.0]  # along the leg, beyond the stroke: clipped
+    ctrl = ExactIK(robot)
+    fast = ctrl.track(robot, state.lengths.reshape(-1, 3), feet, waypoints)
+    slow = track(ctrl, robot, state.lengths.reshape(-1, 3), feet, waypoints)
+    np.testing.assert_allclose(fast.lengths, slow.lengths, atol=1e-12)
+    np.testing.assert_allclose(fast.feet, slow.feet, atol=1e-6)
+    np.testing.assert_allclose(fast.error, slow.error, atol=1e-6)
+    assert (fast.waypoint == slow.waypoint).all() and fast.ik is None  # clipped: no reusable IK
+    ok = ctrl.track(robot, state.lengths.reshape(-1, 3), feet, waypoints[:3])
+    np.testing.assert_allclose(ok.ik.lengths, ok.lengths, atol=1e-12)

@@ -14,7 +14,7 @@ from typing import Protocol
 
 import numpy as np
 
-from hexsandbox.robot import Robot, fk_leg, ik_leg
+from hexsandbox.robot import LegIK, Robot, fk_leg, ik_leg
 
 
 class LegController(Protocol):
@@ -39,6 +39,7 @@ class Trace:
     waypoint: np.ndarray  # (T,) int: the waypoint each tick worked toward
     error: np.ndarray  # (K, M) distance from each waypoint when the loop left it [m]
     moved: np.ndarray  # (T, M) bool: the legs that got new lengths in each tick
+    ik: LegIK | None = None  # (T, M) the IK of the feet after each tick, when the controller has it
 
 
 def track(
@@ -99,9 +100,13 @@ class ExactIK:
     def tick(self, lengths: np.ndarray, feet: np.ndarray, targets: np.ndarray) -> np.ndarray:
         return ik_leg(self.robot, targets).lengths
 
-    def track(self, robot: Robot, lengths: np.ndarray, feet: np.ndarray, waypoints: np.ndarray) -> Trace:
+    def track(
+        self, robot: Robot, lengths: np.ndarray, feet: np.ndarray, waypoints: np.ndarray,
+        waypoint_ik: LegIK | None = None,
+    ) -> Trace:  # fmt: skip
         r = self.robot
-        exact = ik_leg(r, waypoints).lengths
+        sol = ik_leg(r, waypoints) if waypoint_ik is None else waypoint_ik
+        exact = sol.lengths
         new = np.clip(exact, r.home, r.home + r.stroke)
         # Where the stroke did not clip, the feet are exactly on the waypoints (FK inverts the IK).
         reached = waypoints.copy()
@@ -110,15 +115,20 @@ class ExactIK:
             reached[clipped] = fk_leg(r, new[clipped], waypoints[clipped])[0]
         k = len(waypoints)
         error = np.linalg.norm(waypoints - reached, axis=-1)
-        return Trace(new, reached, np.arange(k), error, np.ones(waypoints.shape[:2], dtype=bool))
+        moved = np.ones(waypoints.shape[:2], dtype=bool)
+        return Trace(new, reached, np.arange(k), error, moved, None if clipped.any() else sol)
 
 
 def run_track(
-    controller: LegController, robot: Robot, lengths: np.ndarray, feet: np.ndarray, waypoints: np.ndarray
-) -> Trace:
-    """The controller's own vectorised :meth:`track` where it has one, else the generic loop."""
+    controller: LegController, robot: Robot, lengths: np.ndarray, feet: np.ndarray, waypoints: np.ndarray,
+    waypoint_ik: LegIK | None = None,
+) -> Trace:  # fmt: skip
+    """The controller's own vectorised :meth:`track` where it has one (given the waypoints' IK when
+    the caller has it), else the generic loop."""
     own = getattr(controller, "track", None)
-    return own(robot, lengths, feet, waypoints) if own else track(controller, robot, lengths, feet, waypoints)
+    if own:
+        return own(robot, lengths, feet, waypoints, waypoint_ik)
+    return track(controller, robot, lengths, feet, waypoints)
 
 
 LEG_CONTROLLERS = ("learned", "exact")

@@ -33,7 +33,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--episodes", type=int, default=100, help="suite episodes to evaluate (default 100)")
     parser.add_argument("--out", type=Path, default=POLICY_DIR / "hlc.pt", help="where to ship it")
     parser.add_argument(
-        "--command",
+        "--train-command",
         default=None,
         help="the run's training command, for runs whose metrics do not record it",
     )
@@ -55,7 +55,7 @@ def ship(run: Path, policy_name: str, out: Path, episodes: int, command: str | N
     LearnedPolicy.load(source)  # refuses a bad file before anything is written
     command = command or start.get("command")
     if not command:
-        raise ValueError(f"{run}: its metrics do not record the training command; pass --command")
+        raise ValueError(f"{run}: its metrics do not record the training command; pass --train-command")
     controller = make_leg_controller(start["leg_controller"], load_robot())
     names = ["learned", *(("planner", "greedy") if baselines else ())]
     suite, figures = suite_maps(episodes), {}
@@ -100,7 +100,7 @@ def ship(run: Path, policy_name: str, out: Path, episodes: int, command: str | N
 
 def run(args: argparse.Namespace) -> int:
     try:
-        ship(args.run, args.policy, args.out, args.episodes, args.command, not args.no_baselines)
+        ship(args.run, args.policy, args.out, args.episodes, args.train_command, not args.no_baselines)
     except (ValueError, OSError) as err:
         print(f"hexsandbox ship: {err}", file=sys.stderr)
         return 2

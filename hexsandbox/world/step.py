@@ -28,6 +28,7 @@ import numpy as np
 from hexsandbox.controllers.leg import LegController, run_track
 from hexsandbox.robot import (
     LEG_NAMES,
+    LegIK,
     Robot,
     body_to_leg,
     feasible_leg,
@@ -135,13 +136,15 @@ def robot_hits(
     feet_body: np.ndarray,
     obstacles: Obstacles,
     cfg: WorldConfig,
+    sol: LegIK | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The obstacle touching each robot as it stands, or -1, and a sentence saying which part.
 
-    Inputs ``(N, 3)``, ``(N, 3, 3)``, ``(N, 6, 3)``. Returns ``(N,)`` int and ``(N,)`` object.
+    Inputs ``(N, 3)``, ``(N, 3, 3)``, ``(N, 6, 3)``; ``sol``, the IK of the feet (N, 6) if known.
+    Returns ``(N,)`` int and ``(N,)`` object.
     """
     n = len(position)
-    pts = leg_points(robot, feet_body)
+    pts = leg_points(robot, feet_body, sol)
     # The four capsules of each leg: u1-knee, knee-foot, u2-s2, u3-s3 (six legs each), in the world.
     ends = np.concatenate([pts[k] for k in ("u1", "knee", "u2", "u3", "knee", "foot", "s2", "s3")], -2)
     ends = transform(rotation, position, ends)
@@ -227,13 +230,14 @@ def step(
     world_wp = np.broadcast_to(state.feet_world[:, None], (n, k_total, 6, 3)).copy()
     world_wp[rows, :, swing] = swing_path(state.feet_world[rows, swing], fh_world, gait).transpose(0, 2, 1, 3)
     body_wp = np.matmul(world_wp - bpos[:, :, None], brot)  # R^T (p - t), row-vector form
-    leg_wp = body_to_leg(robot, body_wp)  # (N, K, 6, 3)
-    reachable = feasible_leg(robot, ik_leg(robot, leg_wp)).all(-1)  # (N, K)
+    leg_wp = body_to_leg(robot, body_wp).transpose(1, 0, 2, 3).reshape(k_total, n * 6, 3)  # (K, N*6, 3)
+    wp_ik = ik_leg(robot, leg_wp)
+    reachable = feasible_leg(robot, wp_ik).reshape(k_total, n, 6).all(-1).T  # (N, K)
 
     # The leg controller's closed loop through all waypoints (it only sees BCS targets).
     trace = run_track(
         controller, robot, state.lengths.reshape(-1, 3), body_to_leg(robot, state.feet_body).reshape(-1, 3),
-        leg_wp.transpose(1, 0, 2, 3).reshape(k_total, -1, 3),
+        leg_wp, wp_ik,
     )  # fmt: skip
     t_total = len(trace.waypoint)
     feet_body = leg_to_body(robot, trace.feet.reshape(t_total, n, 6, 3))  # (T, N, 6, 3)
@@ -255,7 +259,11 @@ def step(
     rotation = np.where(started[..., None], rot_p[latest], state.rotation)  # (T, N, 3, 3)
     # Clash tests against the obstacles the robot can reach during this step.
     near = state.obstacles.near(pos0[:, :2], cfg.cull_radius).take(ww)
-    hit_p, why_p = robot_hits(robot, pos_p, rot_p, feet_p, near, cfg)
+    # The controller's own IK of the feet, where it has one, spares working it out again.
+    sol_p = None
+    if trace.ik is not None:
+        sol_p = trace.ik.map(lambda a: a.reshape(t_total, n, 6, *a.shape[2:])[tt, ww])
+    hit_p, why_p = robot_hits(robot, pos_p, rot_p, feet_p, near, cfg, sol_p)
     # The swing feet's path since the previous tick.
     swing_world = transform(rotation, position, feet_body[:, np.arange(n)[:, None], swing])  # (T, N, 3, 3)
     swing_prev = np.concatenate([state.feet_world[rows, swing][None], swing_world[:-1]], 0)
