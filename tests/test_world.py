@@ -258,3 +258,22 @@ def test_exact_controller_fast_path_equals_the_generic_closed_loop(robot):
     assert (fast.waypoint == slow.waypoint).all() and fast.ik is None  # clipped: no reusable IK
     ok = ctrl.track(robot, state.lengths.reshape(-1, 3), feet, waypoints[:3])
     np.testing.assert_allclose(ok.ik.lengths, ok.lengths, atol=1e-12)
+
+
+def test_greedy_walk_with_the_learned_llc(robot):
+    """The world issue's walk with the shipped LLC in the leg-controller slot: >= 8 m in 50 steps,
+    no clash, foot slip reported and < 1 mm, LLC error within the LLC issue's bar."""
+    from hexsandbox.controllers.leg import make_leg_controller
+
+    llc = make_leg_controller("learned", robot)
+    state = make(robot)
+    goal = np.array([[30.0, 0.0]])
+    infos = []
+    for _ in range(50):
+        state, info = step(robot, state, greedy_footholds(robot, state, goal), llc, CFG)
+        infos.append(info)
+        assert info.event[0] is None, info.detail[0]
+    assert state.position[0, 0] >= 8.0
+    slips = [i.foot_slip[0] for i in infos]
+    assert max(slips) < 1e-3 and max(slips) > 0.0  # measured, and not the exact controller's zero
+    assert np.mean([i.llc_error[0] for i in infos]) <= 0.005
