@@ -156,12 +156,13 @@ class NavCore:
 
     # --- stepping -----------------------------------------------------------------------------
 
-    def observe(self) -> np.ndarray:
-        """Observations ``(N, 1759)`` of the current state."""
-        s = self.state
+    def observe(self, idx: np.ndarray | None = None) -> np.ndarray:
+        """Observations ``(N, 1759)`` of the current state (of the worlds ``idx`` only, if given)."""
+        s = self.state if idx is None else self.state.take(idx)
+        target = self.target if idx is None else self.target[idx]
         yaw = np.arctan2(s.rotation[:, 1, 0], s.rotation[:, 0, 0])
         hm = height_map(s.obstacles, s.position[:, :2], yaw)
-        rel = np.concatenate([self.target - s.position[:, :2], -s.position[:, 2:]], -1)
+        rel = np.concatenate([target - s.position[:, :2], -s.position[:, 2:]], -1)
         goal = np.matmul(rel[:, None], s.rotation)[:, 0, :2]  # R^T rel
         return build_obs(hm, s.feet_body, s.phase, goal)
 
@@ -400,8 +401,9 @@ class HexapodNavVectorEnv(VectorEnv):
         info["final_obs"] = obs.copy()
         info["_final_obs"] = done
         if done.any():
-            self._new_episodes(np.flatnonzero(done))
-            obs = self.core.observe()
+            ended = np.flatnonzero(done)
+            self._new_episodes(ended)
+            obs[ended] = self.core.observe(ended)  # only the worlds that started over
         return obs, reward, terminated, truncated, info
 
 

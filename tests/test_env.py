@@ -177,3 +177,10 @@ def test_bad_reset_options_are_refused():
         env.reset(options={"mpa": "x"})
     with pytest.raises(ValueError, match="reward must be one of"):
         env.reset(options={"reward": "fast"})
+
+
+def test_observing_some_worlds_equals_observing_all():
+    env = HexapodNavVectorEnv(4, leg_controller="exact", seed=3)
+    env.reset(seed=3)
+    idx = np.array([1, 3])
+    np.testing.assert_array_equal(env.core.observe(idx), env.core.observe()[idx])
