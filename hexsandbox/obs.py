@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hexsandbox.robot import Robot
+from hexsandbox.robot import Robot, swing_legs
 from hexsandbox.world.heightmap import HEIGHT_MAP_SIZE
 
 OBS_SLICES: dict[str, slice] = {
@@ -43,21 +43,15 @@ def build_obs(
     return obs
 
 
-def swing_legs(robot: Robot, phase: np.ndarray) -> np.ndarray:
-    """Indices ``(N, 3)`` of the legs that swing in this step."""
-    groups = np.array(robot.groups)
-    return groups[np.asarray(phase, dtype=int)]
-
-
 def action_to_footholds(robot: Robot, action: np.ndarray, phase: np.ndarray) -> np.ndarray:
     """Swing footholds ``(N, 3, 2)`` in BCS from actions ``(N, 6)`` (clipped to [-1, 1])."""
     a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0).reshape(-1, 3, 2)
-    nominal = robot.reference_feet[swing_legs(robot, phase), :2]
+    nominal = robot.reference_feet[swing_legs(phase), :2]
     return nominal + a * ACTION_SCALE
 
 
 def footholds_to_action(robot: Robot, footholds: np.ndarray, phase: np.ndarray) -> np.ndarray:
     """Inverse of :func:`action_to_footholds`: actions ``(N, 6)``, clipped to [-1, 1]."""
-    nominal = robot.reference_feet[swing_legs(robot, phase), :2]
+    nominal = robot.reference_feet[swing_legs(phase), :2]
     a = (np.asarray(footholds) - nominal) / ACTION_SCALE
     return np.clip(a, -1.0, 1.0).reshape(-1, 6)

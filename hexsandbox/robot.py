@@ -59,6 +59,12 @@ class Robot:
         return GROUP_A, GROUP_B
 
 
+def swing_legs(phase: np.ndarray) -> np.ndarray:
+    """Indices ``(N, 3)`` of the legs that swing in the phases ``(N,)`` (the stance legs are
+    ``swing_legs(1 - phase)``)."""
+    return np.array((GROUP_A, GROUP_B))[np.asarray(phase, dtype=int)]
+
+
 def _ro(a: list | np.ndarray) -> np.ndarray:
     arr = np.array(a, dtype=np.float64)
     arr.setflags(write=False)

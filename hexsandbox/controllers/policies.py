@@ -19,7 +19,7 @@ import numpy as np
 
 from hexsandbox.obs import OBS_SLICES, footholds_to_action
 from hexsandbox.paths import POLICY_DIR
-from hexsandbox.robot import Robot, load_robot
+from hexsandbox.robot import Robot, load_robot, swing_legs
 from hexsandbox.world.gait import rotate2
 from hexsandbox.world.step import WorldState
 
@@ -56,8 +56,7 @@ def step_toward(
     advance = np.minimum(max_advance, dist) * slow
     move = goal / np.maximum(dist, 1e-9)[:, None] * advance[:, None]  # (N, 2) in BCS
     turn = turn[:, None]
-    swing = np.array(robot.groups)[np.asarray(phase, dtype=int)]
-    nominal = robot.reference_feet[swing, :2]  # (N, 3, 2)
+    nominal = robot.reference_feet[swing_legs(phase), :2]  # (N, 3, 2)
     # In the end pose's frame: the nominal feet half a turn on, half a move ahead.
     local = rotate2(nominal, turn / 2) + 0.5 * rotate2(move, -turn[:, 0])[:, None]
     footholds = rotate2(local, turn) + move[:, None]

@@ -35,6 +35,7 @@ from hexsandbox.robot import (
     ik_leg,
     leg_points,
     leg_to_body,
+    swing_legs,
 )
 from hexsandbox.world import geometry
 from hexsandbox.world.gait import (
@@ -52,7 +53,6 @@ from hexsandbox.world.gait import (
 )
 from hexsandbox.world.obstacles import Obstacles
 
-EVENTS = (None, "target", "collision", "fall", "unsafe")
 CLASH_EVENTS = ("collision", "fall", "unsafe")
 # Neighbouring legs around the body, for the legs-crossing test (leg order of LEG_NAMES).
 NEIGHBOURS = ((0, 1), (1, 2), (2, 5), (5, 4), (4, 3), (3, 0))
@@ -111,7 +111,6 @@ class StepInfo:
     detail: np.ndarray  # (N,) object: a sentence saying what clashed, or ""
     foot_slip: np.ndarray  # (N,) largest stance-fit residual over the step [m]
     llc_error: np.ndarray  # (N,) mean final foot-to-waypoint distance over the step [m]
-    llc_error_max: np.ndarray  # (N,) largest final foot-to-waypoint distance [m]
     ticks: np.ndarray  # (N,) controller ticks this step took
     trajectory: dict[str, np.ndarray] | None = None  # per tick, (T, N, ...), when recorded
 
@@ -208,8 +207,8 @@ def step(
     gait = cfg.gait
     n = state.n
     rows = np.arange(n)[:, None]
-    swing = np.array(robot.groups)[state.phase]  # (N, 3)
-    stance = np.array(robot.groups)[1 - state.phase]
+    swing = swing_legs(state.phase)  # (N, 3)
+    stance = swing_legs(1 - state.phase)
     rpy0 = matrix_to_rpy(state.rotation)
     pos0 = state.position
 
@@ -335,7 +334,6 @@ def step(
         detail=detail,
         foot_slip=slip,
         llc_error=err.mean((0, 2)),
-        llc_error_max=err.max((0, 2)),
         ticks=end + 1,
         trajectory={
             "body_pose": np.concatenate([position, matrix_to_rpy(rotation)], -1),
