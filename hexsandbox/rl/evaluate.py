@@ -38,7 +38,7 @@ from hexsandbox.env import EnvConfig, NavCore
 from hexsandbox.maps import Map, builtin_map, builtin_map_names, load_map, random_map
 from hexsandbox.rl.suite import suite_maps
 from hexsandbox.rl.topview import EpisodeRecord, plot_topview
-from hexsandbox.robot import load_robot
+from hexsandbox.robot import load_robot, swing_legs
 from hexsandbox.world.step import CLASH_EVENTS
 
 METRIC_KEYS = (
@@ -176,7 +176,6 @@ def evaluate(
             ep.contact_xy.extend(core.state.feet_world[w, :, :2].copy())
 
     start(range(n))
-    groups = np.array(core.robot.groups)
     while any(r is not None for r in running):
         active = np.array([r is not None for r in running])
         phase = core.state.phase.copy()
@@ -196,7 +195,7 @@ def evaluate(
             if record:
                 ep.body.append(_pose3(info["body_pose"][w]))
                 if not terminated[w]:
-                    for leg in groups[phase[w]]:
+                    for leg in swing_legs(phase[w]):
                         ep.contact_leg.append(int(leg))
                         ep.contact_xy.append(core.state.feet_world[w, leg, :2].copy())
                 if event == "target":
