@@ -161,9 +161,9 @@ def _wrap(a: np.ndarray) -> np.ndarray:
     return (a + np.pi) % (2 * np.pi) - np.pi
 
 
-def _ry_rz(alpha: np.ndarray, beta: np.ndarray) -> np.ndarray:
-    ca, sa, cb, sb = np.cos(alpha), np.sin(alpha), np.cos(beta), np.sin(beta)
-    rot = np.empty((*np.shape(alpha), 3, 3))
+def _ry_rz(ca: np.ndarray, sa: np.ndarray, cb: np.ndarray, sb: np.ndarray) -> np.ndarray:
+    """``Ry(alpha) @ Rz(beta)`` ``(..., 3, 3)`` from the cosines and sines of alpha and beta."""
+    rot = np.empty((*np.shape(ca), 3, 3))
     rot[..., 0, 0], rot[..., 0, 1], rot[..., 0, 2] = ca * cb, -ca * sb, sa
     rot[..., 1, 0], rot[..., 1, 1], rot[..., 1, 2] = sb, cb, 0.0
     rot[..., 2, 0], rot[..., 2, 1], rot[..., 2, 2] = -sa * cb, sa * sb, ca
@@ -193,15 +193,15 @@ def ik_leg(robot: Robot, p: np.ndarray) -> LegIK:
     wx = cb * vx - sb * fy
     # Ry(alpha) turns (wx, fz) onto (px, pz) in the x-z plane.
     alpha = _wrap(np.arctan2(fz, wx) - np.arctan2(pz, px))
-    rot = _ry_rz(alpha, beta)
+    rot = _ry_rz(np.cos(alpha), np.sin(alpha), cb, sb)
     knee = rot[..., 0] * l1[..., None]  # the thigh-frame origin, l1 along the thigh axis
-    s2 = knee + rot @ robot.s2
-    s3 = knee + rot @ robot.s3
+    moving = knee[..., None] + rot @ np.stack((robot.s2, robot.s3), -1)  # (..., 3, 2): S2, S3
+    s2, s3 = moving[..., 0], moving[..., 1]
     d2, d3 = s2 - robot.u2, s3 - robot.u3
     lengths = np.empty(p.shape)
     lengths[..., 0] = l1
-    lengths[..., 1] = np.sqrt((d2 * d2).sum(-1))
-    lengths[..., 2] = np.sqrt((d3 * d3).sum(-1))
+    lengths[..., 1] = np.sqrt(np.einsum("...i,...i", d2, d2))
+    lengths[..., 2] = np.sqrt(np.einsum("...i,...i", d3, d3))
     return LegIK(lengths, alpha, beta, rot, s2, s3, d2, d3)
 
 
@@ -226,35 +226,54 @@ def feasible(robot: Robot, feet_body: np.ndarray) -> np.ndarray:
 # --- forward kinematics --------------------------------------------------------------------
 
 
-def _newton_step(sol: LegIK, p: np.ndarray, res: np.ndarray, rows: np.ndarray) -> np.ndarray:
-    """The Newton step ``J^-1 res`` of the IK at feet ``p`` ``(M, 3)``, for the rows ``rows``.
+def _fk_jacobian_rows(sol: LegIK, p: np.ndarray) -> np.ndarray:
+    """``dp / dl`` ``(M, 3, 3)`` at feet ``p`` ``(M, 3)`` (leg frame) with IK ``sol``, in closed form.
 
-    The IK's Jacobian comes in closed form through the joint coordinates (alpha1, beta1, l1): the
-    foot is ``p = R(alpha1, beta1) v(l1)``, so ``dp = A [dalpha, dbeta, dl1]`` with the columns
-    ``e_y x p``, ``k x p`` (``k = Ry(alpha1) e_z``) and the thigh axis; and each length changes by
-    ``dl = C [dalpha, dbeta, dl1]``, the rows of C being ``(0, 0, 1)`` for actuator 1 and
-    ``d_i . (e_y x S_i, k x S_i, axis) / l_i`` for actuators 2 and 3. So ``J^-1 res = A C^-1 res``.
+    Through the joint coordinates ``q = (alpha1, beta1, l1)``: the foot is ``p = R(alpha1, beta1)
+    v(l1)``, so ``dp = A dq`` with A's columns ``e_y x p``, ``k x p`` (``k = Ry(alpha1) e_z``) and
+    the thigh axis; and ``dl = C dq``, C's rows being ``(0, 0, 1)`` for actuator 1 and
+    ``d_i . (e_y x S_i, k x S_i, axis) / l_i`` for actuators 2 and 3. So ``dp / dl = A C^-1``,
+    with C's inverse written out (its first row makes that a 2 x 2 inverse).
     """
-    p, res = p[rows], res[rows]
-    alpha = sol._alpha[rows]
+    alpha = sol._alpha
     ca, sa = np.cos(alpha), np.sin(alpha)
-    axis = sol.thigh[rows, :, 0]
+    axis = sol.thigh[:, :, 0]
     a_cols = np.empty((len(p), 3, 3))  # columns: e_y x p, k x p, axis
     a_cols[:, 0, 0], a_cols[:, 1, 0], a_cols[:, 2, 0] = p[:, 2], 0.0, -p[:, 0]
     a_cols[:, 0, 1], a_cols[:, 2, 1] = -ca * p[:, 1], sa * p[:, 1]
     a_cols[:, 1, 1] = ca * p[:, 0] - sa * p[:, 2]
     a_cols[:, :, 2] = axis
-    c = np.zeros((len(p), 3, 3))
-    c[:, 0, 2] = 1.0
-    for i, (d, x) in enumerate(((sol._d2[rows], sol.s2[rows]), (sol._d3[rows], sol.s3[rows])), 1):
-        inv = 1.0 / sol.lengths[rows, i]
+    rows = []  # C's rows for actuators 2 and 3, each three (M,) arrays
+    for i, (d, x) in enumerate(((sol._d2, sol.s2), (sol._d3, sol.s3)), 1):
+        inv = 1.0 / sol.lengths[:, i]
         # d . (e_y x x) and d . (k x x), written out.
-        c[:, i, 0] = (d[:, 0] * x[:, 2] - d[:, 2] * x[:, 0]) * inv
         k_x = (-ca * x[:, 1], ca * x[:, 0] - sa * x[:, 2], sa * x[:, 1])
-        c[:, i, 1] = (d[:, 0] * k_x[0] + d[:, 1] * k_x[1] + d[:, 2] * k_x[2]) * inv
-        c[:, i, 2] = (d * axis).sum(-1) * inv
-    x = np.linalg.solve(c, res[..., None])
-    return np.matmul(a_cols, x)[..., 0]
+        rows.append((
+            (d[:, 0] * x[:, 2] - d[:, 2] * x[:, 0]) * inv,
+            (d[:, 0] * k_x[0] + d[:, 1] * k_x[1] + d[:, 2] * k_x[2]) * inv,
+            (d * axis).sum(-1) * inv,
+        ))  # fmt: skip
+    (a0, a1, a2), (b0, b1, b2) = rows
+    det = a0 * b1 - a1 * b0
+    c_inv = np.zeros((len(p), 3, 3))
+    c_inv[:, 0, 0], c_inv[:, 0, 1], c_inv[:, 0, 2] = (a1 * b2 - b1 * a2) / det, b1 / det, -a1 / det
+    c_inv[:, 1, 0], c_inv[:, 1, 1], c_inv[:, 1, 2] = (b0 * a2 - a0 * b2) / det, -b0 / det, a0 / det
+    c_inv[:, 2, 0] = 1.0
+    return np.matmul(a_cols, c_inv)
+
+
+def _newton_step(sol: LegIK, p: np.ndarray, res: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """The Newton step ``(dp / dl) res`` of the IK at feet ``p`` ``(M, 3)``, for the rows ``rows``."""
+    jac = _fk_jacobian_rows(sol.map(lambda a: a[rows]), p[rows])
+    return np.matmul(jac, res[rows][..., None])[..., 0]
+
+
+def fk_jacobian(sol: LegIK, p: np.ndarray) -> np.ndarray:
+    """``(..., 3, 3)``: how the feet ``p`` ``(..., 3)`` (leg frame, IK ``sol``) move with the actuator
+    lengths, ``dp = J dl`` [m/m]: the inverse of the IK's Jacobian, in closed form. NaN where the
+    IK is."""
+    flat = sol.map(lambda a: a.reshape(-1, *a.shape[p.ndim - 1 :]))
+    return _fk_jacobian_rows(flat, p.reshape(-1, 3)).reshape(*p.shape, 3)
 
 
 def fk_leg(

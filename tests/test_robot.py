@@ -12,6 +12,7 @@ from hexsandbox.robot import (
     feasible,
     feasible_leg,
     fk,
+    fk_jacobian,
     fk_leg,
     ik,
     ik_leg,
@@ -73,6 +74,22 @@ def test_fk_reports_convergence(robot):
     p, ok = fk_leg(robot, lengths, body_to_leg(robot, robot.reference_feet))
     assert ok.all()
     np.testing.assert_allclose(ik_leg(robot, p).lengths, lengths, atol=1e-12)
+
+
+def test_fk_jacobian_inverts_the_ik_jacobian(robot):
+    """dp/dl in closed form against central differences of the IK, on a (K, M) batch; NaN where the
+    IK is."""
+    rng = np.random.default_rng(2)
+    p = body_to_leg(robot, random_feasible_feet(robot, 40, rng)).reshape(5, 48, 3)
+    jac = fk_jacobian(ik_leg(robot, p), p)
+    assert jac.shape == (5, 48, 3, 3)
+    h = 1e-6
+    dl_dp = np.stack(
+        [(ik_leg(robot, p + h * e).lengths - ik_leg(robot, p - h * e).lengths) / (2 * h) for e in np.eye(3)], -1
+    )
+    np.testing.assert_allclose(jac @ dl_dp, np.broadcast_to(np.eye(3), jac.shape), atol=1e-7)
+    unreachable = np.zeros((1, 3))
+    assert np.isnan(fk_jacobian(ik_leg(robot, unreachable), unreachable)).all()
 
 
 def test_feasibility_limits(robot):
