@@ -14,7 +14,7 @@ from typing import Protocol
 
 import numpy as np
 
-from hexsandbox.robot import LegIK, Robot, fk_leg, ik_leg
+from hexsandbox.robot import LegIK, Robot, fk_jacobian, fk_leg, ik_leg
 
 
 class LegController(Protocol):
@@ -43,15 +43,21 @@ class Trace:
 
 
 def track(
-    controller: LegController, robot: Robot, lengths: np.ndarray, feet: np.ndarray, waypoints: np.ndarray
-) -> Trace:
+    controller: LegController, robot: Robot, lengths: np.ndarray, feet: np.ndarray, waypoints: np.ndarray,
+    waypoint_ik: LegIK | None = None,
+) -> Trace:  # fmt: skip
     """The closed loop (SPEC §5) through waypoints ``(K, M, 3)`` from lengths and feet ``(M, 3)``
     (leg frame): per tick, the legs farther than the tolerance from their waypoint get new lengths
-    from the controller, clipped to the stroke; forward kinematics (Newton, warm-started at the
-    waypoint) gives the feet; a waypoint is left when every foot is within tolerance or after
-    ``max_ticks`` ticks. Ticks are shared by all legs: a leg that has arrived waits."""
+    from the controller, clipped to the stroke; forward kinematics gives the feet; a waypoint is
+    left when every foot is within tolerance or after ``max_ticks`` ticks. Ticks are shared by all
+    legs: a leg that has arrived waits. ``waypoint_ik``: the waypoints' IK, when the caller has it.
+
+    FK is Newton's method from the waypoint, whose IK and FK Jacobian are worked out once for all
+    waypoints: its first step is a product with that Jacobian, and FK goes on from there."""
     lengths = np.array(lengths, dtype=np.float64)
     feet = np.array(feet, dtype=np.float64)
+    wp_ik = ik_leg(robot, waypoints) if waypoint_ik is None else waypoint_ik
+    wp_jac = fk_jacobian(wp_ik, waypoints)  # (K, M, 3, 3) d foot / d lengths at the waypoints
     out_l, out_f, out_k, out_m, errors = [], [], [], [], []
     for k, target in enumerate(waypoints):
         error = np.linalg.norm(target - feet, axis=-1)
@@ -62,9 +68,11 @@ def track(
             new = np.clip(controller.tick(lengths[active], feet[active], target[active]), robot.home,
                           robot.home + robot.stroke)  # fmt: skip
             lengths[active] = new
-            # Micrometre convergence: three orders below any controller tolerance, and reached in one
-            # Newton step from the waypoint once the foot is near it (1e-12, FK's default, needs two).
-            feet[active] = fk_leg(robot, new, target[active], tol=1e-6)[0]
+            dl = new - wp_ik.lengths[k, active]
+            guess = target[active] + np.matmul(wp_jac[k, active], dl[:, :, None])[:, :, 0]
+            # Micrometre convergence: three orders below any controller tolerance, and reached in
+            # that first step once the foot is near its waypoint (1e-12, FK's default, needs two).
+            feet[active] = fk_leg(robot, new, guess, tol=1e-6)[0]
             error[active] = np.linalg.norm(target[active] - feet[active], axis=-1)
             moved = np.zeros(len(feet), dtype=bool)
             moved[active] = True
@@ -128,7 +136,7 @@ def run_track(
     own = getattr(controller, "track", None)
     if own:
         return own(robot, lengths, feet, waypoints, waypoint_ik)
-    return track(controller, robot, lengths, feet, waypoints)
+    return track(controller, robot, lengths, feet, waypoints, waypoint_ik)
 
 
 LEG_CONTROLLERS = ("learned", "exact")
