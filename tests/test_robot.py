@@ -84,9 +84,8 @@ def test_fk_jacobian_inverts_the_ik_jacobian(robot):
     jac = fk_jacobian(ik_leg(robot, p), p)
     assert jac.shape == (5, 48, 3, 3)
     h = 1e-6
-    dl_dp = np.stack(
-        [(ik_leg(robot, p + h * e).lengths - ik_leg(robot, p - h * e).lengths) / (2 * h) for e in np.eye(3)], -1
-    )
+    diffs = [ik_leg(robot, p + h * e).lengths - ik_leg(robot, p - h * e).lengths for e in np.eye(3)]
+    dl_dp = np.stack(diffs, -1) / (2 * h)
     np.testing.assert_allclose(jac @ dl_dp, np.broadcast_to(np.eye(3), jac.shape), atol=1e-7)
     unreachable = np.zeros((1, 3))
     assert np.isnan(fk_jacobian(ik_leg(robot, unreachable), unreachable)).all()
