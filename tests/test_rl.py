@@ -96,7 +96,7 @@ def test_buffer_sample_shapes_and_done_handling() -> None:
     batch = buf.sample(64, rng)
     assert batch.obs.shape == batch.next_obs.shape == (64, OBS_SIZE)
     assert batch.actions.shape == (64, ACT_SIZE) and batch.rewards.shape == batch.dones.shape == (64,)
-    assert all(t.dtype == torch.float32 for t in batch[:5]) and batch.demo is None
+    assert all(t.dtype == torch.float32 for t in batch) and batch.taught.sum() == 0
     np.testing.assert_array_equal(batch.dones.numpy(), (batch.rewards.numpy() == 0).astype(np.float32))
     with pytest.raises(ValueError, match="next_obs has shape"):
         buf.add(np.zeros((2, OBS_SIZE)), np.zeros((2, 6)), np.zeros(2), np.zeros((3, OBS_SIZE)), np.zeros(2))
@@ -345,20 +345,52 @@ def test_sigint_stops_cleanly(tmp_path: Path) -> None:
 # --- demonstrations -----------------------------------------------------------------------------
 
 
-def test_mixed_sample_draws_the_demo_share_and_flags_it() -> None:
+def test_mixed_sample_draws_the_demo_share_with_its_teacher_actions() -> None:
     from hexsandbox.rl.buffer import mixed_sample
 
     rng = np.random.default_rng(0)
     memory, demos = ReplayBuffer(64, 4, 2), ReplayBuffer(64, 4, 2)
     memory.add(np.zeros((8, 4)), np.zeros((8, 2)), np.zeros(8), np.zeros((8, 4)), np.zeros(8, bool))
-    demos.add(np.ones((8, 4)), np.ones((8, 2)), np.ones(8), np.ones((8, 4)), np.zeros(8, bool))
+    demos.add(np.ones((8, 4)), np.ones((8, 2)), np.ones(8), np.ones((8, 4)), np.zeros(8, bool),
+              teacher=np.full((8, 2), 0.5))  # fmt: skip
     batch = mixed_sample(memory, demos, 32, 0.25, rng)
-    assert batch.demo.sum() == 8 and batch.obs.shape == (32, 4)
-    torch.testing.assert_close(batch.actions[batch.demo.bool()], torch.ones(8, 2))
-    torch.testing.assert_close(batch.actions[~batch.demo.bool()], torch.zeros(24, 2))
+    assert batch.taught.sum() == 8 and batch.obs.shape == (32, 4)
+    torch.testing.assert_close(batch.actions[batch.taught.bool()], torch.ones(8, 2))
+    torch.testing.assert_close(batch.teacher[batch.taught.bool()], torch.full((8, 2), 0.5))
+    torch.testing.assert_close(batch.actions[~batch.taught.bool()], torch.zeros(24, 2))
     # Before the agent has collected anything, the batch is all demonstrations.
     only = mixed_sample(ReplayBuffer(64, 4, 2), demos, 16, 0.25, rng)
-    assert only.demo.sum() == 16
+    assert only.taught.sum() == 16
+
+
+def test_teacher_labels_are_kept_per_transition_and_overwritten_with_the_ring() -> None:
+    buf = ReplayBuffer(4, 3, 2)
+    buf.add(np.zeros((2, 3)), np.zeros((2, 2)), np.zeros(2), np.zeros((2, 3)), np.zeros(2, bool),
+            teacher=np.ones((2, 2)))  # fmt: skip
+    buf.add(np.zeros((3, 3)), np.zeros((3, 2)), np.zeros(3), np.zeros((3, 3)), np.zeros(3, bool))
+    # The third add wrapped round: slot 0 now holds an unlabelled transition, slot 1 a labelled one.
+    np.testing.assert_array_equal(buf.taught, [0, 1, 0, 0])
+    with pytest.raises(ValueError, match="teacher"):
+        buf.add(np.zeros((1, 3)), np.zeros((1, 2)), np.zeros(1), np.zeros((1, 3)), np.zeros(1, bool),
+                teacher=np.ones((1, 3)))  # fmt: skip
+
+
+def test_train_with_a_teacher_labels_the_learners_own_transitions(tmp_path: Path) -> None:
+    config = dataclasses.replace(CONFIGS["dagger"], num_envs=2, buffer_size=512, batch_size=16,
+                                 hidden=(16, 16, 16), demo_transitions=32, pretrain_updates=4,
+                                 learning_starts=16, log_every_s=0.0, label_every=2,
+                                 updates_per_transition=2.0, policy_delay=1)  # fmt: skip
+    lines: list[dict] = []
+    train(config, "paper", seed=1, out=tmp_path, episodes=2, leg_controller="exact", max_steps=10,
+          on_metrics=lines.append, progress=False)  # fmt: skip
+    demos = next(line for line in lines if line["type"] == "demos")
+    assert demos["transitions"] == 32 and demos["episodes"] >= 1
+    logs = [line for line in lines if line["type"] == "train"]
+    # Every second vector step is labelled by the teacher; the BC term then covers them.
+    assert logs[-1]["buffer"] == 20 and logs[-1]["taught"] == 0.5
+    assert any("bc_loss" in line for line in logs)
+    with pytest.raises(ValueError, match="teacher"):
+        dataclasses.replace(config, teacher="oracle")
 
 
 def test_behaviour_cloning_pulls_the_actor_to_the_demonstrations() -> None:
@@ -368,7 +400,8 @@ def test_behaviour_cloning_pulls_the_actor_to_the_demonstrations() -> None:
     demo = ReplayBuffer(256, 8, 2)
     obs = rng.normal(size=(128, 8)).astype(np.float32)
     act = np.tanh(obs[:, :2]).astype(np.float32)  # the demonstrator: a fixed function of the state
-    demo.add(obs, act, np.zeros(128), obs, np.zeros(128, bool))
+    noisy = act + rng.normal(0, 0.3, act.shape).astype(np.float32)  # executed: the teacher's, with noise
+    demo.add(obs, noisy, np.zeros(128), obs, np.zeros(128, bool), teacher=act)
 
     def error() -> float:
         with torch.no_grad():
@@ -376,7 +409,7 @@ def test_behaviour_cloning_pulls_the_actor_to_the_demonstrations() -> None:
 
     before = error()
     for _ in range(300):
-        learner.update(demo.sample(64, rng)._replace(demo=torch.ones(64)))
+        learner.update(demo.sample(64, rng))
     assert error() < 0.25 * before
     assert get_config("demo").bc_weight > 0 and get_config("paper").bc_weight == 0
 

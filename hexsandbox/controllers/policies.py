@@ -7,6 +7,9 @@ to actions ``(N, 6)``. Learned policies ignore the state.
   with nominal footholds and ignores obstacles.
 - ``planner`` — a grid path search round every obstacle, followed with the greedy stepping rule
   (``hexsandbox.rl.planner``).
+- ``planner-step`` — the same, but it steps over the low obstacles (at most
+  ``hexsandbox.maps.LOW_HEIGHTS[1]`` tall) instead of walking round them: the teacher of the
+  ``demo`` learner presets.
 - ``shipped`` — the trained HLC in ``policies/hlc.pt`` (``hexsandbox.rl.policy``).
 """
 
@@ -80,17 +83,18 @@ class Greedy:
         return step_toward(self.robot, goal, phase, self.max_advance, self.max_turn)
 
 
-BASELINES = ("greedy", "planner")
+BASELINES = ("greedy", "planner", "planner-step")
 
 
 def load_policy(name: str | Path) -> Policy:
-    """``"greedy"``, ``"planner"``, ``"shipped"`` (``policies/hlc.pt``) or a path to an HLC checkpoint."""
+    """``"greedy"``, ``"planner"``, ``"planner-step"``, ``"shipped"`` (``policies/hlc.pt``) or a path to
+    an HLC checkpoint."""
     if name == "greedy":
         return Greedy()
-    if name == "planner":
-        from hexsandbox.rl.planner import Planner
+    if name in ("planner", "planner-step"):
+        from hexsandbox.rl.planner import Planner, PlannerConfig, stepping_config
 
-        return Planner()
+        return Planner(stepping_config() if name == "planner-step" else PlannerConfig())
     from hexsandbox.rl.policy import LearnedPolicy
 
     path = POLICY_DIR / "hlc.pt" if name == "shipped" else Path(name)

@@ -3,6 +3,11 @@
 Only ``terminated`` (a clash: collision, fall, unsafe state) stops the bootstrap. A truncated
 episode (the step limit) is stored with ``done = 0`` and its real last observation as
 ``next_obs``, so the critic still bootstraps from it: the time limit is not part of the task.
+
+A transition may carry a *teacher's action* for its observation (what the planner would have done
+there): the behaviour-cloning target of the actor (``hexsandbox.rl.ddpg``). Demonstrations carry
+their own action; the learner's transitions carry one when the run asks the teacher to label them
+(DAgger, Ross et al. 2011: the teacher is asked about the states the learner itself visits).
 """
 
 from __future__ import annotations
@@ -21,18 +26,18 @@ class ReplaySample(NamedTuple):
     rewards: torch.Tensor  # (B,)
     next_obs: torch.Tensor  # (B, obs_size)
     dones: torch.Tensor  # (B,) 1.0 where the episode terminated (no bootstrap), else 0.0
-    demo: torch.Tensor | None = None  # (B,) 1.0 for transitions from the demonstration memory
+    teacher: torch.Tensor  # (B, act_size) the teacher's action for obs (meaningless where not taught)
+    taught: torch.Tensor  # (B,) 1.0 where the transition carries a teacher's action, else 0.0
 
 
 def mixed_sample(
     memory: ReplayBuffer, demos: ReplayBuffer, batch_size: int, demo_fraction: float, rng: np.random.Generator
 ) -> ReplaySample:
-    """A batch with ``round(demo_fraction * batch_size)`` transitions from ``demos`` and the rest
-    from ``memory`` (all from ``demos`` while ``memory`` is empty), flagged in ``demo``."""
+    """A batch with ``round(demo_fraction * batch_size)`` transitions from ``demos`` first and the
+    rest from ``memory`` (all from ``demos`` while ``memory`` is empty)."""
     k = batch_size if len(memory) == 0 else round(demo_fraction * batch_size)
     parts = [demos.sample(k, rng)] + ([memory.sample(batch_size - k, rng)] if k < batch_size else [])
-    flags = torch.cat([torch.ones(k), torch.zeros(batch_size - k)])
-    return ReplaySample(*(torch.cat([getattr(p, f) for p in parts]) for f in ReplaySample._fields[:5]), flags)
+    return ReplaySample(*(torch.cat([getattr(p, f) for p in parts]) for f in ReplaySample._fields))
 
 
 class ReplayBuffer:
@@ -50,6 +55,8 @@ class ReplayBuffer:
         self.actions = np.zeros((capacity, act_size), dtype=np.float32)
         self.rewards = np.zeros(capacity, dtype=np.float32)
         self.dones = np.zeros(capacity, dtype=np.float32)
+        self.teacher = np.zeros((capacity, act_size), dtype=np.float32)
+        self.taught = np.zeros(capacity, dtype=np.float32)
         self.pos = 0  # next slot to write
         self.size = 0  # filled slots
 
@@ -63,12 +70,14 @@ class ReplayBuffer:
         rewards: np.ndarray,
         next_obs: np.ndarray,
         terminated: np.ndarray,
+        teacher: np.ndarray | None = None,
     ) -> None:
         """Store one vector step of N worlds.
 
         obs, next_obs: (N, obs_size); next_obs is the last observation of the step (the env's
         ``info["final_obs"]`` where a world was reset). actions: (N, act_size). rewards,
         terminated: (N,); ``terminated`` excludes truncation (see the module docstring).
+        teacher: (N, act_size) the teacher's actions for ``obs``, or None (not taught).
         """
         obs = np.asarray(obs, dtype=np.float32)
         n = obs.shape[0]
@@ -78,6 +87,7 @@ class ReplayBuffer:
             "actions": (n, self.actions.shape[1]),
             "rewards": (n,),
             "terminated": (n,),
+            "teacher": (n, self.actions.shape[1]),
         }
         given = {
             "obs": obs,
@@ -85,9 +95,10 @@ class ReplayBuffer:
             "actions": actions,
             "rewards": rewards,
             "terminated": terminated,
+            "teacher": teacher,
         }
         for key, shape in expected.items():
-            if np.shape(given[key]) != shape:
+            if given[key] is not None and np.shape(given[key]) != shape:
                 raise ValueError(
                     f"ReplayBuffer.add: {key} has shape {np.shape(given[key])}, expected {shape}"
                 )
@@ -99,6 +110,9 @@ class ReplayBuffer:
         self.actions[idx] = actions
         self.rewards[idx] = rewards
         self.dones[idx] = np.asarray(terminated, dtype=np.float32)
+        self.taught[idx] = teacher is not None
+        if teacher is not None:
+            self.teacher[idx] = teacher
         self.pos = int((self.pos + n) % self.capacity)
         self.size = min(self.size + n, self.capacity)
 
@@ -113,4 +127,6 @@ class ReplayBuffer:
             rewards=torch.from_numpy(self.rewards[idx]),
             next_obs=torch.from_numpy(self.next_obs[idx]),
             dones=torch.from_numpy(self.dones[idx]),
+            teacher=torch.from_numpy(self.teacher[idx]),
+            taught=torch.from_numpy(self.taught[idx]),
         )

@@ -18,6 +18,8 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
+TEACHERS = ("planner", "planner-step")
+
 
 @dataclass(frozen=True)
 class LearnerConfig:
@@ -71,6 +73,13 @@ class LearnerConfig:
     they cover more than one path (action units)"""
     demo_fraction: float = 0.25
     """share of every batch drawn from the demonstration memory"""
+    teacher: str = "planner"
+    """the baseline that makes the demonstrations and labels: ``planner`` (round every obstacle) or
+    ``planner-step`` (steps over the low ones); see ``hexsandbox.controllers.policies``"""
+    label_every: int = 0
+    """every this many vector steps the teacher is asked what it would do in the states the learner
+    is in, and the answers are stored with the transitions as behaviour-cloning targets (DAgger,
+    Ross et al. 2011); 0: never"""
     bc_weight: float = 0.0
     """weight of the behaviour-cloning term (squared action error on demonstration samples) in the
     actor loss; with it the Q term is divided by the batch's mean |Q| (TD3+BC, Fujimoto & Gu 2021)
@@ -90,7 +99,9 @@ class LearnerConfig:
         positive = ("num_envs", "buffer_size", "batch_size", "policy_delay", "best_window")
         if not 0.0 <= self.demo_fraction <= 1.0:
             raise ValueError(f"LearnerConfig.demo_fraction must be in [0, 1], got {self.demo_fraction}")
-        for field in ("demo_transitions", "pretrain_updates"):
+        if self.teacher not in TEACHERS:
+            raise ValueError(f"LearnerConfig.teacher must be one of {TEACHERS}, got {self.teacher!r}")
+        for field in ("demo_transitions", "pretrain_updates", "label_every"):
             if getattr(self, field) < 0:
                 raise ValueError(f"LearnerConfig.{field} must be >= 0, got {getattr(self, field)}")
         for field in positive:
@@ -192,7 +203,20 @@ term in the actor loss (TD3+BC's weight 2.5) and 5000 updates on the demonstrati
 first env step. The policy then learns by TD3 what the planner cannot teach it: the planner walks
 round every obstacle, stepping over the low ones earns more eq.-1 reward."""
 
-CONFIGS: dict[str, LearnerConfig] = {c.name: c for c in (PAPER, FAST, DEMO)}
+DAGGER = dataclasses.replace(
+    DEMO,
+    name="dagger",
+    teacher="planner-step",
+    label_every=2,
+    demo_noise=0.05,
+)
+"""``demo`` with a teacher that steps over the low obstacles, and that teacher asked, every second
+vector step, what it would do in the states the learner is in (DAgger): the actor's
+behaviour-cloning term then covers the states its own mistakes lead to, not only the teacher's
+path, while the critic still learns eq. 1 or eq. 2 from everything the learner does. A quarter
+of every batch still comes from the demonstrations, with half ``demo``'s action noise."""
+
+CONFIGS: dict[str, LearnerConfig] = {c.name: c for c in (PAPER, FAST, DEMO, DAGGER)}
 
 
 def get_config(name: str) -> LearnerConfig:

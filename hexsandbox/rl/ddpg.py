@@ -221,10 +221,11 @@ class Learner:
         if self.updates % c.policy_delay == 0:
             action = self.actor(batch.obs)
             q = self.critics[0](batch.obs, action)
-            if c.bc_weight > 0.0 and batch.demo is not None and bool(batch.demo.any()):
-                # TD3+BC: the Q term normalised by the batch's mean |Q|, plus cloning on demos.
-                clone = ((action - batch.actions) ** 2).sum(-1)
-                bc = (clone * batch.demo).sum() / batch.demo.sum()
+            if c.bc_weight > 0.0 and bool(batch.taught.any()):
+                # TD3+BC: the Q term normalised by the batch's mean |Q|, plus cloning of the
+                # teacher's actions where the batch has them.
+                clone = ((action - batch.teacher) ** 2).sum(-1)
+                bc = (clone * batch.taught).sum() / batch.taught.sum()
                 actor_loss = -q.mean() / q.abs().mean().detach().clamp_min(1e-6) + c.bc_weight * bc
                 out["bc_loss"] = bc.item()
             else:

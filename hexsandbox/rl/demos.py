@@ -16,6 +16,7 @@ from hexsandbox.rl.buffer import ReplayBuffer
 
 
 def collect_demonstrations(
+    teacher: str,
     transitions: int,
     num_envs: int,
     noise: float,
@@ -25,28 +26,31 @@ def collect_demonstrations(
     density: float | None,
     max_steps: int | None,
 ) -> tuple[ReplayBuffer, dict[str, float]]:
-    """Run the planner in ``num_envs`` random worlds until ``transitions`` are stored.
+    """Run the ``teacher`` baseline (``"planner"`` or ``"planner-step"``) in ``num_envs`` random
+    worlds until ``transitions`` are stored, each with the teacher's noise-free action as its
+    behaviour-cloning target.
 
     Returns the demonstration memory and a summary (episodes, mean return, clash rate, targets per
     episode) for the run's metrics.
     """
+    from hexsandbox.controllers.policies import load_policy
     from hexsandbox.env import HexapodNavVectorEnv
-    from hexsandbox.rl.planner import Planner
 
     env = HexapodNavVectorEnv(num_envs, maps="random", reward=reward, leg_controller=leg_controller,
                               density=density, max_steps=max_steps, seed=seed)  # fmt: skip
-    planner = Planner()
+    planner = load_policy(teacher)
     rng = np.random.default_rng(seed)
     memory = ReplayBuffer(transitions, OBS_SIZE, ACT_SIZE)
     obs, _ = env.reset(seed=seed)
     returns, clashes, targets = [], [], []
     running = np.zeros(num_envs)
     while len(memory) < transitions:
-        action = planner.act(obs, env.state)
-        action = np.clip(action + noise * rng.standard_normal(action.shape), -1.0, 1.0).astype(np.float32)
+        clean = planner.act(obs, env.state)
+        action = np.clip(clean + noise * rng.standard_normal(clean.shape), -1.0, 1.0).astype(np.float32)
         next_obs, rew, terminated, truncated, info = env.step(action)
         keep = min(num_envs, transitions - len(memory))
-        memory.add(obs[:keep], action[:keep], rew[:keep], info["final_obs"][:keep], terminated[:keep])
+        memory.add(obs[:keep], action[:keep], rew[:keep], info["final_obs"][:keep], terminated[:keep],
+                   teacher=clean[:keep])  # fmt: skip
         running += rew
         for i in np.flatnonzero(terminated | truncated):
             returns.append(running[i])

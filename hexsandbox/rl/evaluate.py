@@ -300,7 +300,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--policy",
         default="shipped",
-        help="'shipped' (policies/hlc.pt), 'greedy', 'planner' or a checkpoint path",
+        help="'shipped' (policies/hlc.pt), 'greedy', 'planner', 'planner-step' or a checkpoint path",
     )
     parser.add_argument(
         "--compare",

@@ -44,7 +44,7 @@ import numpy as np
 
 from hexsandbox.controllers.leg import ExactIK
 from hexsandbox.controllers.policies import Greedy, step_toward
-from hexsandbox.obs import OBS_SLICES, action_to_footholds
+from hexsandbox.obs import OBS_SLICES, action_to_footholds, footholds_to_action
 from hexsandbox.robot import Robot
 from hexsandbox.world import step as world
 from hexsandbox.world.step import WorldConfig, WorldState
@@ -68,6 +68,9 @@ class PlannerConfig:
     check: bool = True  # simulate candidate steps and take the first without a clash (docstring)
     check_margin: float = 0.04  # the check inflates the robot's parts and foothold spacing by this [m]
     approach: float = 0.4  # a target near an obstacle is approached up to this far from it [m]
+    step_over: float = 0.0  # obstacles at most this tall are stepped over, not walked round [m]; 0: none
+    low_band: float = 0.25  # with step_over, cells this close to a low obstacle cost more [m] ...
+    low_weight: float = 1.0  # ... this much more per metre: cross a long low wall, round a small one
 
     def __post_init__(self) -> None:
         if self.check_margin < 0 or not 0 <= self.approach < 0.5:
@@ -78,6 +81,18 @@ class PlannerConfig:
             )
         if not 0 <= self.hard_clearance <= self.clearance:
             raise ValueError(f"PlannerConfig: need 0 <= hard_clearance <= clearance, got {self}")
+
+
+# Crossing a low obstacle puts feet a few cm from it: with the full check margin no stride passes
+# (the learned LLC lands within 2 mm of exact IK, see ``hexsandbox bench llc``).
+STEP_OVER_MARGIN = 0.015  # [m]
+
+
+def stepping_config() -> PlannerConfig:
+    """The planner that steps over every low obstacle of ``hexsandbox.maps`` (``planner-step``)."""
+    from hexsandbox.maps import LOW_HEIGHTS
+
+    return PlannerConfig(step_over=LOW_HEIGHTS[1], check_margin=STEP_OVER_MARGIN)
 
 
 # --- the grid -------------------------------------------------------------------------------
@@ -140,9 +155,11 @@ def cost_grid(
     lo: np.ndarray,
     hi: np.ndarray,
     cfg: PlannerConfig,
+    low: tuple[np.ndarray, ...] | None = None,
 ) -> Grid:
     """The cost grid over the box ``lo``..``hi`` (world xy, ``(2,)`` each) for one world's obstacles
-    (arrays as in :func:`obstacle_distance`)."""
+    (arrays as in :func:`obstacle_distance`). ``low``: obstacles to step over, as the same four
+    arrays; cells within ``cfg.low_band`` of them cost ``cfg.low_weight`` more per metre."""
     lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
     if np.any(hi < lo):
         raise ValueError(f"cost_grid: box upper corner {hi} below lower corner {lo}")
@@ -153,6 +170,9 @@ def cost_grid(
     d = obstacle_distance(np.stack([gx.ravel(), gy.ravel()], -1), kind, center, yaw, half).reshape(shape)
     band = max(cfg.clearance - cfg.hard_clearance, 1e-9)
     cost = 1.0 + cfg.soft_weight * np.clip((cfg.clearance - d) / band, 0.0, 1.0)
+    if low is not None:
+        d_low = obstacle_distance(np.stack([gx.ravel(), gy.ravel()], -1), *low).reshape(shape)
+        cost += cfg.low_weight * (d_low < cfg.low_band)
     cost[d < cfg.hard_clearance] = np.inf
     return Grid(origin=lo, cell=cfg.cell, cost=cost, distance=d)
 
@@ -273,16 +293,18 @@ def plan_path(
     start: np.ndarray,
     goal: np.ndarray,
     cfg: PlannerConfig | None = None,
+    low: tuple[np.ndarray, ...] | None = None,
 ) -> np.ndarray | None:
     """A body path ``(K, 2)`` (world xy [m], from ``start`` to ``goal``, both ``(2,)``) around one
         world's obstacles (arrays as in :func:`obstacle_distance`), or None when there is none. A goal
-    near an obstacle is replaced by its :func:`approach_point`, where the path then ends."""
+    near an obstacle is replaced by its :func:`approach_point`, where the path then ends. ``low``:
+    obstacles to step over (see :func:`cost_grid`)."""
     cfg = cfg or PlannerConfig()
     start = np.asarray(start, dtype=np.float64)
     goal = approach_point(kind, center, yaw, half, goal, cfg)
     lo = np.minimum(start, goal) - cfg.margin
     hi = np.maximum(start, goal) + cfg.margin
-    grid = cost_grid(kind, center, yaw, half, lo, hi, cfg)
+    grid = cost_grid(kind, center, yaw, half, lo, hi, cfg, low)
     src, dst = grid.to_cell(start), grid.to_cell(goal)
     for c in (src, dst):
         open_escape(grid, c, 1.0 + cfg.escape_weight, cfg.hard_clearance)
@@ -356,7 +378,26 @@ CANDIDATES = (
     ("away", 0.5, 0.0),  # out of the clearance band, so that the aim's steps become safe again
     ("stand", 0.0, 0.0),
 )
+# With ``step_over``, strides of other lengths come next to the full one: across a low obstacle
+# the first that puts no foot on it is taken.
+STEP_OVER_CANDIDATES = (
+    CANDIDATES[0],
+    ("aim", 0.75, 1.0),
+    ("aim", 1.25, 1.0),
+    CANDIDATES[1],
+    ("aim", 0.25, 1.0),
+    *CANDIDATES[2:],
+)
 NO_TURN = 1e-6  # the stepping rule's max turn when a candidate must not turn [rad]
+# With ``step_over``, a swing foothold closer than this to an obstacle's footprint moves to the
+# shortest of these offsets (BCS, sorted by length, the zero offset first) that is not.
+FOOT_CLEARANCE = 0.08  # foot radius 0.03 + the lower leg's slope above a low obstacle's edge [m]
+_RINGS = [np.zeros((1, 2))] + [
+    r * np.stack([np.cos(a), np.sin(a)], -1)
+    for r in (0.04, 0.08, 0.12, 0.16, 0.20)
+    for a in [np.linspace(0, 2 * np.pi, 12, endpoint=False)]
+]
+FOOT_OFFSETS = np.concatenate(_RINGS)  # (61, 2) [m]
 
 
 def inflated(cfg: WorldConfig, margin: float) -> WorldConfig:
@@ -395,14 +436,32 @@ class Planner:
         self.world_config = world_config or WorldConfig()
         self.check_config = inflated(self.world_config, self.config.check_margin)
         self.exact = ExactIK(self.greedy.robot)
+        over = self.config.step_over > 0.0
+        self.candidates = STEP_OVER_CANDIDATES if over else CANDIDATES
+        # The follow-ups after a candidate besides standing: turning in place (advance 0) and, when
+        # stepping over, striding on (standing may put a foot on the low obstacle being crossed).
+        self.follow_advance = (0.0, 1.0, 0.5) if over else (0.0,)
         self.plans: dict[int, _WorldPlan] = {}
         self.plans_made = 0
         self.filtered = 0
 
-    def _plan(self, state: WorldState, i: int, target: np.ndarray) -> _WorldPlan:
+    def _round(self, state: WorldState, i: int, low: bool = False) -> tuple[np.ndarray, ...]:
+        """World ``i``'s obstacles to walk round, as (kind, center, yaw, half): all of them, or
+        with ``step_over`` only those taller than it (the others are empty slots); with ``low``
+        the others (those to step over)."""
         ob = state.obstacles
-        args = (ob.kind[i], ob.center[i], ob.yaw[i], ob.half[i])
-        key = obstacle_key(*args)
+        kind = ob.kind[i]
+        if self.config.step_over > 0.0:
+            over = ob.height[i] <= self.config.step_over
+            kind = np.where(over != low, -1, kind)
+        elif low:
+            kind = np.full_like(kind, -1)
+        return kind, ob.center[i], ob.yaw[i], ob.half[i]
+
+    def _plan(self, state: WorldState, i: int, target: np.ndarray) -> _WorldPlan:
+        args = self._round(state, i)
+        low = self._round(state, i, low=True) if self.config.step_over > 0.0 else None
+        key = obstacle_key(*args) + (obstacle_key(*low) if low is not None else b"")
         body = state.position[i, :2]
         old = self.plans.get(i)
         if old is not None and old.key == key and np.linalg.norm(old.target - target) < TARGET_MOVED:
@@ -413,7 +472,7 @@ class Planner:
             if not stale:
                 return old
         self.plans_made += 1
-        plan = _WorldPlan(key, target.copy(), body.copy(), plan_path(*args, body, target, self.config))
+        plan = _WorldPlan(key, target.copy(), body.copy(), plan_path(*args, body, target, self.config, low))
         self.plans[i] = plan
         return plan
 
@@ -440,21 +499,46 @@ class Planner:
     def _candidate_actions(self, state: WorldState, aim: np.ndarray, phase: np.ndarray) -> np.ndarray:
         """The :data:`CANDIDATES` as actions ``(N, K, 6)`` for BCS aims ``(N, 2)``."""
         g = self.greedy
-        ob = state.obstacles
         away = np.zeros_like(aim)
         for i in range(state.n):
             p = state.position[i, :2]
             e = 0.01 * np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
-            d = obstacle_distance(p + e, ob.kind[i], ob.center[i], ob.yaw[i], ob.half[i])
+            d = obstacle_distance(p + e, *self._round(state, i))
+            if not np.all(np.isfinite(d)):  # nothing to walk round
+                continue
             grad = np.array([d[0] - d[1], d[2] - d[3]])
-            if np.all(np.isfinite(grad)) and np.linalg.norm(grad) > 1e-9:
+            if np.linalg.norm(grad) > 1e-9:
                 away[i] = _to_body(state, i, p + grad / np.linalg.norm(grad))
         goals = {"aim": aim, "stand": np.zeros_like(aim), "away": away}
         acts = [
             step_toward(g.robot, goals[what], phase, g.max_advance * adv, max(g.max_turn * turn, NO_TURN))
-            for what, adv, turn in CANDIDATES
+            for what, adv, turn in self.candidates
         ]
-        return np.stack(acts, 1)
+        cand = np.stack(acts, 1)
+        if self.config.step_over > 0.0:
+            cand = self._off_obstacles(state, cand, phase)
+        return cand
+
+    def _off_obstacles(self, state: WorldState, cand: np.ndarray, phase: np.ndarray) -> np.ndarray:
+        """Candidate actions ``(N, K, 6)`` with every swing foothold that lands within
+        :data:`FOOT_CLEARANCE` of an obstacle moved to the nearest spot of :data:`FOOT_OFFSETS` that
+        does not (kept where none is clear)."""
+        n, k = cand.shape[:2]
+        robot = self.greedy.robot
+        phase_k = np.repeat(phase, k)
+        fh = action_to_footholds(robot, cand.reshape(n * k, 6), phase_k).reshape(n, k * 3, 2)
+        yaw = np.arctan2(state.rotation[:, 1, 0], state.rotation[:, 0, 0])
+        ob = state.obstacles
+        for i in np.flatnonzero((ob.kind >= 0).any(1)):
+            c, s = math.cos(yaw[i]), math.sin(yaw[i])
+            rot = np.array([[c, -s], [s, c]])
+            tries = fh[i][:, None, :] + FOOT_OFFSETS[None]  # (K*3, O, 2) BCS
+            world_xy = tries @ rot.T + state.position[i, :2]
+            d = obstacle_distance(world_xy.reshape(-1, 2), ob.kind[i], ob.center[i], ob.yaw[i], ob.half[i])
+            clear = d.reshape(tries.shape[:2]) >= FOOT_CLEARANCE
+            first = np.where(clear.any(1), clear.argmax(1), 0)  # offsets are sorted by length
+            fh[i] = tries[np.arange(len(first)), first]
+        return footholds_to_action(robot, fh.reshape(n * k, 3, 2), phase_k).reshape(n, k, 6)
 
     def _clashes(self, state: WorldState, actions: np.ndarray, cfg: WorldConfig) -> tuple:
         """Simulate ``actions`` ``(N, 6)`` one step from ``state``; (clashed ``(N,)``, next state)."""
@@ -464,7 +548,7 @@ class Planner:
 
     def _safe_actions(self, state: WorldState, aim: np.ndarray, phase: np.ndarray) -> np.ndarray:
         """Per world, the first candidate step that passes the check (module docstring)."""
-        n, k = state.n, len(CANDIDATES)
+        n, k = state.n, len(self.candidates)
         cand = self._candidate_actions(state, aim, phase)  # (N, K, 6)
         tiled = state.take(np.repeat(np.arange(n), k))
         flat = cand.reshape(n * k, 6)
@@ -474,11 +558,12 @@ class Planner:
         ok = np.zeros((n, k), dtype=bool)
         for cfg in (self.check_config, self.world_config):
             clash, nxt = self._clashes(tiled, flat, cfg)
-            stand = step_toward(g.robot, np.zeros_like(aim_k), nxt.phase, 0.0, NO_TURN)
-            turn = step_toward(g.robot, aim_k, nxt.phase, 0.0, g.max_turn)
-            after = nxt.take(np.concatenate([np.arange(n * k)] * 2))
-            clash2, _ = self._clashes(after, np.concatenate([stand, turn]), cfg)
-            stuck = clash2[: n * k] & clash2[n * k :]
+            follow = [step_toward(g.robot, np.zeros_like(aim_k), nxt.phase, 0.0, NO_TURN)]
+            follow += [step_toward(g.robot, aim_k, nxt.phase, g.max_advance * adv, g.max_turn)
+                       for adv in self.follow_advance]  # fmt: skip
+            after = nxt.take(np.concatenate([np.arange(n * k)] * len(follow)))
+            clash2, _ = self._clashes(after, np.concatenate(follow), cfg)
+            stuck = clash2.reshape(len(follow), n * k).all(0)
             ok |= ~(clash | stuck).reshape(n, k) & ~ok.any(1, keepdims=True)
             if ok.any(1).all():
                 break

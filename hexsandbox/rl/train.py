@@ -50,10 +50,11 @@ import numpy as np
 import torch
 
 from hexsandbox.checkpoint import CheckpointError, load_checkpoint
+from hexsandbox.controllers.policies import load_policy
 from hexsandbox.obs import ACT_SIZE, OBS_SIZE
 from hexsandbox.provenance import command_line, git_commit
 from hexsandbox.rl.buffer import ReplayBuffer, ReplaySample, mixed_sample
-from hexsandbox.rl.config import CONFIGS, LearnerConfig, get_config
+from hexsandbox.rl.config import CONFIGS, TEACHERS, LearnerConfig, get_config
 from hexsandbox.rl.ddpg import Learner
 from hexsandbox.rl.demos import collect_demonstrations
 from hexsandbox.rl.policy import save_policy
@@ -361,13 +362,13 @@ def train(
     demos = None
     if c.demo_transitions > 0:  # not saved in checkpoints (like the replay memory): collected anew
         t_demo = time.monotonic()
-        demos, summary = collect_demonstrations(c.demo_transitions, n, c.demo_noise, env_seed + 1, s.reward,
-                                                s.leg_controller, s.density, s.max_steps)  # fmt: skip
+        demos, summary = collect_demonstrations(c.teacher, c.demo_transitions, n, c.demo_noise,
+                                                env_seed + 1, s.reward, s.leg_controller, s.density,
+                                                s.max_steps)  # fmt: skip
         log.write({"type": "demos", **summary, "wall_s": time.monotonic() - t_demo})
         if ckpt is None:
             for _ in range(c.pretrain_updates):
-                only_demos = demos.sample(c.batch_size, learner.rng)._replace(demo=torch.ones(c.batch_size))
-                learner.update(only_demos)
+                learner.update(demos.sample(c.batch_size, learner.rng))
             log.write({"type": "pretrain", "updates": c.pretrain_updates, "wall_s": wall_s()})
 
     def batch() -> ReplaySample:
@@ -375,7 +376,9 @@ def train(
             return buffer.sample(c.batch_size, learner.rng)
         return mixed_sample(buffer, demos, c.batch_size, c.demo_fraction, learner.rng)
 
+    teacher = load_policy(c.teacher) if c.label_every > 0 else None
     obs, _ = env.reset(seed=env_seed)
+    vector_steps = 0
     update_from = max(c.batch_size, c.learning_starts)
     credit = 0.0  # gradient updates earned and not yet done
     losses: dict[str, list[float]] = {}
@@ -387,8 +390,12 @@ def train(
         with _StopOnSignal() as stop:
             while not stopped:
                 action = learner.act(obs, explore=True)
+                labels = None
+                if teacher is not None and vector_steps % c.label_every == 0:
+                    labels = teacher.act(obs, env.state)
                 next_obs, rew, terminated, truncated, info = env.step(action)
-                buffer.add(obs, action, rew, info["final_obs"], terminated)
+                buffer.add(obs, action, rew, info["final_obs"], terminated, teacher=labels)
+                vector_steps += 1
                 obs = next_obs
                 env_steps += n
                 stats.add(rew, info)
@@ -420,6 +427,7 @@ def train(
                     sps = (env_steps - steps_at_log) / (now - last_log)
                     log.write({"type": "train", "env_steps": env_steps, "episodes": episode, "sps": sps,
                                "wall_s": wall_s(), "updates": learner.updates, "buffer": len(buffer),
+                               "taught": float(buffer.taught[: len(buffer)].mean()),
                                **{k: float(np.mean(v)) for k, v in losses.items()}})  # fmt: skip
                     losses.clear()
                     last_log, steps_at_log = now, env_steps
@@ -482,6 +490,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--num-envs", type=int, default=None, help="worlds stepping in parallel (overrides the preset)"
     )
     parser.add_argument(
+        "--teacher",
+        choices=TEACHERS,
+        default=None,
+        help="the baseline that makes demonstrations and labels (overrides the preset's)",
+    )
+    parser.add_argument(
         "--max-steps", type=int, default=None, help="HLC steps before an episode is truncated"
     )
     parser.add_argument(
@@ -501,6 +515,10 @@ def run(args: argparse.Namespace) -> int:
             if config is None:
                 config = LearnerConfig.from_dict(_load_training(args.resume)["meta"]["config"])
             config = dataclasses.replace(config, num_envs=args.num_envs)
+        if args.teacher is not None:
+            if config is None:
+                raise ValueError("--teacher cannot change a resumed run's teacher")
+            config = dataclasses.replace(config, teacher=args.teacher)
         result = train(
             config,
             args.reward,
