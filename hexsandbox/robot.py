@@ -17,7 +17,7 @@ warm-started from a nearby foot position.
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
 from importlib import resources
@@ -142,10 +142,23 @@ class LegIK:
         self.s3 = s3  # (..., 3) S3 in the leg frame [m]
         self._alpha, self._beta, self._d2, self._d3 = alpha, beta, d2, d3
 
+    @property
+    def _parts(self) -> tuple[np.ndarray, ...]:
+        return self.lengths, self._alpha, self._beta, self.thigh, self.s2, self.s3, self._d2, self._d3
+
     def map(self, fn: Callable[[np.ndarray], np.ndarray]) -> LegIK:
         """A LegIK of ``fn(array)`` for every array, e.g. to index or reshape the leading dims."""
-        parts = (self.lengths, self._alpha, self._beta, self.thigh, self.s2, self.s3, self._d2, self._d3)
-        return LegIK(*(fn(a) for a in parts))
+        return LegIK(*(fn(a) for a in self._parts))
+
+    def put(self, rows: np.ndarray, other: LegIK) -> None:
+        """Overwrite the leading-axis ``rows`` with ``other`` (in place)."""
+        for a, b in zip(self._parts, other._parts, strict=True):
+            a[rows] = b
+
+    @staticmethod
+    def concatenate(sols: Sequence[LegIK]) -> LegIK:
+        """The IKs ``sols`` one after the other along the leading axis."""
+        return LegIK(*(np.concatenate(parts) for parts in zip(*(s._parts for s in sols), strict=True)))
 
     @cached_property
     def angles(self) -> np.ndarray:
@@ -264,8 +277,9 @@ def _fk_jacobian_rows(sol: LegIK, p: np.ndarray) -> np.ndarray:
 
 def _newton_step(sol: LegIK, p: np.ndarray, res: np.ndarray, rows: np.ndarray) -> np.ndarray:
     """The Newton step ``(dp / dl) res`` of the IK at feet ``p`` ``(M, 3)``, for the rows ``rows``."""
-    jac = _fk_jacobian_rows(sol.map(lambda a: a[rows]), p[rows])
-    return np.matmul(jac, res[rows][..., None])[..., 0]
+    rows = np.flatnonzero(rows)
+    jac = _fk_jacobian_rows(sol.map(lambda a: a.take(rows, 0)), p.take(rows, 0))
+    return np.einsum("mij,mj->mi", jac, res.take(rows, 0))
 
 
 def fk_jacobian(sol: LegIK, p: np.ndarray) -> np.ndarray:
@@ -288,15 +302,33 @@ def fk_leg(
     ``guess`` ``(..., 3)`` is the warm start (the previous foot position). Returns the feet and a
     bool array ``(...)`` telling which converged to ``tol`` in every length [m].
     """
+    p, done, _ = fk_leg_ik(robot, lengths, guess, tol, max_iter)
+    return p, done
+
+
+def fk_leg_ik(
+    robot: Robot,
+    lengths: np.ndarray,
+    guess: np.ndarray,
+    tol: float = 1e-12,
+    max_iter: int = 30,
+) -> tuple[np.ndarray, np.ndarray, LegIK]:
+    """:func:`fk_leg`, and the IK of the feet it returns (Newton's last evaluation; exact where
+    they converged), for a caller that needs the joints as well."""
     shape = lengths.shape
     ls = lengths.reshape(-1, 3)
     p = np.array(guess, dtype=np.float64).reshape(-1, 3)
     done = np.zeros(len(p), dtype=bool)
     idx = np.arange(len(p))
+    out = None
     for _ in range(max_iter):
-        q = p[idx]
+        q = p.take(idx, 0)
         sol = ik_leg(robot, q)
-        res = sol.lengths - ls[idx]
+        if out is None:
+            out = sol
+        else:
+            out.put(idx, sol)
+        res = sol.lengths - ls.take(idx, 0)
         ok = np.all(np.abs(res) < tol, axis=-1)
         done[idx[ok]] = True
         keep = ~ok & np.all(np.isfinite(res), axis=-1)
@@ -304,7 +336,8 @@ def fk_leg(
             break
         idx = idx[keep]
         p[idx] -= _newton_step(sol, q, res, keep)
-    return p.reshape(shape), done.reshape(shape[:-1])
+    assert out is not None  # max_iter >= 1
+    return p.reshape(shape), done.reshape(shape[:-1]), out.map(lambda a: a.reshape(*shape[:-1], *a.shape[1:]))
 
 
 def fk(robot: Robot, lengths: np.ndarray, guess_body: np.ndarray) -> np.ndarray:

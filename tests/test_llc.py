@@ -166,6 +166,26 @@ def test_shipped_network_converges_on_random_feasible_targets(robot, shipped):
     assert np.quantile(error, 0.95) <= 0.010
 
 
+def test_closed_loop_trace_is_consistent(robot, shipped):
+    """Per tick: the legs that did not move keep their lengths and feet, the feet are the FK of the
+    lengths, and the trace's IK is that of the feet (also for legs that wait in the first tick)."""
+    motions = llc_train.gait_motions(robot, 64, seed=5)
+    start, waypoints = motions.start, motions.waypoints.transpose(1, 0, 2).copy()
+    waypoints[0, :5] = start[:5]  # these legs have arrived already: they wait in the first tick
+    lengths = ik_leg(robot, start).lengths
+    trace = track(shipped, robot, lengths, start, waypoints)
+    assert not trace.moved[0, :5].any() and trace.moved[0, 5:].all()
+    before_l = np.concatenate([lengths[None], trace.lengths[:-1]])
+    before_f = np.concatenate([start[None], trace.feet[:-1]])
+    np.testing.assert_array_equal(trace.lengths[~trace.moved], before_l[~trace.moved])
+    np.testing.assert_array_equal(trace.feet[~trace.moved], before_f[~trace.moved])
+    np.testing.assert_allclose(ik_leg(robot, trace.feet).lengths, trace.lengths, atol=1e-6)
+    ref = ik_leg(robot, trace.feet)
+    for name in ("lengths", "thigh", "s2", "s3"):
+        np.testing.assert_allclose(getattr(trace.ik, name), getattr(ref, name), atol=1e-12)
+    np.testing.assert_allclose(trace.ik.angles, ref.angles, atol=1e-12)
+
+
 def test_shipped_network_meets_the_bars_on_gait_motions(robot, shipped):
     figures = llc_train.evaluate(shipped, robot, llc_train.gait_motions(robot, 400, seed=4242))
     assert figures["error_mean_m"] <= 0.005

@@ -14,7 +14,7 @@ from typing import Protocol
 
 import numpy as np
 
-from hexsandbox.robot import LegIK, Robot, fk_jacobian, fk_leg, ik_leg
+from hexsandbox.robot import LegIK, Robot, fk_jacobian, fk_leg, fk_leg_ik, ik_leg
 
 
 class LegController(Protocol):
@@ -53,41 +53,65 @@ def track(
     legs: a leg that has arrived waits. ``waypoint_ik``: the waypoints' IK, when the caller has it.
 
     FK is Newton's method from the waypoint, whose IK and FK Jacobian are worked out once for all
-    waypoints: its first step is a product with that Jacobian, and FK goes on from there."""
+    waypoints: its first step is a product with that Jacobian, and FK goes on from there. Its last
+    IK evaluation of each leg gives the trace's ``ik``."""
     lengths = np.array(lengths, dtype=np.float64)
-    feet = np.array(feet, dtype=np.float64)
+    start = np.array(feet, dtype=np.float64)
+    start_lengths, feet = lengths.copy(), start.copy()
+    lo, hi = robot.home, robot.home + robot.stroke
     wp_ik = ik_leg(robot, waypoints) if waypoint_ik is None else waypoint_ik
     wp_jac = fk_jacobian(wp_ik, waypoints)  # (K, M, 3, 3) d foot / d lengths at the waypoints
-    out_l, out_f, out_k, out_m, errors = [], [], [], [], []
+    # Per tick: the waypoint, the legs moved, their new lengths, feet and IK; laid out per tick and
+    # leg at the end.
+    ticks, moves, new_lengths, new_feet, sols, errors = [], [], [], [], [], []
+    converged = True
     for k, target in enumerate(waypoints):
         error = np.linalg.norm(target - feet, axis=-1)
         for _ in range(controller.max_ticks):
             active = np.flatnonzero(error > controller.tolerance)
             if active.size == 0:
                 break
-            new = np.clip(controller.tick(lengths[active], feet[active], target[active]), robot.home,
-                          robot.home + robot.stroke)  # fmt: skip
-            lengths[active] = new
-            dl = new - wp_ik.lengths[k, active]
-            guess = target[active] + np.matmul(wp_jac[k, active], dl[:, :, None])[:, :, 0]
+            # (``take``: numpy's fast gather along one axis.)
+            goal = target.take(active, 0)
+            new = np.clip(controller.tick(lengths.take(active, 0), feet.take(active, 0), goal), lo, hi)
+            dl = new - wp_ik.lengths[k].take(active, 0)
+            guess = goal + np.einsum("mij,mj->mi", wp_jac[k].take(active, 0), dl)
             # Micrometre convergence: three orders below any controller tolerance, and reached in
             # that first step once the foot is near its waypoint (1e-12, FK's default, needs two).
-            feet[active] = fk_leg(robot, new, guess, tol=1e-6)[0]
-            error[active] = np.linalg.norm(target[active] - feet[active], axis=-1)
-            moved = np.zeros(len(feet), dtype=bool)
-            moved[active] = True
-            out_l.append(lengths.copy())
-            out_f.append(feet.copy())
-            out_k.append(k)
-            out_m.append(moved)
+            reached, done, sol = fk_leg_ik(robot, new, guess, tol=1e-6)
+            converged &= bool(done.all())
+            lengths[active], feet[active] = new, reached
+            miss = goal - reached
+            error[active] = np.sqrt(np.einsum("mi,mi->m", miss, miss))
+            ticks.append(k)
+            moves.append(active)
+            new_lengths.append(new)
+            new_feet.append(reached)
+            sols.append(sol)
         errors.append(error)
-    m = len(lengths)
+    m, t_total = len(lengths), len(ticks)
+    moved = np.zeros((t_total, m), dtype=bool)
+    if t_total:
+        moved[np.repeat(np.arange(t_total), [len(a) for a in moves]), np.concatenate(moves)] = True
+    # Where each (tick, leg) finds its values in the per-tick records laid end to end, after those of
+    # the legs that wait in the first tick at their start: the leg's latest move.
+    waiting = np.flatnonzero(~moved[0]) if t_total else np.arange(m)
+    rows = np.full((t_total + 1, m), -1)
+    rows[0, waiting] = np.arange(waiting.size)
+    rows[1:][moved] = waiting.size + np.arange(moved.sum())  # tick-major, as recorded
+    rows = np.maximum.accumulate(rows, axis=0)[1:]
+    ik = None
+    if converged and t_total:
+        if waiting.size:
+            sols.insert(0, ik_leg(robot, start[waiting]))
+        ik = LegIK.concatenate(sols).map(lambda a: a.take(rows, 0))
     return Trace(
-        lengths=np.array(out_l).reshape(-1, m, 3),
-        feet=np.array(out_f).reshape(-1, m, 3),
-        waypoint=np.array(out_k, dtype=np.int64),
+        lengths=np.concatenate([start_lengths[waiting], *new_lengths]).take(rows, 0),
+        feet=np.concatenate([start[waiting], *new_feet]).take(rows, 0),
+        waypoint=np.array(ticks, dtype=np.int64),
         error=np.array(errors).reshape(-1, m),
-        moved=np.array(out_m, dtype=bool).reshape(-1, m),
+        moved=moved,
+        ik=ik,
     )
 
 
