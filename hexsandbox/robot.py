@@ -11,7 +11,8 @@ Frames (SPEC §1):
   ``Ry(alpha1) @ Rz(beta1)``, the two angles of universal joint U1.
 
 Inverse kinematics is closed form. Forward kinematics has none; it is Newton's method on the IK,
-warm-started from a nearby foot position.
+warm-started from a nearby foot position (``fk_leg``), or on the thigh's two angles, warm-started
+from nearby angles (``fk_leg_angles``, the closed loop's).
 """
 
 from __future__ import annotations
@@ -143,6 +144,11 @@ class LegIK:
         self._alpha, self._beta, self._d2, self._d3 = alpha, beta, d2, d3
 
     @property
+    def thigh_angles(self) -> np.ndarray:
+        """``(..., 2)`` the angles (alpha1, beta1) of universal joint U1 [rad]."""
+        return np.stack((self._alpha, self._beta), -1)
+
+    @property
     def _parts(self) -> tuple[np.ndarray, ...]:
         return self.lengths, self._alpha, self._beta, self.thigh, self.s2, self.s3, self._d2, self._d3
 
@@ -206,12 +212,21 @@ def ik_leg(robot: Robot, p: np.ndarray) -> LegIK:
     wx = cb * vx - sb * fy
     # Ry(alpha) turns (wx, fz) onto (px, pz) in the x-z plane.
     alpha = _wrap(np.arctan2(fz, wx) - np.arctan2(pz, px))
-    rot = _ry_rz(np.cos(alpha), np.sin(alpha), cb, sb)
+    return _leg_at(robot, l1, alpha, beta, np.cos(alpha), np.sin(alpha), cb, sb)
+
+
+def _leg_at(
+    robot: Robot, l1: np.ndarray, alpha: np.ndarray, beta: np.ndarray,
+    ca: np.ndarray, sa: np.ndarray, cb: np.ndarray, sb: np.ndarray,
+) -> LegIK:  # fmt: skip
+    """The leg with thigh length ``l1`` [m] and thigh angles ``alpha``, ``beta`` [rad] (with their
+    cosines and sines), all ``(...)``: where S2 and S3 are, and so the other two lengths."""
+    rot = _ry_rz(ca, sa, cb, sb)
     knee = rot[..., 0] * l1[..., None]  # the thigh-frame origin, l1 along the thigh axis
     moving = knee[..., None] + rot @ np.stack((robot.s2, robot.s3), -1)  # (..., 3, 2): S2, S3
     s2, s3 = moving[..., 0], moving[..., 1]
     d2, d3 = s2 - robot.u2, s3 - robot.u3
-    lengths = np.empty(p.shape)
+    lengths = np.empty((*np.shape(l1), 3))
     lengths[..., 0] = l1
     lengths[..., 1] = np.sqrt(np.einsum("...i,...i", d2, d2))
     lengths[..., 2] = np.sqrt(np.einsum("...i,...i", d3, d3))
@@ -239,55 +254,65 @@ def feasible(robot: Robot, feet_body: np.ndarray) -> np.ndarray:
 # --- forward kinematics --------------------------------------------------------------------
 
 
-def _fk_jacobian_rows(sol: LegIK, p: np.ndarray) -> np.ndarray:
-    """``dp / dl`` ``(M, 3, 3)`` at feet ``p`` ``(M, 3)`` (leg frame) with IK ``sol``, in closed form.
+def _angle_rates(sol: LegIK, ca: np.ndarray, sa: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """How actuators 2 and 3 change with the thigh angles, ``(dl_i / dalpha1, dl_i / dbeta1)``
+    ``(M,)`` each, for the legs ``sol`` ``(M)`` with ``cos``, ``sin`` of alpha1: ``d_i . (e_y x S_i) /
+    l_i`` and ``d_i . (k x S_i) / l_i``, ``k = Ry(alpha1) e_z`` (the axis of beta1)."""
+    rates = []
+    for i, (d, x) in enumerate(((sol._d2, sol.s2), (sol._d3, sol.s3)), 1):
+        inv = 1.0 / sol.lengths[:, i]
+        k_x = (-ca * x[:, 1], ca * x[:, 0] - sa * x[:, 2], sa * x[:, 1])
+        rates.append((
+            (d[:, 0] * x[:, 2] - d[:, 2] * x[:, 0]) * inv,
+            (d[:, 0] * k_x[0] + d[:, 1] * k_x[1] + d[:, 2] * k_x[2]) * inv,
+        ))  # fmt: skip
+    return rates
 
-    Through the joint coordinates ``q = (alpha1, beta1, l1)``: the foot is ``p = R(alpha1, beta1)
-    v(l1)``, so ``dp = A dq`` with A's columns ``e_y x p``, ``k x p`` (``k = Ry(alpha1) e_z``) and
-    the thigh axis; and ``dl = C dq``, C's rows being ``(0, 0, 1)`` for actuator 1 and
-    ``d_i . (e_y x S_i, k x S_i, axis) / l_i`` for actuators 2 and 3. So ``dp / dl = A C^-1``,
-    with C's inverse written out (its first row makes that a 2 x 2 inverse).
-    """
-    alpha = sol._alpha
-    ca, sa = np.cos(alpha), np.sin(alpha)
+
+def _joint_jacobian_inverse(sol: LegIK, ca: np.ndarray, sa: np.ndarray) -> np.ndarray:
+    """``C^-1`` ``(M, 3, 3)``: how the joint coordinates ``q = (alpha1, beta1, l1)`` move with the
+    actuator lengths. ``dl = C dq`` has rows ``(0, 0, 1)`` for actuator 1 and ``(dl_i / dalpha1,
+    dl_i / dbeta1, d_i . axis / l_i)`` for actuators 2 and 3; that first row makes the inverse a
+    2 x 2 one, written out (inf or NaN where the leg is singular)."""
     axis = sol.thigh[:, :, 0]
+    (a0, a1), (b0, b1) = _angle_rates(sol, ca, sa)
+    a2 = (sol._d2 * axis).sum(-1) / sol.lengths[:, 1]
+    b2 = (sol._d3 * axis).sum(-1) / sol.lengths[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / (a0 * b1 - a1 * b0)
+    c_inv = np.zeros((len(a0), 3, 3))
+    c_inv[:, 0, 0], c_inv[:, 0, 1], c_inv[:, 0, 2] = (a1 * b2 - b1 * a2) * inv, b1 * inv, -a1 * inv
+    c_inv[:, 1, 0], c_inv[:, 1, 1], c_inv[:, 1, 2] = (b0 * a2 - a0 * b2) * inv, -b0 * inv, a0 * inv
+    c_inv[:, 2, 0] = 1.0
+    return c_inv
+
+
+def _newton_step(sol: LegIK, p: np.ndarray, res: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """The Newton step ``(dp / dl) res`` of the IK at feet ``p`` ``(M, 3)``, for the rows ``rows``.
+
+    Through the joint coordinates: the foot is ``p = R(alpha1, beta1) v(l1)``, so ``dp = A dq`` with
+    A's columns ``e_y x p``, ``k x p`` and the thigh axis, and ``dp / dl = A C^-1``.
+    """
+    rows = np.flatnonzero(rows)
+    sol, p = sol.map(lambda a: a.take(rows, 0)), p.take(rows, 0)
+    ca, sa = np.cos(sol._alpha), np.sin(sol._alpha)
     a_cols = np.empty((len(p), 3, 3))  # columns: e_y x p, k x p, axis
     a_cols[:, 0, 0], a_cols[:, 1, 0], a_cols[:, 2, 0] = p[:, 2], 0.0, -p[:, 0]
     a_cols[:, 0, 1], a_cols[:, 2, 1] = -ca * p[:, 1], sa * p[:, 1]
     a_cols[:, 1, 1] = ca * p[:, 0] - sa * p[:, 2]
-    a_cols[:, :, 2] = axis
-    rows = []  # C's rows for actuators 2 and 3, each three (M,) arrays
-    for i, (d, x) in enumerate(((sol._d2, sol.s2), (sol._d3, sol.s3)), 1):
-        inv = 1.0 / sol.lengths[:, i]
-        # d . (e_y x x) and d . (k x x), written out.
-        k_x = (-ca * x[:, 1], ca * x[:, 0] - sa * x[:, 2], sa * x[:, 1])
-        rows.append((
-            (d[:, 0] * x[:, 2] - d[:, 2] * x[:, 0]) * inv,
-            (d[:, 0] * k_x[0] + d[:, 1] * k_x[1] + d[:, 2] * k_x[2]) * inv,
-            (d * axis).sum(-1) * inv,
-        ))  # fmt: skip
-    (a0, a1, a2), (b0, b1, b2) = rows
-    det = a0 * b1 - a1 * b0
-    c_inv = np.zeros((len(p), 3, 3))
-    c_inv[:, 0, 0], c_inv[:, 0, 1], c_inv[:, 0, 2] = (a1 * b2 - b1 * a2) / det, b1 / det, -a1 / det
-    c_inv[:, 1, 0], c_inv[:, 1, 1], c_inv[:, 1, 2] = (b0 * a2 - a0 * b2) / det, -b0 / det, a0 / det
-    c_inv[:, 2, 0] = 1.0
-    return np.matmul(a_cols, c_inv)
+    a_cols[:, :, 2] = sol.thigh[:, :, 0]
+    dq = np.einsum("mij,mj->mi", _joint_jacobian_inverse(sol, ca, sa), res.take(rows, 0))
+    return np.einsum("mij,mj->mi", a_cols, dq)
 
 
-def _newton_step(sol: LegIK, p: np.ndarray, res: np.ndarray, rows: np.ndarray) -> np.ndarray:
-    """The Newton step ``(dp / dl) res`` of the IK at feet ``p`` ``(M, 3)``, for the rows ``rows``."""
-    rows = np.flatnonzero(rows)
-    jac = _fk_jacobian_rows(sol.map(lambda a: a.take(rows, 0)), p.take(rows, 0))
-    return np.einsum("mij,mj->mi", jac, res.take(rows, 0))
-
-
-def fk_jacobian(sol: LegIK, p: np.ndarray) -> np.ndarray:
-    """``(..., 3, 3)``: how the feet ``p`` ``(..., 3)`` (leg frame, IK ``sol``) move with the actuator
-    lengths, ``dp = J dl`` [m/m]: the inverse of the IK's Jacobian, in closed form. NaN where the
-    IK is."""
-    flat = sol.map(lambda a: a.reshape(-1, *a.shape[p.ndim - 1 :]))
-    return _fk_jacobian_rows(flat, p.reshape(-1, 3)).reshape(*p.shape, 3)
+def thigh_jacobian(sol: LegIK) -> np.ndarray:
+    """``(..., 2, 3)``: how the thigh angles (alpha1, beta1) of the legs ``sol`` move with the
+    actuator lengths [rad/m], in closed form; NaN where the IK is. With it, a nearby leg's angles
+    are a linear step away, the warm start of :func:`fk_leg_angles`."""
+    shape = sol.lengths.shape[:-1]
+    flat = sol.map(lambda a: a.reshape(-1, *a.shape[len(shape) :]))
+    c_inv = _joint_jacobian_inverse(flat, np.cos(flat._alpha), np.sin(flat._alpha))
+    return c_inv[:, :2].reshape(*shape, 2, 3)
 
 
 def fk_leg(
@@ -302,32 +327,14 @@ def fk_leg(
     ``guess`` ``(..., 3)`` is the warm start (the previous foot position). Returns the feet and a
     bool array ``(...)`` telling which converged to ``tol`` in every length [m].
     """
-    p, done, _ = fk_leg_ik(robot, lengths, guess, tol, max_iter)
-    return p, done
-
-
-def fk_leg_ik(
-    robot: Robot,
-    lengths: np.ndarray,
-    guess: np.ndarray,
-    tol: float = 1e-12,
-    max_iter: int = 30,
-) -> tuple[np.ndarray, np.ndarray, LegIK]:
-    """:func:`fk_leg`, and the IK of the feet it returns (Newton's last evaluation; exact where
-    they converged), for a caller that needs the joints as well."""
     shape = lengths.shape
     ls = lengths.reshape(-1, 3)
     p = np.array(guess, dtype=np.float64).reshape(-1, 3)
     done = np.zeros(len(p), dtype=bool)
     idx = np.arange(len(p))
-    out = None
     for _ in range(max_iter):
         q = p.take(idx, 0)
         sol = ik_leg(robot, q)
-        if out is None:
-            out = sol
-        else:
-            out.put(idx, sol)
         res = sol.lengths - ls.take(idx, 0)
         ok = np.all(np.abs(res) < tol, axis=-1)
         done[idx[ok]] = True
@@ -336,8 +343,54 @@ def fk_leg_ik(
             break
         idx = idx[keep]
         p[idx] -= _newton_step(sol, q, res, keep)
+    return p.reshape(shape), done.reshape(shape[:-1])
+
+
+def fk_leg_angles(
+    robot: Robot,
+    lengths: np.ndarray,
+    angles: np.ndarray,
+    tol: float = 1e-12,
+    max_iter: int = 30,
+) -> tuple[np.ndarray, np.ndarray, LegIK]:
+    """Feet ``(M, 3)`` in the leg frame for actuator ``lengths`` ``(M, 3)``, by Newton's method on the
+    thigh angles (alpha1, beta1) from ``angles`` ``(M, 2)`` [rad], and their IK (the last evaluation).
+
+    Actuator 1 is the thigh's length, and actuators 2 and 3 are explicit in the angles, so this is a
+    2 x 2 Newton whose iterations cost less than :func:`fk_leg`'s (no IK of a foot). Returns the
+    feet, which converged to ``tol`` in every length [m], and the IK.
+    """
+    l1 = lengths[:, 0]
+    ang = np.array(angles, dtype=np.float64)
+    done = np.zeros(len(lengths), dtype=bool)
+    idx = np.arange(len(lengths))
+    out = None
+    for _ in range(max_iter):
+        alpha, beta = ang.take(idx, 0).T
+        ca, sa = np.cos(alpha), np.sin(alpha)
+        sol = _leg_at(robot, l1.take(idx), alpha, beta, ca, sa, np.cos(beta), np.sin(beta))
+        if out is None:
+            out = sol
+        else:
+            out.put(idx, sol)
+        res = sol.lengths[:, 1:] - lengths.take(idx, 0)[:, 1:]
+        err = np.abs(res).max(-1)
+        ok = err < tol
+        done[idx[ok]] = True
+        keep = ~ok & np.isfinite(err)
+        if not keep.any():
+            break
+        # Solve [dl2; dl3] = R [dalpha; dbeta] for the residual (all rows: cheaper than picking).
+        (a0, a1), (b0, b1) = _angle_rates(sol, ca, sa)
+        with np.errstate(divide="ignore", invalid="ignore"):  # a singular leg stops unconverged
+            inv = 1.0 / (a0 * b1 - a1 * b0)
+        step = np.stack([b1 * res[:, 0] - a1 * res[:, 1], a0 * res[:, 1] - b0 * res[:, 0]], -1) * inv[:, None]
+        idx = idx[keep]
+        ang[idx] -= step[keep]
     assert out is not None  # max_iter >= 1
-    return p.reshape(shape), done.reshape(shape[:-1]), out.map(lambda a: a.reshape(*shape[:-1], *a.shape[1:]))
+    # The foot: the thigh frame's origin (l1 along its axis) plus the rotated foot offset.
+    feet = np.einsum("mij,mj->mi", out.thigh, robot.foot + l1[:, None] * np.array([1.0, 0.0, 0.0]))
+    return feet, done, out
 
 
 def fk(robot: Robot, lengths: np.ndarray, guess_body: np.ndarray) -> np.ndarray:

@@ -12,13 +12,14 @@ from hexsandbox.robot import (
     feasible,
     feasible_leg,
     fk,
-    fk_jacobian,
     fk_leg,
+    fk_leg_angles,
     ik,
     ik_leg,
     leg_points,
     leg_to_body,
     load_robot,
+    thigh_jacobian,
 )
 
 SHARED_JSON = Path(__file__).resolve().parents[2] / "shared" / "robot" / "pp-hexapod.json"
@@ -76,19 +77,39 @@ def test_fk_reports_convergence(robot):
     np.testing.assert_allclose(ik_leg(robot, p).lengths, lengths, atol=1e-12)
 
 
-def test_fk_jacobian_inverts_the_ik_jacobian(robot):
-    """dp/dl in closed form against central differences of the IK, on a (K, M) batch; NaN where the
-    IK is."""
+def test_thigh_jacobian_against_differences(robot):
+    """d(alpha1, beta1)/dl in closed form against central differences through FK, on a (K, M)
+    batch; NaN where the IK is."""
     rng = np.random.default_rng(2)
     p = body_to_leg(robot, random_feasible_feet(robot, 40, rng)).reshape(5, 48, 3)
-    jac = fk_jacobian(ik_leg(robot, p), p)
-    assert jac.shape == (5, 48, 3, 3)
+    sol = ik_leg(robot, p)
+    jac = thigh_jacobian(sol)
+    assert jac.shape == (5, 48, 2, 3)
     h = 1e-6
-    diffs = [ik_leg(robot, p + h * e).lengths - ik_leg(robot, p - h * e).lengths for e in np.eye(3)]
-    dl_dp = np.stack(diffs, -1) / (2 * h)
-    np.testing.assert_allclose(jac @ dl_dp, np.broadcast_to(np.eye(3), jac.shape), atol=1e-7)
+    diffs = [
+        ik_leg(robot, fk_leg(robot, sol.lengths + h * e, p)[0]).thigh_angles
+        - ik_leg(robot, fk_leg(robot, sol.lengths - h * e, p)[0]).thigh_angles
+        for e in np.eye(3)
+    ]
+    np.testing.assert_allclose(jac, np.stack(diffs, -1) / (2 * h), atol=1e-7)
     unreachable = np.zeros((1, 3))
-    assert np.isnan(fk_jacobian(ik_leg(robot, unreachable), unreachable)).all()
+    assert np.isnan(thigh_jacobian(ik_leg(robot, unreachable))).all()
+
+
+def test_fk_on_the_thigh_angles_agrees_with_fk(robot):
+    """From a linear step off nearby angles: the same feet as fk_leg, and the IK of those feet."""
+    rng = np.random.default_rng(3)
+    p = body_to_leg(robot, random_feasible_feet(robot, 100, rng)).reshape(-1, 3)
+    sol = ik_leg(robot, p)
+    dl = rng.uniform(-0.03, 0.03, p.shape)
+    guess = sol.thigh_angles + np.einsum("mij,mj->mi", thigh_jacobian(sol), dl)
+    feet, ok, out = fk_leg_angles(robot, sol.lengths + dl, guess)
+    ref, ok_ref = fk_leg(robot, sol.lengths + dl, p)
+    assert ok.all() and ok_ref.all()
+    np.testing.assert_allclose(feet, ref, atol=1e-10)
+    again = ik_leg(robot, feet)
+    for name in ("lengths", "thigh", "s2", "s3"):
+        np.testing.assert_allclose(getattr(out, name), getattr(again, name), atol=1e-10)
 
 
 def test_feasibility_limits(robot):

@@ -253,8 +253,10 @@ def test_exact_controller_fast_path_equals_the_generic_closed_loop(robot):
     fast = ctrl.track(robot, state.lengths.reshape(-1, 3), feet, waypoints)
     slow = track(ctrl, robot, state.lengths.reshape(-1, 3), feet, waypoints)
     np.testing.assert_allclose(fast.lengths, slow.lengths, atol=1e-12)
-    np.testing.assert_allclose(fast.feet, slow.feet, atol=1e-6)
-    np.testing.assert_allclose(fast.error, slow.error, atol=1e-6)
+    # The loop's FK stops at a micrometre in the lengths; a foot moves up to a few times that.
+    np.testing.assert_allclose(ik_leg(robot, slow.feet).lengths, slow.lengths, atol=1e-6)
+    np.testing.assert_allclose(fast.feet, slow.feet, atol=1e-5)
+    np.testing.assert_allclose(fast.error, slow.error, atol=1e-5)
     assert (fast.waypoint == slow.waypoint).all() and fast.ik is None  # clipped: no reusable IK
     ok = ctrl.track(robot, state.lengths.reshape(-1, 3), feet, waypoints[:3])
     np.testing.assert_allclose(ok.ik.lengths, ok.lengths, atol=1e-12)

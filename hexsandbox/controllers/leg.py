@@ -14,7 +14,7 @@ from typing import Protocol
 
 import numpy as np
 
-from hexsandbox.robot import LegIK, Robot, fk_jacobian, fk_leg, fk_leg_ik, ik_leg
+from hexsandbox.robot import LegIK, Robot, fk_leg, fk_leg_angles, ik_leg, thigh_jacobian
 
 
 class LegController(Protocol):
@@ -52,15 +52,16 @@ def track(
     left when every foot is within tolerance or after ``max_ticks`` ticks. Ticks are shared by all
     legs: a leg that has arrived waits. ``waypoint_ik``: the waypoints' IK, when the caller has it.
 
-    FK is Newton's method from the waypoint, whose IK and FK Jacobian are worked out once for all
-    waypoints: its first step is a product with that Jacobian, and FK goes on from there. Its last
-    IK evaluation of each leg gives the trace's ``ik``."""
+    FK is Newton's method on the thigh angles (``robot.fk_leg_angles``), warm-started a linear step
+    from the waypoint's angles (the waypoints' IK and angle Jacobian are worked out once for all
+    waypoints). Its last evaluation of each leg gives the trace's ``ik``."""
     lengths = np.array(lengths, dtype=np.float64)
     start = np.array(feet, dtype=np.float64)
     start_lengths, feet = lengths.copy(), start.copy()
     lo, hi = robot.home, robot.home + robot.stroke
     wp_ik = ik_leg(robot, waypoints) if waypoint_ik is None else waypoint_ik
-    wp_jac = fk_jacobian(wp_ik, waypoints)  # (K, M, 3, 3) d foot / d lengths at the waypoints
+    wp_angles = wp_ik.thigh_angles  # (K, M, 2)
+    wp_jac = thigh_jacobian(wp_ik)  # (K, M, 2, 3) d angles / d lengths at the waypoints
     # Per tick: the waypoint, the legs moved, their new lengths, feet and IK; laid out per tick and
     # leg at the end.
     ticks, moves, new_lengths, new_feet, sols, errors = [], [], [], [], [], []
@@ -75,10 +76,10 @@ def track(
             goal = target.take(active, 0)
             new = np.clip(controller.tick(lengths.take(active, 0), feet.take(active, 0), goal), lo, hi)
             dl = new - wp_ik.lengths[k].take(active, 0)
-            guess = goal + np.einsum("mij,mj->mi", wp_jac[k].take(active, 0), dl)
-            # Micrometre convergence: three orders below any controller tolerance, and reached in
-            # that first step once the foot is near its waypoint (1e-12, FK's default, needs two).
-            reached, done, sol = fk_leg_ik(robot, new, guess, tol=1e-6)
+            guess = wp_angles[k].take(active, 0) + np.einsum("mij,mj->mi", wp_jac[k].take(active, 0), dl)
+            # Micrometre convergence: three orders below any controller tolerance, and reached at
+            # that first guess once the foot is near its waypoint (1e-12, FK's default, needs more).
+            reached, done, sol = fk_leg_angles(robot, new, guess, tol=1e-6)
             converged &= bool(done.all())
             lengths[active], feet[active] = new, reached
             miss = goal - reached
