@@ -123,14 +123,14 @@ class FoldedMLP:
         """``(M, 6)`` float32 -> ``(M, 3)`` float32 actuator changes [m], on one torch thread."""
         # One thread for this small call: on a loaded machine a 2-thread pool waits for a core that
         # another process holds, and a 200 us tick becomes milliseconds.
+        # No autograd context is needed: none of these tensors requires grad, so nothing is recorded.
         threads = torch.get_num_threads()
         torch.set_num_threads(1)
         try:
-            with torch.inference_mode():
-                h = torch.from_numpy(x)
-                for w, b in zip(self.weights_t[:-1], self.biases_t[:-1], strict=True):
-                    h = torch.addmm(b, h, w).relu_()
-                return torch.addmm(self.biases_t[-1], h, self.weights_t[-1]).tanh_().mul_(DL_MAX).numpy()
+            h = torch.from_numpy(x)
+            for w, b in zip(self.weights_t[:-1], self.biases_t[:-1], strict=True):
+                h = torch.addmm(b, h, w).relu_()
+            return torch.addmm(self.biases_t[-1], h, self.weights_t[-1]).tanh_().mul_(DL_MAX).numpy()
         finally:
             torch.set_num_threads(threads)
 
