@@ -65,7 +65,7 @@ def track(
     # Per tick: the waypoint, the legs moved, their new lengths, feet and IK; laid out per tick and
     # leg at the end.
     ticks, moves, new_lengths, new_feet, sols, errors = [], [], [], [], [], []
-    converged = True
+    converged, start_angles = True, None
     for k, target in enumerate(waypoints):
         error = np.linalg.norm(target - feet, axis=-1)
         for _ in range(controller.max_ticks):
@@ -77,6 +77,9 @@ def track(
             new = np.clip(controller.tick(lengths.take(active, 0), feet.take(active, 0), goal), lo, hi)
             dl = new - wp_ik.lengths[k].take(active, 0)
             guess = wp_angles[k].take(active, 0) + np.einsum("mij,mj->mi", wp_jac[k].take(active, 0), dl)
+            if not np.isfinite(guess).all():  # a waypoint without an IK: from the start's angles
+                start_angles = ik_leg(robot, start).thigh_angles if start_angles is None else start_angles
+                guess = np.where(np.isfinite(guess), guess, start_angles.take(active, 0))
             # Micrometre convergence: three orders below any controller tolerance, and reached at
             # that first guess once the foot is near its waypoint (1e-12, FK's default, needs more).
             reached, done, sol = fk_leg_angles(robot, new, guess, tol=1e-6)
