@@ -54,7 +54,7 @@ def track(
 
     FK is Newton's method on the thigh angles (``robot.fk_leg_angles``), warm-started a linear step
     from the waypoint's angles (the waypoints' IK and angle Jacobian are worked out once for all
-    waypoints). Its last evaluation of each leg gives the trace's ``ik``."""
+    waypoints). Its last evaluation of each leg gives the trace's ``ik`` (when every FK converged)."""
     lengths = np.array(lengths, dtype=np.float64)
     start = np.array(feet, dtype=np.float64)
     start_lengths, feet = lengths.copy(), start.copy()
