@@ -389,7 +389,9 @@ def fk_leg_angles(
         ang[idx] -= step[keep]
     assert out is not None  # max_iter >= 1
     # The foot: the thigh frame's origin (l1 along its axis) plus the rotated foot offset.
-    feet = np.einsum("mij,mj->mi", out.thigh, robot.foot + l1[:, None] * np.array([1.0, 0.0, 0.0]))
+    fx, fy, fz = robot.foot
+    rot = out.thigh
+    feet = rot[:, :, 0] * (l1 + fx)[:, None] + rot[:, :, 1] * fy + rot[:, :, 2] * fz
     return feet, done, out
 
 
