@@ -209,12 +209,16 @@ DAGGER = dataclasses.replace(
     teacher="planner-step",
     label_every=2,
     demo_noise=0.05,
+    bc_weight=5.0,
+    updates_per_transition=0.5,
 )
 """``demo`` with a teacher that steps over the low obstacles, and that teacher asked, every second
 vector step, what it would do in the states the learner is in (DAgger): the actor's
 behaviour-cloning term then covers the states its own mistakes lead to, not only the teacher's
-path, while the critic still learns eq. 1 or eq. 2 from everything the learner does. A quarter
-of every batch still comes from the demonstrations, with half ``demo``'s action noise."""
+path, while the critic still learns eq. 1 or eq. 2 from everything the learner does. Cloning
+weighs twice as much as in ``demo`` and there are twice the updates per transition (the labels
+make every update worth more than a noisy TD target). A quarter of every batch still comes from
+the demonstrations, with half ``demo``'s action noise."""
 
 CONFIGS: dict[str, LearnerConfig] = {c.name: c for c in (PAPER, FAST, DEMO, DAGGER)}
 

@@ -26,7 +26,8 @@ standing, backing away from the nearest obstacle) and simulates them with the wo
 function and exact IK, on robot parts inflated by ``check_margin`` (the learned leg controller
 does not land exactly where exact IK does). It takes the first candidate that neither clashes nor
 leaves the robot where both standing and turning in place would clash next step; when none passes
-with the margin, the first that passes without it; when none passes at all, the rule's step.
+with the margin, the first that passes without it; when none passes, the first that does not clash
+in this step; when every candidate clashes, the rule's step.
 
 A target closer than ``hard_clearance`` to an obstacle is approached at the point within
 ``approach`` of it that lies farthest from the obstacles (capped at ``hard_clearance``): the
@@ -47,6 +48,8 @@ from hexsandbox.controllers.policies import Greedy, step_toward
 from hexsandbox.obs import OBS_SLICES, action_to_footholds, footholds_to_action
 from hexsandbox.robot import Robot
 from hexsandbox.world import step as world
+from hexsandbox.world.gait import rotate2
+from hexsandbox.world.geometry import clearance
 from hexsandbox.world.step import WorldConfig, WorldState
 
 OCTILE = math.sqrt(2.0)
@@ -394,10 +397,10 @@ NO_TURN = 1e-6  # the stepping rule's max turn when a candidate must not turn [r
 FOOT_CLEARANCE = 0.08  # foot radius 0.03 + the lower leg's slope above a low obstacle's edge [m]
 _RINGS = [np.zeros((1, 2))] + [
     r * np.stack([np.cos(a), np.sin(a)], -1)
-    for r in (0.04, 0.08, 0.12, 0.16, 0.20)
+    for r in np.arange(1, 11) * 0.04
     for a in [np.linspace(0, 2 * np.pi, 12, endpoint=False)]
 ]
-FOOT_OFFSETS = np.concatenate(_RINGS)  # (61, 2) [m]
+FOOT_OFFSETS = np.concatenate(_RINGS)  # (121, 2), up to 0.40 m: across a low cylinder's radius [m]
 
 
 def inflated(cfg: WorldConfig, margin: float) -> WorldConfig:
@@ -522,22 +525,21 @@ class Planner:
     def _off_obstacles(self, state: WorldState, cand: np.ndarray, phase: np.ndarray) -> np.ndarray:
         """Candidate actions ``(N, K, 6)`` with every swing foothold that lands within
         :data:`FOOT_CLEARANCE` of an obstacle moved to the nearest spot of :data:`FOOT_OFFSETS` that
-        does not (kept where none is clear)."""
+        does not (where none is clear, to the one farthest from the obstacles)."""
         n, k = cand.shape[:2]
         robot = self.greedy.robot
         phase_k = np.repeat(phase, k)
         fh = action_to_footholds(robot, cand.reshape(n * k, 6), phase_k).reshape(n, k * 3, 2)
         yaw = np.arctan2(state.rotation[:, 1, 0], state.rotation[:, 0, 0])
-        ob = state.obstacles
-        for i in np.flatnonzero((ob.kind >= 0).any(1)):
-            c, s = math.cos(yaw[i]), math.sin(yaw[i])
-            rot = np.array([[c, -s], [s, c]])
-            tries = fh[i][:, None, :] + FOOT_OFFSETS[None]  # (K*3, O, 2) BCS
-            world_xy = tries @ rot.T + state.position[i, :2]
-            d = obstacle_distance(world_xy.reshape(-1, 2), ob.kind[i], ob.center[i], ob.yaw[i], ob.half[i])
-            clear = d.reshape(tries.shape[:2]) >= FOOT_CLEARANCE
-            first = np.where(clear.any(1), clear.argmax(1), 0)  # offsets are sorted by length
-            fh[i] = tries[np.arange(len(first)), first]
+        pos = state.position[:, None, :2]
+        near = clearance(state.obstacles, rotate2(fh, yaw[:, None]) + pos) < FOOT_CLEARANCE  # (N, K*3)
+        w, j = np.nonzero(near)
+        if len(w):  # only those footholds try the offsets, one "world" each
+            tries = fh[w, j][:, None, :] + FOOT_OFFSETS  # (P, O, 2) BCS
+            d = clearance(state.obstacles.take(w), rotate2(tries, yaw[w, None]) + pos[w])
+            clear = d >= FOOT_CLEARANCE
+            first = np.where(clear.any(-1), clear.argmax(-1), d.argmax(-1))  # offsets sorted by length
+            fh[w, j] = tries[np.arange(len(w)), first]
         return footholds_to_action(robot, fh.reshape(n * k, 3, 2), phase_k).reshape(n, k, 6)
 
     def _clashes(self, state: WorldState, actions: np.ndarray, cfg: WorldConfig) -> tuple:
@@ -561,12 +563,17 @@ class Planner:
             follow = [step_toward(g.robot, np.zeros_like(aim_k), nxt.phase, 0.0, NO_TURN)]
             follow += [step_toward(g.robot, aim_k, nxt.phase, g.max_advance * adv, g.max_turn)
                        for adv in self.follow_advance]  # fmt: skip
-            after = nxt.take(np.concatenate([np.arange(n * k)] * len(follow)))
-            clash2, _ = self._clashes(after, np.concatenate(follow), cfg)
-            stuck = clash2.reshape(len(follow), n * k).all(0)
+            follow = np.stack(follow, 1)  # (N*K, F, 6)
+            if self.config.step_over > 0.0:  # as the next step's candidates will be
+                follow = self._off_obstacles(nxt, follow, nxt.phase)
+            f = follow.shape[1]
+            clash2, _ = self._clashes(nxt.take(np.repeat(np.arange(n * k), f)), follow.reshape(-1, 6), cfg)
+            stuck = clash2.reshape(n * k, f).all(1)
             ok |= ~(clash | stuck).reshape(n, k) & ~ok.any(1, keepdims=True)
             if ok.any(1).all():
                 break
+        else:  # trapped: the first candidate that at least does not clash now
+            ok |= ~clash.reshape(n, k) & ~ok.any(1, keepdims=True)
         pick = np.where(ok.any(1), ok.argmax(1), 0)
         self.filtered += int((pick > 0).sum())
         return cand[np.arange(n), pick]
