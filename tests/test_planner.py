@@ -8,7 +8,7 @@ import itertools
 import numpy as np
 import pytest
 
-from hexsandbox.controllers.policies import Greedy, step_toward
+from hexsandbox.controllers.policies import Greedy, load_policy, step_toward
 from hexsandbox.env import NavCore
 from hexsandbox.maps import builtin_map, load_map, random_map
 from hexsandbox.obs import OBS_SIZE, action_to_footholds
@@ -180,3 +180,40 @@ def test_planner_goes_through_the_wall_gap_where_greedy_hits_the_wall() -> None:
 def test_planner_needs_the_world_state() -> None:
     with pytest.raises(ValueError, match="world state"):
         Planner().act(np.zeros((1, OBS_SIZE), dtype=np.float32), None)
+
+
+def test_planner_step_crosses_the_low_barriers_the_planner_walks_round() -> None:
+    maps = [builtin_map("low_barriers")]  # three low walls 3 m long across the way, target at x = 6
+
+    def body_path(policy: Planner) -> np.ndarray:
+        ep = evaluate(policy, maps, leg_controller="exact", max_steps=30, record=True)
+        assert ep.episodes[0].event is None
+        return ep.records[0].body_path
+
+    over = body_path(load_policy("planner-step"))
+    round_ = body_path(load_policy("planner"))
+    assert over[:, 0].max() > 5.0  # over all three walls...
+    assert np.abs(over[:, 1]).max() < 0.3  # ...straight, not round their ends at |y| = 1.5
+    assert np.abs(round_[:, 1]).max() > 1.5
+
+
+def test_planner_step_moves_a_foothold_off_a_low_obstacle() -> None:
+    # A low cylinder right where the front-left nominal foothold lands after a full step forward.
+    core = NavCore(1, "exact")
+    planner = load_policy("planner-step")
+    robot = planner.greedy.robot
+    aim = np.array([[1.0, 0.0]])
+    phase = core.state.phase
+    rule = action_to_footholds(robot, step_toward(robot, aim, phase), phase)[0]
+    x, y = rule[0]
+    m = load_map({
+        "format": "hexsandbox.map/1", "name": "stone", "start": {"x": 0.0, "y": 0.0, "yaw": 0.0},
+        "targets": [{"x": 4.0, "y": 0.0}],
+        "obstacles": [{"kind": "cylinder", "x": x, "y": y, "radius": 0.1, "height": 0.05}],
+    })  # fmt: skip
+    core.reset_worlds([0], [m], [np.random.default_rng(0)])
+    state = core.state
+    moved = action_to_footholds(robot, planner._candidate_actions(state, aim, state.phase)[0, :1], phase)[0]
+    shift = np.linalg.norm(moved[0] - rule[0])
+    assert 0.1 + 0.08 - 1e-9 <= shift <= 0.1 + 0.08 + 0.04  # just clear of it, on the offsets' ring
+    np.testing.assert_allclose(moved[1:], rule[1:])  # the other feet stay

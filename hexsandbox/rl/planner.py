@@ -45,8 +45,8 @@ import numpy as np
 
 from hexsandbox.controllers.leg import ExactIK
 from hexsandbox.controllers.policies import Greedy, step_toward
-from hexsandbox.obs import OBS_SLICES, action_to_footholds, footholds_to_action
-from hexsandbox.robot import Robot
+from hexsandbox.obs import ACTION_SCALE, OBS_SLICES, action_to_footholds, footholds_to_action
+from hexsandbox.robot import Robot, swing_legs
 from hexsandbox.world import step as world
 from hexsandbox.world.gait import rotate2
 from hexsandbox.world.geometry import clearance
@@ -537,6 +537,9 @@ class Planner:
         if len(w):  # only those footholds try the offsets, one "world" each
             tries = fh[w, j][:, None, :] + FOOT_OFFSETS  # (P, O, 2) BCS
             d = clearance(state.obstacles.take(w), rotate2(tries, yaw[w, None]) + pos[w])
+            # Only footholds an action can ask for (the rest would be clipped back onto the obstacle).
+            nominal = robot.reference_feet[swing_legs(phase_k), :2].reshape(n, k * 3, 2)[w, j][:, None]
+            d[(np.abs(tries - nominal) > ACTION_SCALE + 1e-9).any(-1)] = -np.inf
             clear = d >= FOOT_CLEARANCE
             first = np.where(clear.any(-1), clear.argmax(-1), d.argmax(-1))  # offsets sorted by length
             fh[w, j] = tries[np.arange(len(w)), first]
