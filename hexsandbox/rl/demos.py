@@ -1,10 +1,11 @@
-"""Demonstrations for the learner: transitions of the planner baseline (DDPGfD-style).
+"""Demonstrations for the learner: transitions of a teacher baseline (DDPGfD-style).
 
-The planner (``hexsandbox.rl.planner``) walks round every obstacle on the global map; its actions,
-with a little Gaussian noise so that the memory covers more than one path, are what the actor is
-taught to imitate at first and what the critic first learns from. The learned policy sees only its
-height map, so it must then learn by itself — and it can do better than the planner: stepping over
-low obstacles is shorter, and eq. 1 pays for progress.
+The teacher (``planner``, which walks round every obstacle, or ``planner-step``, which steps over
+the low ones; see ``hexsandbox.rl.planner``) plans on the global map. Its actions, with a little
+Gaussian noise so that the memory covers more than one path, are stored with the noise-free action
+as the behaviour-cloning target: what the actor is taught to imitate at first and what the critic
+first learns from. The learned policy sees only its height map, so it must then learn the rest by
+itself (and, with ``label_every``, from the teacher's answers about the states it reaches itself).
 """
 
 from __future__ import annotations

@@ -5,6 +5,13 @@ treats every obstacle as impassable (it never steps over a low one: that is the 
 finds a path for the body centre on a grid of ``cell``-sized cells, and walks it with the greedy
 baseline's stepping rule aimed at a look-ahead point on the path.
 
+With ``step_over`` (the ``planner-step`` policy, the teacher of the ``dagger`` learner preset) it
+walks round only the tall obstacles: cells near a low one cost ``low_weight`` more per metre (so
+it crosses a long low wall and goes round a small low stone), each swing foothold that would land
+within :data:`FOOT_CLEARANCE` of any obstacle moves to the nearest clear spot, and the safety
+filter tries strides of other lengths (:data:`STEP_OVER_CANDIDATES`) and checks striding on as
+well as standing and turning after each candidate.
+
 Clearance: a cell whose centre is closer than ``hard_clearance`` to an obstacle is impassable; one
 between ``hard_clearance`` and ``clearance`` is passable at a higher cost (up to ``1 +
 soft_weight`` per metre). A hard inflation by the full body half-width would block every cell the
