@@ -3,8 +3,8 @@
 Copies the run's policy (``best.pt`` by default) to ``policies/hlc.pt`` after loading it strictly,
 evaluates it on the standard suite and on each hand-made map, and writes ``policies/hlc.json``:
 the training command, config, reward, seed, git commit, wall time and episodes of the run, and the
-evaluation figures (the keys of ``hexsandbox eval --json``), beside those of the greedy and planner
-baselines on the same episodes.
+evaluation figures (the keys of ``hexsandbox eval --json``), beside those of the baselines
+(``hexsandbox.controllers.policies.BASELINES``: greedy, planner, planner-step) on the same episodes.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from hexsandbox.controllers.leg import make_leg_controller
-from hexsandbox.controllers.policies import load_policy
+from hexsandbox.controllers.policies import BASELINES, load_policy
 from hexsandbox.maps import builtin_map
 from hexsandbox.paths import POLICY_DIR
 from hexsandbox.provenance import command_line, git_commit
@@ -37,7 +37,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="the run's training command, for runs whose metrics do not record it",
     )
-    parser.add_argument("--no-baselines", action="store_true", help="skip evaluating greedy and planner")
+    parser.add_argument("--no-baselines", action="store_true", help="skip evaluating the baselines")
 
 
 def _run_lines(run: Path) -> tuple[dict[str, Any], dict[str, Any] | None]:
@@ -57,7 +57,7 @@ def ship(run: Path, policy_name: str, out: Path, episodes: int, command: str | N
     if not command:
         raise ValueError(f"{run}: its metrics do not record the training command; pass --train-command")
     controller = make_leg_controller(start["leg_controller"], load_robot())
-    names = ["learned", *(("planner", "greedy") if baselines else ())]
+    names = ["learned", *(BASELINES if baselines else ())]
     suite, figures = suite_maps(episodes), {}
     for name in names:
         policy = LearnedPolicy.load(source) if name == "learned" else load_policy(name)
