@@ -206,19 +206,26 @@ round every obstacle, stepping over the low ones earns more eq.-1 reward."""
 DAGGER = dataclasses.replace(
     DEMO,
     name="dagger",
-    teacher="planner-step",
+    teacher="planner",
     label_every=2,
     demo_noise=0.05,
     bc_weight=5.0,
     updates_per_transition=0.5,
 )
-"""``demo`` with a teacher that steps over the low obstacles, and that teacher asked, every second
-vector step, what it would do in the states the learner is in (DAgger): the actor's
+"""``demo`` with the teacher asked, every second vector step, what it would do in the states the
+learner is in (DAgger): the actor's
 behaviour-cloning term then covers the states its own mistakes lead to, not only the teacher's
 path, while the critic still learns eq. 1 or eq. 2 from everything the learner does. Cloning
 weighs twice as much as in ``demo`` and there are twice the updates per transition (the labels
 make every update worth more than a noisy TD target). A quarter of every batch still comes from
-the demonstrations, with half ``demo``'s action noise."""
+the demonstrations, with half ``demo``'s action noise.
+
+The teacher is the ``planner``, which walks round every obstacle with the body at least 0.95 m from
+it, so that the learner's imprecision (its footholds are a few cm off the teacher's) rarely puts a
+foot on one. ``--teacher planner-step`` (which steps over the low obstacles) makes a better
+teacher on paper (suite success 0.99 against 0.96) but a fragile one: with noise of sd 0.1 on its
+actions its clash rate went from 0.05 to 0.69 (the planner's from 0.00 to 0.09), and a learner
+taught by it put its front feet on the obstacles it was crossing (0.66 clash after 15 min)."""
 
 CONFIGS: dict[str, LearnerConfig] = {c.name: c for c in (PAPER, FAST, DEMO, DAGGER)}
 
