@@ -224,7 +224,8 @@ The teacher is the ``planner``, which walks round every obstacle with the body a
 it, so that the learner's imprecision (its footholds are a few cm off the teacher's) rarely puts a
 foot on one. ``--teacher planner-step`` (which steps over the low obstacles) makes a better
 teacher on paper (suite success 0.99 against 0.96) but a fragile one: with noise of sd 0.1 on its
-actions its clash rate went from 0.05 to 0.69 (the planner's from 0.00 to 0.09), and a learner
+actions its clash rate went from 0.05 to 0.69 (the planner's from 0.00 to 0.09; 32 suite episodes,
+exact IK), and a learner
 taught by it put its front feet on the obstacles it was crossing (0.66 clash after 15 min)."""
 
 CONFIGS: dict[str, LearnerConfig] = {c.name: c for c in (PAPER, FAST, DEMO, DAGGER)}
