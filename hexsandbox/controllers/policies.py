@@ -8,8 +8,8 @@ to actions ``(N, 6)``. Learned policies ignore the state.
 - ``planner`` — a grid path search round every obstacle, followed with the greedy stepping rule
   (``hexsandbox.rl.planner``).
 - ``planner-step`` — the same, but it steps over the low obstacles (at most
-  ``hexsandbox.maps.LOW_HEIGHTS[1]`` tall) instead of walking round them: the teacher of the
-  ``demo`` learner presets.
+  ``hexsandbox.maps.LOW_HEIGHTS[1]`` tall) instead of walking round them; a learner's teacher with
+  ``hexsandbox train --teacher planner-step``.
 - ``shipped`` — the trained HLC in ``policies/hlc.pt`` (``hexsandbox.rl.policy``).
 """
 

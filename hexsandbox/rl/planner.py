@@ -5,7 +5,7 @@ treats every obstacle as impassable (it never steps over a low one: that is the 
 finds a path for the body centre on a grid of ``cell``-sized cells, and walks it with the greedy
 baseline's stepping rule aimed at a look-ahead point on the path.
 
-With ``step_over`` (the ``planner-step`` policy, the teacher of the ``dagger`` learner preset) it
+With ``step_over`` (the ``planner-step`` policy, a learner's teacher with ``--teacher planner-step``) it
 walks round only the tall obstacles: cells near a low one cost ``low_weight`` more per metre (so
 it crosses a long low wall and goes round a small low stone), each swing foothold that would land
 within :data:`FOOT_CLEARANCE` of any obstacle moves to the nearest clear spot, and the safety
@@ -306,7 +306,7 @@ def plan_path(
     low: tuple[np.ndarray, ...] | None = None,
 ) -> np.ndarray | None:
     """A body path ``(K, 2)`` (world xy [m], from ``start`` to ``goal``, both ``(2,)``) around one
-        world's obstacles (arrays as in :func:`obstacle_distance`), or None when there is none. A goal
+    world's obstacles (arrays as in :func:`obstacle_distance`), or None when there is none. A goal
     near an obstacle is replaced by its :func:`approach_point`, where the path then ends. ``low``:
     obstacles to step over (see :func:`cost_grid`)."""
     cfg = cfg or PlannerConfig()
@@ -446,31 +446,29 @@ class Planner:
         self.world_config = world_config or WorldConfig()
         self.check_config = inflated(self.world_config, self.config.check_margin)
         self.exact = ExactIK(self.greedy.robot)
-        over = self.config.step_over > 0.0
-        self.candidates = STEP_OVER_CANDIDATES if over else CANDIDATES
+        self.steps_over = self.config.step_over > 0.0
+        self.candidates = STEP_OVER_CANDIDATES if self.steps_over else CANDIDATES
         # The follow-ups after a candidate besides standing: turning in place (advance 0) and, when
         # stepping over, striding on (standing may put a foot on the low obstacle being crossed).
-        self.follow_advance = (0.0, 1.0, 0.5) if over else (0.0,)
+        self.follow_advance = (0.0, 1.0, 0.5) if self.steps_over else (0.0,)
         self.plans: dict[int, _WorldPlan] = {}
         self.plans_made = 0
         self.filtered = 0
 
     def _round(self, state: WorldState, i: int, low: bool = False) -> tuple[np.ndarray, ...]:
         """World ``i``'s obstacles to walk round, as (kind, center, yaw, half): all of them, or
-        with ``step_over`` only those taller than it (the others are empty slots); with ``low``
-        the others (those to step over)."""
+        with ``step_over`` only those taller than it (the others are empty slots); with ``step_over``
+        and ``low`` the others instead (those to step over)."""
         ob = state.obstacles
         kind = ob.kind[i]
-        if self.config.step_over > 0.0:
+        if self.steps_over:
             over = ob.height[i] <= self.config.step_over
             kind = np.where(over != low, -1, kind)
-        elif low:
-            kind = np.full_like(kind, -1)
         return kind, ob.center[i], ob.yaw[i], ob.half[i]
 
     def _plan(self, state: WorldState, i: int, target: np.ndarray) -> _WorldPlan:
         args = self._round(state, i)
-        low = self._round(state, i, low=True) if self.config.step_over > 0.0 else None
+        low = self._round(state, i, low=True) if self.steps_over else None
         key = obstacle_key(*args) + (obstacle_key(*low) if low is not None else b"")
         body = state.position[i, :2]
         old = self.plans.get(i)
@@ -525,7 +523,7 @@ class Planner:
             for what, adv, turn in self.candidates
         ]
         cand = np.stack(acts, 1)
-        if self.config.step_over > 0.0:
+        if self.steps_over:
             cand = self._off_obstacles(state, cand, phase)
         return cand
 
@@ -564,7 +562,8 @@ class Planner:
         cand = self._candidate_actions(state, aim, phase)  # (N, K, 6)
         tiled = state.take(np.repeat(np.arange(n), k))
         flat = cand.reshape(n * k, 6)
-        # The follow-ups from each candidate's end state: stand, and turn in place toward the aim.
+        # The follow-ups from each candidate's end state: stand, turn in place toward the aim and,
+        # when stepping over, stride on toward it.
         g = self.greedy
         aim_k = np.repeat(aim, k, axis=0)
         ok = np.zeros((n, k), dtype=bool)
@@ -574,7 +573,7 @@ class Planner:
             follow += [step_toward(g.robot, aim_k, nxt.phase, g.max_advance * adv, g.max_turn)
                        for adv in self.follow_advance]  # fmt: skip
             follow = np.stack(follow, 1)  # (N*K, F, 6)
-            if self.config.step_over > 0.0:  # as the next step's candidates will be
+            if self.steps_over:  # as the next step's candidates will be
                 follow = self._off_obstacles(nxt, follow, nxt.phase)
             f = follow.shape[1]
             clash2, _ = self._clashes(nxt.take(np.repeat(np.arange(n * k), f)), follow.reshape(-1, 6), cfg)
