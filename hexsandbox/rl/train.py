@@ -458,6 +458,23 @@ def train(
     return TrainResult(s.out, episode, env_steps, stopped, best_mean)
 
 
+def override(config: LearnerConfig, items: list[str]) -> LearnerConfig:
+    """``config`` with ``FIELD=VALUE`` items applied (VALUE parsed as JSON, else taken as a string);
+    an unknown field or a value the config refuses is a ``ValueError`` naming it."""
+    values = config.to_dict()
+    for item in items:
+        field, sep, text = item.partition("=")
+        if not sep or not field:
+            raise ValueError(f"--set expects FIELD=VALUE, got {item!r}")
+        if field == "name":
+            raise ValueError("--set cannot rename the preset")
+        try:
+            values[field] = json.loads(text)
+        except json.JSONDecodeError:
+            values[field] = text
+    return LearnerConfig.from_dict(values)
+
+
 def _now() -> str:
     return datetime.now().isoformat(timespec="seconds")
 
@@ -496,6 +513,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="the baseline that makes demonstrations and labels (overrides the preset's)",
     )
     parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override one field of the preset (repeatable; VALUE is JSON, e.g. --set actor_lr=1e-3 "
+        "--set hidden=[512,512,512]); the run's config.json records the result",
+    )
+    parser.add_argument(
         "--max-steps", type=int, default=None, help="HLC steps before an episode is truncated"
     )
     parser.add_argument(
@@ -519,6 +544,10 @@ def run(args: argparse.Namespace) -> int:
             if config is None:
                 raise ValueError("--teacher cannot change a resumed run's teacher")
             config = dataclasses.replace(config, teacher=args.teacher)
+        if args.set:
+            if config is None:
+                raise ValueError("--set cannot change a resumed run's config")
+            config = override(config, args.set)
         result = train(
             config,
             args.reward,
