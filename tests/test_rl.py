@@ -23,9 +23,11 @@ from hexsandbox.obs import ACT_SIZE, OBS_SIZE, OBS_SLICES
 from hexsandbox.rl.buffer import ReplayBuffer
 from hexsandbox.rl.config import CONFIGS, LearnerConfig, get_config
 from hexsandbox.rl.ddpg import Learner, OUNoise, obs_scaling
+from hexsandbox.rl.evaluate import METRIC_KEYS
 from hexsandbox.rl.plot import plot_runs, smooth
 from hexsandbox.rl.policy import LearnedPolicy, save_policy
-from hexsandbox.rl.train import train
+from hexsandbox.rl.suite import VALIDATION_SEED, suite_maps, suite_random_map, validation_maps
+from hexsandbox.rl.train import override, train
 
 torch.set_num_threads(1)
 SMALL = LearnerConfig(name="small", buffer_size=256, batch_size=32, hidden=(32, 32, 32), learning_starts=32)
@@ -430,3 +432,31 @@ def test_ship_copies_the_policy_with_its_provenance(smoke_run: Path, tmp_path: P
     with pytest.raises(CheckpointError):
         ship(smoke_run, "checkpoint.pt", tmp_path / "bad.pt", 1, "x", False)  # a training state, not a policy
     assert not (tmp_path / "bad.pt").exists()
+
+
+def test_validation_picks_best_pt_by_held_out_episodes(tmp_path: Path) -> None:
+    config = dataclasses.replace(CONFIGS["fast"], num_envs=2, buffer_size=256, batch_size=16,
+                                 hidden=(16, 16, 16), learning_starts=16, log_every_s=0.0,
+                                 eval_every_s=1e-6, eval_episodes=2)  # fmt: skip
+    lines: list[dict] = []
+    train(config, "paper", seed=3, out=tmp_path, episodes=2, leg_controller="exact", max_steps=12,
+          on_metrics=lines.append, progress=False)  # fmt: skip
+    evals = [line for line in lines if line["type"] == "eval"]
+    assert len(evals) >= 2  # during the run, and once more for the final policy
+    for line in evals:
+        assert set(METRIC_KEYS) <= set(line) and line["episodes"] == 2
+        assert line["score"] == pytest.approx(line["success_rate"] - line["clash_rate"])
+    best = LearnedPolicy.load(tmp_path / "best.pt")
+    assert best.run["validation_score"] == max(line["score"] for line in evals)
+    assert validation_maps(3)[0].name == suite_random_map(VALIDATION_SEED).name
+    assert {m.name for m in validation_maps(32)}.isdisjoint(m.name for m in suite_maps())
+
+
+def test_set_overrides_preset_fields_and_refuses_unknown_ones() -> None:
+    config = override(CONFIGS["dagger"], ["actor_lr=1e-3", "hidden=[64,64]", "teacher=planner-step"])
+    assert (config.actor_lr, config.hidden, config.teacher) == (1e-3, (64, 64), "planner-step")
+    assert config.name == "dagger" and config.bc_weight == CONFIGS["dagger"].bc_weight
+    for bad, match in (("nope=1", "nope"), ("label_every=-1", "label_every"), ("actor_lr", "FIELD=VALUE"),
+                       ("name=x", "rename")):  # fmt: skip
+        with pytest.raises(ValueError, match=match):
+            override(CONFIGS["dagger"], [bad])

@@ -93,10 +93,17 @@ class LearnerConfig:
     log_every_s: float = 10.0
     """wall-clock seconds between 'train' lines (losses, steps/s) in metrics.jsonl"""
     best_window: int = 50
-    """best.pt is the policy with the highest mean training return over this many last episodes"""
+    """best.pt is the policy with the highest mean training return over this many last episodes
+    (unless ``eval_every_s`` is set)"""
+    eval_every_s: float = 0.0
+    """wall-clock seconds between validations of the noise-free actor on ``eval_episodes`` held-out
+    maps (``hexsandbox.rl.suite.validation_maps``); with it best.pt is the policy of the best
+    validation (success rate minus clash rate). 0: no validation"""
+    eval_episodes: int = 32
+    """episodes of each validation"""
 
     def __post_init__(self) -> None:
-        positive = ("num_envs", "buffer_size", "batch_size", "policy_delay", "best_window")
+        positive = ("num_envs", "buffer_size", "batch_size", "policy_delay", "best_window", "eval_episodes")
         if not 0.0 <= self.demo_fraction <= 1.0:
             raise ValueError(f"LearnerConfig.demo_fraction must be in [0, 1], got {self.demo_fraction}")
         if self.teacher not in TEACHERS:
@@ -124,7 +131,7 @@ class LearnerConfig:
                 f"LearnerConfig.updates_per_transition must be > 0, got {self.updates_per_transition}"
             )
         noises = ("ou_sigma", "input_noise", "output_noise", "target_noise", "target_noise_clip")
-        noises += ("demo_noise", "bc_weight")
+        noises += ("demo_noise", "bc_weight", "eval_every_s")
         for field in noises:
             if getattr(self, field) < 0.0:
                 raise ValueError(f"LearnerConfig.{field} must be >= 0, got {getattr(self, field)}")

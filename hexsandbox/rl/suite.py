@@ -34,6 +34,7 @@ SUITE_HALF_EXTENT = 6.0  # half the side of the random maps' arena (``random_map
 SUITE_DENSITY = 0.12
 SUITE_TARGET_DISTANCE = 3.5  # the suite's target at least this far from the start [m]
 SUITE_SEEDS = tuple(range(1000, 1100))  # seeds of the suite's random maps; training uses other seeds
+VALIDATION_SEED = 5000  # training's validation maps: suite-like random maps from this seed on
 
 # The hand-made maps and the skill each one tests.
 HANDMADE = (
@@ -64,3 +65,13 @@ def suite_random_map(seed: int) -> Map:
     start = [(m.start.x, m.start.y)]
     target = random_target(m, rng, SUITE_HALF_EXTENT, away_from=start, min_distance=SUITE_TARGET_DISTANCE)
     return m.with_targets([target])
+
+
+def validation_maps(episodes: int) -> list[Map]:
+    """``episodes`` held-out maps for validating during training: drawn like the suite's random maps
+    (:func:`suite_random_map`) from the seeds ``VALIDATION_SEED``, ``VALIDATION_SEED + 1``, ...: not
+    the suite's (so that picking the best policy by them does not tune it to the suite), and
+    training draws its maps' seeds from [0, 2^31), so it meets one of them with negligible odds."""
+    if episodes < 1:
+        raise ValueError(f"validation_maps: episodes must be >= 1, got {episodes}")
+    return [suite_random_map(VALIDATION_SEED + k) for k in range(episodes)]

@@ -13,7 +13,7 @@ A run directory holds:
   settings), ``"episode"`` (one per finished episode: episode, env_steps, wall_s, return (the
   training reward), return_paper, return_deeploco, targets_reached, clash (the ending event or
   null), steps, world), ``"train"`` (every ``log_every_s``: losses, q_mean, steps/s, buffer size)
-  and ``"end"`` (why the session stopped);
+  ``"eval"`` (with ``eval_every_s``, see best.pt) and ``"end"`` (why the session stopped);
 - ``config.json``: the learner config and the run's settings;
 - ``checkpoint.pt``: everything needed to resume (networks, targets, optimisers, counters, RNG
   states), written every ``checkpoint_every_s`` and at the end. The replay memory is not saved (up
@@ -21,7 +21,11 @@ A run directory holds:
   updating again;
 - ``best.pt``: the policy with the highest mean training return over the last ``best_window``
   finished episodes (noisy training episodes, no separate evaluation: it costs no extra env steps);
-  if the run ends before a full window, the final policy;
+  if the run ends before a full window, the final policy. With ``eval_every_s``, instead the
+  policy of the best validation: every ``eval_every_s`` the noise-free actor runs
+  ``eval_episodes`` episodes on held-out suite-like maps (``hexsandbox.rl.suite.validation_maps``),
+  logged as an ``"eval"`` line (the ``hexsandbox eval --json`` keys), scored by success rate minus
+  clash rate;
 - ``final.pt``: the policy when the session stops.
 
 Budgets: ``episodes`` counts all episodes of the run, earlier sessions included (so resuming an
@@ -32,6 +36,7 @@ SIGINT (Ctrl-C) or SIGTERM stops cleanly after the current step: checkpoint, fin
 from __future__ import annotations
 
 import argparse
+import copy
 import dataclasses
 import json
 import os
@@ -57,7 +62,9 @@ from hexsandbox.rl.buffer import ReplayBuffer, ReplaySample, mixed_sample
 from hexsandbox.rl.config import CONFIGS, TEACHERS, LearnerConfig, get_config
 from hexsandbox.rl.ddpg import Learner
 from hexsandbox.rl.demos import collect_demonstrations
-from hexsandbox.rl.policy import save_policy
+from hexsandbox.rl.evaluate import evaluate
+from hexsandbox.rl.policy import LearnedPolicy, save_policy
+from hexsandbox.rl.suite import validation_maps
 
 REWARDS = ("paper", "deeploco")
 LEG_CONTROLLERS = ("learned", "exact")
@@ -324,6 +331,7 @@ def train(
 
     learner = Learner(c, seed=s.seed)
     episode, env_steps, wall_before, best_mean, recent = 0, 0, 0.0, None, []
+    best_score: float | None = None  # the best validation's success rate minus clash rate
     if ckpt is not None:
         learner.load_state_dict(
             {"networks": ckpt["state_dict"], **{k: ckpt[k] for k in ("optimizers", "counters", "rng")}}
@@ -331,6 +339,7 @@ def train(
         meta = ckpt["meta"]
         episode, env_steps, wall_before = meta["episodes"], meta["env_steps"], meta["wall_s"]
         best_mean, recent = meta["best_mean_return"], meta["recent_returns"]
+        best_score = meta.get("best_eval_score")
     stats = _EpisodeStats(n, c.best_window, recent)
     # A resumed session draws other maps than the first one did.
     env_seed = int(np.random.SeedSequence([s.seed, episode]).generate_state(1)[0])
@@ -349,14 +358,15 @@ def train(
     def wall_s() -> float:
         return wall_before + time.monotonic() - t0
 
-    def save_policy_as(name: str, mean_return: float | None) -> None:
+    def save_policy_as(name: str, mean_return: float | None, **extra: float) -> None:
         run = {**run_info, "config": c.name, "episodes": episode, "env_steps": env_steps,
-               "mean_return": mean_return, "saved": _now()}  # fmt: skip
+               "mean_return": mean_return, "saved": _now(), **extra}  # fmt: skip
         save_policy(s.out / name, learner.actor, c.hidden, c.name, s.reward, run)
 
     def save_state() -> None:
         meta = {**run_info, "episodes": episode, "env_steps": env_steps, "wall_s": wall_s(),
-                "best_mean_return": best_mean, "recent_returns": list(stats.returns)}  # fmt: skip
+                "best_mean_return": best_mean, "recent_returns": list(stats.returns),
+                "best_eval_score": best_score}  # fmt: skip
         _save_training(s.out / "checkpoint.pt", learner, meta)
 
     demos = None
@@ -376,13 +386,28 @@ def train(
             return buffer.sample(c.batch_size, learner.rng)
         return mixed_sample(buffer, demos, c.batch_size, c.demo_fraction, learner.rng)
 
+    validation = validation_maps(c.eval_episodes) if c.eval_every_s > 0 else None
+
+    def validate() -> None:
+        nonlocal best_score
+        t_eval = time.monotonic()
+        actor = copy.deepcopy(learner.actor)
+        policy = LearnedPolicy(actor, "validation", c.name, s.reward, {})
+        m = evaluate(policy, validation, leg_controller=s.leg_controller).metrics()
+        score = m["success_rate"] - m["clash_rate"]
+        log.write({"type": "eval", "env_steps": env_steps, "train_episodes": episode, "wall_s": wall_s(),
+                   **m, "score": score, "eval_s": time.monotonic() - t_eval})  # fmt: skip
+        if best_score is None or score > best_score:
+            best_score = score
+            save_policy_as("best.pt", stats.window_mean(), validation_score=score)
+
     teacher = load_policy(c.teacher) if c.label_every > 0 else None
     obs, _ = env.reset(seed=env_seed)
     vector_steps = 0
     update_from = max(c.batch_size, c.learning_starts)
     credit = 0.0  # gradient updates earned and not yet done
     losses: dict[str, list[float]] = {}
-    last_log = last_ckpt = last_bar = time.monotonic()
+    last_log = last_ckpt = last_bar = last_eval = time.monotonic()
     steps_at_log, sps = env_steps, 0.0
     stopped = ""
     bar = tqdm(total=episodes, initial=episode, unit="ep", disable=not progress, dynamic_ncols=True)
@@ -411,7 +436,8 @@ def train(
                     mean = stats.window_mean()
                     if mean is not None and (best_mean is None or mean > best_mean):
                         best_mean = mean
-                        save_policy_as("best.pt", best_mean)
+                        if validation is None:
+                            save_policy_as("best.pt", best_mean)
 
                 credit += n * c.updates_per_transition
                 if len(buffer) >= update_from:
@@ -434,6 +460,10 @@ def train(
                 if now - last_bar >= 1.0:
                     bar.set_postfix(**stats.summary(), sps=f"{sps:.0f}")
                     last_bar = now
+                learning = len(buffer) >= update_from
+                if validation is not None and learning and now - last_eval >= c.eval_every_s:
+                    validate()
+                    last_eval = time.monotonic()
                 if now - last_ckpt >= c.checkpoint_every_s:
                     save_state()
                     last_ckpt = now
@@ -450,8 +480,10 @@ def train(
     save_state()
     final_mean = float(np.mean(stats.returns)) if stats.returns else None
     save_policy_as("final.pt", final_mean)
-    if best_mean is None:  # the window never filled: the final policy is the best there is
-        save_policy_as("best.pt", final_mean)
+    if validation is not None and stopped != "interrupted":
+        validate()  # the final policy competes for best.pt too
+    if (best_score if validation is not None else best_mean) is None:
+        save_policy_as("best.pt", final_mean)  # nothing to choose from: the final policy
     log.write({"type": "end", "stopped": stopped, "episodes": episode, "env_steps": env_steps,
                "wall_s": wall_s(), "best_mean_return": best_mean})  # fmt: skip
     log.close()
