@@ -450,6 +450,9 @@ def test_validation_picks_best_pt_by_held_out_episodes(tmp_path: Path) -> None:
     assert best.run["validation_score"] == max(line["score"] for line in evals)
     assert validation_maps(3)[0].name == suite_random_map(VALIDATION_SEED).name
     assert {m.name for m in validation_maps(32)}.isdisjoint(m.name for m in suite_maps())
+    # The learning curves get a fourth panel, the validations (PNG height: IHDR bytes 20-24).
+    png = plot_runs([tmp_path], tmp_path / "curves.png", window=1).read_bytes()
+    assert int.from_bytes(png[20:24], "big") == 1200
 
 
 def test_set_overrides_preset_fields_and_refuses_unknown_ones() -> None:

@@ -4,7 +4,9 @@ Three panels against the episode number: an episode metric (default the training
 ``--metric`` picks another column of the ``"episode"`` lines of ``metrics.jsonl``), the targets
 reached per episode, and the clash rate (the share of episodes that ended in a clash). Curves are
 trailing moving averages over ``--smooth`` episodes, the raw values drawn faintly beneath; one
-colour per run, labelled config/reward/seed.
+colour per run, labelled config/reward/seed. Runs trained with validation (``eval_every_s``) get
+a fourth panel: the noise-free policy's success rate (solid, dots) and clash rate (dashed) on the
+held-out validation maps, at the training episode of each validation.
 """
 
 from __future__ import annotations
@@ -79,8 +81,11 @@ def plot_runs(
         ("targets_reached", "targets reached"),
         ("clash", "clash rate"),
     )
-    fig, axes = plt.subplots(len(panels), 1, figsize=(8, 9), sharex=True)
     all_lines = [read_metrics(run) for run in runs]
+    validated = any(line.get("type") == "eval" for lines in all_lines for line in lines)
+    if validated:
+        panels += (("validation", "validation success (-)\nand clash (--)"),)
+    fig, axes = plt.subplots(len(panels), 1, figsize=(8, 3 * len(panels)), sharex=True)
     labels = [run_label(lines, str(run)) for run, lines in zip(runs, all_lines, strict=True)]
     # Runs of the same config/reward/seed are told apart by their directory.
     labels = [f"{label} ({metrics_path(run).parent.name})" if labels.count(label) > 1 else label
@@ -92,6 +97,12 @@ def plot_runs(
         x = np.array([e["episode"] for e in episodes])
         colour = f"C{k % 10}"
         for ax, (key, _) in zip(axes, panels, strict=True):
+            if key == "validation":
+                evals = [line for line in lines if line.get("type") == "eval"]
+                ex = [e["train_episodes"] for e in evals]
+                ax.plot(ex, [e["success_rate"] for e in evals], color=colour, marker="o", markersize=3)
+                ax.plot(ex, [e["clash_rate"] for e in evals], color=colour, linestyle="--")
+                continue
             if key == "clash":
                 y = np.array([e["clash"] is not None for e in episodes], dtype=float)
             else:
@@ -107,7 +118,9 @@ def plot_runs(
     for ax, (_, title) in zip(axes, panels, strict=True):
         ax.set_ylabel(title)
         ax.grid(alpha=0.3)
-    axes[-1].set_ylim(-0.02, 1.02)
+    for ax, (key, _) in zip(axes, panels, strict=True):
+        if key in ("clash", "validation"):
+            ax.set_ylim(-0.02, 1.02)
     axes[-1].set_xlabel("episode")
     axes[0].set_title(f"HLC learning curves (moving average over {window} episodes)")
     axes[0].legend(loc="best", fontsize="small")
