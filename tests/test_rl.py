@@ -425,6 +425,9 @@ def test_ship_copies_the_policy_with_its_provenance(smoke_run: Path, tmp_path: P
     saved = json.loads(out.with_suffix(".json").read_text())
     assert saved == json.loads(json.dumps(meta))
     assert saved["training"]["command"] == "hexsandbox train --test" and saved["training"]["seed"] == 3
+    snapshot = LearnedPolicy.load(smoke_run / "best.pt").run
+    assert saved["training"]["policy_saved"]["env_steps"] == snapshot["env_steps"]
+    assert saved["training"]["policy_saved"]["saved"] == snapshot["saved"]
     suite = saved["evaluation"]["figures"]["learned"]["suite"]
     assert set(suite) >= {"episodes", "success_rate", "clash_rate", "reward_paper", "llc_error_mean"}
     assert set(saved["evaluation"]["figures"]["learned"]) == {"suite", "low_barriers", "wall_gap",

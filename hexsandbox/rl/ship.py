@@ -2,7 +2,9 @@
 
 Copies the run's policy (``best.pt`` by default) to ``policies/hlc.pt`` after loading it strictly,
 evaluates it on the standard suite and on each hand-made map, and writes ``policies/hlc.json``:
-the training command, config, reward, seed, git commit, wall time and episodes of the run, and the
+the training command, config, reward, seed, git commit, wall time and episodes of the run, when
+within it the policy was saved (``policy_saved``: time, episodes, transitions, the training return
+and, with validation, the validation score that chose it), and the
 evaluation figures (the keys of ``hexsandbox eval --json``), beside those of the baselines
 (``hexsandbox.controllers.policies.BASELINES``: greedy, planner, planner-step) on the same episodes.
 """
@@ -25,6 +27,9 @@ from hexsandbox.rl.evaluate import evaluate
 from hexsandbox.rl.policy import LearnedPolicy
 from hexsandbox.rl.suite import HANDMADE, suite_maps
 from hexsandbox.robot import load_robot
+
+# The policy file's own record of the moment it was saved (``hexsandbox.rl.train``).
+SNAPSHOT_KEYS = ("saved", "episodes", "env_steps", "mean_return", "validation_score")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -52,7 +57,7 @@ def _run_lines(run: Path) -> tuple[dict[str, Any], dict[str, Any] | None]:
 def ship(run: Path, policy_name: str, out: Path, episodes: int, command: str | None, baselines: bool) -> dict:
     start, end = _run_lines(run)
     source = run / policy_name
-    LearnedPolicy.load(source)  # refuses a bad file before anything is written
+    snapshot = LearnedPolicy.load(source).run  # refuses a bad file before anything is written
     command = command or start.get("command")
     if not command:
         raise ValueError(f"{run}: its metrics do not record the training command; pass --train-command")
@@ -85,6 +90,8 @@ def ship(run: Path, policy_name: str, out: Path, episodes: int, command: str | N
             "wall_minutes": None if end is None else round(end["wall_s"] / 60, 2),
             "episodes": None if end is None else end["episodes"],
             "env_steps": None if end is None else end["env_steps"],
+            # When the shipped policy was saved within the run (best.pt: the best so far).
+            "policy_saved": {k: snapshot[k] for k in SNAPSHOT_KEYS if k in snapshot},
         },
         "evaluation": {
             "suite": f"hexsandbox.rl.suite: {episodes} episodes (hand-made maps first, then random maps)",
