@@ -113,6 +113,7 @@ class SceneView:
         self._run_name: str | None = None
         self._run_offset = 0
         self._curves: dict[str, list[float]] = {}
+        self._last_eval: dict[str, Any] | None = None  # the run's latest validation line
         self.frames_pushed = 0  # frames drawn since start (the bench's scene update rate)
 
         self._build_scene()
@@ -534,7 +535,7 @@ class SceneView:
         info = self._safe(client, self.sb.start_run, request)
         if info is not None:
             self._run_name, self._run_offset = info.name, 0
-            self._curves = {}
+            self._curves, self._last_eval = {}, None
 
     def _stop_run(self, client: viser.ClientHandle | None) -> None:
         active = self.sb.runs.active()
@@ -590,6 +591,7 @@ class SceneView:
             if active is None:
                 return
             self._run_name, self._run_offset, self._curves = active.name, 0, {}
+            self._last_eval = None
         try:
             lines, self._run_offset = self.sb.runs.read_metrics(self._run_name, self._run_offset)
             info = self.sb.runs.get(self._run_name)
@@ -609,16 +611,17 @@ class SceneView:
                 ):
                     self._curves.setdefault(key, []).append(float(value) if value is not None else math.nan)
                 episodes += 1
+            elif line.get("type") == "eval":
+                self._last_eval = line
             elif line.get("type") == "train":
                 losses = {k: v for k, v in line.items() if "loss" in k and isinstance(v, int | float)}
                 if losses:
                     self._curves.setdefault("update", []).append(float(len(self._curves.get("update", []))))
                     for key in ("critic_loss", "actor_loss"):
                         self._curves.setdefault(key, []).append(float(losses.get(key, math.nan)))
-        status = f"**{info.name}**: {info.status} · {episodes} episodes"
-        if info.error:
-            status += f"\n\n```\n{info.error[-600:]}\n```"
-        self.run_status.content = status
+        self.run_status.content = run_status_text(
+            info.name, info.status, episodes, self._last_eval, info.error
+        )
         if not lines:
             return
         cv = {k: np.array(v[-CURVE_POINTS:]) for k, v in self._curves.items()}
@@ -627,6 +630,23 @@ class SceneView:
             self.plot_targets.data = (cv["episode"], cv["targets"], cv["clashes"])
         if "update" in cv:
             self.plot_loss.data = (cv["update"], cv["critic_loss"], cv["actor_loss"])
+
+
+def run_status_text(
+    name: str, status: str, episodes: int, last_eval: dict[str, Any] | None, error: str | None
+) -> str:
+    """The Training panel's markdown: the run, its state and episodes, its latest validation (runs
+    trained with ``eval_every_s``) and the tail of its error."""
+    text = f"**{name}**: {status} · {episodes} episodes"
+    if last_eval is not None:
+        success, clash = last_eval.get("success_rate", math.nan), last_eval.get("clash_rate", math.nan)
+        text += (
+            f"\n\nvalidation at episode {last_eval.get('train_episodes', '?')}: "
+            f"success {success:.2f}, clash {clash:.2f}"
+        )
+    if error:
+        text += f"\n\n```\n{error[-600:]}\n```"
+    return text
 
 
 def _shape_key(item: MapItem) -> tuple[Any, ...]:
