@@ -534,8 +534,7 @@ class SceneView:
         request = RunRequest(self.run_config.value, self.run_reward.value, float(self.run_minutes.value))
         info = self._safe(client, self.sb.start_run, request)
         if info is not None:
-            self._run_name, self._run_offset = info.name, 0
-            self._curves, self._last_eval = {}, None
+            self._follow_run(info.name)
 
     def _stop_run(self, client: viser.ClientHandle | None) -> None:
         active = self.sb.runs.active()
@@ -585,13 +584,17 @@ class SceneView:
             self._status_text = text
             self.status.content = text
 
+    def _follow_run(self, name: str) -> None:
+        """Show run ``name`` in the Training panel, reading its metrics from the start."""
+        self._run_name, self._run_offset = name, 0
+        self._curves, self._last_eval = {}, None
+
     def _refresh_curves(self) -> None:
         if self._run_name is None:
             active = self.sb.runs.active()
             if active is None:
                 return
-            self._run_name, self._run_offset, self._curves = active.name, 0, {}
-            self._last_eval = None
+            self._follow_run(active.name)
         try:
             lines, self._run_offset = self.sb.runs.read_metrics(self._run_name, self._run_offset)
             info = self.sb.runs.get(self._run_name)

@@ -228,9 +228,10 @@ path, while the critic still learns eq. 1 or eq. 2 from everything the learner d
 weighs twice as much as in ``demo`` and there are twice the updates per transition (the labels
 make every update worth more than a noisy TD target). A quarter of every batch still comes from
 the demonstrations, with half ``demo``'s action noise. Every 4 minutes the noise-free actor is
-validated on 48 held-out maps (about 20 s on this machine), and best.pt is the best validation: the
-training return, earned with exploration noise, picked policies that clashed more without it (in
-two runs without validation best.pt clashed in 0.32 and 0.30 of the suite, final.pt in 0.20).
+validated on 48 held-out maps (5-8 s each in a 60-minute run on this machine), and best.pt is
+the best validation: the training return, earned with exploration noise, picked policies that
+clashed more without it (in two runs without validation best.pt clashed in 0.32 and 0.30 of the
+suite, final.pt in 0.20).
 
 The teacher is the ``planner``, which walks round every obstacle with the body at least 0.95 m from
 it, so that the learner's imprecision (its footholds are a few cm off the teacher's) rarely puts a

@@ -115,11 +115,10 @@ def plot_runs(
                 linewidth=1.8,
                 label=label if ax is axes[0] else None,
             )
-    for ax, (_, title) in zip(axes, panels, strict=True):
+    for ax, (key, title) in zip(axes, panels, strict=True):
         ax.set_ylabel(title)
         ax.grid(alpha=0.3)
-    for ax, (key, _) in zip(axes, panels, strict=True):
-        if key in ("clash", "validation"):
+        if key in ("clash", "validation"):  # rates
             ax.set_ylim(-0.02, 1.02)
     axes[-1].set_xlabel("episode")
     axes[0].set_title(f"HLC learning curves (moving average over {window} episodes)")

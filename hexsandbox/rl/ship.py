@@ -57,7 +57,7 @@ def _run_lines(run: Path) -> tuple[dict[str, Any], dict[str, Any] | None]:
 def ship(run: Path, policy_name: str, out: Path, episodes: int, command: str | None, baselines: bool) -> dict:
     start, end = _run_lines(run)
     source = run / policy_name
-    snapshot = LearnedPolicy.load(source).run  # refuses a bad file before anything is written
+    learned = LearnedPolicy.load(source)  # refuses a bad file before anything is written
     command = command or start.get("command")
     if not command:
         raise ValueError(f"{run}: its metrics do not record the training command; pass --train-command")
@@ -65,7 +65,7 @@ def ship(run: Path, policy_name: str, out: Path, episodes: int, command: str | N
     names = ["learned", *(BASELINES if baselines else ())]
     suite, figures = suite_maps(episodes), {}
     for name in names:
-        policy = LearnedPolicy.load(source) if name == "learned" else load_policy(name)
+        policy = learned if name == "learned" else load_policy(name)
         row = {"suite": evaluate(policy, suite, episodes, leg_controller=controller).metrics()}
         for map_name in HANDMADE:
             row[map_name] = evaluate(policy, [builtin_map(map_name)], 1, leg_controller=controller).metrics()
@@ -91,7 +91,7 @@ def ship(run: Path, policy_name: str, out: Path, episodes: int, command: str | N
             "episodes": None if end is None else end["episodes"],
             "env_steps": None if end is None else end["env_steps"],
             # When the shipped policy was saved within the run (best.pt: the best so far).
-            "policy_saved": {k: snapshot[k] for k in SNAPSHOT_KEYS if k in snapshot},
+            "policy_saved": {k: learned.run[k] for k in SNAPSHOT_KEYS if k in learned.run},
         },
         "evaluation": {
             "suite": f"hexsandbox.rl.suite: {episodes} episodes (hand-made maps first, then random maps)",
