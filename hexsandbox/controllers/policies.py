@@ -10,6 +10,9 @@ to actions ``(N, 6)``. Learned policies ignore the state.
 - ``planner-step`` — the same, but it steps over the low obstacles (at most
   ``hexsandbox.maps.LOW_HEIGHTS[1]`` tall) instead of walking round them; a learner's teacher with
   ``hexsandbox train --teacher planner-step``.
+- ``planner-local``, ``planner-step-local`` — the same two, seeing only the obstacles within the
+  height map's 4.8 m square: what a policy that reads the height map alone can know; teachers whose
+  choices a learner can copy.
 - ``shipped`` — the trained HLC in ``policies/hlc.pt`` (``hexsandbox.rl.policy``).
 """
 
@@ -83,18 +86,18 @@ class Greedy:
         return step_toward(self.robot, goal, phase, self.max_advance, self.max_turn)
 
 
-BASELINES = ("greedy", "planner", "planner-step")
+BASELINES = ("greedy", "planner", "planner-step", "planner-local", "planner-step-local")
 
 
 def load_policy(name: str | Path) -> Policy:
-    """``"greedy"``, ``"planner"``, ``"planner-step"``, ``"shipped"`` (``policies/hlc.pt``) or a path to
-    an HLC checkpoint."""
+    """``"greedy"``, a planner (``hexsandbox.rl.planner.PLANNERS``), ``"shipped"``
+    (``policies/hlc.pt``) or a path to an HLC checkpoint."""
     if name == "greedy":
         return Greedy()
-    if name in ("planner", "planner-step"):
-        from hexsandbox.rl.planner import Planner, PlannerConfig, stepping_config
+    if name in BASELINES:
+        from hexsandbox.rl.planner import Planner, named_config
 
-        return Planner(stepping_config() if name == "planner-step" else PlannerConfig())
+        return Planner(named_config(name))
     from hexsandbox.rl.policy import LearnedPolicy
 
     path = POLICY_DIR / "hlc.pt" if name == "shipped" else Path(name)

@@ -18,7 +18,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
-TEACHERS = ("planner", "planner-step")
+from hexsandbox.rl.planner import PLANNERS as TEACHERS
 
 
 @dataclass(frozen=True)
@@ -74,8 +74,9 @@ class LearnerConfig:
     demo_fraction: float = 0.25
     """share of every batch drawn from the demonstration memory"""
     teacher: str = "planner"
-    """the baseline that makes the demonstrations and labels: ``planner`` (round every obstacle) or
-    ``planner-step`` (steps over the low ones); see ``hexsandbox.controllers.policies``"""
+    """the baseline that makes the demonstrations and labels: ``planner`` (round every obstacle),
+    ``planner-step`` (steps over the low ones), or either with ``-local`` (sees only what the height
+    map shows); see ``hexsandbox.controllers.policies``"""
     label_every: int = 0
     """every this many vector steps the teacher is asked what it would do in the states the learner
     is in, and the answers are stored with the transitions as behaviour-cloning targets (DAgger,

@@ -81,6 +81,8 @@ class PlannerConfig:
     step_over: float = 0.0  # obstacles at most this tall are stepped over, not walked round [m]; 0: none
     low_band: float = 0.25  # with step_over, cells this close to a low obstacle cost more [m] ...
     low_weight: float = 1.0  # ... this much more per metre: cross a long low wall, round a small one
+    horizon: float = 0.0  # > 0: see only the obstacles within this half-width square round the body,
+    # turning with it, as the height map does (``planner-local``); 0: every obstacle [m]
 
     def __post_init__(self) -> None:
         if self.check_margin < 0 or not 0 <= self.approach < 0.5:
@@ -89,6 +91,8 @@ class PlannerConfig:
             raise ValueError(
                 f"PlannerConfig: cell, lookahead, replan_distance must be > 0, margin >= 0: {self}"
             )
+        if self.horizon < 0:
+            raise ValueError(f"PlannerConfig: horizon must be >= 0 (0: the whole map), got {self}")
         if not 0 <= self.hard_clearance <= self.clearance:
             raise ValueError(f"PlannerConfig: need 0 <= hard_clearance <= clearance, got {self}")
 
@@ -103,6 +107,22 @@ def stepping_config() -> PlannerConfig:
     from hexsandbox.maps import LOW_HEIGHTS
 
     return PlannerConfig(step_over=LOW_HEIGHTS[1], check_margin=STEP_OVER_MARGIN)
+
+
+# What the learned HLC sees: the height map's coarse grid, 4.8 m square (hexsandbox.world.heightmap).
+VIEW_HALF_WIDTH = 2.4  # [m]
+PLANNERS = ("planner", "planner-step", "planner-local", "planner-step-local")
+"""The planner baselines by name. ``-local`` ones see only the obstacles the height map shows
+(``horizon`` = :data:`VIEW_HALF_WIDTH`) and take the unseen ground for free: their actions depend
+on little more than the learner's observation, so a learner can imitate them without guessing."""
+
+
+def named_config(name: str) -> PlannerConfig:
+    """The :class:`PlannerConfig` of one of :data:`PLANNERS`."""
+    if name not in PLANNERS:
+        raise ValueError(f"unknown planner {name!r}; choose one of {PLANNERS}")
+    cfg = stepping_config() if name.startswith("planner-step") else PlannerConfig()
+    return replace(cfg, horizon=VIEW_HALF_WIDTH) if name.endswith("-local") else cfg
 
 
 # --- the grid -------------------------------------------------------------------------------
@@ -155,6 +175,38 @@ def obstacle_distance(
             d = np.linalg.norm(np.maximum(np.abs(local) - half[k], 0.0), axis=-1)
         np.minimum(best, np.maximum(d, 0.0), out=best)
     return best
+
+
+def in_view(
+    kind: np.ndarray,
+    center: np.ndarray,
+    yaw: np.ndarray,
+    half: np.ndarray,
+    body_xy: np.ndarray,
+    body_yaw: float,
+    extent: float,
+) -> np.ndarray:
+    """Which obstacles ``(M,)`` bool (arrays as in :func:`obstacle_distance`) overlap the square of
+    half-width ``extent`` [m] centred on ``body_xy`` ``(2,)`` and turned by ``body_yaw`` [rad]: what
+    the height map's coarse grid shows (``extent`` 2.4 m). Separating-axis test, the square's two
+    axes and, for a wall, its own two; empty slots are never in view."""
+    c, s = math.cos(body_yaw), math.sin(body_yaw)
+    rel = np.asarray(center, dtype=np.float64) - body_xy
+    local = np.stack([c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]], -1)  # BCS
+    kind = np.asarray(kind)
+    cyl = np.linalg.norm(np.maximum(np.abs(local) - extent, 0.0), axis=-1) <= half[:, 0]
+    t = np.asarray(yaw) - body_yaw  # the wall's yaw in BCS
+    ct, st = np.abs(np.cos(t)), np.abs(np.sin(t))
+    a, b = half[:, 0], half[:, 1]
+    u = np.abs(local[:, 0] * np.cos(t) + local[:, 1] * np.sin(t))  # along the wall
+    v = np.abs(-local[:, 0] * np.sin(t) + local[:, 1] * np.cos(t))  # across it
+    wall = (
+        (np.abs(local[:, 0]) <= extent + a * ct + b * st)
+        & (np.abs(local[:, 1]) <= extent + a * st + b * ct)
+        & (u <= a + extent * (ct + st))
+        & (v <= b + extent * (ct + st))
+    )
+    return (kind >= 0) & np.where(kind == 0, cyl, wall)
 
 
 def cost_grid(
@@ -464,6 +516,11 @@ class Planner:
         if self.steps_over:
             over = ob.height[i] <= self.config.step_over
             kind = np.where(over != low, -1, kind)
+        if self.config.horizon > 0:
+            yaw = math.atan2(state.rotation[i, 1, 0], state.rotation[i, 0, 0])
+            seen = in_view(kind, ob.center[i], ob.yaw[i], ob.half[i], state.position[i, :2], yaw,
+                           self.config.horizon)  # fmt: skip
+            kind = np.where(seen, kind, -1)
         return kind, ob.center[i], ob.yaw[i], ob.half[i]
 
     def _plan(self, state: WorldState, i: int, target: np.ndarray) -> _WorldPlan:
