@@ -81,6 +81,9 @@ class PlannerConfig:
     step_over: float = 0.0  # obstacles at most this tall are stepped over, not walked round [m]; 0: none
     low_band: float = 0.25  # with step_over, cells this close to a low obstacle cost more [m] ...
     low_weight: float = 1.0  # ... this much more per metre: cross a long low wall, round a small one
+    heading_weight: float = 0.0  # extra cost per metre of the cells near the start that lie ...
+    heading_radius: float = 1.5  # ... within this distance of the body [m] ...
+    heading_cone: float = 1.0  # ... and more than this far off its heading [rad]: keep going the way it faces
     horizon: float = 0.0  # > 0: see only the obstacles within this half-width square round the body,
     # turning with it, as the height map does (``planner-local``); 0: every obstacle [m]
 
@@ -111,6 +114,12 @@ def stepping_config() -> PlannerConfig:
 
 # What the learned HLC sees: the height map's coarse grid, 4.8 m square (hexsandbox.world.heightmap).
 VIEW_HALF_WIDTH = 2.4  # [m]
+# Without a heading cost the local planner dithers: each obstacle that comes into view (or leaves
+# it) re-plans the path, and a path that flips from one side of an obstacle to the other stalls
+# the robot (suite success 0.80 with exact IK, 20 episodes out of 100 without a target). Paying 6
+# per metre more for the cells within 1.5 m that lie more than 1 rad off the body's heading keeps
+# it going the way it already turned: 0.95 (the 5 failures all stall, none clashes).
+LOCAL_HEADING_WEIGHT = 6.0
 PLANNERS = ("planner", "planner-step", "planner-local", "planner-step-local")
 """The planner baselines by name. ``-local`` ones see only the obstacles the height map shows
 (``horizon`` = :data:`VIEW_HALF_WIDTH`) and take the unseen ground for free: their actions depend
@@ -122,7 +131,9 @@ def named_config(name: str) -> PlannerConfig:
     if name not in PLANNERS:
         raise ValueError(f"unknown planner {name!r}; choose one of {PLANNERS}")
     cfg = stepping_config() if name.startswith("planner-step") else PlannerConfig()
-    return replace(cfg, horizon=VIEW_HALF_WIDTH) if name.endswith("-local") else cfg
+    if name.endswith("-local"):
+        cfg = replace(cfg, horizon=VIEW_HALF_WIDTH, heading_weight=LOCAL_HEADING_WEIGHT)
+    return cfg
 
 
 # --- the grid -------------------------------------------------------------------------------
@@ -356,6 +367,7 @@ def plan_path(
     goal: np.ndarray,
     cfg: PlannerConfig | None = None,
     low: tuple[np.ndarray, ...] | None = None,
+    heading: float | None = None,
 ) -> np.ndarray | None:
     """A body path ``(K, 2)`` (world xy [m], from ``start`` to ``goal``, both ``(2,)``) around one
     world's obstacles (arrays as in :func:`obstacle_distance`), or None when there is none. A goal
@@ -367,6 +379,11 @@ def plan_path(
     lo = np.minimum(start, goal) - cfg.margin
     hi = np.maximum(start, goal) + cfg.margin
     grid = cost_grid(kind, center, yaw, half, lo, hi, cfg, low)
+    if heading is not None and cfg.heading_weight > 0:
+        rel = grid.to_world(np.stack(np.indices(grid.cost.shape), -1)) - start
+        off = np.abs(np.angle(np.exp(1j * (np.arctan2(rel[..., 1], rel[..., 0]) - heading))))
+        near = np.hypot(rel[..., 0], rel[..., 1]) <= cfg.heading_radius
+        grid.cost[near & (off > cfg.heading_cone)] += cfg.heading_weight
     src, dst = grid.to_cell(start), grid.to_cell(goal)
     for c in (src, dst):
         open_escape(grid, c, 1.0 + cfg.escape_weight, cfg.hard_clearance)
@@ -537,7 +554,9 @@ class Planner:
             if not stale:
                 return old
         self.plans_made += 1
-        plan = _WorldPlan(key, target.copy(), body.copy(), plan_path(*args, body, target, self.config, low))
+        heading = math.atan2(state.rotation[i, 1, 0], state.rotation[i, 0, 0])
+        path = plan_path(*args, body, target, self.config, low, heading)
+        plan = _WorldPlan(key, target.copy(), body.copy(), path)
         self.plans[i] = plan
         return plan
 
