@@ -19,11 +19,15 @@ from hexsandbox.rl.planner import (
     approach_point,
     astar,
     cost_grid,
+    in_view,
     lookahead_point,
+    named_config,
     obstacle_distance,
     plan_path,
 )
 from hexsandbox.world import step as world
+from hexsandbox.world.heightmap import height_map, split
+from hexsandbox.world.obstacles import Obstacles
 
 # One wall along world y at x = 2 from y = -2 to 2, in the padded layout of world.obstacles
 # (a second, empty slot checks that padding is ignored).
@@ -217,3 +221,53 @@ def test_planner_step_moves_a_foothold_off_a_low_obstacle() -> None:
     shift = np.linalg.norm(moved[0] - rule[0])
     assert 0.1 + 0.08 - 1e-9 <= shift <= 0.1 + 0.08 + 0.04  # just clear of it, on the offsets' ring
     np.testing.assert_allclose(moved[1:], rule[1:])  # the other feet stay
+
+
+def test_in_view_is_what_the_coarse_height_map_shows() -> None:
+    # Each obstacle alone in a world of its own: in view exactly when it paints a coarse cell.
+    rng = np.random.default_rng(0)
+    for seed in range(6):
+        ob = Obstacles.from_maps([random_map(seed, density=0.15)])
+        m = ob.slots
+        kind = np.where(np.eye(m, dtype=bool), ob.kind, -1).astype(np.int8)
+        single = Obstacles(kind, *(np.repeat(a, m, 0) for a in (ob.center, ob.yaw, ob.half, ob.height)))
+        for _ in range(10):
+            xy, yaw = rng.uniform(-6, 6, 2), rng.uniform(-np.pi, np.pi)
+            coarse = split(height_map(single, np.repeat(xy[None], m, 0), np.full(m, yaw)))[1]
+            shown = (coarse.reshape(m, -1) > 0).any(1)
+            seen = in_view(ob.kind[0], ob.center[0], ob.yaw[0], ob.half[0], xy, yaw, 2.4)
+            np.testing.assert_array_equal(seen, shown & (ob.kind[0] >= 0))
+
+
+def test_local_planner_ignores_what_the_height_map_does_not_show() -> None:
+    cfg = named_config("planner-local")
+    assert cfg.horizon == 2.4 and cfg.heading_weight > 0
+    assert named_config("planner").horizon == 0 and named_config("planner-step-local").step_over > 0
+    with pytest.raises(ValueError, match="unknown planner"):
+        named_config("planner-far")
+    # The wall 2 m ahead is in view from the start, not from 3 m further back.
+    m = load_map({
+        "format": "hexsandbox.map/1", "name": "wall", "start": {"x": 0.0, "y": 0.0, "yaw": 0.0},
+        "targets": [{"x": 6.0, "y": 0.0}],
+        "obstacles": [{"kind": "wall", "x": 2.0, "y": 0.0, "yaw": float(np.pi / 2), "length": 4.0,
+                       "thickness": 0.2, "height": 1.0}],
+    })  # fmt: skip
+    core = NavCore(1, "exact")
+    core.reset_worlds([0], [m], [np.random.default_rng(0)])
+    local, seeing_all = Planner(cfg), Planner()
+    assert local._round(core.state, 0)[0][0] == 1 == seeing_all._round(core.state, 0)[0][0]
+    far = core.state.take([0])
+    far.position[0, 0] = -3.0
+    assert local._round(far, 0)[0][0] == -1 and seeing_all._round(far, 0)[0][0] == 1
+
+
+@pytest.mark.parametrize("side", [1.0, -1.0])
+def test_heading_cost_keeps_the_path_on_the_side_the_body_faces(side: float) -> None:
+    # A cylinder straight between start and goal: either way round costs the same, and the path
+    # goes the way the body already faces.
+    cyl = dict(kind=np.array([0]), center=np.array([[2.0, 0.0]]), yaw=np.zeros(1), half=np.full((1, 2), 0.4))
+    cfg = PlannerConfig(heading_weight=6.0)
+    path = plan_path(**cyl, start=np.zeros(2), goal=np.array([4.0, 0.0]), cfg=cfg, heading=side * 1.2)
+    assert path is not None
+    beside = path[np.abs(path[:, 0] - 2.0) < 0.15, 1]
+    assert np.all(side * beside > 1.0)
