@@ -17,13 +17,13 @@ from hexsandbox.rl.planner import (
     Planner,
     PlannerConfig,
     approach_point,
-    astar,
     cost_grid,
     in_view,
     lookahead_point,
     named_config,
     obstacle_distance,
     plan_path,
+    shortest_path,
 )
 from hexsandbox.world import step as world
 from hexsandbox.world.heightmap import height_map, split
@@ -83,7 +83,8 @@ def test_narrow_gap_uses_the_soft_band_and_a_closed_gap_blocks() -> None:
     assert _min_clearance(path, gap) >= cfg.hard_clearance - 1e-9
     closed = dict(gap, center=np.array([[2.0, -3.0], [2.0, 3.0]]))  # 1.0 m gap: impassable
     cells = cost_grid(**closed, lo=np.array([-2.0, -2.0]), hi=np.array([6.0, 2.0]), cfg=cfg)
-    assert astar(cells.cost, cells.to_cell(np.array([0.0, 0.0])), cells.to_cell(np.array([4.0, 0.0]))) is None
+    start, goal = cells.to_cell(np.array([0.0, 0.0])), cells.to_cell(np.array([4.0, 0.0]))
+    assert shortest_path(cells.cost, start, goal) is None
 
 
 def test_start_and_goal_near_an_obstacle_are_left_and_reached() -> None:
@@ -161,13 +162,13 @@ def test_safety_filter_replaces_a_clashing_step() -> None:
 
 
 def test_planner_no_longer_lands_two_feet_together() -> None:
-    # Seed 1061 of the old suite: the rule alone, zig-zagging along the grid path, put two
-    # footholds closer than the minimum distance at step 18.
-    m = random_map(1061, density=0.12, n_targets=1)
+    # Seed 1004: the rule alone, zig-zagging along the grid path, puts two footholds closer than
+    # the minimum distance at step 18.
+    m = random_map(1004, density=0.12, n_targets=1)
     rule = Planner(PlannerConfig(check=False))
-    assert evaluate(rule, [m], leg_controller="exact", max_steps=20, num_envs=1).episodes[0].event == "unsafe"
-    ep = evaluate(Planner(), [m], leg_controller="exact", max_steps=20, num_envs=1).episodes[0]
-    assert ep.event is None and ep.steps == 20
+    assert evaluate(rule, [m], leg_controller="exact", max_steps=25, num_envs=1).episodes[0].event == "unsafe"
+    ep = evaluate(Planner(), [m], leg_controller="exact", max_steps=25, num_envs=1).episodes[0]
+    assert ep.event is None and ep.steps == 25
 
 
 def test_planner_goes_through_the_wall_gap_where_greedy_hits_the_wall() -> None:
