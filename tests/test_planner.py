@@ -260,6 +260,12 @@ def test_local_planner_ignores_what_the_height_map_does_not_show() -> None:
     far = core.state.take([0])
     far.position[0, 0] = -3.0
     assert local._round(far, 0)[0][0] == -1 and seeing_all._round(far, 0)[0][0] == 1
+    # It plans afresh every step, so the same state gets the same answer whatever came before.
+    obs = core.observe()
+    first = local.act(obs, core.state)
+    local.act(obs, far)
+    np.testing.assert_array_equal(local.act(obs, core.state), first)
+    assert local.plans_made == 3
 
 
 @pytest.mark.parametrize("side", [1.0, -1.0])

@@ -1,9 +1,18 @@
-"""The classical baseline: A* on an occupancy grid of the obstacles, followed with nominal footholds.
+"""The classical baseline: a shortest path on a cost grid of the obstacles, followed with nominal
+footholds.
 
 What the learned HLC must beat. The planner sees the world's exact obstacles (not the height map),
 treats every obstacle as impassable (it never steps over a low one: that is the HLC's advantage),
-finds a path for the body centre on a grid of ``cell``-sized cells, and walks it with the greedy
-baseline's stepping rule aimed at a look-ahead point on the path.
+finds a path for the body centre on a grid of ``cell``-sized cells (Dijkstra's search, scipy), and
+walks it with the greedy baseline's stepping rule aimed at a look-ahead point on the path.
+
+With ``horizon`` (the ``planner-local`` policies, see :data:`PLANNERS`) it sees only the obstacles
+the learned HLC's height map shows and takes the rest of the ground for free, plans afresh every
+step (``memoryless``) and pays a ``heading_weight`` for leaving the start off the body's heading.
+Its answer is then a function of what the learner observes, which makes it the teacher a learner
+can copy: the remembered path of the global planner differs from a fresh plan's in a quarter of
+the states a learner visits (mean squared action difference 0.2, as large as the learners'
+cloning error), and which way round an obstacle it goes depends on obstacles the learner cannot see.
 
 With ``step_over`` (the ``planner-step`` policy, a learner's teacher with ``--teacher planner-step``) it
 walks round only the tall obstacles: cells near a low one cost ``low_weight`` more per metre (so
@@ -19,9 +28,9 @@ robot starts in when it stands near an obstacle, and a target close to a wall wo
 unreachable; the graded band keeps the path a full half-width away wherever there is room and still
 lets it through where there is not.
 
-A path is planned once per world for each target and each set of obstacles (the cache key is the
-obstacle arrays and the target), and again when the body strays more than ``replan_distance`` from
-it. Without a path (target walled in, or inside an obstacle) the planner falls back to greedy
+Without ``memoryless``, a path is planned once per world for each target and each set of
+obstacles (the cache key is the obstacle arrays and the target), and again when the body strays
+more than ``replan_distance`` from it. Without a path (target walled in, or inside an obstacle) the planner falls back to greedy
 toward the target.
 
 Safety filter (``check``): the stepping rule alone clashes in about a third of the suite's episodes
@@ -480,11 +489,11 @@ def inflated(cfg: WorldConfig, margin: float) -> WorldConfig:
 
 
 class Planner:
-    """The planner baseline as a ``Policy``: A* round every obstacle, then the greedy stepping rule
+    """The planner baseline as a ``Policy``: a shortest path round every obstacle, then the greedy stepping rule
     (``hexsandbox.controllers.policies.step_toward``) toward a look-ahead point on the path.
 
     It needs the world state (``state.obstacles``, the body pose) and keeps one path per world (see
-    the module docstring for when it re-plans). ``plans_made`` counts the A* searches run. The
+    the module docstring for when it re-plans). ``plans_made`` counts the path searches run. The
     safety filter simulates steps under ``world_config`` (the env's ``EnvConfig().world`` by
     default); ``filtered`` counts the steps where it chose another step than the rule's.
     """
