@@ -58,7 +58,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--policy",
         default="shipped",
         help="policy to start with: shipped (default; greedy "
-        "while policies/hlc.pt does not exist), greedy, planner, or run:NAME",
+        "while policies/hlc.pt does not exist), greedy, a planner (planner, planner-step, "
+        "planner-local, planner-step-local), or run:NAME",
     )
     parser.add_argument(
         "--data-dir",

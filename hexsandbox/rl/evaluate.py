@@ -300,7 +300,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--policy",
         default="shipped",
-        help="'shipped' (policies/hlc.pt), 'greedy', 'planner', 'planner-step' or a checkpoint path",
+        help="'shipped' (policies/hlc.pt), 'greedy', 'planner', 'planner-step', 'planner-local', "
+        "'planner-step-local' (the planners seeing only the height map's square) or a checkpoint path",
     )
     parser.add_argument(
         "--compare",

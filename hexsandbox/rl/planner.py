@@ -10,9 +10,9 @@ With ``horizon`` (the ``planner-local`` policies, see :data:`PLANNERS`) it sees 
 the learned HLC's height map shows and takes the rest of the ground for free, plans afresh every
 step (``memoryless``) and pays a ``heading_weight`` for leaving the start off the body's heading.
 Its answer is then a function of what the learner observes, which makes it the teacher a learner
-can copy: the remembered path of the global planner differs from a fresh plan's in a quarter of
-the states a learner visits (mean squared action difference 0.2, as large as the learners'
-cloning error), and which way round an obstacle it goes depends on obstacles the learner cannot see.
+can copy: the remembered path of the global planner often differs from a fresh plan's in the
+states a learner visits, and which way round an obstacle it goes depends on obstacles the learner
+cannot see.
 
 With ``step_over`` (the ``planner-step`` policy, a learner's teacher with ``--teacher planner-step``) it
 walks round only the tall obstacles: cells near a low one cost ``low_weight`` more per metre (so
@@ -30,8 +30,8 @@ lets it through where there is not.
 
 Without ``memoryless``, a path is planned once per world for each target and each set of
 obstacles (the cache key is the obstacle arrays and the target), and again when the body strays
-more than ``replan_distance`` from it. Without a path (target walled in, or inside an obstacle) the planner falls back to greedy
-toward the target.
+more than ``replan_distance`` from it. Without a path (target walled in, or inside an obstacle)
+the planner falls back to greedy toward the target.
 
 Safety filter (``check``): the stepping rule alone clashes in about a third of the suite's episodes
 -- mostly "two footholds closer than the minimum distance" when the look-ahead point zig-zags
@@ -127,9 +127,9 @@ def stepping_config() -> PlannerConfig:
 VIEW_HALF_WIDTH = 2.4  # [m]
 # Without a heading cost the local planner dithers: each obstacle that comes into view (or leaves
 # it) re-plans the path, and a path that flips from one side of an obstacle to the other stalls
-# the robot (suite success 0.80 with exact IK, 20 episodes out of 100 without a target). Paying 6
-# per metre more for the cells within 1.5 m that lie more than 1 rad off the body's heading keeps
-# it going the way it already turned: 0.95 (the 5 failures all stall, none clashes).
+# the robot. Paying 6 per metre more for the cells within 1.5 m that lie more than 1 rad off the
+# body's heading keeps it going the way it already turned (suite: README, "A teacher that sees
+# only what the learner sees").
 LOCAL_HEADING_WEIGHT = 6.0
 PLANNERS = ("planner", "planner-step", "planner-local", "planner-step-local")
 """The planner baselines by name. ``-local`` ones see only the obstacles the height map shows
@@ -301,8 +301,8 @@ def shortest_path(cost: np.ndarray, start: tuple[int, int], goal: tuple[int, int
     cells. Returns the cells ``(K, 2)`` from start to goal, or None when the goal cannot be reached.
     See :func:`open_escape` for a start or goal inside the impassable band.
 
-    Dijkstra's search of ``scipy.sparse.csgraph`` on the grid's graph: about 2 ms for the suite's
-    grids here, 5 times faster than a heap-based A* in Python with the same path costs."""
+    Dijkstra's search of ``scipy.sparse.csgraph`` on the grid's graph: the same path costs as a
+    heap-based A* in Python, several times faster, which the memoryless planners need."""
     nx, ny = cost.shape
     if not (0 <= start[0] < nx and 0 <= start[1] < ny and 0 <= goal[0] < nx and 0 <= goal[1] < ny):
         raise ValueError(f"shortest_path: start {start} or goal {goal} outside the grid {cost.shape}")
@@ -489,8 +489,9 @@ def inflated(cfg: WorldConfig, margin: float) -> WorldConfig:
 
 
 class Planner:
-    """The planner baseline as a ``Policy``: a shortest path round every obstacle, then the greedy stepping rule
-    (``hexsandbox.controllers.policies.step_toward``) toward a look-ahead point on the path.
+    """The planner baseline as a ``Policy``: a shortest path round every obstacle, then the greedy
+    stepping rule (``hexsandbox.controllers.policies.step_toward``) toward a look-ahead point on the
+    path.
 
     It needs the world state (``state.obstacles``, the body pose) and keeps one path per world (see
     the module docstring for when it re-plans). ``plans_made`` counts the path searches run. The
