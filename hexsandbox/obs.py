@@ -55,3 +55,33 @@ def footholds_to_action(robot: Robot, footholds: np.ndarray, phase: np.ndarray) 
     nominal = robot.reference_feet[swing_legs(phase), :2]
     a = (np.asarray(footholds) - nominal) / ACTION_SCALE
     return np.clip(a, -1.0, 1.0).reshape(-1, 6)
+
+
+# Left-right mirror symmetry. The robot is symmetric about its x-z plane (the reference stance and
+# hips of ``pp-hexapod.json``), so the world mirrored in the body's x axis is a world too: each leg
+# becomes its mirror leg, tripod group A becomes group B in the same order (left_front, right_middle,
+# left_rear -> right_front, left_middle, right_rear), and every y flips sign.
+MIRROR_LEGS = (3, 4, 5, 0, 1, 2)  # leg order of hexsandbox.robot.LEG_NAMES -> the mirror leg
+
+
+def mirror_layout() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The mirror image of observations and actions as index maps: ``obs[..., perm] * sign + shift``
+    (each ``(OBS_SIZE,)``) is the observation of the mirrored world, ``action * act_sign``
+    (``(ACT_SIZE,)``) the mirrored action. The height map's cells ``[i, j]`` swap with ``[i, -1 - j]``,
+    each foot with its mirror leg's (y negated), the phase ``p`` becomes ``1 - p``, the goal's and
+    the footholds' y are negated."""
+    from hexsandbox.world.heightmap import COARSE_CELLS, FINE_CELLS, FINE_SIZE
+
+    perm = np.arange(OBS_SIZE)
+    sign = np.ones(OBS_SIZE, dtype=np.float32)
+    shift = np.zeros(OBS_SIZE, dtype=np.float32)
+    fine = np.arange(FINE_SIZE).reshape(FINE_CELLS, FINE_CELLS)[:, ::-1].ravel()
+    coarse = FINE_SIZE + np.arange(COARSE_CELLS**2).reshape(COARSE_CELLS, COARSE_CELLS)[:, ::-1].ravel()
+    perm[OBS_SLICES["height_map"]] = np.concatenate([fine, coarse])
+    feet = OBS_SLICES["feet"].start + 2 * np.repeat(MIRROR_LEGS, 2) + np.tile([0, 1], 6)
+    perm[OBS_SLICES["feet"]] = feet
+    sign[OBS_SLICES["feet"].start + 1 : OBS_SLICES["feet"].stop : 2] = -1.0
+    sign[OBS_SLICES["phase"]], shift[OBS_SLICES["phase"]] = -1.0, 1.0
+    sign[OBS_SLICES["goal"].start + 1] = -1.0
+    act_sign = np.tile(np.array([1.0, -1.0], dtype=np.float32), ACT_SIZE // 2)
+    return perm, sign, shift, act_sign

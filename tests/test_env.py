@@ -9,7 +9,7 @@ from gymnasium.utils.env_checker import check_env
 
 import hexsandbox.env  # registers the env id
 from hexsandbox.controllers.policies import Greedy
-from hexsandbox.env import HexapodNavEnv, HexapodNavVectorEnv
+from hexsandbox.env import HexapodNavEnv, HexapodNavVectorEnv, NavCore
 from hexsandbox.maps import Cylinder, Map, Pose2, Target, builtin_map
 from hexsandbox.obs import OBS_SIZE, OBS_SLICES
 from hexsandbox.world.rewards import RewardConfig, reward_terms
@@ -184,3 +184,32 @@ def test_observing_some_worlds_equals_observing_all():
     env.reset(seed=3)
     idx = np.array([1, 3])
     np.testing.assert_array_equal(env.core.observe(idx), env.core.observe()[idx])
+
+
+def test_the_mirrored_world_gives_the_mirrored_observation_and_the_same_reward() -> None:
+    from hexsandbox.maps import load_map
+    from hexsandbox.obs import mirror_layout
+
+    def world(side: float):  # a map and its mirror image in the x axis
+        return load_map({
+            "format": "hexsandbox.map/1", "name": "m", "start": {"x": 0.0, "y": 0.0, "yaw": 0.0},
+            "targets": [{"x": 3.0, "y": side * 1.2}],
+            "obstacles": [
+                {"kind": "cylinder", "x": 1.0, "y": side * 0.7, "radius": 0.2, "height": 0.05},
+                {"kind": "wall", "x": 0.2, "y": -side * 1.5, "yaw": side * 0.4, "length": 2.0,
+                 "thickness": 0.2, "height": 1.0},
+            ],
+        })  # fmt: skip
+
+    core = NavCore(2, "exact")
+    core.reset_worlds([0, 1], [world(1.0), world(-1.0)], [np.random.default_rng(0)] * 2)
+    core.state.phase[1] = 1  # the mirror of group A swinging is group B swinging
+    perm, sign, shift, act_sign = mirror_layout()
+    obs = core.observe()
+    rng = np.random.default_rng(1)
+    for _ in range(4):
+        np.testing.assert_allclose(obs[0, perm] * sign + shift, obs[1], atol=1e-5)
+        a = rng.uniform(-0.6, 0.6, 6).astype(np.float32)
+        obs, reward, terminated, _, _ = core.step(np.stack([a, a * act_sign]))
+        assert not terminated.any()
+        np.testing.assert_allclose(reward[0], reward[1], atol=1e-6)

@@ -96,6 +96,9 @@ class LearnerConfig:
     best_window: int = 50
     """best.pt is the policy with the highest mean training return over this many last episodes
     (unless ``eval_every_s`` is set)"""
+    mirror: bool = False
+    """replace each sample of every batch, with probability 1/2, by its left-right mirror image
+    (``hexsandbox.obs.mirror_layout``): the robot is symmetric, so this doubles the data for free"""
     eval_every_s: float = 0.0
     """wall-clock seconds between validations of the noise-free actor on ``eval_episodes`` held-out
     maps (``hexsandbox.rl.suite.validation_maps``); with it best.pt is the policy of the best

@@ -20,7 +20,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from hexsandbox.obs import ACT_SIZE, OBS_SIZE, OBS_SLICES
+from hexsandbox.obs import ACT_SIZE, OBS_SIZE, OBS_SLICES, mirror_layout
 from hexsandbox.rl.buffer import ReplaySample
 from hexsandbox.rl.config import LearnerConfig
 
@@ -175,6 +175,9 @@ class Learner:
         self.ou = OUNoise(c.num_envs, act_size, c.ou_mu, c.ou_theta, c.ou_sigma, self.rng)
         self.updates = 0  # critic updates so far
         self.actor_updates = 0
+        if c.mirror and (obs_size, act_size) != (OBS_SIZE, ACT_SIZE):
+            raise ValueError("LearnerConfig.mirror needs the HLC's observation and action layout")
+        self.mirror = tuple(torch.as_tensor(m) for m in mirror_layout()) if c.mirror else None
 
     def act(self, obs: np.ndarray, explore: bool) -> np.ndarray:
         """Actions ``(N, act_size)`` in [-1, 1] for observations ``(N, obs_size)``. With ``explore``
@@ -199,6 +202,8 @@ class Learner:
         updates. Returns the losses of this call: ``critic_loss``, ``q_mean`` and, when the actor
         was updated, ``actor_loss``."""
         c = self.config
+        if self.mirror is not None:
+            batch = self._mirrored(batch)
         with torch.no_grad():
             next_action = self.actor_target(batch.next_obs)
             if c.target_noise > 0.0:
@@ -238,6 +243,20 @@ class Learner:
             soft_update(self.critic_targets, self.critics, c.tau)
             out["actor_loss"] = actor_loss.item()
         return out
+
+    def _mirrored(self, batch: ReplaySample) -> ReplaySample:
+        """``batch`` with a random half of its samples replaced by their mirror images."""
+        perm, sign, shift, act_sign = self.mirror
+        flip = torch.from_numpy(self.rng.random(len(batch.rewards)) < 0.5)[:, None]
+
+        def obs(x: torch.Tensor) -> torch.Tensor:
+            return torch.where(flip, x[:, perm] * sign + shift, x)
+
+        def act(x: torch.Tensor) -> torch.Tensor:
+            return torch.where(flip, x * act_sign, x)
+
+        return batch._replace(obs=obs(batch.obs), next_obs=obs(batch.next_obs), actions=act(batch.actions),
+                              teacher=act(batch.teacher))  # fmt: skip
 
     def networks(self) -> dict[str, torch.Tensor]:
         """All network tensors in one flat dict: ``actor.*``, ``actor_target.*``, ``critics.*``,
