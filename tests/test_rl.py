@@ -159,6 +159,29 @@ def test_policy_delay_updates_the_actor_every_other_step() -> None:
     assert learner.actor_updates == 1
 
 
+def test_mirror_replaces_about_half_of_a_batch_by_its_mirror_image() -> None:
+    from hexsandbox.obs import mirror_layout
+    from hexsandbox.rl.buffer import ReplaySample
+
+    learner = Learner(dataclasses.replace(SMALL, mirror=True), obs_size=OBS_SIZE, act_size=ACT_SIZE)
+    g = torch.Generator().manual_seed(0)
+    obs, nxt = torch.rand(256, OBS_SIZE, generator=g), torch.rand(256, OBS_SIZE, generator=g)
+    act, teacher = torch.rand(256, ACT_SIZE, generator=g), torch.rand(256, ACT_SIZE, generator=g)
+    batch = ReplaySample(obs, act, torch.zeros(256), nxt, torch.zeros(256), teacher, torch.ones(256))
+    out = learner._mirrored(batch)
+    perm, sign, shift, act_sign = (torch.as_tensor(m) for m in mirror_layout())
+    flipped = ~(out.obs == obs).all(1)
+    assert 80 < int(flipped.sum()) < 176
+    torch.testing.assert_close(out.obs[flipped], obs[flipped][:, perm] * sign + shift)
+    torch.testing.assert_close(out.next_obs[flipped], nxt[flipped][:, perm] * sign + shift)
+    torch.testing.assert_close(out.actions[flipped], act[flipped] * act_sign)
+    torch.testing.assert_close(out.teacher[flipped], teacher[flipped] * act_sign)
+    assert torch.equal(out.next_obs[~flipped], nxt[~flipped])
+    assert torch.equal(out.actions[~flipped], act[~flipped])
+    with pytest.raises(ValueError, match="mirror"):
+        Learner(dataclasses.replace(SMALL, mirror=True), obs_size=8, act_size=2)
+
+
 def test_learner_state_round_trip() -> None:
     a = Learner(SMALL, seed=0, obs_size=8, act_size=2)
     a.update(fixed_batch(a, np.random.default_rng(2)))
