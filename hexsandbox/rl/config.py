@@ -96,6 +96,15 @@ class LearnerConfig:
     best_window: int = 50
     """best.pt is the policy with the highest mean training return over this many last episodes
     (unless ``eval_every_s`` is set)"""
+    foothold_weight: float = 0.0
+    """weight of the foothold term in the actor loss: for each swing foothold of the actor's action,
+    how far it lies inside ``foothold_margin`` of an obstacle of the observation's fine height map
+    (a signed distance, [m]; ``hexsandbox.rl.ddpg.foothold_clearance``), summed over the three legs.
+    A foothold on an obstacle is a clash that the world knows before the step starts, and this term
+    gives the actor its exact gradient instead of leaving it to the critic; 0: off"""
+    foothold_margin: float = 0.08
+    """clearance [m] from the nearest obstacle cell's centre below which the foothold term is paid: the
+    foot's radius (0.03 m), half a cell (0.025 m) and 0.025 m to spare"""
     mirror: bool = False
     """replace each sample of every batch, with probability 1/2, by its left-right mirror image
     (``hexsandbox.obs.mirror_layout``): the robot is symmetric, so this doubles the data for free"""
@@ -135,7 +144,7 @@ class LearnerConfig:
                 f"LearnerConfig.updates_per_transition must be > 0, got {self.updates_per_transition}"
             )
         noises = ("ou_sigma", "input_noise", "output_noise", "target_noise", "target_noise_clip")
-        noises += ("demo_noise", "bc_weight", "eval_every_s")
+        noises += ("demo_noise", "bc_weight", "eval_every_s", "foothold_weight", "foothold_margin")
         for field in noises:
             if getattr(self, field) < 0.0:
                 raise ValueError(f"LearnerConfig.{field} must be >= 0, got {getattr(self, field)}")

@@ -20,9 +20,11 @@ import numpy as np
 import torch
 from torch import nn
 
-from hexsandbox.obs import ACT_SIZE, OBS_SIZE, OBS_SLICES, mirror_layout
+from hexsandbox.obs import ACT_SIZE, ACTION_SCALE, OBS_SIZE, OBS_SLICES, mirror_layout
 from hexsandbox.rl.buffer import ReplaySample
 from hexsandbox.rl.config import LearnerConfig
+from hexsandbox.robot import load_robot, swing_legs
+from hexsandbox.world.heightmap import FINE_CELLS, FINE_RES, FINE_SIZE
 
 # Fixed observation scaling, so that the networks see values of order 1: the scale of each slice
 # [1/unit]. Heights: low obstacles 0.1 m -> 0.2, tall ones 0.5-1.5 m -> 1-3. Feet: the reference
@@ -113,6 +115,54 @@ class Critic(nn.Module):
         return self.net(x).squeeze(-1)
 
 
+class FootholdTerm:
+    """How far the swing footholds of actions lie inside ``margin`` of an obstacle, from the
+    observation alone. The world's clash test puts a foothold on an obstacle when the foot's disc
+    meets its footprint, and the fine height map marks every cell a footprint overlaps, so the
+    clearance of a foothold is its distance to the nearest marked cell's centre (or, in a marked
+    cell, minus the distance to the nearest bare one's, down to ``-REACH``). A disc of the foot's
+    0.03 m radius meets a marked cell only within 0.03 + 0.025 sqrt(2) = 0.065 m of its centre.
+    The term is differentiable in the action, with a gradient of unit length pointing off the
+    obstacle. Only the cells within ``REACH`` of the foothold's cell are looked at (cells off the
+    fine map count as bare)."""
+
+    REACH = 6  # cells each way round the foothold's cell: 0.3 m
+
+    def __init__(self, margin: float) -> None:
+        self.margin = margin
+        robot = load_robot()
+        nominal = [robot.reference_feet[swing_legs(np.array([p]))[0], :2] for p in (0, 1)]
+        self.nominal = torch.as_tensor(np.stack(nominal), dtype=torch.float32)  # (phase, 3, 2)
+        self.scale = torch.as_tensor(ACTION_SCALE, dtype=torch.float32)
+        k = torch.arange(-self.REACH, self.REACH + 1)
+        self.window = torch.stack(torch.meshgrid(k, k, indexing="ij"), -1).reshape(-1, 2)  # (W, 2)
+
+    def footholds(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """The swing footholds ``(B, 3, 2)`` in BCS [m] (as ``hexsandbox.obs.action_to_footholds``)."""
+        phase = obs[:, OBS_SLICES["phase"]].round().long().clamp(0, 1)[:, 0]
+        return self.nominal[phase] + action.clamp(-1.0, 1.0).reshape(-1, 3, 2) * self.scale
+
+    def clearance(self, obs: torch.Tensor, footholds: torch.Tensor) -> torch.Tensor:
+        """``(B, 3)`` [m]: each foothold's signed distance to the obstacles of the fine map, ``inf``
+        where none is within reach."""
+        half = FINE_CELLS * FINE_RES / 2
+        cell = torch.floor((footholds.detach() + half) / FINE_RES).long()  # (B, 3, 2) the foothold's [i, j]
+        ij = cell[:, :, None, :] + self.window  # (B, 3, W, 2)
+        on_map = ((ij >= 0) & (ij < FINE_CELLS)).all(-1)
+        flat = (ij[..., 0] * FINE_CELLS + ij[..., 1]).clamp(0, FINE_SIZE - 1)
+        heights = obs[:, :FINE_SIZE].gather(1, flat.reshape(len(obs), -1)).reshape(flat.shape)
+        marked = on_map & (heights > 0.0)
+        centres = -half + FINE_RES * (ij + 0.5)
+        d = ((footholds[:, :, None, :] - centres) ** 2).sum(-1).add(1e-12).sqrt()  # (B, 3, W)
+        to_marked = d.masked_fill(~marked, float("inf")).min(-1).values
+        to_bare = d.masked_fill(marked, float("inf")).min(-1).values.clamp_max(self.REACH * FINE_RES)
+        return torch.where(to_marked > to_bare, to_marked, -to_bare)
+
+    def __call__(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """``(B,)``: the sum over the three swing feet of ``max(0, margin - clearance)`` [m]."""
+        return torch.relu(self.margin - self.clearance(obs, self.footholds(obs, action))).sum(-1)
+
+
 class OUNoise:
     """Ornstein-Uhlenbeck processes, one per world and action dimension, discretised with one HLC
     step as the time unit: ``x <- x + theta (mu - x) + sigma eps``, ``eps ~ N(0, 1)``. Stationary sd
@@ -178,6 +228,9 @@ class Learner:
         if c.mirror and (obs_size, act_size) != (OBS_SIZE, ACT_SIZE):
             raise ValueError("LearnerConfig.mirror needs the HLC's observation and action layout")
         self.mirror = tuple(torch.as_tensor(m) for m in mirror_layout()) if c.mirror else None
+        if c.foothold_weight > 0.0 and (obs_size, act_size) != (OBS_SIZE, ACT_SIZE):
+            raise ValueError("LearnerConfig.foothold_weight needs the HLC's observation and action layout")
+        self.foothold = FootholdTerm(c.foothold_margin) if c.foothold_weight > 0.0 else None
 
     def act(self, obs: np.ndarray, explore: bool) -> np.ndarray:
         """Actions ``(N, act_size)`` in [-1, 1] for observations ``(N, obs_size)``. With ``explore``
@@ -235,6 +288,10 @@ class Learner:
                 out["bc_loss"] = bc.item()
             else:
                 actor_loss = -q.mean()
+            if self.foothold is not None:
+                foothold = self.foothold(batch.obs, action).mean()
+                actor_loss = actor_loss + c.foothold_weight * foothold
+                out["foothold_loss"] = foothold.item()
             self.actor_opt.zero_grad(set_to_none=True)
             actor_loss.backward()
             self.actor_opt.step()
