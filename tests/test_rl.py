@@ -489,3 +489,54 @@ def test_set_overrides_preset_fields_and_refuses_unknown_ones() -> None:
                        ("name=x", "rename")):  # fmt: skip
         with pytest.raises(ValueError, match=match):
             override(CONFIGS["dagger"], [bad])
+
+
+def test_foothold_term_knows_every_foothold_the_world_puts_on_an_obstacle() -> None:
+    from hexsandbox.env import NavCore
+    from hexsandbox.maps import random_map
+    from hexsandbox.rl.ddpg import FootholdTerm
+    from hexsandbox.world import geometry
+
+    n, rng = 64, np.random.default_rng(0)
+    core = NavCore(n, "exact", "paper")
+    core.reset_worlds(range(n), [random_map(s, density=0.25) for s in range(n)],
+                      [np.random.default_rng(s) for s in range(n)])  # fmt: skip
+    term = FootholdTerm(margin=0.08)
+    hits, clear = [], []
+    for _ in range(25):
+        obs = torch.from_numpy(core.observe())
+        action = torch.from_numpy(rng.uniform(-1, 1, (n, ACT_SIZE)).astype(np.float32))
+        footholds = term.footholds(obs, action).numpy().astype(np.float64)
+        st = core.state
+        c, s = st.rotation[:, 0, 0, None], st.rotation[:, 1, 0, None]
+        fx, fy = footholds[..., 0], footholds[..., 1]
+        world = st.position[:, None, :2] + np.stack([c * fx - s * fy, s * fx + c * fy], -1)
+        on_fine_map = (np.abs(footholds) < 1.0).all(-1)
+        hits.append((geometry.footprint_hits(st.obstacles, world, 0.03) >= 0)[on_fine_map])
+        clear.append(term.clearance(obs, torch.from_numpy(footholds).float()).numpy()[on_fine_map])
+        core.step(np.tile([0.6, 0.0], (n, 3)))  # walk on through the clutter
+    hits, clear = np.concatenate(hits), np.concatenate(clear)
+    assert hits.sum() >= 30
+    assert clear[hits].max() < 0.065  # the foot's radius and half a cell's diagonal
+    assert (clear[~hits] < 0.065).mean() < 0.05  # and it rarely cries wolf
+
+
+def test_foothold_term_pushes_a_foothold_off_an_obstacle() -> None:
+    from hexsandbox.rl.ddpg import FootholdTerm
+
+    term = FootholdTerm(margin=0.08)
+    obs = torch.zeros(1, OBS_SIZE)
+    action = torch.zeros(1, ACT_SIZE, requires_grad=True)  # the nominal footholds of group A
+    assert term(obs, action).item() == 0.0  # nothing on the map
+    first = term.footholds(obs, action)[0, 0].detach()  # left_front, x forward, y left
+    fine = obs[0, :1600].view(40, 40)
+    i, j = int((first[0] + 1) / 0.05), int((first[1] + 1) / 0.05)
+    fine[i - 2 : i + 3, j - 2 : j + 3] = 0.1  # a low block under the first foot
+    assert term(obs, action).item() > 0.08
+    for _ in range(40):
+        loss = term(obs, action).sum()
+        (grad,) = torch.autograd.grad(loss, action)
+        with torch.no_grad():
+            action -= 0.2 * grad
+    assert term(obs, action).item() == 0.0
+    assert action[0, 2:].abs().max() == 0.0  # the other two feet were left alone
