@@ -501,7 +501,7 @@ def test_foothold_term_knows_every_foothold_the_world_puts_on_an_obstacle() -> N
     core = NavCore(n, "exact", "paper")
     core.reset_worlds(range(n), [random_map(s, density=0.25) for s in range(n)],
                       [np.random.default_rng(s) for s in range(n)])  # fmt: skip
-    term = FootholdTerm(margin=0.08)
+    term = FootholdTerm(margin=0.08, spacing=0.18)
     hits, clear = [], []
     for _ in range(25):
         obs = torch.from_numpy(core.observe())
@@ -524,7 +524,7 @@ def test_foothold_term_knows_every_foothold_the_world_puts_on_an_obstacle() -> N
 def test_foothold_term_pushes_a_foothold_off_an_obstacle() -> None:
     from hexsandbox.rl.ddpg import FootholdTerm
 
-    term = FootholdTerm(margin=0.08)
+    term = FootholdTerm(margin=0.08, spacing=0.18)
     obs = torch.zeros(1, OBS_SIZE)
     action = torch.zeros(1, ACT_SIZE, requires_grad=True)  # the nominal footholds of group A
     assert term(obs, action).item() == 0.0  # nothing on the map

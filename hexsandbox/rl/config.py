@@ -99,12 +99,20 @@ class LearnerConfig:
     foothold_weight: float = 0.0
     """weight of the foothold term in the actor loss: for each swing foothold of the actor's action,
     how far it lies inside ``foothold_margin`` of an obstacle of the observation's fine height map
-    (a signed distance, [m]; ``hexsandbox.rl.ddpg.foothold_clearance``), summed over the three legs.
-    A foothold on an obstacle is a clash that the world knows before the step starts, and this term
-    gives the actor its exact gradient instead of leaving it to the critic; 0: off"""
+    (a signed distance, [m]; ``hexsandbox.rl.ddpg.FootholdTerm``), summed over the three legs, and how
+    far inside ``foothold_spacing`` of another foot. Footholds on an obstacle or too close are clashes
+    that the world knows before the step starts, and this term gives the actor their exact gradient
+    instead of leaving them to the critic; 0: off"""
     foothold_margin: float = 0.08
     """clearance [m] from the nearest obstacle cell's centre below which the foothold term is paid: the
     foot's radius (0.03 m), half a cell (0.025 m) and 0.025 m to spare"""
+    foothold_spacing: float = 0.18
+    """distance [m] below which the foothold term is paid for a swing foothold and another foot: the
+    world's minimum of 0.15 m and 0.03 m to spare"""
+    foothold_probes: bool = False
+    """with ``foothold_weight``: the term is paid on probe states too, the batch's observations with a
+    random block painted under one of the actor's own footholds (``FootholdTerm.probes``); a foot
+    on an obstacle is rare in the replay memory, so the actor seldom learns there to move it"""
     mirror: bool = False
     """replace each sample of every batch, with probability 1/2, by its left-right mirror image
     (``hexsandbox.obs.mirror_layout``): the robot is symmetric, so this doubles the data for free"""
@@ -145,6 +153,7 @@ class LearnerConfig:
             )
         noises = ("ou_sigma", "input_noise", "output_noise", "target_noise", "target_noise_clip")
         noises += ("demo_noise", "bc_weight", "eval_every_s", "foothold_weight", "foothold_margin")
+        noises += ("foothold_spacing",)
         for field in noises:
             if getattr(self, field) < 0.0:
                 raise ValueError(f"LearnerConfig.{field} must be >= 0, got {getattr(self, field)}")

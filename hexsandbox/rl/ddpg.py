@@ -24,7 +24,14 @@ from hexsandbox.obs import ACT_SIZE, ACTION_SCALE, OBS_SIZE, OBS_SLICES, mirror_
 from hexsandbox.rl.buffer import ReplaySample
 from hexsandbox.rl.config import LearnerConfig
 from hexsandbox.robot import load_robot, swing_legs
-from hexsandbox.world.heightmap import FINE_CELLS, FINE_RES, FINE_SIZE
+from hexsandbox.world.heightmap import (
+    COARSE_RES,
+    FINE_CELLS,
+    FINE_RES,
+    FINE_SIZE,
+    HEIGHT_MAP_SIZE,
+    cell_centers,
+)
 
 # Fixed observation scaling, so that the networks see values of order 1: the scale of each slice
 # [1/unit]. Heights: low obstacles 0.1 m -> 0.2, tall ones 0.5-1.5 m -> 1-3. Feet: the reference
@@ -128,11 +135,16 @@ class FootholdTerm:
 
     REACH = 6  # cells each way round the foothold's cell: 0.3 m
 
-    def __init__(self, margin: float) -> None:
-        self.margin = margin
+    def __init__(self, margin: float, spacing: float) -> None:
+        self.margin, self.spacing = margin, spacing
         robot = load_robot()
-        nominal = [robot.reference_feet[swing_legs(np.array([p]))[0], :2] for p in (0, 1)]
-        self.nominal = torch.as_tensor(np.stack(nominal), dtype=torch.float32)  # (phase, 3, 2)
+        groups = [swing_legs(np.array([p]))[0] for p in (0, 1)]
+        self.nominal = torch.as_tensor(np.stack([robot.reference_feet[g, :2] for g in groups]),
+                                       dtype=torch.float32)  # (phase, 3, 2) fmt: skip
+        self.stance = torch.as_tensor(np.stack([groups[1], groups[0]]))  # (phase, 3) the legs that stay
+        fine, coarse = (torch.as_tensor(c.reshape(-1, 2), dtype=torch.float32) for c in cell_centers())
+        self.grids = ((slice(0, FINE_SIZE), fine, FINE_RES / 2),
+                      (slice(FINE_SIZE, HEIGHT_MAP_SIZE), coarse, COARSE_RES / 2))  # fmt: skip
         self.scale = torch.as_tensor(ACTION_SCALE, dtype=torch.float32)
         k = torch.arange(-self.REACH, self.REACH + 1)
         self.window = torch.stack(torch.meshgrid(k, k, indexing="ij"), -1).reshape(-1, 2)  # (W, 2)
@@ -159,8 +171,36 @@ class FootholdTerm:
         return torch.where(to_marked > to_bare, to_marked, -to_bare)
 
     def __call__(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        """``(B,)``: the sum over the three swing feet of ``max(0, margin - clearance)`` [m]."""
-        return torch.relu(self.margin - self.clearance(obs, self.footholds(obs, action))).sum(-1)
+        """``(B,)`` [m]: the sum over the three swing feet of ``max(0, margin - clearance)``, plus,
+        for every pair of a swing foothold and another foot (the stance feet stay where they are),
+        ``max(0, spacing - distance)``."""
+        footholds = self.footholds(obs, action)
+        on = torch.relu(self.margin - self.clearance(obs, footholds)).sum(-1)
+        phase = obs[:, OBS_SLICES["phase"]].round().long().clamp(0, 1)[:, 0]
+        feet = obs[:, OBS_SLICES["feet"]].reshape(-1, 6, 2)
+        stance = feet.gather(1, self.stance[phase][..., None].expand(-1, -1, 2))  # (B, 3, 2)
+        others = torch.cat([footholds, stance], 1)  # (B, 6, 2): swing footholds first
+        d = ((footholds[:, :, None] - others[:, None]) ** 2).sum(-1).add(1e-12).sqrt()  # (B, 3, 6)
+        pairs = torch.ones(3, 6, dtype=torch.bool).triu(1)  # each swing-swing pair once, no self
+        close = torch.relu(self.spacing - d).masked_fill(~pairs, 0.0).sum((1, 2))
+        return on + close
+
+    def probes(self, obs: torch.Tensor, action: torch.Tensor, rng: np.random.Generator) -> torch.Tensor:
+        """``obs`` with a random block (0.1-0.4 m sides, 0.05-0.6 m tall) painted into the fine and
+        coarse height maps within 0.1 m of one of ``action``'s swing footholds per sample, as the
+        world would rasterise it: the states in which that foot would land on an obstacle, which
+        the replay memory rarely holds and where the actor must learn to move the foot."""
+        b = len(obs)
+        pick = torch.from_numpy(rng.integers(0, 3, b))
+        centre = self.footholds(obs, action.detach())[torch.arange(b), pick]
+        centre = centre + torch.from_numpy(rng.uniform(-0.1, 0.1, (b, 2))).float()
+        half = torch.from_numpy(rng.uniform(0.05, 0.2, (b, 2))).float()
+        height = torch.from_numpy(rng.uniform(0.05, 0.6, (b, 1))).float()
+        out = obs.clone()
+        for sl, centres, cell_half in self.grids:
+            covered = ((centres - centre[:, None]).abs() <= half[:, None] + cell_half).all(-1)  # (B, cells)
+            out[:, sl] = torch.where(covered, torch.maximum(out[:, sl], height), out[:, sl])
+        return out
 
 
 class OUNoise:
@@ -230,7 +270,9 @@ class Learner:
         self.mirror = tuple(torch.as_tensor(m) for m in mirror_layout()) if c.mirror else None
         if c.foothold_weight > 0.0 and (obs_size, act_size) != (OBS_SIZE, ACT_SIZE):
             raise ValueError("LearnerConfig.foothold_weight needs the HLC's observation and action layout")
-        self.foothold = FootholdTerm(c.foothold_margin) if c.foothold_weight > 0.0 else None
+        self.foothold = None
+        if c.foothold_weight > 0.0:
+            self.foothold = FootholdTerm(c.foothold_margin, c.foothold_spacing)
 
     def act(self, obs: np.ndarray, explore: bool) -> np.ndarray:
         """Actions ``(N, act_size)`` in [-1, 1] for observations ``(N, obs_size)``. With ``explore``
@@ -290,6 +332,9 @@ class Learner:
                 actor_loss = -q.mean()
             if self.foothold is not None:
                 foothold = self.foothold(batch.obs, action).mean()
+                if c.foothold_probes:
+                    probes = self.foothold.probes(batch.obs, action, self.rng)
+                    foothold = foothold + self.foothold(probes, self.actor(probes)).mean()
                 actor_loss = actor_loss + c.foothold_weight * foothold
                 out["foothold_loss"] = foothold.item()
             self.actor_opt.zero_grad(set_to_none=True)
