@@ -540,3 +540,27 @@ def test_foothold_term_pushes_a_foothold_off_an_obstacle() -> None:
             action -= 0.2 * grad
     assert term(obs, action).item() == 0.0
     assert action[0, 2:].abs().max() == 0.0  # the other two feet were left alone
+
+
+def test_foothold_term_pays_for_feet_too_close_and_its_probes_put_a_block_under_a_foot() -> None:
+    from hexsandbox.rl.ddpg import FootholdTerm
+    from hexsandbox.robot import load_robot
+
+    term = FootholdTerm(margin=0.08, spacing=0.18)
+    obs = torch.zeros(4, OBS_SIZE)
+    stance = load_robot().reference_feet[:, :2].ravel()
+    obs[:, OBS_SLICES["feet"]] = torch.as_tensor(stance, dtype=torch.float32)
+    obs[:, OBS_SLICES["phase"]] = torch.tensor([[0.0], [1.0], [0.0], [1.0]])
+    action = torch.zeros(4, ACT_SIZE)
+    assert torch.equal(term(obs, action), torch.zeros(4))  # the nominal stance: feet well apart
+    together = action.clone()
+    # The front swing foot 0.40 m back and 0.25 m out: 0.09 m from the middle foot, which stands.
+    together[:, 0], together[:, 1] = -1.0, torch.tensor([1.0, -1.0, 1.0, -1.0])
+    assert (term(obs, together) > 0.05).all()
+
+    probes = term.probes(obs, action, np.random.default_rng(0))
+    assert (term(probes, action) > 0.0).all()  # each probe has a block under one of the feet
+    changed = probes != obs
+    assert changed[:, :1600].any(1).all() and changed[:, 1600:1744].any(1).all()  # fine and coarse
+    assert not changed[:, 1744:].any()  # feet, phase and goal untouched
+    assert changed[:, :1600].sum(1).max() <= 11 * 11  # blocks of at most 0.4 m + a cell a side
