@@ -96,6 +96,10 @@ class LearnerConfig:
     best_window: int = 50
     """best.pt is the policy with the highest mean training return over this many last episodes
     (unless ``eval_every_s`` is set)"""
+    low_gain: float = 0.0
+    """the networks see each height-map cell ``h`` as ``h + low_gain * min(h, 0.1 m)`` (before the fixed
+    scaling; ``hexsandbox.rl.ddpg.scaled``): with the plain scaling a low obstacle (0.04-0.10 m) is a
+    tenth of a tall one's input, and the policies put their feet on them; 0: off"""
     foothold_weight: float = 0.0
     """weight of the foothold term in the actor loss: for each swing foothold of the actor's action,
     how far it lies inside ``foothold_margin`` of an obstacle of the observation's fine height map
@@ -153,7 +157,7 @@ class LearnerConfig:
             )
         noises = ("ou_sigma", "input_noise", "output_noise", "target_noise", "target_noise_clip")
         noises += ("demo_noise", "bc_weight", "eval_every_s", "foothold_weight", "foothold_margin")
-        noises += ("foothold_spacing",)
+        noises += ("foothold_spacing", "low_gain")
         for field in noises:
             if getattr(self, field) < 0.0:
                 raise ValueError(f"LearnerConfig.{field} must be >= 0, got {getattr(self, field)}")

@@ -57,6 +57,26 @@ def obs_scaling() -> tuple[np.ndarray, np.ndarray]:
     return offset, scale
 
 
+LOW_KNEE = 0.1  # [m] the tallest low obstacle (hexsandbox.maps.LOW_HEIGHTS): the knee of ``low_gain``
+
+
+def _scaling_buffers(module: nn.Module, offset: np.ndarray, scale: np.ndarray, low_gain: float) -> None:
+    module.register_buffer("obs_offset", torch.as_tensor(offset, dtype=torch.float32))
+    module.register_buffer("obs_scale", torch.as_tensor(scale, dtype=torch.float32))
+    if low_gain > 0.0:  # only then, so that files from before the option load unchanged
+        module.register_buffer("low_gain", torch.tensor(float(low_gain)))
+
+
+def scaled(module: nn.Module, obs: torch.Tensor) -> torch.Tensor:
+    """What the network of ``module`` sees of raw observations: with a ``low_gain`` buffer ``g``,
+    each height-map cell ``h`` first becomes ``h + g min(h, LOW_KNEE)``; then ``(x - offset) * scale``."""
+    low_gain = getattr(module, "low_gain", None)
+    if low_gain is not None:
+        hm = obs[:, OBS_SLICES["height_map"]]
+        obs = torch.cat([hm + low_gain * hm.clamp(max=LOW_KNEE), obs[:, HEIGHT_MAP_SIZE:]], -1)
+    return (obs - module.obs_offset) * module.obs_scale
+
+
 def mlp(in_size: int, hidden: tuple[int, ...], out_size: int) -> nn.Sequential:
     """Fully connected ReLU network with ``len(hidden) + 1`` linear layers."""
     layers: list[nn.Module] = []
@@ -71,8 +91,9 @@ class Actor(nn.Module):
     """Deterministic policy: raw observation ``(B, obs_size)`` -> action ``(B, act_size)`` in [-1, 1].
 
     The observation scaling is a fixed (non-learned) part of the network, kept as buffers
-    (``obs_offset``, ``obs_scale``) so that checkpoints carry it with the weights. In training mode
-    the paper's Gaussian noise is added to input and output.
+    (``obs_offset``, ``obs_scale`` and, if set, ``low_gain``: see :func:`scaled`) so that checkpoints
+    carry it with the weights. In training mode the paper's Gaussian noise is added to input and
+    output.
     """
 
     def __init__(
@@ -84,10 +105,10 @@ class Actor(nn.Module):
         obs_scale: np.ndarray,
         input_noise: float = 0.0,
         output_noise: float = 0.0,
+        low_gain: float = 0.0,
     ) -> None:
         super().__init__()
-        self.register_buffer("obs_offset", torch.as_tensor(obs_offset, dtype=torch.float32))
-        self.register_buffer("obs_scale", torch.as_tensor(obs_scale, dtype=torch.float32))
+        _scaling_buffers(self, obs_offset, obs_scale, low_gain)
         self.net = mlp(obs_size, hidden, act_size)
         self.input_noise = input_noise
         self.output_noise = output_noise
@@ -95,7 +116,7 @@ class Actor(nn.Module):
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         if self.training and self.input_noise > 0.0:
             obs = obs + self.input_noise * torch.randn_like(obs)
-        action = torch.tanh(self.net((obs - self.obs_offset) * self.obs_scale))
+        action = torch.tanh(self.net(scaled(self, obs)))
         if self.training and self.output_noise > 0.0:
             action = (action + self.output_noise * torch.randn_like(action)).clamp(-1.0, 1.0)
         return action
@@ -111,14 +132,14 @@ class Critic(nn.Module):
         hidden: tuple[int, ...],
         obs_offset: np.ndarray,
         obs_scale: np.ndarray,
+        low_gain: float = 0.0,
     ) -> None:
         super().__init__()
-        self.register_buffer("obs_offset", torch.as_tensor(obs_offset, dtype=torch.float32))
-        self.register_buffer("obs_scale", torch.as_tensor(obs_scale, dtype=torch.float32))
+        _scaling_buffers(self, obs_offset, obs_scale, low_gain)
         self.net = mlp(obs_size + act_size, hidden, 1)
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        x = torch.cat([(obs - self.obs_offset) * self.obs_scale, action], dim=-1)
+        x = torch.cat([scaled(self, obs), action], dim=-1)
         return self.net(x).squeeze(-1)
 
 
@@ -252,10 +273,13 @@ class Learner:
             self.obs_offset, self.obs_scale = np.zeros(obs_size, np.float32), np.ones(obs_size, np.float32)
         c = config
         scaling = (self.obs_offset, self.obs_scale)
-        self.actor = Actor(obs_size, act_size, c.hidden, *scaling, c.input_noise, c.output_noise)
+        if c.low_gain > 0.0 and obs_size != OBS_SIZE:
+            raise ValueError("LearnerConfig.low_gain needs the HLC's observation layout")
+        self.actor = Actor(obs_size, act_size, c.hidden, *scaling, c.input_noise, c.output_noise, c.low_gain)
         self.actor_target = copy.deepcopy(self.actor).eval()
         self.critics = nn.ModuleList(
-            Critic(obs_size, act_size, c.hidden, *scaling) for _ in range(2 if c.twin_critics else 1)
+            Critic(obs_size, act_size, c.hidden, *scaling, c.low_gain)
+            for _ in range(2 if c.twin_critics else 1)
         )
         self.critic_targets = copy.deepcopy(self.critics).eval()
         for p in [*self.actor_target.parameters(), *self.critic_targets.parameters()]:
@@ -406,7 +430,7 @@ class Learner:
                 raise ValueError(
                     f"learner state tensor {k} has shape {tuple(theirs[k].shape)}, expected {tuple(v.shape)}"
                 )
-        for k in ("actor.obs_offset", "actor.obs_scale"):
+        for k in [k for k in ("actor.obs_offset", "actor.obs_scale", "actor.low_gain") if k in mine]:
             if not torch.equal(theirs[k], mine[k]):
                 raise ValueError("learner state was trained with a different observation scaling")
         for m, module in self._modules().items():

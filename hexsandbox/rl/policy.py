@@ -4,7 +4,8 @@ A policy checkpoint (``best.pt``, ``final.pt``, the shipped ``policies/hlc.pt``)
 ``hexsandbox.checkpoint`` file of kind ``hlc``, version 1 (format tag ``hexsandbox.hlc/1``):
 
 - ``state_dict``: the actor's tensors, the fixed observation scaling included
-  (``obs_offset``, ``obs_scale``, ``(1759,)``: the network sees ``(obs - offset) * scale``);
+  (``obs_offset``, ``obs_scale``, ``(1759,)``: the network sees ``(obs - offset) * scale``; and, in
+  policies trained with ``low_gain``, the scalar ``low_gain``: ``hexsandbox.rl.ddpg.scaled``);
 - ``meta``: ``hidden`` (layer widths), ``obs_size`` 1759, ``act_size`` 6, ``obs_slices``
   (``{name: [start, stop]}``, the layout it was trained on), ``config`` (learner preset name),
   ``reward`` ("paper" | "deeploco") and ``run`` (plain values: seed, episodes, env_steps,
@@ -105,9 +106,9 @@ class LearnedPolicy:
         for key in ("obs_offset", "obs_scale"):
             if key not in state:
                 raise CheckpointError(f"{source}: state_dict lacks the observation scaling {key!r}")
-        actor = Actor(
-            OBS_SIZE, ACT_SIZE, tuple(meta["hidden"]), state["obs_offset"].numpy(), state["obs_scale"].numpy()
-        )
+        scaling = state["obs_offset"].numpy(), state["obs_scale"].numpy()
+        low_gain = float(state["low_gain"]) if "low_gain" in state else 0.0
+        actor = Actor(OBS_SIZE, ACT_SIZE, tuple(meta["hidden"]), *scaling, low_gain=low_gain)
         require_shapes(path, state, {k: tuple(v.shape) for k, v in actor.state_dict().items()})
         actor.load_state_dict(state)
         return cls(
