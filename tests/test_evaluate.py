@@ -44,6 +44,11 @@ def test_each_episode_is_counted_once_in_map_order() -> None:
     assert m["clash_rate"] == pytest.approx(2 / 5)
     assert m["success_rate"] == pytest.approx(np.mean([e.targets >= 1 for e in small.episodes]))
     assert m["mean_steps"] == pytest.approx(np.mean([e.steps for e in small.episodes]))
+    # How they went: both wall_gap episodes hit its tall wall, far ran out of steps.
+    out = small.outcomes()
+    assert out["first target reached"] == 2 and out["step limit before the first target"] == 1
+    walls = [k for k in out if k.startswith("clash before the first target:")]
+    assert sum(out[k] for k in walls) == 2 and all(k.endswith("a tall obstacle") for k in walls)
     # The batch size does not change any episode (each has its own seeded targets).
     wide = evaluate(Greedy(), maps, episodes=5, leg_controller="exact", max_steps=12, num_envs=5)
     assert wide.episodes == small.episodes
@@ -66,9 +71,22 @@ def test_compare_prints_a_markdown_table(capsys: pytest.CaptureFixture[str]) -> 
                "--max-steps", "5"])  # fmt: skip
     assert rc == 0
     lines = capsys.readouterr().out.strip().splitlines()
-    assert len(lines) == 4
+    assert lines[4] == "" and lines[5] == "how the 1 episodes of greedy went:"  # after the table
     assert lines[0].startswith("| policy | episodes | success")
     assert lines[2].startswith("| greedy | 1 |") and lines[3].startswith("| planner | 1 |")
+
+
+def test_clash_causes_name_the_part_and_the_obstacle_kind() -> None:
+    from hexsandbox.rl.evaluate import clash_cause
+
+    assert clash_cause("the left_front foothold is on obstacle 3", 0.06) == "foothold on a low obstacle"
+    assert clash_cause("the left_front foothold is on obstacle 3", 0.6) == "foothold on a tall obstacle"
+    assert clash_cause("right_rear actuator 2 touched obstacle 0", 1.0) == "leg touched a tall obstacle"
+    assert clash_cause("the body touched obstacle 1", 0.1) == "body touched a low obstacle"
+    swing = clash_cause("the left_rear swing foot touched obstacle 2", 0.1)
+    assert swing == "swing foot touched a low obstacle"
+    assert clash_cause("two footholds are closer than the minimum distance", None) == "footholds too close"
+    assert clash_cause("the centre of mass left the stance triangle (margin 0.01 m)", None) == "fall"
 
 
 def test_metrics_table_formats_rates_as_percent() -> None:

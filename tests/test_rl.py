@@ -564,3 +564,25 @@ def test_foothold_term_pays_for_feet_too_close_and_its_probes_put_a_block_under_
     assert changed[:, :1600].any(1).all() and changed[:, 1600:1744].any(1).all()  # fine and coarse
     assert not changed[:, 1744:].any()  # feet, phase and goal untouched
     assert changed[:, :1600].sum(1).max() <= 11 * 11  # blocks of at most 0.4 m + a cell a side
+
+
+def test_low_gain_lifts_the_low_obstacles_and_travels_with_the_policy(tmp_path: Path) -> None:
+    from hexsandbox.rl.ddpg import scaled
+
+    learner = Learner(dataclasses.replace(SMALL, low_gain=5.0), obs_size=OBS_SIZE, act_size=ACT_SIZE)
+    obs = torch.zeros(1, OBS_SIZE)
+    obs[0, 0], obs[0, 1], obs[0, OBS_SLICES["goal"].start] = 0.05, 1.0, 4.0
+    x = scaled(learner.actor, obs)[0]
+    # heights scaled by 2 (1 / 0.5 m) after the gain: 0.05 m -> 0.6, 1 m -> 3; the goal is untouched
+    torch.testing.assert_close(x[:3], torch.tensor([0.6, 3.0, 0.0]))
+    assert x[OBS_SLICES["goal"].start] == pytest.approx(1.0)
+    plain = Learner(SMALL, obs_size=OBS_SIZE, act_size=ACT_SIZE)
+    assert scaled(plain.actor, obs)[0, 0] == pytest.approx(0.1) and "low_gain" not in plain.actor.state_dict()
+    path = save_policy(tmp_path / "p.pt", learner.actor, SMALL.hidden, "demo", "paper", {})
+    loaded = LearnedPolicy.load(path)
+    probe = np.random.default_rng(0).uniform(0, 0.3, (4, OBS_SIZE)).astype(np.float32)
+    with torch.no_grad():
+        expected = learner.actor.eval()(torch.from_numpy(probe)).numpy()
+    np.testing.assert_allclose(loaded.act(probe), expected, rtol=1e-6)
+    with pytest.raises(ValueError, match="low_gain"):
+        Learner(dataclasses.replace(SMALL, low_gain=5.0), obs_size=8, act_size=2)

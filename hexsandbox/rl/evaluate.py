@@ -18,6 +18,11 @@ Metrics (:meth:`EvalResult.metrics`, the ``--json`` keys):
 - ``reward_paper`` / ``reward_deeploco``: mean episode return under eq. 1 / eq. 2-3.
 - ``llc_error_mean``: mean LLC error over every step of every episode [m].
 
+Besides, :meth:`EvalResult.outcomes` counts how the episodes went: the first target reached, or
+each kind of clash before it (a foothold on a low or a tall obstacle, a part of the robot touching
+one, footholds too close, ...: :func:`clash_cause`), or the step limit reached first. The text
+reports print it; the JSON keeps to the keys above.
+
 Code (the web app, the README tables) calls :func:`evaluate`; the CLI calls :func:`run`.
 """
 
@@ -25,7 +30,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,7 +42,7 @@ import numpy as np
 from hexsandbox.controllers.leg import LEG_CONTROLLERS, LegController, make_leg_controller
 from hexsandbox.controllers.policies import Policy, load_policy
 from hexsandbox.env import EnvConfig, NavCore
-from hexsandbox.maps import Map, builtin_map, builtin_map_names, load_map, random_map
+from hexsandbox.maps import LOW_HEIGHTS, Map, builtin_map, builtin_map_names, load_map, random_map
 from hexsandbox.rl.suite import suite_maps
 from hexsandbox.rl.topview import EpisodeRecord, plot_topview
 from hexsandbox.robot import load_robot, swing_legs
@@ -67,6 +74,26 @@ class EpisodeSummary:
     reward_deeploco: float  # return under eq. 2-3
     llc_error: float  # mean LLC error over its steps [m]
     detail: str = ""  # the world's sentence saying what clashed ("" if truncated)
+    cause: str = ""  # the clash's kind, :func:`clash_cause` ("" if truncated)
+
+
+def clash_cause(detail: str, obstacle_height: float | None) -> str:
+    """The kind of a clash, from the world's sentence and the height of the obstacle it names (if
+    any): "foothold on a low obstacle", "leg touched a tall obstacle", "footholds too close", ..."""
+    kind = "low" if obstacle_height is not None and obstacle_height <= LOW_HEIGHTS[1] else "tall"
+    if "foothold is on obstacle" in detail:
+        return f"foothold on a {kind} obstacle"
+    if "swing foot touched" in detail:
+        return f"swing foot touched a {kind} obstacle"
+    if "body touched" in detail:
+        return f"body touched a {kind} obstacle"
+    if "touched obstacle" in detail:
+        return f"leg touched a {kind} obstacle"
+    for words, cause in (("closer than", "footholds too close"), ("legs would cross", "legs crossing"),
+                         ("centre of mass", "fall"), ("workspace", "out of the workspace")):  # fmt: skip
+        if words in detail:
+            return cause
+    return detail or "clash"
 
 
 @dataclass(frozen=True)
@@ -76,6 +103,22 @@ class EvalResult:
     policy: str
     episodes: list[EpisodeSummary]
     records: list[EpisodeRecord] | None = None
+
+    def outcomes(self) -> Counter[str]:
+        """How the episodes went, counted: "first target reached", "clash before the first target:
+        <cause>", "step limit before the first target", and "clash after the first target: <cause>"
+        (those also count as reached)."""
+        out: Counter[str] = Counter()
+        for e in self.episodes:
+            if e.targets > 0:
+                out["first target reached"] += 1
+                if e.event:
+                    out[f"  then a clash: {e.cause}"] += 1
+            elif e.event:
+                out[f"clash before the first target: {e.cause}"] += 1
+            else:
+                out["step limit before the first target"] += 1
+        return out
 
     def metrics(self) -> dict[str, float | int]:
         """The summary, keyed by :data:`METRIC_KEYS` (see the module docstring)."""
@@ -202,6 +245,9 @@ def evaluate(
                     ep.targets_xy.append(info["target"][w].copy())
             if terminated[w] or truncated[w]:
                 clash = event if terminated[w] else None
+                detail = str(info["detail"][w]) if terminated[w] else ""
+                hit = re.search(r"obstacle (\d+)", detail)
+                height = float(core.state.obstacles.height[w, int(hit.group(1))]) if hit else None
                 summaries[ep.index] = EpisodeSummary(
                     ep.map.name,
                     ep.steps,
@@ -210,7 +256,8 @@ def evaluate(
                     ep.reward_paper,
                     ep.reward_deeploco,
                     ep.llc_error_sum / ep.steps,
-                    str(info["detail"][w]) if terminated[w] else "",
+                    detail,
+                    clash_cause(detail, height) if clash else "",
                 )
                 if record:
                     records[ep.index] = _record(ep, core, w, clash)
@@ -346,6 +393,21 @@ def _report(result: EvalResult, maps_label: str, args: argparse.Namespace) -> st
         "llc_error_mean": "LLC error [m]",
     }
     lines += [f"  {label:<22}{m[key]:.4g}" for key, label in labels.items()]
+    return "\n".join([*lines, "", outcomes_text(result)])
+
+
+def outcomes_text(result: EvalResult) -> str:
+    """:meth:`EvalResult.outcomes` as lines of text, the commonest first."""
+    counts = result.outcomes()
+    n = len(result.episodes)
+    order = sorted(counts, key=lambda k: (k.startswith("  "), -counts[k]))
+    reached = [k for k in order if k.startswith("  ")]
+    rest = [k for k in order if not k.startswith("  ")]
+    lines = [f"how the {n} episodes of {result.policy} went:"]
+    for key in rest:
+        lines.append(f"  {counts[key]:>4}  {key}")
+        if key == "first target reached":
+            lines += [f"  {counts[k]:>4}  {k}" for k in reached]
     return "\n".join(lines)
 
 
@@ -385,6 +447,8 @@ def run(args: argparse.Namespace) -> int:
             print(json.dumps(results[names[0]].metrics()))
     elif args.compare:
         print(metrics_table({k: r.metrics() for k, r in results.items()}))
+        for r in results.values():
+            print("\n" + outcomes_text(r))
     else:
         print(_report(results[names[0]], label, args))
     return 0
