@@ -12,7 +12,9 @@ import sys
 COMMANDS: dict[str, tuple[str, str]] = {
     "serve": ("hexsandbox.app.server", "run the browser sandbox: world, 3-D scene, editing, training"),
     "train": ("hexsandbox.rl.train", "train a high-level controller (DDPG / TD3)"),
-    "eval": ("hexsandbox.rl.evaluate", "evaluate a policy on maps; print a table or JSON, draw a top view"),
+    "eval": ("hexsandbox.rl.evaluate",
+             "evaluate a policy on maps; print a table and how the episodes went (which clashes, "
+             "which ran out of steps) or JSON, draw a top view"),
     "plot": ("hexsandbox.rl.plot", "draw learning curves of training runs as PNG"),
     "ship": ("hexsandbox.rl.ship", "make a training run's policy the shipped one, with its evaluation"),
     "train-llc": ("hexsandbox.controllers.llc_train", "train the learned low-level (leg) controller"),
