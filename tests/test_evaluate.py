@@ -46,7 +46,8 @@ def test_each_episode_is_counted_once_in_map_order() -> None:
     assert m["mean_steps"] == pytest.approx(np.mean([e.steps for e in small.episodes]))
     # How they went: both wall_gap episodes hit its tall wall, far ran out of steps.
     out = small.outcomes()
-    assert out["first target reached"] == 2 and out["step limit before the first target"] == 1
+    assert out["first target reached"] == 2
+    assert out["step limit before the first target, farther than 1.5 m of it"] == 1
     walls = [k for k in out if k.startswith("clash before the first target:")]
     assert sum(out[k] for k in walls) == 2 and all(k.endswith("a tall obstacle") for k in walls)
     # The batch size does not change any episode (each has its own seeded targets).

@@ -60,6 +60,7 @@ METRIC_KEYS = (
     "llc_error_mean",
 )
 DEFAULT_RANDOM_EPISODES = 20  # ``--maps random`` without ``--episodes``
+NEAR_TARGET = 1.5  # [m] an episode out of steps this close to its first target was circling it
 
 
 @dataclass(frozen=True)
@@ -75,6 +76,7 @@ class EpisodeSummary:
     llc_error: float  # mean LLC error over its steps [m]
     detail: str = ""  # the world's sentence saying what clashed ("" if truncated)
     cause: str = ""  # the clash's kind, :func:`clash_cause` ("" if truncated)
+    distance: float = float("nan")  # from the body to the target it was pursuing, at the end [m]
 
 
 def clash_cause(detail: str, obstacle_height: float | None) -> str:
@@ -105,9 +107,9 @@ class EvalResult:
     records: list[EpisodeRecord] | None = None
 
     def outcomes(self) -> Counter[str]:
-        """How the episodes went, counted: "first target reached", "clash before the first target:
-        <cause>", "step limit before the first target", and "clash after the first target: <cause>"
-        (those also count as reached)."""
+        """How the episodes went, counted: "first target reached" (with "  then a clash: <cause>" for
+        those a clash ended later), "clash before the first target: <cause>", and "step limit before
+        the first target, within|farther than 1.5 m of it" (within: it was circling the target)."""
         out: Counter[str] = Counter()
         for e in self.episodes:
             if e.targets > 0:
@@ -117,7 +119,8 @@ class EvalResult:
             elif e.event:
                 out[f"clash before the first target: {e.cause}"] += 1
             else:
-                out["step limit before the first target"] += 1
+                near = "within" if e.distance <= NEAR_TARGET else "farther than"
+                out[f"step limit before the first target, {near} {NEAR_TARGET:g} m of it"] += 1
         return out
 
     def metrics(self) -> dict[str, float | int]:
@@ -258,6 +261,7 @@ def evaluate(
                     ep.llc_error_sum / ep.steps,
                     detail,
                     clash_cause(detail, height) if clash else "",
+                    float(np.linalg.norm(core.target[w] - core.state.position[w, :2])),
                 )
                 if record:
                     records[ep.index] = _record(ep, core, w, clash)
