@@ -170,10 +170,14 @@ class FootholdTerm:
         k = torch.arange(-self.REACH, self.REACH + 1)
         self.window = torch.stack(torch.meshgrid(k, k, indexing="ij"), -1).reshape(-1, 2)  # (W, 2)
 
+    @staticmethod
+    def phase(obs: torch.Tensor) -> torch.Tensor:
+        """``(B,)`` long: the tripod group that swings next (0: A, 1: B)."""
+        return obs[:, OBS_SLICES["phase"]].round().long().clamp(0, 1)[:, 0]
+
     def footholds(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """The swing footholds ``(B, 3, 2)`` in BCS [m] (as ``hexsandbox.obs.action_to_footholds``)."""
-        phase = obs[:, OBS_SLICES["phase"]].round().long().clamp(0, 1)[:, 0]
-        return self.nominal[phase] + action.clamp(-1.0, 1.0).reshape(-1, 3, 2) * self.scale
+        return self.nominal[self.phase(obs)] + action.clamp(-1.0, 1.0).reshape(-1, 3, 2) * self.scale
 
     def clearance(self, obs: torch.Tensor, footholds: torch.Tensor) -> torch.Tensor:
         """``(B, 3)`` [m]: each foothold's signed distance to the obstacles of the fine map, ``inf``
@@ -197,9 +201,8 @@ class FootholdTerm:
         ``max(0, spacing - distance)``."""
         footholds = self.footholds(obs, action)
         on = torch.relu(self.margin - self.clearance(obs, footholds)).sum(-1)
-        phase = obs[:, OBS_SLICES["phase"]].round().long().clamp(0, 1)[:, 0]
         feet = obs[:, OBS_SLICES["feet"]].reshape(-1, 6, 2)
-        stance = feet.gather(1, self.stance[phase][..., None].expand(-1, -1, 2))  # (B, 3, 2)
+        stance = feet.gather(1, self.stance[self.phase(obs)][..., None].expand(-1, -1, 2))  # (B, 3, 2)
         others = torch.cat([footholds, stance], 1)  # (B, 6, 2): swing footholds first
         d = ((footholds[:, :, None] - others[:, None]) ** 2).sum(-1).add(1e-12).sqrt()  # (B, 3, 6)
         pairs = torch.ones(3, 6, dtype=torch.bool).triu(1)  # each swing-swing pair once, no self
@@ -430,8 +433,8 @@ class Learner:
                 raise ValueError(
                     f"learner state tensor {k} has shape {tuple(theirs[k].shape)}, expected {tuple(v.shape)}"
                 )
-        for k in [k for k in ("actor.obs_offset", "actor.obs_scale", "actor.low_gain") if k in mine]:
-            if not torch.equal(theirs[k], mine[k]):
+        for k in ("actor.obs_offset", "actor.obs_scale", "actor.low_gain"):
+            if k in mine and not torch.equal(theirs[k], mine[k]):
                 raise ValueError("learner state was trained with a different observation scaling")
         for m, module in self._modules().items():
             module.load_state_dict({k[len(m) + 1 :]: v for k, v in theirs.items() if k.startswith(m + ".")})
