@@ -117,6 +117,18 @@ class LearnerConfig:
     """with ``foothold_weight``: the term is paid on probe states too, the batch's observations with a
     random block painted under one of the actor's own footholds (``FootholdTerm.probes``); a foot
     on an obstacle is rare in the replay memory, so the actor seldom learns there to move it"""
+    foothold_correction: float = 0.0
+    """> 0: the actor ends in a foothold correction (``hexsandbox.rl.ddpg.FootholdCorrection``): each
+    swing foothold within this clearance [m] of an obstacle cell of the observation's fine height
+    map, within ``foothold_correction_tall`` of a tall one (> 0.1 m), or within ``foothold_spacing``
+    of another foot, moves to the nearest point the action can ask for that is clear and keeps the
+    body's target inside both support triangles; the policy file carries it. The critic sees the
+    corrected actions, the cloning and foothold terms the network's own. 0.12 = 0.08 m from the
+    obstacle's edge (as the stepping planner keeps) and a cell's half-diagonal; 0: off"""
+    foothold_correction_tall: float = 0.25
+    """the foothold correction's clearance [m] from a tall obstacle's cells (> 0.1 m): the legs slope
+    up toward the body and touch a tall obstacle long before the foot does (at most 0.3 m, the reach
+    of ``FootholdTerm.clearance``)"""
     mirror: bool = False
     """replace each sample of every batch, with probability 1/2, by its left-right mirror image
     (``hexsandbox.obs.mirror_layout``): the robot is symmetric, so this doubles the data for free"""
@@ -157,10 +169,16 @@ class LearnerConfig:
             )
         noises = ("ou_sigma", "input_noise", "output_noise", "target_noise", "target_noise_clip")
         noises += ("demo_noise", "bc_weight", "eval_every_s", "foothold_weight", "foothold_margin")
-        noises += ("foothold_spacing", "low_gain")
+        noises += ("foothold_spacing", "low_gain", "foothold_correction")
         for field in noises:
             if getattr(self, field) < 0.0:
                 raise ValueError(f"LearnerConfig.{field} must be >= 0, got {getattr(self, field)}")
+        if not 0.0 < self.foothold_correction_tall <= 0.3 or self.foothold_correction > 0.3:
+            raise ValueError(
+                "LearnerConfig: foothold_correction and foothold_correction_tall must be at most 0.3 m "
+                f"(the reach of the clearance), and the tall one > 0; got {self.foothold_correction}, "
+                f"{self.foothold_correction_tall}"
+            )
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict (tuples become lists)."""

@@ -24,7 +24,9 @@ from hexsandbox.obs import ACT_SIZE, ACTION_SCALE, OBS_SIZE, OBS_SLICES, mirror_
 from hexsandbox.rl.buffer import ReplaySample
 from hexsandbox.rl.config import LearnerConfig
 from hexsandbox.robot import load_robot, swing_legs
+from hexsandbox.world.gait import stability_margin
 from hexsandbox.world.heightmap import (
+    COARSE_CELLS,
     COARSE_RES,
     FINE_CELLS,
     FINE_RES,
@@ -92,8 +94,9 @@ class Actor(nn.Module):
 
     The observation scaling is a fixed (non-learned) part of the network, kept as buffers
     (``obs_offset``, ``obs_scale`` and, if set, ``low_gain``: see :func:`scaled`) so that checkpoints
-    carry it with the weights. In training mode the paper's Gaussian noise is added to input and
-    output.
+    carry it with the weights; so is, if set, the foothold correction that ends it (buffer
+    ``correction``: margin, tall margin, spacing [m]; :class:`FootholdCorrection`). In training mode
+    the paper's Gaussian noise is added to input and output.
     """
 
     def __init__(
@@ -106,20 +109,34 @@ class Actor(nn.Module):
         input_noise: float = 0.0,
         output_noise: float = 0.0,
         low_gain: float = 0.0,
+        correction: tuple[float, float, float] | None = None,
     ) -> None:
         super().__init__()
         _scaling_buffers(self, obs_offset, obs_scale, low_gain)
         self.net = mlp(obs_size, hidden, act_size)
         self.input_noise = input_noise
         self.output_noise = output_noise
+        self.corrector = None
+        if correction is not None:  # only then, so that files from before the option load unchanged
+            self.register_buffer("correction", torch.tensor(correction, dtype=torch.float32))
+            self.corrector = FootholdCorrection(*correction)
 
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+    def propose(self, obs: torch.Tensor) -> torch.Tensor:
+        """The network's own action, before :meth:`correct`."""
         if self.training and self.input_noise > 0.0:
             obs = obs + self.input_noise * torch.randn_like(obs)
         action = torch.tanh(self.net(scaled(self, obs)))
         if self.training and self.output_noise > 0.0:
             action = (action + self.output_noise * torch.randn_like(action)).clamp(-1.0, 1.0)
         return action
+
+    def correct(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """``action`` with its footholds corrected (:class:`FootholdCorrection`), if the actor has a
+        ``correction``; else unchanged."""
+        return action if self.corrector is None else self.corrector(obs, action)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.correct(obs, self.propose(obs))
 
 
 class Critic(nn.Module):
@@ -179,16 +196,16 @@ class FootholdTerm:
         """The swing footholds ``(B, 3, 2)`` in BCS [m] (as ``hexsandbox.obs.action_to_footholds``)."""
         return self.nominal[self.phase(obs)] + action.clamp(-1.0, 1.0).reshape(-1, 3, 2) * self.scale
 
-    def clearance(self, obs: torch.Tensor, footholds: torch.Tensor) -> torch.Tensor:
-        """``(B, 3)`` [m]: each foothold's signed distance to the obstacles of the fine map, ``inf``
-        where none is within reach."""
+    def clearance(self, obs: torch.Tensor, footholds: torch.Tensor, above: float = 0.0) -> torch.Tensor:
+        """``(B, K)`` [m]: each of the footholds ``(B, K, 2)``' signed distance to the obstacles
+        taller than ``above`` [m] of the fine map, ``inf`` where none is within reach."""
         half = FINE_CELLS * FINE_RES / 2
         cell = torch.floor((footholds.detach() + half) / FINE_RES).long()  # (B, 3, 2) the foothold's [i, j]
         ij = cell[:, :, None, :] + self.window  # (B, 3, W, 2)
         on_map = ((ij >= 0) & (ij < FINE_CELLS)).all(-1)
         flat = (ij[..., 0] * FINE_CELLS + ij[..., 1]).clamp(0, FINE_SIZE - 1)
         heights = obs[:, :FINE_SIZE].gather(1, flat.reshape(len(obs), -1)).reshape(flat.shape)
-        marked = on_map & (heights > 0.0)
+        marked = on_map & (heights > above)
         centres = -half + FINE_RES * (ij + 0.5)
         d = ((footholds[:, :, None, :] - centres) ** 2).sum(-1).add(1e-12).sqrt()  # (B, 3, W)
         to_marked = d.masked_fill(~marked, float("inf")).min(-1).values
@@ -225,6 +242,92 @@ class FootholdTerm:
             covered = ((centres - centre[:, None]).abs() <= half[:, None] + cell_half).all(-1)  # (B, cells)
             out[:, sl] = torch.where(covered, torch.maximum(out[:, sl], height), out[:, sl])
         return out
+
+
+class FootholdCorrection:
+    """The last stage of a policy trained with ``foothold_correction``: each swing foothold of an
+    action that lies within ``margin`` of an obstacle of the observation's fine height map
+    (:meth:`FootholdTerm.clearance`) moves to the nearest point of a ring pattern round it (steps of
+    0.02 m, up to 0.40 m) that is clear by ``margin``, that the action can ask for, and that keeps
+    ``spacing`` from the other feet; where no point is, the foothold stays. It reads the
+    observation alone, as a robot would correct its footholds on its own height map. The feet are
+    taken one after another, each against the others as corrected so far.
+
+    The result carries the gradient of the uncorrected action (straight through), so that the
+    critic's gradient still reaches the actor where a foot was moved."""
+
+    GRID = 0.04  # [m]
+    STABLE = 0.06  # the world's stability margin (0.04 m) and 0.02 m to spare [m]
+
+    def __init__(self, margin: float, spacing: float, tall_margin: float) -> None:
+        self.margin, self.spacing, self.tall_margin = margin, spacing, tall_margin
+        self.term = FootholdTerm(margin, spacing)
+        # The points an action can ask for, on a grid of GRID [m] across the action's range.
+        n = np.round(ACTION_SCALE / self.GRID).astype(int)
+        ax = [torch.arange(-k, k + 1) * self.GRID for k in n]
+        self.grid = torch.stack(torch.meshgrid(*ax, indexing="ij"), -1).reshape(-1, 2).float()  # (G, 2)
+        self.stance_mean = torch.as_tensor(load_robot().reference_feet[:, :2].mean(0), dtype=torch.float32)
+        self.corners = torch.tensor([[1.0, 1.0], [1.0, -1.0], [-1.0, 1.0], [-1.0, -1.0]])
+
+    def _stable(self, tries: torch.Tensor, swing: torch.Tensor, stance: torch.Tensor) -> torch.Tensor:
+        """``(P, G)``: whether the body's target (where the nominal stance fits the six footholds:
+        their mean, less the stance's own) lies ``STABLE`` inside both the stance triangle and the
+        triangle of the new footholds, for each foothold ``tries`` ``(P, G, 2)`` of the foot being
+        moved with the other swing feet ``swing`` ``(P, 2, 2)`` and ``stance`` ``(P, 3, 2)``."""
+        p, g = tries.shape[:2]
+        rest = swing.sum(1) + stance.sum(1)  # (P, 2)
+        centre = ((rest[:, None] + tries) / 6 - self.stance_mean).reshape(-1, 2).numpy()
+        new = torch.cat([swing[:, None].expand(-1, g, -1, -1), tries[:, :, None]], 2)  # (P, G, 3, 2)
+        old = stance[:, None].expand(-1, g, -1, -1)
+        ok = [stability_margin(centre, tri.reshape(-1, 3, 2).numpy()) >= self.STABLE for tri in (new, old)]
+        return torch.from_numpy(ok[0] & ok[1]).reshape(p, g)
+
+    def _clear(self, obs: torch.Tensor, footholds: torch.Tensor) -> torch.Tensor:
+        """``(B, K)``: whether each of the footholds ``(B, K, 2)`` keeps its margins. Near the fine
+        map's edge and beyond, the coarse cells under the foothold's square of +-``tall_margin`` must
+        be bare too."""
+        term = self.term
+        low = term.clearance(obs, footholds) >= self.margin
+        clear = low & (term.clearance(obs, footholds, above=LOW_KNEE) >= self.tall_margin)
+        edge = FINE_CELLS * FINE_RES / 2 - self.tall_margin
+        off = (footholds.abs() > edge).any(-1)
+        if off.any():
+            half = COARSE_CELLS * COARSE_RES / 2
+            for corner in self.corners:
+                ij = torch.floor((footholds + corner * self.tall_margin + half) / COARSE_RES).long()
+                flat = (ij.clamp(0, COARSE_CELLS - 1) * torch.tensor([COARSE_CELLS, 1])).sum(-1)
+                coarse = obs[:, FINE_SIZE:HEIGHT_MAP_SIZE].gather(1, flat.reshape(len(obs), -1))
+                clear &= ~off | (coarse.reshape(flat.shape) <= 0.0)
+        return clear
+
+    def __call__(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        term = self.term
+        with torch.no_grad():
+            fh = term.footholds(obs, action)  # (B, 3, 2)
+            phase = term.phase(obs)
+            nominal = term.nominal[phase]
+            feet = obs[:, OBS_SLICES["feet"]].reshape(-1, 6, 2)
+            stance = feet.gather(1, term.stance[phase][..., None].expand(-1, -1, 2))
+            near = torch.cdist(fh, torch.cat([fh, stance], 1)) + torch.eye(3, 6) * 1e3
+            need = ~self._clear(obs, fh) | (near.min(-1).values < self.spacing)
+            if not need.any():
+                return action
+            for k in range(3):
+                rows = need[:, k].nonzero()[:, 0]
+                if len(rows) == 0:
+                    continue
+                tries = nominal[rows, k][:, None] + self.grid  # (P, G, 2)
+                swing = fh[rows][:, [j for j in range(3) if j != k]]  # (P, 2, 2) the other swing feet
+                others = torch.cat([swing, stance[rows]], 1)
+                good = self._clear(obs[rows], tries)
+                good &= torch.cdist(tries, others).min(-1).values >= self.spacing
+                good &= self._stable(tries, swing, stance[rows])
+                dist = (tries - fh[rows, k][:, None]).norm(dim=-1).masked_fill(~good, float("inf"))
+                best = dist.argmin(-1)
+                found = good.any(-1)
+                fh[rows[found], k] = tries[found, best[found]]
+            corrected = ((fh - nominal) / term.scale).reshape(-1, 6).clamp(-1.0, 1.0)
+        return action + (corrected - action).detach()
 
 
 class OUNoise:
@@ -278,7 +381,13 @@ class Learner:
         scaling = (self.obs_offset, self.obs_scale)
         if c.low_gain > 0.0 and obs_size != OBS_SIZE:
             raise ValueError("LearnerConfig.low_gain needs the HLC's observation layout")
-        self.actor = Actor(obs_size, act_size, c.hidden, *scaling, c.input_noise, c.output_noise, c.low_gain)
+        if c.foothold_correction > 0.0 and (obs_size, act_size) != (OBS_SIZE, ACT_SIZE):
+            raise ValueError("LearnerConfig.foothold_correction needs the HLC's observation and actions")
+        correction = None
+        if c.foothold_correction > 0.0:
+            correction = (c.foothold_correction, c.foothold_correction_tall, c.foothold_spacing)
+        self.actor = Actor(obs_size, act_size, c.hidden, *scaling, c.input_noise, c.output_noise, c.low_gain,
+                           correction)  # fmt: skip
         self.actor_target = copy.deepcopy(self.actor).eval()
         self.critics = nn.ModuleList(
             Critic(obs_size, act_size, c.hidden, *scaling, c.low_gain)
@@ -308,16 +417,17 @@ class Learner:
         obs_t = torch.as_tensor(np.asarray(obs, dtype=np.float32))
         self.actor.train(explore)
         with torch.no_grad():
-            action = self.actor(obs_t).numpy().astype(np.float64)
+            action = self.actor.propose(obs_t)
+            if explore:
+                if action.shape != self.ou.x.shape:
+                    raise ValueError(
+                        f"Learner.act: {action.shape[0]} observations, but OU noise is for "
+                        f"{self.ou.x.shape[0]} worlds"
+                    )
+                action = (action + torch.from_numpy(self.ou.sample()).float()).clamp(-1.0, 1.0)
+            action = self.actor.correct(obs_t, action)  # the noisy action's footholds too
         self.actor.train(True)
-        if explore:
-            if action.shape != self.ou.x.shape:
-                raise ValueError(
-                    f"Learner.act: {action.shape[0]} observations, but OU noise is for "
-                    f"{self.ou.x.shape[0]} worlds"
-                )
-            action = action + self.ou.sample()
-        return np.clip(action, -1.0, 1.0).astype(np.float32)
+        return action.numpy().astype(np.float32)
 
     def update(self, batch: ReplaySample) -> dict[str, float]:
         """One critic update, and every ``policy_delay``-th call an actor update plus soft target
@@ -327,12 +437,13 @@ class Learner:
         if self.mirror is not None:
             batch = self._mirrored(batch)
         with torch.no_grad():
-            next_action = self.actor_target(batch.next_obs)
+            next_action = self.actor_target.propose(batch.next_obs)
             if c.target_noise > 0.0:
                 noise = (c.target_noise * torch.randn_like(next_action)).clamp(
                     -c.target_noise_clip, c.target_noise_clip
                 )
                 next_action = (next_action + noise).clamp(-1.0, 1.0)
+            next_action = self.actor_target.correct(batch.next_obs, next_action)
             next_q = (
                 torch.stack([q(batch.next_obs, next_action) for q in self.critic_targets]).min(dim=0).values
             )
@@ -346,22 +457,24 @@ class Learner:
         out = {"critic_loss": critic_loss.item() / len(qs), "q_mean": qs[0].mean().item()}
 
         if self.updates % c.policy_delay == 0:
-            action = self.actor(batch.obs)
-            q = self.critics[0](batch.obs, action)
+            # The critic judges the action the world gets (corrected, if the actor corrects), the
+            # cloning and the foothold terms the network's own.
+            own = self.actor.propose(batch.obs)
+            q = self.critics[0](batch.obs, self.actor.correct(batch.obs, own))
             if c.bc_weight > 0.0 and bool(batch.taught.any()):
                 # TD3+BC: the Q term normalised by the batch's mean |Q|, plus cloning of the
                 # teacher's actions where the batch has them.
-                clone = ((action - batch.teacher) ** 2).sum(-1)
+                clone = ((own - batch.teacher) ** 2).sum(-1)
                 bc = (clone * batch.taught).sum() / batch.taught.sum()
                 actor_loss = -q.mean() / q.abs().mean().detach().clamp_min(1e-6) + c.bc_weight * bc
                 out["bc_loss"] = bc.item()
             else:
                 actor_loss = -q.mean()
             if self.foothold is not None:
-                foothold = self.foothold(batch.obs, action).mean()
+                foothold = self.foothold(batch.obs, own).mean()
                 if c.foothold_probes:
-                    probes = self.foothold.probes(batch.obs, action, self.rng)
-                    foothold = foothold + self.foothold(probes, self.actor(probes)).mean()
+                    probes = self.foothold.probes(batch.obs, own, self.rng)
+                    foothold = foothold + self.foothold(probes, self.actor.propose(probes)).mean()
                 actor_loss = actor_loss + c.foothold_weight * foothold
                 out["foothold_loss"] = foothold.item()
             self.actor_opt.zero_grad(set_to_none=True)
@@ -433,7 +546,7 @@ class Learner:
                 raise ValueError(
                     f"learner state tensor {k} has shape {tuple(theirs[k].shape)}, expected {tuple(v.shape)}"
                 )
-        for k in ("actor.obs_offset", "actor.obs_scale", "actor.low_gain"):
+        for k in ("actor.obs_offset", "actor.obs_scale", "actor.low_gain", "actor.correction"):
             if k in mine and not torch.equal(theirs[k], mine[k]):
                 raise ValueError("learner state was trained with a different observation scaling")
         for m, module in self._modules().items():

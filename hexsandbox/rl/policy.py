@@ -5,7 +5,9 @@ A policy checkpoint (``best.pt``, ``final.pt``, the shipped ``policies/hlc.pt``)
 
 - ``state_dict``: the actor's tensors, the fixed observation scaling included
   (``obs_offset``, ``obs_scale``, ``(1759,)``: the network sees ``(obs - offset) * scale``; and, in
-  policies trained with ``low_gain``, the scalar ``low_gain``: ``hexsandbox.rl.ddpg.scaled``);
+  policies trained with ``low_gain``, the scalar ``low_gain``: ``hexsandbox.rl.ddpg.scaled``; in
+  policies trained with ``foothold_correction``, ``correction`` ``(3,)``: margin, tall margin and
+  spacing [m] of ``hexsandbox.rl.ddpg.FootholdCorrection``);
 - ``meta``: ``hidden`` (layer widths), ``obs_size`` 1759, ``act_size`` 6, ``obs_slices``
   (``{name: [start, stop]}``, the layout it was trained on), ``config`` (learner preset name),
   ``reward`` ("paper" | "deeploco") and ``run`` (plain values: seed, episodes, env_steps,
@@ -108,7 +110,16 @@ class LearnedPolicy:
                 raise CheckpointError(f"{source}: state_dict lacks the observation scaling {key!r}")
         scaling = state["obs_offset"].numpy(), state["obs_scale"].numpy()
         low_gain = float(state["low_gain"]) if "low_gain" in state else 0.0
-        actor = Actor(OBS_SIZE, ACT_SIZE, tuple(meta["hidden"]), *scaling, low_gain=low_gain)
+        correction = None
+        if "correction" in state:
+            correction = tuple(float(v) for v in state["correction"].reshape(-1))
+            if len(correction) != 3 or not all(0.0 < v <= 0.3 for v in correction[:2]):
+                raise CheckpointError(
+                    f"{source}: 'correction' must hold (margin, tall margin, spacing) [m], margins in "
+                    f"(0, 0.3], got {correction}"
+                )
+        actor = Actor(OBS_SIZE, ACT_SIZE, tuple(meta["hidden"]), *scaling, low_gain=low_gain,
+                      correction=correction)  # fmt: skip
         require_shapes(path, state, {k: tuple(v.shape) for k, v in actor.state_dict().items()})
         actor.load_state_dict(state)
         return cls(
