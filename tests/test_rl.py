@@ -586,3 +586,101 @@ def test_low_gain_lifts_the_low_obstacles_and_travels_with_the_policy(tmp_path: 
     np.testing.assert_allclose(loaded.act(probe), expected, rtol=1e-6)
     with pytest.raises(ValueError, match="low_gain"):
         Learner(dataclasses.replace(SMALL, low_gain=5.0), obs_size=8, act_size=2)
+
+
+def _world_footholds(state, footholds: np.ndarray) -> np.ndarray:
+    """BCS footholds ``(N, 3, 2)`` of the worlds in ``state`` in the world frame."""
+    c, s = state.rotation[:, 0, 0, None], state.rotation[:, 1, 0, None]
+    fx, fy = footholds[..., 0], footholds[..., 1]
+    return state.position[:, None, :2] + np.stack([c * fx - s * fy, s * fx + c * fy], -1)
+
+
+def test_foothold_correction_moves_feet_off_every_obstacle_the_world_knows() -> None:
+    from hexsandbox.env import NavCore
+    from hexsandbox.maps import random_map
+    from hexsandbox.rl.ddpg import FootholdCorrection
+    from hexsandbox.world import geometry
+    from hexsandbox.world.gait import stability_margin
+
+    n, rng = 64, np.random.default_rng(1)
+    core = NavCore(n, "exact", "paper")
+    core.reset_worlds(range(n), [random_map(s, density=0.25) for s in range(n)],
+                      [np.random.default_rng(s) for s in range(n)])  # fmt: skip
+    corr = FootholdCorrection(margin=0.12, spacing=0.18, tall_margin=0.25)
+    term = corr.term
+    before, after, moved, kept = [], [], 0, 0
+    for _ in range(20):
+        obs = torch.from_numpy(core.observe())
+        action = torch.from_numpy(rng.uniform(-1, 1, (n, ACT_SIZE)).astype(np.float32))
+        fixed = corr(obs, action)
+        assert fixed.abs().max() <= 1.0
+        st = core.state
+        fh0, fh1 = term.footholds(obs, action), term.footholds(obs, fixed)
+        ok = corr._clear(obs, fh1).all(-1).numpy()  # the steps it could make clear
+        changed = (fixed != action).reshape(n, 3, 2).any(-1).numpy()  # moved feet only: others exact
+        moved += changed.sum()
+        kept += (~changed).sum()
+        # Unneeded moves are none: a foot that was clear and apart stays where the network put it.
+        feet = obs[:, OBS_SLICES["feet"]].reshape(-1, 6, 2)
+        stance = feet.gather(1, term.stance[term.phase(obs)][..., None].expand(-1, -1, 2))
+        near = torch.cdist(fh0, torch.cat([fh0, stance], 1)) + torch.eye(3, 6) * 1e3
+        fine = (corr._clear(obs, fh0) & (near.min(-1).values >= 0.18)).numpy()
+        assert fine.sum() > 100 and not (changed & fine).any()
+        world = _world_footholds(st, fh1.numpy().astype(np.float64))
+        on_map = (np.abs(fh1.numpy()) < 0.9).all(-1)
+        # 0.12 m from the nearest marked cell's centre is 0.085 m from the footprint at least
+        hit = geometry.footprint_hits(st.obstacles, world, 0.08) >= 0
+        before.append((geometry.footprint_hits(st.obstacles, _world_footholds(st, fh0.numpy()), 0.03) >= 0)
+                      [on_map & ok[:, None]])  # fmt: skip
+        after.append(hit[on_map & ok[:, None]])
+        # every corrected step keeps the footholds apart and the body's target inside the triangles
+        six = torch.cat([fh1, stance], 1)[ok & changed.any(1)]
+        if len(six):
+            d = torch.cdist(six, six) + torch.eye(6) * 10
+            assert d.min() >= 0.18 - 1e-5
+            centre = (six.mean(1) - corr.stance_mean).numpy()
+            for tri in (six[:, :3], six[:, 3:]):
+                assert stability_margin(centre, tri.numpy()).min() >= corr.STABLE - 1e-5
+        core.step(np.tile([0.6, 0.0], (n, 3)))
+    before, after = np.concatenate(before), np.concatenate(after)
+    assert before.sum() >= 30 and not after.any()
+    assert moved >= 30 and kept > moved
+
+
+def test_foothold_correction_passes_the_gradient_through_and_travels_with_the_policy(tmp_path: Path) -> None:
+    from hexsandbox.robot import load_robot
+
+    cfg = dataclasses.replace(SMALL, foothold_correction=0.12)
+    learner = Learner(cfg, obs_size=OBS_SIZE, act_size=ACT_SIZE)
+    obs = torch.zeros(1, OBS_SIZE)
+    stance = load_robot().reference_feet[:, :2].ravel()
+    obs[0, OBS_SLICES["feet"]] = torch.as_tensor(stance, dtype=torch.float32)
+    action = torch.zeros(1, ACT_SIZE, requires_grad=True)
+    first = learner.actor.corrector.term.footholds(obs, action)[0, 0].detach()
+    i, j = int((first[0] + 1) / 0.05), int((first[1] + 1) / 0.05)
+    obs[0, :1600].view(40, 40)[i - 2 : i + 3, j - 2 : j + 3] = 0.06  # a low block under the first foot
+    fixed = learner.actor.correct(obs, action)
+    assert (fixed[0, :2] != 0).any() and torch.equal(fixed[0, 2:], torch.zeros(4))
+    (grad,) = torch.autograd.grad((fixed * torch.arange(6.0)).sum(), action)
+    torch.testing.assert_close(grad, torch.arange(6.0)[None])  # straight through
+    assert Learner(SMALL, obs_size=OBS_SIZE, act_size=ACT_SIZE).actor.corrector is None
+
+    path = save_policy(tmp_path / "p.pt", learner.actor, SMALL.hidden, "demo", "paper", {})
+    loaded = LearnedPolicy.load(path)
+    assert loaded.actor.corrector is not None and loaded.actor.corrector.margin == pytest.approx(0.12)
+    probe = obs.repeat(3, 1).numpy()
+    with torch.no_grad():
+        expected = learner.actor.eval()(torch.from_numpy(probe)).numpy()
+    np.testing.assert_allclose(loaded.act(probe), expected, rtol=1e-6)
+    learner.actor.train()
+    noisy = learner.act(obs.repeat(cfg.num_envs, 1).numpy(), explore=True)  # noise, then correction
+    term = learner.actor.corrector.term
+    assert learner.actor.corrector._clear(obs, term.footholds(obs, torch.from_numpy(noisy)))[0, 0]
+
+    state = torch.load(path, weights_only=True)
+    state["state_dict"]["correction"] = torch.tensor([0.12, 0.9, 0.18])
+    torch.save(state, tmp_path / "bad.pt")
+    with pytest.raises(CheckpointError, match="correction"):
+        LearnedPolicy.load(tmp_path / "bad.pt")
+    with pytest.raises(ValueError, match="foothold_correction"):
+        LearnerConfig(name="x", foothold_correction=0.5)

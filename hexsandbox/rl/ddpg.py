@@ -312,6 +312,7 @@ class FootholdCorrection:
             need = ~self._clear(obs, fh) | (near.min(-1).values < self.spacing)
             if not need.any():
                 return action
+            moved = torch.zeros_like(need)
             for k in range(3):
                 rows = need[:, k].nonzero()[:, 0]
                 if len(rows) == 0:
@@ -326,8 +327,10 @@ class FootholdCorrection:
                 best = dist.argmin(-1)
                 found = good.any(-1)
                 fh[rows[found], k] = tries[found, best[found]]
-            corrected = ((fh - nominal) / term.scale).reshape(-1, 6).clamp(-1.0, 1.0)
-        return action + (corrected - action).detach()
+                moved[rows[found], k] = True
+            corrected = action.detach().clone().reshape(-1, 3, 2)
+            corrected[moved] = ((fh - nominal) / term.scale).clamp(-1.0, 1.0)[moved]
+        return action + (corrected.reshape(-1, 6) - action).detach()
 
 
 class OUNoise:
