@@ -24,10 +24,12 @@ same episode.
 
 ``info``: ``body_pose`` (x, y, z, roll, pitch, yaw), ``feet_body`` (6, 3), ``feet_world`` (6, 3),
 ``actuator_lengths`` (6, 3), ``targets_reached``, ``event`` (None, "target", "collision", "fall",
-"unsafe"), ``detail`` (what clashed), ``reward_terms``, ``llc_error`` [m] (mean distance between
-a foot and its waypoint when the leg controller left it), ``llc_ticks``, ``foot_slip`` [m],
-``target`` (x, y), ``steps``; with ``record_ticks=True`` also ``ticks``: the tick-by-tick
-``body_pose`` (T, 6), ``feet_body`` (T, 6, 3), ``actuator_lengths`` (T, 6, 3) of the step.
+"unsafe"), ``detail`` (a sentence saying what clashed), ``part`` (what clashed: one of
+``hexsandbox.world.step.CLASH_PARTS``, or ""), ``obstacle`` (the obstacle it touched, or -1),
+``reward_terms``, ``llc_error`` [m] (mean distance between a foot and its waypoint when the leg
+controller left it), ``llc_ticks``, ``foot_slip`` [m], ``target`` (x, y), ``steps``; with
+``record_ticks=True`` also ``ticks``: the tick-by-tick ``body_pose`` (T, 6), ``feet_body``
+(T, 6, 3), ``actuator_lengths`` (T, 6, 3) of the step.
 """
 
 from __future__ import annotations
@@ -207,6 +209,8 @@ class NavCore:
             "targets_reached": self.targets_reached.copy(),
             "event": event,
             "detail": info.detail,
+            "part": info.part,
+            "obstacle": info.obstacle,
             "reward_terms": terms,
             "llc_error": info.llc_error,
             "llc_ticks": info.ticks,
@@ -250,7 +254,7 @@ def _unbatch(info: dict[str, Any]) -> dict[str, Any]:
     out["reward_terms"] = {k: float(v[0]) for k, v in info["reward_terms"].items()}
     if "ticks" in info:  # the ticks this world actually ran (it stops at its event)
         out["ticks"] = {k: v[: out["llc_ticks"], 0] for k, v in info["ticks"].items()}
-    for k in ("targets_reached", "steps", "llc_ticks"):
+    for k in ("targets_reached", "steps", "llc_ticks", "obstacle"):
         out[k] = int(out[k])
     for k in ("llc_error", "foot_slip"):
         out[k] = float(out[k])

@@ -79,15 +79,17 @@ def test_compare_prints_a_markdown_table(capsys: pytest.CaptureFixture[str]) -> 
 
 def test_clash_causes_name_the_part_and_the_obstacle_kind() -> None:
     from hexsandbox.rl.evaluate import clash_cause
+    from hexsandbox.world.step import CLASH_PARTS
 
-    assert clash_cause("the left_front foothold is on obstacle 3", 0.06) == "foothold on a low obstacle"
-    assert clash_cause("the left_front foothold is on obstacle 3", 0.6) == "foothold on a tall obstacle"
-    assert clash_cause("right_rear actuator 2 touched obstacle 0", 1.0) == "leg touched a tall obstacle"
-    assert clash_cause("the body touched obstacle 1", 0.1) == "body touched a low obstacle"
-    swing = clash_cause("the left_rear swing foot touched obstacle 2", 0.1)
-    assert swing == "swing foot touched a low obstacle"
-    assert clash_cause("two footholds are closer than the minimum distance", None) == "footholds too close"
-    assert clash_cause("the centre of mass left the stance triangle (margin 0.01 m)", None) == "fall"
+    assert clash_cause("foothold", 0.06) == "foothold on a low obstacle"
+    assert clash_cause("foothold", 0.6) == "foothold on a tall obstacle"
+    assert clash_cause("leg", 1.0) == "leg touched a tall obstacle"
+    assert clash_cause("body", 0.1) == "body touched a low obstacle"
+    assert clash_cause("swing foot", 0.1) == "swing foot touched a low obstacle"
+    assert clash_cause("footholds too close", None) == "footholds too close"
+    assert clash_cause("fall", None) == "fall"
+    assert clash_cause("workspace", None) == "out of the workspace"
+    assert len({clash_cause(p, 0.05) for p in CLASH_PARTS}) == len(CLASH_PARTS)  # each its own
 
 
 def test_metrics_table_formats_rates_as_percent() -> None:

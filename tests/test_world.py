@@ -158,6 +158,7 @@ def test_foothold_on_an_obstacle_is_a_collision(robot):
     state = make(robot, [Cylinder(float(c[0]), float(c[1]), 0.05, 0.05)])
     _, info = step(robot, state, fh, ExactIK(robot), CFG)
     assert info.event[0] == "collision" and "foothold" in info.detail[0]
+    assert info.part[0] == "foothold" and info.obstacle[0] == 0
 
 
 def test_swing_foot_path_is_tested(robot):
@@ -175,13 +176,14 @@ def test_swing_foot_path_is_tested(robot):
     _, info = step(robot, state, fh, ExactIK(robot), CFG)
     assert info.event[0] == "collision"
     assert "swing foot" in info.detail[0] or "foot touched" in info.detail[0]
+    assert info.part[0] in ("swing foot", "leg") and info.obstacle[0] == 0
 
 
 def test_body_clash(robot):
     # A tall block under the body centre, between the legs, reaching the body's bottom.
     state = make(robot, [Cylinder(0.0, 0.0, 0.1, 0.9)])
-    hit, why = robot_hits(robot, state.position, state.rotation, state.feet_body, state.obstacles, CFG)
-    assert hit[0] == 0 and "body" in why[0]
+    hit, what, why = robot_hits(robot, state.position, state.rotation, state.feet_body, state.obstacles, CFG)
+    assert hit[0] == 0 and what[0] == "the body" and why[0] == "the body touched obstacle 0"
 
 
 def test_fall(robot):
@@ -192,7 +194,7 @@ def test_fall(robot):
         [(0.5, 0.3), (0.4, 0.4), (0.3, 0.0)]
     )
     _, info = step(robot, state, fh, ExactIK(robot), CFG)
-    assert info.event[0] == "fall", info.detail[0]
+    assert info.event[0] == "fall" and info.part[0] == "fall" and info.obstacle[0] == -1, info.detail[0]
     # The same swing, a little shorter, keeps the margin and walks on.
     _, info = step(robot, state, fh - 0.15, ExactIK(robot), CFG)
     assert info.event[0] is None
@@ -205,16 +207,16 @@ def test_unsafe_states(robot):
     close = nominal.copy()
     close[0, 2] = close[0, 0] + [0.05, 0.05]  # left_rear's foothold next to left_front's
     _, info = step(robot, state, close, ctrl, CFG)
-    assert info.event[0] == "unsafe" and "closer" in info.detail[0]
+    assert info.event[0] == "unsafe" and "closer" in info.detail[0] and info.part[0] == "footholds too close"
     crossing = nominal.copy()
     crossing[0, 0, 0] = -1.0  # left_front steps behind left_middle
     crossing[0, 0, 1] = 0.95
     _, info = step(robot, state, crossing, ctrl, CFG)
-    assert info.event[0] == "unsafe" and "cross" in info.detail[0]
+    assert info.event[0] == "unsafe" and "cross" in info.detail[0] and info.part[0] == "legs crossing"
     far = nominal.copy()
     far[0, 1, 1] -= 0.9  # right_middle out of reach
     _, info = step(robot, state, far, ctrl, CFG)
-    assert info.event[0] == "unsafe" and "workspace" in info.detail[0]
+    assert info.event[0] == "unsafe" and "workspace" in info.detail[0] and info.part[0] == "workspace"
 
 
 def test_batched_step_equals_single_steps(robot):

@@ -273,7 +273,7 @@ class WorldLoop:
         start = np.array([[world_map.start.x, world_map.start.y, world_map.start.yaw]])
         obstacles = Obstacles.from_maps([world_map])
         s = reset_state(self._robot, start, obstacles, self._wcfg)
-        hit, detail = robot_hits(self._robot, s.position, s.rotation, s.feet_body, obstacles, self._wcfg)
+        hit, _, detail = robot_hits(self._robot, s.position, s.rotation, s.feet_body, obstacles, self._wcfg)
         if hit[0] >= 0:
             raise EditError(f"obstacles[{hit[0]}]: the map's start is not free ({detail[0]})")
         self._set_objects(world_map)
@@ -545,10 +545,9 @@ class WorldLoop:
         poses += [(pose[:, :3], rpy_to_matrix(pose[:, 3:]), shown.feet_body[None]),
                   (s.position, s.rotation, s.feet_body)]  # fmt: skip
         for position, rotation, feet_body in poses:
-            hit, detail = robot_hits(self._robot, position, rotation, feet_body, obstacles, self._wcfg)
+            hit, part, _ = robot_hits(self._robot, position, rotation, feet_body, obstacles, self._wcfg)
             if hit[0] >= 0:
-                part = str(detail[0]).replace("touched obstacle 0", "").strip()
-                raise EditError(f"x: the {item.kind} would touch the robot ({part})")
+                raise EditError(f"x: the {item.kind} would touch the robot ({part[0]})")
 
 
 def _kind(item: MapItem) -> str:

@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import sys
 from collections import Counter
 from collections.abc import Sequence
@@ -79,23 +78,16 @@ class EpisodeSummary:
     distance: float = float("nan")  # from the body to the target it was pursuing, at the end [m]
 
 
-def clash_cause(detail: str, obstacle_height: float | None) -> str:
-    """The kind of a clash, from the world's sentence and the height of the obstacle it names (if
-    any): "foothold on a low obstacle", "leg touched a tall obstacle", "footholds too close", ..."""
+def clash_cause(part: str, obstacle_height: float | None) -> str:
+    """The kind of a clash, from what clashed (``StepInfo.part``) and the height of the obstacle it
+    touched (if any): "foothold on a low obstacle", "leg touched a tall obstacle", "footholds too
+    close", ..."""
     kind = "low" if obstacle_height is not None and obstacle_height <= LOW_HEIGHTS[1] else "tall"
-    if "foothold is on obstacle" in detail:
-        return f"foothold on a {kind} obstacle"
-    if "swing foot touched" in detail:
-        return f"swing foot touched a {kind} obstacle"
-    if "body touched" in detail:
-        return f"body touched a {kind} obstacle"
-    if "touched obstacle" in detail:
-        return f"leg touched a {kind} obstacle"
-    for words, cause in (("closer than", "footholds too close"), ("legs would cross", "legs crossing"),
-                         ("centre of mass", "fall"), ("workspace", "out of the workspace")):  # fmt: skip
-        if words in detail:
-            return cause
-    return detail or "clash"
+    touching = {"foothold": "foothold on", "swing foot": "swing foot touched", "body": "body touched",
+                "leg": "leg touched"}  # fmt: skip
+    if part in touching:
+        return f"{touching[part]} a {kind} obstacle"
+    return {"workspace": "out of the workspace"}.get(part, part or "clash")
 
 
 @dataclass(frozen=True)
@@ -249,8 +241,8 @@ def evaluate(
             if terminated[w] or truncated[w]:
                 clash = event if terminated[w] else None
                 detail = str(info["detail"][w]) if terminated[w] else ""
-                hit = re.search(r"obstacle (\d+)", detail)
-                height = float(core.state.obstacles.height[w, int(hit.group(1))]) if hit else None
+                hit = int(info["obstacle"][w])
+                height = float(core.state.obstacles.height[w, hit]) if hit >= 0 else None
                 summaries[ep.index] = EpisodeSummary(
                     ep.map.name,
                     ep.steps,
@@ -260,7 +252,7 @@ def evaluate(
                     ep.reward_deeploco,
                     ep.llc_error_sum / ep.steps,
                     detail,
-                    clash_cause(detail, height) if clash else "",
+                    clash_cause(str(info["part"][w]), height) if clash else "",
                     float(np.linalg.norm(core.target[w] - core.state.position[w, :2])),
                 )
                 if record:

@@ -54,6 +54,9 @@ from hexsandbox.world.gait import (
 from hexsandbox.world.obstacles import Obstacles
 
 CLASH_EVENTS = ("collision", "fall", "unsafe")
+# What a clash was, as ``StepInfo.part`` says: the first four touch an obstacle (``StepInfo.obstacle``).
+CLASH_PARTS = ("foothold", "swing foot", "body", "leg",
+               "footholds too close", "legs crossing", "fall", "workspace")  # fmt: skip
 # Neighbouring legs around the body, for the legs-crossing test (leg order of LEG_NAMES).
 NEIGHBOURS = ((0, 1), (1, 2), (2, 5), (5, 4), (4, 3), (3, 0))
 
@@ -109,6 +112,8 @@ class StepInfo:
 
     event: np.ndarray  # (N,) object: None, "collision", "fall" or "unsafe"
     detail: np.ndarray  # (N,) object: a sentence saying what clashed, or ""
+    part: np.ndarray  # (N,) object: what clashed, one of CLASH_PARTS, or ""
+    obstacle: np.ndarray  # (N,) int: the obstacle it touched, or -1
     foot_slip: np.ndarray  # (N,) largest stance-fit residual over the step [m]
     llc_error: np.ndarray  # (N,) mean final foot-to-waypoint distance over the step [m]
     ticks: np.ndarray  # (N,) controller ticks this step took
@@ -136,11 +141,12 @@ def robot_hits(
     obstacles: Obstacles,
     cfg: WorldConfig,
     sol: LegIK | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """The obstacle touching each robot as it stands, or -1, and a sentence saying which part.
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The obstacle touching each robot as it stands, or -1; which part ("the body", "left_front
+    actuator 2", ...), or ""; and a sentence saying so.
 
     Inputs ``(N, 3)``, ``(N, 3, 3)``, ``(N, 6, 3)``; ``sol``, the IK of the feet (N, 6) if known.
-    Returns ``(N,)`` int and ``(N,)`` object.
+    Returns ``(N,)`` int and two ``(N,)`` object arrays.
     """
     n = len(position)
     pts = leg_points(robot, feet_body, sol)
@@ -153,26 +159,30 @@ def robot_hits(
     bottom = position[:, 2] - cfg.body_below_hips
     body = geometry.disc_hits(obstacles, position[:, :2], cfg.body_radius, bottom)
     hit = np.full(n, -1)
+    what = np.full(n, "", dtype=object)
     detail = np.full(n, "", dtype=object)
     parts = ("actuator 1", "foot", "actuator 2", "actuator 3")
     for i in np.flatnonzero((seg >= 0).any(1) | (body >= 0)):
         if body[i] >= 0:
-            hit[i], detail[i] = body[i], f"the body touched obstacle {body[i]}"
-            continue
-        j = int(np.flatnonzero(seg[i] >= 0)[0])
-        hit[i] = seg[i, j]
-        detail[i] = f"{LEG_NAMES[j % 6]} {parts[j // 6]} touched obstacle {seg[i, j]}"
-    return hit, detail
+            hit[i], what[i] = body[i], "the body"
+        else:
+            j = int(np.flatnonzero(seg[i] >= 0)[0])
+            hit[i], what[i] = seg[i, j], f"{LEG_NAMES[j % 6]} {parts[j // 6]}"
+        detail[i] = f"{what[i]} touched obstacle {hit[i]}"
+    return hit, what, detail
 
 
 def _plan_checks(
     robot: Robot, state: WorldState, after: np.ndarray, swing: np.ndarray, p1: np.ndarray, yaw1: np.ndarray,
     cfg: WorldConfig,
-) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
-    """Events known before the step starts: footholds on obstacles, too close, legs crossing."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """Events known before the step starts: footholds on obstacles, too close, legs crossing.
+    Returns event, detail, part, obstacle, as in :class:`StepInfo`."""
     n = state.n
     event = np.full(n, None, dtype=object)
     detail = np.full(n, "", dtype=object)
+    part = np.full(n, "", dtype=object)
+    obstacle = np.full(n, -1)
     rows = np.arange(n)[:, None]
     on = geometry.footprint_hits(state.obstacles, after[rows, swing, :2], cfg.foot_radius)  # (N, 3)
     d = np.linalg.norm(after[:, :, None, :2] - after[:, None, :, :2], axis=-1) + 1e9 * np.eye(6)
@@ -185,13 +195,14 @@ def _plan_checks(
     for w in np.flatnonzero((on >= 0).any(1) | close | crossing):
         if (on[w] >= 0).any():
             k = int(np.flatnonzero(on[w] >= 0)[0])
-            event[w] = "collision"
+            event[w], part[w], obstacle[w] = "collision", "foothold", on[w, k]
             detail[w] = f"the {LEG_NAMES[swing[w, k]]} foothold is on obstacle {on[w, k]}"
         elif close[w]:
-            event[w], detail[w] = "unsafe", "two footholds are closer than the minimum distance"
+            event[w], part[w] = "unsafe", "footholds too close"
+            detail[w] = "two footholds are closer than the minimum distance"
         elif crossing[w]:
-            event[w], detail[w] = "unsafe", "the legs would cross"
-    return event, detail
+            event[w], part[w], detail[w] = "unsafe", "legs crossing", "the legs would cross"
+    return event, detail, part, obstacle
 
 
 def step(
@@ -220,7 +231,7 @@ def step(
     t1, yaw1 = fit_planar(robot.reference_feet[:, :2], after[..., :2])
     p1 = np.concatenate([t1, np.full((n, 1), gait.hip_height)], -1)
     rpy1 = np.stack([np.zeros(n), np.zeros(n), yaw1], -1)
-    event, detail = _plan_checks(robot, state, after, swing, p1, yaw1, cfg)
+    event, detail, part, obstacle = _plan_checks(robot, state, after, swing, p1, yaw1, cfg)
     alive = event == None  # noqa: E711 (elementwise on an object array)
 
     # Waypoints of all six feet in BCS: swing rectangles, stance feet fixed in the world.
@@ -262,7 +273,7 @@ def step(
     sol_p = None
     if trace.ik is not None:
         sol_p = trace.ik.map(lambda a: a.reshape(t_total, n, 6, *a.shape[2:])[tt, ww])
-    hit_p, why_p = robot_hits(robot, pos_p, rot_p, feet_p, near, cfg, sol_p)
+    hit_p, what_p, why_p = robot_hits(robot, pos_p, rot_p, feet_p, near, cfg, sol_p)
     # The swing feet's path since the previous tick.
     swing_world = transform(rotation, position, feet_body[:, np.arange(n)[:, None], swing])  # (T, N, 3, 3)
     swing_prev = np.concatenate([state.feet_world[rows, swing][None], swing_world[:-1]], 0)
@@ -296,13 +307,17 @@ def step(
         event[w], end[w] = name, t
         j = pair_at[t, w]
         if name == "collision" and hit_p[j] >= 0:
-            detail[w] = why_p[j]
+            detail[w], obstacle[w] = why_p[j], hit_p[j]
+            part[w] = "body" if what_p[j] == "the body" else "leg"
         elif name == "collision":
             leg = int(np.flatnonzero(path_p[j] >= 0)[0])
-            detail[w] = f"the {LEG_NAMES[swing[w, leg]]} swing foot touched obstacle {path_p[j, leg]}"
+            part[w], obstacle[w] = "swing foot", path_p[j, leg]
+            detail[w] = f"the {LEG_NAMES[swing[w, leg]]} swing foot touched obstacle {obstacle[w]}"
         elif name == "fall":
+            part[w] = "fall"
             detail[w] = f"the centre of mass left the stance triangle (margin {margin_p[j]:.3f} m)"
         else:
+            part[w] = "workspace"
             detail[w] = f"a waypoint is outside the workspace (waypoint {int(ticks_k[t])})"
     alive = event == None  # noqa: E711
 
@@ -332,6 +347,8 @@ def step(
     info = StepInfo(
         event=event,
         detail=detail,
+        part=part,
+        obstacle=obstacle,
         foot_slip=slip,
         llc_error=err.mean((0, 2)),
         ticks=end + 1,
