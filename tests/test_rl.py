@@ -672,6 +672,12 @@ def test_foothold_correction_passes_the_gradient_through_and_travels_with_the_po
     with torch.no_grad():
         expected = learner.actor.eval()(torch.from_numpy(probe)).numpy()
     np.testing.assert_allclose(loaded.act(probe), expected, rtol=1e-6)
+    raw = loaded.without_correction()
+    assert raw.actor.corrector is None and loaded.actor.corrector is not None
+    with torch.no_grad():
+        own = learner.actor.eval().propose(torch.from_numpy(probe)).numpy()
+    np.testing.assert_allclose(raw.act(probe), own, rtol=1e-6)
+    assert "without correction" in raw.name
     learner.actor.train()
     noisy = learner.act(obs.repeat(cfg.num_envs, 1).numpy(), explore=True)  # noise, then correction
     term = learner.actor.corrector.term

@@ -368,6 +368,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--max-steps", type=int, default=EnvConfig().max_steps, help="HLC steps per episode")
     parser.add_argument("--num-envs", type=int, default=16, help="worlds stepped together")
+    parser.add_argument(
+        "--no-correction",
+        action="store_true",
+        help="run learned policies without their foothold correction (the network's own footholds; "
+        "policies trained with --set foothold_correction=...)",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object of metrics")
     parser.add_argument("--plot", metavar="FILE.png", help="draw top views of the first six episodes")
 
@@ -415,6 +421,10 @@ def run(args: argparse.Namespace) -> int:
     try:
         maps = resolve_maps(args.maps, args.episodes, args.seed, EnvConfig().density)
         policies = [load_policy(name) for name in names]
+        if args.no_correction:
+            from hexsandbox.rl.policy import LearnedPolicy
+
+            policies = [p.without_correction() if isinstance(p, LearnedPolicy) else p for p in policies]
         controller = make_leg_controller(args.leg_controller, load_robot())
     except (ValueError, OSError) as err:  # MapError and CheckpointError are ValueErrors
         print(f"hexsandbox eval: {err}", file=sys.stderr)

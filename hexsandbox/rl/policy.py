@@ -19,6 +19,7 @@ observation layout, or whose tensors do not fit the network its meta describes.
 
 from __future__ import annotations
 
+import copy
 import os
 from pathlib import Path
 from typing import Any
@@ -129,6 +130,14 @@ class LearnedPolicy:
             meta["reward"],
             meta["run"],
         )
+
+    def without_correction(self) -> LearnedPolicy:
+        """This policy with its foothold correction (if it has one) left out: the network alone."""
+        if self.actor.corrector is None:
+            return self
+        actor = copy.deepcopy(self.actor)
+        actor.corrector = None
+        return LearnedPolicy(actor, f"{self.name} without correction", self.config, self.reward, self.run)
 
     def act(self, obs: np.ndarray, state: object = None) -> np.ndarray:
         """Actions ``(N, 6)`` in [-1, 1] for observations ``(N, 1759)``."""
