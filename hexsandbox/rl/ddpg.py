@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from scipy import ndimage
 from torch import nn
 
 from hexsandbox.obs import ACT_SIZE, ACTION_SCALE, OBS_SIZE, OBS_SLICES, mirror_layout
@@ -247,25 +248,33 @@ class FootholdTerm:
 class FootholdCorrection:
     """The last stage of a policy trained with ``foothold_correction``: each swing foothold of an
     action that lies within ``margin`` of an obstacle of the observation's fine height map
-    (:meth:`FootholdTerm.clearance`) moves to the nearest point of a ring pattern round it (steps of
-    0.02 m, up to 0.40 m) that is clear by ``margin``, that the action can ask for, and that keeps
-    ``spacing`` from the other feet; where no point is, the foothold stays. It reads the
-    observation alone, as a robot would correct its footholds on its own height map. The feet are
-    taken one after another, each against the others as corrected so far.
+    (:meth:`FootholdTerm.clearance`), within ``tall_margin`` of a tall one (> ``LOW_KNEE``), or
+    within ``spacing`` of another foot, moves to the nearest fine-map cell centre that keeps all
+    three, that the action can ask for, and that keeps the body's target inside both support
+    triangles (:meth:`_stable`); where no cell does, the foothold stays. It reads the observation
+    alone, as a robot would correct its footholds on its own height map. The feet are taken one
+    after another, each against the others as corrected so far.
 
-    The result carries the gradient of the uncorrected action (straight through), so that the
-    critic's gradient still reaches the actor where a foot was moved."""
+    The cells' clearances come from a Euclidean distance transform of the fine map (cell centre to
+    the nearest marked cell's centre, as :meth:`FootholdTerm.clearance` measures). Near the fine
+    map's edge and beyond, the coarse cells under the foothold's square of +-``tall_margin`` must be
+    bare too. The result carries the gradient of the uncorrected action (straight through), so
+    that the critic's gradient still reaches the actor where a foot was moved."""
 
-    GRID = 0.04  # [m]
     STABLE = 0.06  # the world's stability margin (0.04 m) and 0.02 m to spare [m]
 
     def __init__(self, margin: float, spacing: float, tall_margin: float) -> None:
         self.margin, self.spacing, self.tall_margin = margin, spacing, tall_margin
         self.term = FootholdTerm(margin, spacing)
-        # The points an action can ask for, on a grid of GRID [m] across the action's range.
-        n = np.round(ACTION_SCALE / self.GRID).astype(int)
-        ax = [torch.arange(-k, k + 1) * self.GRID for k in n]
-        self.grid = torch.stack(torch.meshgrid(*ax, indexing="ij"), -1).reshape(-1, 2).float()  # (G, 2)
+        self.cells = self.term.grids[0][1]  # (1600, 2) the fine cells' centres, BCS [m]
+        # Per phase and swing foot, the cells an action can ask for (padded with -1 to one length).
+        reach = [[((self.cells - self.term.nominal[p, k]).abs() <= self.term.scale).all(-1).nonzero()[:, 0]
+                  for k in range(3)] for p in range(2)]  # fmt: skip
+        width = max(len(r) for row in reach for r in row)
+        self.reach = torch.full((2, 3, width), -1, dtype=torch.long)
+        for p in range(2):
+            for k in range(3):
+                self.reach[p, k, : len(reach[p][k])] = reach[p][k]
         self.stance_mean = torch.as_tensor(load_robot().reference_feet[:, :2].mean(0), dtype=torch.float32)
         self.corners = torch.tensor([[1.0, 1.0], [1.0, -1.0], [-1.0, 1.0], [-1.0, -1.0]])
 
@@ -282,23 +291,43 @@ class FootholdCorrection:
         ok = [stability_margin(centre, tri.reshape(-1, 3, 2).numpy()) >= self.STABLE for tri in (new, old)]
         return torch.from_numpy(ok[0] & ok[1]).reshape(p, g)
 
+    def _coarse_ok(self, obs: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
+        """``(B, K)``: for points ``(B, K, 2)``, whether the corners of their squares of +-``margin``
+        and +-``tall_margin`` that lie beyond the fine map fall in coarse cells free of obstacles
+        (of tall ones, for ``tall_margin``): the fine map shows the rest."""
+        ok = torch.ones(points.shape[:2], dtype=torch.bool)
+        half, edge = COARSE_CELLS * COARSE_RES / 2, FINE_CELLS * FINE_RES / 2
+        if not (points.abs() > edge - max(self.margin, self.tall_margin)).any():
+            return ok
+        for above, margin in ((0.0, self.margin), (LOW_KNEE, self.tall_margin)):
+            for corner in self.corners:
+                pts = points + corner * margin
+                off = (pts.abs() > edge).any(-1)
+                if not off.any():
+                    continue
+                ij = torch.floor((pts + half) / COARSE_RES).long().clamp(0, COARSE_CELLS - 1)
+                flat = (ij * torch.tensor([COARSE_CELLS, 1])).sum(-1)
+                coarse = obs[:, FINE_SIZE:HEIGHT_MAP_SIZE].gather(1, flat.reshape(len(obs), -1))
+                ok &= ~off | (coarse.reshape(flat.shape) <= above)
+        return ok
+
     def _clear(self, obs: torch.Tensor, footholds: torch.Tensor) -> torch.Tensor:
-        """``(B, K)``: whether each of the footholds ``(B, K, 2)`` keeps its margins. Near the fine
-        map's edge and beyond, the coarse cells under the foothold's square of +-``tall_margin`` must
-        be bare too."""
+        """``(B, K)``: whether each of the footholds ``(B, K, 2)`` keeps both margins."""
         term = self.term
         low = term.clearance(obs, footholds) >= self.margin
         clear = low & (term.clearance(obs, footholds, above=LOW_KNEE) >= self.tall_margin)
-        edge = FINE_CELLS * FINE_RES / 2 - self.tall_margin
-        off = (footholds.abs() > edge).any(-1)
-        if off.any():
-            half = COARSE_CELLS * COARSE_RES / 2
-            for corner in self.corners:
-                ij = torch.floor((footholds + corner * self.tall_margin + half) / COARSE_RES).long()
-                flat = (ij.clamp(0, COARSE_CELLS - 1) * torch.tensor([COARSE_CELLS, 1])).sum(-1)
-                coarse = obs[:, FINE_SIZE:HEIGHT_MAP_SIZE].gather(1, flat.reshape(len(obs), -1))
-                clear &= ~off | (coarse.reshape(flat.shape) <= 0.0)
-        return clear
+        return clear & self._coarse_ok(obs, footholds)
+
+    def _clear_cells(self, obs: torch.Tensor) -> torch.Tensor:
+        """``(B, 1600)``: whether each fine cell's centre keeps both margins."""
+        fine = obs[:, :FINE_SIZE].reshape(-1, FINE_CELLS, FINE_CELLS).numpy()
+        out = np.ones((len(fine), FINE_SIZE), dtype=bool)
+        for i, hm in enumerate(fine):
+            for above, margin in ((0.0, self.margin), (LOW_KNEE, self.tall_margin)):
+                bare = hm <= above
+                if not bare.all():
+                    out[i] &= (ndimage.distance_transform_edt(bare) * FINE_RES >= margin - 1e-6).ravel()
+        return torch.from_numpy(out) & self._coarse_ok(obs, self.cells.expand(len(obs), -1, -1))
 
     def __call__(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         term = self.term
@@ -313,20 +342,23 @@ class FootholdCorrection:
             if not need.any():
                 return action
             moved = torch.zeros_like(need)
+            some = need.any(1).nonzero()[:, 0]  # the samples with a foot to move
+            clear = torch.zeros(len(obs), FINE_SIZE, dtype=torch.bool)
+            clear[some] = self._clear_cells(obs[some])
             for k in range(3):
                 rows = need[:, k].nonzero()[:, 0]
                 if len(rows) == 0:
                     continue
-                tries = nominal[rows, k][:, None] + self.grid  # (P, G, 2)
+                idx = self.reach[phase[rows], k]  # (P, R) the cells within the action's range
+                cells = self.cells[idx.clamp_min(0)]  # (P, R, 2)
                 swing = fh[rows][:, [j for j in range(3) if j != k]]  # (P, 2, 2) the other swing feet
-                others = torch.cat([swing, stance[rows]], 1)
-                good = self._clear(obs[rows], tries)
-                good &= torch.cdist(tries, others).min(-1).values >= self.spacing
-                good &= self._stable(tries, swing, stance[rows])
-                dist = (tries - fh[rows, k][:, None]).norm(dim=-1).masked_fill(~good, float("inf"))
+                good = (idx >= 0) & clear[rows].gather(1, idx.clamp_min(0))
+                good &= torch.cdist(cells, torch.cat([swing, stance[rows]], 1)).min(-1).values >= self.spacing
+                good &= self._stable(cells, swing, stance[rows])
+                dist = (cells - fh[rows, k][:, None]).norm(dim=-1).masked_fill(~good, float("inf"))
                 best = dist.argmin(-1)
                 found = good.any(-1)
-                fh[rows[found], k] = tries[found, best[found]]
+                fh[rows[found], k] = cells[found, best[found]]
                 moved[rows[found], k] = True
             corrected = action.detach().clone().reshape(-1, 3, 2)
             corrected[moved] = ((fh - nominal) / term.scale).clamp(-1.0, 1.0)[moved]
