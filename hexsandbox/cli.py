@@ -14,7 +14,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("hexsandbox.rl.train", "train a high-level controller (DDPG / TD3)"),
     "eval": ("hexsandbox.rl.evaluate",
              "evaluate a policy on maps; print a table and how the episodes went (which clashes, "
-             "which ran out of steps) or JSON, draw a top view"),
+             "which ran out of steps, how many low obstacles it stepped over) or JSON, draw a top view"),
     "plot": ("hexsandbox.rl.plot", "draw learning curves of training runs as PNG"),
     "ship": ("hexsandbox.rl.ship", "make a training run's policy the shipped one, with its evaluation"),
     "train-llc": ("hexsandbox.controllers.llc_train", "train the learned low-level (leg) controller"),

@@ -134,3 +134,16 @@ def test_suite_is_fixed_and_starts_with_the_handmade_maps() -> None:
     assert suite_maps(len(full) + 1)[-1] == full[0]
     with pytest.raises(ValueError, match="episodes"):
         suite_maps(0)
+
+
+def test_crossings_count_the_low_obstacles_the_body_passed_over() -> None:
+    from hexsandbox.maps import Map, Pose2, Wall
+    from hexsandbox.rl.evaluate import _crossed
+    from hexsandbox.world.obstacles import Obstacles
+
+    walls = [Wall(1.0, 0.0, 1.5708, 3.0, 0.08, 0.06), Wall(3.0, 0.0, 1.5708, 3.0, 0.08, 0.8)]
+    obstacles = Obstacles.from_maps([Map("m", Pose2(0, 0, 0), [], walls)] * 4)
+    before = np.array([[0.8, 0.0, 0.5], [0.5, 0.0, 0.5], [2.8, 0.0, 0.5], [0.9, 2.0, 0.5]])
+    after = np.array([[1.1, 0.1, 0.5], [0.9, 0.0, 0.5], [3.1, 0.0, 0.5], [1.1, 2.0, 0.5]])
+    # across the low wall; short of it; across the tall one (not a step over); past its end
+    assert _crossed(obstacles, before, after).tolist() == [0, -1, -1, -1]

@@ -97,7 +97,9 @@ def load_policy(name: str | Path) -> Policy:
     if name in BASELINES:
         from hexsandbox.rl.planner import Planner, named_config
 
-        return Planner(named_config(name))
+        planner = Planner(named_config(name))
+        planner.name = name
+        return planner
     from hexsandbox.rl.policy import LearnedPolicy
 
     path = POLICY_DIR / "hlc.pt" if name == "shipped" else Path(name)

@@ -20,8 +20,9 @@ Metrics (:meth:`EvalResult.metrics`, the ``--json`` keys):
 
 Besides, :meth:`EvalResult.outcomes` counts how the episodes went: the first target reached, or
 each kind of clash before it (a foothold on a low or a tall obstacle, a part of the robot touching
-one, footholds too close, ...: :func:`clash_cause`), or the step limit reached first. The text
-reports print it; the JSON keeps to the keys above.
+one, footholds too close, ...: :func:`clash_cause`), or the step limit reached first; and
+``EpisodeSummary.crossed`` counts the low obstacles each episode's body passed over (stepped over,
+not walked round). The text reports print both; the JSON keeps to the keys above.
 
 Code (the web app, the README tables) calls :func:`evaluate`; the CLI calls :func:`run`.
 """
@@ -45,6 +46,8 @@ from hexsandbox.maps import LOW_HEIGHTS, Map, builtin_map, builtin_map_names, lo
 from hexsandbox.rl.suite import suite_maps
 from hexsandbox.rl.topview import EpisodeRecord, plot_topview
 from hexsandbox.robot import load_robot, swing_legs
+from hexsandbox.world import geometry
+from hexsandbox.world.obstacles import Obstacles
 from hexsandbox.world.step import CLASH_EVENTS
 
 METRIC_KEYS = (
@@ -76,6 +79,7 @@ class EpisodeSummary:
     detail: str = ""  # the world's sentence saying what clashed ("" if truncated)
     cause: str = ""  # the clash's kind, :func:`clash_cause` ("" if truncated)
     distance: float = float("nan")  # from the body to the target it was pursuing, at the end [m]
+    crossed: int = 0  # low obstacles the body passed over (stepped over, not walked round)
 
 
 def clash_cause(part: str, obstacle_height: float | None) -> str:
@@ -149,6 +153,7 @@ class _Running:
     contact_leg: list[int] = field(default_factory=list)
     contact_xy: list[np.ndarray] = field(default_factory=list)  # (2,) each
     targets_xy: list[np.ndarray] = field(default_factory=list)  # (2,) each
+    crossed: set[int] = field(default_factory=set)  # the low obstacles the body passed over
 
 
 def _pose3(pose6: np.ndarray) -> np.ndarray:
@@ -217,10 +222,12 @@ def evaluate(
     while any(r is not None for r in running):
         active = np.array([r is not None for r in running])
         phase = core.state.phase.copy()
+        before = core.state.position.copy()
         actions = np.asarray(policy.act(core.observe(), core.state), dtype=np.float64)
         # Idle worlds (no episode left) take the rest pose's action; their steps are ignored.
         actions[~active] = 0.0
         _, _, terminated, truncated, info = core.step(actions)
+        over = _crossed(core.state.obstacles, before, info["body_pose"][:, :3])
         ended = []
         for w in np.flatnonzero(active):
             ep = running[w]
@@ -229,6 +236,8 @@ def evaluate(
             ep.reward_deeploco += float(info["reward_terms"]["deeploco"][w])
             ep.llc_error_sum += float(info["llc_error"][w])
             ep.targets = int(info["targets_reached"][w])
+            if over[w] >= 0:
+                ep.crossed.add(int(over[w]))
             event = info["event"][w]
             if record:
                 ep.body.append(_pose3(info["body_pose"][w]))
@@ -254,6 +263,7 @@ def evaluate(
                     detail,
                     clash_cause(str(info["part"][w]), height) if clash else "",
                     float(np.linalg.norm(core.target[w] - core.state.position[w, :2])),
+                    len(ep.crossed),
                 )
                 if record:
                     records[ep.index] = _record(ep, core, w, clash)
@@ -261,6 +271,16 @@ def evaluate(
                 ended.append(int(w))
         start(ended)
     return EvalResult(policy.name, list(summaries), list(records) if record else None)
+
+
+def _crossed(obstacles: Obstacles, before: np.ndarray, after: np.ndarray) -> np.ndarray:
+    """``(N,)``: the low obstacle whose footprint the body centre's path from ``before`` to
+    ``after`` ``(N, 3)`` passed over in this step, or -1."""
+    a, b = before.copy(), after.copy()
+    a[:, 2] = b[:, 2] = 0.005  # the path's shadow on the ground
+    hit = geometry.segment_hits(obstacles, a[:, None], b[:, None], 0.0)[:, 0]
+    height = np.take_along_axis(obstacles.height, np.maximum(hit, 0)[:, None], 1)[:, 0]
+    return np.where((hit >= 0) & (height <= LOW_HEIGHTS[1]), hit, -1)
 
 
 def _record(ep: _Running, core: NavCore, w: int, clash: str | None) -> EpisodeRecord:
@@ -410,6 +430,9 @@ def outcomes_text(result: EvalResult) -> str:
         lines.append(f"  {counts[key]:>4}  {key}")
         if key == "first target reached":
             lines += [f"  {counts[k]:>4}  {k}" for k in reached]
+    crossed = [e.crossed for e in result.episodes]
+    lines.append(f"it stepped over {sum(crossed)} low obstacles (the body passed above them), in "
+                 f"{sum(c > 0 for c in crossed)} of the {n} episodes")  # fmt: skip
     return "\n".join(lines)
 
 
