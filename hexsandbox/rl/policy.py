@@ -114,7 +114,7 @@ class LearnedPolicy:
         correction = None
         if "correction" in state:
             correction = tuple(float(v) for v in state["correction"].reshape(-1))
-            if len(correction) != 3 or not all(0.0 < v <= 0.3 for v in correction[:2]):
+            if len(correction) != 3 or not all(0.0 < v <= 0.3 + 1e-6 for v in correction[:2]):
                 raise CheckpointError(
                     f"{source}: 'correction' must hold (margin, tall margin, spacing) [m], margins in "
                     f"(0, 0.3], got {correction}"
