@@ -668,6 +668,8 @@ def test_foothold_correction_passes_the_gradient_through_and_travels_with_the_po
     path = save_policy(tmp_path / "p.pt", learner.actor, SMALL.hidden, "demo", "paper", {})
     loaded = LearnedPolicy.load(path)
     assert loaded.actor.corrector is not None and loaded.actor.corrector.margin == pytest.approx(0.12)
+    for corrector in (learner.actor.corrector, loaded.actor.corrector):  # each margin in its place
+        assert (corrector.tall_margin, corrector.spacing) == pytest.approx((0.25, 0.18))
     probe = obs.repeat(3, 1).numpy()
     with torch.no_grad():
         expected = learner.actor.eval()(torch.from_numpy(probe)).numpy()

@@ -97,9 +97,7 @@ def load_policy(name: str | Path) -> Policy:
     if name in BASELINES:
         from hexsandbox.rl.planner import Planner, named_config
 
-        planner = Planner(named_config(name))
-        planner.name = name
-        return planner
+        return Planner(named_config(name), name=name)
     from hexsandbox.rl.policy import LearnedPolicy
 
     path = POLICY_DIR / "hlc.pt" if name == "shipped" else Path(name)

@@ -120,7 +120,8 @@ class Actor(nn.Module):
         self.corrector = None
         if correction is not None:  # only then, so that files from before the option load unchanged
             self.register_buffer("correction", torch.tensor(correction, dtype=torch.float32))
-            self.corrector = FootholdCorrection(*correction)
+            margin, tall_margin, spacing = correction
+            self.corrector = FootholdCorrection(margin, spacing, tall_margin)
 
     def propose(self, obs: torch.Tensor) -> torch.Tensor:
         """The network's own action, before :meth:`correct`."""
@@ -193,6 +194,11 @@ class FootholdTerm:
         """``(B,)`` long: the tripod group that swings next (0: A, 1: B)."""
         return obs[:, OBS_SLICES["phase"]].round().long().clamp(0, 1)[:, 0]
 
+    def stance_feet(self, obs: torch.Tensor) -> torch.Tensor:
+        """``(B, 3, 2)`` [m]: the feet that stand during the next step, where they are (BCS)."""
+        feet = obs[:, OBS_SLICES["feet"]].reshape(-1, 6, 2)
+        return feet.gather(1, self.stance[self.phase(obs)][..., None].expand(-1, -1, 2))
+
     def footholds(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """The swing footholds ``(B, 3, 2)`` in BCS [m] (as ``hexsandbox.obs.action_to_footholds``)."""
         return self.nominal[self.phase(obs)] + action.clamp(-1.0, 1.0).reshape(-1, 3, 2) * self.scale
@@ -219,9 +225,7 @@ class FootholdTerm:
         ``max(0, spacing - distance)``."""
         footholds = self.footholds(obs, action)
         on = torch.relu(self.margin - self.clearance(obs, footholds)).sum(-1)
-        feet = obs[:, OBS_SLICES["feet"]].reshape(-1, 6, 2)
-        stance = feet.gather(1, self.stance[self.phase(obs)][..., None].expand(-1, -1, 2))  # (B, 3, 2)
-        others = torch.cat([footholds, stance], 1)  # (B, 6, 2): swing footholds first
+        others = torch.cat([footholds, self.stance_feet(obs)], 1)  # (B, 6, 2): swing footholds first
         d = ((footholds[:, :, None] - others[:, None]) ** 2).sum(-1).add(1e-12).sqrt()  # (B, 3, 6)
         pairs = torch.ones(3, 6, dtype=torch.bool).triu(1)  # each swing-swing pair once, no self
         close = torch.relu(self.spacing - d).masked_fill(~pairs, 0.0).sum((1, 2))
@@ -262,8 +266,15 @@ class FootholdCorrection:
     that the critic's gradient still reaches the actor where a foot was moved."""
 
     STABLE = 0.06  # the world's stability margin (0.04 m) and 0.02 m to spare [m]
+    MAX_MARGIN = FootholdTerm.REACH * FINE_RES  # the clearance's reach: 0.3 m
 
     def __init__(self, margin: float, spacing: float, tall_margin: float) -> None:
+        # float32 slack: policy files store the margins as float32
+        if not all(0.0 < m <= self.MAX_MARGIN + 1e-6 for m in (margin, tall_margin)):
+            raise ValueError(
+                f"FootholdCorrection: margins must be in (0, {self.MAX_MARGIN:g}] m (the reach of the "
+                f"clearance), got margin {margin}, tall margin {tall_margin}"
+            )
         self.margin, self.spacing, self.tall_margin = margin, spacing, tall_margin
         self.term = FootholdTerm(margin, spacing)
         self.cells = self.term.grids[0][1]  # (1600, 2) the fine cells' centres, BCS [m]
@@ -335,8 +346,7 @@ class FootholdCorrection:
             fh = term.footholds(obs, action)  # (B, 3, 2)
             phase = term.phase(obs)
             nominal = term.nominal[phase]
-            feet = obs[:, OBS_SLICES["feet"]].reshape(-1, 6, 2)
-            stance = feet.gather(1, term.stance[phase][..., None].expand(-1, -1, 2))
+            stance = term.stance_feet(obs)
             near = torch.cdist(fh, torch.cat([fh, stance], 1)) + torch.eye(3, 6) * 1e3
             need = ~self._clear(obs, fh) | (near.min(-1).values < self.spacing)
             if not need.any():

@@ -499,14 +499,14 @@ class Planner:
     default); ``filtered`` counts the steps where it chose another step than the rule's.
     """
 
-    name = "planner"
-
     def __init__(
         self,
         config: PlannerConfig | None = None,
         robot: Robot | None = None,
         world_config: WorldConfig | None = None,
+        name: str = "planner",
     ) -> None:
+        self.name = name  # as reports label it: one of PLANNERS for the named configs
         self.config = config or PlannerConfig()
         self.greedy = Greedy(robot)
         self.world_config = world_config or WorldConfig()

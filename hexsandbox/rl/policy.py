@@ -114,13 +114,15 @@ class LearnedPolicy:
         correction = None
         if "correction" in state:
             correction = tuple(float(v) for v in state["correction"].reshape(-1))
-            if len(correction) != 3 or not all(0.0 < v <= 0.3 + 1e-6 for v in correction[:2]):
+            if len(correction) != 3:
                 raise CheckpointError(
-                    f"{source}: 'correction' must hold (margin, tall margin, spacing) [m], margins in "
-                    f"(0, 0.3], got {correction}"
+                    f"{source}: 'correction' must hold (margin, tall margin, spacing) [m], got {correction}"
                 )
-        actor = Actor(OBS_SIZE, ACT_SIZE, tuple(meta["hidden"]), *scaling, low_gain=low_gain,
-                      correction=correction)  # fmt: skip
+        try:
+            actor = Actor(OBS_SIZE, ACT_SIZE, tuple(meta["hidden"]), *scaling, low_gain=low_gain,
+                          correction=correction)  # fmt: skip
+        except ValueError as err:  # the correction's own check of its margins
+            raise CheckpointError(f"{source}: 'correction' {correction}: {err}") from err
         require_shapes(path, state, {k: tuple(v.shape) for k, v in actor.state_dict().items()})
         actor.load_state_dict(state)
         return cls(

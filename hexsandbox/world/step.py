@@ -57,6 +57,7 @@ CLASH_EVENTS = ("collision", "fall", "unsafe")
 # What a clash was, as ``StepInfo.part`` says: the first four touch an obstacle (``StepInfo.obstacle``).
 CLASH_PARTS = ("foothold", "swing foot", "body", "leg",
                "footholds too close", "legs crossing", "fall", "workspace")  # fmt: skip
+BODY = "the body"  # what :func:`robot_hits` names when the body touched
 # Neighbouring legs around the body, for the legs-crossing test (leg order of LEG_NAMES).
 NEIGHBOURS = ((0, 1), (1, 2), (2, 5), (5, 4), (4, 3), (3, 0))
 
@@ -164,7 +165,7 @@ def robot_hits(
     parts = ("actuator 1", "foot", "actuator 2", "actuator 3")
     for i in np.flatnonzero((seg >= 0).any(1) | (body >= 0)):
         if body[i] >= 0:
-            hit[i], what[i] = body[i], "the body"
+            hit[i], what[i] = body[i], BODY
         else:
             j = int(np.flatnonzero(seg[i] >= 0)[0])
             hit[i], what[i] = seg[i, j], f"{LEG_NAMES[j % 6]} {parts[j // 6]}"
@@ -308,7 +309,7 @@ def step(
         j = pair_at[t, w]
         if name == "collision" and hit_p[j] >= 0:
             detail[w], obstacle[w] = why_p[j], hit_p[j]
-            part[w] = "body" if what_p[j] == "the body" else "leg"
+            part[w] = "body" if what_p[j] == BODY else "leg"
         elif name == "collision":
             leg = int(np.flatnonzero(path_p[j] >= 0)[0])
             part[w], obstacle[w] = "swing foot", path_p[j, leg]
