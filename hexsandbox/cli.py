@@ -11,13 +11,14 @@ import sys
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "serve": ("hexsandbox.app.server", "run the browser sandbox: world, 3-D scene, editing, training"),
-    "train": ("hexsandbox.rl.train", "train a high-level controller (DDPG / TD3)"),
-    "eval": ("hexsandbox.rl.evaluate",
+    "train": ("hexsandbox.learning.train", "train a high-level controller (DDPG / TD3)"),
+    "eval": ("hexsandbox.evaluation.evaluate",
              "evaluate a policy on maps; print a table and how the episodes went (which clashes, "
              "which ran out of steps, how many low obstacles it stepped over) or JSON, draw a top view"),
-    "plot": ("hexsandbox.rl.plot", "draw learning curves of training runs as PNG"),
-    "ship": ("hexsandbox.rl.ship", "make a training run's policy the shipped one, with its evaluation"),
-    "train-llc": ("hexsandbox.controllers.llc_train", "train the learned low-level (leg) controller"),
+    "plot": ("hexsandbox.evaluation.plot", "draw learning curves of training runs as PNG"),
+    "ship": ("hexsandbox.evaluation.ship",
+             "make a training run's policy the shipped one, with its evaluation"),
+    "train-llc": ("hexsandbox.learning.llc_train", "train the learned low-level (leg) controller"),
     "bench": ("hexsandbox.bench", "benchmarks: env, llc, serve"),
 }
 

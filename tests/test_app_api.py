@@ -14,7 +14,7 @@ from fastapi.testclient import TestClient
 from hexsandbox.app.api import create_app
 from hexsandbox.app.runs import RunRequest
 from hexsandbox.app.sandbox import Sandbox
-from hexsandbox.maps import builtin_map
+from hexsandbox.core.maps import builtin_map
 
 # A trainer stand-in: writes an episode line every 50 ms, and final.pt when interrupted.
 FAKE_TRAINER = """

@@ -8,10 +8,10 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import hexsandbox.env  # registers the env id
-from hexsandbox.controllers.policies import Greedy
+from hexsandbox.controllers.greedy import Greedy
+from hexsandbox.core.maps import Cylinder, Map, Pose2, Target, builtin_map
+from hexsandbox.core.obs import OBS_SIZE, OBS_SLICES
 from hexsandbox.env import HexapodNavEnv, HexapodNavVectorEnv, NavCore
-from hexsandbox.maps import Cylinder, Map, Pose2, Target, builtin_map
-from hexsandbox.obs import OBS_SIZE, OBS_SLICES
 from hexsandbox.world.rewards import RewardConfig, reward_terms
 
 INFO_KEYS = {"body_pose", "feet_body", "feet_world", "actuator_lengths", "targets_reached", "event",
@@ -187,8 +187,8 @@ def test_observing_some_worlds_equals_observing_all():
 
 
 def test_the_mirrored_world_gives_the_mirrored_observation_and_the_same_reward() -> None:
-    from hexsandbox.maps import load_map
-    from hexsandbox.obs import mirror_layout
+    from hexsandbox.core.maps import load_map
+    from hexsandbox.core.obs import mirror_layout
 
     def world(side: float):  # a map and its mirror image in the x axis
         return load_map({

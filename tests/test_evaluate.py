@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 from hexsandbox.cli import main
-from hexsandbox.controllers.policies import Greedy
-from hexsandbox.maps import Map, builtin_map, load_map
-from hexsandbox.rl.evaluate import evaluate, metrics_table
-from hexsandbox.rl.suite import HANDMADE, SUITE_SEEDS, suite_maps
-from hexsandbox.rl.topview import plot_topview
+from hexsandbox.controllers.greedy import Greedy
+from hexsandbox.core.maps import Map, builtin_map, load_map
+from hexsandbox.evaluation.evaluate import evaluate, metrics_table
+from hexsandbox.evaluation.suite import HANDMADE, SUITE_SEEDS, suite_maps
+from hexsandbox.evaluation.topview import plot_topview
 
 JSON_KEYS = {
     "episodes", "success_rate", "targets_per_episode", "clash_rate", "fall_rate", "mean_steps",
@@ -78,7 +78,7 @@ def test_compare_prints_a_markdown_table(capsys: pytest.CaptureFixture[str]) -> 
 
 
 def test_clash_causes_name_the_part_and_the_obstacle_kind() -> None:
-    from hexsandbox.rl.evaluate import clash_cause
+    from hexsandbox.evaluation.evaluate import clash_cause
     from hexsandbox.world.step import CLASH_PARTS
 
     assert clash_cause("foothold", 0.06) == "foothold on a low obstacle"
@@ -137,8 +137,8 @@ def test_suite_is_fixed_and_starts_with_the_handmade_maps() -> None:
 
 
 def test_crossings_count_the_low_obstacles_the_body_passed_over() -> None:
-    from hexsandbox.maps import Map, Pose2, Wall
-    from hexsandbox.rl.evaluate import _crossed
+    from hexsandbox.core.maps import Map, Pose2, Wall
+    from hexsandbox.evaluation.evaluate import _crossed
     from hexsandbox.world.obstacles import Obstacles
 
     walls = [Wall(1.0, 0.0, 1.5708, 3.0, 0.08, 0.06), Wall(3.0, 0.0, 1.5708, 3.0, 0.08, 0.8)]

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from hexsandbox.maps import Cylinder, Map, Pose2, Wall, clearance, random_map
+from hexsandbox.core.maps import Cylinder, Map, Pose2, Wall, clearance, random_map
 from hexsandbox.world import geometry
 from hexsandbox.world.obstacles import Obstacles
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from hexsandbox.maps import Cylinder, Wall, clearance, random_map
+from hexsandbox.core.maps import Cylinder, Wall, clearance, random_map
 from hexsandbox.world.heightmap import (
     COARSE_CELLS,
     COARSE_RES,

@@ -9,9 +9,8 @@ import numpy as np
 import pytest
 import torch
 
-from hexsandbox.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from hexsandbox.controllers import llc_train
-from hexsandbox.controllers.leg import make_leg_controller, track
+from hexsandbox.learning import llc_train
+from hexsandbox.controllers.leg import make_leg_controller
 from hexsandbox.controllers.llc import (
     DEFAULT_WEIGHTS,
     DL_MAX,
@@ -21,7 +20,9 @@ from hexsandbox.controllers.llc import (
     input_normalisation,
     load_llc,
 )
-from hexsandbox.robot import body_to_leg, feasible_leg, ik_leg, load_robot
+from hexsandbox.core.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from hexsandbox.core.robot import body_to_leg, feasible_leg, ik_leg, load_robot
+from hexsandbox.world.track import track
 
 
 @pytest.fixture(scope="module")

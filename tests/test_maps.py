@@ -1,4 +1,4 @@
-"""Tests of hexsandbox.maps: the file format, its validation, random maps, shipped maps, clearance."""
+"""Tests of hexsandbox.core.maps: the file format, its validation, random maps, shipped maps, clearance."""
 
 from __future__ import annotations
 
@@ -12,8 +12,8 @@ import pickle
 import numpy as np
 import pytest
 
-from hexsandbox import maps
-from hexsandbox.maps import (
+from hexsandbox.core import maps
+from hexsandbox.core.maps import (
     LOW_HEIGHTS,
     START_CLEARANCE,
     TALL_HEIGHTS,

@@ -8,12 +8,8 @@ import itertools
 import numpy as np
 import pytest
 
-from hexsandbox.controllers.policies import Greedy, load_policy, step_toward
-from hexsandbox.env import NavCore
-from hexsandbox.maps import builtin_map, load_map, random_map
-from hexsandbox.obs import OBS_SIZE, action_to_footholds
-from hexsandbox.rl.evaluate import evaluate
-from hexsandbox.rl.planner import (
+from hexsandbox.controllers.greedy import Greedy, step_toward
+from hexsandbox.controllers.planner import (
     Planner,
     PlannerConfig,
     approach_point,
@@ -25,6 +21,11 @@ from hexsandbox.rl.planner import (
     plan_path,
     shortest_path,
 )
+from hexsandbox.controllers.policies import load_policy
+from hexsandbox.core.maps import builtin_map, load_map, random_map
+from hexsandbox.core.obs import OBS_SIZE, action_to_footholds
+from hexsandbox.env import NavCore
+from hexsandbox.evaluation.evaluate import evaluate
 from hexsandbox.world import step as world
 from hexsandbox.world.heightmap import height_map, split
 from hexsandbox.world.obstacles import Obstacles

@@ -18,16 +18,16 @@ import torch
 from torch import nn
 
 from hexsandbox import cli
-from hexsandbox.checkpoint import CheckpointError, save_checkpoint
-from hexsandbox.obs import ACT_SIZE, OBS_SIZE, OBS_SLICES
-from hexsandbox.rl.buffer import ReplayBuffer
-from hexsandbox.rl.config import CONFIGS, LearnerConfig, get_config
-from hexsandbox.rl.ddpg import Learner, OUNoise, obs_scaling
-from hexsandbox.rl.evaluate import METRIC_KEYS
-from hexsandbox.rl.plot import plot_runs, smooth
-from hexsandbox.rl.policy import LearnedPolicy, save_policy
-from hexsandbox.rl.suite import VALIDATION_SEED, suite_maps, suite_random_map, validation_maps
-from hexsandbox.rl.train import override, train
+from hexsandbox.controllers.learned import LearnedPolicy, save_policy
+from hexsandbox.core.checkpoint import CheckpointError, save_checkpoint
+from hexsandbox.core.obs import ACT_SIZE, OBS_SIZE, OBS_SLICES
+from hexsandbox.evaluation.evaluate import METRIC_KEYS
+from hexsandbox.evaluation.plot import plot_runs, smooth
+from hexsandbox.evaluation.suite import VALIDATION_SEED, suite_maps, suite_random_map, validation_maps
+from hexsandbox.learning.buffer import ReplayBuffer
+from hexsandbox.learning.config import CONFIGS, LearnerConfig, get_config
+from hexsandbox.learning.ddpg import Learner, OUNoise, obs_scaling
+from hexsandbox.learning.train import override, train
 
 torch.set_num_threads(1)
 SMALL = LearnerConfig(name="small", buffer_size=256, batch_size=32, hidden=(32, 32, 32), learning_starts=32)
@@ -160,8 +160,8 @@ def test_policy_delay_updates_the_actor_every_other_step() -> None:
 
 
 def test_mirror_replaces_about_half_of_a_batch_by_its_mirror_image() -> None:
-    from hexsandbox.obs import mirror_layout
-    from hexsandbox.rl.buffer import ReplaySample
+    from hexsandbox.core.obs import mirror_layout
+    from hexsandbox.learning.buffer import ReplaySample
 
     learner = Learner(dataclasses.replace(SMALL, mirror=True), obs_size=OBS_SIZE, act_size=ACT_SIZE)
     g = torch.Generator().manual_seed(0)
@@ -371,7 +371,7 @@ def test_sigint_stops_cleanly(tmp_path: Path) -> None:
 
 
 def test_mixed_sample_draws_the_demo_share_with_its_teacher_actions() -> None:
-    from hexsandbox.rl.buffer import mixed_sample
+    from hexsandbox.learning.buffer import mixed_sample
 
     rng = np.random.default_rng(0)
     memory, demos = ReplayBuffer(64, 4, 2), ReplayBuffer(64, 4, 2)
@@ -440,7 +440,7 @@ def test_behaviour_cloning_pulls_the_actor_to_the_demonstrations() -> None:
 
 
 def test_ship_copies_the_policy_with_its_provenance(smoke_run: Path, tmp_path: Path) -> None:
-    from hexsandbox.rl.ship import ship
+    from hexsandbox.evaluation.ship import ship
 
     out = tmp_path / "hlc.pt"
     meta = ship(smoke_run, "best.pt", out, episodes=1, command="hexsandbox train --test", baselines=False)
@@ -492,9 +492,9 @@ def test_set_overrides_preset_fields_and_refuses_unknown_ones() -> None:
 
 
 def test_foothold_term_knows_every_foothold_the_world_puts_on_an_obstacle() -> None:
+    from hexsandbox.core.maps import random_map
     from hexsandbox.env import NavCore
-    from hexsandbox.maps import random_map
-    from hexsandbox.rl.ddpg import FootholdTerm
+    from hexsandbox.learning.ddpg import FootholdTerm
     from hexsandbox.world import geometry
 
     n, rng = 64, np.random.default_rng(0)
@@ -522,7 +522,7 @@ def test_foothold_term_knows_every_foothold_the_world_puts_on_an_obstacle() -> N
 
 
 def test_foothold_term_pushes_a_foothold_off_an_obstacle() -> None:
-    from hexsandbox.rl.ddpg import FootholdTerm
+    from hexsandbox.learning.ddpg import FootholdTerm
 
     term = FootholdTerm(margin=0.08, spacing=0.18)
     obs = torch.zeros(1, OBS_SIZE)
@@ -543,8 +543,8 @@ def test_foothold_term_pushes_a_foothold_off_an_obstacle() -> None:
 
 
 def test_foothold_term_pays_for_feet_too_close_and_its_probes_put_a_block_under_a_foot() -> None:
-    from hexsandbox.rl.ddpg import FootholdTerm
-    from hexsandbox.robot import load_robot
+    from hexsandbox.core.robot import load_robot
+    from hexsandbox.learning.ddpg import FootholdTerm
 
     term = FootholdTerm(margin=0.08, spacing=0.18)
     obs = torch.zeros(4, OBS_SIZE)
@@ -567,7 +567,7 @@ def test_foothold_term_pays_for_feet_too_close_and_its_probes_put_a_block_under_
 
 
 def test_low_gain_lifts_the_low_obstacles_and_travels_with_the_policy(tmp_path: Path) -> None:
-    from hexsandbox.rl.ddpg import scaled
+    from hexsandbox.learning.ddpg import scaled
 
     learner = Learner(dataclasses.replace(SMALL, low_gain=5.0), obs_size=OBS_SIZE, act_size=ACT_SIZE)
     obs = torch.zeros(1, OBS_SIZE)
@@ -596,9 +596,9 @@ def _world_footholds(state, footholds: np.ndarray) -> np.ndarray:
 
 
 def test_foothold_correction_moves_feet_off_every_obstacle_the_world_knows() -> None:
+    from hexsandbox.core.maps import random_map
     from hexsandbox.env import NavCore
-    from hexsandbox.maps import random_map
-    from hexsandbox.rl.ddpg import FootholdCorrection
+    from hexsandbox.learning.ddpg import FootholdCorrection
     from hexsandbox.world import geometry
     from hexsandbox.world.gait import stability_margin
 
@@ -648,7 +648,7 @@ def test_foothold_correction_moves_feet_off_every_obstacle_the_world_knows() -> 
 
 
 def test_foothold_correction_passes_the_gradient_through_and_travels_with_the_policy(tmp_path: Path) -> None:
-    from hexsandbox.robot import load_robot
+    from hexsandbox.core.robot import load_robot
 
     cfg = dataclasses.replace(SMALL, foothold_correction=0.12)
     learner = Learner(cfg, obs_size=OBS_SIZE, act_size=ACT_SIZE)

@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hexsandbox.robot import (
+from hexsandbox.core.robot import (
     LEG_NAMES,
     body_to_leg,
     feasible,

@@ -4,11 +4,11 @@ obstacles and failing at tall ones."""
 import numpy as np
 import pytest
 
+from hexsandbox.controllers.greedy import step_toward
 from hexsandbox.controllers.leg import ExactIK
-from hexsandbox.controllers.policies import step_toward
-from hexsandbox.maps import Cylinder, Map, Pose2, Wall
-from hexsandbox.obs import action_to_footholds
-from hexsandbox.robot import body_to_leg, feasible_leg, ik_leg, load_robot
+from hexsandbox.core.maps import Cylinder, Map, Pose2, Wall
+from hexsandbox.core.obs import action_to_footholds
+from hexsandbox.core.robot import body_to_leg, feasible_leg, ik_leg, load_robot
 from hexsandbox.world import geometry
 from hexsandbox.world.gait import fit_planar, fit_rigid, rot_z, stability_margin
 from hexsandbox.world.obstacles import Obstacles
@@ -244,7 +244,7 @@ def test_batched_step_equals_single_steps(robot):
 
 def test_exact_controller_fast_path_equals_the_generic_closed_loop(robot):
     """ExactIK.track (all waypoints at once) gives what the tick-by-tick loop gives with it."""
-    from hexsandbox.controllers.leg import track
+    from hexsandbox.world.track import track
 
     rng = np.random.default_rng(4)
     state = make(robot)

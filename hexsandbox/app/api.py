@@ -26,8 +26,8 @@ from hexsandbox.app.loop import SPEEDS, EditError
 from hexsandbox.app.runs import CONFIGS, MAX_MINUTES, REWARDS, RunConflict, RunError, RunInfo, RunRequest
 from hexsandbox.app.sandbox import PolicyError, Sandbox
 from hexsandbox.app.store import StoreError
-from hexsandbox.maps import MapError
-from hexsandbox.paths import STATIC_DIR
+from hexsandbox.core.maps import MapError
+from hexsandbox.core.paths import STATIC_DIR
 
 SSE_POLL_S = 0.25  # how often the metrics stream looks for new lines [s]
 

@@ -37,11 +37,11 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-from hexsandbox.controllers.policies import Policy
+from hexsandbox.controllers.base import Policy
+from hexsandbox.core.maps import Cylinder, Map, MapError, Target, Wall, clearance
+from hexsandbox.core.obs import OBS_SLICES
+from hexsandbox.core.robot import GROUP_A, GROUP_B
 from hexsandbox.env import HexapodNavEnv
-from hexsandbox.maps import Cylinder, Map, MapError, Target, Wall, clearance
-from hexsandbox.obs import OBS_SLICES
-from hexsandbox.robot import GROUP_A, GROUP_B
 from hexsandbox.world.gait import rpy_to_matrix
 from hexsandbox.world.obstacles import Obstacles
 from hexsandbox.world.step import CLASH_EVENTS, reset_state, robot_hits

@@ -20,10 +20,12 @@ import numpy as np
 from hexsandbox.app.loop import EditError, MapItem, Snapshot, WorldLoop
 from hexsandbox.app.runs import RunInfo, RunManager, RunRequest, train_command
 from hexsandbox.app.store import DataStore
-from hexsandbox.controllers.policies import BASELINES, Policy, load_policy
+from hexsandbox.controllers.base import Policy
+from hexsandbox.controllers.llc import DEFAULT_WEIGHTS
+from hexsandbox.controllers.policies import BASELINES, load_policy
+from hexsandbox.core.maps import OBSTACLE_KINDS, Map, MapError, Target, builtin_map, load_map, save_map
+from hexsandbox.core.paths import POLICY_DIR
 from hexsandbox.env import EnvConfig, HexapodNavEnv
-from hexsandbox.maps import OBSTACLE_KINDS, Map, MapError, Target, builtin_map, load_map, save_map
-from hexsandbox.paths import POLICY_DIR
 
 SANDBOX_MAX_STEPS = 1000  # HLC steps before an episode is cut and the robot starts over
 AHEAD = {"cylinder": 2.0, "wall": 2.0, "target": 3.5}  # placement ahead of the body when no x, y [m]
@@ -121,8 +123,6 @@ class Sandbox:
         return saved if saved is not None else builtin_map("demo")
 
     def _leg_controller(self, name: str) -> str:
-        from hexsandbox.controllers.llc import DEFAULT_WEIGHTS
-
         if name == "learned" and not Path(DEFAULT_WEIGHTS).exists():
             self.warnings.append(f"{DEFAULT_WEIGHTS} does not exist yet: legs use the exact IK controller")
             return "exact"

@@ -30,8 +30,8 @@ from hexsandbox.app.loop import SPEEDS, EditError, MapItem, Snapshot
 from hexsandbox.app.runs import CONFIGS, MAX_MINUTES, REWARDS, RunError, RunInfo, RunRequest
 from hexsandbox.app.sandbox import PolicyError, Sandbox, item_fields
 from hexsandbox.app.store import StoreError
-from hexsandbox.maps import Cylinder, MapError, Wall, builtin_map, builtin_map_names
-from hexsandbox.robot import leg_points, load_robot
+from hexsandbox.core.maps import Cylinder, MapError, Wall, builtin_map, builtin_map_names
+from hexsandbox.core.robot import leg_points, load_robot
 from hexsandbox.world.gait import rpy_to_matrix
 from hexsandbox.world.heightmap import cell_centers
 

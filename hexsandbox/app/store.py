@@ -17,7 +17,7 @@ import os
 import re
 from pathlib import Path
 
-from hexsandbox.maps import Map, load_map, save_map
+from hexsandbox.core.maps import Map, load_map, save_map
 
 DEFAULT_DATA_DIR = Path("~/.hexsandbox")
 _NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}")

@@ -2,13 +2,16 @@
 
 Figures are wall-clock on the machine that runs them; where a comparison matters, both sides run
 in the same process, one after the other, so that the ratio is meaningful on a noisy machine.
+
+The target's own options are parsed by the target's parser, built when it runs, so that only the
+chosen target's module is imported (the serve benchmark pulls in the web stack) and the command
+works the same from the shell and from code (``hexsandbox.cli.main(["bench", "env", "--json"])``).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
-import sys
 
 TARGETS = {
     "env": ("hexsandbox.bench.env", "HLC steps per second of the world at N = 1 and 64, and the time split"),
@@ -18,14 +21,21 @@ TARGETS = {
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    # Only the chosen target's module is imported (the serve benchmark pulls in the web stack).
-    chosen = next((a for a in sys.argv[1:] if a in TARGETS), None)
-    sub = parser.add_subparsers(dest="target", metavar="TARGET", required=True)
-    for name, (module, help_text) in TARGETS.items():
-        p = sub.add_parser(name, help=help_text, description=help_text)
-        if name == chosen:
-            importlib.import_module(module).add_arguments(p)
+    lines = "\n".join(f"  {name:<8} {help_text}" for name, (_, help_text) in TARGETS.items())
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
+    parser.epilog = f"targets:\n{lines}\n\nRun 'hexsandbox bench TARGET --help' for a target's options."
+    parser.add_argument("target", choices=sorted(TARGETS), metavar="TARGET", help="what to measure")
+    parser.add_argument("options", nargs=argparse.REMAINDER, help="the target's options")
+
+
+def target_parser(name: str) -> argparse.ArgumentParser:
+    """The parser of one target's options (``hexsandbox bench NAME ...``)."""
+    module, help_text = TARGETS[name]
+    parser = argparse.ArgumentParser(prog=f"hexsandbox bench {name}", description=help_text)
+    importlib.import_module(module).add_arguments(parser)
+    return parser
 
 
 def run(args: argparse.Namespace) -> int:
-    return int(importlib.import_module(TARGETS[args.target][0]).run(args) or 0)
+    options = target_parser(args.target).parse_args(args.options)
+    return int(importlib.import_module(TARGETS[args.target][0]).run(options) or 0)

@@ -16,8 +16,9 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
-from hexsandbox.controllers.policies import Greedy
+from hexsandbox.controllers.greedy import Greedy
 from hexsandbox.env import HexapodNavVectorEnv
+from hexsandbox.env import nav as env_nav
 from hexsandbox.world import geometry, heightmap
 from hexsandbox.world import step as world_step
 
@@ -55,9 +56,7 @@ def _timed(parts: dict[str, float]) -> Iterator[None]:
         (world_step, "_plan_checks", "gait plan checks"),
         (heightmap, "height_map", "height map"),
     ]
-    import hexsandbox.env as env_module
-
-    targets.append((env_module, "height_map", "height map"))
+    targets.append((env_nav, "height_map", "height map"))
     saved = []
     depth = defaultdict(int)
 

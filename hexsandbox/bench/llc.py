@@ -26,12 +26,12 @@ from typing import Any
 
 import numpy as np
 
+from hexsandbox.controllers.greedy import Greedy
 from hexsandbox.controllers.leg import ExactIK
 from hexsandbox.controllers.llc import LearnedLLC, load_llc
-from hexsandbox.controllers.llc_train import evaluate, gait_motions
-from hexsandbox.controllers.policies import Greedy
+from hexsandbox.core.robot import Robot, feasible_leg, ik_leg, load_robot
 from hexsandbox.env import HexapodNavVectorEnv
-from hexsandbox.robot import Robot, feasible_leg, ik_leg, load_robot
+from hexsandbox.learning.llc_train import evaluate, gait_motions
 from hexsandbox.world import step as world_step
 
 ERROR_MEAN_BAR = 0.005  # [m]

@@ -2,7 +2,7 @@
 
 One small network serves all six legs. Its input is ``[l1, l2, l3, dx, dy, dz]``: the actuator
 lengths [m] and the foot error (waypoint minus foot) [m] **in the leg's own frame**. All six legs
-are the same UP + 2-UPS mechanism in their own frame (``hexsandbox.robot.body_to_leg``), so the
+are the same UP + 2-UPS mechanism in their own frame (``hexsandbox.core.robot.body_to_leg``), so the
 map from (lengths, foot error) to actuator change is the same for every leg, which is why one
 network serves all six. Its output is ``[dl1, dl2, dl3]`` [m], each in [-0.1, 0.1] (``0.1 tanh``).
 
@@ -34,9 +34,9 @@ import numpy as np
 import torch
 from torch import nn
 
-from hexsandbox.checkpoint import CheckpointError, load_checkpoint, require_shapes
-from hexsandbox.paths import POLICY_DIR
-from hexsandbox.robot import Robot
+from hexsandbox.core.checkpoint import CheckpointError, load_checkpoint, require_shapes
+from hexsandbox.core.paths import POLICY_DIR
+from hexsandbox.core.robot import Robot
 
 HIDDEN = 128  # width of the three hidden layers
 DL_MAX = 0.1  # largest actuator change per tick [m] (paper: outputs in [-0.1, 0.1])
@@ -186,7 +186,7 @@ def load_llc(path: str | Path | None, robot: Robot, **controller_kwargs: float) 
     """Load LLC weights strictly (``torch.load(weights_only=True)``, format, shapes, finite values)
     and wrap them in a :class:`LearnedLLC`. ``None`` means the shipped ``policies/llc.pt``.
 
-    Raises :class:`hexsandbox.checkpoint.CheckpointError` naming the file and the problem.
+    Raises :class:`hexsandbox.core.checkpoint.CheckpointError` naming the file and the problem.
     """
     path = DEFAULT_WEIGHTS if path is None else Path(path)
     ckpt = load_checkpoint(path, KIND)

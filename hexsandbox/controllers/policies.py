@@ -6,99 +6,35 @@ to actions ``(N, 6)``. Learned policies ignore the state.
 - :class:`Greedy` — the floor every learned policy must beat: it steps straight toward the target
   with nominal footholds and ignores obstacles.
 - ``planner`` — a grid path search round every obstacle, followed with the greedy stepping rule
-  (``hexsandbox.rl.planner``).
+  (``hexsandbox.controllers.planner``).
 - ``planner-step`` — the same, but it steps over the low obstacles (at most
-  ``hexsandbox.maps.LOW_HEIGHTS[1]`` tall) instead of walking round them; a learner's teacher with
+  ``hexsandbox.core.maps.LOW_HEIGHTS[1]`` tall) instead of walking round them; a learner's teacher with
   ``hexsandbox train --teacher planner-step``.
 - ``planner-local``, ``planner-step-local`` — the same two, seeing only the obstacles within the
   height map's 4.8 m square: what a policy that reads the height map alone can know; teachers whose
   choices a learner can copy.
-- ``shipped`` — the trained HLC in ``policies/hlc.pt`` (``hexsandbox.rl.policy``).
+- ``shipped`` — the trained HLC in ``policies/hlc.pt`` (``hexsandbox.controllers.learned``).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Protocol
 
-import numpy as np
-
-from hexsandbox.obs import OBS_SLICES, footholds_to_action
-from hexsandbox.paths import POLICY_DIR
-from hexsandbox.robot import Robot, load_robot, swing_legs
-from hexsandbox.world.gait import rotate2
-from hexsandbox.world.step import WorldState
-
-
-class Policy(Protocol):
-    name: str
-
-    def act(self, obs: np.ndarray, state: WorldState | None = None) -> np.ndarray:
-        """Actions ``(N, 6)`` in [-1, 1] for observations ``(N, 1759)``."""
-        ...
-
-
-def step_toward(
-    robot: Robot,
-    goal: np.ndarray,
-    phase: np.ndarray,
-    max_advance: float = 0.25,
-    max_turn: float = 0.15,
-) -> np.ndarray:
-    """The greedy stepping rule: actions ``(N, 6)`` that move the body straight toward ``goal``
-    ``(N, 2)`` (BCS) by up to ``max_advance`` [m] per step while turning to face it by up to
-    ``max_turn`` [rad] per step, with the swing feet at their nominal spots. A target to the side or
-    behind shortens the stride (to 30 % straight behind, and by up to half while turning), so that
-    the feet of one side do not land on each other while the body turns round.
-
-    The swing footholds are the nominal stance seen from the intended end pose, moved half a step
-    ahead; with the stance feet half a step behind, the body's fit lands on that end pose, which
-    makes the gait converge to a steady stride within a couple of steps.
-    """
-    dist = np.linalg.norm(goal, axis=-1)
-    heading = np.arctan2(goal[:, 1], goal[:, 0])
-    turn = np.clip(heading, -max_turn, max_turn)
-    slow = np.maximum(0.3, np.cos(heading)) * (1 - 0.5 * np.abs(turn) / max_turn)
-    advance = np.minimum(max_advance, dist) * slow
-    move = goal / np.maximum(dist, 1e-9)[:, None] * advance[:, None]  # (N, 2) in BCS
-    turn = turn[:, None]
-    nominal = robot.reference_feet[swing_legs(phase), :2]  # (N, 3, 2)
-    # In the end pose's frame: the nominal feet half a turn on, half a move ahead.
-    local = rotate2(nominal, turn / 2) + 0.5 * rotate2(move, -turn[:, 0])[:, None]
-    footholds = rotate2(local, turn) + move[:, None]
-    return footholds_to_action(robot, footholds, phase)
-
-
-class Greedy:
-    """Straight toward the target with nominal footholds; blind to obstacles."""
-
-    name = "greedy"
-
-    def __init__(self, robot: Robot | None = None, max_advance: float = 0.25, max_turn: float = 0.15) -> None:
-        self.robot = robot or load_robot()
-        self.max_advance = max_advance
-        self.max_turn = max_turn
-
-    def act(self, obs: np.ndarray, state: WorldState | None = None) -> np.ndarray:
-        obs = np.atleast_2d(obs)
-        goal = obs[:, OBS_SLICES["goal"]].astype(np.float64)
-        phase = obs[:, OBS_SLICES["phase"]][:, 0].round().astype(int)
-        return step_toward(self.robot, goal, phase, self.max_advance, self.max_turn)
-
+from hexsandbox.controllers.base import Policy
+from hexsandbox.controllers.greedy import Greedy
+from hexsandbox.controllers.learned import LearnedPolicy
+from hexsandbox.controllers.planner import Planner, named_config
+from hexsandbox.core.paths import POLICY_DIR
 
 BASELINES = ("greedy", "planner", "planner-step", "planner-local", "planner-step-local")
 
 
 def load_policy(name: str | Path) -> Policy:
-    """``"greedy"``, a planner (``hexsandbox.rl.planner.PLANNERS``), ``"shipped"``
+    """``"greedy"``, a planner (``hexsandbox.controllers.planner.PLANNERS``), ``"shipped"``
     (``policies/hlc.pt``) or a path to an HLC checkpoint."""
     if name == "greedy":
         return Greedy()
     if name in BASELINES:
-        from hexsandbox.rl.planner import Planner, named_config
-
         return Planner(named_config(name), name=name)
-    from hexsandbox.rl.policy import LearnedPolicy
-
     path = POLICY_DIR / "hlc.pt" if name == "shipped" else Path(name)
     return LearnedPolicy.load(path)

@@ -26,15 +26,16 @@ from __future__ import annotations
 
 import numpy as np
 
+from hexsandbox.core.obs import (
+    COARSE_CELLS,
+    COARSE_RES,
+    FINE_CELLS,
+    FINE_RES,
+    FINE_SIZE,
+    HEIGHT_MAP_SIZE,
+)
 from hexsandbox.world.obstacles import WALL, Obstacles
 
-FINE_CELLS = 40  # cells per side of the internal grid
-FINE_RES = 0.05  # internal cell size [m]
-COARSE_CELLS = 12  # cells per side of the external grid
-COARSE_RES = 0.4  # external cell size [m]
-FINE_SIZE = FINE_CELLS * FINE_CELLS  # 1600 values
-COARSE_SIZE = COARSE_CELLS * COARSE_CELLS  # 144 values
-HEIGHT_MAP_SIZE = FINE_SIZE + COARSE_SIZE  # 1744 values
 _TOL = 1e-9  # squares are grown by this much [m] so that touching (on the edge, in floating point) counts
 
 

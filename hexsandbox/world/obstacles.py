@@ -90,7 +90,7 @@ class Obstacles:
 
     @classmethod
     def from_maps(cls, worlds: Sequence[Any], slots: int | None = None) -> Obstacles:
-        """The obstacles of ``len(worlds)`` worlds; each item is a ``hexsandbox.maps.Map`` (anything
+        """The obstacles of ``len(worlds)`` worlds; each item is a ``hexsandbox.core.maps.Map`` (anything
         with ``.obstacles``) or a sequence of obstacle objects (``kind`` "cylinder" with ``x, y,
         radius, height``, or "wall" with ``x, y, yaw, length, thickness, height``). ``slots``: M,
         by default the largest obstacle count (at least 1)."""

@@ -25,8 +25,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from hexsandbox.controllers.leg import LegController, run_track
-from hexsandbox.robot import (
+from hexsandbox.core.robot import (
     LEG_NAMES,
     LegIK,
     Robot,
@@ -52,6 +51,7 @@ from hexsandbox.world.gait import (
     transform,
 )
 from hexsandbox.world.obstacles import Obstacles
+from hexsandbox.world.track import LegController, run_track
 
 CLASH_EVENTS = ("collision", "fall", "unsafe")
 # What a clash was, as ``StepInfo.part`` says: the first four touch an obstacle (``StepInfo.obstacle``).

@@ -21,10 +21,10 @@ import torch
 from scipy import ndimage
 from torch import nn
 
-from hexsandbox.obs import ACT_SIZE, ACTION_SCALE, OBS_SIZE, OBS_SLICES, mirror_layout
-from hexsandbox.rl.buffer import ReplaySample
-from hexsandbox.rl.config import LearnerConfig
-from hexsandbox.robot import load_robot, swing_legs
+from hexsandbox.core.obs import ACT_SIZE, ACTION_SCALE, OBS_SIZE, OBS_SLICES, mirror_layout
+from hexsandbox.core.robot import load_robot, swing_legs
+from hexsandbox.learning.buffer import ReplaySample
+from hexsandbox.learning.config import LearnerConfig
 from hexsandbox.world.gait import stability_margin
 from hexsandbox.world.heightmap import (
     COARSE_CELLS,
@@ -60,7 +60,7 @@ def obs_scaling() -> tuple[np.ndarray, np.ndarray]:
     return offset, scale
 
 
-LOW_KNEE = 0.1  # [m] the tallest low obstacle (hexsandbox.maps.LOW_HEIGHTS): the knee of ``low_gain``
+LOW_KNEE = 0.1  # [m] the tallest low obstacle (hexsandbox.core.maps.LOW_HEIGHTS): the knee of ``low_gain``
 
 
 def _scaling_buffers(module: nn.Module, offset: np.ndarray, scale: np.ndarray, low_gain: float) -> None:
@@ -200,7 +200,7 @@ class FootholdTerm:
         return feet.gather(1, self.stance[self.phase(obs)][..., None].expand(-1, -1, 2))
 
     def footholds(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        """The swing footholds ``(B, 3, 2)`` in BCS [m] (as ``hexsandbox.obs.action_to_footholds``)."""
+        """The swing footholds ``(B, 3, 2)`` in BCS [m] (as ``hexsandbox.core.obs.action_to_footholds``)."""
         return self.nominal[self.phase(obs)] + action.clamp(-1.0, 1.0).reshape(-1, 3, 2) * self.scale
 
     def clearance(self, obs: torch.Tensor, footholds: torch.Tensor, above: float = 0.0) -> torch.Tensor:

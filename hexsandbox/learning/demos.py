@@ -1,7 +1,7 @@
 """Demonstrations for the learner: transitions of a teacher baseline (DDPGfD-style).
 
 The teacher (``planner``, which walks round every obstacle, or ``planner-step``, which steps over
-the low ones; see ``hexsandbox.rl.planner``) plans on the global map. Its actions, with a little
+the low ones; see ``hexsandbox.controllers.planner``) plans on the global map. Its actions, with a little
 Gaussian noise so that the memory covers more than one path, are stored with the noise-free action
 as the behaviour-cloning target: what the actor is taught to imitate at first and what the critic
 first learns from. The learned policy sees only its height map, so it must then learn the rest by
@@ -12,8 +12,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from hexsandbox.obs import ACT_SIZE, OBS_SIZE
-from hexsandbox.rl.buffer import ReplayBuffer
+from hexsandbox.controllers.policies import load_policy
+from hexsandbox.core.obs import ACT_SIZE, OBS_SIZE
+from hexsandbox.env import HexapodNavVectorEnv
+from hexsandbox.learning.buffer import ReplayBuffer
 
 
 def collect_demonstrations(
@@ -34,9 +36,6 @@ def collect_demonstrations(
     Returns the demonstration memory and a summary (episodes, mean return, clash rate, targets per
     episode) for the run's metrics.
     """
-    from hexsandbox.controllers.policies import load_policy
-    from hexsandbox.env import HexapodNavVectorEnv
-
     env = HexapodNavVectorEnv(num_envs, maps="random", reward=reward, leg_controller=leg_controller,
                               density=density, max_steps=max_steps, seed=seed)  # fmt: skip
     planner = load_policy(teacher)

@@ -7,6 +7,6 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
+REPO_ROOT = Path(__file__).resolve().parents[2]
 POLICY_DIR = Path(os.environ.get("HEXSANDBOX_POLICIES", REPO_ROOT / "policies"))
 STATIC_DIR = REPO_ROOT / "static"

@@ -7,7 +7,7 @@ import shlex
 import subprocess
 import sys
 
-from hexsandbox.paths import REPO_ROOT
+from hexsandbox.core.paths import REPO_ROOT
 
 
 def command_line() -> str:

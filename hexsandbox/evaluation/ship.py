@@ -18,17 +18,17 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from hexsandbox.controllers.learned import LearnedPolicy
 from hexsandbox.controllers.leg import make_leg_controller
 from hexsandbox.controllers.policies import BASELINES, load_policy
-from hexsandbox.maps import builtin_map
-from hexsandbox.paths import POLICY_DIR
-from hexsandbox.provenance import command_line, git_commit
-from hexsandbox.rl.evaluate import evaluate
-from hexsandbox.rl.policy import LearnedPolicy
-from hexsandbox.rl.suite import HANDMADE, suite_maps
-from hexsandbox.robot import load_robot
+from hexsandbox.core.maps import builtin_map
+from hexsandbox.core.paths import POLICY_DIR
+from hexsandbox.core.provenance import command_line, git_commit
+from hexsandbox.core.robot import load_robot
+from hexsandbox.evaluation.evaluate import evaluate
+from hexsandbox.evaluation.suite import HANDMADE, suite_maps
 
-# The policy file's own record of the moment it was saved (``hexsandbox.rl.train``).
+# The policy file's own record of the moment it was saved (``hexsandbox.learning.train``).
 SNAPSHOT_KEYS = ("saved", "episodes", "env_steps", "mean_return", "validation_score")
 
 
@@ -94,7 +94,8 @@ def ship(run: Path, policy_name: str, out: Path, episodes: int, command: str | N
             "policy_saved": {k: learned.run[k] for k in SNAPSHOT_KEYS if k in learned.run},
         },
         "evaluation": {
-            "suite": f"hexsandbox.rl.suite: {episodes} episodes (hand-made maps first, then random maps)",
+            "suite": f"hexsandbox.evaluation.suite: {episodes} episodes "
+            "(hand-made maps first, then random maps)",
             "handmade": "one episode on each hand-made map",
             "figures": figures,
             "shipped_by": command_line(),

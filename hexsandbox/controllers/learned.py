@@ -1,13 +1,13 @@
 """A trained HLC as a ``Policy``: the policy checkpoint format and its strict loader.
 
 A policy checkpoint (``best.pt``, ``final.pt``, the shipped ``policies/hlc.pt``) is a
-``hexsandbox.checkpoint`` file of kind ``hlc``, version 1 (format tag ``hexsandbox.hlc/1``):
+``hexsandbox.core.checkpoint`` file of kind ``hlc``, version 1 (format tag ``hexsandbox.hlc/1``):
 
 - ``state_dict``: the actor's tensors, the fixed observation scaling included
   (``obs_offset``, ``obs_scale``, ``(1759,)``: the network sees ``(obs - offset) * scale``; and, in
-  policies trained with ``low_gain``, the scalar ``low_gain``: ``hexsandbox.rl.ddpg.scaled``; in
+  policies trained with ``low_gain``, the scalar ``low_gain``: ``hexsandbox.learning.ddpg.scaled``; in
   policies trained with ``foothold_correction``, ``correction`` ``(3,)``: margin, tall margin and
-  spacing [m] of ``hexsandbox.rl.ddpg.FootholdCorrection``);
+  spacing [m] of ``hexsandbox.learning.ddpg.FootholdCorrection``);
 - ``meta``: ``hidden`` (layer widths), ``obs_size`` 1759, ``act_size`` 6, ``obs_slices``
   (``{name: [start, stop]}``, the layout it was trained on), ``config`` (learner preset name),
   ``reward`` ("paper" | "deeploco") and ``run`` (plain values: seed, episodes, env_steps,
@@ -27,9 +27,9 @@ from typing import Any
 import numpy as np
 import torch
 
-from hexsandbox.checkpoint import CheckpointError, load_checkpoint, require_shapes, save_checkpoint
-from hexsandbox.obs import ACT_SIZE, OBS_SIZE, OBS_SLICES
-from hexsandbox.rl.ddpg import Actor
+from hexsandbox.core.checkpoint import CheckpointError, load_checkpoint, require_shapes, save_checkpoint
+from hexsandbox.core.obs import ACT_SIZE, OBS_SIZE, OBS_SLICES
+from hexsandbox.learning.ddpg import Actor
 
 POLICY_KIND = "hlc"
 POLICY_VERSION = 1

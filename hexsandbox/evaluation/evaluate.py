@@ -39,16 +39,18 @@ from pathlib import Path
 
 import numpy as np
 
-from hexsandbox.controllers.leg import LEG_CONTROLLERS, LegController, make_leg_controller
-from hexsandbox.controllers.policies import Policy, load_policy
+from hexsandbox.controllers.base import Policy
+from hexsandbox.controllers.leg import LEG_CONTROLLERS, make_leg_controller
+from hexsandbox.controllers.policies import load_policy
+from hexsandbox.core.maps import LOW_HEIGHTS, Map, builtin_map, builtin_map_names, load_map, random_map
+from hexsandbox.core.robot import load_robot, swing_legs
 from hexsandbox.env import EnvConfig, NavCore
-from hexsandbox.maps import LOW_HEIGHTS, Map, builtin_map, builtin_map_names, load_map, random_map
-from hexsandbox.rl.suite import suite_maps
-from hexsandbox.rl.topview import EpisodeRecord, plot_topview
-from hexsandbox.robot import load_robot, swing_legs
+from hexsandbox.evaluation.suite import suite_maps
+from hexsandbox.evaluation.topview import EpisodeRecord, plot_topview
 from hexsandbox.world import geometry
 from hexsandbox.world.obstacles import Obstacles
 from hexsandbox.world.step import CLASH_EVENTS
+from hexsandbox.world.track import LegController
 
 METRIC_KEYS = (
     "episodes",
@@ -175,7 +177,7 @@ def evaluate(
     """Run ``episodes`` episodes (default ``len(maps)``; episode ``k`` on ``maps[k % len(maps)]``)
     of ``policy``, ``num_envs`` at a time. ``seed`` seeds the random targets (episode ``k`` draws
     from ``default_rng([seed, k])``). ``record=True`` keeps each episode's trajectory in
-    ``EvalResult.records`` (for :func:`hexsandbox.rl.topview.plot_topview`)."""
+    ``EvalResult.records`` (for :func:`hexsandbox.evaluation.topview.plot_topview`)."""
     maps = list(maps)
     if not maps:
         raise ValueError("evaluate: no maps given")
@@ -445,7 +447,7 @@ def run(args: argparse.Namespace) -> int:
         maps = resolve_maps(args.maps, args.episodes, args.seed, EnvConfig().density)
         policies = [load_policy(name) for name in names]
         if args.no_correction:
-            from hexsandbox.rl.policy import LearnedPolicy
+            from hexsandbox.controllers.learned import LearnedPolicy
 
             policies = [p.without_correction() if isinstance(p, LearnedPolicy) else p for p in policies]
         controller = make_leg_controller(args.leg_controller, load_robot())

@@ -60,10 +60,11 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from hexsandbox.controllers.greedy import Greedy, step_toward
 from hexsandbox.controllers.leg import ExactIK
-from hexsandbox.controllers.policies import Greedy, step_toward
-from hexsandbox.obs import ACTION_SCALE, OBS_SLICES, action_to_footholds, footholds_to_action
-from hexsandbox.robot import Robot, swing_legs
+from hexsandbox.core.maps import LOW_HEIGHTS
+from hexsandbox.core.obs import ACTION_SCALE, OBS_SLICES, action_to_footholds, footholds_to_action
+from hexsandbox.core.robot import Robot, swing_legs
 from hexsandbox.world import step as world
 from hexsandbox.world.gait import rotate2
 from hexsandbox.world.geometry import clearance
@@ -117,9 +118,7 @@ STEP_OVER_MARGIN = 0.015  # [m]
 
 
 def stepping_config() -> PlannerConfig:
-    """The planner that steps over every low obstacle of ``hexsandbox.maps`` (``planner-step``)."""
-    from hexsandbox.maps import LOW_HEIGHTS
-
+    """The planner that steps over every low obstacle of ``hexsandbox.core.maps`` (``planner-step``)."""
     return PlannerConfig(step_over=LOW_HEIGHTS[1], check_margin=STEP_OVER_MARGIN)
 
 

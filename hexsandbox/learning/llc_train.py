@@ -43,11 +43,11 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
-from hexsandbox.checkpoint import save_checkpoint
-from hexsandbox.controllers.leg import LegController, run_track
-from hexsandbox.controllers.llc import DL_MAX, KIND, LLCNet, input_normalisation
-from hexsandbox.provenance import command_line, git_commit
-from hexsandbox.robot import Robot, body_to_leg, feasible_leg, ik_leg, load_robot
+from hexsandbox.controllers.llc import DL_MAX, KIND, LearnedLLC, LLCNet, input_normalisation
+from hexsandbox.core.checkpoint import save_checkpoint
+from hexsandbox.core.provenance import command_line, git_commit
+from hexsandbox.core.robot import Robot, body_to_leg, feasible_leg, ik_leg, load_robot
+from hexsandbox.world.track import LegController, run_track
 
 # --- data --------------------------------------------------------------------------------------
 
@@ -421,8 +421,6 @@ def run(args: argparse.Namespace) -> int:
     fit_start = time.perf_counter()
     curves = train(net, data, val, train_cfg, progress=not args.quiet)
     fit_minutes = (time.perf_counter() - fit_start) / 60.0
-
-    from hexsandbox.controllers.llc import LearnedLLC
 
     controller = LearnedLLC(net.eval(), robot)
     figures = evaluate(controller, robot, gait_motions(robot, args.eval_motions, seed=args.seed + 20_000))

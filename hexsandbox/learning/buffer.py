@@ -5,7 +5,7 @@ episode (the step limit) is stored with ``done = 0`` and its real last observati
 ``next_obs``, so the critic still bootstraps from it: the time limit is not part of the task.
 
 A transition may carry a *teacher's action* for its observation (what the planner would have done
-there): the behaviour-cloning target of the actor (``hexsandbox.rl.ddpg``). Demonstrations carry
+there): the behaviour-cloning target of the actor (``hexsandbox.learning.ddpg``). Demonstrations carry
 their own action; the learner's transitions carry one when the run asks the teacher to label them
 (DAgger, Ross et al. 2011: the teacher is asked about the states the learner itself visits).
 """

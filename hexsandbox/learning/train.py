@@ -1,6 +1,6 @@
 """``hexsandbox train``: train the high-level controller on the toy world (paper §IV, §VI).
 
-One loop serves every preset of ``hexsandbox.rl.config``: N worlds (``HexapodNavVectorEnv`` with
+One loop serves every preset of ``hexsandbox.learning.config``: N worlds (``HexapodNavVectorEnv`` with
 random maps) step together; each vector step stores N transitions and earns
 ``N * updates_per_transition`` gradient updates, once the replay memory holds
 ``learning_starts`` transitions. The actor acts from the first step, with the paper's exploration
@@ -23,7 +23,7 @@ A run directory holds:
   finished episodes (noisy training episodes, no separate evaluation: it costs no extra env steps);
   if the run ends before a full window, the final policy. With ``eval_every_s``, instead the
   policy of the best validation: every ``eval_every_s`` the noise-free actor runs
-  ``eval_episodes`` episodes on held-out suite-like maps (``hexsandbox.rl.suite.validation_maps``),
+  ``eval_episodes`` episodes on held-out suite-like maps (``hexsandbox.evaluation.suite.validation_maps``),
   logged as an ``"eval"`` line (the ``hexsandbox eval --json`` keys), scored by success rate minus
   clash rate;
 - ``final.pt``: the policy when the session stops.
@@ -53,18 +53,20 @@ from typing import Any
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
-from hexsandbox.checkpoint import CheckpointError, load_checkpoint
+from hexsandbox.controllers.learned import LearnedPolicy, save_policy
 from hexsandbox.controllers.policies import load_policy
-from hexsandbox.obs import ACT_SIZE, OBS_SIZE
-from hexsandbox.provenance import command_line, git_commit
-from hexsandbox.rl.buffer import ReplayBuffer, ReplaySample, mixed_sample
-from hexsandbox.rl.config import CONFIGS, TEACHERS, LearnerConfig, get_config
-from hexsandbox.rl.ddpg import Learner
-from hexsandbox.rl.demos import collect_demonstrations
-from hexsandbox.rl.evaluate import evaluate
-from hexsandbox.rl.policy import LearnedPolicy, save_policy
-from hexsandbox.rl.suite import validation_maps
+from hexsandbox.core.checkpoint import CheckpointError, load_checkpoint
+from hexsandbox.core.obs import ACT_SIZE, OBS_SIZE
+from hexsandbox.core.provenance import command_line, git_commit
+from hexsandbox.env import HexapodNavVectorEnv
+from hexsandbox.evaluation.evaluate import evaluate
+from hexsandbox.evaluation.suite import validation_maps
+from hexsandbox.learning.buffer import ReplayBuffer, ReplaySample, mixed_sample
+from hexsandbox.learning.config import CONFIGS, TEACHERS, LearnerConfig, get_config
+from hexsandbox.learning.ddpg import Learner
+from hexsandbox.learning.demos import collect_demonstrations
 
 REWARDS = ("paper", "deeploco")
 LEG_CONTROLLERS = ("learned", "exact")
@@ -131,7 +133,7 @@ class _MetricsLog:
 
 
 def _save_training(path: Path, learner: Learner, meta: dict[str, Any]) -> None:
-    """checkpoint.pt in the ``hexsandbox.checkpoint`` envelope: the networks as ``state_dict``,
+    """checkpoint.pt in the ``hexsandbox.core.checkpoint`` envelope: the networks as ``state_dict``,
     the run's counters as ``meta``, optimiser and RNG states beside them. Written atomically."""
     state = learner.state_dict()
     payload = {
@@ -311,10 +313,6 @@ def train(
         threads: torch CPU threads (1 or 2). 1 is the default: on a busy 2-core machine two threads
             made an update 3-15x slower, not faster (measured).
     """
-    from tqdm import tqdm
-
-    from hexsandbox.env import HexapodNavVectorEnv
-
     if episodes is None and minutes is None:
         raise ValueError("give a budget: episodes and/or minutes")
     if episodes is not None and episodes < 1:

@@ -5,7 +5,7 @@ The observation is ``o_H`` (height map, feet, phase: 1757 values) followed by th
 the app) slices it with :data:`OBS_SLICES`, never with literal offsets.
 
 The action is six values in [-1, 1]: the three swing footholds (x, y) in BCS, in the order of the
-swinging tripod group (``hexsandbox.robot.GROUP_A`` or ``GROUP_B``), as offsets from the nominal
+swinging tripod group (``hexsandbox.core.robot.GROUP_A`` or ``GROUP_B``), as offsets from the nominal
 (reference-stance) footholds scaled by :data:`ACTION_SCALE`. In a steady tripod gait the swing foot
 lands 1.5 body advances ahead of its nominal spot, so 0.40 m allows an advance of 0.27 m per step
 (SPEC asks for at least 0.2 m).
@@ -15,8 +15,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from hexsandbox.robot import Robot, swing_legs
-from hexsandbox.world.heightmap import HEIGHT_MAP_SIZE
+from hexsandbox.core.robot import Robot, swing_legs
+
+# The height map's two grids (Fig. 3; filled by ``hexsandbox.world.heightmap``, which documents
+# the cell layout).
+FINE_CELLS = 40  # cells per side of the internal grid
+FINE_RES = 0.05  # internal cell size [m]
+COARSE_CELLS = 12  # cells per side of the external grid
+COARSE_RES = 0.4  # external cell size [m]
+FINE_SIZE = FINE_CELLS * FINE_CELLS  # 1600 values
+COARSE_SIZE = COARSE_CELLS * COARSE_CELLS  # 144 values
+HEIGHT_MAP_SIZE = FINE_SIZE + COARSE_SIZE  # 1744 values
 
 OBS_SLICES: dict[str, slice] = {
     "height_map": slice(0, HEIGHT_MAP_SIZE),  # obstacle heights, fine 40x40 then coarse 12x12 [m]
@@ -61,7 +70,7 @@ def footholds_to_action(robot: Robot, footholds: np.ndarray, phase: np.ndarray) 
 # hips of ``pp-hexapod.json``), so the world mirrored in the body's x axis is a world too: each leg
 # becomes its mirror leg, tripod group A becomes group B in the same order (left_front, right_middle,
 # left_rear -> right_front, left_middle, right_rear), and every y flips sign.
-MIRROR_LEGS = (3, 4, 5, 0, 1, 2)  # leg order of hexsandbox.robot.LEG_NAMES -> the mirror leg
+MIRROR_LEGS = (3, 4, 5, 0, 1, 2)  # leg order of hexsandbox.core.robot.LEG_NAMES -> the mirror leg
 
 
 def mirror_layout() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -70,8 +79,6 @@ def mirror_layout() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     (``(ACT_SIZE,)``) the mirrored action. The height map's cells ``[i, j]`` swap with ``[i, -1 - j]``,
     each foot with its mirror leg's (y negated), the phase ``p`` becomes ``1 - p``, the goal's and
     the footholds' y are negated."""
-    from hexsandbox.world.heightmap import COARSE_CELLS, FINE_CELLS, FINE_SIZE
-
     perm = np.arange(OBS_SIZE)
     sign = np.ones(OBS_SIZE, dtype=np.float32)
     shift = np.zeros(OBS_SIZE, dtype=np.float32)

@@ -4,7 +4,7 @@ Each panel shows one episode from above, to scale: the obstacles (cylinders as c
 rotated rectangles, shaded by height so that steppable low ones and tall ones differ), the body's
 path (blue line), the foot contacts as dots coloured by leg, the targets (squares, filled once
 reached) and the clash, if the episode ended in one. :class:`EpisodeRecord` holds what a panel
-needs; ``hexsandbox.rl.evaluate`` fills it with ``record=True``.
+needs; ``hexsandbox.evaluation.evaluate`` fills it with ``record=True``.
 """
 
 from __future__ import annotations
@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from hexsandbox.robot import LEG_NAMES
+from hexsandbox.core.robot import LEG_NAMES
 
-LOW_HEIGHT = 0.10  # obstacles up to this height are steppable (SPEC §3, hexsandbox.maps) [m]
+LOW_HEIGHT = 0.10  # obstacles up to this height are steppable (SPEC §3, hexsandbox.core.maps) [m]
 LEG_COLORS = ("tab:red", "tab:orange", "tab:olive", "tab:purple", "tab:cyan", "tab:pink")  # LEG_NAMES order
 LOW_COLOR, TALL_COLOR = "#c9c9c9", "#555555"  # face colours of low and tall obstacles
 MAX_PANELS = 6  # more episodes than this would make unreadable panels; the first six are drawn

@@ -5,9 +5,9 @@ observation. :class:`HexapodNavEnv` (``hexsandbox/HexapodNav-v0``) and
 :class:`HexapodNavVectorEnv` are thin wrappers over it (N = 1 and N = num_envs); there is no
 second physics.
 
-Observation: ``Box(1759,)`` float32, laid out by ``hexsandbox.obs.OBS_SLICES`` (height map, feet in
+Observation: ``Box(1759,)`` float32, laid out by ``hexsandbox.core.obs.OBS_SLICES`` (height map, feet in
 BCS, phase, target in BCS). Action: ``Box(-1, 1, (6,))``, the three swing footholds as scaled
-offsets from the nominal stance (``hexsandbox.obs.action_to_footholds``).
+offsets from the nominal stance (``hexsandbox.core.obs.action_to_footholds``).
 
 Reward: eq. 1 of the paper (``"paper"``, default) or eq. 2-3 (``"deeploco"``); both are always in
 ``info["reward_terms"]``.
@@ -19,7 +19,7 @@ comes within 0.5 m (horizontal); the next one appears at once, and the episode g
 ``EnvConfig.max_steps`` HLC steps (default 200).
 
 ``reset(seed=..., options={"map": Map | dict | path, "reward": "paper" | "deeploco"})``; without a
-map, a fresh ``hexsandbox.maps.random_map`` is drawn from the env's seeded generator. Same seed,
+map, a fresh ``hexsandbox.core.maps.random_map`` is drawn from the env's seeded generator. Same seed,
 same episode.
 
 ``info``: ``body_pose`` (x, y, z, roll, pitch, yaw), ``feet_body`` (6, 3), ``feet_world`` (6, 3),
@@ -43,14 +43,15 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 
-from hexsandbox.controllers.leg import LegController, make_leg_controller
-from hexsandbox.maps import Map, load_map, random_map, random_target
-from hexsandbox.obs import ACT_SIZE, OBS_SIZE, action_to_footholds, build_obs
-from hexsandbox.robot import load_robot
+from hexsandbox.controllers.leg import make_leg_controller
+from hexsandbox.core.maps import Map, load_map, random_map, random_target
+from hexsandbox.core.obs import ACT_SIZE, OBS_SIZE, action_to_footholds, build_obs
+from hexsandbox.core.robot import load_robot
 from hexsandbox.world import step as world
 from hexsandbox.world.heightmap import height_map
 from hexsandbox.world.obstacles import Obstacles
 from hexsandbox.world.rewards import REWARDS, RewardConfig, reward_terms
+from hexsandbox.world.track import LegController
 
 MapSource = Map | dict | str | os.PathLike
 
@@ -410,5 +411,3 @@ class HexapodNavVectorEnv(VectorEnv):
             obs[ended] = self.core.observe(ended)  # only the worlds that started over
         return obs, reward, terminated, truncated, info
 
-
-gym.register(id="hexsandbox/HexapodNav-v0", entry_point="hexsandbox.env:HexapodNavEnv")

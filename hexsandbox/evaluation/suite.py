@@ -2,8 +2,8 @@
 
 ``hexsandbox eval --maps suite`` and the README's tables use it. It has two parts:
 
-- :data:`SUITE_SEEDS` random maps (``hexsandbox.maps.random_map(seed, SUITE_DENSITY)``), each with
-  one target drawn by ``hexsandbox.maps.random_target`` from ``default_rng(seed)`` at least
+- :data:`SUITE_SEEDS` random maps (``hexsandbox.core.maps.random_map(seed, SUITE_DENSITY)``), each with
+  one target drawn by ``hexsandbox.core.maps.random_target`` from ``default_rng(seed)`` at least
   :data:`SUITE_TARGET_DISTANCE` from the start (and 0.6 m from every footprint): the bulk of the
   score, on the training distribution's kind of map but denser and with the target far enough that
   walking straight at it usually meets an obstacle on the way.
@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hexsandbox.maps import Map, builtin_map, random_map, random_target
+from hexsandbox.core.maps import Map, builtin_map, random_map, random_target
 
 SUITE_HALF_EXTENT = 6.0  # half the side of the random maps' arena (``random_map``'s default 12 m) [m]
 

@@ -18,7 +18,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
-from hexsandbox.rl.planner import PLANNERS as TEACHERS
+from hexsandbox.controllers.planner import PLANNERS as TEACHERS
 
 
 @dataclass(frozen=True)
@@ -98,12 +98,12 @@ class LearnerConfig:
     (unless ``eval_every_s`` is set)"""
     low_gain: float = 0.0
     """the networks see each height-map cell ``h`` as ``h + low_gain * min(h, 0.1 m)`` (before the fixed
-    scaling; ``hexsandbox.rl.ddpg.scaled``): with the plain scaling a low obstacle (0.04-0.10 m) is a
+    scaling; ``hexsandbox.learning.ddpg.scaled``): with the plain scaling a low obstacle (0.04-0.10 m) is a
     tenth of a tall one's input, and the policies put their feet on them; 0: off"""
     foothold_weight: float = 0.0
     """weight of the foothold term in the actor loss: for each swing foothold of the actor's action,
     how far it lies inside ``foothold_margin`` of an obstacle of the observation's fine height map
-    (a signed distance, [m]; ``hexsandbox.rl.ddpg.FootholdTerm``), summed over the three legs, and how
+    (a signed distance, [m]; ``hexsandbox.learning.ddpg.FootholdTerm``), summed over the three legs, and how
     far inside ``foothold_spacing`` of another foot. Footholds on an obstacle or too close are clashes
     that the world knows before the step starts, and this term gives the actor their exact gradient
     instead of leaving them to the critic; 0: off"""
@@ -118,7 +118,7 @@ class LearnerConfig:
     random block painted under one of the actor's own footholds (``FootholdTerm.probes``); a foot
     on an obstacle is rare in the replay memory, so the actor seldom learns there to move it"""
     foothold_correction: float = 0.0
-    """> 0: the actor ends in a foothold correction (``hexsandbox.rl.ddpg.FootholdCorrection``): each
+    """> 0: the actor ends in a foothold correction (``hexsandbox.learning.ddpg.FootholdCorrection``): each
     swing foothold within this clearance [m] of an obstacle cell of the observation's fine height
     map, within ``foothold_correction_tall`` of a tall one (> 0.1 m), or within ``foothold_spacing``
     of another foot, moves to the nearest point the action can ask for that is clear and keeps the
@@ -131,10 +131,10 @@ class LearnerConfig:
     of ``FootholdTerm.clearance``)"""
     mirror: bool = False
     """replace each sample of every batch, with probability 1/2, by its left-right mirror image
-    (``hexsandbox.obs.mirror_layout``): the robot is symmetric, so this doubles the data for free"""
+    (``hexsandbox.core.obs.mirror_layout``): the robot is symmetric, so this doubles the data for free"""
     eval_every_s: float = 0.0
     """wall-clock seconds between validations of the noise-free actor on ``eval_episodes`` held-out
-    maps (``hexsandbox.rl.suite.validation_maps``); with it best.pt is the policy of the best
+    maps (``hexsandbox.evaluation.suite.validation_maps``); with it best.pt is the policy of the best
     validation (success rate minus clash rate). 0: no validation"""
     eval_episodes: int = 32
     """episodes of each validation"""

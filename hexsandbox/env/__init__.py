@@ -1,0 +1,7 @@
+"""The navigation task as Gymnasium environments (``hexsandbox/HexapodNav-v0``): see
+:mod:`hexsandbox.env.nav` for the spaces, rewards and episodes, and :mod:`hexsandbox.env.wrappers`
+for the foothold-correction action wrapper."""
+
+from hexsandbox.env.nav import EnvConfig, HexapodNavEnv, HexapodNavVectorEnv, NavCore
+
+__all__ = ["EnvConfig", "HexapodNavEnv", "HexapodNavVectorEnv", "NavCore"]
