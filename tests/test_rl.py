@@ -19,6 +19,7 @@ from torch import nn
 
 from hexsandbox import cli
 from hexsandbox.controllers.learned import LearnedPolicy, save_policy
+from hexsandbox.controllers.networks import obs_scaling
 from hexsandbox.core.checkpoint import CheckpointError, save_checkpoint
 from hexsandbox.core.obs import ACT_SIZE, OBS_SIZE, OBS_SLICES
 from hexsandbox.evaluation.evaluate import METRIC_KEYS
@@ -26,7 +27,7 @@ from hexsandbox.evaluation.plot import plot_runs, smooth
 from hexsandbox.evaluation.suite import VALIDATION_SEED, suite_maps, suite_random_map, validation_maps
 from hexsandbox.learning.buffer import ReplayBuffer
 from hexsandbox.learning.config import CONFIGS, LearnerConfig, get_config
-from hexsandbox.learning.ddpg import Learner, OUNoise, obs_scaling
+from hexsandbox.learning.ddpg import Learner, OUNoise
 from hexsandbox.learning.train import override, train
 
 torch.set_num_threads(1)
@@ -506,14 +507,14 @@ def test_foothold_term_knows_every_foothold_the_world_puts_on_an_obstacle() -> N
     for _ in range(25):
         obs = torch.from_numpy(core.observe())
         action = torch.from_numpy(rng.uniform(-1, 1, (n, ACT_SIZE)).astype(np.float32))
-        footholds = term.footholds(obs, action).numpy().astype(np.float64)
+        footholds = term.geometry.footholds(obs, action).numpy().astype(np.float64)
         st = core.state
         c, s = st.rotation[:, 0, 0, None], st.rotation[:, 1, 0, None]
         fx, fy = footholds[..., 0], footholds[..., 1]
         world = st.position[:, None, :2] + np.stack([c * fx - s * fy, s * fx + c * fy], -1)
         on_fine_map = (np.abs(footholds) < 1.0).all(-1)
         hits.append((geometry.footprint_hits(st.obstacles, world, 0.03) >= 0)[on_fine_map])
-        clear.append(term.clearance(obs, torch.from_numpy(footholds).float()).numpy()[on_fine_map])
+        clear.append(term.geometry.clearance(obs, torch.from_numpy(footholds).float()).numpy()[on_fine_map])
         core.step(np.tile([0.6, 0.0], (n, 3)))  # walk on through the clutter
     hits, clear = np.concatenate(hits), np.concatenate(clear)
     assert hits.sum() >= 30
@@ -528,7 +529,7 @@ def test_foothold_term_pushes_a_foothold_off_an_obstacle() -> None:
     obs = torch.zeros(1, OBS_SIZE)
     action = torch.zeros(1, ACT_SIZE, requires_grad=True)  # the nominal footholds of group A
     assert term(obs, action).item() == 0.0  # nothing on the map
-    first = term.footholds(obs, action)[0, 0].detach()  # left_front, x forward, y left
+    first = term.geometry.footholds(obs, action)[0, 0].detach()  # left_front, x forward, y left
     fine = obs[0, :1600].view(40, 40)
     i, j = int((first[0] + 1) / 0.05), int((first[1] + 1) / 0.05)
     fine[i - 2 : i + 3, j - 2 : j + 3] = 0.1  # a low block under the first foot
@@ -567,7 +568,7 @@ def test_foothold_term_pays_for_feet_too_close_and_its_probes_put_a_block_under_
 
 
 def test_low_gain_lifts_the_low_obstacles_and_travels_with_the_policy(tmp_path: Path) -> None:
-    from hexsandbox.learning.ddpg import scaled
+    from hexsandbox.controllers.networks import scaled
 
     learner = Learner(dataclasses.replace(SMALL, low_gain=5.0), obs_size=OBS_SIZE, act_size=ACT_SIZE)
     obs = torch.zeros(1, OBS_SIZE)
@@ -586,109 +587,3 @@ def test_low_gain_lifts_the_low_obstacles_and_travels_with_the_policy(tmp_path: 
     np.testing.assert_allclose(loaded.act(probe), expected, rtol=1e-6)
     with pytest.raises(ValueError, match="low_gain"):
         Learner(dataclasses.replace(SMALL, low_gain=5.0), obs_size=8, act_size=2)
-
-
-def _world_footholds(state, footholds: np.ndarray) -> np.ndarray:
-    """BCS footholds ``(N, 3, 2)`` of the worlds in ``state`` in the world frame."""
-    c, s = state.rotation[:, 0, 0, None], state.rotation[:, 1, 0, None]
-    fx, fy = footholds[..., 0], footholds[..., 1]
-    return state.position[:, None, :2] + np.stack([c * fx - s * fy, s * fx + c * fy], -1)
-
-
-def test_foothold_correction_moves_feet_off_every_obstacle_the_world_knows() -> None:
-    from hexsandbox.core.maps import random_map
-    from hexsandbox.env import NavCore
-    from hexsandbox.learning.ddpg import FootholdCorrection
-    from hexsandbox.world import geometry
-    from hexsandbox.world.gait import stability_margin
-
-    n, rng = 64, np.random.default_rng(1)
-    core = NavCore(n, "exact", "paper")
-    core.reset_worlds(range(n), [random_map(s, density=0.25) for s in range(n)],
-                      [np.random.default_rng(s) for s in range(n)])  # fmt: skip
-    corr = FootholdCorrection(margin=0.12, spacing=0.18, tall_margin=0.25)
-    term = corr.term
-    before, after, moved, kept = [], [], 0, 0
-    for _ in range(20):
-        obs = torch.from_numpy(core.observe())
-        action = torch.from_numpy(rng.uniform(-1, 1, (n, ACT_SIZE)).astype(np.float32))
-        fixed = corr(obs, action)
-        assert fixed.abs().max() <= 1.0
-        st = core.state
-        fh0, fh1 = term.footholds(obs, action), term.footholds(obs, fixed)
-        ok = corr._clear(obs, fh1).all(-1).numpy()  # the steps it could make clear
-        changed = (fixed != action).reshape(n, 3, 2).any(-1).numpy()  # moved feet only: others exact
-        moved += changed.sum()
-        kept += (~changed).sum()
-        # Unneeded moves are none: a foot that was clear and apart stays where the network put it.
-        feet = obs[:, OBS_SLICES["feet"]].reshape(-1, 6, 2)
-        stance = feet.gather(1, term.stance[term.phase(obs)][..., None].expand(-1, -1, 2))
-        near = torch.cdist(fh0, torch.cat([fh0, stance], 1)) + torch.eye(3, 6) * 1e3
-        fine = (corr._clear(obs, fh0) & (near.min(-1).values >= 0.18)).numpy()
-        assert fine.sum() > 100 and not (changed & fine).any()
-        world = _world_footholds(st, fh1.numpy().astype(np.float64))
-        on_map = (np.abs(fh1.numpy()) < 0.9).all(-1)
-        # 0.12 m from the nearest marked cell's centre is 0.085 m from the footprint at least
-        hit = geometry.footprint_hits(st.obstacles, world, 0.08) >= 0
-        before.append((geometry.footprint_hits(st.obstacles, _world_footholds(st, fh0.numpy()), 0.03) >= 0)
-                      [on_map & ok[:, None]])  # fmt: skip
-        after.append(hit[on_map & ok[:, None]])
-        # every corrected step keeps the footholds apart and the body's target inside the triangles
-        six = torch.cat([fh1, stance], 1)[ok & changed.any(1)]
-        if len(six):
-            d = torch.cdist(six, six) + torch.eye(6) * 10
-            assert d.min() >= 0.18 - 1e-5
-            centre = (six.mean(1) - corr.stance_mean).numpy()
-            for tri in (six[:, :3], six[:, 3:]):
-                assert stability_margin(centre, tri.numpy()).min() >= corr.STABLE - 1e-5
-        core.step(np.tile([0.6, 0.0], (n, 3)))
-    before, after = np.concatenate(before), np.concatenate(after)
-    assert before.sum() >= 30 and not after.any()
-    assert moved >= 30 and kept > moved
-
-
-def test_foothold_correction_passes_the_gradient_through_and_travels_with_the_policy(tmp_path: Path) -> None:
-    from hexsandbox.core.robot import load_robot
-
-    cfg = dataclasses.replace(SMALL, foothold_correction=0.12)
-    learner = Learner(cfg, obs_size=OBS_SIZE, act_size=ACT_SIZE)
-    obs = torch.zeros(1, OBS_SIZE)
-    stance = load_robot().reference_feet[:, :2].ravel()
-    obs[0, OBS_SLICES["feet"]] = torch.as_tensor(stance, dtype=torch.float32)
-    action = torch.zeros(1, ACT_SIZE, requires_grad=True)
-    first = learner.actor.corrector.term.footholds(obs, action)[0, 0].detach()
-    i, j = int((first[0] + 1) / 0.05), int((first[1] + 1) / 0.05)
-    obs[0, :1600].view(40, 40)[i - 2 : i + 3, j - 2 : j + 3] = 0.06  # a low block under the first foot
-    fixed = learner.actor.correct(obs, action)
-    assert (fixed[0, :2] != 0).any() and torch.equal(fixed[0, 2:], torch.zeros(4))
-    (grad,) = torch.autograd.grad((fixed * torch.arange(6.0)).sum(), action)
-    torch.testing.assert_close(grad, torch.arange(6.0)[None])  # straight through
-    assert Learner(SMALL, obs_size=OBS_SIZE, act_size=ACT_SIZE).actor.corrector is None
-
-    path = save_policy(tmp_path / "p.pt", learner.actor, SMALL.hidden, "demo", "paper", {})
-    loaded = LearnedPolicy.load(path)
-    assert loaded.actor.corrector is not None and loaded.actor.corrector.margin == pytest.approx(0.12)
-    for corrector in (learner.actor.corrector, loaded.actor.corrector):  # each margin in its place
-        assert (corrector.tall_margin, corrector.spacing) == pytest.approx((0.25, 0.18))
-    probe = obs.repeat(3, 1).numpy()
-    with torch.no_grad():
-        expected = learner.actor.eval()(torch.from_numpy(probe)).numpy()
-    np.testing.assert_allclose(loaded.act(probe), expected, rtol=1e-6)
-    raw = loaded.without_correction()
-    assert raw.actor.corrector is None and loaded.actor.corrector is not None
-    with torch.no_grad():
-        own = learner.actor.eval().propose(torch.from_numpy(probe)).numpy()
-    np.testing.assert_allclose(raw.act(probe), own, rtol=1e-6)
-    assert "without correction" in raw.name
-    learner.actor.train()
-    noisy = learner.act(obs.repeat(cfg.num_envs, 1).numpy(), explore=True)  # noise, then correction
-    term = learner.actor.corrector.term
-    assert learner.actor.corrector._clear(obs, term.footholds(obs, torch.from_numpy(noisy)))[0, 0]
-
-    state = torch.load(path, weights_only=True)
-    state["state_dict"]["correction"] = torch.tensor([0.12, 0.9, 0.18])
-    torch.save(state, tmp_path / "bad.pt")
-    with pytest.raises(CheckpointError, match="correction"):
-        LearnedPolicy.load(tmp_path / "bad.pt")
-    with pytest.raises(ValueError, match="foothold_correction"):
-        LearnerConfig(name="x", foothold_correction=0.5)

@@ -5,13 +5,17 @@ A policy checkpoint (``best.pt``, ``final.pt``, the shipped ``policies/hlc.pt``)
 
 - ``state_dict``: the actor's tensors, the fixed observation scaling included
   (``obs_offset``, ``obs_scale``, ``(1759,)``: the network sees ``(obs - offset) * scale``; and, in
-  policies trained with ``low_gain``, the scalar ``low_gain``: ``hexsandbox.learning.ddpg.scaled``; in
-  policies trained with ``foothold_correction``, ``correction`` ``(3,)``: margin, tall margin and
-  spacing [m] of ``hexsandbox.learning.ddpg.FootholdCorrection``);
+  policies trained with ``low_gain``, the scalar ``low_gain``: ``hexsandbox.controllers.networks.scaled``);
 - ``meta``: ``hidden`` (layer widths), ``obs_size`` 1759, ``act_size`` 6, ``obs_slices``
   (``{name: [start, stop]}``, the layout it was trained on), ``config`` (learner preset name),
-  ``reward`` ("paper" | "deeploco") and ``run`` (plain values: seed, episodes, env_steps,
-  mean_return, leg_controller, ...).
+  ``reward`` ("paper" | "deeploco"), ``run`` (plain values: seed, episodes, env_steps,
+  mean_return, leg_controller, ...) and, in policies trained with a safety layer, ``safety``:
+  ``{"foothold_correction": {"margin": m, "tall_margin": m, "spacing": m}}``
+  (``hexsandbox.controllers.safety.FootholdCorrectionConfig``), by name.
+
+Files written before the named settings carry the correction's margins as a ``(3,)`` tensor
+``correction`` in the state dict, in the order (margin, tall margin, spacing); :func:`_legacy_correction`
+reads them, in this one place.
 
 Loading refuses, naming the reason, any file that is not such a checkpoint, was trained on another
 observation layout, or whose tensors do not fit the network its meta describes.
@@ -19,7 +23,6 @@ observation layout, or whose tensors do not fit the network its meta describes.
 
 from __future__ import annotations
 
-import copy
 import os
 from pathlib import Path
 from typing import Any
@@ -27,9 +30,10 @@ from typing import Any
 import numpy as np
 import torch
 
+from hexsandbox.controllers.networks import Actor
+from hexsandbox.controllers.safety import FootholdCorrectionConfig
 from hexsandbox.core.checkpoint import CheckpointError, load_checkpoint, require_shapes, save_checkpoint
 from hexsandbox.core.obs import ACT_SIZE, OBS_SIZE, OBS_SLICES
-from hexsandbox.learning.ddpg import Actor
 
 POLICY_KIND = "hlc"
 POLICY_VERSION = 1
@@ -49,8 +53,10 @@ def save_policy(
     config: str,
     reward: str,
     run: dict[str, Any],
+    correction: FootholdCorrectionConfig | None = None,
 ) -> Path:
-    """Write ``actor`` as a policy checkpoint (atomically); ``run`` holds plain metadata values."""
+    """Write ``actor`` as a policy checkpoint (atomically); ``run`` holds plain metadata values,
+    ``correction`` the foothold correction the policy was trained with (if any)."""
     meta = {
         "hidden": list(hidden),
         "obs_size": OBS_SIZE,
@@ -60,6 +66,8 @@ def save_policy(
         "reward": reward,
         "run": dict(run),
     }
+    if correction is not None:
+        meta["safety"] = {"foothold_correction": correction.to_dict()}
     return save_checkpoint(path, POLICY_KIND, actor.state_dict(), meta, version=POLICY_VERSION)
 
 
@@ -87,16 +95,54 @@ def _check_meta(meta: dict[str, Any], source: str) -> None:
         raise CheckpointError(f"{source}: meta 'run' must be a dict")
 
 
-class LearnedPolicy:
-    """A trained HLC actor; ``act`` is deterministic (no exploration or training noise) and ignores
-    the world state (it sees only the observation, as on the robot)."""
+def _safety(meta: dict[str, Any], source: str) -> FootholdCorrectionConfig | None:
+    """The safety layer named in ``meta`` (see the module docstring), or None."""
+    safety = meta.get("safety")
+    if safety is None:
+        return None
+    if not isinstance(safety, dict) or set(safety) - {"foothold_correction"}:
+        raise CheckpointError(
+            f"{source}: meta 'safety' must be {{'foothold_correction': ...}}, got {safety!r}"
+        )
+    try:
+        return FootholdCorrectionConfig.from_dict(safety["foothold_correction"])
+    except (KeyError, ValueError) as err:
+        raise CheckpointError(f"{source}: meta 'safety': {err}") from err
 
-    def __init__(self, actor: Actor, name: str, config: str, reward: str, run: dict[str, Any]) -> None:
+
+def _legacy_correction(state: dict[str, torch.Tensor], source: str) -> FootholdCorrectionConfig | None:
+    """The margins of a file from before the named settings: a ``correction`` tensor holding
+    (margin, tall margin, spacing) [m], taken out of ``state``."""
+    if "correction" not in state:
+        return None
+    # stored as float32: rounded to the micrometre, the margins come back as they were set
+    values = tuple(round(float(v), 6) for v in state.pop("correction").reshape(-1))
+    if len(values) != 3:
+        raise CheckpointError(
+            f"{source}: 'correction' must hold (margin, tall margin, spacing) [m], got {values}"
+        )
+    try:
+        return FootholdCorrectionConfig(margin=values[0], tall_margin=values[1], spacing=values[2])
+    except ValueError as err:
+        raise CheckpointError(f"{source}: 'correction' {values}: {err}") from err
+
+
+class LearnedPolicy:
+    """A trained HLC actor, the network alone; ``act`` is deterministic (no exploration or training
+    noise) and ignores the world state (it sees only the observation, as on the robot).
+    ``correction``: the foothold correction it was trained with, if any; ``load_policy`` wraps the
+    policy in it (``hexsandbox.controllers.safety.SafePolicy``)."""
+
+    def __init__(
+        self, actor: Actor, name: str, config: str, reward: str, run: dict[str, Any],
+        correction: FootholdCorrectionConfig | None = None,
+    ) -> None:  # fmt: skip
         self.actor = actor.eval()
         self.name = name
         self.config = config
         self.reward = reward
         self.run = run
+        self.correction = correction
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> LearnedPolicy:
@@ -105,24 +151,17 @@ class LearnedPolicy:
         ckpt = load_checkpoint(path, POLICY_KIND, version=POLICY_VERSION)
         meta = ckpt["meta"]
         _check_meta(meta, source)
-        state = ckpt["state_dict"]
+        state = dict(ckpt["state_dict"])
         for key in ("obs_offset", "obs_scale"):
             if key not in state:
                 raise CheckpointError(f"{source}: state_dict lacks the observation scaling {key!r}")
+        correction = _safety(meta, source)
+        legacy = _legacy_correction(state, source)
+        if legacy is not None and correction is not None:
+            raise CheckpointError(f"{source}: both meta 'safety' and a legacy 'correction' tensor")
         scaling = state["obs_offset"].numpy(), state["obs_scale"].numpy()
         low_gain = float(state["low_gain"]) if "low_gain" in state else 0.0
-        correction = None
-        if "correction" in state:
-            correction = tuple(float(v) for v in state["correction"].reshape(-1))
-            if len(correction) != 3:
-                raise CheckpointError(
-                    f"{source}: 'correction' must hold (margin, tall margin, spacing) [m], got {correction}"
-                )
-        try:
-            actor = Actor(OBS_SIZE, ACT_SIZE, tuple(meta["hidden"]), *scaling, low_gain=low_gain,
-                          correction=correction)  # fmt: skip
-        except ValueError as err:  # the correction's own check of its margins
-            raise CheckpointError(f"{source}: 'correction' {correction}: {err}") from err
+        actor = Actor(OBS_SIZE, ACT_SIZE, tuple(meta["hidden"]), *scaling, low_gain=low_gain)
         require_shapes(path, state, {k: tuple(v.shape) for k, v in actor.state_dict().items()})
         actor.load_state_dict(state)
         return cls(
@@ -131,15 +170,8 @@ class LearnedPolicy:
             meta["config"],
             meta["reward"],
             meta["run"],
+            correction if correction is not None else legacy,
         )
-
-    def without_correction(self) -> LearnedPolicy:
-        """This policy with its foothold correction (if it has one) left out: the network alone."""
-        if self.actor.corrector is None:
-            return self
-        actor = copy.deepcopy(self.actor)
-        actor.corrector = None
-        return LearnedPolicy(actor, f"{self.name} without correction", self.config, self.reward, self.run)
 
     def act(self, obs: np.ndarray, state: object = None) -> np.ndarray:
         """Actions ``(N, 6)`` in [-1, 1] for observations ``(N, 1759)``."""

@@ -14,6 +14,9 @@ to actions ``(N, 6)``. Learned policies ignore the state.
   height map's 4.8 m square: what a policy that reads the height map alone can know; teachers whose
   choices a learner can copy.
 - ``shipped`` — the trained HLC in ``policies/hlc.pt`` (``hexsandbox.controllers.learned``).
+
+A learned policy trained with the foothold correction comes back wrapped in it
+(``hexsandbox.controllers.safety.SafePolicy``); ``correction=False`` gives the network alone.
 """
 
 from __future__ import annotations
@@ -24,17 +27,22 @@ from hexsandbox.controllers.base import Policy
 from hexsandbox.controllers.greedy import Greedy
 from hexsandbox.controllers.learned import LearnedPolicy
 from hexsandbox.controllers.planner import Planner, named_config
+from hexsandbox.controllers.safety import FootholdCorrection, SafePolicy
 from hexsandbox.core.paths import POLICY_DIR
 
 BASELINES = ("greedy", "planner", "planner-step", "planner-local", "planner-step-local")
 
 
-def load_policy(name: str | Path) -> Policy:
+def load_policy(name: str | Path, correction: bool = True) -> Policy:
     """``"greedy"``, a planner (``hexsandbox.controllers.planner.PLANNERS``), ``"shipped"``
-    (``policies/hlc.pt``) or a path to an HLC checkpoint."""
+    (``policies/hlc.pt``) or a path to an HLC checkpoint. A learned policy comes with the safety
+    layer its file names, unless ``correction`` is False."""
     if name == "greedy":
         return Greedy()
     if name in BASELINES:
         return Planner(named_config(name), name=name)
     path = POLICY_DIR / "hlc.pt" if name == "shipped" else Path(name)
-    return LearnedPolicy.load(path)
+    policy = LearnedPolicy.load(path)
+    if correction and policy.correction is not None:
+        return SafePolicy(policy, FootholdCorrection(policy.correction))
+    return policy

@@ -3,5 +3,6 @@
 for the foothold-correction action wrapper."""
 
 from hexsandbox.env.nav import EnvConfig, HexapodNavEnv, HexapodNavVectorEnv, NavCore
+from hexsandbox.env.wrappers import FootholdCorrectionWrapper
 
-__all__ = ["EnvConfig", "HexapodNavEnv", "HexapodNavVectorEnv", "NavCore"]
+__all__ = ["EnvConfig", "FootholdCorrectionWrapper", "HexapodNavEnv", "HexapodNavVectorEnv", "NavCore"]

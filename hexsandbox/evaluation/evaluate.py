@@ -42,6 +42,7 @@ import numpy as np
 from hexsandbox.controllers.base import Policy
 from hexsandbox.controllers.leg import LEG_CONTROLLERS, make_leg_controller
 from hexsandbox.controllers.policies import load_policy
+from hexsandbox.controllers.safety import FootholdCorrection, SafePolicy
 from hexsandbox.core.maps import LOW_HEIGHTS, Map, builtin_map, builtin_map_names, load_map, random_map
 from hexsandbox.core.robot import load_robot, swing_legs
 from hexsandbox.env import EnvConfig, NavCore
@@ -396,6 +397,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="run learned policies without their foothold correction (the network's own footholds; "
         "policies trained with --set foothold_correction=...)",
     )
+    parser.add_argument(
+        "--correction",
+        action="store_true",
+        help="put every policy that has none (greedy, the planners, a network alone) inside the foothold "
+        "correction, with its default margins (hexsandbox.controllers.safety)",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object of metrics")
     parser.add_argument("--plot", metavar="FILE.png", help="draw top views of the first six episodes")
 
@@ -440,16 +447,18 @@ def outcomes_text(result: EvalResult) -> str:
 
 def run(args: argparse.Namespace) -> int:
     names = [n.strip() for n in (args.compare.split(",") if args.compare else [args.policy])]
+    if args.correction and args.no_correction:
+        print("hexsandbox eval: --correction and --no-correction exclude each other", file=sys.stderr)
+        return 2
     if args.compare and args.plot:
         print("hexsandbox eval: --plot draws one policy's episodes; use it with --policy", file=sys.stderr)
         return 2
     try:
         maps = resolve_maps(args.maps, args.episodes, args.seed, EnvConfig().density)
-        policies = [load_policy(name) for name in names]
-        if args.no_correction:
-            from hexsandbox.controllers.learned import LearnedPolicy
-
-            policies = [p.without_correction() if isinstance(p, LearnedPolicy) else p for p in policies]
+        policies = [load_policy(name, correction=not args.no_correction) for name in names]
+        if args.correction:
+            correction = FootholdCorrection()
+            policies = [p if isinstance(p, SafePolicy) else SafePolicy(p, correction) for p in policies]
         controller = make_leg_controller(args.leg_controller, load_robot())
     except (ValueError, OSError) as err:  # MapError and CheckpointError are ValueErrors
         print(f"hexsandbox eval: {err}", file=sys.stderr)

@@ -57,6 +57,7 @@ from tqdm import tqdm
 
 from hexsandbox.controllers.learned import LearnedPolicy, save_policy
 from hexsandbox.controllers.policies import load_policy
+from hexsandbox.controllers.safety import SafePolicy
 from hexsandbox.core.checkpoint import CheckpointError, load_checkpoint
 from hexsandbox.core.obs import ACT_SIZE, OBS_SIZE
 from hexsandbox.core.provenance import command_line, git_commit
@@ -359,7 +360,8 @@ def train(
     def save_policy_as(name: str, mean_return: float | None, **extra: float) -> None:
         run = {**run_info, "config": c.name, "episodes": episode, "env_steps": env_steps,
                "mean_return": mean_return, "saved": _now(), **extra}  # fmt: skip
-        save_policy(s.out / name, learner.actor, c.hidden, c.name, s.reward, run)
+        correction = None if learner.correction is None else learner.correction.config
+        save_policy(s.out / name, learner.actor, c.hidden, c.name, s.reward, run, correction)
 
     def save_state() -> None:
         meta = {**run_info, "episodes": episode, "env_steps": env_steps, "wall_s": wall_s(),
@@ -389,8 +391,9 @@ def train(
     def validate() -> None:
         nonlocal best_score
         t_eval = time.monotonic()
-        actor = copy.deepcopy(learner.actor)
-        policy = LearnedPolicy(actor, "validation", c.name, s.reward, {})
+        policy = LearnedPolicy(copy.deepcopy(learner.actor), "validation", c.name, s.reward, {})
+        if learner.correction is not None:
+            policy = SafePolicy(policy, learner.correction)
         m = evaluate(policy, validation, leg_controller=s.leg_controller).metrics()
         score = m["success_rate"] - m["clash_rate"]
         log.write({"type": "eval", "env_steps": env_steps, "train_episodes": episode, "wall_s": wall_s(),

@@ -1,0 +1,196 @@
+"""The foothold correction as a safety layer: its geometry against the world's exact footprints,
+its named settings, the policy files that carry them, and the wrappers round policies and envs."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import hexsandbox
+from hexsandbox.controllers.greedy import Greedy
+from hexsandbox.controllers.learned import LearnedPolicy, save_policy
+from hexsandbox.controllers.policies import load_policy
+from hexsandbox.controllers.safety import FootholdCorrection, FootholdCorrectionConfig, SafePolicy
+from hexsandbox.core.checkpoint import CheckpointError
+from hexsandbox.core.maps import random_map
+from hexsandbox.core.obs import ACT_SIZE, OBS_SIZE, OBS_SLICES
+from hexsandbox.core.robot import load_robot
+from hexsandbox.env import NavCore
+from hexsandbox.env.wrappers import FootholdCorrectionWrapper
+from hexsandbox.learning.config import LearnerConfig
+from hexsandbox.learning.ddpg import Learner
+from hexsandbox.world import geometry
+from hexsandbox.world.gait import stability_margin
+
+SMALL = LearnerConfig(name="small", num_envs=2, buffer_size=256, batch_size=16, hidden=(32, 32),
+                      learning_starts=16)  # fmt: skip
+
+
+def _world_footholds(state, footholds: np.ndarray) -> np.ndarray:
+    """BCS footholds ``(N, 3, 2)`` of the worlds in ``state`` in the world frame."""
+    c, s = state.rotation[:, 0, 0, None], state.rotation[:, 1, 0, None]
+    fx, fy = footholds[..., 0], footholds[..., 1]
+    return state.position[:, None, :2] + np.stack([c * fx - s * fy, s * fx + c * fy], -1)
+
+
+def test_foothold_correction_moves_feet_off_every_obstacle_the_world_knows() -> None:
+    n, rng = 64, np.random.default_rng(1)
+    core = NavCore(n, "exact", "paper")
+    core.reset_worlds(range(n), [random_map(s, density=0.25) for s in range(n)],
+                      [np.random.default_rng(s) for s in range(n)])  # fmt: skip
+    corr = FootholdCorrection(FootholdCorrectionConfig(margin=0.12, tall_margin=0.25, spacing=0.18))
+    term = corr.geometry
+    before, after, moved, kept = [], [], 0, 0
+    for _ in range(20):
+        obs = torch.from_numpy(core.observe())
+        action = torch.from_numpy(rng.uniform(-1, 1, (n, ACT_SIZE)).astype(np.float32))
+        fixed = corr(obs, action)
+        assert fixed.abs().max() <= 1.0
+        st = core.state
+        fh0, fh1 = term.footholds(obs, action), term.footholds(obs, fixed)
+        ok = corr.clear(obs, fh1).all(-1).numpy()  # the steps it could make clear
+        changed = (fixed != action).reshape(n, 3, 2).any(-1).numpy()  # moved feet only: others exact
+        moved += changed.sum()
+        kept += (~changed).sum()
+        # Unneeded moves are none: a foot that was clear and apart stays where the network put it.
+        feet = obs[:, OBS_SLICES["feet"]].reshape(-1, 6, 2)
+        stance = feet.gather(1, term.stance[term.phase(obs)][..., None].expand(-1, -1, 2))
+        near = torch.cdist(fh0, torch.cat([fh0, stance], 1)) + torch.eye(3, 6) * 1e3
+        fine = (corr.clear(obs, fh0) & (near.min(-1).values >= 0.18)).numpy()
+        assert fine.sum() > 100 and not (changed & fine).any()
+        world = _world_footholds(st, fh1.numpy().astype(np.float64))
+        on_map = (np.abs(fh1.numpy()) < 0.9).all(-1)
+        # 0.12 m from the nearest marked cell's centre is 0.085 m from the footprint at least
+        hit = geometry.footprint_hits(st.obstacles, world, 0.08) >= 0
+        before.append((geometry.footprint_hits(st.obstacles, _world_footholds(st, fh0.numpy()), 0.03) >= 0)
+                      [on_map & ok[:, None]])  # fmt: skip
+        after.append(hit[on_map & ok[:, None]])
+        # every corrected step keeps the footholds apart and the body's target inside the triangles
+        six = torch.cat([fh1, stance], 1)[ok & changed.any(1)]
+        if len(six):
+            d = torch.cdist(six, six) + torch.eye(6) * 10
+            assert d.min() >= 0.18 - 1e-5
+            centre = (six.mean(1) - term.stance_mean).numpy()
+            for tri in (six[:, :3], six[:, 3:]):
+                assert stability_margin(centre, tri.numpy()).min() >= corr.STABLE - 1e-5
+        core.step(np.tile([0.6, 0.0], (n, 3)))
+    before, after = np.concatenate(before), np.concatenate(after)
+    assert before.sum() >= 30 and not after.any()
+    assert moved >= 30 and kept > moved
+
+
+def _block_under_first_foot() -> tuple[torch.Tensor, torch.Tensor]:
+    """An observation of the nominal stance with a low block under group A's first swing foot, and
+    the zero action (the nominal footholds)."""
+    obs = torch.zeros(1, OBS_SIZE)
+    stance = load_robot().reference_feet[:, :2].ravel()
+    obs[0, OBS_SLICES["feet"]] = torch.as_tensor(stance, dtype=torch.float32)
+    action = torch.zeros(1, ACT_SIZE, requires_grad=True)
+    first = FootholdCorrection().geometry.footholds(obs, action)[0, 0].detach()
+    i, j = int((first[0] + 1) / 0.05), int((first[1] + 1) / 0.05)
+    obs[0, :1600].view(40, 40)[i - 2 : i + 3, j - 2 : j + 3] = 0.06
+    return obs, action
+
+
+def test_foothold_correction_passes_the_gradient_through() -> None:
+    obs, action = _block_under_first_foot()
+    fixed = FootholdCorrection()(obs, action)
+    assert (fixed[0, :2] != 0).any() and torch.equal(fixed[0, 2:], torch.zeros(4))
+    (grad,) = torch.autograd.grad((fixed * torch.arange(6.0)).sum(), action)
+    torch.testing.assert_close(grad, torch.arange(6.0)[None])  # straight through
+
+
+def test_correction_settings_are_named_and_checked() -> None:
+    c = FootholdCorrectionConfig(margin=0.1, tall_margin=0.2, spacing=0.16)
+    assert FootholdCorrectionConfig.from_dict(c.to_dict()) == c
+    assert c.to_dict() == {"margin": 0.1, "tall_margin": 0.2, "spacing": 0.16}
+    for bad, field in (({"margin": 0.1, "tall_margin": 0.2}, "spacing"),
+                       ({**c.to_dict(), "extra": 1.0}, "extra"),
+                       ({**c.to_dict(), "margin": "0.1"}, "margin"),
+                       ({**c.to_dict(), "spacing": True}, "spacing")):  # fmt: skip
+        with pytest.raises(ValueError, match=field):
+            FootholdCorrectionConfig.from_dict(bad)
+    with pytest.raises(ValueError, match="tall_margin"):
+        FootholdCorrectionConfig(tall_margin=0.5)  # beyond the clearance's reach
+    with pytest.raises(ValueError, match="margin"):
+        FootholdCorrectionConfig(margin=0.0)
+
+
+def test_the_learner_trains_inside_the_correction_and_the_file_names_its_margins(tmp_path: Path) -> None:
+    cfg = dataclasses.replace(SMALL, foothold_correction=0.12)
+    learner = Learner(cfg, obs_size=OBS_SIZE, act_size=ACT_SIZE)
+    assert learner.correction.config == FootholdCorrectionConfig(margin=0.12, tall_margin=0.25, spacing=0.18)
+    assert Learner(SMALL, obs_size=OBS_SIZE, act_size=ACT_SIZE).correction is None
+    assert not any("correction" in k for k in learner.actor.state_dict())  # the network holds no rule
+
+    obs, _ = _block_under_first_foot()
+    noisy = learner.act(obs.repeat(cfg.num_envs, 1).numpy(), explore=True)  # noise, then correction
+    geo = learner.correction.geometry
+    assert learner.correction.clear(obs, geo.footholds(obs, torch.from_numpy(noisy)[:1]))[0, 0]
+
+    path = save_policy(tmp_path / "p.pt", learner.actor, SMALL.hidden, "demo", "paper", {},
+                       learner.correction.config)  # fmt: skip
+    meta = torch.load(path, weights_only=True)["meta"]
+    assert meta["safety"] == {"foothold_correction": {"margin": 0.12, "tall_margin": 0.25, "spacing": 0.18}}
+    raw = LearnedPolicy.load(path)
+    assert raw.correction == learner.correction.config
+    safe = load_policy(path)
+    assert isinstance(safe, SafePolicy) and safe.policy.correction == raw.correction
+    assert isinstance(load_policy(path, correction=False), LearnedPolicy)
+    probe = obs.repeat(3, 1).numpy()
+    with torch.no_grad():
+        own = learner.actor.eval()(torch.from_numpy(probe))
+        expected = learner.correction(torch.from_numpy(probe), own).numpy()
+    np.testing.assert_allclose(raw.act(probe), own.numpy(), rtol=1e-6)
+    np.testing.assert_allclose(safe.act(probe), expected, rtol=1e-6)
+    assert not np.allclose(raw.act(probe), safe.act(probe))  # the block under the foot moved it
+
+    state = torch.load(path, weights_only=True)
+    state["meta"]["safety"] = {"foothold_correction": {"margin": 0.12, "tall_margin": 0.9, "spacing": 0.18}}
+    torch.save(state, tmp_path / "bad.pt")
+    with pytest.raises(CheckpointError, match="tall_margin"):
+        LearnedPolicy.load(tmp_path / "bad.pt")
+
+
+def test_files_from_before_the_named_settings_keep_their_margins_in_their_places(tmp_path: Path) -> None:
+    learner = Learner(SMALL, obs_size=OBS_SIZE, act_size=ACT_SIZE)
+    path = save_policy(tmp_path / "old.pt", learner.actor, SMALL.hidden, "demo", "paper", {})
+    state = torch.load(path, weights_only=True)
+    state["state_dict"]["correction"] = torch.tensor([0.12, 0.25, 0.18])  # (margin, tall, spacing)
+    torch.save(state, tmp_path / "old.pt")
+    loaded = LearnedPolicy.load(tmp_path / "old.pt")
+    assert loaded.correction == FootholdCorrectionConfig(margin=0.12, tall_margin=0.25, spacing=0.18)
+    state["state_dict"]["correction"] = torch.tensor([0.12, 0.9, 0.18])
+    torch.save(state, tmp_path / "bad.pt")
+    with pytest.raises(CheckpointError, match="correction"):
+        LearnedPolicy.load(tmp_path / "bad.pt")
+    shipped = load_policy("shipped")  # written before the named settings
+    assert isinstance(shipped, SafePolicy)
+    assert shipped.correction.config == FootholdCorrectionConfig(margin=0.12, tall_margin=0.25, spacing=0.18)
+
+
+def test_any_policy_can_run_inside_the_correction_and_so_can_an_env() -> None:
+    obs, _ = _block_under_first_foot()
+    greedy = Greedy()
+    safe = SafePolicy(greedy, FootholdCorrection())
+    raw, fixed = greedy.act(obs.numpy()), safe.act(obs.numpy())
+    assert safe.name == greedy.name and not np.allclose(raw, fixed)
+    np.testing.assert_array_equal(fixed, FootholdCorrection().correct(obs.numpy(), raw))
+
+    env = FootholdCorrectionWrapper(gym.make(hexsandbox.ENV_ID, leg_controller="exact"))
+    o, _ = env.reset(seed=0, options={"map": random_map(3, density=0.25)})
+    corrected = 0
+    for _ in range(10):
+        a = env.action_space.sample()
+        corrected += int(not np.allclose(env.action(a), a))
+        o, _, terminated, truncated, info = env.step(a)
+        if terminated or truncated:
+            o, _ = env.reset()
+    assert corrected > 0
+    with pytest.raises(RuntimeError, match="reset"):
+        FootholdCorrectionWrapper(gym.make(hexsandbox.ENV_ID, leg_controller="exact")).action(np.zeros(6))
