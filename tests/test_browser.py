@@ -1,9 +1,11 @@
 """The sandbox in a real headless Chromium: the page loads the scene, a cylinder added from the panel
-reaches the world, a mouse drag on its gizmo moves it, and the world keeps stepping. Saves
-``docs/screenshot.png``."""
+reaches the world, a mouse drag on its gizmo moves it, and the world keeps stepping. Saves a
+screenshot in pytest's tmp dir, or at ``$HEXSANDBOX_SCREENSHOT``: the README's picture is updated on
+purpose only, with ``HEXSANDBOX_SCREENSHOT=docs/screenshot.png``."""
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
@@ -15,7 +17,6 @@ from hexsandbox.app.server import start_servers
 CHROMIUM = Path("/usr/bin/chromium")
 ARGS = ["--no-sandbox", "--disable-gpu", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
         "--disable-background-networking", "--disable-component-update", "--no-first-run"]  # fmt: skip
-SCREENSHOT = Path(__file__).resolve().parents[1] / "docs" / "screenshot.png"
 # Screen pixels of points given in a scene node's local frame (three.js, inside the viser frame).
 PROJECT = """([name, pts]) => {
   const m = window.__viserMutable, node = m.nodeRefFromName[name];
@@ -89,8 +90,9 @@ def test_page_edit_and_drag(tmp_path: Path) -> None:
             step0 = sb.snapshot().counters.step
             wait_for(lambda: sb.snapshot().counters.step >= step0 + 2, 20, "the world to keep stepping")
             page.wait_for_timeout(500)
-            SCREENSHOT.parent.mkdir(exist_ok=True)
-            page.screenshot(path=str(SCREENSHOT))
+            shot = Path(os.environ.get("HEXSANDBOX_SCREENSHOT") or tmp_path / "screenshot.png")
+            shot.parent.mkdir(parents=True, exist_ok=True)
+            page.screenshot(path=str(shot))
             browser.close()
     finally:
         servers.stop()

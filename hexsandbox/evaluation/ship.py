@@ -22,7 +22,7 @@ from hexsandbox.controllers.learned import LearnedPolicy
 from hexsandbox.controllers.leg import make_leg_controller
 from hexsandbox.controllers.policies import BASELINES, load_policy
 from hexsandbox.core.maps import builtin_map
-from hexsandbox.core.paths import POLICY_DIR
+from hexsandbox.core.paths import PACKAGE_DIR, SHIP_DIR
 from hexsandbox.core.provenance import command_line, git_commit
 from hexsandbox.core.robot import load_robot
 from hexsandbox.evaluation.evaluate import evaluate
@@ -36,7 +36,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("run", type=Path, help="a training run directory (hexsandbox train --out)")
     parser.add_argument("--policy", default="best.pt", help="which policy of the run (default best.pt)")
     parser.add_argument("--episodes", type=int, default=100, help="suite episodes to evaluate (default 100)")
-    parser.add_argument("--out", type=Path, default=POLICY_DIR / "hlc.pt", help="where to ship it")
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=None if SHIP_DIR is None else SHIP_DIR / "hlc.pt",
+        help="where to ship it (default: the source checkout's policies/hlc.pt, or "
+        "HEXSANDBOX_POLICIES/hlc.pt; required when hexsandbox is installed, not run from a checkout)",
+    )
     parser.add_argument(
         "--train-command",
         default=None,
@@ -107,6 +113,13 @@ def ship(run: Path, policy_name: str, out: Path, episodes: int, command: str | N
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.out is None:  # never into the installed package's own policies/ (site-packages)
+        print(
+            f"hexsandbox ship: hexsandbox is installed ({PACKAGE_DIR}), not run from a source checkout: "
+            "pass --out FILE.pt, set HEXSANDBOX_POLICIES, or run it from a clone (pip install -e .)",
+            file=sys.stderr,
+        )
+        return 2
     try:
         ship(args.run, args.policy, args.out, args.episodes, args.train_command, not args.no_baselines)
     except (ValueError, OSError) as err:
