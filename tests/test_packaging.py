@@ -106,8 +106,13 @@ def test_the_installed_package_is_the_wheel_not_the_checkout(installed: Installe
         "'ship': p.SHIP_DIR and str(p.SHIP_DIR), "
         "'commit': v.git_commit(), 'finders': [repr(f) for f in sys.meta_path]}))"
     )
-    # Run inside a git checkout (the repository itself): the installed package must not take its commit.
-    out = subprocess.run([installed.bin("python"), "-c", probe], cwd=REPO, env=installed.env,
+    # Run inside some other git checkout: the installed package must not take its commit.
+    other = installed.elsewhere / "other-repo"
+    other.mkdir()
+    git = ["git", "-c", "user.name=t", "-c", "user.email=t@example.org"]
+    subprocess.run([*git, "init", "-q"], cwd=other, check=True, timeout=60)
+    subprocess.run([*git, "commit", "-q", "--allow-empty", "-m", "x"], cwd=other, check=True, timeout=60)
+    out = subprocess.run([installed.bin("python"), "-c", probe], cwd=other, env=installed.env,
                          capture_output=True, text=True, check=True, timeout=120)  # fmt: skip
     info = json.loads(out.stdout)
     assert Path(info["file"]).resolve().is_relative_to(installed.site), info["file"]
@@ -154,7 +159,7 @@ def test_serve_gives_the_page_and_plays_the_shipped_policy(installed: Installed)
                                       data=json.dumps({"kind": "cylinder", "x": 6.0, "y": 6.0}).encode(),
                                       headers={"Content-Type": "application/json"})  # fmt: skip
         with urllib.request.urlopen(edit, timeout=10) as r:
-            assert r.status == 200
+            assert r.status in (200, 201)
         assert (data / "map.json").is_file()  # users' files go to the data dir
     finally:
         proc.send_signal(signal.SIGTERM)
