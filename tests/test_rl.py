@@ -3,7 +3,6 @@ policy checkpoints and learning-curve plots."""
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 import signal
@@ -26,12 +25,13 @@ from hexsandbox.evaluation.evaluate import METRIC_KEYS
 from hexsandbox.evaluation.plot import plot_runs, smooth
 from hexsandbox.evaluation.suite import VALIDATION_SEED, suite_maps, suite_random_map, validation_maps
 from hexsandbox.learning.buffer import ReplayBuffer
-from hexsandbox.learning.config import CONFIGS, LearnerConfig, get_config
+from hexsandbox.learning.config import CONFIGS, TrainConfig, get_config, override
 from hexsandbox.learning.ddpg import Learner, OUNoise
-from hexsandbox.learning.train import override, train
+from hexsandbox.learning.train import train
 
 torch.set_num_threads(1)
-SMALL = LearnerConfig(name="small", buffer_size=256, batch_size=32, hidden=(32, 32, 32), learning_starts=32)
+SMALL = TrainConfig(name="small").with_fields(buffer_size=256, batch_size=32, hidden=(32, 32, 32),
+                                              learning_starts=32)  # fmt: skip
 
 
 def linear_layers(module: nn.Module) -> list[nn.Linear]:
@@ -43,23 +43,24 @@ def linear_layers(module: nn.Module) -> list[nn.Linear]:
 
 def test_paper_config_is_the_paper() -> None:
     c = get_config("paper")
-    assert (c.batch_size, c.buffer_size, c.gamma) == (128, 10_000, 0.99)
-    assert (c.actor_lr, c.critic_lr, c.adam_betas) == (1e-4, 1e-3, (0.9, 0.999))
-    assert (c.ou_mu, c.ou_theta, c.ou_sigma) == (0.0, 0.15, 0.2)
-    assert (c.input_noise, c.output_noise) == (0.01, 0.01)
-    assert (c.twin_critics, c.policy_delay, c.target_noise, c.num_envs) == (False, 1, 0.0, 1)
-    assert c.updates_per_transition == 1.0 and len(c.hidden) + 1 == 4
+    assert (c.algo.batch_size, c.algo.buffer_size, c.algo.gamma) == (128, 10_000, 0.99)
+    assert (c.algo.actor_lr, c.algo.critic_lr, c.algo.adam_betas) == (1e-4, 1e-3, (0.9, 0.999))
+    assert (c.algo.ou_mu, c.algo.ou_theta, c.algo.ou_sigma) == (0.0, 0.15, 0.2)
+    assert (c.algo.input_noise, c.algo.output_noise) == (0.01, 0.01)
+    a = c.algo
+    assert (a.twin_critics, a.policy_delay, a.target_noise, c.runner.num_envs) == (False, 1, 0.0, 1)
+    assert c.algo.updates_per_transition == 1.0 and len(c.policy.hidden) + 1 == 4
 
 
 def test_config_round_trip_and_errors() -> None:
     fast = CONFIGS["fast"]
-    assert LearnerConfig.from_dict(json.loads(json.dumps(fast.to_dict()))) == fast
+    assert TrainConfig.from_dict(json.loads(json.dumps(fast.to_dict()))) == fast
     with pytest.raises(ValueError, match="batch_size"):
-        LearnerConfig(name="x", buffer_size=10, batch_size=20, learning_starts=5)
+        TrainConfig(name="x").with_fields(buffer_size=10, batch_size=20, learning_starts=5)
     with pytest.raises(ValueError, match="tau"):
-        LearnerConfig(name="x", tau=0.0)
-    with pytest.raises(ValueError, match="unknown field"):
-        LearnerConfig.from_dict({"name": "x", "lr": 1.0})
+        TrainConfig(name="x").with_fields(tau=0.0)
+    with pytest.raises(ValueError, match=r"no field 'algo\.lr'"):
+        TrainConfig.from_dict({"name": "x", "algo": {"lr": 1.0}})
     with pytest.raises(ValueError, match="paper"):
         get_config("nope")
 
@@ -141,7 +142,7 @@ def fixed_batch(learner: Learner, rng: np.random.Generator):
 
 @pytest.mark.parametrize("twin", [False, True])
 def test_update_lowers_the_critic_loss_on_a_fixed_batch(twin: bool) -> None:
-    config = dataclasses.replace(SMALL, twin_critics=twin, policy_delay=2 if twin else 1)
+    config = SMALL.with_fields(twin_critics=twin, policy_delay=2 if twin else 1)
     learner = Learner(config, seed=0, obs_size=8, act_size=2)
     batch = fixed_batch(learner, np.random.default_rng(0))
     first = learner.update(batch)
@@ -151,7 +152,7 @@ def test_update_lowers_the_critic_loss_on_a_fixed_batch(twin: bool) -> None:
 
 
 def test_policy_delay_updates_the_actor_every_other_step() -> None:
-    learner = Learner(dataclasses.replace(SMALL, twin_critics=True, policy_delay=2), obs_size=8, act_size=2)
+    learner = Learner(SMALL.with_fields(twin_critics=True, policy_delay=2), obs_size=8, act_size=2)
     batch = fixed_batch(learner, np.random.default_rng(1))
     before = [p.clone() for p in learner.actor.parameters()]
     assert "actor_loss" not in learner.update(batch)
@@ -164,7 +165,7 @@ def test_mirror_replaces_about_half_of_a_batch_by_its_mirror_image() -> None:
     from hexsandbox.core.obs import mirror_layout
     from hexsandbox.learning.buffer import ReplaySample
 
-    learner = Learner(dataclasses.replace(SMALL, mirror=True), obs_size=OBS_SIZE, act_size=ACT_SIZE)
+    learner = Learner(SMALL.with_fields(mirror=True), obs_size=OBS_SIZE, act_size=ACT_SIZE)
     g = torch.Generator().manual_seed(0)
     obs, nxt = torch.rand(256, OBS_SIZE, generator=g), torch.rand(256, OBS_SIZE, generator=g)
     act, teacher = torch.rand(256, ACT_SIZE, generator=g), torch.rand(256, ACT_SIZE, generator=g)
@@ -180,7 +181,7 @@ def test_mirror_replaces_about_half_of_a_batch_by_its_mirror_image() -> None:
     assert torch.equal(out.next_obs[~flipped], nxt[~flipped])
     assert torch.equal(out.actions[~flipped], act[~flipped])
     with pytest.raises(ValueError, match="mirror"):
-        Learner(dataclasses.replace(SMALL, mirror=True), obs_size=8, act_size=2)
+        Learner(SMALL.with_fields(mirror=True), obs_size=8, act_size=2)
 
 
 def test_learner_state_round_trip() -> None:
@@ -194,7 +195,7 @@ def test_learner_state_round_trip() -> None:
     torch.set_rng_state(state["rng"]["torch"])  # the training noise draws from torch's global generator
     np.testing.assert_array_equal(a.act(obs, explore=True), from_b)  # same weights, same noise
     assert b.updates == 1
-    c = Learner(dataclasses.replace(SMALL, hidden=(16, 16, 16)), obs_size=8, act_size=2)
+    c = Learner(SMALL.with_fields(hidden=(16, 16, 16)), obs_size=8, act_size=2)
     with pytest.raises(ValueError, match="shape"):
         c.load_state_dict(a.state_dict())
 
@@ -216,7 +217,7 @@ def test_ou_noise_statistics() -> None:
 
 # --- train, resume, policy, plot ----------------------------------------------------------------
 
-SMOKE = dataclasses.replace(CONFIGS["paper"], batch_size=32, learning_starts=32, log_every_s=0.5)
+SMOKE = CONFIGS["paper"].with_fields(batch_size=32, learning_starts=32, log_every_s=0.5)
 
 
 @pytest.fixture(scope="module")
@@ -265,7 +266,8 @@ def test_train_writes_metrics_checkpoints_and_policies(smoke_run: Path) -> None:
     assert json.loads((smoke_run / "config.json").read_text())["config"]["name"] == "paper"
     ckpt = torch.load(smoke_run / "checkpoint.pt", weights_only=True)
     assert ckpt["meta"]["env_steps"] == episodes[-1]["env_steps"]
-    assert ckpt["counters"]["updates"] == ckpt["meta"]["env_steps"] - SMOKE.learning_starts + 1  # 1 per step
+    starts = SMOKE.algo.learning_starts
+    assert ckpt["counters"]["updates"] == ckpt["meta"]["env_steps"] - starts + 1  # one update per step
 
 
 def test_policy_checkpoint_loads_and_acts(smoke_run: Path) -> None:
@@ -402,7 +404,7 @@ def test_teacher_labels_are_kept_per_transition_and_overwritten_with_the_ring() 
 
 
 def test_train_with_a_teacher_labels_the_learners_own_transitions(tmp_path: Path) -> None:
-    config = dataclasses.replace(CONFIGS["dagger"], num_envs=2, buffer_size=512, batch_size=16,
+    config = CONFIGS["dagger"].with_fields(num_envs=2, buffer_size=512, batch_size=16,
                                  hidden=(16, 16, 16), demo_transitions=32, pretrain_updates=4,
                                  learning_starts=16, log_every_s=0.0, label_every=2,
                                  updates_per_transition=2.0, policy_delay=1)  # fmt: skip
@@ -415,12 +417,12 @@ def test_train_with_a_teacher_labels_the_learners_own_transitions(tmp_path: Path
     # Every second vector step is labelled by the teacher; the BC term then covers them.
     assert logs[-1]["buffer"] == 20 and logs[-1]["taught"] == 0.5
     assert any("bc_loss" in line for line in logs)
-    with pytest.raises(ValueError, match="teacher"):
-        dataclasses.replace(config, teacher="oracle")
+    with pytest.raises(ValueError, match=r"TeacherConfig\.name"):
+        config.with_fields(teacher="oracle")
 
 
 def test_behaviour_cloning_pulls_the_actor_to_the_demonstrations() -> None:
-    config = dataclasses.replace(SMALL, bc_weight=2.5, actor_lr=1e-3)
+    config = SMALL.with_fields(bc_weight=2.5, actor_lr=1e-3)
     learner = Learner(config, seed=0, obs_size=8, act_size=2)
     rng = np.random.default_rng(2)
     demo = ReplayBuffer(256, 8, 2)
@@ -437,7 +439,7 @@ def test_behaviour_cloning_pulls_the_actor_to_the_demonstrations() -> None:
     for _ in range(300):
         learner.update(demo.sample(64, rng))
     assert error() < 0.25 * before
-    assert get_config("demo").bc_weight > 0 and get_config("paper").bc_weight == 0
+    assert get_config("demo").algo.bc_weight > 0 and get_config("paper").algo.bc_weight == 0
 
 
 def test_ship_copies_the_policy_with_its_provenance(smoke_run: Path, tmp_path: Path) -> None:
@@ -462,7 +464,7 @@ def test_ship_copies_the_policy_with_its_provenance(smoke_run: Path, tmp_path: P
 
 
 def test_validation_picks_best_pt_by_held_out_episodes(tmp_path: Path) -> None:
-    config = dataclasses.replace(CONFIGS["fast"], num_envs=2, buffer_size=256, batch_size=16,
+    config = CONFIGS["fast"].with_fields(num_envs=2, buffer_size=256, batch_size=16,
                                  hidden=(16, 16, 16), learning_starts=16, log_every_s=0.0,
                                  eval_every_s=1e-6, eval_episodes=2)  # fmt: skip
     lines: list[dict] = []
@@ -484,8 +486,9 @@ def test_validation_picks_best_pt_by_held_out_episodes(tmp_path: Path) -> None:
 
 def test_set_overrides_preset_fields_and_refuses_unknown_ones() -> None:
     config = override(CONFIGS["dagger"], ["actor_lr=1e-3", "hidden=[64,64]", "teacher=planner-step"])
-    assert (config.actor_lr, config.hidden, config.teacher) == (1e-3, (64, 64), "planner-step")
-    assert config.name == "dagger" and config.bc_weight == CONFIGS["dagger"].bc_weight
+    assert (config.algo.actor_lr, config.policy.hidden) == (1e-3, (64, 64))
+    assert config.teacher.name == "planner-step"
+    assert config.name == "dagger" and config.algo.bc_weight == CONFIGS["dagger"].algo.bc_weight
     for bad, match in (("nope=1", "nope"), ("label_every=-1", "label_every"), ("actor_lr", "FIELD=VALUE"),
                        ("name=x", "rename")):  # fmt: skip
         with pytest.raises(ValueError, match=match):
@@ -570,7 +573,7 @@ def test_foothold_term_pays_for_feet_too_close_and_its_probes_put_a_block_under_
 def test_low_gain_lifts_the_low_obstacles_and_travels_with_the_policy(tmp_path: Path) -> None:
     from hexsandbox.controllers.networks import scaled
 
-    learner = Learner(dataclasses.replace(SMALL, low_gain=5.0), obs_size=OBS_SIZE, act_size=ACT_SIZE)
+    learner = Learner(SMALL.with_fields(low_gain=5.0), obs_size=OBS_SIZE, act_size=ACT_SIZE)
     obs = torch.zeros(1, OBS_SIZE)
     obs[0, 0], obs[0, 1], obs[0, OBS_SLICES["goal"].start] = 0.05, 1.0, 4.0
     x = scaled(learner.actor, obs)[0]
@@ -579,11 +582,11 @@ def test_low_gain_lifts_the_low_obstacles_and_travels_with_the_policy(tmp_path: 
     assert x[OBS_SLICES["goal"].start] == pytest.approx(1.0)
     plain = Learner(SMALL, obs_size=OBS_SIZE, act_size=ACT_SIZE)
     assert scaled(plain.actor, obs)[0, 0] == pytest.approx(0.1) and "low_gain" not in plain.actor.state_dict()
-    path = save_policy(tmp_path / "p.pt", learner.actor, SMALL.hidden, "demo", "paper", {})
+    path = save_policy(tmp_path / "p.pt", learner.actor, SMALL.policy.hidden, "demo", "paper", {})
     loaded = LearnedPolicy.load(path)
     probe = np.random.default_rng(0).uniform(0, 0.3, (4, OBS_SIZE)).astype(np.float32)
     with torch.no_grad():
         expected = learner.actor.eval()(torch.from_numpy(probe)).numpy()
     np.testing.assert_allclose(loaded.act(probe), expected, rtol=1e-6)
     with pytest.raises(ValueError, match="low_gain"):
-        Learner(dataclasses.replace(SMALL, low_gain=5.0), obs_size=8, act_size=2)
+        Learner(SMALL.with_fields(low_gain=5.0), obs_size=8, act_size=2)

@@ -3,7 +3,6 @@ its named settings, the policy files that carry them, and the wrappers round pol
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
 import gymnasium as gym
@@ -22,13 +21,13 @@ from hexsandbox.core.obs import ACT_SIZE, OBS_SIZE, OBS_SLICES
 from hexsandbox.core.robot import load_robot
 from hexsandbox.env import NavCore
 from hexsandbox.env.wrappers import FootholdCorrectionWrapper
-from hexsandbox.learning.config import LearnerConfig
+from hexsandbox.learning.config import TrainConfig
 from hexsandbox.learning.ddpg import Learner
 from hexsandbox.world import geometry
 from hexsandbox.world.gait import stability_margin
 
-SMALL = LearnerConfig(name="small", num_envs=2, buffer_size=256, batch_size=16, hidden=(32, 32),
-                      learning_starts=16)  # fmt: skip
+SMALL = TrainConfig(name="small").with_fields(num_envs=2, buffer_size=256, batch_size=16, hidden=(32, 32),
+                                              learning_starts=16)  # fmt: skip
 
 
 def _world_footholds(state, footholds: np.ndarray) -> np.ndarray:
@@ -122,18 +121,18 @@ def test_correction_settings_are_named_and_checked() -> None:
 
 
 def test_the_learner_trains_inside_the_correction_and_the_file_names_its_margins(tmp_path: Path) -> None:
-    cfg = dataclasses.replace(SMALL, foothold_correction=0.12)
+    cfg = SMALL.with_fields(foothold_correction=0.12)
     learner = Learner(cfg, obs_size=OBS_SIZE, act_size=ACT_SIZE)
     assert learner.correction.config == FootholdCorrectionConfig(margin=0.12, tall_margin=0.25, spacing=0.18)
     assert Learner(SMALL, obs_size=OBS_SIZE, act_size=ACT_SIZE).correction is None
     assert not any("correction" in k for k in learner.actor.state_dict())  # the network holds no rule
 
     obs, _ = _block_under_first_foot()
-    noisy = learner.act(obs.repeat(cfg.num_envs, 1).numpy(), explore=True)  # noise, then correction
+    noisy = learner.act(obs.repeat(cfg.runner.num_envs, 1).numpy(), explore=True)  # noise, then correction
     geo = learner.correction.geometry
     assert learner.correction.clear(obs, geo.footholds(obs, torch.from_numpy(noisy)[:1]))[0, 0]
 
-    path = save_policy(tmp_path / "p.pt", learner.actor, SMALL.hidden, "demo", "paper", {},
+    path = save_policy(tmp_path / "p.pt", learner.actor, SMALL.policy.hidden, "demo", "paper", {},
                        learner.correction.config)  # fmt: skip
     meta = torch.load(path, weights_only=True)["meta"]
     assert meta["safety"] == {"foothold_correction": {"margin": 0.12, "tall_margin": 0.25, "spacing": 0.18}}
@@ -159,7 +158,7 @@ def test_the_learner_trains_inside_the_correction_and_the_file_names_its_margins
 
 def test_files_from_before_the_named_settings_keep_their_margins_in_their_places(tmp_path: Path) -> None:
     learner = Learner(SMALL, obs_size=OBS_SIZE, act_size=ACT_SIZE)
-    path = save_policy(tmp_path / "old.pt", learner.actor, SMALL.hidden, "demo", "paper", {})
+    path = save_policy(tmp_path / "old.pt", learner.actor, SMALL.policy.hidden, "demo", "paper", {})
     state = torch.load(path, weights_only=True)
     state["state_dict"]["correction"] = torch.tensor([0.12, 0.25, 0.18])  # (margin, tall, spacing)
     torch.save(state, tmp_path / "old.pt")

@@ -25,9 +25,10 @@ from pathlib import Path
 from typing import Any, Literal
 
 from hexsandbox.app.store import DataStore, check_name
+from hexsandbox.learning.config import CONFIGS as PRESETS
+from hexsandbox.world.rewards import REWARDS
 
-CONFIGS = ("paper", "fast")
-REWARDS = ("paper", "deeploco")
+CONFIGS = tuple(PRESETS)  # the training presets, the same list as hexsandbox train --config
 MAX_MINUTES = 30.0  # budget cap of a run started from the page [min]
 STOP_GRACE_S = 15.0  # time between SIGINT and SIGKILL when a run is stopped [s]
 STDERR_TAIL = 2000  # characters of stderr kept in the report of a failed run

@@ -1,8 +1,11 @@
-"""Learner configurations for the high-level controller (HLC).
+"""The one typed configuration of HLC training, its presets, and the strict parsing of overrides.
 
-One code path serves DDPG and TD3 (as in Stable-Baselines3): DDPG is TD3 with one critic
-(``twin_critics=False``), the actor updated after every critic update (``policy_delay=1``) and no
-target policy smoothing (``target_noise=0``).
+``TrainConfig`` has six sections: ``algo`` (DDPG / TD3 and cloning), ``runner`` (worlds, logging,
+checkpoints), ``teacher`` (demonstrations and DAgger labels), ``shaping`` (the foothold term of the
+actor's loss), ``validation`` (held-out maps, best.pt) and ``policy`` (what the policy file carries:
+the network's widths, its input gain, its safety layer). One code path serves DDPG and TD3 (as in
+Stable-Baselines3): DDPG is TD3 with one critic (``twin_critics=False``), the actor updated after
+every critic update (``policy_delay=1``) and no target policy smoothing (``target_noise=0``).
 
 The paper's numbers (§VI: batch 128, replay 10k, Adam 1e-4 / 1e-3 with betas (0.9, 0.999),
 gamma 0.99, OU noise mu 0 / theta 0.15 / sigma 0.2, Gaussian noise sd 0.01 on the network's input
@@ -10,25 +13,40 @@ and output, 4-layer FC networks) live in ``PAPER`` below and nowhere else. The p
 the soft target update rate, the hidden widths and the warm-up; the choices are tau 0.005 (the
 usual DDPG/TD3 value), three hidden layers of 256 (4 linear layers) and 1000 transitions before
 the first update.
+
+Overrides (``hexsandbox train --set FIELD=VALUE``, the API, the page) name a field as
+``section.field`` or by its bare name (every bare name is unique), and VALUE is parsed by the
+field's type: a bool is ``true``/``false`` (also ``1``/``0``, ``yes``/``no``), an int refuses
+``2.5``, a tuple is ``256,256`` or ``[256, 256]``; anything else is refused naming the field.
 """
 
 from __future__ import annotations
 
+import ast
 import dataclasses
-from dataclasses import dataclass
+import inspect
+import itertools
+import json
+import math
+import typing
+from dataclasses import dataclass, field
 from typing import Any
 
 from hexsandbox.controllers.planner import PLANNERS as TEACHERS
+from hexsandbox.controllers.safety import MAX_MARGIN, FootholdCorrectionConfig
+
+
+def _at_least(section: object, low: float, *names: str) -> None:
+    for name in names:
+        value = getattr(section, name)
+        if value < low:
+            raise ValueError(f"{type(section).__name__}.{name} must be >= {low:g}, got {value}")
 
 
 @dataclass(frozen=True)
-class LearnerConfig:
-    """Everything the HLC learner and its training loop need, besides the env's own options."""
+class AlgoConfig:
+    """The learning algorithm: DDPG or TD3, with an optional behaviour-cloning term."""
 
-    name: str
-    """preset name, stored in checkpoints and metrics"""
-    num_envs: int = 1
-    """worlds stepping in parallel (one vector env); each vector step gives num_envs transitions"""
     buffer_size: int = 10_000
     """replay memory D: the most recent transitions kept [transitions]"""
     batch_size: int = 128
@@ -43,8 +61,6 @@ class LearnerConfig:
     """Adam momentum factors beta1, beta2 (actor and critics)"""
     tau: float = 0.005
     """soft target update rate: target <- tau * online + (1 - tau) * target"""
-    hidden: tuple[int, ...] = (256, 256, 256)
-    """hidden layer widths of actor and critic; len(hidden) + 1 linear layers"""
     ou_mu: float = 0.0
     """Ornstein-Uhlenbeck exploration noise: mean (action units, [-1, 1] scale)"""
     ou_theta: float = 0.15
@@ -65,173 +81,348 @@ class LearnerConfig:
     """TD3 target policy smoothing: the noise is clipped to +-this"""
     updates_per_transition: float = 1.0
     """gradient (critic) updates per collected transition; the paper does one per env step"""
-    demo_transitions: int = 0
-    """transitions of the planner baseline collected before training into a permanent demonstration
-    memory (DDPGfD, Vecerik et al. 2017); 0: none, as in the paper"""
-    demo_noise: float = 0.1
-    """sd of the Gaussian noise on the planner's actions while collecting demonstrations, so that
-    they cover more than one path (action units)"""
-    demo_fraction: float = 0.25
-    """share of every batch drawn from the demonstration memory"""
-    teacher: str = "planner"
-    """the baseline that makes the demonstrations and labels: ``planner`` (round every obstacle),
-    ``planner-step`` (steps over the low ones), or either with ``-local`` (sees only what the height
-    map shows); see ``hexsandbox.controllers.policies``"""
-    label_every: int = 0
-    """every this many vector steps the teacher is asked what it would do in the states the learner
-    is in, and the answers are stored with the transitions as behaviour-cloning targets (DAgger,
-    Ross et al. 2011); 0: never"""
-    bc_weight: float = 0.0
-    """weight of the behaviour-cloning term (squared action error on demonstration samples) in the
-    actor loss; with it the Q term is divided by the batch's mean |Q| (TD3+BC, Fujimoto & Gu 2021)
-    so that the weight does not depend on the reward scale; 0: the plain DDPG/TD3 actor loss"""
-    pretrain_updates: int = 0
-    """gradient updates on the demonstrations alone before the first env step"""
     learning_starts: int = 1000
     """transitions in the replay memory before the first update (the actor explores meanwhile)"""
+    bc_weight: float = 0.0
+    """weight of the behaviour-cloning term (squared action error on samples with a teacher's action)
+    in the actor loss; with it the Q term is divided by the batch's mean |Q| (TD3+BC, Fujimoto & Gu
+    2021) so that the weight does not depend on the reward scale; 0: the plain DDPG/TD3 actor loss"""
+    mirror: bool = False
+    """replace each sample of every batch, with probability 1/2, by its left-right mirror image
+    (``hexsandbox.core.obs.mirror_layout``): the robot is symmetric, so this doubles the data"""
+
+    def __post_init__(self) -> None:
+        _at_least(self, 1, "buffer_size", "batch_size", "policy_delay")
+        _at_least(self, 0, "learning_starts", "ou_sigma", "input_noise", "output_noise", "target_noise",
+                  "target_noise_clip", "bc_weight", "actor_lr", "critic_lr")  # fmt: skip
+        if self.learning_starts > self.buffer_size:
+            raise ValueError(
+                f"AlgoConfig.learning_starts {self.learning_starts} > buffer_size {self.buffer_size}"
+            )
+        if self.batch_size > self.buffer_size:
+            raise ValueError(f"AlgoConfig.batch_size {self.batch_size} > buffer_size {self.buffer_size}")
+        if not 0.0 <= self.gamma < 1.0:
+            raise ValueError(f"AlgoConfig.gamma must be in [0, 1), got {self.gamma}")
+        if not 0.0 < self.tau <= 1.0:
+            raise ValueError(f"AlgoConfig.tau must be in (0, 1], got {self.tau}")
+        if not all(0.0 <= b < 1.0 for b in self.adam_betas):
+            raise ValueError(f"AlgoConfig.adam_betas must be in [0, 1), got {self.adam_betas}")
+        if self.updates_per_transition <= 0.0:
+            raise ValueError(
+                f"AlgoConfig.updates_per_transition must be > 0, got {self.updates_per_transition}"
+            )
+
+
+@dataclass(frozen=True)
+class RunnerConfig:
+    """How the run collects experience and records itself."""
+
+    num_envs: int = 1
+    """worlds stepping in parallel (one vector env); each vector step gives num_envs transitions"""
     checkpoint_every_s: float = 120.0
     """wall-clock seconds between checkpoint.pt writes"""
     log_every_s: float = 10.0
     """wall-clock seconds between 'train' lines (losses, steps/s) in metrics.jsonl"""
     best_window: int = 50
     """best.pt is the policy with the highest mean training return over this many last episodes
-    (unless ``eval_every_s`` is set)"""
-    low_gain: float = 0.0
-    """the networks see each height-map cell ``h`` as ``h + low_gain * min(h, 0.1 m)`` (before the fixed
-    scaling; ``hexsandbox.learning.ddpg.scaled``): with the plain scaling a low obstacle (0.04-0.10 m) is a
-    tenth of a tall one's input, and the policies put their feet on them; 0: off"""
+    (unless ``validation.eval_every_s`` is set)"""
+
+    def __post_init__(self) -> None:
+        _at_least(self, 1, "num_envs", "best_window")
+        _at_least(self, 0, "checkpoint_every_s", "log_every_s")
+
+
+@dataclass(frozen=True)
+class TeacherConfig:
+    """The baseline that teaches: demonstrations before training, labels during it."""
+
+    name: str = "planner"
+    """``planner`` (round every obstacle), ``planner-step`` (steps over the low ones), or either with
+    ``-local`` (sees only what the height map shows); see ``hexsandbox.controllers.planner``"""
+    demo_transitions: int = 0
+    """transitions of the teacher collected before training into a permanent demonstration memory
+    (DDPGfD, Vecerik et al. 2017); 0: none, as in the paper"""
+    demo_noise: float = 0.1
+    """sd of the Gaussian noise on the teacher's actions while collecting demonstrations, so that
+    they cover more than one path (action units)"""
+    demo_fraction: float = 0.25
+    """share of every batch drawn from the demonstration memory"""
+    label_every: int = 0
+    """every this many vector steps the teacher is asked what it would do in the states the learner
+    is in, and the answers are stored with the transitions as behaviour-cloning targets (DAgger,
+    Ross et al. 2011); 0: never"""
+    pretrain_updates: int = 0
+    """gradient updates on the demonstrations alone before the first env step"""
+
+    def __post_init__(self) -> None:
+        if self.name not in TEACHERS:
+            raise ValueError(f"TeacherConfig.name must be one of {TEACHERS}, got {self.name!r}")
+        _at_least(self, 0, "demo_transitions", "demo_noise", "label_every", "pretrain_updates")
+        if not 0.0 <= self.demo_fraction <= 1.0:
+            raise ValueError(f"TeacherConfig.demo_fraction must be in [0, 1], got {self.demo_fraction}")
+
+
+@dataclass(frozen=True)
+class ShapingConfig:
+    """The foothold term of the actor's loss (``hexsandbox.learning.ddpg.FootholdTerm``)."""
+
     foothold_weight: float = 0.0
-    """weight of the foothold term in the actor loss: for each swing foothold of the actor's action,
-    how far it lies inside ``foothold_margin`` of an obstacle of the observation's fine height map
-    (a signed distance, [m]; ``hexsandbox.learning.ddpg.FootholdTerm``), summed over the three legs, and how
-    far inside ``foothold_spacing`` of another foot. Footholds on an obstacle or too close are clashes
-    that the world knows before the step starts, and this term gives the actor their exact gradient
-    instead of leaving them to the critic; 0: off"""
+    """weight of the foothold term: for each swing foothold of the actor's action, how far it lies
+    inside ``foothold_margin`` of an obstacle of the observation's fine height map (a signed
+    distance, [m]), summed over the three legs, and how far inside ``foothold_spacing`` of another
+    foot. Footholds on an obstacle or too close are clashes that the world knows before the step
+    starts, and this term gives the actor their exact gradient; 0: off"""
     foothold_margin: float = 0.08
-    """clearance [m] from the nearest obstacle cell's centre below which the foothold term is paid: the
+    """clearance [m] from the nearest obstacle cell's centre below which the term is paid: the
     foot's radius (0.03 m), half a cell (0.025 m) and 0.025 m to spare"""
     foothold_spacing: float = 0.18
-    """distance [m] below which the foothold term is paid for a swing foothold and another foot: the
-    world's minimum of 0.15 m and 0.03 m to spare"""
+    """distance [m] below which the term is paid for a swing foothold and another foot: the world's
+    minimum of 0.15 m and 0.03 m to spare"""
     foothold_probes: bool = False
     """with ``foothold_weight``: the term is paid on probe states too, the batch's observations with a
-    random block painted under one of the actor's own footholds (``FootholdTerm.probes``); a foot
-    on an obstacle is rare in the replay memory, so the actor seldom learns there to move it"""
-    foothold_correction: float = 0.0
-    """> 0: the actor ends in a foothold correction (``hexsandbox.learning.ddpg.FootholdCorrection``): each
-    swing foothold within this clearance [m] of an obstacle cell of the observation's fine height
-    map, within ``foothold_correction_tall`` of a tall one (> 0.1 m), or within ``foothold_spacing``
-    of another foot, moves to the nearest point the action can ask for that is clear and keeps the
-    body's target inside both support triangles; the policy file carries it. The critic sees the
-    corrected actions, the cloning and foothold terms the network's own. 0.12 = 0.08 m from the
-    obstacle's edge (as the stepping planner keeps) and a cell's half-diagonal; 0: off"""
-    foothold_correction_tall: float = 0.25
-    """the foothold correction's clearance [m] from a tall obstacle's cells (> 0.1 m): the legs slope
-    up toward the body and touch a tall obstacle long before the foot does (at most 0.3 m, the reach
-    of ``FootholdTerm.clearance``)"""
-    mirror: bool = False
-    """replace each sample of every batch, with probability 1/2, by its left-right mirror image
-    (``hexsandbox.core.obs.mirror_layout``): the robot is symmetric, so this doubles the data for free"""
+    random block painted under one of the actor's own footholds (``FootholdTerm.probes``)"""
+
+    def __post_init__(self) -> None:
+        _at_least(self, 0, "foothold_weight", "foothold_margin", "foothold_spacing")
+
+
+@dataclass(frozen=True)
+class ValidationConfig:
+    """Validation of the noise-free policy on held-out maps (``hexsandbox.evaluation.suite``)."""
+
     eval_every_s: float = 0.0
-    """wall-clock seconds between validations of the noise-free actor on ``eval_episodes`` held-out
-    maps (``hexsandbox.evaluation.suite.validation_maps``); with it best.pt is the policy of the best
-    validation (success rate minus clash rate). 0: no validation"""
+    """wall-clock seconds between validations on ``eval_episodes`` held-out maps; with it best.pt is
+    the policy of the best validation (success rate minus clash rate). 0: no validation"""
     eval_episodes: int = 32
     """episodes of each validation"""
 
     def __post_init__(self) -> None:
-        positive = ("num_envs", "buffer_size", "batch_size", "policy_delay", "best_window", "eval_episodes")
-        if not 0.0 <= self.demo_fraction <= 1.0:
-            raise ValueError(f"LearnerConfig.demo_fraction must be in [0, 1], got {self.demo_fraction}")
-        if self.teacher not in TEACHERS:
-            raise ValueError(f"LearnerConfig.teacher must be one of {TEACHERS}, got {self.teacher!r}")
-        for field in ("demo_transitions", "pretrain_updates", "label_every"):
-            if getattr(self, field) < 0:
-                raise ValueError(f"LearnerConfig.{field} must be >= 0, got {getattr(self, field)}")
-        for field in positive:
-            if getattr(self, field) < 1:
-                raise ValueError(f"LearnerConfig.{field} must be >= 1, got {getattr(self, field)}")
-        if self.learning_starts > self.buffer_size:
-            raise ValueError(
-                f"LearnerConfig.learning_starts {self.learning_starts} > buffer_size {self.buffer_size}"
-            )
-        if self.batch_size > self.buffer_size:
-            raise ValueError(f"LearnerConfig.batch_size {self.batch_size} > buffer_size {self.buffer_size}")
-        if not 0.0 <= self.gamma < 1.0:
-            raise ValueError(f"LearnerConfig.gamma must be in [0, 1), got {self.gamma}")
-        if not 0.0 < self.tau <= 1.0:
-            raise ValueError(f"LearnerConfig.tau must be in (0, 1], got {self.tau}")
+        _at_least(self, 0, "eval_every_s")
+        _at_least(self, 1, "eval_episodes")
+
+
+@dataclass(frozen=True)
+class PolicyConfig:
+    """What the policy file carries besides the weights: the architecture and the safety layer."""
+
+    hidden: tuple[int, ...] = (256, 256, 256)
+    """hidden layer widths of actor and critic; len(hidden) + 1 linear layers"""
+    low_gain: float = 0.0
+    """the networks see each height-map cell ``h`` as ``h + low_gain * min(h, 0.1 m)`` (before the fixed
+    scaling; ``hexsandbox.controllers.networks.scaled``): with the plain scaling a low obstacle
+    (0.04-0.10 m) is a tenth of a tall one's input; 0: off"""
+    foothold_correction: float = 0.0
+    """> 0: the actor is trained, and runs, inside the foothold correction
+    (``hexsandbox.controllers.safety``) with this clearance [m] from any obstacle cell; the critic
+    sees the corrected actions, the cloning and foothold terms the network's own; 0: off"""
+    foothold_correction_tall: float = 0.25
+    """the correction's clearance [m] from a tall obstacle's cells (> 0.1 m)"""
+    foothold_correction_spacing: float = 0.18
+    """the correction's distance [m] between a swing foothold and every other foot"""
+
+    def __post_init__(self) -> None:
         if not self.hidden or min(self.hidden) < 1:
-            raise ValueError(f"LearnerConfig.hidden must be non-empty positive widths, got {self.hidden}")
-        if self.updates_per_transition <= 0.0:
+            raise ValueError(f"PolicyConfig.hidden must be non-empty positive widths, got {self.hidden}")
+        _at_least(self, 0, "low_gain", "foothold_correction")
+        if self.foothold_correction > MAX_MARGIN:
             raise ValueError(
-                f"LearnerConfig.updates_per_transition must be > 0, got {self.updates_per_transition}"
+                f"PolicyConfig.foothold_correction must be at most {MAX_MARGIN:g} m (the reach of the "
+                f"clearance), got {self.foothold_correction}"
             )
-        noises = ("ou_sigma", "input_noise", "output_noise", "target_noise", "target_noise_clip")
-        noises += ("demo_noise", "bc_weight", "eval_every_s", "foothold_weight", "foothold_margin")
-        noises += ("foothold_spacing", "low_gain", "foothold_correction")
-        for field in noises:
-            if getattr(self, field) < 0.0:
-                raise ValueError(f"LearnerConfig.{field} must be >= 0, got {getattr(self, field)}")
-        if not 0.0 < self.foothold_correction_tall <= 0.3 or self.foothold_correction > 0.3:
-            raise ValueError(
-                "LearnerConfig: foothold_correction and foothold_correction_tall must be at most 0.3 m "
-                f"(the reach of the clearance), and the tall one > 0; got {self.foothold_correction}, "
-                f"{self.foothold_correction_tall}"
-            )
+        if self.correction is None:  # the tall margin and spacing are checked where they are used
+            FootholdCorrectionConfig(tall_margin=self.foothold_correction_tall,
+                                     spacing=self.foothold_correction_spacing)  # fmt: skip
+
+    @property
+    def correction(self) -> FootholdCorrectionConfig | None:
+        """The safety layer's settings, or None when ``foothold_correction`` is 0."""
+        if self.foothold_correction <= 0.0:
+            return None
+        return FootholdCorrectionConfig(margin=self.foothold_correction,
+                                        tall_margin=self.foothold_correction_tall,
+                                        spacing=self.foothold_correction_spacing)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything the HLC learner and its training loop need, besides the env's own options."""
+
+    name: str
+    """preset name, stored in checkpoints and metrics"""
+    algo: AlgoConfig = field(default_factory=AlgoConfig)
+    runner: RunnerConfig = field(default_factory=RunnerConfig)
+    teacher: TeacherConfig = field(default_factory=TeacherConfig)
+    shaping: ShapingConfig = field(default_factory=ShapingConfig)
+    validation: ValidationConfig = field(default_factory=ValidationConfig)
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready dict (tuples become lists)."""
+        """JSON-ready nested dict (tuples become lists)."""
         return dataclasses.asdict(self)
 
+    def with_fields(self, **values: Any) -> TrainConfig:
+        """This config with fields changed by bare name (``teacher`` for ``teacher.name``), each
+        value checked against its field's type, e.g. ``PAPER.with_fields(num_envs=4, hidden=(64,))``."""
+        changes: dict[str, dict[str, Any]] = {}
+        for key, value in values.items():
+            section, name = _field_of(key)
+            kind = typing.get_type_hints(SECTIONS[section])[name]
+            changes.setdefault(section, {})[name] = _from_json(value, kind, f"{section}.{name}")
+        return _replace(self, changes)
+
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> LearnerConfig:
-        """Inverse of ``to_dict``; unknown keys are refused by name."""
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ValueError(f"LearnerConfig: unknown field(s) {unknown}")
-        values = dict(data)
-        for key in ("adam_betas", "hidden"):
-            if key in values:
-                values[key] = tuple(values[key])
-        return cls(**values)
+    def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
+        """Inverse of ``to_dict``, every value checked against its field's type. Also reads the flat
+        dicts of runs made before the sections (``{"name": ..., "batch_size": ..., ...}``). Unknown
+        keys are refused by name."""
+        if not isinstance(data, dict) or not isinstance(data.get("name"), str):
+            raise ValueError(f"TrainConfig: a dict with a string 'name' expected, got {data!r}")
+        nested: dict[str, dict[str, Any]] = {s: {} for s in SECTIONS}
+        for key, value in data.items():
+            if key == "name":
+                continue
+            if key in SECTIONS and isinstance(value, dict):
+                for sub, v in value.items():
+                    nested[key][_field_of(f"{key}.{sub}")[1]] = v
+            else:  # a flat (pre-section) key
+                section, name = _field_of(key)
+                nested[section][name] = value
+        sections = {}
+        for section, values in nested.items():
+            kind = SECTIONS[section]
+            hints = typing.get_type_hints(kind)
+            typed = {k: _from_json(v, hints[k], f"{section}.{k}") for k, v in values.items()}
+            sections[section] = kind(**typed)
+        return cls(name=data["name"], **sections)
 
 
-PAPER = LearnerConfig(
-    name="paper",
-    num_envs=1,
-    buffer_size=10_000,
-    batch_size=128,
-    gamma=0.99,
-    actor_lr=1e-4,
-    critic_lr=1e-3,
-    adam_betas=(0.9, 0.999),
-    ou_mu=0.0,
-    ou_theta=0.15,
-    ou_sigma=0.2,
-    input_noise=0.01,
-    output_noise=0.01,
-    twin_critics=False,
-    policy_delay=1,
-    target_noise=0.0,
-    updates_per_transition=1.0,
-)
-"""DDPG exactly as the paper (§VI), one world, one update per env step."""
+SECTIONS: dict[str, type] = {f.name: f.default_factory for f in dataclasses.fields(TrainConfig)
+                             if f.name != "name"}  # fmt: skip
+FIELDS: dict[str, tuple[str, str]] = {
+    f.name: (section, f.name) for section, kind in SECTIONS.items() for f in dataclasses.fields(kind)
+    if (section, f.name) != ("teacher", "name")
+}
+"""bare field name -> (section, field): every bare name is unique"""
+ALIASES = {"teacher": ("teacher", "name")}  # flat names of runs made before the sections
 
-FAST = dataclasses.replace(
-    PAPER,
-    name="fast",
-    num_envs=16,
-    buffer_size=100_000,
-    twin_critics=True,
-    policy_delay=2,
-    target_noise=0.2,
-    target_noise_clip=0.5,
-    ou_sigma=0.1,
-    updates_per_transition=0.25,
-    learning_starts=5000,
-)
+
+def _field_of(key: str) -> tuple[str, str]:
+    """``(section, field)`` of ``section.field`` or a bare field name; unknown names are refused."""
+    section, dot, name = key.rpartition(".")
+    if dot:
+        kind = SECTIONS.get(section)
+        if kind is None or name not in {f.name for f in dataclasses.fields(kind)}:
+            raise ValueError(f"TrainConfig has no field {key!r}")
+        return section, name
+    if key in ALIASES:
+        return ALIASES[key]
+    if key not in FIELDS:
+        raise ValueError(f"TrainConfig has no field {key!r}; fields: {', '.join(sorted(FIELDS))}")
+    return FIELDS[key]
+
+
+def _from_json(value: Any, kind: Any, where: str) -> Any:
+    """``value`` (as JSON gives it) as type ``kind``: bools are bools, ints are ints (a float with a
+    fraction is refused), floats are finite, tuples have their length and element type."""
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise ValueError(f"{where} must be true or false, got {value!r}")
+        return value
+    if kind is int:
+        if isinstance(value, bool) or not isinstance(value, int | float) or value != int(value):
+            raise ValueError(f"{where} must be an integer, got {value!r}")
+        return int(value)
+    if kind is float:
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+            raise ValueError(f"{where} must be a finite number, got {value!r}")
+        return float(value)
+    if kind is str:
+        if not isinstance(value, str):
+            raise ValueError(f"{where} must be a string, got {value!r}")
+        return value
+    if typing.get_origin(kind) is tuple:
+        args = typing.get_args(kind)
+        if not isinstance(value, list | tuple):
+            raise ValueError(f"{where} must be a list, got {value!r}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            args = (args[0],) * len(value)
+        elif len(value) != len(args):
+            raise ValueError(f"{where} must have {len(args)} values, got {value!r}")
+        pairs = enumerate(zip(value, args, strict=True))
+        return tuple(_from_json(v, a, f"{where}[{i}]") for i, (v, a) in pairs)
+    raise TypeError(f"{where}: no parser for type {kind!r}")  # a new field type: add it here
+
+
+_BOOLS = {"true": True, "1": True, "yes": True, "on": True,
+          "false": False, "0": False, "no": False, "off": False}  # fmt: skip
+
+
+def _from_text(text: str, kind: Any, where: str) -> Any:
+    """A command-line VALUE as type ``kind`` (see the module docstring)."""
+    if kind is bool:
+        if text.strip().lower() not in _BOOLS:
+            raise ValueError(f"{where} must be true or false, got {text!r}")
+        return _BOOLS[text.strip().lower()]
+    if kind is str:
+        return text
+    if typing.get_origin(kind) is tuple:
+        body = text.strip()
+        if body.startswith("["):
+            try:
+                items = json.loads(body)
+            except json.JSONDecodeError:
+                raise ValueError(f"{where} must be a list like [256, 256], got {text!r}") from None
+        else:
+            items = [t for t in body.strip("()").split(",") if t.strip()]
+        if not isinstance(items, list):
+            raise ValueError(f"{where} must be a list like 256,256, got {text!r}")
+        return _from_json([_number(str(t), where) for t in items], kind, where)
+    return _from_json(_number(text, where), kind, where)
+
+
+def _number(text: str, where: str) -> int | float:
+    try:
+        value = json.loads(text.strip().replace("_", ""))
+    except json.JSONDecodeError:
+        raise ValueError(f"{where} must be a number, got {text!r}") from None
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ValueError(f"{where} must be a number, got {text!r}")
+    return value
+
+
+def override(config: TrainConfig, items: list[str]) -> TrainConfig:
+    """``config`` with ``FIELD=VALUE`` items applied, each VALUE parsed by its field's type. An
+    unknown field, a value of the wrong type, a field set twice or a value the config refuses is a
+    ``ValueError`` naming the field."""
+    changes: dict[str, dict[str, Any]] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ValueError(f"--set expects FIELD=VALUE, got {item!r}")
+        if key == "name":
+            raise ValueError("--set cannot rename the preset")
+        section, name = _field_of(key)
+        if name in changes.get(section, {}):
+            raise ValueError(f"{section}.{name} is set twice")
+        kind = typing.get_type_hints(SECTIONS[section])[name]
+        changes.setdefault(section, {})[name] = _from_text(text, kind, f"{section}.{name}")
+    return _replace(config, changes)
+
+
+def _replace(config: TrainConfig, changes: dict[str, dict[str, Any]]) -> TrainConfig:
+    sections = {s: dataclasses.replace(getattr(config, s), **values) for s, values in changes.items()}
+    return dataclasses.replace(config, **sections)
+
+
+PAPER = TrainConfig(name="paper")
+"""DDPG exactly as the paper (§VI), one world, one update per env step: the sections' defaults are
+the paper's numbers."""
+
+FAST = override(TrainConfig(name="fast"), [
+    "num_envs=16", "buffer_size=100000", "twin_critics=true", "policy_delay=2", "target_noise=0.2",
+    "target_noise_clip=0.5", "ou_sigma=0.1", "updates_per_transition=0.25", "learning_starts=5000",
+])  # fmt: skip
 """TD3 for a small CPU machine: 16 worlds in parallel, a replay of 100k (about 1.4 GB of float32
 observations), one critic update per 4 transitions (an update of batch 128 takes ~25 ms on one
 busy core, the 16 worlds ~3 ms per transition), 5000 transitions before the first update. OU sigma
@@ -239,57 +430,69 @@ is halved: with the paper's 0.2 (stationary sd 0.38 of the action range) random 
 the robot unsafe (footholds too close) within ~30 steps even on empty maps; with 0.1, none of 16
 worlds clashed in 150 steps. Learning rates, batch and networks are the paper's."""
 
-DEMO = dataclasses.replace(
-    FAST,
-    name="demo",
-    demo_transitions=30_000,
-    demo_fraction=0.25,
-    bc_weight=2.5,
-    pretrain_updates=5000,
-    learning_starts=2000,
-)
+DEMO = override(dataclasses.replace(FAST, name="demo"), [
+    "demo_transitions=30000", "demo_fraction=0.25", "bc_weight=2.5", "pretrain_updates=5000",
+    "learning_starts=2000",
+])  # fmt: skip
 """``fast`` started from demonstrations: 30k transitions of the planner baseline (with action noise)
 kept for good in a demonstration memory, a quarter of every batch drawn from it, a behaviour-cloning
 term in the actor loss (TD3+BC's weight 2.5) and 5000 updates on the demonstrations before the
-first env step. The policy then learns by TD3 what the planner cannot teach it: the planner walks
-round every obstacle, stepping over the low ones earns more eq.-1 reward."""
+first env step. The policy then learns by TD3 what the planner cannot teach it."""
 
-DAGGER = dataclasses.replace(
-    DEMO,
-    name="dagger",
-    teacher="planner",
-    label_every=2,
-    demo_noise=0.05,
-    bc_weight=5.0,
-    updates_per_transition=0.5,
-    eval_every_s=240.0,
-    eval_episodes=48,
-)
+DAGGER = override(dataclasses.replace(DEMO, name="dagger"), [
+    "teacher=planner", "label_every=2", "demo_noise=0.05", "bc_weight=5.0",
+    "updates_per_transition=0.5", "eval_every_s=240", "eval_episodes=48",
+])  # fmt: skip
 """``demo`` with the teacher asked, every second vector step, what it would do in the states the
-learner is in (DAgger): the actor's
-behaviour-cloning term then covers the states its own mistakes lead to, not only the teacher's
-path, while the critic still learns eq. 1 or eq. 2 from everything the learner does. Cloning
-weighs twice as much as in ``demo`` and there are twice the updates per transition (the labels
-make every update worth more than a noisy TD target). A quarter of every batch still comes from
-the demonstrations, with half ``demo``'s action noise. Every 4 minutes the noise-free actor is
-validated on 48 held-out maps (5-8 s each in a 60-minute run on this machine), and best.pt is
+learner is in (DAgger): the actor's behaviour-cloning term then covers the states its own mistakes
+lead to, not only the teacher's path, while the critic still learns eq. 1 or eq. 2 from everything
+the learner does. Cloning weighs twice as much as in ``demo`` and there are twice the updates per
+transition. A quarter of every batch still comes from the demonstrations, with half ``demo``'s
+action noise. Every 4 minutes the noise-free actor is validated on 48 held-out maps, and best.pt is
 the best validation: the training return, earned with exploration noise, picked policies that
-clashed more without it (in two runs without validation best.pt clashed in 0.32 and 0.30 of the
-suite, final.pt in 0.20).
+clashed more without it.
 
 The teacher is the ``planner``, which walks round every obstacle with the body at least 0.95 m from
-it, so that the learner's imprecision (its footholds are a few cm off the teacher's) rarely puts a
-foot on one. ``--teacher planner-step`` (which steps over the low obstacles) makes a better
-teacher on paper (suite success 0.99 against 0.96) but a fragile one: with noise of sd 0.1 on its
-actions its clash rate went from 0.05 to 0.69 (the planner's from 0.00 to 0.09; 32 suite episodes,
-exact IK), and a learner
-taught by it put its front feet on the obstacles it was crossing (0.66 clash after 15 min)."""
+it, so that the learner's imprecision rarely puts a foot on one. ``--teacher planner-step-local``
+with the foothold correction (``policy.foothold_correction``) is the recipe of the shipped policy
+(README)."""
 
-CONFIGS: dict[str, LearnerConfig] = {c.name: c for c in (PAPER, FAST, DEMO, DAGGER)}
+DAGGER_STEP = override(dataclasses.replace(DAGGER, name="dagger-step"), [
+    "teacher=planner-step-local", "label_every=1", "foothold_weight=10", "foothold_probes=true", "low_gain=5",
+    "foothold_correction=0.12",
+])  # fmt: skip
+"""The recipe of the shipped policy (README): ``dagger`` taught by ``planner-step-local`` (which steps
+over the low obstacles and sees only the height map's square), labelling every step, with the
+foothold term and its probes, the low obstacles lifted in what the networks see, and the foothold
+correction as the actor's safety layer. ``--config dagger-step`` is the same as the shipped command's
+``--config dagger --teacher planner-step-local --set ...``."""
+
+CONFIGS: dict[str, TrainConfig] = {c.name: c for c in (PAPER, FAST, DEMO, DAGGER, DAGGER_STEP)}
+"""The presets, by name: the one list the CLI, the API and the page offer."""
 
 
-def get_config(name: str) -> LearnerConfig:
+def get_config(name: str) -> TrainConfig:
     """The preset called ``name``; an unknown name is refused with the list of presets."""
     if name not in CONFIGS:
-        raise ValueError(f"unknown learner config {name!r}; choose one of {sorted(CONFIGS)}")
+        raise ValueError(f"unknown training config {name!r}; choose one of {sorted(CONFIGS)}")
     return CONFIGS[name]
+
+
+def field_doc(key: str) -> str:
+    """The docstring of one field (``section.field`` or bare), for ``--help`` and the page."""
+    section, name = _field_of(key)
+    return FIELD_DOCS.get((section, name), "")
+
+
+def _field_docs() -> dict[tuple[str, str], str]:
+    """Each field's attribute docstring, read from this module's source (dataclasses keep none)."""
+    docs = {}
+    for section, kind in SECTIONS.items():
+        body = ast.parse(inspect.getsource(kind)).body[0].body
+        for node, after in itertools.pairwise(body):
+            if isinstance(node, ast.AnnAssign) and isinstance(after, ast.Expr):
+                docs[(section, node.target.id)] = " ".join(str(after.value.value).split())
+    return docs
+
+
+FIELD_DOCS = _field_docs()

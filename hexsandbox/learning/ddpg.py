@@ -1,6 +1,6 @@
 """The HLC learner: DDPG (paper §IV, §VI) and TD3 on one code path.
 
-``LearnerConfig`` flags pick the algorithm: DDPG is one critic, an actor update after every critic
+``TrainConfig`` flags pick the algorithm: DDPG is one critic, an actor update after every critic
 update and no target smoothing; TD3 adds a twin critic (the target takes the smaller value), delayed
 actor/target updates and clipped Gaussian noise on the target action. Reads top to bottom: the
 foothold term, exploration noise, the learner (act, update, state). The networks are
@@ -24,10 +24,10 @@ from torch import nn
 
 from hexsandbox.controllers.footholds import FootholdGeometry
 from hexsandbox.controllers.networks import Actor, Critic, obs_scaling
-from hexsandbox.controllers.safety import FootholdCorrection, FootholdCorrectionConfig
+from hexsandbox.controllers.safety import FootholdCorrection
 from hexsandbox.core.obs import ACT_SIZE, OBS_SIZE, mirror_layout
 from hexsandbox.learning.buffer import ReplaySample
-from hexsandbox.learning.config import LearnerConfig
+from hexsandbox.learning.config import TrainConfig
 
 
 class FootholdTerm:
@@ -107,7 +107,7 @@ class Learner:
     """Actor, critic(s), their targets and optimisers, and the exploration noise of N worlds."""
 
     def __init__(
-        self, config: LearnerConfig, seed: int = 0, obs_size: int = OBS_SIZE, act_size: int = ACT_SIZE
+        self, config: TrainConfig, seed: int = 0, obs_size: int = OBS_SIZE, act_size: int = ACT_SIZE
     ) -> None:
         self.config = config
         self.obs_size, self.act_size = obs_size, act_size
@@ -119,43 +119,42 @@ class Learner:
             self.obs_offset, self.obs_scale = np.zeros(obs_size, np.float32), np.ones(obs_size, np.float32)
         c = config
         scaling = (self.obs_offset, self.obs_scale)
-        if c.low_gain > 0.0 and obs_size != OBS_SIZE:
-            raise ValueError("LearnerConfig.low_gain needs the HLC's observation layout")
-        if c.foothold_correction > 0.0 and (obs_size, act_size) != (OBS_SIZE, ACT_SIZE):
-            raise ValueError("LearnerConfig.foothold_correction needs the HLC's observation and actions")
+        if c.policy.low_gain > 0.0 and obs_size != OBS_SIZE:
+            raise ValueError("policy.low_gain needs the HLC's observation layout")
+        if c.policy.foothold_correction > 0.0 and (obs_size, act_size) != (OBS_SIZE, ACT_SIZE):
+            raise ValueError("policy.foothold_correction needs the HLC's observation and actions")
         self.correction = None  # the safety layer the actor is trained inside, if any
-        if c.foothold_correction > 0.0:
-            settings = FootholdCorrectionConfig(margin=c.foothold_correction,
-                                                tall_margin=c.foothold_correction_tall,
-                                                spacing=c.foothold_spacing)  # fmt: skip
-            self.correction = FootholdCorrection(settings)
-        self.actor = Actor(obs_size, act_size, c.hidden, *scaling, c.input_noise, c.output_noise, c.low_gain)
+        if c.policy.correction is not None:
+            self.correction = FootholdCorrection(c.policy.correction)
+        a = c.algo
+        self.actor = Actor(obs_size, act_size, c.policy.hidden, *scaling, a.input_noise, a.output_noise,
+                           c.policy.low_gain)  # fmt: skip
         self.actor_target = copy.deepcopy(self.actor).eval()
         self.critics = nn.ModuleList(
-            Critic(obs_size, act_size, c.hidden, *scaling, c.low_gain)
-            for _ in range(2 if c.twin_critics else 1)
+            Critic(obs_size, act_size, c.policy.hidden, *scaling, c.policy.low_gain)
+            for _ in range(2 if c.algo.twin_critics else 1)
         )
         self.critic_targets = copy.deepcopy(self.critics).eval()
         for p in [*self.actor_target.parameters(), *self.critic_targets.parameters()]:
             p.requires_grad_(False)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=c.actor_lr, betas=c.adam_betas)
-        self.critic_opt = torch.optim.Adam(self.critics.parameters(), lr=c.critic_lr, betas=c.adam_betas)
-        self.ou = OUNoise(c.num_envs, act_size, c.ou_mu, c.ou_theta, c.ou_sigma, self.rng)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=a.actor_lr, betas=a.adam_betas)
+        self.critic_opt = torch.optim.Adam(self.critics.parameters(), lr=a.critic_lr, betas=a.adam_betas)
+        self.ou = OUNoise(c.runner.num_envs, act_size, a.ou_mu, a.ou_theta, a.ou_sigma, self.rng)
         self.updates = 0  # critic updates so far
         self.actor_updates = 0
-        if c.mirror and (obs_size, act_size) != (OBS_SIZE, ACT_SIZE):
-            raise ValueError("LearnerConfig.mirror needs the HLC's observation and action layout")
-        self.mirror = tuple(torch.as_tensor(m) for m in mirror_layout()) if c.mirror else None
-        if c.foothold_weight > 0.0 and (obs_size, act_size) != (OBS_SIZE, ACT_SIZE):
-            raise ValueError("LearnerConfig.foothold_weight needs the HLC's observation and action layout")
+        if c.algo.mirror and (obs_size, act_size) != (OBS_SIZE, ACT_SIZE):
+            raise ValueError("algo.mirror needs the HLC's observation and action layout")
+        self.mirror = tuple(torch.as_tensor(m) for m in mirror_layout()) if c.algo.mirror else None
+        if c.shaping.foothold_weight > 0.0 and (obs_size, act_size) != (OBS_SIZE, ACT_SIZE):
+            raise ValueError("shaping.foothold_weight needs the HLC's observation and action layout")
         self.foothold = None
-        if c.foothold_weight > 0.0:
-            self.foothold = FootholdTerm(c.foothold_margin, c.foothold_spacing)
+        if c.shaping.foothold_weight > 0.0:
+            self.foothold = FootholdTerm(c.shaping.foothold_margin, c.shaping.foothold_spacing)
 
     def act(self, obs: np.ndarray, explore: bool) -> np.ndarray:
         """Actions ``(N, act_size)`` in [-1, 1] for observations ``(N, obs_size)``. With ``explore``
         the actor runs in training mode (input/output noise) and OU noise is added; N must then be
-        ``config.num_envs``."""
+        ``config.runner.num_envs``."""
         obs_t = torch.as_tensor(np.asarray(obs, dtype=np.float32))
         self.actor.train(explore)
         with torch.no_grad():
@@ -185,16 +184,16 @@ class Learner:
             batch = self._mirrored(batch)
         with torch.no_grad():
             next_action = self.actor_target(batch.next_obs)
-            if c.target_noise > 0.0:
-                noise = (c.target_noise * torch.randn_like(next_action)).clamp(
-                    -c.target_noise_clip, c.target_noise_clip
+            if c.algo.target_noise > 0.0:
+                noise = (c.algo.target_noise * torch.randn_like(next_action)).clamp(
+                    -c.algo.target_noise_clip, c.algo.target_noise_clip
                 )
                 next_action = (next_action + noise).clamp(-1.0, 1.0)
             next_action = self.correct(batch.next_obs, next_action)
             next_q = (
                 torch.stack([q(batch.next_obs, next_action) for q in self.critic_targets]).min(dim=0).values
             )
-            target_q = batch.rewards + c.gamma * (1.0 - batch.dones) * next_q
+            target_q = batch.rewards + c.algo.gamma * (1.0 - batch.dones) * next_q
         qs = [q(batch.obs, batch.actions) for q in self.critics]
         critic_loss = sum(nn.functional.mse_loss(q, target_q) for q in qs)
         self.critic_opt.zero_grad(set_to_none=True)
@@ -203,33 +202,33 @@ class Learner:
         self.updates += 1
         out = {"critic_loss": critic_loss.item() / len(qs), "q_mean": qs[0].mean().item()}
 
-        if self.updates % c.policy_delay == 0:
+        if self.updates % c.algo.policy_delay == 0:
             # The critic judges the action the world gets (corrected, if the actor corrects), the
             # cloning and the foothold terms the network's own.
             own = self.actor(batch.obs)
             q = self.critics[0](batch.obs, self.correct(batch.obs, own))
-            if c.bc_weight > 0.0 and bool(batch.taught.any()):
+            if c.algo.bc_weight > 0.0 and bool(batch.taught.any()):
                 # TD3+BC: the Q term normalised by the batch's mean |Q|, plus cloning of the
                 # teacher's actions where the batch has them.
                 clone = ((own - batch.teacher) ** 2).sum(-1)
                 bc = (clone * batch.taught).sum() / batch.taught.sum()
-                actor_loss = -q.mean() / q.abs().mean().detach().clamp_min(1e-6) + c.bc_weight * bc
+                actor_loss = -q.mean() / q.abs().mean().detach().clamp_min(1e-6) + c.algo.bc_weight * bc
                 out["bc_loss"] = bc.item()
             else:
                 actor_loss = -q.mean()
             if self.foothold is not None:
                 foothold = self.foothold(batch.obs, own).mean()
-                if c.foothold_probes:
+                if c.shaping.foothold_probes:
                     probes = self.foothold.probes(batch.obs, own, self.rng)
                     foothold = foothold + self.foothold(probes, self.actor(probes)).mean()
-                actor_loss = actor_loss + c.foothold_weight * foothold
+                actor_loss = actor_loss + c.shaping.foothold_weight * foothold
                 out["foothold_loss"] = foothold.item()
             self.actor_opt.zero_grad(set_to_none=True)
             actor_loss.backward()
             self.actor_opt.step()
             self.actor_updates += 1
-            soft_update(self.actor_target, self.actor, c.tau)
-            soft_update(self.critic_targets, self.critics, c.tau)
+            soft_update(self.actor_target, self.actor, c.algo.tau)
+            soft_update(self.critic_targets, self.critics, c.algo.tau)
             out["actor_loss"] = actor_loss.item()
         return out
 

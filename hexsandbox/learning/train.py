@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import argparse
 import copy
-import dataclasses
 import json
 import os
 import signal
@@ -65,7 +64,7 @@ from hexsandbox.env import HexapodNavVectorEnv
 from hexsandbox.evaluation.evaluate import evaluate
 from hexsandbox.evaluation.suite import validation_maps
 from hexsandbox.learning.buffer import ReplayBuffer, ReplaySample, mixed_sample
-from hexsandbox.learning.config import CONFIGS, TEACHERS, LearnerConfig, get_config
+from hexsandbox.learning.config import CONFIGS, FIELD_DOCS, TEACHERS, TrainConfig, get_config, override
 from hexsandbox.learning.ddpg import Learner
 from hexsandbox.learning.demos import collect_demonstrations
 
@@ -168,7 +167,7 @@ def _load_training(path: str | os.PathLike) -> dict[str, Any]:
 class _Settings:
     """One session's settings: the caller's, with defaults filled in or taken from the checkpoint."""
 
-    config: LearnerConfig
+    config: TrainConfig
     reward: str
     seed: int
     out: Path
@@ -178,7 +177,7 @@ class _Settings:
 
 
 def _settings(
-    config: LearnerConfig | None,
+    config: TrainConfig | None,
     reward: str | None,
     seed: int | None,
     out: str | os.PathLike | None,
@@ -214,23 +213,23 @@ def _settings(
 
 
 def _resolve_resume(
-    ckpt: dict[str, Any], config: LearnerConfig | None, reward: str | None, source: str
-) -> tuple[LearnerConfig, str]:
+    ckpt: dict[str, Any], config: TrainConfig | None, reward: str | None, source: str
+) -> tuple[TrainConfig, str]:
     """The resumed run's config and reward; a different one asked for is refused (only the number
     of worlds may change)."""
-    saved = LearnerConfig.from_dict(ckpt["meta"]["config"])
+    saved = TrainConfig.from_dict(ckpt["meta"]["config"])
     if config is not None:
-        differ = [
-            f.name
-            for f in dataclasses.fields(LearnerConfig)
-            if f.name != "num_envs" and getattr(config, f.name) != getattr(saved, f.name)
-        ]
+        asked = config.with_fields(num_envs=saved.runner.num_envs).to_dict()
+        differ = [f"{section}.{k}" for section, values in saved.to_dict().items() if isinstance(values, dict)
+                  for k, v in values.items() if asked[section][k] != v]  # fmt: skip
+        if asked["name"] != saved.name:
+            differ.insert(0, "name")
         if differ:
             raise ValueError(
                 f"{source} was trained with config {saved.name!r}; the config asked for differs in "
                 f"{differ} (only num_envs may change on resume)"
             )
-        saved = dataclasses.replace(saved, num_envs=config.num_envs)
+        saved = saved.with_fields(num_envs=config.runner.num_envs)
     if reward is not None and reward != ckpt["meta"]["reward"]:
         raise ValueError(f"{source} was trained with reward {ckpt['meta']['reward']!r}, not {reward!r}")
     return saved, ckpt["meta"]["reward"]
@@ -281,7 +280,7 @@ class _EpisodeStats:
 
 
 def train(
-    config: LearnerConfig | None = None,
+    config: TrainConfig | None = None,
     reward: str | None = None,
     seed: int | None = None,
     out: str | os.PathLike | None = None,
@@ -324,7 +323,7 @@ def train(
         raise ValueError(f"threads must be 1 or 2, got {threads}")
     ckpt = _load_training(resume) if resume is not None else None
     s = _settings(config, reward, seed, out, leg_controller, density, max_steps, resume, ckpt)
-    c, n = s.config, s.config.num_envs
+    c, n = s.config, s.config.runner.num_envs
     torch.set_num_threads(threads)
     s.out.mkdir(parents=True, exist_ok=True)
 
@@ -339,7 +338,7 @@ def train(
         episode, env_steps, wall_before = meta["episodes"], meta["env_steps"], meta["wall_s"]
         best_mean, recent = meta["best_mean_return"], meta["recent_returns"]
         best_score = meta.get("best_eval_score")
-    stats = _EpisodeStats(n, c.best_window, recent)
+    stats = _EpisodeStats(n, c.runner.best_window, recent)
     # A resumed session draws other maps than the first one did.
     env_seed = int(np.random.SeedSequence([s.seed, episode]).generate_state(1)[0])
     env = HexapodNavVectorEnv(n, maps="random", reward=s.reward, leg_controller=s.leg_controller,
@@ -347,7 +346,7 @@ def train(
     run_info = {"config": c.to_dict(), "reward": s.reward, "seed": s.seed, "leg_controller": s.leg_controller,
                 "density": env.core.config.density, "max_steps": env.core.config.max_steps}  # fmt: skip
     (s.out / "config.json").write_text(json.dumps(run_info, indent=2) + "\n")
-    buffer = ReplayBuffer(c.buffer_size, OBS_SIZE, ACT_SIZE)
+    buffer = ReplayBuffer(c.algo.buffer_size, OBS_SIZE, ACT_SIZE)
     log = _MetricsLog(s.out / "metrics.jsonl", on_metrics)
     log.write({"type": "start", **run_info, "num_envs": n, "episodes": episode, "env_steps": env_steps,
                "resumed_from": None if resume is None else str(resume), "time": _now(),
@@ -361,7 +360,7 @@ def train(
         run = {**run_info, "config": c.name, "episodes": episode, "env_steps": env_steps,
                "mean_return": mean_return, "saved": _now(), **extra}  # fmt: skip
         correction = None if learner.correction is None else learner.correction.config
-        save_policy(s.out / name, learner.actor, c.hidden, c.name, s.reward, run, correction)
+        save_policy(s.out / name, learner.actor, c.policy.hidden, c.name, s.reward, run, correction)
 
     def save_state() -> None:
         meta = {**run_info, "episodes": episode, "env_steps": env_steps, "wall_s": wall_s(),
@@ -370,23 +369,24 @@ def train(
         _save_training(s.out / "checkpoint.pt", learner, meta)
 
     demos = None
-    if c.demo_transitions > 0:  # not saved in checkpoints (like the replay memory): collected anew
+    if c.teacher.demo_transitions > 0:  # not saved in checkpoints (like the replay memory): collected anew
         t_demo = time.monotonic()
-        demos, summary = collect_demonstrations(c.teacher, c.demo_transitions, n, c.demo_noise,
+        t = c.teacher
+        demos, summary = collect_demonstrations(t.name, t.demo_transitions, n, t.demo_noise,
                                                 env_seed + 1, s.reward, s.leg_controller, s.density,
                                                 s.max_steps)  # fmt: skip
         log.write({"type": "demos", **summary, "wall_s": time.monotonic() - t_demo})
         if ckpt is None:
-            for _ in range(c.pretrain_updates):
-                learner.update(demos.sample(c.batch_size, learner.rng))
-            log.write({"type": "pretrain", "updates": c.pretrain_updates, "wall_s": wall_s()})
+            for _ in range(c.teacher.pretrain_updates):
+                learner.update(demos.sample(c.algo.batch_size, learner.rng))
+            log.write({"type": "pretrain", "updates": c.teacher.pretrain_updates, "wall_s": wall_s()})
 
     def batch() -> ReplaySample:
         if demos is None:
-            return buffer.sample(c.batch_size, learner.rng)
-        return mixed_sample(buffer, demos, c.batch_size, c.demo_fraction, learner.rng)
+            return buffer.sample(c.algo.batch_size, learner.rng)
+        return mixed_sample(buffer, demos, c.algo.batch_size, c.teacher.demo_fraction, learner.rng)
 
-    validation = validation_maps(c.eval_episodes) if c.eval_every_s > 0 else None
+    validation = validation_maps(c.validation.eval_episodes) if c.validation.eval_every_s > 0 else None
 
     def validate() -> None:
         nonlocal best_score
@@ -402,10 +402,10 @@ def train(
             best_score = score
             save_policy_as("best.pt", stats.window_mean(), validation_score=score)
 
-    teacher = load_policy(c.teacher) if c.label_every > 0 else None
+    teacher = load_policy(c.teacher.name) if c.teacher.label_every > 0 else None
     obs, _ = env.reset(seed=env_seed)
     vector_steps = 0
-    update_from = max(c.batch_size, c.learning_starts)
+    update_from = max(c.algo.batch_size, c.algo.learning_starts)
     credit = 0.0  # gradient updates earned and not yet done
     losses: dict[str, list[float]] = {}
     last_log = last_ckpt = last_bar = last_eval = time.monotonic()
@@ -417,7 +417,7 @@ def train(
             while not stopped:
                 action = learner.act(obs, explore=True)
                 labels = None
-                if teacher is not None and vector_steps % c.label_every == 0:
+                if teacher is not None and vector_steps % c.teacher.label_every == 0:
                     labels = teacher.act(obs, env.state)
                 next_obs, rew, terminated, truncated, info = env.step(action)
                 buffer.add(obs, action, rew, info["final_obs"], terminated, teacher=labels)
@@ -440,7 +440,7 @@ def train(
                         if validation is None:
                             save_policy_as("best.pt", best_mean)
 
-                credit += n * c.updates_per_transition
+                credit += n * c.algo.updates_per_transition
                 if len(buffer) >= update_from:
                     while credit >= 1.0:
                         for key, value in learner.update(batch()).items():
@@ -450,7 +450,7 @@ def train(
                     credit = 0.0
 
                 now = time.monotonic()
-                if now - last_log >= c.log_every_s:
+                if now - last_log >= c.runner.log_every_s:
                     sps = (env_steps - steps_at_log) / (now - last_log)
                     log.write({"type": "train", "env_steps": env_steps, "episodes": episode, "sps": sps,
                                "wall_s": wall_s(), "updates": learner.updates, "buffer": len(buffer),
@@ -462,10 +462,10 @@ def train(
                     bar.set_postfix(**stats.summary(), sps=f"{sps:.0f}")
                     last_bar = now
                 learning = len(buffer) >= update_from
-                if validation is not None and learning and now - last_eval >= c.eval_every_s:
+                if validation is not None and learning and now - last_eval >= c.validation.eval_every_s:
                     validate()
                     last_eval = time.monotonic()
-                if now - last_ckpt >= c.checkpoint_every_s:
+                if now - last_ckpt >= c.runner.checkpoint_every_s:
                     save_state()
                     last_ckpt = now
 
@@ -489,23 +489,6 @@ def train(
                "wall_s": wall_s(), "best_mean_return": best_mean})  # fmt: skip
     log.close()
     return TrainResult(s.out, episode, env_steps, stopped, best_mean)
-
-
-def override(config: LearnerConfig, items: list[str]) -> LearnerConfig:
-    """``config`` with ``FIELD=VALUE`` items applied (VALUE parsed as JSON, else taken as a string);
-    an unknown field or a value the config refuses is a ``ValueError`` naming it."""
-    values = config.to_dict()
-    for item in items:
-        field, sep, text = item.partition("=")
-        if not sep or not field:
-            raise ValueError(f"--set expects FIELD=VALUE, got {item!r}")
-        if field == "name":
-            raise ValueError("--set cannot rename the preset")
-        try:
-            values[field] = json.loads(text)
-        except json.JSONDecodeError:
-            values[field] = text
-    return LearnerConfig.from_dict(values)
 
 
 def _now() -> str:
@@ -537,22 +520,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--density", type=float, default=None, help="obstacles per m^2 of the random maps")
     parser.add_argument(
-        "--num-envs", type=int, default=None, help="worlds stepping in parallel (overrides the preset)"
+        "--num-envs", type=int, default=None, help="worlds stepping in parallel: the same as --set num_envs=N"
     )
     parser.add_argument(
         "--teacher",
         choices=TEACHERS,
         default=None,
-        help="the baseline that makes demonstrations and labels (overrides the preset's)",
+        help="the baseline that makes demonstrations and labels: the same as --set teacher=NAME",
     )
     parser.add_argument(
         "--set",
         action="append",
         default=[],
         metavar="FIELD=VALUE",
-        help="override one field of the preset (repeatable; VALUE is JSON, e.g. --set actor_lr=1e-3 "
-        "--set hidden=[512,512,512]); the run's config.json records the result",
+        help="override one field of the preset (repeatable), by its name or section.name, the value "
+        "parsed by the field's type: --set actor_lr=1e-3 --set hidden=512,512,512 --set mirror=false; "
+        "--fields lists them all; the run's config.json records the result",
     )
+    parser.add_argument("--fields", action="store_true", help="list every config field with its preset value")
     parser.add_argument(
         "--max-steps", type=int, default=None, help="HLC steps before an episode is truncated"
     )
@@ -566,21 +551,33 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
+def print_fields(config: TrainConfig) -> None:
+    """Every field of ``config``: section.name, type, value, and what it is."""
+    for section, values in config.to_dict().items():
+        if not isinstance(values, dict):
+            continue
+        for name, value in values.items():
+            print(f"{section}.{name} = {json.dumps(value)}\n    {FIELD_DOCS.get((section, name), '')}")
+
+
 def run(args: argparse.Namespace) -> int:
     try:
+        if args.fields:
+            print_fields(get_config(args.config or "paper"))
+            return 0
         config = get_config(args.config or "paper") if args.config or not args.resume else None
+        items = list(args.set)
         if args.num_envs is not None:
-            if config is None:
-                config = LearnerConfig.from_dict(_load_training(args.resume)["meta"]["config"])
-            config = dataclasses.replace(config, num_envs=args.num_envs)
+            items.append(f"num_envs={args.num_envs}")
         if args.teacher is not None:
-            if config is None:
-                raise ValueError("--teacher cannot change a resumed run's teacher")
-            config = dataclasses.replace(config, teacher=args.teacher)
-        if args.set:
-            if config is None:
-                raise ValueError("--set cannot change a resumed run's config")
-            config = override(config, args.set)
+            items.append(f"teacher={args.teacher}")
+        if config is None and items:
+            saved = TrainConfig.from_dict(_load_training(args.resume)["meta"]["config"])
+            if [item.partition("=")[0].strip() for item in items] != ["num_envs"]:
+                raise ValueError("a resumed run keeps its config: only --num-envs may change")
+            config = saved
+        if items:
+            config = override(config, items)
         result = train(
             config,
             args.reward,
