@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 import torch
 
-from hexsandbox.learning import llc_train
 from hexsandbox.controllers.leg import make_leg_controller
 from hexsandbox.controllers.llc import (
     DEFAULT_WEIGHTS,
@@ -22,6 +21,7 @@ from hexsandbox.controllers.llc import (
 )
 from hexsandbox.core.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from hexsandbox.core.robot import body_to_leg, feasible_leg, ik_leg, load_robot
+from hexsandbox.learning import llc_train
 from hexsandbox.world.track import track
 
 

@@ -18,7 +18,6 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from hexsandbox.controllers.learned import LearnedPolicy
 from hexsandbox.controllers.leg import make_leg_controller
 from hexsandbox.controllers.policies import BASELINES, load_policy
 from hexsandbox.core.maps import builtin_map
@@ -63,7 +62,7 @@ def _run_lines(run: Path) -> tuple[dict[str, Any], dict[str, Any] | None]:
 def ship(run: Path, policy_name: str, out: Path, episodes: int, command: str | None, baselines: bool) -> dict:
     start, end = _run_lines(run)
     source = run / policy_name
-    learned = LearnedPolicy.load(source)  # refuses a bad file before anything is written
+    learned = load_policy(source)  # with its safety layer; refuses a bad file before anything is written
     command = command or start.get("command")
     if not command:
         raise ValueError(f"{run}: its metrics do not record the training command; pass --train-command")
