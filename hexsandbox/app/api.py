@@ -19,9 +19,11 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 from fastapi import Body, FastAPI, HTTPException, Request
+from fastapi.openapi.docs import get_swagger_ui_html
 from fastapi.responses import HTMLResponse, JSONResponse, StreamingResponse
 from pydantic import BaseModel, ConfigDict, Field
 
+from hexsandbox.app.guard import CSRF_HEADER, TOKEN_COOKIE, Access, AccessMiddleware
 from hexsandbox.app.loop import SPEEDS, EditError
 from hexsandbox.app.runs import CONFIGS, MAX_MINUTES, REWARDS, RunConflict, RunError, RunInfo, RunRequest
 from hexsandbox.app.sandbox import PolicyError, Sandbox
@@ -95,12 +97,18 @@ def _refused(e: Exception) -> HTTPException:
     return HTTPException(422, str(e))
 
 
-def create_app(sandbox: Sandbox, viser_port: int | None = None) -> FastAPI:
-    """The API over ``sandbox``; ``viser_port`` is the scene's port that ``GET /`` frames."""
+def create_app(sandbox: Sandbox, viser_port: int | None = None, access: Access | None = None) -> FastAPI:
+    """The API over ``sandbox``; ``viser_port`` is the scene's port that ``GET /`` frames. ``access``
+    says who may use it (``guard.py``); None: loopback names and ``testserver`` (FastAPI's TestClient),
+    no token."""
+    if access is None:
+        access = Access.for_bind("127.0.0.1", extra_hosts=("testserver",))
     app = FastAPI(
         title="hexsandbox",
         description="Edit the world, drive the playback and train policies of the hexapod sandbox.",
+        docs_url=None,
     )
+    app.add_middleware(AccessMiddleware, access=access)  # type: ignore[arg-type]
 
     @app.exception_handler(StoreError)
     async def _bad_name(request: Request, exc: StoreError) -> JSONResponse:
@@ -109,10 +117,21 @@ def create_app(sandbox: Sandbox, viser_port: int | None = None) -> FastAPI:
     # --- the page -----------------------------------------------------------------------
 
     @app.get("/", response_class=HTMLResponse, include_in_schema=False)
-    def index() -> str:
+    def index(token: str | None = None) -> HTMLResponse:
         if viser_port is None:
             raise HTTPException(404, "this server runs without a scene")
-        return (Path(STATIC_DIR) / "index.html").read_text().replace("{{VISER_PORT}}", str(viser_port))
+        page = (Path(STATIC_DIR) / "index.html").read_text().replace("{{VISER_PORT}}", str(viser_port))
+        response = HTMLResponse(page)
+        if access.token is not None and token == access.token:  # the scene's port gets the cookie too
+            response.set_cookie(TOKEN_COOKIE, token, httponly=True, samesite="strict")
+        return response
+
+    @app.get("/docs", include_in_schema=False)
+    def docs() -> HTMLResponse:
+        page = get_swagger_ui_html(openapi_url="/openapi.json", title="hexsandbox API").body.decode()
+        # "Try it out" sends the header that marks the page's own state-changing requests (guard.py).
+        hook = f'requestInterceptor: (r) => {{ r.headers["{CSRF_HEADER}"] = "1"; return r; }},'
+        return HTMLResponse(page.replace('"dom_id": "#swagger-ui",', f'"dom_id": "#swagger-ui", {hook}'))
 
     # --- the map ------------------------------------------------------------------------
 

@@ -13,6 +13,10 @@ origin serves ``/api`` and ``/docs``. One URL gives the page, the API and its do
 Data dir (``--data-dir``, default ``~/.hexsandbox``): the live map (saved after every accepted edit
 and brought back at the next start), maps saved by name, and training runs.
 
+Who may use it (``guard.py``): only the page's own origin and this server's host names, on both
+ports. Binding beyond loopback needs ``--allow-remote``, prints a warning, and then every request
+needs the token printed in the URL (``--token`` or ``$HEXSANDBOX_TOKEN`` to choose it).
+
 Ctrl-C stops it cleanly: uvicorn shuts down, then the training run (if any) is stopped, the world
 loop's threads are joined and the viser server is stopped.
 """
@@ -22,6 +26,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import io
+import os
 import signal
 import socket
 import sys
@@ -33,6 +38,7 @@ import uvicorn
 import viser
 
 from hexsandbox.app.api import create_app
+from hexsandbox.app.guard import Access, guarded_viser, is_loopback
 from hexsandbox.app.sandbox import Sandbox
 from hexsandbox.app.scene import SceneView
 from hexsandbox.app.store import DEFAULT_DATA_DIR
@@ -41,6 +47,24 @@ from hexsandbox.app.store import DEFAULT_DATA_DIR
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)"
+    )
+    parser.add_argument(
+        "--allow-remote",
+        action="store_true",
+        help="allow a --host beyond loopback (anyone who can reach it and has the token drives the robot)",
+    )
+    parser.add_argument(
+        "--allow-host",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="another host name the page may be opened under (repeatable; loopback names always work)",
+    )
+    parser.add_argument(
+        "--token",
+        default=os.environ.get("HEXSANDBOX_TOKEN"),
+        help="the access token beyond loopback (default: $HEXSANDBOX_TOKEN, else a random one); "
+        "on loopback, given: required as well",
     )
     parser.add_argument(
         "--port",
@@ -84,7 +108,8 @@ class Servers:
     scene: SceneView
     uvicorn: uvicorn.Server
     thread: threading.Thread  # uvicorn's, when started with ``start_servers(..., background=True)``
-    url: str
+    url: str  # the page, with ``?token=`` when a token is required
+    access: Access
 
     def stop(self) -> None:
         self.uvicorn.should_exit = True
@@ -101,15 +126,23 @@ def free_port(host: str = "127.0.0.1") -> int:
         return s.getsockname()[1]
 
 
-def start_servers(sandbox: Sandbox, host: str = "127.0.0.1", port: int = 8080) -> Servers:
-    """Start the loop, the scene and the API (uvicorn in a thread); returns once the API answers."""
+def start_servers(
+    sandbox: Sandbox, host: str = "127.0.0.1", port: int = 8080, access: Access | None = None
+) -> Servers:
+    """Start the loop, the scene and the API (uvicorn in a thread); returns once the API answers.
+    ``access`` defaults to :meth:`Access.for_bind` of ``host`` (a token is drawn beyond loopback)."""
+    if access is None:
+        access = Access.for_bind(host)
     if port == 0:
         port = free_port(host)
-    with contextlib.redirect_stdout(io.StringIO()):  # viser's banner shows its own URL: one URL is ours
+    access.ports.add(port)
+    # viser's banner shows its own URL: one URL is ours
+    with contextlib.redirect_stdout(io.StringIO()), guarded_viser(access):
         vs = viser.ViserServer(host=host, port=port + 1, verbose=False)
+    access.ports.add(vs.get_port())
     scene = SceneView(vs, sandbox)
     sandbox.start()
-    app = create_app(sandbox, viser_port=vs.get_port())
+    app = create_app(sandbox, viser_port=vs.get_port(), access=access)
     config = uvicorn.Config(app, host=host, port=port, log_level="warning", lifespan="off")
     server = uvicorn.Server(config)
     server.install_signal_handlers = lambda: None  # type: ignore[method-assign]  # Ctrl-C is ours
@@ -121,8 +154,10 @@ def start_servers(sandbox: Sandbox, host: str = "127.0.0.1", port: int = 8080) -
             vs.stop()
             raise OSError(f"the API could not listen on {host}:{port} (in use?)")
         thread.join(0.05)
-    shown = "127.0.0.1" if host in ("0.0.0.0", "") else host
-    return Servers(sandbox, vs, scene, server, thread, f"http://{shown}:{port}/")
+    shown = "127.0.0.1" if host in ("0.0.0.0", "::", "") else host
+    shown = f"[{shown}]" if ":" in shown else shown
+    query = f"?token={access.token}" if access.token else ""
+    return Servers(sandbox, vs, scene, server, thread, f"http://{shown}:{port}/{query}", access)
 
 
 def _interrupt(signum: int, frame: object) -> None:
@@ -130,6 +165,14 @@ def _interrupt(signum: int, frame: object) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if not is_loopback(args.host) and not args.allow_remote:
+        print(
+            f"hexsandbox serve: --host {args.host} would let other machines drive the sandbox; "
+            "add --allow-remote to mean it (a token is then required)",
+            file=sys.stderr,
+        )
+        return 2
+    access = Access.for_bind(args.host, tuple(args.allow_host), args.token or None)
     try:
         sandbox = Sandbox(
             args.data_dir, map_source=args.map, policy=args.policy, leg_controller=args.leg_controller
@@ -140,12 +183,19 @@ def run(args: argparse.Namespace) -> int:
     for warning in sandbox.warnings:
         print(f"warning: {warning}", file=sys.stderr)
     try:
-        servers = start_servers(sandbox, args.host, args.port)
+        servers = start_servers(sandbox, args.host, args.port, access)
     except OSError as e:
         print(f"hexsandbox serve: {e}", file=sys.stderr)
         return 2
+    if access.remote:
+        print(
+            f"warning: listening on {args.host} beyond this machine: anyone who can reach port {args.port} "
+            "and knows the token can drive the robot and start training runs; traffic is not encrypted",
+            file=sys.stderr,
+        )
     print(
-        f"hexsandbox: open {servers.url}  (API docs: {servers.url}docs; data: {sandbox.store.root}; "
+        f"hexsandbox: open {servers.url}  (API docs: {servers.url.split('?')[0]}docs; "
+        f"data: {sandbox.store.root}; "
         "Ctrl-C to stop)",
         flush=True,
     )

@@ -1,0 +1,150 @@
+"""The sandbox under hostile and careless clients (issue 16): nobody else drives it, nothing outlives
+it, no input stalls it. Each test reproduces one probe of the issue against a live server (uvicorn and
+viser on free ports of 127.0.0.1) or the in-process app."""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+import viser
+import websockets
+
+from hexsandbox.app.guard import CSRF_HEADER, Access
+from hexsandbox.app.sandbox import Sandbox
+from hexsandbox.app.server import Servers, start_servers
+
+CHROMIUM = Path("/usr/bin/chromium")
+ARGS = ["--no-sandbox", "--disable-gpu", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+        "--disable-background-networking", "--disable-component-update", "--no-first-run"]  # fmt: skip
+EVIL = "http://evil.example"
+
+
+def wait_for(predicate, timeout: float = 10.0, what: str = "condition") -> None:
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.05)
+
+
+@pytest.fixture(scope="module")
+def live(tmp_path_factory: pytest.TempPathFactory):
+    sb = Sandbox(tmp_path_factory.mktemp("live"), policy="greedy", leg_controller="exact")
+    servers = start_servers(sb, port=0)
+    yield servers
+    servers.stop()
+
+
+def _ports(servers: Servers) -> tuple[int, int]:
+    api = int(servers.url.split(":")[2].split("/")[0])
+    return api, next(p for p in servers.access.ports if p != api)
+
+
+async def _ws(port: int, headers: dict[str, str]) -> str:
+    """'open' (and the first message came) or the refusal."""
+    try:
+        proto = [websockets.Subprotocol(f"viser-v{viser.__version__}")]
+        async with websockets.connect(f"ws://127.0.0.1:{port}/", additional_headers=headers,
+                                      subprotocols=proto, open_timeout=10) as c:  # fmt: skip
+            await asyncio.wait_for(c.recv(), 10)
+            return "open"
+    except websockets.InvalidStatus as e:
+        return f"refused {e.response.status_code}"
+
+
+# --- 1. only the page itself drives the app --------------------------------------------------------
+
+
+def test_websocket_refuses_foreign_origin_and_host(live: Servers) -> None:
+    _, vport = _ports(live)
+    assert asyncio.run(_ws(vport, {"Origin": f"http://127.0.0.1:{vport}"})) == "open"  # the page's own
+    assert asyncio.run(_ws(vport, {"Origin": EVIL})) == "refused 403"
+    assert asyncio.run(_ws(vport, {"Origin": "null"})) == "refused 403"
+    assert asyncio.run(_ws(vport, {"Origin": "http://127.0.0.1:1"})) == "refused 403"  # another local port
+    assert asyncio.run(_ws(vport, {"Host": "evil.example:18400"})) == "refused 403"  # DNS rebinding
+    # The scene's page itself is refused under a foreign name, and may only be framed by our pages.
+    assert httpx.get(f"http://127.0.0.1:{vport}/", headers={"Host": "evil.example"}).status_code == 403
+    csp = httpx.get(f"http://127.0.0.1:{vport}/").headers["content-security-policy"]
+    assert "frame-ancestors" in csp and "evil" not in csp
+
+
+def test_api_refuses_foreign_host_origin_and_bodyless_cross_origin_posts(live: Servers) -> None:
+    base = live.url
+    n = len(live.sandbox.loop.map.targets)
+    r = httpx.post(base + "api/objects", json={"kind": "target", "x": 5.0, "y": 5.0},
+                   headers={"Host": "evil.example:18400"})  # fmt: skip
+    assert r.status_code == 403 and r.json()["detail"].startswith("host:")
+    r = httpx.post(base + "api/objects", json={"kind": "target", "x": 5.0, "y": 5.0},
+                   headers={"Origin": EVIL})  # fmt: skip
+    assert r.status_code == 403 and r.json()["detail"].startswith("origin:")
+    assert len(live.sandbox.loop.map.targets) == n  # nothing was added
+    assert httpx.put(base + "api/maps/probe").status_code == 200  # a script (no Origin) may
+    for method, path in (("POST", "api/maps/probe/load"), ("POST", "api/runs/nothere/stop"),
+                         ("DELETE", "api/objects"), ("PUT", "api/maps/probe2")):  # fmt: skip
+        r = httpx.request(method, base + path, headers={"Origin": EVIL})
+        assert r.status_code == 403, (method, path, r.text)
+        # A form post from a foreign page carries no Origin in some old browsers, but Sec-Fetch-Site.
+        r = httpx.request(method, base + path, headers={"Sec-Fetch-Site": "cross-site"})
+        assert r.status_code == 403, (method, path, r.text)
+        # Even from the page's own origin a body-less change needs the header a form cannot send.
+        own = {"Origin": base.rstrip("/")}
+        assert httpx.request(method, base + path, headers=own).status_code == 403
+    own = {"Origin": base.rstrip("/"), CSRF_HEADER: "1"}
+    assert httpx.put(base + "api/maps/probe2", headers=own).status_code == 200
+    assert httpx.get(base + "api/state", headers={"Host": "localhost"}).status_code == 200
+    assert "probe2" in httpx.get(base + "api/maps").json()
+
+
+def test_binding_beyond_loopback_needs_the_flag_and_a_token(tmp_path: Path, capsys) -> None:
+    import argparse
+
+    from hexsandbox.app import server
+
+    parser = argparse.ArgumentParser()
+    server.add_arguments(parser)
+    args = parser.parse_args(["--host", "0.0.0.0", "--data-dir", str(tmp_path)])
+    assert server.run(args) == 2
+    assert "--allow-remote" in capsys.readouterr().err
+    access = Access.for_bind("0.0.0.0")
+    assert access.remote and access.token and len(access.token) >= 24
+    assert Access.for_bind("127.0.0.1").token is None
+
+
+@pytest.fixture
+def tokened(tmp_path: Path):
+    sb = Sandbox(tmp_path, policy="greedy", leg_controller="exact")
+    servers = start_servers(sb, port=0, access=Access.for_bind("127.0.0.1", token="s3cret-token"))
+    yield servers
+    servers.stop()
+
+
+def test_a_token_is_required_for_the_page_the_websocket_and_the_api(tokened: Servers) -> None:
+    base = tokened.url.split("?")[0]
+    assert tokened.url.endswith("?token=s3cret-token")
+    _, vport = _ports(tokened)
+    assert httpx.get(base).status_code == 401
+    assert httpx.get(base + "api/state").status_code == 401
+    assert httpx.get(base + "api/state", params={"token": "wrong"}).status_code == 401
+    assert httpx.get(base + "api/state", headers={"Authorization": "Bearer s3cret-token"}).status_code == 200
+    page = httpx.get(tokened.url)
+    assert page.status_code == 200 and page.cookies.get("hexsandbox_token") == "s3cret-token"
+    assert httpx.get(f"http://127.0.0.1:{vport}/").status_code == 401
+    assert asyncio.run(_ws(vport, {})) == "refused 401"
+    assert asyncio.run(_ws(vport, {"Cookie": "hexsandbox_token=s3cret-token"})) == "open"
+
+
+@pytest.mark.skipif(not CHROMIUM.exists(), reason="/usr/bin/chromium is not installed")
+def test_the_page_works_with_a_token(tokened: Servers) -> None:
+    """The printed URL, opened in a browser: the page sets the cookie and the framed scene connects."""
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
+        page = browser.new_page(viewport={"width": 800, "height": 600})
+        page.goto(tokened.url)
+        page.frame_locator("#scene").get_by_text("Connecting...").wait_for(state="detached", timeout=60_000)
+        wait_for(lambda: len(tokened.viser.get_clients()) == 1, 20, "the scene's websocket")
+        browser.close()
