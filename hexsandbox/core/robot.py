@@ -113,6 +113,37 @@ def load_robot() -> Robot:
     )
 
 
+@dataclass(frozen=True)
+class Masses:
+    """The robot's masses [kg], from ``pp-hexapod.json``'s ``masses`` (an assumption stated there:
+    the paper gives only the 290 kg total). Each leg has the same parts."""
+
+    body: float  # the body, centre of mass at the BCS origin [kg]
+    joint_cross: float  # each universal-joint cross (three per leg: U1, U2, U3) [kg]
+    thigh_stator: float  # actuator 1's fixed part, on U1 [kg]
+    thigh_rod: float  # actuator 1's moving part, with the foot [kg]
+    ups_stator: float  # actuator 2's or 3's fixed part, on U2 / U3 [kg]
+    ups_rod: float  # actuator 2's or 3's moving part, ending at S2 / S3 [kg]
+
+    @property
+    def leg(self) -> float:
+        """One leg [kg]."""
+        parts = 3 * self.joint_cross + self.thigh_stator + self.thigh_rod
+        return parts + 2 * (self.ups_stator + self.ups_rod)
+
+    @property
+    def total(self) -> float:
+        """The whole robot [kg]."""
+        return self.body + 6 * self.leg
+
+
+@lru_cache(maxsize=1)
+def load_masses() -> Masses:
+    """The masses of ``pp-hexapod.json`` (its ``masses`` section)."""
+    raw = json.loads(resources.files("hexsandbox.data").joinpath("pp-hexapod.json").read_text())["masses"]
+    return Masses(*(float(raw[f"{name}_kg"]) for name in Masses.__dataclass_fields__))
+
+
 # --- frame changes -------------------------------------------------------------------------
 
 

@@ -206,16 +206,30 @@ def _plan_checks(
     return event, detail, part, obstacle
 
 
-def step(
-    robot: Robot,
-    state: WorldState,
-    footholds: np.ndarray,
-    controller: LegController,
-    cfg: WorldConfig,
-    record: bool = False,
-) -> tuple[WorldState, StepInfo]:
-    """One tripod step in every world. ``footholds`` ``(N, 3, 2)``: the swing feet's footholds
-    (x, y) in BCS at the step's start, for the legs ``robot.groups[phase]`` in that order."""
+@dataclass(frozen=True)
+class StepPlan:
+    """What one tripod step asks of every world, before any leg moves (shared by the kinematic world
+    and the physics world, ``hexsandbox.physics``): footholds, the body's target pose, the plan
+    checks' events and the waypoints of all six feet."""
+
+    swing: np.ndarray  # (N, 3) the swing legs
+    stance: np.ndarray  # (N, 3) the stance legs
+    footholds_world: np.ndarray  # (N, 3, 3) the swing feet's footholds in the world, on the ground [m]
+    target_position: np.ndarray  # (N, 3) the body's target position after the step [m]
+    target_yaw: np.ndarray  # (N,) and its yaw [rad]
+    event: np.ndarray  # (N,) object: the plan checks' event (None if clear), as StepInfo
+    detail: np.ndarray  # (N,) object: their sentence
+    part: np.ndarray  # (N,) object: their CLASH_PARTS entry
+    obstacle: np.ndarray  # (N,) int: the obstacle a foothold is on, or -1
+    world_waypoints: np.ndarray  # (N, K, 6, 3) every foot's waypoints in the world [m]
+    leg_waypoints: np.ndarray  # (K, N * 6, 3) every foot's waypoints in its leg frame, on the body path [m]
+    waypoint_ik: LegIK  # (K, N * 6) their IK
+    reachable: np.ndarray  # (N, K) bool: every leg's waypoint k is feasible
+
+
+def plan_step(robot: Robot, state: WorldState, footholds: np.ndarray, cfg: WorldConfig) -> StepPlan:
+    """The gait plan of one tripod step in every world (``gait.py``) and its checks.
+    ``footholds`` ``(N, 3, 2)``: as for :func:`step`."""
     gait = cfg.gait
     n = state.n
     rows = np.arange(n)[:, None]
@@ -233,7 +247,6 @@ def step(
     p1 = np.concatenate([t1, np.full((n, 1), gait.hip_height)], -1)
     rpy1 = np.stack([np.zeros(n), np.zeros(n), yaw1], -1)
     event, detail, part, obstacle = _plan_checks(robot, state, after, swing, p1, yaw1, cfg)
-    alive = event == None  # noqa: E711 (elementwise on an object array)
 
     # Waypoints of all six feet in BCS: swing rectangles, stance feet fixed in the world.
     k_total = gait.waypoints
@@ -244,6 +257,32 @@ def step(
     leg_wp = body_to_leg(robot, body_wp).transpose(1, 0, 2, 3).reshape(k_total, n * 6, 3)  # (K, N*6, 3)
     wp_ik = ik_leg(robot, leg_wp)
     reachable = feasible_leg(robot, wp_ik).reshape(k_total, n, 6).all(-1).T  # (N, K)
+    return StepPlan(
+        swing, stance, fh_world, p1, yaw1, event, detail, part, obstacle, world_wp, leg_wp, wp_ik, reachable
+    )
+
+
+def step(
+    robot: Robot,
+    state: WorldState,
+    footholds: np.ndarray,
+    controller: LegController,
+    cfg: WorldConfig,
+    record: bool = False,
+) -> tuple[WorldState, StepInfo]:
+    """One tripod step in every world. ``footholds`` ``(N, 3, 2)``: the swing feet's footholds
+    (x, y) in BCS at the step's start, for the legs ``robot.groups[phase]`` in that order."""
+    gait = cfg.gait
+    n = state.n
+    rows = np.arange(n)[:, None]
+    plan = plan_step(robot, state, footholds, cfg)
+    swing, stance = plan.swing, plan.stance
+    event, detail = plan.event.copy(), plan.detail.copy()
+    part, obstacle = plan.part.copy(), plan.obstacle.copy()
+    alive = event == None  # noqa: E711 (elementwise on an object array)
+    pos0 = state.position
+    k_total = gait.waypoints
+    leg_wp, wp_ik, reachable = plan.leg_waypoints, plan.waypoint_ik, plan.reachable
 
     # The leg controller's closed loop through all waypoints (it only sees BCS targets).
     trace = run_track(

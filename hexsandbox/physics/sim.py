@@ -1,0 +1,136 @@
+"""One physics world: the MuJoCo model of the robot among one world's obstacles, its data, and the
+index tables the step reads (actuator slides, feet, soles, clash shells, obstacles).
+
+Robot state in and out is the kinematic world's (``WorldState`` rows): :meth:`Sim.set_pose` puts
+the robot where a state says (the joints from the IK of its feet, at rest), and :meth:`Sim.lengths`,
+:meth:`Sim.feet_world`, :meth:`Sim.feet_body` read the simulated actuator lengths and feet.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from hexsandbox.core.maps import Cylinder, Obstacle, Wall
+from hexsandbox.core.robot import LEG_NAMES, Robot, body_to_leg, ik_leg
+from hexsandbox.physics import require_mujoco
+from hexsandbox.physics.config import PhysicsConfig
+from hexsandbox.physics.mjcf import ACTUATOR_PARTS, BODY_NAME, quat, robot_mjcf
+from hexsandbox.world.obstacles import CYLINDER, WALL, Obstacles
+from hexsandbox.world.step import BODY, WorldConfig
+
+
+def obstacles_of(obstacles: Obstacles, i: int) -> list[Obstacle]:
+    """World ``i``'s obstacles as map objects, in the order of their ``source`` index (so that the
+    model's ``obstacle_<k>`` is the obstacle the kinematic world calls ``k``)."""
+    source = obstacles.source[i] if obstacles.source is not None else np.arange(obstacles.kind.shape[1])
+    out: dict[int, Obstacle] = {}
+    for slot in np.flatnonzero(obstacles.kind[i] >= 0):
+        (x, y), (a, b) = obstacles.center[i, slot], obstacles.half[i, slot]
+        h = float(obstacles.height[i, slot])
+        if obstacles.kind[i, slot] == CYLINDER:
+            out[int(source[slot])] = Cylinder(float(x), float(y), float(a), h)
+        elif obstacles.kind[i, slot] == WALL:
+            out[int(source[slot])] = Wall(float(x), float(y), float(obstacles.yaw[i, slot]), 2 * float(a),
+                                          2 * float(b), h)  # fmt: skip
+    if sorted(out) != list(range(len(out))):
+        raise ValueError(f"obstacles_of: world {i}'s obstacle indices are not 0..{len(out) - 1}")
+    return [out[k] for k in range(len(out))]
+
+
+class Sim:
+    """A MuJoCo model and data of the robot among ``obstacles``."""
+
+    def __init__(
+        self, robot: Robot, obstacles: Sequence[Obstacle], cfg: PhysicsConfig, world: WorldConfig
+    ) -> None:
+        mujoco = require_mujoco()
+        self.mj = mujoco
+        self.robot, self.cfg, self.world = robot, cfg, world
+        self.xml = robot_mjcf(robot, obstacles, cfg=cfg, world=world)
+        self.model = mujoco.MjModel.from_xml_string(self.xml)
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self.body = m.body(BODY_NAME).id
+        self.root_qpos = int(m.jnt_qposadr[m.joint("root").id])
+        names = [[f"{leg}_a{i}" for i in (1, 2, 3)] for leg in LEG_NAMES]
+        self.slide_qpos = np.array([[m.jnt_qposadr[m.joint(f"{a}_slide").id] for a in row] for row in names])
+        self.slide_dof = np.array([[m.jnt_dofadr[m.joint(f"{a}_slide").id] for a in row] for row in names])
+        self.actuators = np.array([[m.actuator(a).id for a in row] for row in names])
+        self.rates = np.array([[m.actuator(f"{a}_rate").id for a in row] for row in names])
+        self.foot_sites = np.array([m.site(f"{leg}_foot").id for leg in LEG_NAMES])
+        self.soles = np.array([m.geom(f"{leg}_sole").id for leg in LEG_NAMES])
+        self.ground = m.geom("ground").id
+        self.n_obstacles = len(obstacles)
+        ids = [m.geom(f"obstacle_{k}").id for k in range(len(obstacles))]
+        # geom id -> obstacle index (-1: not an obstacle); geom id -> (leg or -1 for the body, part)
+        self.obstacle_of = np.full(m.ngeom, -1)
+        self.obstacle_of[ids] = np.arange(len(ids))
+        self.part_of: dict[int, tuple[int, str]] = {m.geom("body_shell").id: (-1, BODY)}
+        for leg, name in enumerate(LEG_NAMES):
+            self.part_of[m.geom(f"{name}_foot").id] = (leg, "foot")
+            self.part_of[m.geom(f"{name}_sole").id] = (leg, "foot")
+            for i, part in enumerate(ACTUATOR_PARTS, 1):
+                for piece in ("stator", "rod"):
+                    self.part_of[m.geom(f"{name}_a{i}_{piece}").id] = (leg, part)
+
+    # --- state in ------------------------------------------------------------------------
+
+    def set_pose(self, position: np.ndarray, rotation: np.ndarray, feet_body: np.ndarray) -> None:
+        """Put the robot at rest with its body at ``position`` ``(3,)``, ``rotation`` ``(3, 3)`` and
+        its feet at ``feet_body`` ``(6, 3)`` (BCS): every joint from the feet's IK, the drives
+        commanding those lengths."""
+        m, d = self.model, self.data
+        self.mj.mj_resetData(m, d)
+        sol = ik_leg(self.robot, body_to_leg(self.robot, feet_body))
+        if not np.isfinite(sol.lengths).all():
+            raise ValueError("Sim.set_pose: a foot is out of its leg's reach")
+        d.qpos[self.root_qpos : self.root_qpos + 3] = position
+        d.qpos[self.root_qpos + 3 : self.root_qpos + 7] = quat(rotation)
+        for leg, name in enumerate(LEG_NAMES):
+            for k in range(3):
+                alpha, beta = sol.angles[leg, k]
+                d.joint(f"{name}_a{k + 1}_alpha").qpos[0] = alpha
+                d.joint(f"{name}_a{k + 1}_beta").qpos[0] = beta
+        d.qpos[self.slide_qpos] = sol.lengths
+        d.ctrl[self.actuators] = sol.lengths
+        d.ctrl[self.rates] = 0.0
+        self.mj.mj_forward(m, d)
+
+    # --- state out -----------------------------------------------------------------------
+
+    def pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """The body's position ``(3,)`` and rotation ``(3, 3)`` (body -> world)."""
+        d = self.data
+        return d.xpos[self.body].copy(), d.xmat[self.body].reshape(3, 3).copy()
+
+    def lengths(self) -> np.ndarray:
+        """Actuator lengths ``(6, 3)`` [m] (the slides' positions)."""
+        return self.data.qpos[self.slide_qpos].copy()
+
+    def feet_world(self) -> np.ndarray:
+        """Foot points ``(6, 3)`` in the world [m]."""
+        return self.data.site_xpos[self.foot_sites].copy()
+
+    def feet_body(self) -> np.ndarray:
+        """Foot points ``(6, 3)`` in BCS [m]."""
+        pos, rot = self.pose()
+        return (self.feet_world() - pos) @ rot
+
+    def forces(self) -> np.ndarray:
+        """Actuator forces ``(6, 3)`` [N] (positive pushes; both servos of a slide, as limited)."""
+        return self.data.qfrc_actuator[self.slide_dof].copy()
+
+    def advance(self, lengths: np.ndarray) -> None:
+        """Run one controller period with the actuators' set-points ramping from the last ones to
+        ``lengths`` ``(6, 3)`` [m], and the velocity set-points at that ramp's rate."""
+        d, steps = self.data, self.cfg.substeps
+        start = d.ctrl[self.actuators]
+        d.ctrl[self.rates] = (lengths - start) / self.cfg.control_period
+        for i in range(1, steps + 1):
+            d.ctrl[self.actuators] = start + (i / steps) * (lengths - start)
+            self.mj.mj_step(self.model, d)
+        # mj_step leaves the body and site poses at the positions before its last integration;
+        # bring them up to the new joint positions, so that feet and lengths read together agree.
+        self.mj.mj_kinematics(self.model, d)

@@ -1,0 +1,81 @@
+"""The physics world (hexsandbox.physics): the generated model, its kinematics against robot.py,
+every shipped map, walking on flat ground, and episodes in physics."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+mujoco = pytest.importorskip("mujoco")
+
+from hexsandbox.core.maps import builtin_map, builtin_map_names  # noqa: E402
+from hexsandbox.core.robot import LEG_NAMES, body_to_leg, fk_leg, ik, load_masses, load_robot  # noqa: E402
+from hexsandbox.physics.config import PhysicsConfig  # noqa: E402
+from hexsandbox.physics.mjcf import robot_mjcf  # noqa: E402
+from hexsandbox.physics.sim import Sim  # noqa: E402
+from hexsandbox.world.step import WorldConfig  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot()
+
+
+def test_masses_add_up_to_the_papers(robot):
+    assert load_masses().total == pytest.approx(robot.mass)
+    model = mujoco.MjModel.from_xml_string(robot_mjcf(robot))
+    assert model.body_mass.sum() == pytest.approx(robot.mass)
+
+
+def test_initial_feet_are_the_reference_stance(robot):
+    sim = Sim(robot, [], PhysicsConfig(), WorldConfig())
+    mujoco.mj_forward(sim.model, sim.data)
+    feet = robot.reference_feet.copy()
+    feet[:, 2] = -WorldConfig().gait.hip_height
+    np.testing.assert_allclose(sim.feet_body(), feet, atol=1e-6)
+    np.testing.assert_allclose(sim.lengths(), robot.reference_lengths, atol=1e-4)
+    # The loop closures are closed in the model's pose.
+    for name in LEG_NAMES:
+        for k in (2, 3):
+            gap = sim.data.site(f"{name}_a{k}_end").xpos - sim.data.site(f"{name}_s{k}").xpos
+            assert np.linalg.norm(gap) < 1e-6
+
+
+def test_a_simulated_leg_agrees_with_forward_kinematics(robot):
+    """Move one leg of the standing robot to four places in the air, smoothly (minimum jerk), and
+    hold it there: once settled, every leg's simulated foot (the lifted one and the five that carry
+    the body) is where robot.fk puts the foot of its simulated lengths to 0.2 mm; while the leg
+    accelerates, the loop closures' give still keeps it within 0.5 mm."""
+    sim = Sim(robot, [], PhysicsConfig(), WorldConfig())
+    feet = robot.reference_feet.copy()
+    sim.set_pose(np.array([0.0, 0.0, 0.96]), np.eye(3), feet)
+    moving, settled = 0.0, 0.0
+    start = feet[0].copy()
+    for goal in ([0.15, 0.05, 0.12], [-0.1, 0.1, 0.15], [0.2, -0.1, 0.05], [0.0, 0.0, 0.1]):
+        end = feet[0] + goal
+        for tick in range(60):
+            u = min(1.0, tick / 40)
+            target = feet.copy()
+            target[0] = start + (end - start) * u**3 * (10 - 15 * u + 6 * u**2)
+            sim.advance(ik(robot, target))
+            lengths, foot = sim.lengths(), body_to_leg(robot, sim.feet_body())
+            fk, ok = fk_leg(robot, lengths, foot)
+            assert ok.all()
+            moving = max(moving, float(np.linalg.norm(fk - foot, axis=-1).max()))
+        settled = max(settled, float(np.linalg.norm(fk - foot, axis=-1).max()))
+        assert np.linalg.norm(sim.feet_body()[0] - end) < 2e-3  # and the foot went where it was sent
+        start = end
+    assert settled <= 2e-4
+    assert moving <= 5e-4
+
+
+@pytest.mark.parametrize("name", builtin_map_names())
+def test_every_shipped_map_compiles(robot, name):
+    m = builtin_map(name)
+    sim = Sim(robot, m.obstacles, PhysicsConfig(), WorldConfig())
+    assert sim.n_obstacles == len(m.obstacles)
+    for k, ob in enumerate(m.obstacles):
+        g = sim.model.geom(f"obstacle_{k}")
+        top = g.pos[2] + g.size[1 if ob.kind == "cylinder" else 2]
+        assert top == pytest.approx(ob.height)
+        np.testing.assert_allclose(g.pos[:2], [ob.x, ob.y])
