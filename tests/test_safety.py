@@ -181,15 +181,18 @@ def test_any_policy_can_run_inside_the_correction_and_so_can_an_env() -> None:
     assert safe.name == greedy.name and not np.allclose(raw, fixed)
     np.testing.assert_array_equal(fixed, FootholdCorrection().correct(obs.numpy(), raw))
 
+    # A low cylinder 0.12 m ahead of the left front foot: its nominal foothold (action 0) is too close.
+    x, y = load_robot().reference_feet[0, :2]
+    block = {"kind": "cylinder", "x": float(x) + 0.12, "y": float(y), "radius": 0.05, "height": 0.05}
+    world = {"format": "hexsandbox.map/1", "name": "block", "start": {"x": 0.0, "y": 0.0, "yaw": 0.0},
+             "targets": [{"x": 4.0, "y": 0.0}], "obstacles": [block]}  # fmt: skip
     env = FootholdCorrectionWrapper(gym.make(hexsandbox.ENV_ID, leg_controller="exact"))
-    o, _ = env.reset(seed=0, options={"map": random_map(3, density=0.25)})
-    corrected = 0
-    for _ in range(10):
-        a = env.action_space.sample()
-        corrected += int(not np.allclose(env.action(a), a))
-        o, _, terminated, truncated, info = env.step(a)
-        if terminated or truncated:
-            o, _ = env.reset()
-    assert corrected > 0
+    obs, _ = env.reset(seed=0, options={"map": world})
+    nominal = np.zeros(6, dtype=np.float32)
+    moved = env.action(nominal)
+    assert np.abs(moved[:2]).max() > 0.1 and not moved[2:].any()  # only the left front foot moves
+    np.testing.assert_array_equal(moved, FootholdCorrection().correct(obs[None], nominal[None])[0])
+    _, _, terminated, _, info = env.step(nominal)
+    assert not terminated and info["event"] is None
     with pytest.raises(RuntimeError, match="reset"):
         FootholdCorrectionWrapper(gym.make(hexsandbox.ENV_ID, leg_controller="exact")).action(np.zeros(6))
