@@ -5,6 +5,9 @@ viser on free ports of 127.0.0.1) or the in-process app."""
 from __future__ import annotations
 
 import asyncio
+import json
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -148,3 +151,99 @@ def test_the_page_works_with_a_token(tokened: Servers) -> None:
         page.frame_locator("#scene").get_by_text("Connecting...").wait_for(state="detached", timeout=60_000)
         wait_for(lambda: len(tokened.viser.get_clients()) == 1, 20, "the scene's websocket")
         browser.close()
+
+
+# --- 2. a trainer never outlives its server ---------------------------------------------------------
+
+# The server in a process of its own (killed with -9 below), with a stand-in trainer that ignores
+# SIGINT and SIGTERM: only SIGKILL ends it.
+SERVER = """
+import sys, pathlib
+from hexsandbox.app.sandbox import Sandbox
+from hexsandbox.app.server import start_servers
+TRAINER = ("import signal, time\\n"
+           "for s in (signal.SIGINT, signal.SIGTERM): signal.signal(s, signal.SIG_IGN)\\n"
+           "while True: time.sleep(0.1)\\n")
+sb = Sandbox(sys.argv[1], policy="greedy", leg_controller="exact",
+             train_command=lambda request, out: [sys.executable, "-c", TRAINER])
+servers = start_servers(sb, port=0)
+print(servers.url, flush=True)
+servers.thread.join()
+"""
+
+
+def _start_server(data_dir: Path) -> tuple[subprocess.Popen[str], str]:
+    proc = subprocess.Popen([sys.executable, "-c", SERVER, str(data_dir)], stdout=subprocess.PIPE, text=True)
+    url = proc.stdout.readline().strip()  # type: ignore[union-attr]
+    assert url.startswith("http://"), "the server did not start"
+    return proc, url
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def test_kill_9_of_the_server_takes_its_trainer_with_it_and_edits_survive(tmp_path: Path) -> None:
+    """A kill -9 loop with edits going: each time the trainer dies within 10 s, the saved map stays
+    valid, and the next server reports the run stopped and allows a new one (never two at once)."""
+    from hexsandbox.core.maps import load_map
+
+    for round_ in range(2):
+        proc, url = _start_server(tmp_path)
+        try:
+            runs = httpx.get(url + "api/runs").json()
+            assert all(r["status"] in ("stopped", "finished", "failed") for r in runs), runs
+            r = httpx.post(url + "api/runs", json={"minutes": 1, "name": f"r{round_}"}, timeout=10)
+            assert r.status_code == 201, r.text
+            pid = r.json()["pid"]
+            assert _alive(pid)
+            obj = httpx.post(url + "api/objects", json={"kind": "target", "x": 9.0, "y": 9.0}).json()
+            for k in range(5):
+                httpx.patch(url + f"api/objects/{obj['id']}", json={"x": 9.0 + k / 10})
+        finally:
+            proc.kill()
+            proc.wait()
+        t0 = time.monotonic()
+        while _alive(pid) and time.monotonic() - t0 < 10:
+            time.sleep(0.05)
+        assert not _alive(pid), "the trainer outlived its server by 10 s"
+        load_map(tmp_path / "map.json")  # the last save is whole
+    assert not list(tmp_path.glob(".map-*.tmp"))  # no temp file lies about (or they are cleaned)
+
+
+def test_a_restart_reaps_a_leftover_trainer(tmp_path: Path) -> None:
+    """A trainer that did outlive a server (here one started without the guard) is killed at the
+    next start; only then does its run read "stopped", and a new run may start."""
+    from hexsandbox.app.runs import RunInfo, RunManager, RunRequest, _start_time
+    from hexsandbox.app.store import DataStore
+
+    store = DataStore(tmp_path)
+    sleeper = [sys.executable, "-c", "import time; time.sleep(600)"]
+    leftover = subprocess.Popen(sleeper, start_new_session=True)
+    try:
+        info = RunInfo("old", RunRequest(), pid=leftover.pid, pid_start=_start_time(leftover.pid))
+        store.run_dir("old").mkdir()
+        (store.run_dir("old") / "run.json").write_text(json.dumps(info.to_dict()))
+        manager = RunManager(store, command=lambda request, out: [sys.executable, "-c", "pass"])
+        assert leftover.wait(5) == -9  # killed by the reaper
+        assert manager.get("old").status == "stopped" and manager.active() is None
+        assert json.loads((store.run_dir("old") / "run.json").read_text())["status"] == "stopped"
+        # A pid that now belongs to another process (another start time) is left alone.
+        other = subprocess.Popen(sleeper)
+        try:
+            info = RunInfo("reused", RunRequest(), pid=other.pid, pid_start=1)
+            store.run_dir("reused").mkdir()
+            (store.run_dir("reused") / "run.json").write_text(json.dumps(info.to_dict()))
+            RunManager(store)
+            assert other.poll() is None
+        finally:
+            other.kill()
+            other.wait()
+    finally:
+        if leftover.poll() is None:
+            leftover.kill()
+            leftover.wait()

@@ -1,25 +1,33 @@
 """Training runs started from the page: one ``hexsandbox train`` subprocess at a time.
 
 A run is a child process (its own session, so the terminal's Ctrl-C reaches only the server, which
-then stops the run itself) writing into ``DATA_DIR/runs/NAME/``: the trainer's ``metrics.jsonl``
-and checkpoints, plus ``stdout.log``, ``stderr.log`` and ``run.json`` (request and outcome, kept so
-that a restarted server still lists finished runs and their policies). A watcher thread per run
-waits for the exit, records the outcome (``finished``, ``stopped`` or ``failed`` with the stderr
-tail) and tells the server, which adds the run's policy to the menu. Stopping sends SIGINT (the
-trainer saves ``final.pt`` and exits) and kills the process if it has not gone after a grace time.
-The world loop never waits on any of this.
+then stops the run itself) that never outlives the server: it is started through a few lines of
+Python (:data:`ORPHAN_GUARD`) that ask Linux for ``SIGKILL`` when the server dies
+(``prctl(PR_SET_PDEATHSIG)``; Linux sends it when the *thread* that forked exits, so every run is
+forked by one long-lived spawner thread) and then ``exec`` the trainer. Its pid and start time are
+kept in ``run.json``, so a server that was killed anyway (or on a system without prctl) finds a
+leftover at its next start, kills it and waits until it has gone before it reports the run
+``stopped``. A run reads ``running`` or ``stopping`` exactly while its process lives. It writes into
+``DATA_DIR/runs/NAME/``: the trainer's ``metrics.jsonl`` and checkpoints, plus ``stdout.log``,
+``stderr.log`` and ``run.json`` (request and outcome, kept so that a restarted server still lists
+finished runs and their policies). A watcher thread per run waits for the exit, records the outcome
+(``finished``, ``stopped`` or ``failed`` with the stderr tail) and tells the server, which adds the
+run's policy to the menu. Stopping sends SIGINT (the trainer saves ``final.pt`` and exits) and kills
+the process if it has not gone after a grace time. The world loop never waits on any of this.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import queue
 import signal
 import subprocess
 import sys
 import threading
 import time
 from collections.abc import Callable
+from concurrent.futures import Future
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -32,6 +40,21 @@ CONFIGS = tuple(PRESETS)  # the training presets, the same list as hexsandbox tr
 MAX_MINUTES = 30.0  # budget cap of a run started from the page [min]
 STOP_GRACE_S = 15.0  # time between SIGINT and SIGKILL when a run is stopped [s]
 STDERR_TAIL = 2000  # characters of stderr kept in the report of a failed run
+REAP_WAIT_S = 5.0  # how long a restart waits for a leftover trainer to die after SIGKILL [s]
+
+# Run before the trainer, in the child: SIGKILL when the parent (the spawner thread) dies, out at once if
+# it died already, then exec the trainer (argv[2:]) in this same process. Plain python -c: no imports
+# beyond ctypes and os. Without prctl (not Linux) the restart's reaper is the only guard.
+ORPHAN_GUARD = (
+    "import ctypes, os, sys\n"
+    "try:\n"
+    "    ctypes.CDLL(None, use_errno=True).prctl(1, 9, 0, 0, 0)  # PR_SET_PDEATHSIG, SIGKILL\n"
+    "except (OSError, AttributeError):\n"
+    "    pass\n"
+    "if os.getppid() != int(sys.argv[1]):\n"
+    "    os._exit(70)\n"
+    "os.execv(sys.argv[2], sys.argv[2:])\n"
+)
 
 RunStatus = Literal["running", "stopping", "finished", "stopped", "failed"]
 
@@ -73,6 +96,9 @@ class RunInfo:
     returncode: int | None = None
     error: str | None = None  # stderr tail of a failed run
     policy: str | None = None  # checkpoint path once the run has produced one
+    pid: int | None = None  # the trainer's process id while it may be alive
+    pid_start: int | None = None  # its start time in clock ticks since boot (/proc/PID/stat), to tell a
+    # reused pid from our trainer
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -121,6 +147,8 @@ class RunManager:
         self._runs: dict[str, RunInfo] = {}
         self._procs: dict[str, subprocess.Popen[bytes]] = {}
         self._watchers: list[threading.Thread] = []
+        self._spawns: queue.Queue[tuple[Callable[[], subprocess.Popen[bytes]], Future[Any]]] = queue.Queue()
+        self._spawner: threading.Thread | None = None
         self._load_finished()
 
     # --- queries ------------------------------------------------------------------------
@@ -176,9 +204,8 @@ class RunManager:
             run_dir.mkdir(parents=True)
             info = RunInfo(name=name, request=request)
             argv = self.command(request, run_dir)
-            with (run_dir / "stdout.log").open("wb") as out, (run_dir / "stderr.log").open("wb") as err:
-                proc = subprocess.Popen(argv, stdout=out, stderr=err, stdin=subprocess.DEVNULL,
-                                        start_new_session=True)  # fmt: skip
+            proc = self._spawn(argv, run_dir)
+            info.pid, info.pid_start = proc.pid, _start_time(proc.pid)
             self._runs[name] = info
             self._procs[name] = proc
             self._save(info)
@@ -222,6 +249,30 @@ class RunManager:
 
     # --- internals ----------------------------------------------------------------------
 
+    def _spawn(self, argv: list[str], run_dir: Path) -> subprocess.Popen[bytes]:
+        """Start ``argv`` under :data:`ORPHAN_GUARD`, forked by the spawner thread (see the module doc)."""
+        argv = [sys.executable, "-c", ORPHAN_GUARD, str(os.getpid()), _which(argv[0]), *argv[1:]]
+
+        def popen() -> subprocess.Popen[bytes]:
+            with (run_dir / "stdout.log").open("wb") as out, (run_dir / "stderr.log").open("wb") as err:
+                return subprocess.Popen(argv, stdout=out, stderr=err, stdin=subprocess.DEVNULL,
+                                        start_new_session=True)  # fmt: skip
+
+        if self._spawner is None or not self._spawner.is_alive():
+            self._spawner = threading.Thread(target=self._spawn_loop, name="run-spawner", daemon=True)
+            self._spawner.start()
+        fut: Future[subprocess.Popen[bytes]] = Future()
+        self._spawns.put((popen, fut))
+        return fut.result()
+
+    def _spawn_loop(self) -> None:
+        while True:  # never returns: its exit would send the trainers their SIGKILL
+            fn, fut = self._spawns.get()
+            try:
+                fut.set_result(fn())
+            except BaseException as e:  # the caller re-raises it
+                fut.set_exception(e)
+
     def _fresh_name(self, request: RunRequest) -> str:
         base = f"{request.config}-{request.reward}-{time.strftime('%Y%m%d-%H%M%S')}"
         name, k = base, 1
@@ -248,6 +299,7 @@ class RunManager:
                 tail = (run_dir / "stderr.log").read_bytes()[-STDERR_TAIL:].decode("utf-8", "replace")
                 info.error = f"exit code {rc}: {tail.strip() or '(no stderr)'}"
             self._procs.pop(name, None)
+            info.pid = info.pid_start = None
             self._save(info)
         if self.on_end is not None:
             self.on_end(info)
@@ -259,7 +311,8 @@ class RunManager:
         os.replace(tmp, path)
 
     def _load_finished(self) -> None:
-        """Runs of earlier sessions; one that was going when its server died counts as stopped."""
+        """Runs of earlier sessions. One that was going when its server died: its trainer, if it is still
+        alive (same pid and start time), is killed and waited for; then it counts as stopped."""
         for path in sorted(self.store.runs_dir.glob("*/run.json")):
             try:
                 info = RunInfo.from_dict(json.loads(path.read_text()))
@@ -267,10 +320,96 @@ class RunManager:
             except (ValueError, TypeError, KeyError):
                 continue  # a hand-edited or foreign folder is not a run of ours; leave it alone
             if info.status in ("running", "stopping"):
+                if info.pid is not None and not _reap(info.pid, info.pid_start):
+                    # It will not die (yet): it stays "stopping", and counts as the one run going.
+                    info.status = "stopping"
+                    self._runs[info.name] = info
+                    watcher = threading.Thread(target=self._watch_leftover, args=(info,), daemon=True)
+                    watcher.start()
+                    self._watchers.append(watcher)
+                    continue
                 info.status = "stopped"
+                info.ended = info.ended or time.time()
+                info.error = "the server stopped while this run was going; its trainer was ended"
+                info.pid = info.pid_start = None
+                self._save(info)
             policy = run_policy(path.parent)
             info.policy = str(policy) if policy else None
             self._runs[info.name] = info
+
+    def _watch_leftover(self, info: RunInfo) -> None:
+        assert info.pid is not None
+        while _alive(info.pid, info.pid_start):
+            _kill_group(info.pid, signal.SIGKILL)
+            time.sleep(0.5)
+        with self._lock:
+            info.status, info.ended = "stopped", time.time()
+            info.pid = info.pid_start = None
+            policy = run_policy(self.store.run_dir(info.name))
+            info.policy = str(policy) if policy else None
+            self._save(info)
+
+
+def _which(program: str) -> str:
+    """``execv`` needs a path: a bare program name is looked up on PATH as Popen would."""
+    if os.sep in program:
+        return program
+    import shutil
+
+    found = shutil.which(program)
+    if found is None:
+        raise RunError(f"command: {program!r} is not on PATH")
+    return found
+
+
+def _start_time(pid: int) -> int | None:
+    """Start time of process ``pid`` in clock ticks since boot, None if unknown (no /proc, or gone)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    fields = stat[stat.rfind(")") + 2 :].split()  # after "pid (comm) ": state is field 3
+    return int(fields[19]) if fields[0] != "Z" else None  # field 22: starttime
+
+
+def _alive(pid: int, start: int | None) -> bool:
+    """Whether the process that was started as ``pid`` at ``start`` still runs (a zombie does not)."""
+    now = _start_time(pid)
+    if now is not None:
+        return start is None or now == start
+    if Path("/proc").is_dir():
+        return False
+    try:  # no /proc: only the pid can be checked
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _kill_group(pid: int, sig: int) -> None:
+    for kill in (os.killpg, os.kill):  # the trainer leads its own session; else the process alone
+        try:
+            kill(pid, sig)
+            return
+        except ProcessLookupError:
+            continue
+        except PermissionError:
+            return
+
+
+def _reap(pid: int, start: int | None, wait_s: float = REAP_WAIT_S) -> bool:
+    """Kill a leftover trainer and wait for it to go; True once it is gone (or was never there)."""
+    if not _alive(pid, start):
+        return True
+    _kill_group(pid, signal.SIGKILL)
+    deadline = time.monotonic() + wait_s
+    while time.monotonic() < deadline:
+        if not _alive(pid, start):
+            return True
+        time.sleep(0.05)
+    return False
 
 
 def _signal(proc: subprocess.Popen[bytes], sig: int) -> None:
