@@ -60,13 +60,14 @@ from hexsandbox.controllers.safety import SafePolicy
 from hexsandbox.core.checkpoint import CheckpointError, load_checkpoint
 from hexsandbox.core.obs import ACT_SIZE, OBS_SIZE
 from hexsandbox.core.provenance import command_line, git_commit
-from hexsandbox.env import HexapodNavVectorEnv
+from hexsandbox.env import EnvConfig, HexapodNavVectorEnv
 from hexsandbox.evaluation.evaluate import evaluate
 from hexsandbox.evaluation.suite import validation_maps
 from hexsandbox.learning.buffer import ReplayBuffer, ReplaySample, mixed_sample
 from hexsandbox.learning.config import CONFIGS, FIELD_DOCS, TEACHERS, TrainConfig, get_config, override
 from hexsandbox.learning.ddpg import Learner
 from hexsandbox.learning.demos import collect_demonstrations
+from hexsandbox.learning.finetune import init_from_policy, load_maps, map_cycle
 
 REWARDS = ("paper", "deeploco")
 LEG_CONTROLLERS = ("learned", "exact")
@@ -293,6 +294,9 @@ def train(
     on_metrics: MetricsCallback | None = None,
     progress: bool = True,
     threads: int = 1,
+    init_from: str | os.PathLike | None = None,
+    maps: list[str | os.PathLike] | None = None,
+    map_fraction: float = 1.0,
 ) -> TrainResult:
     """Train (or resume training) an HLC; see the module docstring for what is written.
 
@@ -312,6 +316,13 @@ def train(
         progress: show a tqdm progress bar (stderr).
         threads: torch CPU threads (1 or 2). 1 is the default: on a busy 2-core machine two threads
             made an update 3-15x slower, not faster (measured).
+        init_from: a policy file to start the actor from (``hexsandbox.learning.finetune``); its
+            network, low_gain and safety layer must be the config's. The demonstrations are still
+            collected, the updates on them alone skipped: the policy has learned from them already.
+            With validation, the policy is validated before the first step, so best.pt is never worse
+            than the policy it started from, and the first ``eval`` line is the "before".
+        maps: map files to train on for a share ``map_fraction`` of the episodes (random maps for
+            the rest); with validation, these maps are the validation set.
     """
     if episodes is None and minutes is None:
         raise ValueError("give a budget: episodes and/or minutes")
@@ -321,6 +332,11 @@ def train(
         raise ValueError(f"minutes must be > 0, got {minutes}")
     if threads not in (1, 2):
         raise ValueError(f"threads must be 1 or 2, got {threads}")
+    if init_from is not None and resume is not None:
+        raise ValueError("give either --init-from (a new run from a policy) or --resume, not both")
+    if maps is None and map_fraction != 1.0:
+        raise ValueError("--map-fraction needs --maps")
+    given = load_maps(maps) if maps is not None else None
     ckpt = _load_training(resume) if resume is not None else None
     s = _settings(config, reward, seed, out, leg_controller, density, max_steps, resume, ckpt)
     c, n = s.config, s.config.runner.num_envs
@@ -338,13 +354,20 @@ def train(
         episode, env_steps, wall_before = meta["episodes"], meta["env_steps"], meta["wall_s"]
         best_mean, recent = meta["best_mean_return"], meta["recent_returns"]
         best_score = meta.get("best_eval_score")
+    elif init_from is not None:
+        init_from_policy(learner, init_from, c)
     stats = _EpisodeStats(n, c.runner.best_window, recent)
     # A resumed session draws other maps than the first one did.
     env_seed = int(np.random.SeedSequence([s.seed, episode]).generate_state(1)[0])
-    env = HexapodNavVectorEnv(n, maps="random", reward=s.reward, leg_controller=s.leg_controller,
+    density = EnvConfig().density if s.density is None else s.density
+    train_maps = "random" if given is None else map_cycle(given, map_fraction, env_seed, density)
+    env = HexapodNavVectorEnv(n, maps=train_maps, reward=s.reward, leg_controller=s.leg_controller,
                               density=s.density, max_steps=s.max_steps, seed=env_seed)  # fmt: skip
     run_info = {"config": c.to_dict(), "reward": s.reward, "seed": s.seed, "leg_controller": s.leg_controller,
-                "density": env.core.config.density, "max_steps": env.core.config.max_steps}  # fmt: skip
+                "density": env.core.config.density, "max_steps": env.core.config.max_steps,
+                "init_from": None if init_from is None else str(init_from),
+                "maps": None if maps is None else [str(m) for m in maps],
+                "map_fraction": None if maps is None else map_fraction}  # fmt: skip
     (s.out / "config.json").write_text(json.dumps(run_info, indent=2) + "\n")
     buffer = ReplayBuffer(c.algo.buffer_size, OBS_SIZE, ACT_SIZE)
     log = _MetricsLog(s.out / "metrics.jsonl", on_metrics)
@@ -376,7 +399,7 @@ def train(
                                                 env_seed + 1, s.reward, s.leg_controller, s.density,
                                                 s.max_steps)  # fmt: skip
         log.write({"type": "demos", **summary, "wall_s": time.monotonic() - t_demo})
-        if ckpt is None:
+        if ckpt is None and init_from is None:
             for _ in range(c.teacher.pretrain_updates):
                 learner.update(demos.sample(c.algo.batch_size, learner.rng))
             log.write({"type": "pretrain", "updates": c.teacher.pretrain_updates, "wall_s": wall_s()})
@@ -386,7 +409,9 @@ def train(
             return buffer.sample(c.algo.batch_size, learner.rng)
         return mixed_sample(buffer, demos, c.algo.batch_size, c.teacher.demo_fraction, learner.rng)
 
-    validation = validation_maps(c.validation.eval_episodes) if c.validation.eval_every_s > 0 else None
+    validation = None
+    if c.validation.eval_every_s > 0:
+        validation = validation_maps(c.validation.eval_episodes) if given is None else given
 
     def validate() -> None:
         nonlocal best_score
@@ -394,7 +419,8 @@ def train(
         policy = LearnedPolicy(copy.deepcopy(learner.actor), "validation", c.name, s.reward, {})
         if learner.correction is not None:
             policy = SafePolicy(policy, learner.correction)
-        m = evaluate(policy, validation, leg_controller=s.leg_controller).metrics()
+        episodes_ = max(c.validation.eval_episodes, len(validation))
+        m = evaluate(policy, validation, episodes_, leg_controller=s.leg_controller).metrics()
         score = m["success_rate"] - m["clash_rate"]
         log.write({"type": "eval", "env_steps": env_steps, "train_episodes": episode, "wall_s": wall_s(),
                    **m, "score": score, "eval_s": time.monotonic() - t_eval})  # fmt: skip
@@ -402,6 +428,8 @@ def train(
             best_score = score
             save_policy_as("best.pt", stats.window_mean(), validation_score=score)
 
+    if validation is not None and init_from is not None and ckpt is None:
+        validate()  # the policy it starts from: the "before", and best.pt until beaten
     teacher = load_policy(c.teacher.name) if c.teacher.label_every > 0 else None
     obs, _ = env.reset(seed=env_seed)
     vector_steps = 0
@@ -549,6 +577,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="torch CPU threads (default 1: best on a busy machine)",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument(
+        "--init-from",
+        default=None,
+        metavar="POLICY",
+        help="start the actor from a policy file (e.g. policies/hlc.pt); its network, low_gain and "
+        "safety layer must match the config",
+    )
+    parser.add_argument(
+        "--maps",
+        nargs="+",
+        default=None,
+        metavar="FILE",
+        help="map files to train on (and validate on, with validation); see --map-fraction",
+    )
+    parser.add_argument(
+        "--map-fraction",
+        type=float,
+        default=1.0,
+        help="share of the episodes on the --maps (the rest on random maps); default 1",
+    )
 
 
 def print_fields(config: TrainConfig) -> None:
@@ -591,6 +639,9 @@ def run(args: argparse.Namespace) -> int:
             args.max_steps,
             progress=not args.no_progress,
             threads=args.threads,
+            init_from=args.init_from,
+            maps=args.maps,
+            map_fraction=args.map_fraction,
         )
     except (ValueError, CheckpointError) as err:
         print(f"hexsandbox train: {err}", file=sys.stderr)
