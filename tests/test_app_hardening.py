@@ -247,3 +247,184 @@ def test_a_restart_reaps_a_leftover_trainer(tmp_path: Path) -> None:
         if leftover.poll() is None:
             leftover.kill()
             leftover.wait()
+
+
+# --- 3. one validation for every way a map enters -------------------------------------------------
+
+
+@pytest.fixture
+def app(tmp_path: Path):
+    from fastapi.testclient import TestClient
+
+    from hexsandbox.app.api import create_app
+
+    sb = Sandbox(tmp_path, policy="greedy", leg_controller="exact")
+    sb.start()
+    with TestClient(create_app(sb)) as client:
+        yield sb, client
+    sb.stop()
+
+
+def _demo() -> dict:
+    from hexsandbox.core.maps import builtin_map
+
+    return builtin_map("demo").to_dict()
+
+
+def _steps_in(sb: Sandbox, seconds: float) -> int:
+    s0 = sb.snapshot().counters.step
+    time.sleep(seconds)
+    return sb.snapshot().counters.step - s0
+
+
+BIG_MAP = [{"kind": "cylinder", "x": 20.0, "y": 20.0, "radius": 0.2, "height": 0.5}] * 1001
+ON_START = {"kind": "cylinder", "x": 0.0, "y": 0.0, "radius": 0.3, "height": 1.0}
+
+
+@pytest.mark.parametrize("change, field", [
+    (lambda m: m["start"].update(x=1e308), "start.x"),
+    (lambda m: m["targets"].append({"x": 3.0, "y": -1e308}), "targets[2].y"),
+    (lambda m: m["obstacles"][0].update(x=31.0), "obstacles[0].x"),
+    (lambda m: m["obstacles"][0].update(height=1e9), "obstacles[0].height"),
+    (lambda m: m.update(name="n" * 101), "name"),
+    (lambda m: m.update(name="a\x00b"), "name"),
+    (lambda m: m["obstacles"].extend(BIG_MAP), "obstacles"),
+    (lambda m: m["obstacles"].append(ON_START), "obstacles[8]"),
+])
+def test_put_map_refuses_what_the_world_cannot_play_and_keeps_stepping(app, change, field) -> None:
+    sb, client = app
+    before, saved = client.get("/api/map").json(), sb.store.current_map_path.read_text()
+    bad = _demo()
+    change(bad)
+    r = client.put("/api/map", json=bad)
+    assert r.status_code == 422, r.text
+    detail = r.json()["detail"]
+    assert detail.startswith(field + ":") and len(detail) < 200, detail
+    assert client.get("/api/map").json() == before and sb.store.current_map_path.read_text() == saved
+    assert _steps_in(sb, 1.6) >= 2  # the world keeps stepping (2 steps/s at speed 1)
+
+
+def test_single_edits_and_saved_maps_pass_the_same_checks(app) -> None:
+    sb, client = app
+    r = client.post("/api/objects", json={"kind": "cylinder", "x": 1e308, "y": 0.0})
+    assert r.status_code == 422 and r.json()["detail"].startswith("x:") and len(r.json()["detail"]) < 100
+    r = client.post("/api/objects", json={"kind": "cylinder", "x": 5.0, "y": 5.0, "radius": 1e6})
+    assert r.status_code == 422 and r.json()["detail"].startswith("radius:")
+    obj = client.post("/api/objects", json={"kind": "target", "x": 5.0, "y": 5.0}).json()
+    r = client.patch(f"/api/objects/{obj['id']}", json={"y": -31.0})
+    assert r.status_code == 422 and r.json()["detail"].startswith("y:")
+    # A saved map edited by hand to something the world cannot play is refused when loaded.
+    bad = _demo()
+    bad["start"]["x"] = 1e308
+    (sb.store.maps_dir / "handmade.json").write_text(json.dumps(bad))
+    r = client.post("/api/maps/handmade/load", headers={"Content-Type": "application/json"})
+    assert r.status_code == 422 and r.json()["detail"].startswith("start.x:")
+
+
+def test_a_map_the_world_cannot_step_never_goes_live(app, monkeypatch) -> None:
+    """Past every check, the world takes one trial step on a new map before it is live."""
+    sb, client = app
+    real_step = sb.env.step
+
+    def step(action):
+        if sb.env.world_map.name == "poison":
+            raise IndexError("index 7 is out of bounds")
+        return real_step(action)
+
+    monkeypatch.setattr(sb.env, "step", step)
+    before = client.get("/api/map").json()
+    poison = _demo()
+    poison["name"] = "poison"
+    r = client.put("/api/map", json=poison)
+    assert r.status_code == 422 and r.json()["detail"].startswith("map: the world cannot step"), r.text
+    assert client.get("/api/map").json() == before
+    assert json.loads(sb.store.current_map_path.read_text())["name"] == before["name"]
+    assert _steps_in(sb, 1.6) >= 2
+
+
+def test_a_world_that_cannot_step_does_not_spin(app) -> None:
+    """A policy that fails every step: the episode restarts, backing off, not hundreds of times a second."""
+    sb, _ = app
+
+    class Broken:
+        def act(self, obs, state):
+            raise IndexError("always")
+
+    sb.loop.call(lambda: sb.loop.set_policy(Broken(), "broken"))  # type: ignore[arg-type]
+    e0 = sb.snapshot().counters.episode
+    time.sleep(2.0)
+    assert sb.loop.objects() is not None
+    resets = sb.loop._counters.episode - e0
+    assert resets <= 15, f"{resets} episode resets in 2 s"
+    assert sb.loop.call(lambda: 1) == 1  # commands still get through at once
+
+
+def test_startup_refuses_a_saved_map_it_cannot_play_and_keeps_it(tmp_path: Path) -> None:
+    from hexsandbox.core.maps import MapError
+
+    blocked = _demo()
+    blocked["obstacles"].append({"kind": "wall", "x": 0.0, "y": 0.0, "yaw": 0.0, "length": 2.0,
+                                 "thickness": 0.2, "height": 1.0})  # fmt: skip
+    (tmp_path / "map.json").write_text(json.dumps(blocked))
+    sb = Sandbox(tmp_path, policy="greedy", leg_controller="exact")
+    try:
+        assert sb.loop.map.name == "demo" and len(sb.loop.map.obstacles) == len(_demo()["obstacles"])
+        assert any("start is not free" in w for w in sb.warnings), sb.warnings
+        kept = list(tmp_path.glob("map.json.bad-*"))
+        assert len(kept) == 1 and json.loads(kept[0].read_text()) == blocked  # kept beside the fresh one
+    finally:
+        sb.loop.stop()
+    (tmp_path / "blocked.json").write_text(json.dumps(blocked))
+    with pytest.raises(MapError, match="start is not free"):
+        Sandbox(tmp_path, map_source=tmp_path / "blocked.json", policy="greedy", leg_controller="exact")
+
+
+# --- 4. edits do not starve the simulation ---------------------------------------------------------
+
+
+def _rate(sb: Sandbox, seconds: float) -> float:
+    s0, t0 = sb.snapshot().counters.step, time.monotonic()
+    time.sleep(seconds)
+    return (sb.snapshot().counters.step - s0) / (time.monotonic() - t0)
+
+
+def test_ten_editing_clients_keep_the_world_at_half_its_rate_or_more(live: Servers) -> None:
+    import threading
+
+    sb, base = live.sandbox, live.url
+    httpx.post(base + "api/playback", json={"action": "speed", "speed": 4.0})
+    httpx.post(base + "api/playback", json={"action": "play"})
+    idle = _rate(sb, 4.0)
+    stop = threading.Event()
+    counts: list[int] = []
+    errors: list[str] = []
+
+    def client(k: int) -> None:
+        with httpx.Client(base_url=base, timeout=30) as c:
+            kind = "cylinder" if k % 2 else "target"
+            obj = c.post("api/objects", json={"kind": kind, "x": -12.0 + k, "y": 12.0}).json()
+            n = 0
+            while not stop.is_set():
+                r = c.patch(f"api/objects/{obj['id']}", json={"y": 12.0 + (n % 10) / 10})
+                if r.status_code != 200:
+                    errors.append(r.text)
+                n += 1
+            counts.append(n)
+            c.delete(f"api/objects/{obj['id']}")
+
+    threads = [threading.Thread(target=client, args=(k,)) for k in range(10)]
+    for t in threads:
+        t.start()
+    try:
+        time.sleep(1.0)
+        loaded = _rate(sb, 6.0)
+    finally:
+        stop.set()
+        for t in threads:
+            t.join()
+    httpx.post(base + "api/playback", json={"action": "speed", "speed": 1.0})
+    edits_per_s = sum(counts) / 7.0
+    print(f"world {idle:.2f} steps/s idle, {loaded:.2f} under {edits_per_s:.0f} edits/s from 10 clients")
+    assert not errors, errors[:3]
+    assert edits_per_s > 20  # the clients did edit hard
+    assert loaded >= 0.5 * idle, f"{loaded:.2f} steps/s under load vs {idle:.2f} idle"

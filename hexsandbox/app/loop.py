@@ -38,7 +38,19 @@ from typing import Any, TypeVar
 import numpy as np
 
 from hexsandbox.controllers.base import Policy
-from hexsandbox.core.maps import Cylinder, Map, MapError, Target, Wall, clearance
+from hexsandbox.core.maps import (
+    AREA,
+    MAX_OBSTACLES,
+    MAX_TARGETS,
+    Cylinder,
+    Map,
+    MapError,
+    Target,
+    Wall,
+    check_item_limits,
+    check_limits,
+    clearance,
+)
 from hexsandbox.core.obs import OBS_SLICES
 from hexsandbox.core.robot import GROUP_A, GROUP_B
 from hexsandbox.env import HexapodNavEnv
@@ -55,14 +67,36 @@ STEP_S = 0.5  # shortest on-screen duration of one step at speed 1 [s]
 START_HOLD_S = 0.4  # the start pose stays on screen this long after a reset [s]
 CLASH_HOLD_S = 1.2  # the clash pose stays on screen this long before the reset [s]
 SPEEDS = (0.1, 10.0)  # allowed playback speed range, times real time
-BOUND = 30.0  # objects must lie within |x|, |y| <= BOUND of the origin [m]
+BOUND = AREA  # objects must lie within |x|, |y| <= BOUND of the origin [m] (hexsandbox.core.maps)
 TRAIL_LEN = 2000  # body positions kept for the trail (one per step)
 CONTACTS_LEN = 3000  # footholds kept for the contact marks (three per step)
 LATENCY_LEN = 200  # HLC step latencies kept for the statistics
+MAX_BATCH = 64  # commands run between two steps at most (then one commit: env map, saved map)
+COMMIT_PERIOD_S = 0.05  # batches of commands come at most this often [s]
 
 
 class EditError(ValueError):
     """An edit the world refuses; the message starts with the field and says why. Nothing changed."""
+
+
+class Busy(RuntimeError):
+    """The world did not take the command in time (or is not running); it was not applied."""
+
+
+def check_map(robot: Any, wcfg: Any, world_map: Map) -> None:
+    """Everything a map must pass before a world plays it, whichever way it came (the API, a saved map,
+    a file at start-up): the limits of :func:`hexsandbox.core.maps.check_limits`, and the robot's
+    start pose clear of every obstacle. :class:`EditError` names the field."""
+    try:
+        check_limits(world_map)
+    except MapError as e:
+        raise EditError(str(e)) from None
+    start = np.array([[world_map.start.x, world_map.start.y, world_map.start.yaw]])
+    obstacles = Obstacles.from_maps([world_map])
+    s = reset_state(robot, start, obstacles, wcfg)
+    hit, _, detail = robot_hits(robot, s.position, s.rotation, s.feet_body, obstacles, wcfg)
+    if hit[0] >= 0:
+        raise EditError(f"obstacles[{hit[0]}]: the map's start is not free ({detail[0]})")
 
 
 @dataclass(frozen=True)
@@ -157,6 +191,9 @@ class WorldLoop:
         self._counters = Counters()
         self._latencies: deque[float] = deque(maxlen=LATENCY_LEN)
         self._errors_seen: set[str] = set()
+        self._error_streak = 0  # policy or env errors in a row
+        self._dirty = False  # the map was edited since the env and the disk last had it
+        self._unsaved = False  # a new map the env has, the disk not yet
         self._set_objects(world_map)
 
         # Shared: the records not yet fully shown (the first one is on screen).
@@ -196,7 +233,7 @@ class WorldLoop:
             t.join(timeout)
         while not self._commands.empty():  # nobody will run these now: release their callers
             _, fut = self._commands.get_nowait()
-            fut.set_exception(RuntimeError("the world loop has stopped"))
+            fut.set_exception(Busy("the world loop has stopped"))
 
     def snapshot(self) -> Snapshot:
         with self._lock:
@@ -212,14 +249,23 @@ class WorldLoop:
         """``fn(snapshot)`` after every frame, on the frame thread; it must be quick."""
         self._listeners.append(fn)
 
-    def call(self, fn: Callable[[], T], timeout: float = 30.0) -> T:
-        """Run ``fn`` on the world thread between steps and return its result (or raise its error)."""
-        if not self._threads or not self._threads[0].is_alive():
-            raise RuntimeError("the world loop is not running")
+    def call(self, fn: Callable[[], T], timeout: float = 10.0) -> T:
+        """Run ``fn`` on the world thread between steps and return its result (or raise its error).
+        Not taken within ``timeout``: :class:`Busy`, and it never runs. Taken: its answer, always (a
+        command, once taken, finishes with its batch)."""
+        if not self._threads or not self._threads[0].is_alive() or self._stop.is_set():
+            raise Busy("the world loop is not running")
         fut: Future[T] = Future()
         self._commands.put((fn, fut))
         self._wake.set()
-        return fut.result(timeout)
+        try:
+            return fut.result(timeout)
+        except TimeoutError:
+            if fut.cancel():
+                raise Busy(
+                    f"the world did not take the command within {timeout:g} s; nothing was applied"
+                ) from None
+            return fut.result()  # taken meanwhile: it finishes with its batch
 
     def latency_stats(self) -> dict[str, float]:
         """HLC step latency over the last steps [ms] and the frame rate of the last 10 s [1/s]."""
@@ -241,6 +287,10 @@ class WorldLoop:
     # --- commands: run them through call() ------------------------------------------------
 
     def add_object(self, item: MapItem) -> int:
+        if isinstance(item, Target) and len(self.map.targets) >= MAX_TARGETS:
+            raise EditError(f"targets: the map has the most targets it may have ({MAX_TARGETS})")
+        if not isinstance(item, Target) and len(self.map.obstacles) >= MAX_OBSTACLES:
+            raise EditError(f"obstacles: the map has the most obstacles it may have ({MAX_OBSTACLES})")
         self._check_item(item)
         new_id = self._next_id
         self._apply_objects({**self._items, new_id: item})
@@ -269,16 +319,19 @@ class WorldLoop:
         self._apply_objects({})
 
     def load_map(self, world_map: Map) -> None:
-        """A whole new map: the robot goes to its start, which must be free."""
-        start = np.array([[world_map.start.x, world_map.start.y, world_map.start.yaw]])
-        obstacles = Obstacles.from_maps([world_map])
-        s = reset_state(self._robot, start, obstacles, self._wcfg)
-        hit, _, detail = robot_hits(self._robot, s.position, s.rotation, s.feet_body, obstacles, self._wcfg)
-        if hit[0] >= 0:
-            raise EditError(f"obstacles[{hit[0]}]: the map's start is not free ({detail[0]})")
+        """A whole new map: the robot goes to its start. It must pass :func:`check_map`, and the world
+        must take one step on it (a trial step, never shown) before it becomes the live map; a refused
+        map leaves the world as it was."""
+        check_map(self._robot, self._wcfg, world_map)
+        try:
+            obs, _ = self.env.reset(seed=self._seed, options={"map": world_map})
+            self.env.step(self.policy.act(obs[None], self.env.state)[0])
+        except Exception as e:
+            self._reset_episode()  # the old map, from its start: the env's state was the trial's
+            raise EditError(f"map: the world cannot step on it ({type(e).__name__}: {e})") from None
         self._set_objects(world_map)
-        self._reset_episode()
-        self._notify_edit()
+        self._reset_episode()  # the env has it now; the disk gets it at the batch's commit
+        self._dirty, self._unsaved = False, True
 
     def set_policy(self, policy: Policy, name: str) -> None:
         self.policy, self.policy_name = policy, name
@@ -308,42 +361,75 @@ class WorldLoop:
     # --- the world thread -----------------------------------------------------------------
 
     def _world_thread(self) -> None:
+        last_batch = -math.inf
         while not self._stop.is_set():
-            self._run_commands()
+            pending = not self._commands.empty()
+            wait = COMMIT_PERIOD_S - (time.monotonic() - last_batch)
+            if pending and wait <= 0:
+                self._run_commands()
+                last_batch = time.monotonic()
             with self._lock:
                 ahead = len(self._records) < 2  # the record on screen, and one step computed ahead
             if ahead:
                 self._produce()
             else:
-                self._wake.wait(0.05)
+                self._wake.wait(min(0.05, wait) if pending else 0.05)
                 self._wake.clear()
 
     def _run_commands(self) -> None:
-        while True:
+        """One batch: up to ``MAX_BATCH`` commands in order, then one commit of what they changed (the
+        world's obstacle arrays and the saved map), then their answers -- so an answer always means
+        applied and saved, and edits coalesce: ten moves of one object in a batch cost the world and
+        the disk one update. Batches come at most every ``COMMIT_PERIOD_S``, and a step due is computed
+        between two batches, so edits cannot starve the world."""
+        batch: list[tuple[Future[Any], Any, BaseException | None]] = []
+        while len(batch) < MAX_BATCH:
             try:
                 fn, fut = self._commands.get_nowait()
             except queue.Empty:
-                return
+                break
             if not fut.set_running_or_notify_cancel():
-                continue
+                continue  # its caller gave up (timeout): it was never applied
             try:
-                fut.set_result(fn())
+                batch.append((fut, fn(), None))
             except Exception as e:  # the caller gets the error; the loop goes on
-                fut.set_exception(e)
+                batch.append((fut, None, e))
+        try:
+            self._commit()
+        finally:
+            for fut, result, error in batch:
+                if error is None:
+                    fut.set_result(result)
+                else:
+                    fut.set_exception(error)
+
+    def _commit(self) -> None:
+        """Hand the edited map to the env and save it, once for a batch of edits."""
+        if self._dirty:
+            self.env.set_map(self.map)
+        if self._dirty or self._unsaved:
+            self._dirty = self._unsaved = False
+            self._notify_edit()
 
     def _produce(self) -> None:
         try:
             records = self._policy_step()
         except Exception as e:  # a broken policy or env must not take the sandbox down
-            msg = f"{type(e).__name__}: {e}"
-            if msg not in self._errors_seen:
+            msg = f"{type(e).__name__}: {e}"[:500]
+            if msg not in self._errors_seen and len(self._errors_seen) < 100:
                 self._errors_seen.add(msg)
                 traceback.print_exc(file=sys.stderr)
             self._counters = dataclasses.replace(
                 self._counters, last_event="error", last_detail=msg, last_event_step=self._counters.step
             )
             self._reset_episode(hold_s=CLASH_HOLD_S)
+            # Errors in a row back off (up to 1 s): a world that cannot step must not spin a CPU on
+            # resets. A command (a new map, an edit) still wakes it at once.
+            self._error_streak += 1
+            self._wake.wait(min(1.0, 0.01 * 2 ** min(self._error_streak, 7)))
+            self._wake.clear()
             return
+        self._error_streak = 0
         with self._lock:
             self._records.extend(records)
 
@@ -508,15 +594,16 @@ class WorldLoop:
             self._map_version = getattr(self, "_map_version", 0) + 1
 
     def _apply_objects(self, items: dict[int, MapItem]) -> None:
+        """The new map at once for the next edits and the page; the env and the disk get it at the
+        batch's commit (:meth:`_run_commands`), before any step and before the edit is answered."""
         obstacles = [v for v in items.values() if not isinstance(v, Target)]
         targets = [v for v in items.values() if isinstance(v, Target)]
         world_map = dataclasses.replace(self.map, targets=tuple(targets), obstacles=tuple(obstacles))
-        self.env.set_map(world_map)
         with self._lock:
             self._items = items
             self.map = world_map
             self._map_version += 1
-        self._notify_edit()
+        self._dirty = True
 
     def _notify_edit(self) -> None:
         if self.on_edit is not None:
@@ -528,10 +615,13 @@ class WorldLoop:
         return self._items[obj_id]
 
     def _check_item(self, item: MapItem) -> None:
-        """Within bounds; an obstacle must not touch the robot -- as on screen, at the end of every
-        step still to be shown, and as the env has it now; a target must not be inside an obstacle."""
-        if not (abs(item.x) <= BOUND and abs(item.y) <= BOUND):
-            raise EditError(f"x: ({item.x:.2f}, {item.y:.2f}) is outside the area |x|, |y| <= {BOUND:g} m")
+        """Within the area and the size limits; an obstacle must not touch the robot -- as on screen, at the
+        end of every step still to be shown, and as the env has it now; a target must not be inside an
+        obstacle."""
+        try:
+            check_item_limits(item)
+        except MapError as e:
+            raise EditError(str(e)) from None
         if isinstance(item, Target):
             if clearance(self.map, item.x, item.y) <= 0.0:
                 raise EditError("x: the target is inside an obstacle")

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from hexsandbox.app.loop import EditError, MapItem, Snapshot, WorldLoop
+from hexsandbox.app.loop import EditError, MapItem, Snapshot, WorldLoop, check_map
 from hexsandbox.app.runs import RunInfo, RunManager, RunRequest, train_command
 from hexsandbox.app.store import DataStore
 from hexsandbox.controllers.base import Policy
@@ -90,12 +90,12 @@ class Sandbox:
     ) -> None:
         self.store = DataStore(data_dir)
         self.warnings: list[str] = []  # said once at start-up (printed by ``serve``)
-        world_map = self._initial_map(map_source)
         self.env = HexapodNavEnv(
             leg_controller=self._leg_controller(leg_controller),
             record_ticks=True,
             config=EnvConfig(max_steps=SANDBOX_MAX_STEPS),
         )
+        world_map = self._initial_map(map_source)
         self.run_listeners: list[Callable[[RunInfo], None]] = []
         self.runs = RunManager(self.store, train_command, on_end=self._run_ended, stop_grace_s=stop_grace_s)
         name, pol = self._initial_policy(policy)
@@ -112,15 +112,26 @@ class Sandbox:
 
     # --- start-up -----------------------------------------------------------------------
 
+    def _check(self, world_map: Map) -> Map:
+        check_map(self.env.core.robot, self.env.core.config.world, world_map)
+        return world_map
+
     def _initial_map(self, map_source: str | os.PathLike[str] | None) -> Map:
-        if map_source is not None:
-            return load_map(map_source)  # the user asked for this file: a bad one is an error
+        """The map to start with, through the same checks as every other map (``check_map``)."""
+        if map_source is not None:  # the user asked for this file: a bad one is an error
+            try:
+                return self._check(load_map(map_source))
+            except EditError as e:
+                field, _, problem = str(e).partition(": ")
+                raise MapError(field, problem, os.fspath(map_source)) from None
         try:
             saved = self.store.load_current()
-        except MapError as e:
-            self.warnings.append(f"the saved map is unreadable ({e}); starting with the demo map")
-            saved = None
-        return saved if saved is not None else builtin_map("demo")
+            return self._check(saved) if saved is not None else builtin_map("demo")
+        except (MapError, EditError) as e:
+            kept = self.store.keep_bad_current()
+            self.warnings.append(f"the saved map cannot be played ({e}); kept as {kept}; "
+                                 "starting with the demo map")  # fmt: skip
+            return builtin_map("demo")
 
     def _leg_controller(self, name: str) -> str:
         if name == "learned" and not Path(DEFAULT_WEIGHTS).exists():

@@ -6,6 +6,10 @@ Layout (default root ``~/.hexsandbox``, chosen with ``hexsandbox serve --data-di
     ROOT/maps/NAME.json    maps saved by name from the page or the API
     ROOT/runs/NAME/        one training run: run.json, metrics.jsonl, stdout.log, stderr.log, *.pt
 
+At start the temp files of writes that a kill cut short (``.map-*.json.tmp``, ``run.json.tmp``) are
+removed (one server per data dir), and a saved map that cannot be played is kept beside the fresh
+one as ``map.json.bad-TIME`` rather than overwritten.
+
 Every name that reaches a path comes from the browser or the API, so it is checked here, once:
 letters, digits, ``_ - .``, at most 64 characters, no leading dot (so no ``..``, no ``/``, no
 absolute paths, no leading ``-``) -- a name can never point outside the data dir.
@@ -15,6 +19,7 @@ from __future__ import annotations
 
 import os
 import re
+import time
 from pathlib import Path
 
 from hexsandbox.core.maps import Map, load_map, save_map
@@ -46,6 +51,32 @@ class DataStore:
         self.runs_dir = self.root / "runs"
         for d in (self.root, self.maps_dir, self.runs_dir):
             d.mkdir(parents=True, exist_ok=True)
+        self.removed_temp_files = self._clean_temp_files()
+
+    def _clean_temp_files(self) -> list[Path]:
+        """Remove what an interrupted atomic write left behind (save_map's and run.json's temp files)."""
+        removed = []
+        for pattern in (".map-*.json.tmp", "maps/.map-*.json.tmp", "runs/*/run.json.tmp"):
+            for path in self.root.glob(pattern):
+                try:
+                    path.unlink()
+                    removed.append(path)
+                except OSError:
+                    pass
+        return removed
+
+    def keep_bad_current(self) -> Path | None:
+        """Move a saved map that cannot be played aside (``map.json.bad-TIME``); its new path."""
+        path = self.current_map_path
+        if not path.exists():
+            return None
+        kept = path.with_name(f"map.json.bad-{time.strftime('%Y%m%d-%H%M%S')}")
+        k = 1
+        while kept.exists():
+            k += 1
+            kept = path.with_name(f"map.json.bad-{time.strftime('%Y%m%d-%H%M%S')}-{k}")
+        os.replace(path, kept)
+        return kept
 
     @property
     def current_map_path(self) -> Path:

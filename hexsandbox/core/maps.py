@@ -19,6 +19,7 @@ import math
 import numbers
 import os
 import tempfile
+import unicodedata
 from collections.abc import Sequence
 from dataclasses import dataclass
 from importlib import resources
@@ -40,6 +41,14 @@ TARGET_CLEARANCE = 0.6  # random targets at least this far from any footprint [m
 TARGET_MIN_DISTANCE = 2.0  # random targets at least this far from the start and the previous target [m]
 DECIMALS = 3  # random maps round to 1 mm / 1 mrad so that their files read cleanly
 _MAX_TRIES = 1000  # placement attempts per obstacle before random_map gives up
+
+# check_limits: what a map handed to a long-running world (the sandbox) may hold. The file format itself
+# has no limits (training maps are built in code); these keep a live world steppable and its edits quick.
+AREA = 30.0  # the start, every target and every obstacle centre lie within |x|, |y| <= AREA [m]
+MAX_OBSTACLES = 1000  # obstacles in one map (each edit rebuilds the world's obstacle arrays)
+MAX_TARGETS = 100  # targets in one map
+MAX_NAME = 100  # characters of a map's name
+MAX_SIZE = {"radius": 10.0, "length": 2 * AREA, "thickness": 10.0, "height": 10.0}  # largest sizes [m]
 _TARGET_BATCH = 256  # candidate target points drawn at once
 
 
@@ -205,6 +214,49 @@ class Map:
         targets = tuple(_build(Target, t, f"targets[{i}]") for i, t in enumerate(d["targets"]))
         obstacles = tuple(_build_obstacle(o, f"obstacles[{i}]") for i, o in enumerate(d["obstacles"]))
         return cls(d["name"], _build(Pose2, d["start"], "start"), targets, obstacles)
+
+
+def _fmt(value: float) -> str:
+    return f"{value:.6g}"  # 1e308 prints as 1e+308, not as its 309 digits
+
+
+def check_item_limits(item: Target | Obstacle | Pose2, path: str = "") -> None:
+    """:data:`AREA` for the position, :data:`MAX_SIZE` for the sizes; :class:`MapError` names the field
+    (``path.x``; just ``x`` when ``path`` is empty)."""
+    prefix = f"{path}." if path else ""
+    for axis in ("x", "y"):
+        value = getattr(item, axis)
+        if not abs(value) <= AREA:
+            raise MapError(prefix + axis, f"{_fmt(value)} is outside the area |x|, |y| <= {AREA:g} m")
+    for name, top in MAX_SIZE.items():
+        value = getattr(item, name, None)
+        if value is not None and value > top:
+            raise MapError(prefix + name, f"must be <= {top:g} m, got {_fmt(value)}")
+
+
+def check_name(name: str) -> None:
+    """A map name: 1 to :data:`MAX_NAME` characters, no control characters."""
+    if not isinstance(name, str) or not 1 <= len(name) <= MAX_NAME:
+        shown = f"{len(name)} characters" if isinstance(name, str) else type(name).__name__
+        raise MapError("name", f"must be 1 to {MAX_NAME} characters, got {shown}")
+    if any(unicodedata.category(c) in ("Cc", "Cf", "Cs") for c in name):
+        raise MapError("name", "must not contain control characters")
+
+
+def check_limits(m: Map) -> None:
+    """The generic limits of a map played by a long-running world (the sandbox), on top of what every
+    :class:`Map` satisfies: :data:`AREA`, :data:`MAX_SIZE`, :data:`MAX_OBSTACLES`, :data:`MAX_TARGETS`,
+    :func:`check_name`. :class:`MapError` names the first bad field. (Whether the robot's start pose
+    is clear of the obstacles needs the robot: the app checks that.)"""
+    check_name(m.name)
+    if len(m.obstacles) > MAX_OBSTACLES:
+        raise MapError("obstacles", f"at most {MAX_OBSTACLES} obstacles, got {len(m.obstacles)}")
+    if len(m.targets) > MAX_TARGETS:
+        raise MapError("targets", f"at most {MAX_TARGETS} targets, got {len(m.targets)}")
+    check_item_limits(m.start, "start")
+    for field, items in (("targets", m.targets), ("obstacles", m.obstacles)):
+        for i, item in enumerate(items):
+            check_item_limits(item, f"{field}[{i}]")
 
 
 def _build_obstacle(o: Any, path: str) -> Obstacle:
