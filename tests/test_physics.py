@@ -79,3 +79,69 @@ def test_every_shipped_map_compiles(robot, name):
         top = g.pos[2] + g.size[1 if ob.kind == "cylinder" else 2]
         assert top == pytest.approx(ob.height)
         np.testing.assert_allclose(g.pos[:2], [ob.x, ob.y])
+
+
+def _walk(robot, controller, action, steps, obstacles=()):
+    """Walk ``steps`` tripod steps of the fixed ``action`` in the physics world from the start pose;
+    returns the PhysicsStepInfos until the first event."""
+    from hexsandbox.core.maps import Map
+    from hexsandbox.core.obs import action_to_footholds
+    from hexsandbox.physics.step import PhysicsWorld
+    from hexsandbox.world.obstacles import Obstacles
+    from hexsandbox.world.step import reset_state
+
+    m = Map.from_dict({"format": "hexsandbox.map/1", "name": "t", "start": {"x": 0.0, "y": 0.0, "yaw": 0.0},
+                       "targets": [], "obstacles": list(obstacles)})  # fmt: skip
+    cfg = WorldConfig()
+    state = reset_state(robot, np.zeros((1, 3)), Obstacles.from_maps([m]), cfg)
+    world, infos = PhysicsWorld(robot), []
+    for _ in range(steps):
+        footholds = action_to_footholds(robot, np.asarray(action, dtype=np.float64)[None], state.phase)
+        state, info = world.step(robot, state, footholds, controller, cfg)
+        infos.append(info)
+        if info.event[0] is not None:
+            break
+    return state, infos
+
+
+def test_the_shipped_llc_walks_on_flat_ground_as_the_kinematic_world(robot):
+    """The issue's bars for tripod walking on flat ground with the shipped LLC: stance slip at most
+    7 mm per step, the body's height within 1 mm of the kinematic world's, foot tracking p95 under
+    2 mm; and the body goes where the kinematic world says within a few millimetres per step."""
+    from hexsandbox.controllers.leg import make_leg_controller
+
+    state, infos = _walk(robot, make_leg_controller("learned", robot), [0.6, 0.0, 0.6, 0.0, 0.6, 0.0], 6)
+    assert [i.event[0] for i in infos] == [None] * 6
+    m = {k: np.concatenate([i.measures[k].ravel() for i in infos]) for k in infos[0].measures}
+    assert m["slip"].max() <= 7e-3
+    assert np.abs(m["height_error"]).max() <= 1e-3
+    assert np.nanpercentile(m["tracking"], 95) < 2e-3
+    assert m["body_error"].max() < 5e-3
+    assert state.position[0, 0] > 0.6  # it walked: about 0.12 m a step
+    assert np.all(m["peak_force"] < PhysicsConfig().force_limit)
+
+
+def test_a_post_in_a_swing_foots_path_is_a_collision_named_by_part(robot):
+    """A 0.3 m post between the left front foot and its foothold: the first contact ends the step,
+    named as the kinematic world names it."""
+    from hexsandbox.controllers.leg import ExactIK
+
+    post = {"kind": "cylinder", "x": 0.6, "y": 0.6, "radius": 0.04, "height": 0.3}
+    _, infos = _walk(robot, ExactIK(robot), [0.6, 0.0, 0.6, 0.0, 0.6, 0.0], 3, [post])
+    assert len(infos) == 1
+    info = infos[0]
+    assert info.event[0] == "collision"
+    assert info.part[0] in ("swing foot", "leg")
+    assert info.obstacle[0] == 0
+    assert "left_front" in info.detail[0] and "obstacle 0" in info.detail[0]
+    assert 0 < info.ticks[0] < PhysicsConfig().ticks_per_waypoint * WorldConfig().gait.waypoints
+
+
+def test_support_margin_is_the_distance_to_the_hull():
+    from hexsandbox.physics.events import hull_edges, support_margin
+
+    square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0], [0.5, 0.5]])  # one inside
+    assert len(hull_edges(square)) == 4
+    assert support_margin(np.array([0.5, 0.2]), square) == pytest.approx(0.2)
+    assert support_margin(np.array([1.3, 0.5]), square) == pytest.approx(-0.3)
+    assert support_margin(np.array([0.5, 0.5]), square[:2]) == -np.inf

@@ -31,8 +31,10 @@ class PhysicsConfig:
     """Position-servo stiffness of each actuator [N/m] (critically damped)."""
     force_limit: float = 2e4
     """Largest force an actuator can push or pull with [N]."""
-    armature: float = 20.0
-    """Reflected inertia of each actuator's drive on its slide [kg]."""
+    armature: float = 40.0
+    """Reflected inertia of each actuator's drive (motor and ball screw) on its slide [kg]. At 20 kg a
+    swing leg driven by a feedback controller (the learned LLC, fed the simulated feet) rings and
+    diverges when it holds still; at 40 kg it does not, and exact IK tracks as well."""
     sole_radius: float = 0.01
     """Radius of the foot's ground-contact sphere, centred on robot.py's foot point [m]; the ground
     plane lies this far below z = 0, so a standing foot point is at z = 0 as in the kinematic world."""

@@ -26,10 +26,11 @@ Geoms, by job (collision bits: ground 1, obstacles 2, soles 4, clash shells 8):
   standing foot point is at z = 0 as in the kinematic world, and obstacle tops are where they are
   there.
 
-Drives: each slide has a position servo (stiffness ``kp``) and a velocity servo (critically
-damped for the actuator's own moving mass) whose set-points the step ramps together, so a moving
-set-point is tracked without the damper dragging on it; the joint clamps their sum to the force
-limit.
+Drives: each slide has a position servo (stiffness ``kp``) whose set-point is its activation,
+integrated from a commanded rate (``intvelocity``: the set-point ramps smoothly inside MuJoCo, within
+the stroke), and a velocity servo (critically damped for the actuator's own moving mass) at that
+same rate, so a moving set-point is tracked without the damper dragging on it. Both take the same
+control, the rate [m/s]; the joint clamps their summed force to the force limit.
 
 Masses: ``pp-hexapod.json``'s ``masses`` (an assumption stated there; 290 kg in all).
 """
@@ -216,8 +217,8 @@ def robot_mjcf(
         for i, rod_kg in enumerate((masses.thigh_rod, masses.ups_rod, masses.ups_rod)):
             lo, hi = robot.home[i], robot.home[i] + robot.stroke
             joint = f"{name}_a{i + 1}_slide"
-            ET.SubElement(actuators, "position", name=f"{name}_a{i + 1}", joint=joint, kp=_f(cfg.kp),
-                          ctrlrange=_f([lo, hi]))  # fmt: skip
+            ET.SubElement(actuators, "intvelocity", name=f"{name}_a{i + 1}", joint=joint, kp=_f(cfg.kp),
+                          actrange=_f([lo, hi]))  # fmt: skip
             # Critically damped for the actuator's own moving mass, about the set-point's rate.
             kv = 2 * np.sqrt(cfg.kp * (cfg.armature + rod_kg))
             ET.SubElement(actuators, "velocity", name=f"{name}_a{i + 1}_rate", joint=joint, kv=_f(kv))

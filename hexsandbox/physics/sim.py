@@ -59,9 +59,12 @@ class Sim:
         self.slide_dof = np.array([[m.jnt_dofadr[m.joint(f"{a}_slide").id] for a in row] for row in names])
         self.actuators = np.array([[m.actuator(a).id for a in row] for row in names])
         self.rates = np.array([[m.actuator(f"{a}_rate").id for a in row] for row in names])
+        self.act_of = m.actuator_actadr[self.actuators]  # (6, 3) each set-point's place in data.act
         self.foot_sites = np.array([m.site(f"{leg}_foot").id for leg in LEG_NAMES])
         self.soles = np.array([m.geom(f"{leg}_sole").id for leg in LEG_NAMES])
         self.ground = m.geom("ground").id
+        self.sole_leg = np.full(m.ngeom, -1)  # geom id -> the leg whose sole it is, or -1
+        self.sole_leg[self.soles] = np.arange(6)
         self.n_obstacles = len(obstacles)
         ids = [m.geom(f"obstacle_{k}").id for k in range(len(obstacles))]
         # geom id -> obstacle index (-1: not an obstacle); geom id -> (leg or -1 for the body, part)
@@ -94,8 +97,8 @@ class Sim:
                 d.joint(f"{name}_a{k + 1}_alpha").qpos[0] = alpha
                 d.joint(f"{name}_a{k + 1}_beta").qpos[0] = beta
         d.qpos[self.slide_qpos] = sol.lengths
-        d.ctrl[self.actuators] = sol.lengths
-        d.ctrl[self.rates] = 0.0
+        d.act[self.act_of] = sol.lengths  # the position servos' set-points
+        d.ctrl[:] = 0.0
         self.mj.mj_forward(m, d)
 
     # --- state out -----------------------------------------------------------------------
@@ -122,15 +125,27 @@ class Sim:
         """Actuator forces ``(6, 3)`` [N] (positive pushes; both servos of a slide, as limited)."""
         return self.data.qfrc_actuator[self.slide_dof].copy()
 
+    def read(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+        """Everything the step reads after a period, at once: the body's position ``(3,)`` and
+        rotation ``(3, 3)``, the actuator lengths and the feet in the world ``(6, 3)``, and the
+        largest actuator force [N]."""
+        d = self.data
+        force = float(np.abs(d.qfrc_actuator[self.slide_dof]).max())
+        pose = d.xpos[self.body].copy(), d.xmat[self.body].reshape(3, 3).copy()
+        return (*pose, d.qpos[self.slide_qpos], d.site_xpos[self.foot_sites].copy(), force)
+
+    def setpoints(self) -> np.ndarray:
+        """The actuators' position set-points ``(6, 3)`` [m]."""
+        return self.data.act[self.act_of].copy()
+
     def advance(self, lengths: np.ndarray) -> None:
-        """Run one controller period with the actuators' set-points ramping from the last ones to
-        ``lengths`` ``(6, 3)`` [m], and the velocity set-points at that ramp's rate."""
-        d, steps = self.data, self.cfg.substeps
-        start = d.ctrl[self.actuators]
-        d.ctrl[self.rates] = (lengths - start) / self.cfg.control_period
-        for i in range(1, steps + 1):
-            d.ctrl[self.actuators] = start + (i / steps) * (lengths - start)
-            self.mj.mj_step(self.model, d)
+        """Run one controller period with the actuators' set-points ramping from where they are to
+        ``lengths`` ``(6, 3)`` [m] (within the stroke)."""
+        d = self.data
+        rate = (lengths - d.act[self.act_of]) / self.cfg.control_period
+        d.ctrl[self.actuators] = rate
+        d.ctrl[self.rates] = rate
+        self.mj.mj_step(self.model, d, nstep=self.cfg.substeps)
         # mj_step leaves the body and site poses at the positions before its last integration;
         # bring them up to the new joint positions, so that feet and lengths read together agree.
         self.mj.mj_kinematics(self.model, d)
