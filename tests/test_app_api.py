@@ -230,11 +230,10 @@ def test_run_start_stream_stop_and_crash(app) -> None:
 
 
 def test_training_panel_shows_the_latest_validation() -> None:
-    from hexsandbox.app.scene import run_status_text
+    from hexsandbox.app.curves import run_status_text
 
     plain = run_status_text("r1", "running", 12, None, None)
     assert plain == "**r1**: running · 12 episodes" and "validation" not in plain
-    line = {"type": "eval", "train_episodes": 40, "success_rate": 0.75, "clash_rate": 0.1}
-    text = run_status_text("r1", "failed", 50, line, "x" * 700 + "Traceback end")
+    text = run_status_text("r1", "failed", 50, (40, 0.75, 0.1), "x" * 700 + "Traceback end")
     assert "validation at episode 40: success 0.75, clash 0.10" in text
     assert text.endswith("Traceback end\n```") and "x" * 601 not in text

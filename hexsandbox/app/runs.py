@@ -69,11 +69,16 @@ class RunConflict(RunError):
 
 @dataclass(frozen=True)
 class RunRequest:
-    """What the page asks for."""
+    """What the page asks for. A fine-tune names a policy file to start from and a map to train on
+    (``hexsandbox train --init-from``, ``--maps``; see ``hexsandbox.learning.finetune``)."""
 
     config: str = "fast"  # trainer configuration, one of CONFIGS
     reward: str = "paper"  # reward, one of REWARDS (eq. 1 or eq. 2-3)
     minutes: float = 5.0  # wall-clock budget, (0, MAX_MINUTES] [min]
+    init_from: str | None = None  # policy file the actor starts from; None: from scratch
+    train_map: dict[str, Any] | None = None  # a map (hexsandbox.map/1) to train and validate on
+    map_fraction: float = 1.0  # share of the episodes on train_map, the rest on random maps
+    overrides: tuple[str, ...] = ()  # FIELD=VALUE settings of the config (hexsandbox train --set)
 
     def check(self) -> None:
         if self.config not in CONFIGS:
@@ -82,6 +87,10 @@ class RunRequest:
             raise RunError(f"reward must be one of {REWARDS}, got {self.reward!r}")
         if not 0.0 < self.minutes <= MAX_MINUTES:
             raise RunError(f"minutes must be in (0, {MAX_MINUTES:g}], got {self.minutes!r}")
+        if not 0.0 < self.map_fraction <= 1.0:
+            raise RunError(f"map_fraction must be in (0, 1], got {self.map_fraction!r}")
+        if self.init_from is not None and not Path(self.init_from).is_file():
+            raise RunError(f"init_from: no policy file {self.init_from!r}")
 
 
 @dataclass
@@ -105,16 +114,25 @@ class RunInfo:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> RunInfo:
-        return cls(**{**d, "request": RunRequest(**d["request"])})
+        request = dict(d["request"])
+        request["overrides"] = tuple(request.get("overrides", ()))
+        return cls(**{**d, "request": RunRequest(**request)})
 
 
 def train_command(request: RunRequest, out: Path) -> list[str]:
-    """The trainer's command line for one run."""
-    return [
+    """The trainer's command line for one run (a fine-tune's map is ``out/map.json``)."""
+    argv = [
         sys.executable, "-m", "hexsandbox.cli", "train",
         "--config", request.config, "--reward", request.reward,
         "--minutes", f"{request.minutes:g}", "--out", str(out),
     ]  # fmt: skip
+    if request.init_from is not None:
+        argv += ["--init-from", request.init_from]
+    if request.train_map is not None:
+        argv += ["--maps", str(out / "map.json"), "--map-fraction", f"{request.map_fraction:g}"]
+    for item in request.overrides:
+        argv += ["--set", item]
+    return argv
 
 
 def run_policy(run_dir: Path) -> Path | None:
@@ -202,6 +220,8 @@ class RunManager:
             if name in self._runs or run_dir.exists():
                 raise RunConflict(f"name: a run named {name!r} exists already")
             run_dir.mkdir(parents=True)
+            if request.train_map is not None:
+                (run_dir / "map.json").write_text(json.dumps(request.train_map, indent=1))
             info = RunInfo(name=name, request=request)
             argv = self.command(request, run_dir)
             proc = self._spawn(argv, run_dir)

@@ -1,0 +1,114 @@
+"""The camera of every page: it follows the robot unless the user asks for a free camera.
+
+Following: the point looked at eases towards the body (time constant ``FOLLOW_S``), and the camera
+keeps its angle *relative to the robot's heading*, which itself eases slowly (``HEADING_S``), so that
+the robot is seen from behind and to one side, walking into the picture, without the view swinging
+at every step. The user may orbit and zoom at any time: the distance, the elevation and the angle
+round the robot that the page reports are kept from then on (a camera that fights the user's
+hand is worse than none). *Free camera* stops the following; *Frame the map* shows every object,
+the start and the robot from above, and turns following off so that the view stays.
+
+The panel is docked to the right edge (``main_panel.dock_right``), so the canvas is the part of the
+window left of it, and the robot, centred in the canvas, is never behind the panel.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import viser
+
+from hexsandbox.app.loop import Snapshot
+
+FOLLOW_S = 0.5  # time constant of the point looked at following the body [s]
+HEADING_S = 3.0  # time constant of the heading the camera's angle is relative to [s]
+START_DISTANCE = 5.5  # camera to body at the start [m]
+START_ELEVATION = math.radians(38.0)  # above the horizon
+START_ANGLE = math.radians(-150.0)  # round the body from its heading: behind it, on its right
+LOOK_Z = 0.25  # height of the point looked at [m]
+ORBIT_TOLERANCE = math.radians(12.0)  # a reported angle this far from the one set is the user's orbit
+FOV = math.radians(75.0)  # the page's vertical field of view (viser's default), for framing the map
+
+
+def orbit_offset(distance: float, elevation: float, azimuth: float) -> np.ndarray:
+    """Camera position relative to the point looked at ``(3,)`` [m]; azimuth from +x, about +z."""
+    c = math.cos(elevation)
+    return np.array([distance * c * math.cos(azimuth), distance * c * math.sin(azimuth),
+                     distance * math.sin(elevation)])  # fmt: skip
+
+
+def frame_points(points: np.ndarray, fov: float = FOV) -> tuple[np.ndarray, np.ndarray]:
+    """Camera (position, look_at) that shows every point ``(P, 2)`` from above and the south."""
+    lo, hi = points.min(0) - 1.0, points.max(0) + 1.0
+    centre = np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, 0.0])
+    radius = float(np.linalg.norm(hi - lo)) / 2
+    distance = max(4.0, radius / math.tan(fov / 2) * 1.1)
+    return centre + orbit_offset(distance, math.radians(60.0), math.radians(-90.0)), centre
+
+
+class CameraControl:
+    """Moves each connected page's camera every frame while following is on."""
+
+    def __init__(self, server: viser.ViserServer, snap: Snapshot) -> None:
+        self.server = server
+        x, y, yaw = (float(v) for v in snap.body_pose[[0, 1, 5]])
+        self._focus = np.array([x, y, LOOK_Z])
+        self._heading = yaw
+        self._angle = START_ANGLE  # camera round the body, from the (eased) heading
+        self._sent: dict[int, float] = {}  # per client: the azimuth last set
+        self._time = snap.time
+        self._snap = snap
+        offset = orbit_offset(START_DISTANCE, START_ELEVATION, yaw + START_ANGLE)
+        server.initial_camera.look_at = tuple(self._focus)
+        server.initial_camera.position = tuple(self._focus + offset)
+        server.initial_camera.up = (0.0, 0.0, 1.0)
+
+    def build_panel(self, gui: viser.GuiApi) -> None:
+        self.follow = gui.add_checkbox("Follow the robot", True, hint="off: a free camera")
+        gui.add_button("Frame the map").on_click(lambda e: self.frame_map(e.client))
+
+    def frame_map(self, client: viser.ClientHandle | None) -> None:
+        """Show the whole map; following stops so that the view stays."""
+        snap = self._snap
+        pts = [snap.body_pose[:2], [snap.map.start.x, snap.map.start.y]]
+        pts += [[item.x, item.y] for _, item in snap.objects]
+        position, look_at = frame_points(np.array(pts, dtype=float))
+        self.follow.value = False
+        for c in [client] if client is not None else self.server.get_clients().values():
+            with c.atomic():
+                c.camera.position = position
+                c.camera.look_at = look_at
+
+    def update(self, snap: Snapshot) -> None:
+        dt = max(0.0, snap.time - self._time)
+        self._time, self._snap = snap.time, snap
+        x, y, yaw = (float(v) for v in snap.body_pose[[0, 1, 5]])
+        self._focus += (np.array([x, y, LOOK_Z]) - self._focus) * (1.0 - math.exp(-dt / FOLLOW_S))
+        turn = (yaw - self._heading + math.pi) % (2 * math.pi) - math.pi
+        self._heading += turn * (1.0 - math.exp(-dt / HEADING_S))
+        if not self.follow.value:
+            self._sent.clear()
+            return
+        for client_id, client in self.server.get_clients().items():
+            self._move(client_id, client)
+
+    def _move(self, client_id: int, client: viser.ClientHandle) -> None:
+        cam = client.camera
+        try:
+            offset = cam.position - cam.look_at
+        except AssertionError:  # the page has not reported its camera yet
+            return
+        distance = float(np.linalg.norm(offset))
+        if distance < 1e-6:
+            return
+        elevation = math.asin(max(-1.0, min(1.0, offset[2] / distance)))
+        reported = math.atan2(offset[1], offset[0])
+        sent = self._sent.get(client_id)
+        if sent is not None and abs((reported - sent + math.pi) % (2 * math.pi) - math.pi) > ORBIT_TOLERANCE:
+            self._angle = reported - self._heading  # the user orbited: keep their angle round the robot
+        azimuth = self._heading + self._angle
+        self._sent[client_id] = azimuth
+        with client.atomic():
+            cam.position = self._focus + orbit_offset(distance, elevation, azimuth)
+            cam.look_at = self._focus

@@ -1,0 +1,144 @@
+"""The panel's status line, Playback and Map folders, and the notices everyone watching gets.
+
+Notices go to every page because what they report does not depend on who caused it: a clash
+(naming the obstacle by the id the panel and the API use), a policy switch and a map load, whether
+they came from this page, another one or a script on the API.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+
+import viser
+
+from hexsandbox.app.feedback import notify, notify_all, safe_call
+from hexsandbox.app.loop import SPEEDS, Snapshot
+from hexsandbox.app.sandbox import Sandbox
+from hexsandbox.core.maps import Target, builtin_map, builtin_map_names
+
+TRAIL_FOOTHOLDS = 300  # footholds drawn by default (the trail: a third as many body positions)
+OBSTACLE_INDEX = re.compile(r"\bobstacle (\d+)\b")
+
+
+def name_obstacles(detail: str, snap: Snapshot) -> str:
+    """The world's sentence with each obstacle's index in the map replaced by its object id."""
+    ids = [obj_id for obj_id, item in snap.objects if not isinstance(item, Target)]
+
+    def repl(m: re.Match[str]) -> str:
+        k = int(m.group(1))
+        return f"obstacle #{ids[k]}" if 0 <= k < len(ids) else m.group(0)
+
+    return OBSTACLE_INDEX.sub(repl, detail)
+
+
+def status_text(snap: Snapshot, perf: dict[str, float]) -> str:
+    """The status markdown at the top of the panel."""
+    c = snap.counters
+    clashes = " · ".join(f"{k} {v}" for k, v in c.clashes.items())
+    last = "—" if c.last_event is None else f"**{c.last_event}** at step {c.last_event_step}"
+    if c.last_detail:
+        last += f": {name_obstacles(c.last_detail, snap)}"
+    return (
+        f"**Step** {c.step} · episode {c.episode} ({c.episode_steps} steps) · "
+        f"{'playing' if snap.playing else 'paused'} ×{snap.speed:g} · policy `{snap.policy}`\n\n"
+        f"**Targets** {c.targets_reached} this episode, {c.targets_total} in all · **Clashes** {clashes}\n\n"
+        f"**LLC error** {c.llc_error * 1e3:.1f} mm · slip {c.foot_slip * 1e3:.1f} mm · "
+        f"step {perf['step_mean_ms']:.0f} ms · scene updates {perf['fps']:.0f}/s (server)\n\n"
+        f"**Last event** {last}"
+    )
+
+
+class ControlPanel:
+    """Status, playback, what is drawn, and maps; the notices of events."""
+
+    def __init__(self, server: viser.ViserServer, sandbox: Sandbox, snap: Snapshot) -> None:
+        self.server, self.sb = server, sandbox
+        self._status_text = ""
+        self._event_step = snap.counters.last_event_step
+        self._policy = snap.policy
+
+    def build_status(self, gui: viser.GuiApi) -> None:
+        self.status = gui.add_markdown("Starting...")
+
+    def build_playback(self, gui: viser.GuiApi) -> None:
+        buttons = gui.add_button_group("Playback", ("Play", "Pause", "Step", "Reset"))
+        buttons.on_click(lambda e: safe_call(e.client, self.sb.playback, e.target.value.lower()))
+        marks = ((SPEEDS[0], f"{SPEEDS[0]:g}"), (1.0, "1"), (4.0, "4"), (SPEEDS[1], f"{SPEEDS[1]:g}"))
+        speed = gui.add_slider("Speed", min=SPEEDS[0], max=SPEEDS[1], step=0.1, initial_value=1.0,
+                               marks=marks)  # fmt: skip
+        speed.on_update(lambda e: e.client and safe_call(e.client, self.sb.playback, "speed", speed.value))
+        self.policy_menu = gui.add_dropdown(
+            "Policy", self.sb.policy_names(), initial_value=self.sb.snapshot().policy
+        )
+        self.policy_menu.on_update(self._policy_changed)
+        self.show_heights = gui.add_checkbox("Show height map", False)
+        self.show_trail = gui.add_checkbox("Show trail and footholds", True)
+        self.trail_footholds = gui.add_slider("Trail [footholds]", min=30, max=3000, step=30,
+                                              initial_value=TRAIL_FOOTHOLDS)  # fmt: skip
+
+    def build_maps(self, gui: viser.GuiApi) -> None:
+        self.map_name = gui.add_text("Name", "my-map")
+        gui.add_button("Save by name").on_click(lambda e: self._save_named(e.client))
+        self.map_menu = gui.add_dropdown("Saved / shipped", self._map_choices())
+        gui.add_button("Load").on_click(lambda e: self._load_named(e.client))
+        upload = gui.add_upload_button("Upload map file", mime_type="application/json")
+        upload.on_upload(lambda e: self._upload(e.client, upload.value.content))
+        gui.add_button("Download map file").on_click(lambda e: self._download(e.client))
+
+    def refresh_policies(self) -> None:
+        self.policy_menu.options = self.sb.policy_names()
+
+    # --- per frame -------------------------------------------------------------------------
+
+    def update(self, snap: Snapshot, refresh: bool) -> None:
+        """Notices of what changed since the last frame; the status text when ``refresh``."""
+        c = snap.counters
+        if c.last_event_step != self._event_step:
+            self._event_step = c.last_event_step
+            if c.last_event not in (None, "target"):
+                body = f"{name_obstacles(c.last_detail, snap) or c.last_event} (step {c.last_event_step}); " \
+                       "the robot starts over."  # fmt: skip
+                notify_all(self.server, f"Clash: {c.last_event}", body, color="orange", seconds=5.0)
+        if snap.policy != self._policy:
+            self._policy = snap.policy
+            self.policy_menu.value = snap.policy
+            notify_all(self.server, "Policy", f"{snap.policy} is in control", seconds=4.0)
+        if refresh:
+            text = status_text(snap, self.sb.loop.latency_stats())
+            if text != self._status_text:
+                self._status_text = text
+                self.status.content = text
+
+    # --- callbacks (viser's thread pool) ---------------------------------------------------------
+
+    def _policy_changed(self, event: viser.GuiEvent) -> None:
+        if event.client is not None and self.policy_menu.value != self.sb.snapshot().policy:
+            safe_call(event.client, self.sb.set_policy, self.policy_menu.value)
+
+    def _map_choices(self) -> tuple[str, ...]:
+        return tuple(self.sb.store.list_maps()) + tuple(f"shipped:{n}" for n in builtin_map_names())
+
+    def _save_named(self, client: viser.ClientHandle | None) -> None:
+        if safe_call(client, self.sb.save_map_as, self.map_name.value) is not None:
+            self.map_menu.options = self._map_choices()
+            notify(client, "Saved", f"map {self.map_name.value!r}", seconds=3.0)
+
+    def _load_named(self, client: viser.ClientHandle | None) -> None:
+        choice = self.map_menu.value
+        if choice.startswith("shipped:"):
+            safe_call(client, self.sb.load_map, builtin_map(choice.split(":", 1)[1]))
+        else:
+            safe_call(client, self.sb.load_named_map, choice)
+
+    def _download(self, client: viser.ClientHandle | None) -> None:
+        if client is not None:
+            client.send_file_download("map.json", self.sb.snapshot().map.to_json().encode())
+
+    def _upload(self, client: viser.ClientHandle | None, content: bytes) -> None:
+        try:
+            data = json.loads(content.decode("utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError) as e:
+            notify(client, "Refused", f"not a JSON map file: {e}", color="red", seconds=6.0)
+            return
+        safe_call(client, self.sb.load_map, data)

@@ -1,0 +1,59 @@
+"""Train on this map: the run request of a fine-tune, shared by the page and ``POST /api/runs``.
+
+A fine-tune starts from a policy of the menu (the shipped one or a run's) and trains it on the map
+being played -- alone or mixed with random maps -- with the recipe that made the shipped policy
+(``dagger-step``: DAgger labels from the stepping planner, the foothold term, the safety layer).
+It validates on the map every minute, starting before the first step: the first validation is the
+policy's success on the map *before*, the best one is the policy it offers to the menu, *after*.
+"""
+
+from __future__ import annotations
+
+from hexsandbox.app.runs import RunError, RunRequest
+from hexsandbox.app.sandbox import RUN_PREFIX, Sandbox
+from hexsandbox.core.paths import POLICY_DIR
+
+FINE_TUNE_CONFIG = "dagger-step"  # the shipped policy's recipe
+FINE_TUNE_SETTINGS = (
+    "eval_every_s=60",  # validate on the map every minute: the curves' validation success
+    "eval_episodes=10",  # episodes on the map per validation: its success rate
+    "demo_transitions=4000",  # a small demonstration memory: a fine-tune of minutes cannot wait for 30k
+)
+
+
+def policy_file(sandbox: Sandbox, name: str) -> str:
+    """The checkpoint of a learned policy of the menu (``shipped`` or ``run:NAME``)."""
+    if name == "shipped":
+        path = POLICY_DIR / "hlc.pt"
+        if not path.exists():
+            raise RunError(f"init_from: {path} does not exist")
+        return str(path)
+    if name.startswith(RUN_PREFIX):
+        try:
+            run = sandbox.runs.get(name[len(RUN_PREFIX):])
+        except KeyError:
+            raise RunError(f"init_from: no run named {name[len(RUN_PREFIX):]!r}") from None
+        if not run.policy:
+            raise RunError(f"init_from: run {run.name!r} has no policy yet")
+        return run.policy
+    raise RunError(f"init_from: {name!r} is not a learned policy (shipped or run:NAME)")
+
+
+def fine_tune_request(
+    sandbox: Sandbox, init_from: str, minutes: float, map_fraction: float = 1.0, reward: str = "paper"
+) -> RunRequest:
+    """A run that fine-tunes ``init_from`` (a menu name) on the current map for ``minutes``."""
+    return RunRequest(
+        config=FINE_TUNE_CONFIG,
+        reward=reward,
+        minutes=minutes,
+        init_from=policy_file(sandbox, init_from),
+        train_map=sandbox.snapshot().map.to_dict(),
+        map_fraction=map_fraction,
+        overrides=FINE_TUNE_SETTINGS,
+    )
+
+
+def fine_tune_sources(sandbox: Sandbox) -> list[str]:
+    """The menu's policies a fine-tune can start from (learned ones: the shipped policy and runs)."""
+    return [n for n in sandbox.policy_names() if n == "shipped" or n.startswith(RUN_PREFIX)]

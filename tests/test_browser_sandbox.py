@@ -1,0 +1,155 @@
+"""The sandbox as a newcomer meets it, in a real headless Chromium: a first training run's curves
+draw, the camera keeps the robot in view, and a short tour of the page is saved as screenshots.
+
+Screenshots go to pytest's tmp dir, or to ``$HEXSANDBOX_SCREENSHOTS`` (a folder): the README's
+pictures in ``docs/`` are updated on purpose only, with ``HEXSANDBOX_SCREENSHOTS=docs``."""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from test_browser import ARGS, CHROMIUM, READY, wait_for
+
+from hexsandbox.app.runs import RunRequest
+from hexsandbox.app.sandbox import Sandbox
+from hexsandbox.app.server import Servers, start_servers
+
+REPO = Path(__file__).resolve().parents[1]
+REPLAYED = REPO / "docs" / "runs" / "dagger-local-fh-seed2" / "metrics.jsonl"  # a real run, with evals
+# A trainer stand-in: replays a real run's metrics.jsonl, 50 lines a second; final.pt on SIGINT.
+REPLAY_TRAINER = """
+import signal, sys, time, pathlib
+src, out = pathlib.Path(sys.argv[1]), pathlib.Path(sys.argv[2])
+def stop(*_):
+    (out / "final.pt").write_bytes(b"fake")
+    sys.exit(0)
+signal.signal(signal.SIGINT, stop)
+with open(out / "metrics.jsonl", "a") as f:
+    for line in src.read_text().splitlines():
+        f.write(line + "\\n")
+        f.flush()
+        time.sleep(0.02)
+stop()
+"""
+# Coloured pixels of every uPlot canvas (curves are coloured; axes, grid and text are grey).
+PLOT_PIXELS = """() => [...document.querySelectorAll('.uplot canvas')].map((c) => {
+  const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+  let n = 0;
+  for (let i = 0; i < d.length; i += 4) {
+    const hi = Math.max(d[i], d[i + 1], d[i + 2]), lo = Math.min(d[i], d[i + 1], d[i + 2]);
+    if (d[i + 3] > 0 && hi - lo > 80) n++;
+  }
+  return n;
+})"""
+
+
+def replay_command(request: RunRequest, out: Path) -> list[str]:
+    return [sys.executable, "-c", REPLAY_TRAINER, str(REPLAYED), str(out)]
+
+
+def shots_dir(tmp_path: Path) -> Path:
+    folder = Path(os.environ.get("HEXSANDBOX_SCREENSHOTS") or tmp_path)
+    folder.mkdir(parents=True, exist_ok=True)
+    return folder
+
+
+class Page:
+    """A Chromium page on the sandbox's URL, the scene's frame loaded."""
+
+    def __init__(self, playwright, servers: Servers) -> None:
+        self.browser = playwright.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
+        self.page = self.browser.new_page(viewport={"width": 1280, "height": 800})
+        self.page.goto(servers.url)
+        self.frame = self.page.frame_locator("#scene")
+        self.frame.get_by_text("Connecting...").wait_for(state="detached", timeout=30_000)
+        self.scene = next(f for f in self.page.frames if f is not self.page.main_frame)
+        wait_for(lambda: self.scene.evaluate(READY), 30, "the robot in the scene")
+
+    def open_folder(self, title: str) -> None:
+        self.frame.get_by_text(title, exact=True).first.click()
+
+    def close(self) -> None:
+        self.browser.close()
+
+
+@pytest.mark.skipif(not CHROMIUM.exists(), reason="/usr/bin/chromium is not installed")
+def test_first_run_curves_draw(tmp_path: Path) -> None:
+    """Issue 15, item 1: with a fresh data dir the first run's plots drew their axes and no line
+    (the plots began with no points, and viser's x-range logic never recovered from that)."""
+    from playwright.sync_api import sync_playwright
+
+    sb = Sandbox(tmp_path, policy="greedy", leg_controller="exact", train_command=replay_command)
+    servers = start_servers(sb, port=0)
+    try:
+        with sync_playwright() as p:
+            page = Page(p, servers)
+            page.open_folder("Training")
+            page.open_folder("From scratch")
+            page.frame.get_by_role("button", name="Start run").click()
+            wait_for(lambda: sb.runs.active() is not None, 10, "the run to start")
+            t0 = time.monotonic()
+            pixels: list[int] = []
+
+            def drawn() -> bool:
+                nonlocal pixels
+                pixels = page.scene.evaluate(PLOT_PIXELS)
+                return len(pixels) >= 3 and min(pixels) >= 150
+
+            deadline = t0 + 50.0
+            while not drawn():
+                assert time.monotonic() < deadline, f"coloured pixels per plot after 50 s: {pixels}"
+                time.sleep(1.0)
+            page.close()
+    finally:
+        servers.stop()
+
+
+# Where the robot's body centre is on screen, and the canvas's rectangle (CSS pixels of the frame).
+BODY_ON_SCREEN = """() => {
+  const m = window.__viserMutable, node = m.nodeRefFromName['/robot/body'];
+  const rect = m.canvas.getBoundingClientRect();
+  node.updateWorldMatrix(true, false);
+  const v = node.localToWorld(new node.position.constructor(0, 0, 0)).project(m.camera);
+  return {x: rect.left + (v.x + 1) / 2 * rect.width, y: rect.top + (1 - v.y) / 2 * rect.height, z: v.z,
+          left: rect.left, right: rect.right, top: rect.top, bottom: rect.bottom};
+}"""
+
+
+def in_view(p: dict, margin: float = 0.05) -> bool:
+    w, h = p["right"] - p["left"], p["bottom"] - p["top"]
+    return (p["left"] + margin * w <= p["x"] <= p["right"] - margin * w
+            and p["top"] + margin * h <= p["y"] <= p["bottom"] - margin * h and -1 < p["z"] < 1)  # fmt: skip
+
+
+@pytest.mark.skipif(not CHROMIUM.exists(), reason="/usr/bin/chromium is not installed")
+def test_camera_keeps_the_robot_in_view(tmp_path: Path) -> None:
+    """Issue 15, item 2: the shipped policy walks the demo map at speed 4 and the robot stays in the
+    canvas (sampled every 5 s for 30 s), which lies left of the docked panel."""
+    from playwright.sync_api import sync_playwright
+
+    from hexsandbox.core.paths import POLICY_DIR
+
+    policy = "shipped" if (POLICY_DIR / "hlc.pt").exists() else "planner"
+    sb = Sandbox(tmp_path, policy=policy)
+    servers = start_servers(sb, port=0)
+    try:
+        with sync_playwright() as p:
+            page = Page(p, servers)
+            sb.playback("speed", 4.0)
+            panel = page.frame.get_by_text("Playback").first.bounding_box()
+            samples = []
+            for _ in range(7):
+                pose = sb.snapshot().body_pose[:2].tolist()
+                samples.append(page.scene.evaluate(BODY_ON_SCREEN) | {"pose": pose})
+                time.sleep(5.0)
+            start, end = samples[0]["pose"], samples[-1]["pose"]
+            assert max(abs(end[0] - start[0]), abs(end[1] - start[1])) > 1.0, "the robot hardly walked"
+            assert all(in_view(s) for s in samples), samples
+            assert samples[0]["right"] <= panel["x"] + 1, "the canvas reaches under the panel"
+            page.close()
+    finally:
+        servers.stop()

@@ -1,0 +1,111 @@
+"""The page's parts without a browser: the trail it draws, the curves it reads from a run, the names
+it gives obstacles, the camera's framing (a viser server on a free port, no client)."""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import io
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import viser
+
+from hexsandbox.app.camera import frame_points, orbit_offset
+from hexsandbox.app.curves import RunCurves, _at_least_two, smooth
+from hexsandbox.app.panel import TRAIL_FOOTHOLDS, name_obstacles
+from hexsandbox.app.sandbox import Sandbox
+from hexsandbox.app.scene import SceneView
+from hexsandbox.app.server import free_port
+from hexsandbox.app.training import before_after_text
+from hexsandbox.core.maps import Target
+
+
+@pytest.fixture
+def view(tmp_path: Path):
+    sb = Sandbox(tmp_path, policy="greedy", leg_controller="exact")
+    with contextlib.redirect_stdout(io.StringIO()):
+        server = viser.ViserServer(port=free_port(), verbose=False)
+    try:
+        yield SceneView(server, sb), sb
+    finally:
+        with contextlib.redirect_stdout(io.StringIO()):
+            server.stop()
+
+
+def test_the_trail_keeps_the_last_footholds(view) -> None:
+    """Issue 15, item 2: after ten minutes the ground was covered in foothold squares."""
+    scene, sb = view
+    snap = sb.snapshot()
+    contacts = np.array([[0.01 * k, 0.0, k % 6] for k in range(3000)])
+    trail = np.array([[0.03 * k, 0.0, 0.3] for k in range(1000)])
+    long = dataclasses.replace(snap, contacts=contacts, trail=trail, trail_version=snap.trail_version + 1)
+    scene.update(long)
+    drawn = scene.drawing.contacts.points
+    assert len(drawn) == TRAIL_FOOTHOLDS and drawn[-1][0] == pytest.approx(contacts[-1, 0])
+    assert len(scene.drawing.trail.points) == TRAIL_FOOTHOLDS // 3
+    scene.panel.trail_footholds.value = 90  # the panel's slider
+    scene.update(long)
+    assert len(scene.drawing.contacts.points) == 90
+
+
+def test_clash_sentences_name_obstacles_by_their_ids(view) -> None:
+    """Issue 15, item 6: the world counts obstacles from 0, the panel numbers objects from 1."""
+    _, sb = view
+    snap = sb.snapshot()
+    obstacle_ids = [i for i, item in snap.objects if not isinstance(item, Target)]
+    text = name_obstacles("the left_front swing foot touched obstacle 2", snap)
+    assert text == f"the left_front swing foot touched obstacle #{obstacle_ids[2]}"
+    assert name_obstacles("touched obstacle 99", snap) == "touched obstacle 99"  # not an index: kept
+
+
+def test_run_curves_read_episodes_validations_and_losses() -> None:
+    c = RunCurves()
+    c.add([{"type": "start", "reward": "deeploco"}])
+    c.add({"type": "episode", "return": float(k), "targets_reached": k % 2,
+           "clash": "fall" if k % 4 else None} for k in range(10))  # fmt: skip
+    c.add([{"type": "eval", "train_episodes": 4, "success_rate": 0.5, "clash_rate": 0.25},
+           {"type": "train", "updates": 100, "critic_loss": 2.0, "actor_loss": -1.0},
+           {"type": "train", "updates": 200, "sps": 3.0}])  # a line without losses adds no point  # fmt: skip
+    assert c.reward == "deeploco" and c.episodes == 10 and c.last_eval == (4, 0.5, 0.25)
+    ep = c.episode_series(window=1)
+    assert ep["x"].tolist() == list(range(1, 11)) and ep["return"].tolist() == list(map(float, range(10)))
+    assert ep["success"].tolist() == [k % 2 for k in range(10)]  # the first target reached
+    assert ep["clash"].tolist() == [float(k % 4 != 0) for k in range(10)]
+    assert ep["validation"][3] == 0.5 and np.isnan(np.delete(ep["validation"], 3)).all()
+    assert c.episode_series(window=4)["return"][-1] == pytest.approx(np.mean([6, 7, 8, 9]))
+    loss = c.loss_series()
+    assert loss["x"].tolist() == [100.0] and loss["actor_loss"].tolist() == [-1.0]
+
+
+def test_smoothing_and_padding() -> None:
+    v = np.array([1.0, np.nan, 3.0, 5.0])
+    assert np.allclose(smooth(v, 2), [1.0, 1.0, 3.0, 4.0])
+    x, y = _at_least_two(np.zeros(0), np.zeros(0))  # a plot never starts empty (viser's x range)
+    assert x.tolist() == [0.0, 1.0] and np.isnan(y).all()
+    x, y = _at_least_two(np.array([3.0]), np.array([2.0]))
+    assert x.tolist() == [3.0, 4.0] and y[0] == 2.0
+
+
+def test_before_after_is_the_first_and_the_best_validation() -> None:
+    c = RunCurves()
+    assert before_after_text(c) == ""
+    c.add([{"type": "eval", "train_episodes": 0, "success_rate": 0.1, "clash_rate": 0.0},
+           {"type": "eval", "train_episodes": 50, "success_rate": 0.9, "clash_rate": 0.1},
+           {"type": "eval", "train_episodes": 90, "success_rate": 0.6, "clash_rate": 0.0}])  # fmt: skip
+    text = before_after_text(c)
+    assert "before: success 0.10" in text and "after (best of 3 validations): success 0.90" in text
+
+
+def test_frame_the_map_sees_every_point() -> None:
+    pts = np.array([[-3.0, 1.0], [8.0, -2.0], [2.0, 6.0]])
+    position, look_at = frame_points(pts)
+    fov = math.radians(75.0)
+    for p in pts:
+        to_point = np.array([p[0], p[1], 0.0]) - position
+        axis = (look_at - position) / np.linalg.norm(look_at - position)
+        angle = math.acos(np.dot(to_point, axis) / np.linalg.norm(to_point))
+        assert angle < fov / 2
+    assert np.allclose(orbit_offset(2.0, 0.0, math.pi / 2), [0.0, 2.0, 0.0])
