@@ -7,6 +7,7 @@ import contextlib
 import dataclasses
 import io
 import math
+import time
 from pathlib import Path
 
 import numpy as np
@@ -109,3 +110,28 @@ def test_frame_the_map_sees_every_point() -> None:
         angle = math.acos(np.dot(to_point, axis) / np.linalg.norm(to_point))
         assert angle < fov / 2
     assert np.allclose(orbit_offset(2.0, 0.0, math.pi / 2), [0.0, 2.0, 0.0])
+
+
+def test_a_refused_size_change_names_the_size(tmp_path: Path) -> None:
+    """Issue 15, item 6: a radius that would reach the robot was refused as ``x: ...``."""
+    from hexsandbox.app.loop import EditError
+
+    sb = Sandbox(tmp_path, policy="greedy", leg_controller="exact")
+    sb.start()
+    try:
+        sb.playback("pause")
+        x, y = sb.snapshot().body_pose[:2]
+        obj = sb.add_object("cylinder", {"x": float(x), "y": float(y) + 2.0, "radius": 0.2, "height": 1.0})
+        with pytest.raises(EditError, match=r"^radius: the cylinder would touch the robot"):
+            sb.update_object(obj["id"], {"radius": 1.9})
+        with pytest.raises(EditError, match=r"^x: the cylinder would touch the robot"):
+            sb.update_object(obj["id"], {"y": float(y) + 0.3})
+        loads = sb.snapshot().map_loads
+        sb.load_map(sb.snapshot().map)
+        wait = 0
+        while sb.snapshot().map_loads == loads and wait < 50:  # the page's "map loaded" notice reads it
+            wait += 1
+            time.sleep(0.1)
+        assert sb.snapshot().map_loads == loads + 1
+    finally:
+        sb.stop()

@@ -3,15 +3,15 @@
 Two threads, because a policy step (policy + env, tens of milliseconds, more while a training run
 shares the CPU) must not stall the picture:
 
-- the *world* thread owns the env. It runs the commands that the API and the scene send through
-  :meth:`WorldLoop.call` (edits, resets, policy changes: each is validated against the robot as it
-  stands and takes effect at the policy's next step), and keeps the next step computed one step
-  ahead of the one on screen, as a :class:`StepRecord` (its ticks, its counters, its event);
-- the *frame* thread plays the records at a steady ``fps``: each step is shown over
-  ``max(STEP_S, ticks * TICK_S) / speed`` seconds, interpolated between the recorded ticks, and after
-  every frame it publishes an immutable :class:`Snapshot` and hands it to the listeners (the viser
-  scene). The counters in a snapshot belong to the step on screen, so the page never runs ahead of
-  the picture.
+- the *world* thread (here) owns the env. It runs the commands that the API and the scene send
+  through :meth:`WorldLoop.call` (edits, resets, policy changes: each is validated against the robot
+  as it stands and takes effect at the policy's next step), and keeps the next step computed one
+  step ahead of the one on screen, as a :class:`StepRecord` (its ticks, its counters, its event);
+- the *frame* thread (``playback.py``) plays the records at a steady ``fps`` and publishes a
+  :class:`Snapshot` after every frame.
+
+The map and its edits are ``editing.py``'s, the records and snapshots ``records.py``'s: the loop is
+those parts put together (:class:`MapEditing`, :class:`Playback`) round the world thread.
 
 After a clash the step plays up to the clash, holds for ``CLASH_HOLD_S``, and the robot goes back to
 the map's start. A policy or env error is caught, reported as the event ``"error"``, and the
@@ -32,41 +32,27 @@ import traceback
 from collections import deque
 from collections.abc import Callable
 from concurrent.futures import Future
-from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
 import numpy as np
 
+from hexsandbox.app.editing import EditError, MapEditing
+from hexsandbox.app.playback import SPEEDS, Playback
+from hexsandbox.app.records import Counters, MapItem, Snapshot, StepRecord
 from hexsandbox.controllers.base import Policy
-from hexsandbox.core.maps import (
-    AREA,
-    MAX_OBSTACLES,
-    MAX_TARGETS,
-    Cylinder,
-    Map,
-    MapError,
-    Target,
-    Wall,
-    check_item_limits,
-    check_limits,
-    clearance,
-)
+from hexsandbox.core.maps import AREA, Map
 from hexsandbox.core.obs import OBS_SLICES
 from hexsandbox.core.robot import GROUP_A, GROUP_B
 from hexsandbox.env import HexapodNavEnv
-from hexsandbox.world.gait import rpy_to_matrix
-from hexsandbox.world.obstacles import Obstacles
-from hexsandbox.world.step import CLASH_EVENTS, reset_state, robot_hits
 
 T = TypeVar("T")
-MapItem = Cylinder | Wall | Target
+__all__ = ["SPEEDS", "Busy", "EditError", "MapItem", "Snapshot", "WorldLoop"]  # what the app imports
 
 FPS = 40.0  # frames published per second (scene updates) [1/s]
 TICK_S = 0.01  # robot time of one controller tick (paper dt = 10 ms) [s]
 STEP_S = 0.5  # shortest on-screen duration of one step at speed 1 [s]
 START_HOLD_S = 0.4  # the start pose stays on screen this long after a reset [s]
 CLASH_HOLD_S = 1.2  # the clash pose stays on screen this long before the reset [s]
-SPEEDS = (0.1, 10.0)  # allowed playback speed range, times real time
 BOUND = AREA  # objects must lie within |x|, |y| <= BOUND of the origin [m] (hexsandbox.core.maps)
 TRAIL_LEN = 2000  # body positions kept for the trail (one per step)
 CONTACTS_LEN = 3000  # footholds kept for the contact marks (three per step)
@@ -75,91 +61,11 @@ MAX_BATCH = 64  # commands run between two steps at most (then one commit: env m
 COMMIT_PERIOD_S = 0.05  # batches of commands come at most this often [s]
 
 
-class EditError(ValueError):
-    """An edit the world refuses; the message starts with the field and says why. Nothing changed."""
-
-
 class Busy(RuntimeError):
     """The world did not take the command in time (or is not running); it was not applied."""
 
 
-def check_map(robot: Any, wcfg: Any, world_map: Map) -> None:
-    """Everything a map must pass before a world plays it, whichever way it came (the API, a saved map,
-    a file at start-up): the limits of :func:`hexsandbox.core.maps.check_limits`, and the robot's
-    start pose clear of every obstacle. :class:`EditError` names the field."""
-    try:
-        check_limits(world_map)
-    except MapError as e:
-        raise EditError(str(e)) from None
-    start = np.array([[world_map.start.x, world_map.start.y, world_map.start.yaw]])
-    obstacles = Obstacles.from_maps([world_map])
-    s = reset_state(robot, start, obstacles, wcfg)
-    hit, _, detail = robot_hits(robot, s.position, s.rotation, s.feet_body, obstacles, wcfg)
-    if hit[0] >= 0:
-        raise EditError(f"obstacles[{hit[0]}]: the map's start is not free ({detail[0]})")
-
-
-@dataclass(frozen=True)
-class Counters:
-    """Episode and session counters as of the end of one step."""
-
-    step: int = 0  # HLC steps since the server started
-    episode: int = 0  # episodes started (after clashes, truncations, resets, map loads)
-    episode_steps: int = 0  # steps in this episode
-    targets_reached: int = 0  # targets reached in this episode
-    targets_total: int = 0  # targets reached since the server started
-    clashes: dict[str, int] = field(default_factory=lambda: {e: 0 for e in CLASH_EVENTS})  # by event
-    last_event: str | None = None  # the last "target", clash event or "error"
-    last_detail: str = ""  # the world's sentence about it
-    last_event_step: int = 0  # the step it happened at
-    llc_error: float = 0.0  # the LLC's mean foot error in this step [m]
-    foot_slip: float = 0.0  # largest stance-fit residual in this step [m]
-    step_latency_ms: float = 0.0  # wall time of this step's policy + env call [ms]
-
-
-@dataclass(frozen=True)
-class StepRecord:
-    """One step as the frame thread shows it: keyframes from the pose before the step to its end."""
-
-    body_pose: np.ndarray  # (K, 6) x, y, z [m], roll, pitch, yaw [rad]; K = ticks + 1
-    feet_body: np.ndarray  # (K, 6, 3) feet in BCS [m]
-    swing: tuple[int, ...]  # legs swinging in this step (empty for a rest pose)
-    duration_s: float  # on-screen time at speed 1 [s]
-    hold_s: float  # pause on the last keyframe before the next record [s]
-    counters: Counters
-    target: np.ndarray  # (2,) world xy of the target after this step [m]
-    height_map: np.ndarray  # (1744,) the observation's height map after this step [m]
-    obs_pose: np.ndarray  # (6,) body pose the height map was taken at
-    footholds: np.ndarray  # (3, 3) x, y [m], leg index of the feet this step put down; (0, 3) if none
-    reset: bool  # a new episode starts here: the trail starts over
-    end: tuple[np.ndarray, np.ndarray, np.ndarray]  # (1, 3), (1, 3, 3), (1, 6, 3) robot after the step
-
-
-@dataclass(frozen=True)
-class Snapshot:
-    """The world at one frame. Arrays are never modified after publishing."""
-
-    frame: int  # frames published so far
-    time: float  # monotonic time of the frame [s]
-    map: Map  # the map being played
-    objects: tuple[tuple[int, MapItem], ...]  # (id, obstacle or target) in map order
-    map_version: int  # increases with every accepted edit or map load
-    body_pose: np.ndarray  # (6,) x, y, z [m], roll, pitch, yaw [rad] on screen
-    feet_body: np.ndarray  # (6, 3) feet in BCS on screen [m]
-    swing: tuple[int, ...]  # legs swinging on screen
-    target: np.ndarray  # (2,) world xy of the current target [m]
-    height_map: np.ndarray  # (1744,) the policy's height-map observation [m]
-    height_map_pose: np.ndarray  # (6,) body pose it was taken at
-    trail: np.ndarray  # (K, 3) body position at the end of each step of this episode [m]
-    contacts: np.ndarray  # (C, 3) footholds: x, y [m] and leg index
-    trail_version: int  # increases when trail or contacts change
-    counters: Counters  # of the step on screen
-    playing: bool
-    speed: float
-    policy: str  # menu name of the policy in control
-
-
-class WorldLoop:
+class WorldLoop(MapEditing, Playback):
     """Owns ``env`` and ``policy``. :meth:`start` runs both threads, :meth:`stop` joins them."""
 
     def __init__(
@@ -286,77 +192,8 @@ class WorldLoop:
 
     # --- commands: run them through call() ------------------------------------------------
 
-    def add_object(self, item: MapItem) -> int:
-        if isinstance(item, Target) and len(self.map.targets) >= MAX_TARGETS:
-            raise EditError(f"targets: the map has the most targets it may have ({MAX_TARGETS})")
-        if not isinstance(item, Target) and len(self.map.obstacles) >= MAX_OBSTACLES:
-            raise EditError(f"obstacles: the map has the most obstacles it may have ({MAX_OBSTACLES})")
-        self._check_item(item)
-        new_id = self._next_id
-        self._apply_objects({**self._items, new_id: item})
-        self._next_id += 1
-        return new_id
-
-    def update_object(self, obj_id: int, changes: dict[str, Any]) -> MapItem:
-        old = self._item(obj_id)
-        names = [f.name for f in dataclasses.fields(old)]
-        for key in changes:
-            if key not in names:
-                raise EditError(f"{key}: a {_kind(old)} has no field {key!r} (fields: {', '.join(names)})")
-        try:
-            new = dataclasses.replace(old, **changes)
-        except MapError as e:
-            raise EditError(str(e)) from None
-        self._check_item(new)
-        self._apply_objects({**self._items, obj_id: new})
-        return new
-
-    def delete_object(self, obj_id: int) -> None:
-        self._item(obj_id)
-        self._apply_objects({k: v for k, v in self._items.items() if k != obj_id})
-
-    def clear_objects(self) -> None:
-        self._apply_objects({})
-
-    def load_map(self, world_map: Map) -> None:
-        """A whole new map: the robot goes to its start. It must pass :func:`check_map`, and the world
-        must take one step on it (a trial step, never shown) before it becomes the live map; a refused
-        map leaves the world as it was."""
-        check_map(self._robot, self._wcfg, world_map)
-        try:
-            obs, _ = self.env.reset(seed=self._seed, options={"map": world_map})
-            self.env.step(self.policy.act(obs[None], self.env.state)[0])
-        except Exception as e:
-            self._reset_episode()  # the old map, from its start: the env's state was the trial's
-            raise EditError(f"map: the world cannot step on it ({type(e).__name__}: {e})") from None
-        self._set_objects(world_map)
-        self._reset_episode()  # the env has it now; the disk gets it at the batch's commit
-        self._dirty, self._unsaved = False, True
-
     def set_policy(self, policy: Policy, name: str) -> None:
         self.policy, self.policy_name = policy, name
-
-    def playback(self, action: str, speed: float | None = None) -> None:
-        """``play``, ``pause``, ``step`` (one step, then pause), ``reset`` (back to the map start) or
-        ``speed`` (set ``speed``, times real time)."""
-        if action == "reset":
-            self._reset_episode()
-            return
-        with self._lock:
-            if action == "play":
-                self.playing, self._single_step = True, False
-            elif action == "pause":
-                self.playing, self._single_step = False, False
-            elif action == "step":  # the rest of the step on screen at once, then one more step
-                rec = self._records[0]
-                self._t = max(self._t, rec.duration_s + rec.hold_s)
-                self.playing, self._single_step, self._pause_at = True, True, self._seq + 1
-            elif action == "speed":
-                if speed is None or not SPEEDS[0] <= speed <= SPEEDS[1]:
-                    raise EditError(f"speed: must be in [{SPEEDS[0]}, {SPEEDS[1]}], got {speed!r}")
-                self.speed = float(speed)
-            else:
-                raise EditError(f"action: must be play, pause, step, reset or speed, got {action!r}")
 
     # --- the world thread -----------------------------------------------------------------
 
@@ -507,152 +344,4 @@ class WorldLoop:
             self._contacts.clear()
             self._trail_version += 1
 
-    # --- the frame thread -----------------------------------------------------------------
 
-    def _frame_thread(self) -> None:
-        period = 1.0 / self.fps
-        deadline = time.monotonic()
-        while not self._stop.is_set():
-            self._advance(period)
-            self._publish()
-            snap = self._snapshot
-            for fn in self._listeners:
-                try:
-                    fn(snap)  # type: ignore[arg-type]
-                except Exception:  # a listener's bug (a client gone mid-update) must not stop playback
-                    traceback.print_exc(file=sys.stderr)
-            deadline += period
-            # A late frame (the CPU was busy) moves the clock on instead of rushing to catch up.
-            deadline = max(deadline, time.monotonic() - period)
-            self._stop.wait(max(0.0, deadline - time.monotonic()))
-
-    def _advance(self, dt: float) -> None:
-        with self._lock:
-            if not self.playing:
-                return
-            self._t += dt * self.speed
-            while len(self._records) > 1:
-                rec = self._records[0]
-                if self._t < rec.duration_s + rec.hold_s:
-                    return
-                if self._single_step and self._seq >= self._pause_at and rec.duration_s > 0:
-                    self.playing = self._single_step = False  # the requested step has been shown
-                    self._t = rec.duration_s + rec.hold_s
-                    return
-                self._t -= rec.duration_s + rec.hold_s
-                self._records.popleft()
-                self._seq += 1
-                self._wake.set()
-                self._on_shown_start(self._records[0])
-            self._t = min(self._t, self._records[0].duration_s + self._records[0].hold_s)
-
-    def _on_shown_start(self, rec: StepRecord) -> None:
-        """A record comes on screen: its trail point and footholds join the marks."""
-        if rec.reset:
-            self._trail.clear()
-            self._contacts.clear()
-        self._trail.append(rec.obs_pose[:3])
-        self._contacts.extend(rec.footholds)
-        self._trail_version += 1
-
-    def _publish(self) -> None:
-        with self._lock:
-            rec = self._records[0]
-            pose, feet = _interpolate(rec, self._t)
-            now = time.monotonic()
-            self._frame += 1
-            self._frame_times.append(now)
-            self._snapshot = Snapshot(
-                frame=self._frame,
-                time=now,
-                map=self.map,
-                objects=tuple(self._items.items()),
-                map_version=self._map_version,
-                body_pose=pose,
-                feet_body=feet,
-                swing=rec.swing if self._t < rec.duration_s else (),
-                target=rec.target,
-                height_map=rec.height_map,
-                height_map_pose=rec.obs_pose,
-                trail=np.array(self._trail).reshape(-1, 3),
-                contacts=np.array(self._contacts).reshape(-1, 3),
-                trail_version=self._trail_version,
-                counters=rec.counters,
-                playing=self.playing,
-                speed=self.speed,
-                policy=self.policy_name,
-            )
-
-    # --- the map as objects with ids ------------------------------------------------------
-
-    def _set_objects(self, world_map: Map) -> None:
-        items: list[MapItem] = [*world_map.obstacles, *world_map.targets]
-        with self._lock:
-            self._items: dict[int, MapItem] = dict(enumerate(items, start=1))
-            self._next_id = len(items) + 1
-            self.map = world_map
-            self._map_version = getattr(self, "_map_version", 0) + 1
-
-    def _apply_objects(self, items: dict[int, MapItem]) -> None:
-        """The new map at once for the next edits and the page; the env and the disk get it at the
-        batch's commit (:meth:`_run_commands`), before any step and before the edit is answered."""
-        obstacles = [v for v in items.values() if not isinstance(v, Target)]
-        targets = [v for v in items.values() if isinstance(v, Target)]
-        world_map = dataclasses.replace(self.map, targets=tuple(targets), obstacles=tuple(obstacles))
-        with self._lock:
-            self._items = items
-            self.map = world_map
-            self._map_version += 1
-        self._dirty = True
-
-    def _notify_edit(self) -> None:
-        if self.on_edit is not None:
-            self.on_edit(self.map)
-
-    def _item(self, obj_id: int) -> MapItem:
-        if obj_id not in self._items:
-            raise KeyError(f"no object with id {obj_id}")
-        return self._items[obj_id]
-
-    def _check_item(self, item: MapItem) -> None:
-        """Within the area and the size limits; an obstacle must not touch the robot -- as on screen, at the
-        end of every step still to be shown, and as the env has it now; a target must not be inside an
-        obstacle."""
-        try:
-            check_item_limits(item)
-        except MapError as e:
-            raise EditError(str(e)) from None
-        if isinstance(item, Target):
-            if clearance(self.map, item.x, item.y) <= 0.0:
-                raise EditError("x: the target is inside an obstacle")
-            return
-        obstacles = Obstacles.from_maps([[item]])
-        shown = self.snapshot()
-        s = self.env.state
-        with self._lock:
-            poses = [rec.end for rec in self._records]
-        pose = shown.body_pose[None]
-        poses += [(pose[:, :3], rpy_to_matrix(pose[:, 3:]), shown.feet_body[None]),
-                  (s.position, s.rotation, s.feet_body)]  # fmt: skip
-        for position, rotation, feet_body in poses:
-            hit, part, _ = robot_hits(self._robot, position, rotation, feet_body, obstacles, self._wcfg)
-            if hit[0] >= 0:
-                raise EditError(f"x: the {item.kind} would touch the robot ({part[0]})")
-
-
-def _kind(item: MapItem) -> str:
-    return "target" if isinstance(item, Target) else item.kind
-
-
-def _interpolate(rec: StepRecord, t: float) -> tuple[np.ndarray, np.ndarray]:
-    """Body pose ``(6,)`` and feet ``(6, 3)`` at time ``t`` into the record, between keyframes."""
-    k = len(rec.body_pose)
-    if k == 1 or rec.duration_s <= 0.0:
-        return rec.body_pose[-1], rec.feet_body[-1]
-    u = min(1.0, max(0.0, t / rec.duration_s)) * (k - 1)
-    i = min(k - 2, math.floor(u))
-    w = u - i
-    a, b = rec.body_pose[i], rec.body_pose[i + 1]
-    delta = b - a
-    delta[3:] = (delta[3:] + math.pi) % (2 * math.pi) - math.pi  # angles the short way round
-    return a + w * delta, (1 - w) * rec.feet_body[i] + w * rec.feet_body[i + 1]

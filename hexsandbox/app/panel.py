@@ -57,6 +57,7 @@ class ControlPanel:
         self._status_text = ""
         self._event_step = snap.counters.last_event_step
         self._policy = snap.policy
+        self._map_loads = snap.map_loads
 
     def build_status(self, gui: viser.GuiApi) -> None:
         self.status = gui.add_markdown("Starting...")
@@ -104,6 +105,11 @@ class ControlPanel:
             self._policy = snap.policy
             self.policy_menu.value = snap.policy
             notify_all(self.server, "Policy", f"{snap.policy} is in control", seconds=4.0)
+        if snap.map_loads != self._map_loads:
+            self._map_loads = snap.map_loads
+            m = snap.map
+            notify_all(self.server, "Map loaded", f"{m.name}: {len(m.obstacles)} obstacles, {len(m.targets)} "
+                       "targets; the robot starts at the map's start", seconds=5.0)  # fmt: skip
         if refresh:
             text = status_text(snap, self.sb.loop.latency_stats())
             if text != self._status_text:

@@ -17,7 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from hexsandbox.app.loop import EditError, MapItem, Snapshot, WorldLoop, check_map
+from hexsandbox.app.editing import check_map
+from hexsandbox.app.loop import EditError, MapItem, Snapshot, WorldLoop
 from hexsandbox.app.runs import RunInfo, RunManager, RunRequest, train_command
 from hexsandbox.app.store import DataStore
 from hexsandbox.controllers.base import Policy

@@ -48,8 +48,10 @@ class TrainingPanel:
     def build_panel(self, gui: viser.GuiApi) -> None:
         self.minutes = gui.add_slider("Minutes", min=1.0, max=MAX_MINUTES, step=1.0, initial_value=5.0)
         with gui.add_folder("Train on this map"):
-            gui.add_markdown("Fine-tune a policy on the map being played, with the shipped policy's recipe; "
-                             "it is validated on the map before it starts and every minute.")  # fmt: skip
+            gui.add_markdown(
+                "Fine-tune a policy on the map being played, with the shipped policy's recipe; it is "
+                "validated on the map before it starts and every two minutes."
+            )
             sources = fine_tune_sources(self.sb) or ["shipped"]
             self.source = gui.add_dropdown("Start from", sources, initial_value=sources[0])
             self.mix = gui.add_dropdown("Maps", tuple(MIXES), initial_value=next(iter(MIXES)))

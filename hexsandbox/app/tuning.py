@@ -3,7 +3,7 @@
 A fine-tune starts from a policy of the menu (the shipped one or a run's) and trains it on the map
 being played -- alone or mixed with random maps -- with the recipe that made the shipped policy
 (``dagger-step``: DAgger labels from the stepping planner, the foothold term, the safety layer).
-It validates on the map every minute, starting before the first step: the first validation is the
+It validates on the map every two minutes, starting before the first step: the first validation is the
 policy's success on the map *before*, the best one is the policy it offers to the menu, *after*.
 """
 
@@ -15,8 +15,8 @@ from hexsandbox.core.paths import POLICY_DIR
 
 FINE_TUNE_CONFIG = "dagger-step"  # the shipped policy's recipe
 FINE_TUNE_SETTINGS = (
-    "eval_every_s=60",  # validate on the map every minute: the curves' validation success
-    "eval_episodes=10",  # episodes on the map per validation: its success rate
+    "eval_every_s=120",  # validate on the map every two minutes: the curves' validation success
+    "eval_episodes=4",  # episodes on the map per validation (a few: each is up to 200 policy steps)
     "demo_transitions=4000",  # a small demonstration memory: a fine-tune of minutes cannot wait for 30k
 )
 
