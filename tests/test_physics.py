@@ -74,11 +74,12 @@ def test_every_shipped_map_compiles(robot, name):
     m = builtin_map(name)
     sim = Sim(robot, m.obstacles, PhysicsConfig(), WorldConfig())
     assert sim.n_obstacles == len(m.obstacles)
+    mujoco.mj_forward(sim.model, sim.data)
     for k, ob in enumerate(m.obstacles):
-        g = sim.model.geom(f"obstacle_{k}")
-        top = g.pos[2] + g.size[1 if ob.kind == "cylinder" else 2]
-        assert top == pytest.approx(ob.height)
-        np.testing.assert_allclose(g.pos[:2], [ob.x, ob.y])
+        size, pos = sim.model.geom(f"obstacle_{k}").size, sim.data.geom(f"obstacle_{k}").xpos
+        assert pos[2] + size[1 if ob.kind == "cylinder" else 2] == pytest.approx(ob.height)  # its top
+        assert pos[2] - size[1 if ob.kind == "cylinder" else 2] == pytest.approx(-PhysicsConfig().sole_radius)
+        np.testing.assert_allclose(pos[:2], [ob.x, ob.y])
 
 
 def _walk(robot, controller, action, steps, obstacles=()):

@@ -14,8 +14,9 @@ from dataclasses import dataclass
 class PhysicsConfig:
     """How the kinematic world's step becomes time, forces and contacts."""
 
-    seconds_per_waypoint: float = 0.25
-    """Time scale: simulated time given to each gait waypoint [s] (7 waypoints: 1.75 s per HLC step)."""
+    seconds_per_waypoint: float = 0.2
+    """Time scale: simulated time per gait waypoint [s] (7 waypoints: 1.4 s per HLC step; 0.25 walks
+    the same to 0.1 mm, 0.1 shakes the robot)."""
     settle_fraction: float = 0.1
     """Last share of the step's time in which every target holds still, so the feet settle."""
     double_support_fraction: float = 0.2

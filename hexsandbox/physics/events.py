@@ -35,7 +35,7 @@ def obstacle_contact(sim: Sim, swing: np.ndarray) -> Event | None:
     """The first contact (in MuJoCo's order) of a robot geom with an obstacle, or None. ``swing``:
     the legs in swing now (their feet are "swing foot")."""
     d = sim.data
-    if d.ncon == 0:
+    if d.ncon == 0 or sim.n_obstacles == 0:
         return None
     geoms = d.contact.geom
     ob = sim.obstacle_of[geoms]  # (ncon, 2)
@@ -60,9 +60,10 @@ def support_feet(sim: Sim, cfg: PhysicsConfig) -> np.ndarray:
     out = np.zeros(6, dtype=bool)
     if d.ncon == 0:
         return out
-    geoms = d.contact.geom
+    contact = d.contact
+    geoms = contact.geom
     legs = sim.sole_leg[geoms].max(1)
-    normal = d.efc_force[d.contact.efc_address]  # elliptic cones: the normal force comes first
+    normal = d.efc_force[contact.efc_address]  # elliptic cones: the normal force comes first
     out[legs[(legs >= 0) & (geoms.min(1) == sim.ground) & (normal > cfg.support_force)]] = True
     return out
 

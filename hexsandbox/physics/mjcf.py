@@ -187,13 +187,13 @@ def robot_mjcf(
         half_h = (ob.height - bottom) / 2
         common = {"name": f"obstacle_{k}", "contype": str(OBSTACLE), "conaffinity": str(SOLE | SHELL),
                   "friction": _f([cfg.friction, 0.005, 0.0001])}  # fmt: skip
+        # Each in a static body of its own, so that MuJoCo's broad phase skips the ones far away.
+        holder = ET.SubElement(wb, "body", name=f"obstacle_{k}", pos=_f([ob.x, ob.y, bottom + half_h]))
         if isinstance(ob, Cylinder):
-            ET.SubElement(wb, "geom", type="cylinder", size=_f([ob.radius, half_h]),
-                          pos=_f([ob.x, ob.y, bottom + half_h]), **common)  # fmt: skip
+            ET.SubElement(holder, "geom", type="cylinder", size=_f([ob.radius, half_h]), **common)
         else:
-            ET.SubElement(wb, "geom", type="box", size=_f([ob.length / 2, ob.thickness / 2, half_h]),
-                          pos=_f([ob.x, ob.y, bottom + half_h]), quat=_f(quat(_rz(ob.yaw))),
-                          **common)  # fmt: skip
+            ET.SubElement(holder, "geom", type="box", size=_f([ob.length / 2, ob.thickness / 2, half_h]),
+                          quat=_f(quat(_rz(ob.yaw))), **common)  # fmt: skip
     x, y, yaw = start
     body = ET.SubElement(wb, "body", name=BODY_NAME, pos=_f([x, y, world.gait.hip_height]),
                          quat=_f(quat(_rz(yaw))))  # fmt: skip
