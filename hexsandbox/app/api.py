@@ -28,6 +28,7 @@ from hexsandbox.app.loop import SPEEDS, EditError
 from hexsandbox.app.runs import CONFIGS, MAX_MINUTES, REWARDS, RunConflict, RunError, RunInfo, RunRequest
 from hexsandbox.app.sandbox import PolicyError, Sandbox
 from hexsandbox.app.store import StoreError
+from hexsandbox.app.tuning import fine_tune_request
 from hexsandbox.core.maps import MapError
 from hexsandbox.core.paths import STATIC_DIR
 
@@ -91,6 +92,11 @@ class RunIn(_Strict):
     reward: Literal[REWARDS] = "paper"  # type: ignore[valid-type]
     minutes: float = Field(5.0, gt=0, le=MAX_MINUTES, description="wall-clock budget [min]")
     name: str | None = Field(None, description="run name (default: config-reward-time)")
+    init_from: str | None = Field(
+        None, description="a learned policy of GET /api/policies (shipped, run:NAME) to fine-tune; with it "
+        "the run trains on the map being played with the shipped policy's recipe (config is ignored)")
+    map_fraction: float = Field(1.0, gt=0, le=1, description="share of a fine-tune's episodes on the map "
+                                "being played; the rest on random maps")  # fmt: skip
 
 
 def _refused(e: Exception) -> HTTPException:
@@ -231,7 +237,11 @@ def create_app(sandbox: Sandbox, viser_port: int | None = None, access: Access |
     @app.post("/api/runs", status_code=201, summary="start a training run (one at a time)")
     def start_run(body: RunIn) -> dict[str, Any]:
         try:
-            info = sandbox.start_run(RunRequest(body.config, body.reward, body.minutes), body.name)
+            request = RunRequest(body.config, body.reward, body.minutes)
+            if body.init_from is not None:  # train on this map
+                request = fine_tune_request(sandbox, body.init_from, body.minutes, body.map_fraction,
+                                            body.reward)  # fmt: skip
+            info = sandbox.start_run(request, body.name)
         except RunConflict as e:
             raise HTTPException(409, str(e)) from None
         except RunError as e:

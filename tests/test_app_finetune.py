@@ -1,0 +1,63 @@
+"""Train on this map through ``POST /api/runs``: a run that starts from a policy of the menu and
+trains on the map being played (the trainer stands in: it records the command line it was given)."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+from fastapi.testclient import TestClient
+
+from hexsandbox.app.api import create_app
+from hexsandbox.app.runs import RunRequest, train_command
+from hexsandbox.app.sandbox import Sandbox
+from hexsandbox.app.tuning import FINE_TUNE_CONFIG
+from hexsandbox.core.paths import POLICY_DIR
+
+RECORD = ("import json, pathlib, sys; "
+          "pathlib.Path(sys.argv[1], 'argv.json').write_text(json.dumps(sys.argv[2:]))")
+
+
+def recording_command(request: RunRequest, out: Path) -> list[str]:
+    return [sys.executable, "-c", RECORD, str(out), *train_command(request, out)[3:]]
+
+
+@pytest.fixture
+def app(tmp_path: Path):
+    sb = Sandbox(tmp_path, policy="greedy", leg_controller="exact", train_command=recording_command)
+    sb.start()
+    with TestClient(create_app(sb)) as client:
+        yield sb, client
+    sb.stop()
+
+
+@pytest.mark.skipif(not (POLICY_DIR / "hlc.pt").exists(), reason="no shipped policy in this checkout")
+def test_a_run_can_start_from_a_policy_on_this_map(app) -> None:
+    sb, client = app
+    client.post("/api/objects", json={"kind": "cylinder", "x": 4.0, "y": 4.0, "radius": 0.3, "height": 0.9})
+    body = {"init_from": "shipped", "minutes": 2, "map_fraction": 0.5, "name": "ft1"}
+    r = client.post("/api/runs", json=body)
+    assert r.status_code == 201, r.text
+    info = sb.runs.wait("ft1", timeout=20)
+    assert info.status == "finished" and info.request.config == FINE_TUNE_CONFIG
+    run_dir = sb.store.run_dir("ft1")
+    assert json.loads((run_dir / "map.json").read_text()) == client.get("/api/map").json()  # this map
+    argv = json.loads((run_dir / "argv.json").read_text())
+    assert argv[argv.index("--init-from") + 1] == str(POLICY_DIR / "hlc.pt")
+    assert argv[argv.index("--maps") + 1] == str(run_dir / "map.json")
+    assert argv[argv.index("--map-fraction") + 1] == "0.5"
+    assert argv[argv.index("--config") + 1] == "dagger-step"
+    assert "eval_every_s=120" in argv  # validated on the map: before and after
+    again = RunRequest(**{**json.loads((run_dir / "run.json").read_text())["request"]})
+    assert again.train_map == info.request.train_map  # run.json keeps the request (a restart lists it)
+
+
+def test_a_fine_tune_from_something_else_is_refused(app) -> None:
+    _, client = app
+    for bad in ("greedy", "run:nothere", "planner"):
+        r = client.post("/api/runs", json={"init_from": bad, "minutes": 1})
+        assert r.status_code == 422 and r.json()["detail"].startswith("init_from"), r.text
+    r = client.post("/api/runs", json={"init_from": "shipped", "minutes": 1, "map_fraction": 0})
+    assert r.status_code == 422
