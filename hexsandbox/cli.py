@@ -18,6 +18,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "plot": ("hexsandbox.evaluation.plot", "draw learning curves of training runs as PNG"),
     "ship": ("hexsandbox.evaluation.ship",
              "make a training run's policy the shipped one, with its evaluation"),
+    "sweep": ("hexsandbox.learning.sweep", "grid or random search over training settings x seeds (Ray Tune)"),
     "train-llc": ("hexsandbox.learning.llc_train", "train the learned low-level (leg) controller"),
     "bench": ("hexsandbox.bench", "benchmarks: env, llc, serve"),
 }

@@ -30,6 +30,7 @@ Code (the web app, the README tables) calls :func:`evaluate`; the CLI calls :fun
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import sys
 from collections import Counter
@@ -174,11 +175,16 @@ def evaluate(
     num_envs: int = 16,
     record: bool = False,
     config: EnvConfig | None = None,
+    part: tuple[int, int] | None = None,
 ) -> EvalResult:
     """Run ``episodes`` episodes (default ``len(maps)``; episode ``k`` on ``maps[k % len(maps)]``)
     of ``policy``, ``num_envs`` at a time. ``seed`` seeds the random targets (episode ``k`` draws
     from ``default_rng([seed, k])``). ``record=True`` keeps each episode's trajectory in
-    ``EvalResult.records`` (for :func:`hexsandbox.evaluation.topview.plot_topview`)."""
+    ``EvalResult.records`` (for :func:`hexsandbox.evaluation.topview.plot_topview`). ``part=(a, b)``
+    runs only episodes ``a .. b-1`` of the evaluation, still ``min(num_envs, episodes)`` worlds at a
+    time (the surplus idle): torch's float32 matmul rounds differently for other batch sizes, so only
+    the same batch size gives each episode bit for bit the numbers of the whole run
+    (``hexsandbox.evaluation.parallel`` merges the parts)."""
     maps = list(maps)
     if not maps:
         raise ValueError("evaluate: no maps given")
@@ -190,12 +196,15 @@ def evaluate(
         if max_steps < 1:
             raise ValueError(f"evaluate: max_steps must be >= 1, got {max_steps}")
         cfg = EnvConfig(**{**cfg.__dict__, "max_steps": max_steps})
+    lo, hi = (0, episodes) if part is None else part
+    if not 0 <= lo < hi <= episodes:
+        raise ValueError(f"evaluate: part must be (a, b) with 0 <= a < b <= {episodes}, got {part}")
     n = min(num_envs, episodes)
     core = NavCore(n, leg_controller, "paper", cfg)
     running: list[_Running | None] = [None] * n
-    summaries: list[EpisodeSummary | None] = [None] * episodes
-    records: list[EpisodeRecord | None] = [None] * episodes
-    pending = iter(range(episodes))
+    summaries: list[EpisodeSummary | None] = [None] * (hi - lo)
+    records: list[EpisodeRecord | None] = [None] * (hi - lo)
+    pending = iter(range(lo, hi))
 
     def start(worlds: Sequence[int]) -> None:
         """Begin the next pending episodes in ``worlds``; worlds left over go idle (reset to their
@@ -255,7 +264,7 @@ def evaluate(
                 detail = str(info["detail"][w]) if terminated[w] else ""
                 hit = int(info["obstacle"][w])
                 height = float(core.state.obstacles.height[w, hit]) if hit >= 0 else None
-                summaries[ep.index] = EpisodeSummary(
+                summaries[ep.index - lo] = EpisodeSummary(
                     ep.map.name,
                     ep.steps,
                     ep.targets,
@@ -269,7 +278,7 @@ def evaluate(
                     len(ep.crossed),
                 )
                 if record:
-                    records[ep.index] = _record(ep, core, w, clash)
+                    records[ep.index - lo] = _record(ep, core, w, clash)
                 running[w] = None
                 ended.append(int(w))
         start(ended)
@@ -392,6 +401,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-steps", type=int, default=EnvConfig().max_steps, help="HLC steps per episode")
     parser.add_argument("--num-envs", type=int, default=16, help="worlds stepped together")
     parser.add_argument(
+        "--workers",
+        type=int,
+        default=0,
+        metavar="N",
+        help="spread the episodes over N Ray workers (pip install 'hexsandbox[sweep]'), with the same "
+        "results as in one process (not so for the planners: hexsandbox.evaluation.parallel)",
+    )
+    parser.add_argument(
+        "--address", help="the Ray cluster of --workers (default: RAY_ADDRESS, else a local Ray)"
+    )
+    parser.add_argument(
         "--no-correction",
         action="store_true",
         help="run learned policies without their foothold correction (the network's own footholds; "
@@ -465,8 +485,17 @@ def run(args: argparse.Namespace) -> int:
         return 2
     label = " ".join(args.maps)
     results = {}
+    pool = None
+    if args.workers or args.address:
+        from hexsandbox.evaluation.parallel import EvalPool, RayMissingError
+
+        try:
+            pool = EvalPool(args.workers, args.address)
+        except (RayMissingError, ValueError) as err:
+            print(f"hexsandbox eval: {err}", file=sys.stderr)
+            return 2
     for name, policy in zip(names, policies, strict=True):
-        result = evaluate(
+        result = (evaluate if pool is None else functools.partial(pool.evaluate, evaluate))(
             policy,
             maps,
             args.episodes,
@@ -477,6 +506,8 @@ def run(args: argparse.Namespace) -> int:
             record=bool(args.plot),
         )
         results[name] = result
+    if pool is not None:
+        pool.close()
     if args.plot:
         path = plot_topview(results[names[0]].records, Path(args.plot))
         print(f"top view written to {path}", file=sys.stderr)
