@@ -153,3 +153,34 @@ def test_camera_keeps_the_robot_in_view(tmp_path: Path) -> None:
             page.close()
     finally:
         servers.stop()
+
+
+@pytest.mark.skipif(not CHROMIUM.exists(), reason="/usr/bin/chromium is not installed")
+def test_docs_load_nothing_from_the_internet(tmp_path: Path) -> None:
+    """Issue 15, item 5: /docs was blank offline (Swagger UI's files came from a CDN)."""
+    from playwright.sync_api import sync_playwright
+
+    sb = Sandbox(tmp_path, policy="greedy", leg_controller="exact")
+    servers = start_servers(sb, port=0)
+    try:
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
+            page = browser.new_page()
+            outside: list[str] = []
+
+            def route(r) -> None:  # an offline machine: anything not local fails
+                if r.request.url.startswith(servers.url):
+                    r.continue_()
+                else:
+                    outside.append(r.request.url)
+                    r.abort()
+
+            page.route("**/*", route)
+            page.goto(servers.url + "docs")
+            page.locator(".swagger-ui .info .title").wait_for(timeout=30_000)
+            assert "hexsandbox" in page.locator(".swagger-ui .info .title").inner_text()
+            page.locator(".opblock-summary-path", has_text="/api/runs").first.wait_for(timeout=10_000)
+            assert outside == []
+            browser.close()
+    finally:
+        servers.stop()

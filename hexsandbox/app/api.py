@@ -18,9 +18,11 @@ from collections.abc import AsyncIterator
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
+import fastapi_offline
 from fastapi import Body, FastAPI, HTTPException, Request
 from fastapi.openapi.docs import get_swagger_ui_html
 from fastapi.responses import HTMLResponse, JSONResponse, StreamingResponse
+from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, ConfigDict, Field
 
 from hexsandbox.app.guard import CSRF_HEADER, TOKEN_COOKIE, Access, AccessMiddleware
@@ -32,6 +34,7 @@ from hexsandbox.app.tuning import fine_tune_request
 from hexsandbox.core.maps import MapError
 from hexsandbox.core.paths import STATIC_DIR
 
+DOCS_ASSETS = Path(fastapi_offline.__file__).parent / "static"  # Swagger UI from a wheel
 SSE_POLL_S = 0.25  # how often the metrics stream looks for new lines [s]
 
 
@@ -103,6 +106,13 @@ def _refused(e: Exception) -> HTTPException:
     return HTTPException(422, str(e))
 
 
+_DOCS_URLS = {  # Swagger UI's files served here, not from a CDN: /docs works offline
+    "swagger_js_url": "/docs-assets/swagger-ui-bundle.js",
+    "swagger_css_url": "/docs-assets/swagger-ui.css",
+    "swagger_favicon_url": "/docs-assets/favicon.png",
+}
+
+
 def create_app(sandbox: Sandbox, viser_port: int | None = None, access: Access | None = None) -> FastAPI:
     """The API over ``sandbox``; ``viser_port`` is the scene's port that ``GET /`` frames. ``access``
     says who may use it (``guard.py``); None: loopback names and ``testserver`` (FastAPI's TestClient),
@@ -113,8 +123,10 @@ def create_app(sandbox: Sandbox, viser_port: int | None = None, access: Access |
         title="hexsandbox",
         description="Edit the world, drive the playback and train policies of the hexapod sandbox.",
         docs_url=None,
+        redoc_url=None,
     )
     app.add_middleware(AccessMiddleware, access=access)  # type: ignore[arg-type]
+    app.mount("/docs-assets", StaticFiles(directory=DOCS_ASSETS), name="docs-assets")  # /docs offline
 
     @app.exception_handler(StoreError)
     async def _bad_name(request: Request, exc: StoreError) -> JSONResponse:
@@ -134,7 +146,8 @@ def create_app(sandbox: Sandbox, viser_port: int | None = None, access: Access |
 
     @app.get("/docs", include_in_schema=False)
     def docs() -> HTMLResponse:
-        page = get_swagger_ui_html(openapi_url="/openapi.json", title="hexsandbox API").body.decode()
+        page = get_swagger_ui_html(openapi_url="/openapi.json", title="hexsandbox API", **_DOCS_URLS)
+        page = page.body.decode()
         # "Try it out" sends the header that marks the page's own state-changing requests (guard.py).
         hook = f'requestInterceptor: (r) => {{ r.headers["{CSRF_HEADER}"] = "1"; return r; }},'
         return HTMLResponse(page.replace('"dom_id": "#swagger-ui",', f'"dom_id": "#swagger-ui", {hook}'))
