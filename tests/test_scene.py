@@ -135,3 +135,40 @@ def test_a_refused_size_change_names_the_size(tmp_path: Path) -> None:
         assert sb.snapshot().map_loads == loads + 1
     finally:
         sb.stop()
+
+
+class FakeClient:
+    """Stands in for a page: records its notifications."""
+
+    def __init__(self) -> None:
+        self.notes: list[tuple[str, str]] = []
+
+    def add_notification(self, title: str, body: str, **_: object) -> None:
+        self.notes.append((title, body))
+
+
+def test_smaller_things_a_newcomer_trips_over(tmp_path: Path) -> None:
+    """Issue 15, item 6: a queued target says so, objects ahead of the robot get round coordinates,
+    the speed slider goes as far as the API, the status says whose update rate it shows."""
+    from hexsandbox.app.loop import SPEEDS
+    from hexsandbox.app.panel import status_text
+
+    sb = Sandbox(tmp_path, policy="greedy", leg_controller="exact")
+    with contextlib.redirect_stdout(io.StringIO()):
+        server = viser.ViserServer(port=free_port(), verbose=False)
+    sb.start()
+    try:
+        scene = SceneView(server, sb)
+        assert scene.panel.speed.max == SPEEDS[1]
+        client = FakeClient()
+        before = len(sb.snapshot().map.targets)
+        scene.objects._add(client, "target")  # the demo map has targets: this one waits its turn
+        assert before > 0 and client.notes and client.notes[-1][0] == "Target queued"
+        for obj in sb.objects():
+            assert obj["x"] == round(obj["x"], 3) and obj["y"] == round(obj["y"], 3)
+        assert "scene updates" in status_text(sb.snapshot(), sb.loop.latency_stats())
+        assert len(scene.training.plots.returns.series) == 2  # episode, return: one line
+    finally:
+        sb.stop()
+        with contextlib.redirect_stdout(io.StringIO()):
+            server.stop()

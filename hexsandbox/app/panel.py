@@ -66,9 +66,11 @@ class ControlPanel:
         buttons = gui.add_button_group("Playback", ("Play", "Pause", "Step", "Reset"))
         buttons.on_click(lambda e: safe_call(e.client, self.sb.playback, e.target.value.lower()))
         marks = ((SPEEDS[0], f"{SPEEDS[0]:g}"), (1.0, "1"), (4.0, "4"), (SPEEDS[1], f"{SPEEDS[1]:g}"))
-        speed = gui.add_slider("Speed", min=SPEEDS[0], max=SPEEDS[1], step=0.1, initial_value=1.0,
-                               marks=marks)  # fmt: skip
-        speed.on_update(lambda e: e.client and safe_call(e.client, self.sb.playback, "speed", speed.value))
+        self.speed = gui.add_slider("Speed", min=SPEEDS[0], max=SPEEDS[1], step=0.1, initial_value=1.0,
+                                    marks=marks)  # fmt: skip
+        self.speed.on_update(
+            lambda e: e.client and safe_call(e.client, self.sb.playback, "speed", self.speed.value)
+        )
         self.policy_menu = gui.add_dropdown(
             "Policy", self.sb.policy_names(), initial_value=self.sb.snapshot().policy
         )

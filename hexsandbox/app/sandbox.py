@@ -191,7 +191,8 @@ class Sandbox:
             x, y, yaw = self.loop.snapshot().body_pose[[0, 1, 5]]
             if "x" not in f and "y" not in f:
                 d = AHEAD.get(kind, 2.0)
-                f["x"], f["y"] = float(x + d * math.cos(yaw)), float(y + d * math.sin(yaw))
+                f["x"] = round(float(x + d * math.cos(yaw)), 3)  # [mm], as the page shows it
+                f["y"] = round(float(y + d * math.sin(yaw)), 3)
             if kind == "wall" and "yaw" not in f:
                 f["yaw"] = float(np.round((yaw + math.pi / 2) % math.pi, 3))  # across the robot's path
             return self.loop.add_object(build_item(kind, f))
