@@ -246,6 +246,11 @@ def _merge(
     return world.WorldState(obstacles=obstacles, **arrays)
 
 
+def _check_render_mode(render_mode: str | None) -> None:
+    if render_mode is not None:
+        raise ValueError(f"the env renders nothing itself (render_mode None), got {render_mode!r}")
+
+
 def _as_map(source: MapSource) -> Map:
     return source if isinstance(source, Map) else load_map(source)
 
@@ -272,6 +277,7 @@ class HexapodNavEnv(gym.Env):
             path to LLC weights, or a controller object.
         config: task settings (step limit, target placement, random-map density, world geometry).
         record_ticks: put the tick-by-tick trajectory of each step in ``info["ticks"]``.
+        render_mode: only None (the env draws nothing itself: ``hexsandbox serve`` shows it).
     """
 
     metadata = {"render_modes": []}  # noqa: RUF012 (gymnasium's convention)
@@ -283,7 +289,9 @@ class HexapodNavEnv(gym.Env):
         leg_controller: str | LegController = "learned",
         config: EnvConfig | None = None,
         record_ticks: bool = False,
+        render_mode: str | None = None,
     ) -> None:
+        _check_render_mode(render_mode)
         self.core = NavCore(1, leg_controller, reward, config, record_ticks)
         self.observation_space = observation_space()
         self.action_space = action_space()
@@ -334,19 +342,26 @@ class HexapodNavVectorEnv(VectorEnv):
     and ``info["final_obs"]`` holds every world's last observation of the step (equal to ``obs``
     where nothing ended); ``info["_final_obs"]`` marks the worlds that ended.
 
+    Takes the keyword arguments of :class:`HexapodNavEnv` as well, so that
+    ``gym.make_vec("hexsandbox/HexapodNav-v0", num_envs, vectorization_mode=..., **kwargs)`` means
+    the same in the ``"vector_entry_point"``, ``"sync"`` and ``"async"`` modes.
+
     Args:
         num_envs: number of worlds.
         maps: ``"random"`` draws a fresh random map per episode (``density`` obstacles per m^2);
             a sequence of maps (Map, dict or path) is cycled through, one per episode.
-        reward, leg_controller, config, record_ticks: as for :class:`HexapodNavEnv`.
+        map: one map for every episode (``HexapodNavEnv``'s argument; ``maps=[map]``).
+        reward, leg_controller, config, record_ticks, render_mode: as for :class:`HexapodNavEnv`.
+        density, max_steps: override those fields of ``config``.
+        max_episode_steps: gymnasium's name for ``max_steps`` (what ``gym.make`` takes).
         seed: seeds the maps and targets; ``reset(seed=...)`` reseeds.
     """
 
-    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}  # noqa: RUF012
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}  # noqa: RUF012
 
     def __init__(
         self,
-        num_envs: int,
+        num_envs: int = 1,
         maps: str | Sequence[MapSource] = "random",
         reward: str = "paper",
         leg_controller: str | LegController = "learned",
@@ -355,7 +370,19 @@ class HexapodNavVectorEnv(VectorEnv):
         config: EnvConfig | None = None,
         seed: int | None = None,
         record_ticks: bool = False,
+        map: MapSource | None = None,
+        max_episode_steps: int | None = None,
+        render_mode: str | None = None,
     ) -> None:
+        _check_render_mode(render_mode)
+        if map is not None:
+            if maps != "random":
+                raise ValueError("give either map (one map for every episode) or maps, not both")
+            maps = [map]
+        if max_episode_steps is not None:
+            if max_steps is not None and max_steps != max_episode_steps:
+                raise ValueError("max_steps and max_episode_steps disagree; give one")
+            max_steps = max_episode_steps
         cfg = config or EnvConfig()
         overrides = {k: v for k, v in (("density", density), ("max_steps", max_steps)) if v is not None}
         cfg = EnvConfig(**{**cfg.__dict__, **overrides})
