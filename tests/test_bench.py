@@ -1,0 +1,30 @@
+"""The bench commands run from code as from the shell (their options are parsed by the target's
+own parser, not read from sys.argv)."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import pytest
+
+from hexsandbox import cli
+
+
+def test_bench_runs_from_code_with_its_own_options(capsys: pytest.CaptureFixture[str],
+                                                  monkeypatch: pytest.MonkeyPatch) -> None:  # fmt: skip
+    monkeypatch.setattr(sys, "argv", ["pytest", "unrelated", "--words"])  # must not be read
+    assert cli.main(["bench", "env", "--json", "--sizes", "1", "--seconds", "0.2"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["sizes"]["1"]["steps"] > 0
+    assert cli.main(["bench", "geometry", "--json", "--sizes", "1", "--steps", "1", "--seconds", "0.1"]) == 0
+    assert json.loads(capsys.readouterr().out)
+
+
+def test_bench_refuses_a_bad_target_or_option(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit):
+        cli.main(["bench", "nope"])
+    assert "invalid choice" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        cli.main(["bench", "env", "--no-such-option"])
+    assert "hexsandbox bench env" in capsys.readouterr().err
