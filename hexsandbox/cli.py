@@ -19,6 +19,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "ship": ("hexsandbox.evaluation.ship",
              "make a training run's policy the shipped one, with its evaluation"),
     "sweep": ("hexsandbox.learning.sweep", "grid or random search over training settings x seeds (Ray Tune)"),
+    "sim2sim": ("hexsandbox.evaluation.sim2sim",
+                "the controllers in the physics world (MuJoCo) beside the kinematic one, same episodes"),
     "train-llc": ("hexsandbox.learning.llc_train", "train the learned low-level (leg) controller"),
     "bench": ("hexsandbox.bench", "benchmarks: env, llc, serve"),
 }

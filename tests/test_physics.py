@@ -146,3 +146,53 @@ def test_support_margin_is_the_distance_to_the_hull():
     assert support_margin(np.array([0.5, 0.2]), square) == pytest.approx(0.2)
     assert support_margin(np.array([1.3, 0.5]), square) == pytest.approx(-0.3)
     assert support_margin(np.array([0.5, 0.5]), square[:2]) == -np.inf
+
+
+def test_without_mujoco_the_error_says_how_to_install_it(monkeypatch):
+    import sys
+
+    from hexsandbox.physics import require_mujoco
+
+    monkeypatch.setitem(sys.modules, "mujoco", None)  # what an absent package looks like to import
+    with pytest.raises(ImportError, match=r"pip install 'hexsandbox\[physics\]'"):
+        require_mujoco()
+
+
+def test_an_evaluation_runs_in_physics_with_the_kinematic_outcomes():
+    """Two short episodes of the suite in both worlds: the same outcomes, and the physics figures."""
+    from hexsandbox.controllers.greedy import Greedy
+    from hexsandbox.evaluation.evaluate import METRIC_KEYS, evaluate
+    from hexsandbox.evaluation.physics_metrics import PHYSICS_KEYS
+    from hexsandbox.evaluation.sim2sim import compare, outcome
+    from hexsandbox.evaluation.suite import suite_maps
+
+    maps = suite_maps(2)
+    runs = {w: evaluate(Greedy(), maps, 2, max_steps=4, world=w, leg_controller="learned")
+            for w in ("kinematic", "physics")}  # fmt: skip
+    phys = runs["physics"].metrics()
+    assert set(METRIC_KEYS) | set(PHYSICS_KEYS) == set(phys)
+    assert set(runs["kinematic"].metrics()) == set(METRIC_KEYS)
+    assert all(np.isfinite(phys[k]) for k in PHYSICS_KEYS)
+    assert phys["tracking_p95_m"] < 2e-3 and phys["slip_p95_m"] < 7e-3
+    assert [outcome(e) for e in runs["physics"].episodes] == [outcome(e) for e in runs["kinematic"].episodes]
+    row = compare(runs["kinematic"], runs["physics"], {"kinematic": 0.01, "physics": 0.1})
+    assert row["same_outcome"] == 1.0 and row["differing"] == []
+
+
+def test_the_env_takes_world_physics_with_the_same_spaces():
+    from hexsandbox.core.maps import builtin_map
+    from hexsandbox.env import HexapodNavEnv
+
+    demo = builtin_map("demo")
+    kin, phys = HexapodNavEnv(map=demo), HexapodNavEnv(map=demo, world="physics")
+    assert phys.observation_space == kin.observation_space and phys.action_space == kin.action_space
+    obs_k, _ = kin.reset(seed=3)
+    obs_p, _ = phys.reset(seed=3)
+    np.testing.assert_array_equal(obs_p, obs_k)  # the same start: the robot stands in the reference stance
+    action = np.array([0.5, 0.0, 0.5, 0.0, 0.5, 0.0], dtype=np.float32)
+    obs_p, _, terminated, _, info = phys.step(action)
+    obs_k, *_ = kin.step(action)
+    assert phys.observation_space.contains(obs_p) and not terminated
+    assert set(info["physics"]) >= {"slip", "tracking", "body_error", "peak_force"}
+    # One step later the two worlds' bodies are within a few millimetres of each other.
+    assert np.linalg.norm(info["body_pose"][:3] - kin.state.position[0]) < 5e-3

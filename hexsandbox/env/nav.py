@@ -29,13 +29,14 @@ same episode.
 ``reward_terms``, ``llc_error`` [m] (mean distance between a foot and its waypoint when the leg
 controller left it), ``llc_ticks``, ``foot_slip`` [m], ``target`` (x, y), ``steps``; with
 ``record_ticks=True`` also ``ticks``: the tick-by-tick ``body_pose`` (T, 6), ``feet_body``
-(T, 6, 3), ``actuator_lengths`` (T, 6, 3) of the step.
+(T, 6, 3), ``actuator_lengths`` (T, 6, 3) of the step; in the physics world (``world="physics"``)
+also ``physics``: what only it measures (``hexsandbox.physics.step.PhysicsStepInfo.measures``).
 """
 
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -46,7 +47,8 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from hexsandbox.controllers.leg import make_leg_controller
 from hexsandbox.core.maps import Map, load_map, random_map, random_target
 from hexsandbox.core.obs import ACT_SIZE, OBS_SIZE, action_to_footholds, build_obs
-from hexsandbox.core.robot import load_robot
+from hexsandbox.core.robot import Robot, load_robot
+from hexsandbox.physics.step import PhysicsWorld
 from hexsandbox.world import step as world
 from hexsandbox.world.heightmap import height_map
 from hexsandbox.world.obstacles import Obstacles
@@ -88,9 +90,12 @@ class NavCore:
         reward: str = "paper",
         config: EnvConfig | None = None,
         record_ticks: bool = False,
+        world_kind: str = "kinematic",
     ) -> None:
         self.robot = load_robot()
         self.config = config or EnvConfig()
+        self.world_kind = world_kind
+        self.world = world_step(world_kind, self.robot)
         self.controller = make_leg_controller(leg_controller, self.robot)
         self.reward = _check_reward(reward)
         self.record_ticks = record_ticks
@@ -178,7 +183,7 @@ class NavCore:
         to_target = self.target - s0.position[:, :2]
         d_prev = np.linalg.norm(to_target, axis=-1)
         toward = to_target / np.maximum(d_prev, 1e-9)[:, None]
-        self.state, info = world.step(
+        self.state, info = self.world(
             self.robot, s0, footholds, self.controller, self.config.world, self.record_ticks
         )
         s1 = self.state
@@ -221,11 +226,27 @@ class NavCore:
         }
         if info.trajectory is not None:
             out["ticks"] = info.trajectory
+        if getattr(info, "measures", None) is not None:  # the physics world's (PhysicsStepInfo)
+            out["physics"] = info.measures
         return self.observe(), terms[self.reward], terminated, truncated, out
 
 
 _EMPTY = {"format": "hexsandbox.map/1", "name": "empty", "start": {"x": 0.0, "y": 0.0, "yaw": 0.0},
           "targets": [], "obstacles": []}  # fmt: skip
+
+
+WORLDS = ("kinematic", "physics")
+
+
+def world_step(name: str, robot: Robot) -> Callable[..., tuple[world.WorldState, world.StepInfo]]:
+    """The stepping function of the world ``name``: ``"kinematic"`` (``hexsandbox.world.step.step``)
+    or ``"physics"`` (MuJoCo: ``hexsandbox.physics``, the optional extra ``[physics]``; its own N
+    simulations behind the same signature)."""
+    if name == "kinematic":
+        return world.step
+    if name == "physics":
+        return PhysicsWorld(robot).step
+    raise ValueError(f"world must be one of {WORLDS}, got {name!r}")
 
 
 def _check_reward(reward: str) -> str:
@@ -258,6 +279,8 @@ def _as_map(source: MapSource) -> Map:
 def _unbatch(info: dict[str, Any]) -> dict[str, Any]:
     out: dict[str, Any] = {k: v[0] for k, v in info.items() if not isinstance(v, dict)}
     out["reward_terms"] = {k: float(v[0]) for k, v in info["reward_terms"].items()}
+    if "physics" in info:
+        out["physics"] = {k: v[0] for k, v in info["physics"].items()}
     if "ticks" in info:  # the ticks this world actually ran (it stops at its event)
         out["ticks"] = {k: v[: out["llc_ticks"], 0] for k, v in info["ticks"].items()}
     for k in ("targets_reached", "steps", "llc_ticks", "obstacle"):
@@ -278,6 +301,9 @@ class HexapodNavEnv(gym.Env):
         config: task settings (step limit, target placement, random-map density, world geometry).
         record_ticks: put the tick-by-tick trajectory of each step in ``info["ticks"]``.
         render_mode: only None (the env draws nothing itself: ``hexsandbox serve`` shows it).
+        world: ``"kinematic"`` (the toy world, default) or ``"physics"`` (MuJoCo, the optional extra
+            ``[physics]``; about 25x slower; the same spaces, and ``info["physics"]``: see
+            ``hexsandbox.physics.step.PhysicsStepInfo``).
     """
 
     metadata = {"render_modes": []}  # noqa: RUF012 (gymnasium's convention)
@@ -290,9 +316,10 @@ class HexapodNavEnv(gym.Env):
         config: EnvConfig | None = None,
         record_ticks: bool = False,
         render_mode: str | None = None,
+        world: str = "kinematic",
     ) -> None:
         _check_render_mode(render_mode)
-        self.core = NavCore(1, leg_controller, reward, config, record_ticks)
+        self.core = NavCore(1, leg_controller, reward, config, record_ticks, world_kind=world)
         self.observation_space = observation_space()
         self.action_space = action_space()
         self._map = None if map is None else _as_map(map)
@@ -351,7 +378,7 @@ class HexapodNavVectorEnv(VectorEnv):
         maps: ``"random"`` draws a fresh random map per episode (``density`` obstacles per m^2);
             a sequence of maps (Map, dict or path) is cycled through, one per episode.
         map: one map for every episode (``HexapodNavEnv``'s argument; ``maps=[map]``).
-        reward, leg_controller, config, record_ticks, render_mode: as for :class:`HexapodNavEnv`.
+        reward, leg_controller, config, record_ticks, render_mode, world: as for :class:`HexapodNavEnv`.
         density, max_steps: override those fields of ``config``.
         max_episode_steps: gymnasium's name for ``max_steps`` (what ``gym.make`` takes).
         seed: seeds the maps and targets; ``reset(seed=...)`` reseeds.
@@ -373,6 +400,7 @@ class HexapodNavVectorEnv(VectorEnv):
         map: MapSource | None = None,
         max_episode_steps: int | None = None,
         render_mode: str | None = None,
+        world: str = "kinematic",
     ) -> None:
         _check_render_mode(render_mode)
         if map is not None:
@@ -386,7 +414,7 @@ class HexapodNavVectorEnv(VectorEnv):
         cfg = config or EnvConfig()
         overrides = {k: v for k, v in (("density", density), ("max_steps", max_steps)) if v is not None}
         cfg = EnvConfig(**{**cfg.__dict__, **overrides})
-        self.core = NavCore(num_envs, leg_controller, reward, cfg, record_ticks)
+        self.core = NavCore(num_envs, leg_controller, reward, cfg, record_ticks, world_kind=world)
         self.num_envs = num_envs
         self.single_observation_space = observation_space()
         self.single_action_space = action_space()

@@ -18,6 +18,10 @@ Metrics (:meth:`EvalResult.metrics`, the ``--json`` keys):
 - ``reward_paper`` / ``reward_deeploco``: mean episode return under eq. 1 / eq. 2-3.
 - ``llc_error_mean``: mean LLC error over every step of every episode [m].
 
+With ``world="physics"`` (``--world physics``: MuJoCo, ``hexsandbox.physics``) the same episodes
+run in the physics world, and the metrics add what only it measures
+(``hexsandbox.evaluation.physics_metrics.PHYSICS_KEYS``: slip, pose errors, tracking, forces, cost).
+
 Besides, :meth:`EvalResult.outcomes` counts how the episodes went: the first target reached, or
 each kind of clash before it (a foothold on a low or a tall obstacle, a part of the robot touching
 one, footholds too close, ...: :func:`clash_cause`), or the step limit reached first; and
@@ -47,6 +51,7 @@ from hexsandbox.controllers.safety import FootholdCorrection, SafePolicy
 from hexsandbox.core.maps import LOW_HEIGHTS, Map, builtin_map, builtin_map_names, load_map, random_map
 from hexsandbox.core.robot import load_robot, swing_legs
 from hexsandbox.env import EnvConfig, NavCore
+from hexsandbox.evaluation.physics_metrics import PHYSICS_KEYS, EpisodeMeasures, physics_metrics
 from hexsandbox.evaluation.suite import suite_maps
 from hexsandbox.evaluation.topview import EpisodeRecord, plot_topview
 from hexsandbox.world import geometry
@@ -84,6 +89,7 @@ class EpisodeSummary:
     cause: str = ""  # the clash's kind, :func:`clash_cause` ("" if truncated)
     distance: float = float("nan")  # from the body to the target it was pursuing, at the end [m]
     crossed: int = 0  # low obstacles the body passed over (stepped over, not walked round)
+    measures: EpisodeMeasures | None = None  # what the physics world measured (``world="physics"``)
 
 
 def clash_cause(part: str, obstacle_height: float | None) -> str:
@@ -139,6 +145,8 @@ class EvalResult:
             "reward_deeploco": float(np.mean([e.reward_deeploco for e in eps])),
             # Weighted by steps: the mean over every step taken, as the paper's figure.
             "llc_error_mean": float(np.sum([e.llc_error * e.steps for e in eps]) / max(steps.sum(), 1.0)),
+            # In the physics world, also what only it measures (hexsandbox.evaluation.physics_metrics).
+            **(physics_metrics([e.measures for e in eps if e.measures]) if eps[0].measures else {}),
         }
 
 
@@ -158,6 +166,7 @@ class _Running:
     contact_xy: list[np.ndarray] = field(default_factory=list)  # (2,) each
     targets_xy: list[np.ndarray] = field(default_factory=list)  # (2,) each
     crossed: set[int] = field(default_factory=set)  # the low obstacles the body passed over
+    measures: EpisodeMeasures | None = None  # the physics world's, step by step
 
 
 def _pose3(pose6: np.ndarray) -> np.ndarray:
@@ -175,12 +184,15 @@ def evaluate(
     num_envs: int = 16,
     record: bool = False,
     config: EnvConfig | None = None,
+    world: str = "kinematic",
     part: tuple[int, int] | None = None,
 ) -> EvalResult:
     """Run ``episodes`` episodes (default ``len(maps)``; episode ``k`` on ``maps[k % len(maps)]``)
     of ``policy``, ``num_envs`` at a time. ``seed`` seeds the random targets (episode ``k`` draws
     from ``default_rng([seed, k])``). ``record=True`` keeps each episode's trajectory in
-    ``EvalResult.records`` (for :func:`hexsandbox.evaluation.topview.plot_topview`). ``part=(a, b)``
+    ``EvalResult.records`` (for :func:`hexsandbox.evaluation.topview.plot_topview`). ``world``:
+    ``"kinematic"`` (the toy world) or ``"physics"`` (MuJoCo, ``hexsandbox.physics``; each episode
+    then carries its ``measures``). ``part=(a, b)``
     runs only episodes ``a .. b-1`` of the evaluation, still ``min(num_envs, episodes)`` worlds at a
     time (the surplus idle): torch's float32 matmul rounds differently for other batch sizes, so only
     the same batch size gives each episode bit for bit the numbers of the whole run
@@ -200,7 +212,7 @@ def evaluate(
     if not 0 <= lo < hi <= episodes:
         raise ValueError(f"evaluate: part must be (a, b) with 0 <= a < b <= {episodes}, got {part}")
     n = min(num_envs, episodes)
-    core = NavCore(n, leg_controller, "paper", cfg)
+    core = NavCore(n, leg_controller, "paper", cfg, world_kind=world)
     running: list[_Running | None] = [None] * n
     summaries: list[EpisodeSummary | None] = [None] * (hi - lo)
     records: list[EpisodeRecord | None] = [None] * (hi - lo)
@@ -215,7 +227,8 @@ def evaluate(
             if k is None:
                 idle.append(w)
                 continue
-            running[w] = _Running(k, maps[k % len(maps)])
+            measures = EpisodeMeasures() if world == "physics" else None
+            running[w] = _Running(k, maps[k % len(maps)], measures=measures)
             fresh.append(w)
         core.reset_worlds(
             fresh,
@@ -247,6 +260,8 @@ def evaluate(
             ep.reward_paper += float(info["reward_terms"]["paper"][w])
             ep.reward_deeploco += float(info["reward_terms"]["deeploco"][w])
             ep.llc_error_sum += float(info["llc_error"][w])
+            if ep.measures is not None:
+                ep.measures.add(info["physics"], w)
             ep.targets = int(info["targets_reached"][w])
             if over[w] >= 0:
                 ep.crossed.add(int(over[w]))
@@ -276,6 +291,7 @@ def evaluate(
                     clash_cause(str(info["part"][w]), height) if clash else "",
                     float(np.linalg.norm(core.target[w] - core.state.position[w, :2])),
                     len(ep.crossed),
+                    ep.measures,
                 )
                 if record:
                     records[ep.index - lo] = _record(ep, core, w, clash)
@@ -399,6 +415,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="leg controller: the learned LLC (default) or exact IK (faster)",
     )
     parser.add_argument("--max-steps", type=int, default=EnvConfig().max_steps, help="HLC steps per episode")
+    parser.add_argument(
+        "--world",
+        default="kinematic",
+        choices=("kinematic", "physics"),
+        help="the toy world (default) or MuJoCo (pip install 'hexsandbox[physics]'; about 25x slower)",
+    )
     parser.add_argument("--num-envs", type=int, default=16, help="worlds stepped together")
     parser.add_argument(
         "--workers",
@@ -431,7 +453,7 @@ def _report(result: EvalResult, maps_label: str, args: argparse.Namespace) -> st
     m = result.metrics()
     lines = [
         f"policy {result.policy} on {maps_label}: {m['episodes']} episodes, "
-        f"leg controller {args.leg_controller}, up to {args.max_steps} steps"
+        f"leg controller {args.leg_controller}, up to {args.max_steps} steps, {args.world} world"
     ]
     labels = {
         "success_rate": "success rate",
@@ -444,6 +466,7 @@ def _report(result: EvalResult, maps_label: str, args: argparse.Namespace) -> st
         "llc_error_mean": "LLC error [m]",
     }
     lines += [f"  {label:<22}{m[key]:.4g}" for key, label in labels.items()]
+    lines += [f"  {key:<22}{m[key]:.4g}" for key in PHYSICS_KEYS if key in m]
     return "\n".join([*lines, "", outcomes_text(result)])
 
 
@@ -503,6 +526,7 @@ def run(args: argparse.Namespace) -> int:
             leg_controller=controller,
             max_steps=args.max_steps,
             num_envs=args.num_envs,
+            world=args.world,
             record=bool(args.plot),
         )
         results[name] = result
