@@ -70,7 +70,15 @@ class Page:
         wait_for(lambda: self.scene.evaluate(READY), 30, "the robot in the scene")
 
     def open_folder(self, title: str) -> None:
-        self.frame.get_by_text(title, exact=True).first.click()
+        self.frame.get_by_text(title, exact=True).first.click(timeout=60_000)
+
+    def press(self, button: str) -> None:
+        """Click a panel button (slow under load: the software-rendered page shares two cores)."""
+        self.frame.get_by_role("button", name=button).click(timeout=60_000)
+
+    def shot(self, folder: Path, name: str) -> None:
+        self.page.wait_for_timeout(500)
+        self.page.screenshot(path=str(folder / name))
 
     def close(self) -> None:
         self.browser.close()
@@ -87,9 +95,13 @@ def test_first_run_curves_draw(tmp_path: Path) -> None:
     try:
         with sync_playwright() as p:
             page = Page(p, servers)
+            n_before = len(sb.snapshot().map.obstacles)
+            page.press("Add cylinder")  # the tour: an edit, then a run
+            wait_for(lambda: len(sb.snapshot().map.obstacles) == n_before + 1, 10, "the new cylinder")
+            page.shot(shots_dir(tmp_path), "tour-2-edit.png")
             page.open_folder("Training")
             page.open_folder("From scratch")
-            page.frame.get_by_role("button", name="Start run").click()
+            page.press("Start run")
             wait_for(lambda: sb.runs.active() is not None, 10, "the run to start")
             t0 = time.monotonic()
             pixels: list[int] = []
@@ -103,6 +115,8 @@ def test_first_run_curves_draw(tmp_path: Path) -> None:
             while not drawn():
                 assert time.monotonic() < deadline, f"coloured pixels per plot after 50 s: {pixels}"
                 time.sleep(1.0)
+            page.frame.get_by_text("Rates per episode").first.scroll_into_view_if_needed()
+            page.shot(shots_dir(tmp_path), "tour-3-train.png")
             page.close()
     finally:
         servers.stop()
@@ -142,7 +156,9 @@ def test_camera_keeps_the_robot_in_view(tmp_path: Path) -> None:
             sb.playback("speed", 4.0)
             panel = page.frame.get_by_text("Playback").first.bounding_box()
             samples = []
-            for _ in range(7):
+            for k in range(7):
+                if k == 1:
+                    page.shot(shots_dir(tmp_path), "tour-1-walk.png")
                 pose = sb.snapshot().body_pose[:2].tolist()
                 samples.append(page.scene.evaluate(BODY_ON_SCREEN) | {"pose": pose})
                 time.sleep(5.0)

@@ -8,6 +8,7 @@ import dataclasses
 import io
 import math
 import time
+import types
 from pathlib import Path
 
 import numpy as np
@@ -172,3 +173,59 @@ def test_smaller_things_a_newcomer_trips_over(tmp_path: Path) -> None:
         sb.stop()
         with contextlib.redirect_stdout(io.StringIO()):
             server.stop()
+
+
+class FakeCamera:
+    def __init__(self, position: np.ndarray, look_at: np.ndarray) -> None:
+        self.position, self.look_at = position, look_at
+
+
+class FakeViewer:
+    """One page's camera, and the server's face that CameraControl uses."""
+
+    def __init__(self) -> None:
+        self.initial_camera = types.SimpleNamespace()
+        self.camera = FakeCamera(np.array([-5.0, 0.0, 3.0]), np.zeros(3))
+
+    def get_clients(self) -> dict[int, FakeViewer]:
+        return {1: self}
+
+    def atomic(self) -> contextlib.AbstractContextManager[None]:
+        return contextlib.nullcontext()
+
+
+def test_the_camera_follows_and_keeps_the_users_orbit(tmp_path: Path) -> None:
+    """Issue 15, item 2: the view was fixed; following must not fight the user's own orbit."""
+    from hexsandbox.app.camera import CameraControl
+
+    sb = Sandbox(tmp_path, policy="greedy", leg_controller="exact")
+    snap = sb.snapshot()
+    viewer = FakeViewer()
+    cam = CameraControl(viewer, snap)  # type: ignore[arg-type]
+    cam.follow = types.SimpleNamespace(value=True)  # type: ignore[assignment]
+
+    def at(x: float, t: float) -> object:
+        pose = snap.body_pose.copy()
+        pose[0], pose[5] = x, 0.0
+        return dataclasses.replace(snap, body_pose=pose, time=snap.time + t)
+
+    for k in range(1, 200):  # the robot walks 4 m along +x in 5 s
+        cam.update(at(4.0 * k / 199, 5.0 * k / 199))
+    c = viewer.camera
+    assert 3.5 < c.look_at[0] < 4.0  # it followed, eased (a lag of speed x FOLLOW_S)
+    for k in range(1, 40):
+        cam.update(at(4.0, 5.0 + 0.05 * k))
+    assert c.look_at[0] == pytest.approx(4.0, abs=0.05)
+    offset = c.position - c.look_at
+    assert math.degrees(math.atan2(offset[1], offset[0])) == pytest.approx(-150.0, abs=3)  # behind, aside
+    # The user orbits to the robot's left side and zooms out: following keeps that.
+    c.position = c.look_at + orbit_offset(9.0, math.radians(50), math.radians(90.0))
+    for k in range(1, 41):
+        cam.update(at(4.0 + k / 40, 7.0 + k / 40))
+    offset = viewer.camera.position - viewer.camera.look_at
+    assert math.degrees(math.atan2(offset[1], offset[0])) == pytest.approx(90.0, abs=3)
+    assert np.linalg.norm(offset) == pytest.approx(9.0, abs=0.01)
+    cam.follow.value = False  # free camera: nothing moves it
+    before = viewer.camera.position.copy()
+    cam.update(at(8.0, 9.0))
+    assert np.array_equal(viewer.camera.position, before)
