@@ -134,6 +134,10 @@ class Sim:
         pose = d.xpos[self.body].copy(), d.xmat[self.body].reshape(3, 3).copy()
         return (*pose, d.qpos[self.slide_qpos], d.site_xpos[self.foot_sites].copy(), force)
 
+    def diverged(self) -> bool:
+        """Whether MuJoCo found the simulation unstable (and reset it) since the last ``set_pose``."""
+        return bool(self.data.warning[self.mj.mjtWarning.mjWARN_BADQACC].number)
+
     def setpoints(self) -> np.ndarray:
         """The actuators' position set-points ``(6, 3)`` [m]."""
         return self.data.act[self.act_of].copy()

@@ -163,12 +163,19 @@ class PhysicsWorld:
             new = controller.tick(run.lengths[idx].reshape(-1, 3), run.feet_leg[idx].reshape(-1, 3),
                                   targets.targets[t, idx].reshape(-1, 3))  # fmt: skip
             command = np.clip(new.reshape(-1, 6, 3), lo, hi)
+            bad = ~np.isfinite(command)  # a target the controller has no answer for: hold the legs
+            if bad.any():
+                held = np.array([sims[w].setpoints() for w in idx])
+                command[bad] = held[bad]
             for j, w in enumerate(idx):
                 sim = sims[w]
                 sim.advance(command[j])
                 pos, rot, run.lengths[w], feet_world, force = sim.read()
                 run.feet_body[w] = (feet_world - pos) @ rot
                 run.peak[w] = max(run.peak[w], force)
+                if sim.diverged():  # not the robot's doing: a modelling failure, shown as such
+                    run.stop(w, "fall", "fall", "the simulation went unstable", -1, t)
+                    continue
                 ev = obstacle_contact(sim, plan.swing[w]) or falls[w](sim, pos, rot, feet_world)
                 if ev is not None:
                     run.stop(w, ev.event, ev.part, ev.detail, ev.obstacle, t)
