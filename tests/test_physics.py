@@ -196,3 +196,26 @@ def test_the_env_takes_world_physics_with_the_same_spaces():
     assert set(info["physics"]) >= {"slip", "tracking", "body_error", "peak_force"}
     # One step later the two worlds' bodies are within a few millimetres of each other.
     assert np.linalg.norm(info["body_pose"][:3] - kin.state.position[0]) < 5e-3
+
+
+def test_the_plan_checks_are_the_kinematic_worlds(robot):
+    """A foothold on an obstacle ends the step before any leg moves, in both worlds alike."""
+    from hexsandbox.controllers.leg import ExactIK
+    from hexsandbox.core.maps import Map
+    from hexsandbox.core.obs import action_to_footholds
+    from hexsandbox.physics.step import PhysicsWorld
+    from hexsandbox.world.obstacles import Obstacles
+    from hexsandbox.world.step import reset_state, step
+
+    block = {"kind": "cylinder", "x": 0.72, "y": 0.6, "radius": 0.1, "height": 0.05}  # under left_front's
+    m = Map.from_dict({"format": "hexsandbox.map/1", "name": "t", "start": {"x": 0.0, "y": 0.0, "yaw": 0.0},
+                       "targets": [], "obstacles": [block]})  # fmt: skip
+    cfg = WorldConfig()
+    state = reset_state(robot, np.zeros((1, 3)), Obstacles.from_maps([m]), cfg)
+    footholds = action_to_footholds(robot, np.array([[0.6, 0.0, 0.6, 0.0, 0.6, 0.0]]), state.phase)
+    _, kin = step(robot, state, footholds, ExactIK(robot), cfg)
+    after, phys = PhysicsWorld(robot).step(robot, state, footholds, ExactIK(robot), cfg)
+    for name in ("event", "part", "obstacle", "detail", "ticks"):
+        assert getattr(phys, name)[0] == getattr(kin, name)[0], name
+    assert phys.event[0] == "collision" and phys.part[0] == "foothold" and phys.ticks[0] == 0
+    np.testing.assert_allclose(after.position, state.position, atol=1e-3)  # it stood still
