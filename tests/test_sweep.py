@@ -114,6 +114,29 @@ def test_trials_record_their_train_command(tmp_path):
     assert cmd[-2:] == ["--out", trials[1]["dir"]]
 
 
+def test_spec_file_with_options_over_it(tmp_path):
+    import argparse
+
+    path = tmp_path / "spec.yaml"
+    path.write_text(
+        "config: demo\ngrid:\n  reward: [paper, deeploco]\n  hidden: [[64, 64]]\nseeds: [0, 1, 2]\n"
+        "minutes: 5\nscore_maps: [behind_wall]\n"
+    )
+    parser = argparse.ArgumentParser()
+    sweep.add_arguments(parser)
+    spec = sweep.build_spec(
+        parser.parse_args(["--spec", str(path), "--seeds", "3,4", "--set", "actor_lr=1e-3"])
+    )
+    assert spec["config"] == "demo" and spec["seeds"] == [3, 4] and spec["minutes"] == 5
+    assert spec["grid"] == {"reward": ["paper", "deeploco"], "hidden": [[64, 64]]} and spec["set"] == [
+        "actor_lr=1e-3"
+    ]
+    assert len(sweep.make_trials(spec, tmp_path)) == 4
+    path.write_text("grid: {reward: [paper]}\nminute: 5\n")
+    with pytest.raises(ValueError, match="unknown keys \\['minute'\\]"):
+        sweep.build_spec(parser.parse_args(["--spec", str(path)]))
+
+
 def test_another_spec_in_the_same_directory_is_refused(tmp_path):
     sweep.prepare(tiny_spec(), tmp_path, "first")
     with pytest.raises(ValueError, match="differing in \\['seeds'\\]"):
@@ -126,6 +149,38 @@ def test_split_episodes_covers_every_episode_once():
         assert [k for a, b in parts for k in range(a, b)] == list(range(episodes))
         assert len(parts) <= 2 * workers
     assert len(split_episodes(12, 2, 4)) == 3
+
+
+def test_one_trial_without_ray_then_only_scored_again(tmp_path):
+    """A trial's own code path (train, score, score.json) and the summary, without Ray; a trial that
+    finished training but lost its score.json is scored again, not trained again."""
+    spec = tiny_spec(grid={"reward": ["deeploco"]}, episodes=2, max_steps=8)
+    (trial,) = sweep.prepare(spec, tmp_path, "test")
+    run = Path(trial["dir"])
+    score = sweep.run_trial(trial)
+    assert sweep.trial_state(run) == "scored" and score["episodes"] >= 2 and score["eval"]["mean_steps"] <= 8
+    start = _lines(run)[0]
+    assert start["command"] == " ".join(sweep.train_command(trial)) and start["reward"] == "deeploco"
+    (run / "score.json").unlink()
+    assert sweep.trial_state(run) == "trained"
+    assert sweep.run_trial(trial)["eval"] == score["eval"]
+    assert [line["type"] for line in _lines(run)].count("start") == 1
+    summary = sweep.summarize(tmp_path)
+    (arm,) = summary["arms"]
+    assert arm["reward_deeploco"] == {"mean": score["eval"]["reward_deeploco"], "ci95": None, "n": 1}
+    assert summary["best_trial"] == str(run) and "reward=deeploco" in (tmp_path / "summary.md").read_text()
+
+
+def test_checkpoint_resume_drops_the_lines_after_it(tmp_path):
+    lines = [
+        {"type": "start", "env_steps": 0},
+        {"type": "episode", "episode": 1, "env_steps": 10},
+        {"type": "train", "env_steps": 20},
+        {"type": "episode", "episode": 2, "env_steps": 30},
+    ]
+    (tmp_path / "metrics.jsonl").write_text("".join(json.dumps(x) + "\n" for x in lines) + '{"type": "epi')
+    assert sweep._drop_after_checkpoint(tmp_path, 20) == 2
+    assert _lines(tmp_path) == lines[:3]
 
 
 # --- on a local Ray -----------------------------------------------------------------------------
@@ -156,6 +211,7 @@ def test_eval_workers_json_equals_one_process(local_ray, capsys):
     assert json.loads(alone)["episodes"] == 6 and spread == alone
 
 
+@pytest.mark.slow
 def test_two_trial_sweep(local_ray, tmp_path):
     out = tmp_path / "sw"
     summary = sweep.run_sweep(tiny_spec(), out, concurrent=2, verbose=0, command="test")

@@ -477,6 +477,7 @@ def run_trial(trial: dict[str, Any], report: Any = None) -> dict[str, Any]:
         trial["score_episodes"],
         seed=trial["score_seed"],
         leg_controller=start["leg_controller"],
+        max_steps=start["max_steps"],  # the step limit the run trained with
     ).metrics()
     lines = read_metrics(run)
     episodes = [line for line in lines if line.get("type") == "episode"]
@@ -500,11 +501,12 @@ def run_trial(trial: dict[str, Any], report: Any = None) -> dict[str, Any]:
     return score
 
 
-def _tune_trial(config: dict[str, Any]) -> None:
-    """Tune's function trainable: one trial, its progress and final score reported to Tune."""
+def _tune_trial(config: dict[str, Any], trials: dict[str, dict[str, Any]]) -> None:
+    """Tune's function trainable: one trial (``config["trial"]`` its id, so that Tune's table shows
+    the id), its progress and final score reported to Tune."""
     from ray import tune
 
-    score = run_trial(config["trial"], tune.report)
+    score = run_trial(trials[config["trial"]], tune.report)
     tune.report(
         {
             "done": True,
@@ -571,12 +573,15 @@ def run_sweep(
         started = init_ray(address, math.ceil(concurrent * cpus_per_trial))
         try:
             tuner = tune.Tuner(
-                tune.with_resources(_tune_trial, {"cpu": cpus_per_trial}),
-                param_space={"trial": tune.grid_search(todo)},
+                tune.with_resources(
+                    tune.with_parameters(_tune_trial, trials={t["id"]: t for t in todo}),
+                    {"cpu": cpus_per_trial},
+                ),
+                param_space={"trial": tune.grid_search([t["id"] for t in todo])},
                 tune_config=tune.TuneConfig(
                     max_concurrent_trials=concurrent,
-                    trial_name_creator=lambda t: t.config["trial"]["id"],
-                    trial_dirname_creator=lambda t: t.config["trial"]["id"],
+                    trial_name_creator=lambda t: t.config["trial"],
+                    trial_dirname_creator=lambda t: t.config["trial"],
                 ),
                 run_config=tune.RunConfig(
                     name=f"session-{datetime.now():%Y%m%d-%H%M%S}",
@@ -586,7 +591,7 @@ def run_sweep(
                 ),
             )
             grid = tuner.fit()
-            failed = [str(r.config["trial"]["id"]) for r in grid if r.error is not None]
+            failed = [str(r.config["trial"]) for r in grid if r.error is not None]
         finally:
             if started:
                 ray.shutdown()
@@ -753,7 +758,8 @@ def plot_sweep(out: Path, trials: list[dict[str, Any]], scores: dict[str, dict],
     ax.set_ylabel(f"{curve} (moving average over {window})")
     ax.set_title("training curves: mean ± 95 % CI across seeds")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize="small")
+    if ax.get_legend_handles_labels()[0]:  # no curves before the first training episode
+        ax.legend(fontsize="small")
     bx.set_xticks(
         range(len(summary["arms"])),
         [a["label"] for a in summary["arms"]],
@@ -792,7 +798,8 @@ loguniform:LO,HI  randint:LO,HI (HI included), drawn from --sample-seed, so the 
 gives the same arms.
 
 Each trial is one 'hexsandbox train' run in OUT/trials/<trial>/ (its metrics.jsonl records that
-command), then scored by 'hexsandbox eval' of its --score-policy on --score-maps. OUT/summary.md
+command), then scored by 'hexsandbox eval' of its --score-policy on --score-maps (with the step
+limit it trained with). OUT/summary.md
 gives each arm's mean ± 95 % t-interval across seeds, OUT/summary.png the training curves and the
 scores; the best trial's directory is printed for 'hexsandbox ship'. Interrupted, the same command
 resumes: finished trials are kept, unfinished ones continue from their checkpoint.pt.
