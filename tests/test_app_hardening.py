@@ -388,43 +388,197 @@ def _rate(sb: Sandbox, seconds: float) -> float:
     return (sb.snapshot().counters.step - s0) / (time.monotonic() - t0)
 
 
-def test_ten_editing_clients_keep_the_world_at_half_its_rate_or_more(live: Servers) -> None:
-    import threading
+# Ten editing clients in a process of their own (as browsers or scripts would be): each adds an object
+# and moves it as fast as the server answers, for argv[2] seconds; prints the edit count and errors.
+EDITORS = """
+import sys, threading, time, httpx
+base, seconds = sys.argv[1], float(sys.argv[2])
+counts, errors = [], []
+def client(k):
+    with httpx.Client(base_url=base, timeout=30) as c:
+        kind = "cylinder" if k % 2 else "target"
+        obj = c.post("api/objects", json={"kind": kind, "x": -12.0 + k, "y": 12.0}).json()
+        n, end = 0, time.monotonic() + seconds
+        while time.monotonic() < end:
+            r = c.patch(f"api/objects/{obj['id']}", json={"y": 12.0 + (n % 10) / 10})
+            if r.status_code != 200:
+                errors.append(r.text)
+            n += 1
+        counts.append(n)
+        c.delete(f"api/objects/{obj['id']}")
+threads = [threading.Thread(target=client, args=(k,)) for k in range(10)]
+for t in threads: t.start()
+for t in threads: t.join()
+print(sum(counts), len(errors), errors[:1])
+"""
 
+
+def test_ten_editing_clients_keep_the_world_at_half_its_rate_or_more(live: Servers) -> None:
     sb, base = live.sandbox, live.url
     httpx.post(base + "api/playback", json={"action": "speed", "speed": 4.0})
     httpx.post(base + "api/playback", json={"action": "play"})
     idle = _rate(sb, 4.0)
-    stop = threading.Event()
-    counts: list[int] = []
-    errors: list[str] = []
-
-    def client(k: int) -> None:
-        with httpx.Client(base_url=base, timeout=30) as c:
-            kind = "cylinder" if k % 2 else "target"
-            obj = c.post("api/objects", json={"kind": kind, "x": -12.0 + k, "y": 12.0}).json()
-            n = 0
-            while not stop.is_set():
-                r = c.patch(f"api/objects/{obj['id']}", json={"y": 12.0 + (n % 10) / 10})
-                if r.status_code != 200:
-                    errors.append(r.text)
-                n += 1
-            counts.append(n)
-            c.delete(f"api/objects/{obj['id']}")
-
-    threads = [threading.Thread(target=client, args=(k,)) for k in range(10)]
-    for t in threads:
-        t.start()
+    seconds = 9.0
+    editors = subprocess.Popen([sys.executable, "-c", EDITORS, base, str(seconds)], stdout=subprocess.PIPE,
+                               text=True)  # fmt: skip
     try:
-        time.sleep(1.0)
+        time.sleep(2.0)  # the editors are up and editing
         loaded = _rate(sb, 6.0)
+        out, _ = editors.communicate(timeout=60)
     finally:
-        stop.set()
-        for t in threads:
-            t.join()
+        if editors.poll() is None:
+            editors.kill()
     httpx.post(base + "api/playback", json={"action": "speed", "speed": 1.0})
-    edits_per_s = sum(counts) / 7.0
+    edits, n_errors, first_error = out.split(maxsplit=2)
+    edits_per_s = int(edits) / seconds
     print(f"world {idle:.2f} steps/s idle, {loaded:.2f} under {edits_per_s:.0f} edits/s from 10 clients")
-    assert not errors, errors[:3]
+    assert int(n_errors) == 0, first_error
     assert edits_per_s > 20  # the clients did edit hard
     assert loaded >= 0.5 * idle, f"{loaded:.2f} steps/s under load vs {idle:.2f} idle"
+
+
+# --- 5. size limits, and no request ends in 500 ----------------------------------------------------
+
+
+def test_a_30_mb_body_is_refused_with_413(live: Servers) -> None:
+    n = len(live.sandbox.loop.map.obstacles)
+    big = b'{"format": "hexsandbox.map/1", "name": "' + b"x" * (30 * 1024 * 1024) + b'"}'
+    r = httpx.put(live.url + "api/map", content=big, headers={"Content-Type": "application/json"}, timeout=30)
+    assert r.status_code == 413 and r.json()["detail"].startswith("body:")
+
+    def chunks():  # no Content-Length: counted as it comes
+        for _ in range(30):
+            yield b"x" * (1024 * 1024)
+
+    r = httpx.put(live.url + "api/map", content=chunks(), headers={"Content-Type": "application/json"},
+                  timeout=30)  # fmt: skip
+    assert r.status_code == 413
+    assert len(live.sandbox.loop.map.obstacles) == n
+    assert httpx.get(live.url + "api/state").status_code == 200
+
+
+def test_a_busy_world_answers_503_and_applies_nothing(app) -> None:
+    import threading
+
+    sb, client = app
+    sb.loop.call_timeout = 0.5
+    release = threading.Event()
+    blocker = threading.Thread(target=lambda: sb.loop.call(lambda: release.wait(10), timeout=20))
+    blocker.start()
+    try:
+        time.sleep(0.2)  # the world thread is now inside the blocking command
+        n = len(sb.loop.map.targets)
+        r = client.post("/api/objects", json={"kind": "target", "x": 7.0, "y": 7.0})
+        assert r.status_code == 503 and r.json()["detail"].startswith("world:"), r.text
+        assert r.headers["retry-after"] == "1"
+    finally:
+        release.set()
+        blocker.join()
+    time.sleep(0.3)
+    assert len(sb.loop.map.targets) == n  # the refused edit never ran, not even later
+    assert len(json.loads(sb.store.current_map_path.read_text())["targets"]) == n
+    # A command the world has taken is answered, however long it runs: never refused after the fact.
+    assert sb.loop.call(lambda: (time.sleep(1.0), "done")[1], timeout=0.3) == "done"
+
+
+# --- 6. NaN and Infinity are 4xx naming the field ------------------------------------------------
+
+
+@pytest.mark.parametrize("method, path, body, field", [
+    ("POST", "/api/playback", '{"action": "speed", "speed": NaN}', "speed"),
+    ("POST", "/api/objects", '{"kind": "cylinder", "x": 5, "y": 5, "radius": NaN}', "radius"),
+    ("POST", "/api/objects", '{"kind": "wall", "x": Infinity, "y": 5}', "x"),
+    ("PATCH", "/api/objects/1", '{"height": -Infinity}', "height"),
+    ("POST", "/api/runs", '{"minutes": NaN}', "minutes"),
+    ("PUT", "/api/policy", '{"name": NaN}', "name"),
+    ("PUT", "/api/map", "NaN", "body"),
+    ("PUT", "/api/map", '{"format": "hexsandbox.map/1", "name": "n", "start": {"x": NaN, "y": 0, "yaw": 0},'
+                        ' "targets": [], "obstacles": []}', "start.x"),
+])  # fmt: skip
+def test_nan_and_infinity_are_refused_naming_the_field(app, method, path, body, field) -> None:
+    _, client = app
+    r = client.request(method, path, content=body, headers={"Content-Type": "application/json"})
+    assert r.status_code == 422, r.text
+    detail = r.json()["detail"]
+    if isinstance(detail, str):
+        assert detail.startswith(field + ":"), detail
+    else:
+        assert field in detail[0]["loc"], detail
+
+
+# --- 7. inputs typed alike everywhere, the data dir kept clean -------------------------------------
+
+
+def test_inputs_are_typed_strictly_and_alike_in_every_route(app) -> None:
+    _, client = app
+    for bad in ("1", True):
+        r = client.post("/api/objects", json={"kind": "target", "x": bad, "y": 5.0})
+        assert r.status_code == 422 and r.json()["detail"][0]["loc"][-1] == "x", r.text
+        m = _demo()
+        m["targets"][0]["x"] = bad
+        r = client.put("/api/map", json=m)
+        assert r.status_code == 422 and r.json()["detail"].startswith("targets[0].x:"), r.text
+        r = client.post("/api/playback", json={"action": "speed", "speed": bad})
+        assert r.status_code == 422
+    assert client.post("/api/objects", json={"kind": "target", "x": 4, "y": 5}).status_code == 201  # ints
+    r = client.post("/api/playback", json={"action": "speed"})  # the speed's own route needs it
+    assert r.status_code == 422 and "speed" in json.dumps(r.json()["detail"])
+    r = client.put("/api/policy", json={"name": "p" * 5000})
+    assert r.status_code == 422 and len(r.text) < 1000  # no echo of a huge input
+
+
+def test_temp_files_are_cleaned_and_a_corrupt_map_is_kept(tmp_path: Path) -> None:
+    from hexsandbox.app.store import DataStore
+
+    (tmp_path / "maps").mkdir()
+    (tmp_path / "runs" / "r1").mkdir(parents=True)
+    left = [tmp_path / ".map-abc.json.tmp", tmp_path / "maps" / ".map-def.json.tmp",
+            tmp_path / "runs" / "r1" / "run.json.tmp"]  # fmt: skip
+    for p in left:
+        p.write_text("{half a fi")
+    (tmp_path / "maps" / "keep.json").write_text("{}")
+    DataStore(tmp_path)
+    assert not any(p.exists() for p in left) and (tmp_path / "maps" / "keep.json").exists()
+
+    (tmp_path / "map.json").write_text('{"format": "hexsandbox.map/1", "name": "mine", "sta')  # cut short
+    sb = Sandbox(tmp_path, policy="greedy", leg_controller="exact")
+    try:
+        kept = list(tmp_path.glob("map.json.bad-*"))
+        assert len(kept) == 1 and kept[0].read_text().endswith('"sta')
+        assert json.loads((tmp_path / "map.json").read_text())["name"] == "demo"
+        assert any("kept as" in w for w in sb.warnings)
+    finally:
+        sb.loop.stop()
+
+
+# --- 8. the OpenAPI describes every answer: schemathesis over a live server ------------------------
+
+
+def test_schemathesis_over_the_openapi(tmp_path: Path) -> None:
+    """Every operation, all checks (no 5xx, every status and body as documented, schema-valid data
+    accepted, invalid data refused, Allow headers, SSE events), a few examples each; the settings that
+    differ from the defaults are explained in tests/schemathesis.toml."""
+    pytest.importorskip("schemathesis")
+    trainer = "import signal, sys, time\nsignal.signal(signal.SIGINT, lambda *a: sys.exit(0))\ntime.sleep(30)"
+    sb = Sandbox(tmp_path / "data", policy="greedy", leg_controller="exact", stop_grace_s=2.0,
+                 train_command=lambda request, out: [sys.executable, "-c", trainer])  # fmt: skip
+    servers = start_servers(sb, port=0)
+    try:
+        st = Path(sys.executable).with_name("schemathesis")
+        cmd = [str(st), "--config-file", str(Path(__file__).with_name("schemathesis.toml")), "run",
+               servers.url + "openapi.json", "--checks", "all", "--max-examples", "15", "--seed", "16",
+               "--request-timeout", "20", "--report", "junit", "--report-dir", str(tmp_path)]  # fmt: skip
+        out = subprocess.run(cmd, capture_output=True, text=True, timeout=400, cwd=tmp_path)
+        summary = out.stdout[-3000:]
+        assert out.returncode == 0, summary
+        assert "passed" in summary and "failure" not in summary.split("SUMMARY")[-1], summary
+    finally:
+        servers.stop()
+
+
+def test_an_answered_edit_is_in_the_next_state(app) -> None:
+    """A 201 means applied, saved and visible: the state read right after it has the object."""
+    _, client = app
+    for k in range(5):
+        obj = client.post("/api/objects", json={"kind": "target", "x": 3.0 + k, "y": -9.0}).json()
+        assert obj["id"] in [o["id"] for o in client.get("/api/state").json()["objects"]]

@@ -2,9 +2,12 @@
 
 Every route is a thin layer over :class:`hexsandbox.app.sandbox.Sandbox`, so the page's buttons and
 a script get the same validation. Errors: a malformed body is FastAPI's 422 (its ``loc`` names the
-field); a refused edit or map is 422 with ``detail`` starting with the field's name; an unknown id,
+field; NaN, infinities, strings or booleans for numbers and unknown fields are malformed, in every
+route); a refused edit or map is 422 with ``detail`` starting with the field's name; an unknown id,
 map or run is 404; a second training run while one is going is 409; a name that could leave the data
-dir is 400.
+dir, or a body that is not JSON, is 400; a foreign Host or Origin is 403 and a missing token 401
+(``guard.py``); a body over ``guard.MAX_BODY`` is 413; a world that did not take the command in time
+is 503, and then nothing was applied. The OpenAPI documents all of them, and the map's JSON Schema.
 
 ``GET /`` serves ``static/index.html``: the viser scene (with all the controls in its panel) in a
 full-window frame, so that the one printed URL gives both the page and the API.
@@ -14,56 +17,88 @@ from __future__ import annotations
 
 import asyncio
 import json
+import math
 from collections.abc import AsyncIterator
-from pathlib import Path
+from pathlib import Path as FilePath
 from typing import Annotated, Any, Literal
 
 import fastapi_offline
-from fastapi import Body, FastAPI, HTTPException, Request
+from fastapi import Body, FastAPI, HTTPException, Path, Request
+from fastapi.exception_handlers import http_exception_handler
+from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.docs import get_swagger_ui_html
-from fastapi.responses import HTMLResponse, JSONResponse, StreamingResponse
+from fastapi.responses import HTMLResponse, JSONResponse, Response, StreamingResponse
+from fastapi.routing import APIRoute
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, ConfigDict, Field
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from hexsandbox.app.guard import CSRF_HEADER, TOKEN_COOKIE, Access, AccessMiddleware
-from hexsandbox.app.loop import SPEEDS, EditError
+from hexsandbox.app.loop import SPEEDS, Busy, EditError
 from hexsandbox.app.runs import CONFIGS, MAX_MINUTES, REWARDS, RunConflict, RunError, RunInfo, RunRequest
 from hexsandbox.app.sandbox import PolicyError, Sandbox
 from hexsandbox.app.store import StoreError
 from hexsandbox.app.tuning import fine_tune_request
-from hexsandbox.core.maps import MapError
+from hexsandbox.core.maps import (
+    AREA,
+    FORMAT,
+    MAX_ANGLE,
+    MAX_NAME,
+    MAX_OBSTACLES,
+    MAX_SIZE,
+    MAX_TARGETS,
+    MIN_SIZE,
+    MapError,
+)
 from hexsandbox.core.paths import STATIC_DIR
 
-DOCS_ASSETS = Path(fastapi_offline.__file__).parent / "static"  # Swagger UI from a wheel
+DOCS_ASSETS = FilePath(fastapi_offline.__file__).parent / "static"  # Swagger UI from a wheel
 SSE_POLL_S = 0.25  # how often the metrics stream looks for new lines [s]
+MAX_TEXT = 200  # longest policy name accepted, and longest echo of a bad input in an error [chars]
+NAME_PATTERN = r"^(?!.*\.\.)[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}$"  # store.check_name, as a regex
+
+# The area and the largest sizes are in the schema, and checked by the world (core.maps.check_item_limits),
+# whose 422 names the field in a sentence, as for a whole map.
+_YAW_LIMITS = {"minimum": -MAX_ANGLE, "maximum": MAX_ANGLE}
+Coord = Annotated[float, Field(json_schema_extra={"minimum": -AREA, "maximum": AREA})]
+
+
+def _size(name: str, what: str) -> Any:
+    limits = {"minimum": MIN_SIZE, "maximum": MAX_SIZE[name]}
+    return Field(None, gt=0, json_schema_extra=limits, description=f"{what} [m]")
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    """Request bodies: unknown fields, strings for numbers, booleans for numbers, NaN and infinities are
+    all refused (422 naming the field), the same in every route."""
+
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False, regex_engine="python-re")
 
 
 class CylinderIn(_Strict):
     kind: Literal["cylinder"]
-    x: float | None = Field(None, description="[m]; x and y left out: ahead of the robot")
-    y: float | None = Field(None, description="[m]")
-    radius: float | None = Field(None, gt=0, description="[m]")
-    height: float | None = Field(None, gt=0, description="[m]; <= 0.10 steppable, >= 0.5 tall")
+    x: Coord | None = Field(None, description="[m]; x and y left out: ahead of the robot")
+    y: Coord | None = Field(None, description="[m]")
+    radius: float | None = _size("radius", "radius")
+    height: float | None = _size("height", "height; <= 0.10 steppable, >= 0.5 tall")
 
 
 class WallIn(_Strict):
     kind: Literal["wall"]
-    x: float | None = Field(None, description="[m]; x and y left out: ahead of the robot")
-    y: float | None = Field(None, description="[m]")
-    yaw: float | None = Field(None, description="direction of the length [rad]; left out: across the path")
-    length: float | None = Field(None, gt=0, description="[m]")
-    thickness: float | None = Field(None, gt=0, description="[m]")
-    height: float | None = Field(None, gt=0, description="[m]")
+    x: Coord | None = Field(None, description="[m]; x and y left out: ahead of the robot")
+    y: Coord | None = Field(None, description="[m]")
+    yaw: float | None = Field(
+        None, json_schema_extra=_YAW_LIMITS, description="direction of the length [rad]; left out: across"
+    )
+    length: float | None = _size("length", "length")
+    thickness: float | None = _size("thickness", "thickness")
+    height: float | None = _size("height", "height")
 
 
 class TargetIn(_Strict):
     kind: Literal["target"]
-    x: float | None = Field(None, description="[m]; x and y left out: ahead of the robot")
-    y: float | None = Field(None, description="[m]")
+    x: Coord | None = Field(None, description="[m]; x and y left out: ahead of the robot")
+    y: Coord | None = Field(None, description="[m]")
 
 
 ObjectIn = Annotated[CylinderIn | WallIn | TargetIn, Field(discriminator="kind")]
@@ -72,34 +107,126 @@ ObjectIn = Annotated[CylinderIn | WallIn | TargetIn, Field(discriminator="kind")
 class ObjectPatch(_Strict):
     """Fields to change; those of another kind of object are refused."""
 
-    x: float | None = None
-    y: float | None = None
-    yaw: float | None = None
-    radius: float | None = Field(None, gt=0)
-    length: float | None = Field(None, gt=0)
-    thickness: float | None = Field(None, gt=0)
-    height: float | None = Field(None, gt=0)
+    x: Coord | None = None
+    y: Coord | None = None
+    yaw: float | None = Field(None, json_schema_extra=_YAW_LIMITS)
+    radius: float | None = _size("radius", "radius")
+    length: float | None = _size("length", "length")
+    thickness: float | None = _size("thickness", "thickness")
+    height: float | None = _size("height", "height")
 
 
 class PolicyIn(_Strict):
-    name: str = Field(description="a name from GET /api/policies")
+    name: str = Field(max_length=MAX_TEXT, description="a name from GET /api/policies")
 
 
-class PlaybackIn(_Strict):
-    action: Literal["play", "pause", "step", "reset", "speed"]
-    speed: float | None = Field(None, ge=SPEEDS[0], le=SPEEDS[1], description="times real time")
+class PlaybackActionIn(_Strict):
+    action: Literal["play", "pause", "step", "reset"]
+
+
+class PlaybackSpeedIn(_Strict):
+    action: Literal["speed"]
+    speed: float = Field(ge=SPEEDS[0], le=SPEEDS[1], description="times real time")
+
+
+PlaybackIn = Annotated[PlaybackActionIn | PlaybackSpeedIn, Field(discriminator="action")]
 
 
 class RunIn(_Strict):
     config: Literal[CONFIGS] = "fast"  # type: ignore[valid-type]
     reward: Literal[REWARDS] = "paper"  # type: ignore[valid-type]
     minutes: float = Field(5.0, gt=0, le=MAX_MINUTES, description="wall-clock budget [min]")
-    name: str | None = Field(None, description="run name (default: config-reward-time)")
+    name: str | None = Field(None, json_schema_extra={"pattern": NAME_PATTERN},
+                             description="run name (default: config-reward-time)")  # fmt: skip
     init_from: str | None = Field(
-        None, description="a learned policy of GET /api/policies (shipped, run:NAME) to fine-tune; with it "
+        None, max_length=MAX_TEXT,
+        description="a learned policy of GET /api/policies (shipped, run:NAME) to fine-tune; with it "
         "the run trains on the map being played with the shipped policy's recipe (config is ignored)")
     map_fraction: float = Field(1.0, gt=0, le=1, description="share of a fine-tune's episodes on the map "
                                 "being played; the rest on random maps")  # fmt: skip
+
+
+class Error(BaseModel):
+    """Every refusal: ``detail`` starts with the field (or header) and says what is wrong. FastAPI's own
+    422 for a malformed body gives a list instead, each item's ``loc`` naming the field."""
+
+    detail: str | list[dict[str, Any]]
+
+
+def _number(minimum: float | None = None, maximum: float | None = None) -> dict:
+    out: dict[str, Any] = {"type": "number"}
+    if minimum is not None:
+        out["minimum"] = minimum
+    if maximum is not None:
+        out["maximum"] = maximum
+    return out
+
+
+def _object(props: dict[str, Any], required: list[str] | None = None) -> dict[str, Any]:
+    return {"type": "object", "properties": props, "required": required or list(props),
+            "additionalProperties": False}  # fmt: skip
+
+
+_NO_CONTROL = "^[^\\x00-\\x1f\\x7f-\\x9f]*$"  # no control characters (Unicode category Cc)
+_YAW = _number(-MAX_ANGLE, MAX_ANGLE)
+_XY = {"x": _number(-AREA, AREA), "y": _number(-AREA, AREA)}
+# The body of PUT /api/map as JSON Schema: hexsandbox.map/1 (core/maps.py) within check_limits. The
+# route validates with load_map and check_map, whose MapError names the field in a 422; the schema
+# documents the same rules (the robot's clearance at the start excepted: that needs the robot).
+MAP_SCHEMA = _object({
+    "format": {"type": "string", "enum": [FORMAT]},
+    "name": {"type": "string", "minLength": 1, "maxLength": MAX_NAME, "pattern": _NO_CONTROL},
+    "start": _object({**_XY, "yaw": _YAW}),
+    "targets": {"type": "array", "maxItems": MAX_TARGETS, "items": _object(_XY)},
+    "obstacles": {"type": "array", "maxItems": MAX_OBSTACLES, "items": {"oneOf": [
+        _object({"kind": {"type": "string", "enum": ["cylinder"]}, **_XY,
+                 "radius": _number(MIN_SIZE, MAX_SIZE["radius"]),
+                 "height": _number(MIN_SIZE, MAX_SIZE["height"])}),
+        _object({"kind": {"type": "string", "enum": ["wall"]}, **_XY, "yaw": _YAW,
+                 "length": _number(MIN_SIZE, MAX_SIZE["length"]),
+                 "thickness": _number(MIN_SIZE, MAX_SIZE["thickness"]),
+                 "height": _number(MIN_SIZE, MAX_SIZE["height"])}),
+    ]}},
+})  # fmt: skip
+_JSON_MAP = {"content": {"application/json": {"schema": MAP_SCHEMA}}}
+_EVENTS = {
+    "description": "``data:`` lines, one metrics line each, then an ``end`` event with the run's record",
+    "content": {"text/event-stream": {"schema": {  # one event
+        "type": "object",
+        "properties": {"event": {"type": "string"}, "data": {"type": "string"}, "id": {"type": "string"}},
+    }}},
+}
+_NAME = Path(json_schema_extra={"pattern": NAME_PATTERN}, description="1-64 letters, digits, _ - .")
+
+
+def _err(*codes: int) -> dict[int | str, dict[str, Any]]:
+    what = {
+        400: "a body that is not JSON, or a name that could leave the data dir",
+        401: "no token, or a wrong one (beyond loopback)",
+        403: "a foreign Host or Origin, or a page's body-less change",
+        404: "no such object, map, run or policy",
+        409: "a run is going already, or the name is taken",
+        413: "the body is larger than the limit",
+        422: "a refused value; detail names the field",
+        503: "the world is busy: nothing was applied",
+    }
+    return {code: {"model": Error, "description": what[code]} for code in codes}
+
+
+def _json_safe(value: Any) -> Any:
+    """A validation error's echo of the input, as JSON can carry it: NaN and infinities as strings,
+    long strings and containers cut short."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    if isinstance(value, str):
+        return value if len(value) <= MAX_TEXT else value[:MAX_TEXT] + "..."
+    if isinstance(value, dict):
+        return {str(k)[:MAX_TEXT]: _json_safe(v) for k, v in list(value.items())[:20]}
+    if isinstance(value, list | tuple):
+        return [_json_safe(v) for v in value[:20]]
+    if value is None or isinstance(value, bool | int | float):
+        return value
+    return repr(value)[:MAX_TEXT]
 
 
 def _refused(e: Exception) -> HTTPException:
@@ -124,6 +251,7 @@ def create_app(sandbox: Sandbox, viser_port: int | None = None, access: Access |
         description="Edit the world, drive the playback and train policies of the hexapod sandbox.",
         docs_url=None,
         redoc_url=None,
+        responses=_err(400, 401, 403, 413, 422, 503),
     )
     app.add_middleware(AccessMiddleware, access=access)  # type: ignore[arg-type]
     app.mount("/docs-assets", StaticFiles(directory=DOCS_ASSETS), name="docs-assets")  # /docs offline
@@ -132,13 +260,33 @@ def create_app(sandbox: Sandbox, viser_port: int | None = None, access: Access |
     async def _bad_name(request: Request, exc: StoreError) -> JSONResponse:
         return JSONResponse({"detail": str(exc)}, status_code=400)
 
+    @app.exception_handler(StarletteHTTPException)
+    async def _http(request: Request, exc: StarletteHTTPException) -> Response:
+        if exc.status_code == 405:  # Allow: every method of the path, not only its first route's
+            methods = sorted({m for r in app.routes if isinstance(r, APIRoute)
+                              and r.path_regex.match(request.url.path) for m in r.methods})  # fmt: skip
+            exc.headers = {**(exc.headers or {}), "Allow": ", ".join(methods)}
+        return await http_exception_handler(request, exc)
+
+    @app.exception_handler(Busy)
+    async def _busy(request: Request, exc: Busy) -> JSONResponse:
+        return JSONResponse({"detail": f"world: {exc}"}, status_code=503, headers={"Retry-After": "1"})
+
+    @app.exception_handler(RequestValidationError)
+    async def _malformed(request: Request, exc: RequestValidationError) -> JSONResponse:
+        errors = [
+            {**{k: v for k, v in e.items() if k not in ("ctx", "url")}, "input": _json_safe(e.get("input"))}
+            for e in exc.errors()[:20]
+        ]
+        return JSONResponse({"detail": errors}, status_code=422)
+
     # --- the page -----------------------------------------------------------------------
 
     @app.get("/", response_class=HTMLResponse, include_in_schema=False)
     def index(token: str | None = None) -> HTMLResponse:
         if viser_port is None:
             raise HTTPException(404, "this server runs without a scene")
-        page = (Path(STATIC_DIR) / "index.html").read_text().replace("{{VISER_PORT}}", str(viser_port))
+        page = (FilePath(STATIC_DIR) / "index.html").read_text().replace("{{VISER_PORT}}", str(viser_port))
         response = HTMLResponse(page)
         if access.token is not None and token == access.token:  # the scene's port gets the cookie too
             response.set_cookie(TOKEN_COOKIE, token, httponly=True, samesite="strict")
@@ -158,8 +306,9 @@ def create_app(sandbox: Sandbox, viser_port: int | None = None, access: Access |
     def get_map() -> dict[str, Any]:
         return sandbox.loop.map.to_dict()
 
-    @app.put("/api/map", summary="play a new map (hexsandbox.map/1) from its start")
-    def put_map(body: Annotated[dict[str, Any], Body()]) -> dict[str, Any]:
+    @app.put("/api/map", summary="play a new map (hexsandbox.map/1) from its start",
+             openapi_extra={"requestBody": {**_JSON_MAP, "required": True}})  # fmt: skip
+    def put_map(body: Annotated[dict[str, Any], Body(include_in_schema=False)]) -> dict[str, Any]:
         try:
             return sandbox.load_map(body).to_dict()
         except (MapError, EditError) as e:
@@ -169,13 +318,13 @@ def create_app(sandbox: Sandbox, viser_port: int | None = None, access: Access |
     def list_maps() -> list[str]:
         return sandbox.store.list_maps()
 
-    @app.put("/api/maps/{name}", summary="save the current map under a name")
-    def save_map(name: str) -> dict[str, str]:
+    @app.put("/api/maps/{name}", summary="save the current map under a name", responses=_err(400))
+    def save_map(name: Annotated[str, _NAME]) -> dict[str, str]:
         sandbox.save_map_as(name)
         return {"name": name}
 
-    @app.post("/api/maps/{name}/load", summary="play a saved map from its start")
-    def load_saved(name: str) -> dict[str, Any]:
+    @app.post("/api/maps/{name}/load", summary="play a saved map from its start", responses=_err(400, 404))
+    def load_saved(name: Annotated[str, _NAME]) -> dict[str, Any]:
         try:
             return sandbox.load_named_map(name).to_dict()
         except KeyError as e:
@@ -197,7 +346,7 @@ def create_app(sandbox: Sandbox, viser_port: int | None = None, access: Access |
         except EditError as e:
             raise _refused(e) from None
 
-    @app.patch("/api/objects/{obj_id}", summary="move or resize an object")
+    @app.patch("/api/objects/{obj_id}", summary="move or resize an object", responses=_err(404))
     def patch_object(obj_id: int, body: ObjectPatch) -> dict[str, Any]:
         try:
             return sandbox.update_object(obj_id, body.model_dump(exclude_none=True))
@@ -206,7 +355,7 @@ def create_app(sandbox: Sandbox, viser_port: int | None = None, access: Access |
         except EditError as e:
             raise _refused(e) from None
 
-    @app.delete("/api/objects/{obj_id}", status_code=204, summary="delete an object")
+    @app.delete("/api/objects/{obj_id}", status_code=204, summary="delete an object", responses=_err(404))
     def delete_object(obj_id: int) -> None:
         try:
             sandbox.delete_object(obj_id)
@@ -225,16 +374,14 @@ def create_app(sandbox: Sandbox, viser_port: int | None = None, access: Access |
 
     @app.post("/api/playback", summary="play, pause, step, reset or set the speed")
     def playback(body: PlaybackIn) -> dict[str, Any]:
-        if body.action == "speed" and body.speed is None:
-            raise HTTPException(422, "speed: required with action 'speed'")
-        sandbox.playback(body.action, body.speed)
+        sandbox.playback(body.action, getattr(body, "speed", None))
         return {"playing": sandbox.loop.playing, "speed": sandbox.loop.speed}
 
     @app.get("/api/policies", summary="the policy menu and the one in control")
     def policies() -> dict[str, Any]:
         return {"current": sandbox.snapshot().policy, "available": sandbox.policy_names()}
 
-    @app.put("/api/policy", summary="hand control to a policy of the menu")
+    @app.put("/api/policy", summary="hand control to a policy of the menu", responses=_err(404))
     def set_policy(body: PolicyIn) -> dict[str, str]:
         menu = sandbox.policy_names()
         if body.name not in menu:
@@ -247,7 +394,8 @@ def create_app(sandbox: Sandbox, viser_port: int | None = None, access: Access |
 
     # --- training runs -------------------------------------------------------------------
 
-    @app.post("/api/runs", status_code=201, summary="start a training run (one at a time)")
+    @app.post("/api/runs", status_code=201, summary="start a training run (one at a time)",
+              responses=_err(400, 409))  # fmt: skip
     def start_run(body: RunIn) -> dict[str, Any]:
         try:
             request = RunRequest(body.config, body.reward, body.minutes)
@@ -271,17 +419,23 @@ def create_app(sandbox: Sandbox, viser_port: int | None = None, access: Access |
         except KeyError as e:
             raise HTTPException(404, str(e.args[0])) from None
 
-    @app.get("/api/runs/{name}", summary="one run's record")
-    def get_run(name: str) -> dict[str, Any]:
+    @app.get("/api/runs/{name}", summary="one run's record", responses=_err(400, 404))
+    def get_run(name: Annotated[str, _NAME]) -> dict[str, Any]:
         return _run(name).to_dict()
 
-    @app.post("/api/runs/{name}/stop", summary="stop a run (SIGINT, then SIGKILL after a grace time)")
-    def stop_run(name: str) -> dict[str, Any]:
+    @app.post("/api/runs/{name}/stop", summary="stop a run (SIGINT, then SIGKILL after a grace time)",
+              responses=_err(400, 404))  # fmt: skip
+    def stop_run(name: Annotated[str, _NAME]) -> dict[str, Any]:
         _run(name)
         return sandbox.runs.stop(name).to_dict()
 
-    @app.get("/api/runs/{name}/metrics", summary="metrics.jsonl as server-sent events, live")
-    async def run_metrics(name: str, follow: bool = True) -> StreamingResponse:
+    @app.get(
+        "/api/runs/{name}/metrics",
+        summary="metrics.jsonl as server-sent events, live",
+        response_class=StreamingResponse,
+        responses={**_err(400, 404), 200: _EVENTS},
+    )
+    async def run_metrics(name: Annotated[str, _NAME], follow: bool = True) -> StreamingResponse:
         _run(name)
 
         async def events() -> AsyncIterator[str]:

@@ -59,6 +59,7 @@ CONTACTS_LEN = 3000  # footholds kept for the contact marks (three per step)
 LATENCY_LEN = 200  # HLC step latencies kept for the statistics
 MAX_BATCH = 64  # commands run between two steps at most (then one commit: env map, saved map)
 COMMIT_PERIOD_S = 0.05  # batches of commands come at most this often [s]
+CALL_TIMEOUT_S = 10.0  # a command not taken by the world thread within this is refused (Busy) [s]
 
 
 class Busy(RuntimeError):
@@ -85,6 +86,7 @@ class WorldLoop(MapEditing, Playback):
         self.policy_name = policy_name  # the policy menu's name for it
         self.on_edit = on_edit
         self.fps = fps
+        self.call_timeout = CALL_TIMEOUT_S
         self._seed = seed
         self._commands: queue.Queue[tuple[Callable[[], Any], Future[Any]]] = queue.Queue()
         self._listeners: list[Callable[[Snapshot], None]] = []
@@ -155,10 +157,11 @@ class WorldLoop(MapEditing, Playback):
         """``fn(snapshot)`` after every frame, on the frame thread; it must be quick."""
         self._listeners.append(fn)
 
-    def call(self, fn: Callable[[], T], timeout: float = 10.0) -> T:
+    def call(self, fn: Callable[[], T], timeout: float | None = None) -> T:
         """Run ``fn`` on the world thread between steps and return its result (or raise its error).
-        Not taken within ``timeout``: :class:`Busy`, and it never runs. Taken: its answer, always (a
-        command, once taken, finishes with its batch)."""
+        Not taken within ``timeout`` (default ``call_timeout``): :class:`Busy`, and it never runs.
+        Taken: its answer, always (a command, once taken, finishes with its batch)."""
+        timeout = self.call_timeout if timeout is None else timeout
         if not self._threads or not self._threads[0].is_alive() or self._stop.is_set():
             raise Busy("the world loop is not running")
         fut: Future[T] = Future()
@@ -247,6 +250,11 @@ class WorldLoop(MapEditing, Playback):
         if self._dirty or self._unsaved:
             self._dirty = self._unsaved = False
             self._notify_edit()
+            with self._lock:  # the snapshot has the edit before it is answered (GET /api/state after it)
+                if self._snapshot is not None:
+                    self._snapshot = dataclasses.replace(self._snapshot, map=self.map,
+                                                         objects=tuple(self._items.items()),
+                                                         map_version=self._map_version)  # fmt: skip
 
     def _produce(self) -> None:
         try:

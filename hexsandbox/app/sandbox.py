@@ -185,14 +185,14 @@ class Sandbox:
     # --- editing (each one a command for the world loop) ----------------------------------
 
     def add_object(self, kind: str, fields: dict[str, Any]) -> dict[str, Any]:
-        """Add a cylinder, wall or target; without x, y it goes ahead of the robot."""
+        """Add a cylinder, wall or target; without x, y it goes ahead of the robot (a coordinate left out
+        alone is taken from that point too)."""
         def command() -> int:
             f = {**DEFAULTS.get(kind, {}), **{k: v for k, v in fields.items() if v is not None}}
             x, y, yaw = self.loop.snapshot().body_pose[[0, 1, 5]]
-            if "x" not in f and "y" not in f:
-                d = AHEAD.get(kind, 2.0)
-                f["x"] = round(float(x + d * math.cos(yaw)), 3)  # [mm], as the page shows it
-                f["y"] = round(float(y + d * math.sin(yaw)), 3)
+            d = AHEAD.get(kind, 2.0)
+            f.setdefault("x", round(float(x + d * math.cos(yaw)), 3))  # [mm], as the page shows it
+            f.setdefault("y", round(float(y + d * math.sin(yaw)), 3))
             if kind == "wall" and "yaw" not in f:
                 f["yaw"] = float(np.round((yaw + math.pi / 2) % math.pi, 3))  # across the robot's path
             return self.loop.add_object(build_item(kind, f))

@@ -49,6 +49,8 @@ MAX_OBSTACLES = 1000  # obstacles in one map (each edit rebuilds the world's obs
 MAX_TARGETS = 100  # targets in one map
 MAX_NAME = 100  # characters of a map's name
 MAX_SIZE = {"radius": 10.0, "length": 2 * AREA, "thickness": 10.0, "height": 10.0}  # largest sizes [m]
+MAX_ANGLE = 100.0  # |yaw| of the start and of walls at most this (the world works in float32) [rad]
+MIN_SIZE = 0.001  # smallest radius, length, thickness, height: 1 mm (the world works in float32) [m]
 _TARGET_BATCH = 256  # candidate target points drawn at once
 
 
@@ -57,6 +59,7 @@ class MapError(ValueError):
     ``""`` for the file as a whole), ``problem`` what is wrong, ``source`` the file, if any."""
 
     def __init__(self, field: str, problem: str, source: str | None = None) -> None:
+        field = field if len(field) <= 200 else field[:200] + "..."  # a key from a file may be huge
         self.field, self.problem, self.source = field, problem, source
         where = ": ".join(part for part in (source, field) if part)
         super().__init__(f"{where}: {problem}" if where else problem)
@@ -65,10 +68,16 @@ class MapError(ValueError):
         return MapError, (self.field, self.problem, self.source)
 
 
+def _short(value: Any, limit: int = 60) -> str:
+    """``repr(value)``, cut to ``limit`` characters: errors quote bad values, whatever their size."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
 def _number(value: Any, field: str, positive: bool = False) -> float:
     """``value`` as a finite float, refusing bools, strings and non-finite numbers."""
     if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Real):
-        raise MapError(field, f"must be a number, got {type(value).__name__} {value!r}")
+        raise MapError(field, f"must be a number, got {type(value).__name__} {_short(value)}")
     out = float(value)
     if not math.isfinite(out):
         raise MapError(field, f"must be finite, got {out}")
@@ -165,7 +174,7 @@ class Map:
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
-            raise MapError("name", f"must be a non-empty string, got {self.name!r}")
+            raise MapError("name", f"must be a non-empty string, got {_short(self.name)}")
         if not isinstance(self.start, Pose2):
             raise MapError("start", f"must be a Pose2, got {type(self.start).__name__}")
         for field, cls, what in (("targets", Target, "Target"), ("obstacles", Obstacle, "Cylinder or Wall")):
@@ -207,7 +216,7 @@ class Map:
         """Validate a parsed ``hexsandbox.map/1`` object strictly (unknown keys are errors too)."""
         _keys(d, "", ("format", "name", "start", "targets", "obstacles"))
         if d["format"] != FORMAT:
-            raise MapError("format", f"must be {FORMAT!r}, got {d['format']!r}")
+            raise MapError("format", f"must be {FORMAT!r}, got {_short(d['format'])}")
         for key in ("targets", "obstacles"):
             if not isinstance(d[key], list):
                 raise MapError(key, f"must be a list, got {type(d[key]).__name__}")
@@ -221,17 +230,21 @@ def _fmt(value: float) -> str:
 
 
 def check_item_limits(item: Target | Obstacle | Pose2, path: str = "") -> None:
-    """:data:`AREA` for the position, :data:`MAX_SIZE` for the sizes; :class:`MapError` names the field
+    """:data:`AREA` for the position, :data:`MAX_ANGLE` for a yaw, :data:`MIN_SIZE` and :data:`MAX_SIZE` for
+    the sizes; :class:`MapError` names the field
     (``path.x``; just ``x`` when ``path`` is empty)."""
     prefix = f"{path}." if path else ""
     for axis in ("x", "y"):
         value = getattr(item, axis)
         if not abs(value) <= AREA:
             raise MapError(prefix + axis, f"{_fmt(value)} is outside the area |x|, |y| <= {AREA:g} m")
+    yaw = getattr(item, "yaw", None)
+    if yaw is not None and not abs(yaw) <= MAX_ANGLE:
+        raise MapError(prefix + "yaw", f"must be in [-{MAX_ANGLE:g}, {MAX_ANGLE:g}] rad, got {_fmt(yaw)}")
     for name, top in MAX_SIZE.items():
         value = getattr(item, name, None)
-        if value is not None and value > top:
-            raise MapError(prefix + name, f"must be <= {top:g} m, got {_fmt(value)}")
+        if value is not None and not MIN_SIZE <= value <= top:
+            raise MapError(prefix + name, f"must be in [{MIN_SIZE:g}, {top:g}] m, got {_fmt(value)}")
 
 
 def check_name(name: str) -> None:
@@ -239,7 +252,7 @@ def check_name(name: str) -> None:
     if not isinstance(name, str) or not 1 <= len(name) <= MAX_NAME:
         shown = f"{len(name)} characters" if isinstance(name, str) else type(name).__name__
         raise MapError("name", f"must be 1 to {MAX_NAME} characters, got {shown}")
-    if any(unicodedata.category(c) in ("Cc", "Cf", "Cs") for c in name):
+    if any(unicodedata.category(c) == "Cc" for c in name):
         raise MapError("name", "must not contain control characters")
 
 
@@ -266,7 +279,8 @@ def _build_obstacle(o: Any, path: str) -> Obstacle:
         raise MapError(f"{path}.kind", "missing")
     kind = o["kind"]
     if not isinstance(kind, str) or kind not in OBSTACLE_KINDS:
-        raise MapError(f"{path}.kind", f"unknown kind {kind!r}, expected one of {sorted(OBSTACLE_KINDS)}")
+        expected = sorted(OBSTACLE_KINDS)
+        raise MapError(f"{path}.kind", f"unknown kind {_short(kind)}, expected one of {expected}")
     return _build(OBSTACLE_KINDS[kind], o, path, extra=("kind",))
 
 
