@@ -161,6 +161,13 @@ def test_smaller_things_a_newcomer_trips_over(tmp_path: Path) -> None:
     try:
         scene = SceneView(server, sb)
         assert scene.panel.speed.max == SPEEDS[1]
+        sb.playback("speed", 3.0)  # as the API sets it: the slider follows
+        wait = 0
+        while scene.panel.speed.value != 3.0 and wait < 50:
+            scene.update(sb.snapshot())
+            wait += 1
+            time.sleep(0.05)
+        assert scene.panel.speed.value == 3.0
         client = FakeClient()
         before = len(sb.snapshot().map.targets)
         scene.objects._add(client, "target")  # the demo map has targets: this one waits its turn

@@ -58,6 +58,7 @@ class ControlPanel:
         self._event_step = snap.counters.last_event_step
         self._policy = snap.policy
         self._map_loads = snap.map_loads
+        self._speed = snap.speed
 
     def build_status(self, gui: viser.GuiApi) -> None:
         self.status = gui.add_markdown("Starting...")
@@ -103,6 +104,8 @@ class ControlPanel:
                 body = f"{name_obstacles(c.last_detail, snap) or c.last_event} (step {c.last_event_step}); " \
                        "the robot starts over."  # fmt: skip
                 notify_all(self.server, f"Clash: {c.last_event}", body, color="orange", seconds=5.0)
+        if snap.speed != self._speed:  # the slider shows a speed set elsewhere (another page, the API)
+            self._speed = self.speed.value = snap.speed
         if snap.policy != self._policy:
             self._policy = snap.policy
             self.policy_menu.value = snap.policy
