@@ -47,6 +47,11 @@ PLOT_PIXELS = """() => [...document.querySelectorAll('.uplot canvas')].map((c) =
 })"""
 
 
+CLOSE_WEBGL_NOTICE = """() => [...document.querySelectorAll('.mantine-Notification-root')]
+  .filter((n) => n.textContent.includes('Software WebGL'))
+  .forEach((n) => n.querySelector('.mantine-Notification-closeButton').click())"""
+
+
 def replay_command(request: RunRequest, out: Path) -> list[str]:
     return [sys.executable, "-c", REPLAY_TRAINER, str(REPLAYED), str(out)]
 
@@ -68,9 +73,7 @@ class Page:
         self.frame.get_by_text("Connecting...").wait_for(state="detached", timeout=30_000)
         self.scene = next(f for f in self.page.frames if f is not self.page.main_frame)
         wait_for(lambda: self.scene.evaluate(READY), 30, "the robot in the scene")
-        notice = self.frame.locator(".mantine-Notification-root", has_text="Software WebGL")
-        if notice.count():  # headless Chromium renders in software; not what a user's page says
-            notice.locator("button").first.click(timeout=10_000)
+        self.scene.evaluate(CLOSE_WEBGL_NOTICE)  # headless Chromium renders in software; a user's does not
 
     def open_folder(self, title: str) -> None:
         self.frame.get_by_text(title, exact=True).first.click(timeout=60_000)
