@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,9 +40,9 @@ def obstacle_contact(sim: Sim, swing: np.ndarray) -> Event | None:
         return None
     geoms = d.contact.geom
     ob = sim.obstacle_of[geoms]  # (ncon, 2)
-    hits = np.flatnonzero((ob >= 0).any(1))
-    if hits.size == 0:
+    if ob.max() < 0:
         return None
+    hits = np.flatnonzero((ob >= 0).any(1))
     pair = geoms[hits[0]]
     side = 0 if ob[hits[0], 0] >= 0 else 1
     obstacle, robot_geom = int(ob[hits[0], side]), int(pair[1 - side])
@@ -99,13 +100,14 @@ class FallCheck:
 
     def __init__(self, cfg: PhysicsConfig, hip_height: float, margin: float) -> None:
         self.cfg, self.hip_height, self.margin = cfg, hip_height, margin
+        self._upright = math.cos(cfg.fall_tilt)  # the body's z axis's z component at the tilt limit
         self._edges: dict[bytes, np.ndarray] = {}
 
     def __call__(self, sim: Sim, pos: np.ndarray, rot: np.ndarray, feet_world: np.ndarray) -> Event | None:
         """The fall of ``sim`` with its body at ``pos``, ``rot``, feet ``feet_world`` ``(6, 3)``; or None."""
         cfg = self.cfg
-        tilt = float(np.arccos(np.clip(rot[2, 2], -1.0, 1.0)))
-        if tilt > cfg.fall_tilt:
+        if rot[2, 2] < self._upright:
+            tilt = math.acos(max(-1.0, float(rot[2, 2])))
             return Event("fall", "fall", f"the body tilted {tilt:.2f} rad")
         if pos[2] < self.hip_height - cfg.fall_drop:
             return Event("fall", "fall", f"the body dropped to {pos[2]:.3f} m")

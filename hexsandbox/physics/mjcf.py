@@ -214,13 +214,19 @@ def robot_mjcf(
         for k in (2, 3):
             ET.SubElement(equality, "connect", name=f"{name}_s{k}_joint", site1=f"{name}_a{k}_end",
                           site2=f"{name}_s{k}")  # fmt: skip
-        for i, rod_kg in enumerate((masses.thigh_rod, masses.ups_rod, masses.ups_rod)):
-            lo, hi = robot.home[i], robot.home[i] + robot.stroke
-            joint = f"{name}_a{i + 1}_slide"
-            ET.SubElement(actuators, "intvelocity", name=f"{name}_a{i + 1}", joint=joint, kp=_f(cfg.kp),
-                          actrange=_f([lo, hi]))  # fmt: skip
+    # The 18 rate servos, then the 18 position servos, each leg by leg and actuator by actuator, so
+    # that the step writes both controls and reads the set-points (``data.act``) as plain slices.
+    rods = (masses.thigh_rod, masses.ups_rod, masses.ups_rod)
+    for name in LEG_NAMES:
+        for i, rod_kg in enumerate(rods):
             # Critically damped for the actuator's own moving mass, about the set-point's rate.
             kv = 2 * np.sqrt(cfg.kp * (cfg.armature + rod_kg))
-            ET.SubElement(actuators, "velocity", name=f"{name}_a{i + 1}_rate", joint=joint, kv=_f(kv))
+            ET.SubElement(actuators, "velocity", name=f"{name}_a{i + 1}_rate", joint=f"{name}_a{i + 1}_slide",
+                          kv=_f(kv))  # fmt: skip
+    for name in LEG_NAMES:
+        for i in range(3):
+            lo, hi = robot.home[i], robot.home[i] + robot.stroke
+            ET.SubElement(actuators, "intvelocity", name=f"{name}_a{i + 1}", joint=f"{name}_a{i + 1}_slide",
+                          kp=_f(cfg.kp), actrange=_f([lo, hi]))  # fmt: skip
     ET.indent(root)
     return ET.tostring(root, encoding="unicode")

@@ -60,6 +60,9 @@ class Sim:
         self.actuators = np.array([[m.actuator(a).id for a in row] for row in names])
         self.rates = np.array([[m.actuator(f"{a}_rate").id for a in row] for row in names])
         self.act_of = m.actuator_actadr[self.actuators]  # (6, 3) each set-point's place in data.act
+        order = (self.rates.ravel(), self.actuators.ravel() - 18, self.act_of.ravel())
+        if not all(np.array_equal(o, np.arange(18)) for o in order):
+            raise ValueError("Sim: the model's actuators are not in mjcf.py's order")
         self.foot_sites = np.array([m.site(f"{leg}_foot").id for leg in LEG_NAMES])
         self.soles = np.array([m.geom(f"{leg}_sole").id for leg in LEG_NAMES])
         self.ground = m.geom("ground").id
@@ -146,9 +149,9 @@ class Sim:
         """Run one controller period with the actuators' set-points ramping from where they are to
         ``lengths`` ``(6, 3)`` [m] (within the stroke)."""
         d = self.data
-        rate = (lengths - d.act[self.act_of]) / self.cfg.control_period
-        d.ctrl[self.actuators] = rate
-        d.ctrl[self.rates] = rate
+        rate = (lengths.ravel() - d.act) / self.cfg.control_period  # (mjcf.py's actuator order)
+        d.ctrl[:18] = rate
+        d.ctrl[18:] = rate
         self.mj.mj_step(self.model, d, nstep=self.cfg.substeps)
         # mj_step leaves the body and site poses at the positions before its last integration;
         # bring them up to the new joint positions, so that feet and lengths read together agree.
