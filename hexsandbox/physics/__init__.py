@@ -9,8 +9,10 @@ controller's tracking under load, actuator forces) and whether an episode's outc
 - ``mjcf.py``: the MJCF of the robot (from ``pp-hexapod.json`` through ``hexsandbox.core.robot``) and
   of a ``hexsandbox.map/1`` map, generated, never hand-edited.
 - ``sim.py``: one world's MuJoCo model and data, with the index tables the step reads.
-- ``events.py``: collisions from the contacts (named to ``CLASH_PARTS``) and falls.
-- ``step.py``: :class:`PhysicsWorld`, the world's ``step`` contract on N MuJoCo worlds.
+- ``timing.py``: the time law that turns a step's plan into a target per foot per controller tick.
+- ``events.py``: collisions from the contacts (named to ``CLASH_PARTS``) and falls. Contacts are
+  read at the end of every controller period (10 ms), so a touch shorter than that can be missed.
+- ``step.py``: ``PhysicsWorld``, the world's ``step`` contract on N MuJoCo worlds.
 
 MuJoCo is an optional extra (``pip install 'hexsandbox[physics]'``); ``import mujoco`` happens only
 in this package, through :func:`require_mujoco`.
