@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import signal
 import subprocess
 import sys
 import time
@@ -24,6 +25,7 @@ CHROMIUM = Path("/usr/bin/chromium")
 ARGS = ["--no-sandbox", "--disable-gpu", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
         "--disable-background-networking", "--disable-component-update", "--no-first-run"]  # fmt: skip
 EVIL = "http://evil.example"
+TOKEN = "X-Hexsandbox-Token"
 
 
 def wait_for(predicate, timeout: float = 10.0, what: str = "condition") -> None:
@@ -114,6 +116,31 @@ def test_binding_beyond_loopback_needs_the_flag_and_a_token(tmp_path: Path, caps
     access = Access.for_bind("0.0.0.0")
     assert access.remote and access.token and len(access.token) >= 24
     assert Access.for_bind("127.0.0.1").token is None
+
+
+def test_serve_beyond_loopback_warns_and_requires_the_printed_token(tmp_path: Path) -> None:
+    from hexsandbox.app.server import free_port
+
+    port = free_port()
+    cmd = [sys.executable, "-m", "hexsandbox.cli", "serve", "--host", "0.0.0.0", "--allow-remote",
+           "--port", str(port), "--data-dir", str(tmp_path), "--policy", "greedy",
+           "--leg-controller", "exact"]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline()  # type: ignore[union-attr]
+        url = line.split("open ", 1)[1].split()[0]
+        assert "?token=" in url, line
+        token = url.split("?token=")[1]
+        api = url.split("?")[0] + "api/state"
+        assert httpx.get(api).status_code == 401
+        assert httpx.get(api, params={"token": token}).status_code == 200
+        # Beyond loopback an IP address is a fine Host (it cannot be re-bound); a name must be allowed.
+        assert httpx.get(api, headers={"Host": f"10.1.2.3:{port}", TOKEN: token}).status_code == 200
+        assert httpx.get(api, headers={"Host": "evil.example", TOKEN: token}).status_code == 403
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=30)
+    assert "warning: listening on 0.0.0.0 beyond this machine" in err
 
 
 @pytest.fixture
