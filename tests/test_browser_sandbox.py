@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from test_browser import ARGS, CHROMIUM, READY, wait_for
 
@@ -168,10 +169,17 @@ def test_camera_keeps_the_robot_in_view(tmp_path: Path) -> None:
                 pose = sb.snapshot().body_pose[:2].tolist()
                 samples.append(page.scene.evaluate(BODY_ON_SCREEN) | {"pose": pose})
                 time.sleep(5.0)
-            start, end = samples[0]["pose"], samples[-1]["pose"]
-            assert max(abs(end[0] - start[0]), abs(end[1] - start[1])) > 1.0, "the robot hardly walked"
+            poses = np.array([sample["pose"] for sample in samples])
+            assert np.ptp(poses, axis=0).max() > 1.0, "the robot hardly walked"  # (a clash starts it over)
             assert all(in_view(s) for s in samples), samples
             assert samples[0]["right"] <= panel["x"] + 1, "the canvas reaches under the panel"
+            page.press("Frame the map")  # every object in view, and the view stays
+            wait_for(lambda: not servers.scene.camera.follow.value, 10, "following to stop")
+            page.page.wait_for_timeout(1500)
+            names = [f"/objects/o{i}" for i, _ in sb.snapshot().objects]
+            for name in names:
+                where = page.scene.evaluate(BODY_ON_SCREEN.replace("'/robot/body'", repr(name)))
+                assert in_view(where, margin=0.0), (name, where)
             page.close()
     finally:
         servers.stop()
