@@ -101,7 +101,8 @@ def test_configs_round_trip_through_json_and_old_flat_ones_still_load() -> None:
 
 
 def test_the_shipped_recipe_is_a_preset_that_every_front_end_offers() -> None:
-    shipped = json.loads((Path(__file__).resolve().parents[1] / "policies" / "hlc.json").read_text())["training"]["command"].split()
+    hlc_json = Path(__file__).resolve().parents[1] / "policies" / "hlc.json"
+    shipped = json.loads(hlc_json.read_text())["training"]["command"].split()
     sets = [shipped[i + 1] for i, a in enumerate(shipped) if a == "--set"]
     teacher = shipped[shipped.index("--teacher") + 1]
     recipe = override(CONFIGS[shipped[shipped.index("--config") + 1]], [*sets, f"teacher={teacher}"])
