@@ -76,6 +76,16 @@ def test_websocket_refuses_foreign_origin_and_host(live: Servers) -> None:
     assert "frame-ancestors" in csp and "evil" not in csp
 
 
+def test_the_scene_never_runs_unguarded() -> None:
+    """If viser started its websocket server some other way than the hook the guard wraps (another
+    viser version), the sandbox refuses to start rather than run with an open websocket."""
+    from hexsandbox.app.guard import guarded_viser
+
+    with pytest.raises(RuntimeError, match="did not start through the guard"):
+        with guarded_viser(Access()):
+            pass  # no ViserServer built inside: nothing went through the guard
+
+
 def test_api_refuses_foreign_host_origin_and_bodyless_cross_origin_posts(live: Servers) -> None:
     base = live.url
     n = len(live.sandbox.loop.map.targets)

@@ -260,14 +260,17 @@ def guarded_viser(access: Access) -> Iterator[None]:
     its own thread, and ``ViserServer()`` returns only once that server listens. Inside the block the
     name ``websockets`` in ``viser.infra._infra`` is a stand-in whose ``asyncio.server.serve`` wraps
     ``process_request`` with :meth:`Access.check` (and adds a ``frame-ancestors`` policy to the page);
-    the real module is put back on exit. Servers built outside the block are not touched."""
+    the real module is put back on exit. Servers built outside the block are not touched. If no server
+    was started through the stand-in (a viser that works otherwise), it raises rather than run open."""
     import websockets
     import websockets.asyncio.server
     from viser.infra import _infra
 
     real_serve = websockets.asyncio.server.serve
+    served: list[bool] = []
 
     def serve(*args: Any, process_request: Any = None, **kwargs: Any) -> Any:
+        served.append(True)
         def guarded(connection: Any, request: Any) -> Any:
             headers = {k.lower(): v for k, v in request.headers.raw_items()}
             query = urlsplit(request.path).query
@@ -293,3 +296,5 @@ def guarded_viser(access: Access) -> Iterator[None]:
             yield
         finally:
             _infra.websockets = websockets  # type: ignore[attr-defined]
+    if not served:  # another viser than 1.1.1 starts its server some other way: refuse to run unguarded
+        raise RuntimeError("guarded_viser: viser's websocket server did not start through the guard")
