@@ -58,7 +58,7 @@ TRAIL_LEN = 2000  # body positions kept for the trail (one per step)
 CONTACTS_LEN = 3000  # footholds kept for the contact marks (three per step)
 LATENCY_LEN = 200  # HLC step latencies kept for the statistics
 MAX_BATCH = 64  # commands run between two steps at most (then one commit: env map, saved map)
-COMMIT_PERIOD_S = 0.05  # batches of commands come at most this often [s]
+COMMIT_PERIOD_S = 0.025  # batches of commands come at most this often [s]
 CALL_TIMEOUT_S = 10.0  # a command not taken by the world thread within this is refused (Busy) [s]
 
 
