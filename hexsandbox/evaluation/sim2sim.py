@@ -9,7 +9,8 @@ and how the episode ended: the clash's cause or the step limit), and what only p
 (``hexsandbox.evaluation.physics_metrics``): stance-foot slip per step, the body's height and pose
 error against the kinematic world's prediction from the same state, the LLC's tracking error under
 load (beside the toy world's LLC error and the paper's 0.0403 m from V-REP), the peak actuator
-force, and the CPU time per HLC step in each world. Then each episode whose outcome differs.
+force, and the CPU time per HLC step in each world. Then each episode whose outcome differs, with
+what ended it in physics and how far each world's body was from the target it pursued at the end.
 
 Physics is about 25 times slower than the kinematic world, so the default is a part of the suite:
 its first 12 maps (the four hand-made ones and eight random ones), 60 steps each.
@@ -55,7 +56,8 @@ def compare(kin: EvalResult, phys: EvalResult, cpu: dict[str, float]) -> dict[st
     }
     differing = [
         {"episode": k, "map": a.map_name, "kinematic": outcome(a), "physics": outcome(b),
-         "physics_detail": b.detail, "kinematic_steps": a.steps, "physics_steps": b.steps}
+         "physics_detail": b.detail, "kinematic_steps": a.steps, "physics_steps": b.steps,
+         "kinematic_distance_m": a.distance, "physics_distance_m": b.distance}
         for k, ((a, b), s) in enumerate(zip(pairs, same, strict=True)) if not s
     ]  # fmt: skip
     return {**rows, "same_outcome": sum(same) / len(same), "differing": differing}
@@ -105,9 +107,11 @@ def details(rows: dict[str, dict[str, Any]]) -> str:
             causes = ", ".join(f"{n} {c}" for c, n in sorted(r[world]["clashes_by_cause"].items())) or "none"
             out.append(f"  clashes, {world}: {causes}")
         for d in r["differing"]:
+            why = f" ({d['physics_detail']})" if d["physics_detail"] else ""
             out.append(f"  episode {d['episode']} ({d['map']}): kinematic '{d['kinematic']}' in "
-                       f"{d['kinematic_steps']} steps; physics '{d['physics']}' in {d['physics_steps']} steps"
-                       + (f" ({d['physics_detail']})" if d["physics_detail"] else ""))  # fmt: skip
+                       f"{d['kinematic_steps']} steps, {d['kinematic_distance_m']:.2f} m from its target; "
+                       f"physics '{d['physics']}' in {d['physics_steps']} steps, "
+                       f"{d['physics_distance_m']:.2f} m{why}")  # fmt: skip
     return "\n".join(out)
 
 
