@@ -619,3 +619,21 @@ def test_an_answered_edit_is_in_the_next_state(app) -> None:
     for k in range(5):
         obj = client.post("/api/objects", json={"kind": "target", "x": 3.0 + k, "y": -9.0}).json()
         assert obj["id"] in [o["id"] for o in client.get("/api/state").json()["objects"]]
+
+
+def test_a_full_disk_is_507_and_the_world_goes_on(app, monkeypatch) -> None:
+    """A save that fails is said (507, naming the data dir), and the world thread lives on."""
+    sb, client = app
+
+    def full(_map) -> None:
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(sb.loop, "on_edit", full)
+    r = client.post("/api/objects", json={"kind": "target", "x": 8.0, "y": 8.0})
+    assert r.status_code == 507 and r.json()["detail"].startswith("data dir:"), r.text
+    monkeypatch.setattr("hexsandbox.app.sandbox.save_map", lambda m, path: full(m))
+    r = client.put("/api/maps/full")  # a map saved by name
+    assert r.status_code == 507 and r.json()["detail"].startswith("data dir:"), r.text
+    monkeypatch.undo()
+    assert client.post("/api/objects", json={"kind": "target", "x": 9.0, "y": 8.0}).status_code == 201
+    assert _steps_in(sb, 1.6) >= 2

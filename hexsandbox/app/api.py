@@ -7,7 +7,8 @@ route); a refused edit or map is 422 with ``detail`` starting with the field's n
 map or run is 404; a second training run while one is going is 409; a name that could leave the data
 dir, or a body that is not JSON, is 400; a foreign Host or Origin is 403 and a missing token 401
 (``guard.py``); a body over ``guard.MAX_BODY`` is 413; a world that did not take the command in time
-is 503, and then nothing was applied. The OpenAPI documents all of them, and the map's JSON Schema.
+is 503, and then nothing was applied; a data dir that cannot save is 507. The OpenAPI documents
+all of them, and the map's JSON Schema.
 
 ``GET /`` serves ``static/index.html``: the viser scene (with all the controls in its panel) in a
 full-window frame, so that the one printed URL gives both the page and the API.
@@ -34,7 +35,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from hexsandbox.app.guard import CSRF_HEADER, TOKEN_COOKIE, Access, AccessMiddleware
-from hexsandbox.app.loop import SPEEDS, Busy, EditError
+from hexsandbox.app.loop import SPEEDS, Busy, EditError, SaveError
 from hexsandbox.app.runs import CONFIGS, MAX_MINUTES, REWARDS, RunConflict, RunError, RunInfo, RunRequest
 from hexsandbox.app.sandbox import PolicyError, Sandbox
 from hexsandbox.app.store import StoreError
@@ -209,6 +210,7 @@ def _err(*codes: int) -> dict[int | str, dict[str, Any]]:
         413: "the body is larger than the limit",
         422: "a refused value; detail names the field",
         503: "the world is busy: nothing was applied",
+        507: "the data dir could not save the change (a full disk); an edit is live all the same",
     }
     return {code: {"model": Error, "description": what[code]} for code in codes}
 
@@ -251,7 +253,7 @@ def create_app(sandbox: Sandbox, viser_port: int | None = None, access: Access |
         description="Edit the world, drive the playback and train policies of the hexapod sandbox.",
         docs_url=None,
         redoc_url=None,
-        responses=_err(400, 401, 403, 413, 422, 503),
+        responses=_err(400, 401, 403, 413, 422, 503, 507),
     )
     app.add_middleware(AccessMiddleware, access=access)  # type: ignore[arg-type]
     app.mount("/docs-assets", StaticFiles(directory=DOCS_ASSETS), name="docs-assets")  # /docs offline
@@ -267,6 +269,11 @@ def create_app(sandbox: Sandbox, viser_port: int | None = None, access: Access |
                               and r.path_regex.match(request.url.path) for m in r.methods})  # fmt: skip
             exc.headers = {**(exc.headers or {}), "Allow": ", ".join(methods)}
         return await http_exception_handler(request, exc)
+
+    @app.exception_handler(OSError)
+    async def _unsaved(request: Request, exc: OSError) -> JSONResponse:
+        detail = str(exc) if isinstance(exc, SaveError) else f"data dir: cannot write ({exc})"
+        return JSONResponse({"detail": detail}, status_code=507)
 
     @app.exception_handler(Busy)
     async def _busy(request: Request, exc: Busy) -> JSONResponse:

@@ -62,6 +62,10 @@ COMMIT_PERIOD_S = 0.025  # batches of commands come at most this often [s]
 CALL_TIMEOUT_S = 10.0  # a command not taken by the world thread within this is refused (Busy) [s]
 
 
+class SaveError(OSError):
+    """The edit is live in the world but the data dir could not save it (a full disk)."""
+
+
 class Busy(RuntimeError):
     """The world did not take the command in time (or is not running); it was not applied."""
 
@@ -234,14 +238,17 @@ class WorldLoop(MapEditing, Playback):
                 batch.append((fut, fn(), None))
             except Exception as e:  # the caller gets the error; the loop goes on
                 batch.append((fut, None, e))
+        failed: SaveError | None = None
         try:
             self._commit()
-        finally:
-            for fut, result, error in batch:
-                if error is None:
-                    fut.set_result(result)
-                else:
-                    fut.set_exception(error)
+        except Exception as e:  # a full disk must not end the world thread
+            traceback.print_exc(file=sys.stderr)
+            failed = SaveError(f"data dir: the change is live but was not saved ({type(e).__name__}: {e})")
+        for fut, result, error in batch:
+            if error is None and failed is None:
+                fut.set_result(result)
+            else:
+                fut.set_exception(error or failed)  # type: ignore[arg-type]
 
     def _commit(self) -> None:
         """Hand the edited map to the env and save it, once for a batch of edits."""
