@@ -61,3 +61,27 @@ def test_a_fine_tune_from_something_else_is_refused(app) -> None:
         assert r.status_code == 422 and r.json()["detail"].startswith("init_from"), r.text
     r = client.post("/api/runs", json={"init_from": "shipped", "minutes": 1, "map_fraction": 0})
     assert r.status_code == 422
+
+
+def test_a_policy_of_another_make_is_refused_before_the_run_starts(tmp_path: Path) -> None:
+    """A run's policy from the ``fast`` preset has no safety layer and no low_gain: the shipped
+    recipe cannot fine-tune it, and the page says so at once instead of a failed run later."""
+    from hexsandbox.learning.config import CONFIGS
+    from hexsandbox.learning.train import train
+
+    small = CONFIGS["fast"].with_fields(num_envs=2, buffer_size=256, batch_size=16, learning_starts=16)
+    run_dir = tmp_path / "data" / "runs" / "small"
+    train(small, "paper", seed=1, out=run_dir, episodes=1, leg_controller="exact", max_steps=4,
+          progress=False)  # fmt: skip
+    (run_dir / "run.json").write_text(json.dumps({"name": "small", "request": {"config": "fast"},
+                                                  "status": "finished"}))  # fmt: skip
+    sb = Sandbox(tmp_path / "data", policy="greedy", leg_controller="exact", train_command=recording_command)
+    sb.start()
+    try:
+        with TestClient(create_app(sb)) as client:
+            assert "run:small" in client.get("/api/policies").json()["available"]
+            r = client.post("/api/runs", json={"init_from": "run:small", "minutes": 1})
+            assert r.status_code == 422 and "policy.low_gain" in r.json()["detail"], r.text
+            assert sb.runs.active() is None  # nothing was started
+    finally:
+        sb.stop()

@@ -11,7 +11,11 @@ from __future__ import annotations
 
 from hexsandbox.app.runs import RunError, RunRequest
 from hexsandbox.app.sandbox import RUN_PREFIX, Sandbox
+from hexsandbox.controllers.learned import LearnedPolicy
+from hexsandbox.core.checkpoint import CheckpointError
 from hexsandbox.core.paths import POLICY_DIR
+from hexsandbox.learning.config import get_config, override
+from hexsandbox.learning.finetune import check_compatible
 
 FINE_TUNE_CONFIG = "dagger-step"  # the shipped policy's recipe
 FINE_TUNE_SETTINGS = (
@@ -42,12 +46,19 @@ def policy_file(sandbox: Sandbox, name: str) -> str:
 def fine_tune_request(
     sandbox: Sandbox, init_from: str, minutes: float, map_fraction: float = 1.0, reward: str = "paper"
 ) -> RunRequest:
-    """A run that fine-tunes ``init_from`` (a menu name) on the current map for ``minutes``."""
+    """A run that fine-tunes ``init_from`` (a menu name) on the current map for ``minutes``. A policy
+    of another make than the recipe's is refused here, at once, rather than by the trainer."""
+    path = policy_file(sandbox, init_from)
+    try:
+        check_compatible(LearnedPolicy.load(path), override(get_config(FINE_TUNE_CONFIG),
+                                                            list(FINE_TUNE_SETTINGS)), init_from)  # fmt: skip
+    except (ValueError, CheckpointError) as e:
+        raise RunError(f"init_from: {e}") from None
     return RunRequest(
         config=FINE_TUNE_CONFIG,
         reward=reward,
         minutes=minutes,
-        init_from=policy_file(sandbox, init_from),
+        init_from=path,
         train_map=sandbox.snapshot().map.to_dict(),
         map_fraction=map_fraction,
         overrides=FINE_TUNE_SETTINGS,
