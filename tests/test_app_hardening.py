@@ -224,9 +224,22 @@ def _alive(pid: int) -> bool:
     return state != "Z"
 
 
+def _edit_on(url: str, acked: list[float]) -> None:
+    """Move an object on (x = 9.001, 9.002, ...) until the server is gone; the answered x in ``acked``."""
+    for k in range(1, 10_000):
+        try:
+            r = httpx.patch(url, json={"x": 9.0 + k / 1000})
+        except httpx.HTTPError:
+            return
+        if r.status_code == 200:
+            acked.append(9.0 + k / 1000)
+
+
 def test_kill_9_of_the_server_takes_its_trainer_with_it_and_edits_survive(tmp_path: Path) -> None:
-    """A kill -9 loop with edits going: each time the trainer dies within 10 s, the saved map stays
-    valid, and the next server reports the run stopped and allows a new one (never two at once)."""
+    """A kill -9 loop with edits going: each time the trainer dies within 10 s, the saved map is whole
+    and has every answered edit, and the next server reports the run stopped and allows a new one."""
+    import threading
+
     from hexsandbox.core.maps import load_map
 
     for round_ in range(2):
@@ -238,17 +251,23 @@ def test_kill_9_of_the_server_takes_its_trainer_with_it_and_edits_survive(tmp_pa
             assert r.status_code == 201, r.text
             pid = r.json()["pid"]
             assert _alive(pid)
-            obj = httpx.post(url + "api/objects", json={"kind": "target", "x": 9.0, "y": 9.0}).json()
-            for k in range(5):
-                httpx.patch(url + f"api/objects/{obj['id']}", json={"x": 9.0 + k / 10})
+            obj = httpx.post(url + "api/objects", json={"kind": "target", "x": 9.0, "y": 9.0 + round_}).json()
+            acked: list[float] = []
+
+            editor = threading.Thread(target=_edit_on, args=(url + f"api/objects/{obj['id']}", acked))
+            editor.start()
+            wait_for(lambda a=acked: len(a) >= 5, 20, "edits")  # killed in the middle of them
         finally:
             proc.kill()
             proc.wait()
+        editor.join()
         t0 = time.monotonic()
         while _alive(pid) and time.monotonic() - t0 < 10:
             time.sleep(0.05)
         assert not _alive(pid), "the trainer outlived its server by 10 s"
-        load_map(tmp_path / "map.json")  # the last save is whole
+        saved = load_map(tmp_path / "map.json")  # the last save is whole, and has every answered edit
+        mine = [t.x for t in saved.targets if t.y == 9.0 + round_]
+        assert len(mine) == 1 and mine[0] >= acked[-1], (acked[-1], mine)  # no answered edit lost
     assert not list(tmp_path.glob(".map-*.tmp"))  # no temp file lies about (or they are cleaned)
 
 
