@@ -245,16 +245,18 @@ def test_two_trial_sweep(local_ray, tmp_path):
 
 
 @pytest.mark.slow
-def test_eval_workers_equal_one_process_learned_llc(local_ray):
-    """Full-length episodes with the learned LLC (two networks batched per step), parts of 8 worlds."""
+@pytest.mark.parametrize("name", ["shipped", "planner"])
+def test_eval_workers_equal_one_process_at_16_worlds(local_ray, name):
+    """40 suite episodes of up to 100 steps in 16 worlds (torch splits that batch over its threads),
+    exact IK: the parts on two workers give the one-process episodes exactly."""
     from hexsandbox.controllers.policies import load_policy
     from hexsandbox.evaluation.evaluate import evaluate, resolve_maps
     from hexsandbox.evaluation.parallel import EvalPool
 
-    policy, maps = load_policy("shipped"), resolve_maps(["suite"], 24, 0, 0.12)
-    alone = evaluate(policy, maps, 24, num_envs=8)
+    maps, kwargs = resolve_maps(["suite"], 40, 3, 0.12), {"num_envs": 16, "max_steps": 100, "seed": 3}
+    alone = evaluate(load_policy(name), maps, 40, leg_controller="exact", **kwargs)
     with EvalPool(2, progress=False) as pool:
-        spread = pool.evaluate(evaluate, policy, maps, 24, num_envs=8)
+        spread = pool.evaluate(evaluate, load_policy(name), maps, 40, leg_controller="exact", **kwargs)
     assert spread.episodes == alone.episodes and spread.metrics() == alone.metrics()
 
 

@@ -428,7 +428,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=0,
         metavar="N",
         help="spread the episodes over N Ray workers (pip install 'hexsandbox[sweep]'), with the same "
-        "results as in one process (not so for the planners: hexsandbox.evaluation.parallel)",
+        "results as in one process (with the learned LLC only to float32 rounding: "
+        "hexsandbox.evaluation.parallel)",
     )
     parser.add_argument(
         "--address", help="the Ray cluster of --workers (default: RAY_ADDRESS, else a local Ray)"

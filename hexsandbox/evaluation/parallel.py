@@ -11,14 +11,20 @@ from ``default_rng([seed, k])``, so the episodes can be cut into contiguous part
 (``evaluate(..., part=(a, b))``), run anywhere, and put back in order. torch's float32 matmul
 rounds differently for other batch sizes (measured: the shipped actor's outputs differ by 3e-7 for
 5 worlds against 12), so every part steps the whole run's ``min(num_envs, episodes)`` worlds, the
-surplus idle; at a fixed batch size a world's numbers do not depend on the others. The policy and
+surplus idle; at a fixed batch size a world's numbers do not depend on the others. For the same
+reason every worker runs torch with this process's thread count (the shipped actor's outputs
+differ by 1e-7 between 1 and 2 threads at 16 worlds; 40 suite episodes then ended otherwise), so
+identical results also need the same CPU kind and torch build on every node. The policy and
 leg controller are pickled to the workers (a checkpoint needs no shared disk). This module takes
 ``evaluate`` as an argument instead of importing ``evaluate.py``, which imports it for ``--workers``.
 
-The planners (``planner``, ``planner-step``, ``-local``) are an exception: their episodes depend on
-the other worlds of the batch (measured: 20 suite episodes in 8 worlds, run as three parts, ended
-otherwise in 13 of 20, also with their per-world path memory cleared at each episode's start; the
-cause is not pinned down), so on workers their results differ from the one-process run.
+The learned LLC (the default leg controller) is the exception: ``hexsandbox.world.track`` runs it
+on the legs still moving in every world of the batch, a batch size that the other episodes shape,
+so with it an episode's numbers depend on its batch-mates at float32 rounding, in one process as
+on workers (measured: 40 suite episodes, seed 3, parts 0-19 and 20-39 of 16 worlds each, in one
+process: the same success, targets and clashes, eq. 1 return 25.6355 against 25.6491). With
+``--leg-controller exact`` every policy (the learned ones, greedy, the planners) gives identical
+figures.
 """
 
 from __future__ import annotations
@@ -83,10 +89,10 @@ class _Worker:
     """One Ray actor: runs parts of evaluations (the policy arrives pickled with each call)."""
 
     def run(self, evaluate: Callable[..., Any], policy: Any, maps: list, episodes: int,
-            part: tuple[int, int], kwargs: dict[str, Any]) -> tuple[int, Any]:  # fmt: skip
+            part: tuple[int, int], kwargs: dict[str, Any], threads: int) -> tuple[int, Any]:  # fmt: skip
         import torch
 
-        torch.set_num_threads(1)  # one CPU per worker, as Ray reserves
+        torch.set_num_threads(threads)  # the caller's: other thread counts round otherwise
         return part[0], evaluate(policy, maps, episodes, part=part, **kwargs)
 
 
@@ -100,6 +106,7 @@ class EvalPool:
         self.ray = import_ray()
         self.workers = workers
         self.progress = progress
+        self.warned = False  # about the learned LLC, once
         self.started = init_ray(address, workers)
         from ray.util import ActorPool
 
@@ -113,15 +120,24 @@ class EvalPool:
         its episodes run in parts on the workers; the same ``EvalResult``, episode for episode."""
         maps = list(maps)
         episodes = len(maps) if episodes is None else episodes
+        controller = kwargs.get("leg_controller", "learned")
+        if getattr(controller, "name", controller) == "learned" and not self.warned:
+            self.warned = True
+            print("hexsandbox eval --workers: with the learned LLC the figures equal those of one process "
+                  "only to float32 rounding (hexsandbox.evaluation.parallel); --leg-controller exact "
+                  "gives identical ones", file=sys.stderr)  # fmt: skip
         parts = split_episodes(episodes, self.workers, kwargs.get("num_envs", 16))
+        import torch
+
+        threads = torch.get_num_threads()
         policy_ref, maps_ref = self.ray.put(policy), self.ray.put(maps)
         done: dict[int, Any] = {}
         bar = tqdm(total=episodes, unit="ep", desc=f"{policy.name} on {self.workers} workers",
                    disable=not self.progress, file=sys.stderr, dynamic_ncols=True)  # fmt: skip
         with bar:
+            args = (evaluate, policy_ref, maps_ref, episodes)
             jobs = self.pool.map_unordered(
-                lambda actor, part: actor.run.remote(evaluate, policy_ref, maps_ref, episodes, part, kwargs),
-                parts,
+                lambda actor, part: actor.run.remote(*args, part, kwargs, threads), parts
             )
             for first, result in jobs:
                 done[first] = result
