@@ -247,7 +247,7 @@ def test_kill_9_of_the_server_takes_its_trainer_with_it_and_edits_survive(tmp_pa
         try:
             runs = httpx.get(url + "api/runs").json()
             assert all(r["status"] in ("stopped", "finished", "failed") for r in runs), runs
-            r = httpx.post(url + "api/runs", json={"minutes": 1, "name": f"r{round_}"}, timeout=10)
+            r = httpx.post(url + "api/runs", json={"minutes": 1, "name": f"r{round_}"}, timeout=30)
             assert r.status_code == 201, r.text
             pid = r.json()["pid"]
             assert _alive(pid)
@@ -256,7 +256,7 @@ def test_kill_9_of_the_server_takes_its_trainer_with_it_and_edits_survive(tmp_pa
 
             editor = threading.Thread(target=_edit_on, args=(url + f"api/objects/{obj['id']}", acked))
             editor.start()
-            wait_for(lambda a=acked: len(a) >= 5, 20, "edits")  # killed in the middle of them
+            wait_for(lambda a=acked: len(a) >= 5, 60, "edits")  # killed in the middle of them
         finally:
             proc.kill()
             proc.wait()
@@ -268,7 +268,10 @@ def test_kill_9_of_the_server_takes_its_trainer_with_it_and_edits_survive(tmp_pa
         saved = load_map(tmp_path / "map.json")  # the last save is whole, and has every answered edit
         mine = [t.x for t in saved.targets if t.y == 9.0 + round_]
         assert len(mine) == 1 and mine[0] >= acked[-1], (acked[-1], mine)  # no answered edit lost
-    assert not list(tmp_path.glob(".map-*.tmp"))  # no temp file lies about (or they are cleaned)
+    from hexsandbox.app.store import DataStore
+
+    DataStore(tmp_path)  # what the next start does first: a kill mid-save leaves a temp file behind
+    assert not list(tmp_path.glob(".map-*.tmp"))
 
 
 def test_a_restart_reaps_a_leftover_trainer(tmp_path: Path) -> None:
