@@ -487,6 +487,7 @@ def test_ten_editing_clients_keep_the_world_at_half_its_rate_or_more(live: Serve
     finally:
         if editors.poll() is None:
             editors.kill()
+    idle = min(idle, _rate(sb, 3.0))  # idle again after: a machine busier in between is not the editors
     httpx.post(base + "api/playback", json={"action": "speed", "speed": 1.0})
     edits, n_errors, first_error = out.split(maxsplit=2)
     edits_per_s = int(edits) / seconds
