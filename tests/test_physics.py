@@ -219,3 +219,13 @@ def test_the_plan_checks_are_the_kinematic_worlds(robot):
         assert getattr(phys, name)[0] == getattr(kin, name)[0], name
     assert phys.event[0] == "collision" and phys.part[0] == "foothold" and phys.ticks[0] == 0
     np.testing.assert_allclose(after.position, state.position, atol=1e-3)  # it stood still
+
+
+def test_a_simulation_that_goes_unstable_is_noticed(robot, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes its warning to MUJOCO_LOG.TXT here
+    sim = Sim(robot, [], PhysicsConfig(), WorldConfig())
+    sim.set_pose(np.array([0.0, 0.0, 0.96]), np.eye(3), robot.reference_feet)
+    sim.advance(sim.lengths())
+    assert not sim.diverged()
+    sim.model.opt.timestep = 0.05  # far beyond what the servos stand
+    assert any(sim.advance(sim.lengths() + 0.05) or sim.diverged() for _ in range(20))

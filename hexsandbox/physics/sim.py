@@ -51,6 +51,7 @@ class Sim:
         self.xml = robot_mjcf(robot, obstacles, cfg=cfg, world=world)
         self.model = mujoco.MjModel.from_xml_string(self.xml)
         self.data = mujoco.MjData(self.model)
+        self._clock = 0.0  # the simulated time before the last period [s]
         m = self.model
         self.body = m.body(BODY_NAME).id
         self.root_qpos = int(m.jnt_qposadr[m.joint("root").id])
@@ -103,6 +104,7 @@ class Sim:
         d.act[self.act_of] = sol.lengths  # the position servos' set-points
         d.ctrl[:] = 0.0
         self.mj.mj_forward(m, d)
+        self._clock = d.time
 
     # --- state out -----------------------------------------------------------------------
 
@@ -138,8 +140,9 @@ class Sim:
         return (*pose, d.qpos[self.slide_qpos], d.site_xpos[self.foot_sites].copy(), force)
 
     def diverged(self) -> bool:
-        """Whether MuJoCo found the simulation unstable (and reset it) since the last ``set_pose``."""
-        return bool(self.data.warning[self.mj.mjtWarning.mjWARN_BADQACC].number)
+        """Whether MuJoCo found the simulation unstable in the last period (it then resets the data,
+        and with it the clock, which is cheaper to read than its warning counter)."""
+        return self.data.time < self._clock
 
     def setpoints(self) -> np.ndarray:
         """The actuators' position set-points ``(6, 3)`` [m]."""
@@ -149,6 +152,7 @@ class Sim:
         """Run one controller period with the actuators' set-points ramping from where they are to
         ``lengths`` ``(6, 3)`` [m] (within the stroke)."""
         d = self.data
+        self._clock = d.time
         rate = (lengths.ravel() - d.act) / self.cfg.control_period  # (mjcf.py's actuator order)
         d.ctrl[:18] = rate
         d.ctrl[18:] = rate
