@@ -6,6 +6,7 @@ pictures in ``docs/`` are updated on purpose only, with ``HEXSANDBOX_SCREENSHOTS
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 import time
@@ -173,6 +174,23 @@ def test_camera_keeps_the_robot_in_view(tmp_path: Path) -> None:
             assert np.ptp(poses, axis=0).max() > 1.0, "the robot hardly walked"  # (a clash starts it over)
             assert all(in_view(s) for s in samples), samples
             assert samples[0]["right"] <= panel["x"] + 1, "the canvas reaches under the panel"
+            # The user orbits with the mouse while following is on: the drag is not undone.
+            camera, client = servers.scene.camera, next(iter(servers.viser.get_clients().values()))
+
+            def angle_round_robot() -> float:
+                offset = client.camera.position - client.camera.look_at
+                return math.degrees(math.atan2(offset[1], offset[0]) - camera._heading) % 360
+
+            before = angle_round_robot()
+            page.page.mouse.move(300, 500)
+            page.page.mouse.down()
+            for k in range(1, 21):
+                page.page.mouse.move(300 + 12 * k, 500)
+            page.page.mouse.up()
+            page.page.wait_for_timeout(3000)
+            turned = abs((angle_round_robot() - before + 180) % 360 - 180)
+            assert turned > 30, f"the view turned {turned:.0f} deg round the robot: the drag was undone"
+            assert in_view(page.scene.evaluate(BODY_ON_SCREEN))  # and it still follows
             page.press("Frame the map")  # every object in view, and the view stays
             wait_for(lambda: not servers.scene.camera.follow.value, 10, "following to stop")
             page.page.wait_for_timeout(1500)

@@ -183,8 +183,19 @@ def test_smaller_things_a_newcomer_trips_over(tmp_path: Path) -> None:
 
 
 class FakeCamera:
+    """A page's camera: set by the server, or moved by the user's hand (then reported)."""
+
     def __init__(self, position: np.ndarray, look_at: np.ndarray) -> None:
         self.position, self.look_at = position, look_at
+        self._callbacks: list = []
+
+    def on_update(self, callback) -> None:
+        self._callbacks.append(callback)
+
+    def moved_by_hand(self, position: np.ndarray) -> None:
+        self.position = position
+        for callback in self._callbacks:
+            callback(self)
 
 
 class FakeViewer:
@@ -203,36 +214,47 @@ class FakeViewer:
 
 def test_the_camera_follows_and_keeps_the_users_orbit(tmp_path: Path) -> None:
     """Issue 15, item 2: the view was fixed; following must not fight the user's own orbit."""
-    from hexsandbox.app.camera import CameraControl
+    from hexsandbox.app.camera import HOLD_S, CameraControl
 
     sb = Sandbox(tmp_path, policy="greedy", leg_controller="exact")
     snap = sb.snapshot()
-    viewer = FakeViewer()
+    viewer = FakeViewer()  # the page looks from -x (azimuth 180 deg), 5.8 m away
     cam = CameraControl(viewer, snap)  # type: ignore[arg-type]
     cam.follow = types.SimpleNamespace(value=True)  # type: ignore[assignment]
+    clock = [snap.time]
 
-    def at(x: float, t: float) -> object:
+    def step(x: float, yaw: float, dt: float = 0.025) -> None:
         pose = snap.body_pose.copy()
-        pose[0], pose[5] = x, 0.0
-        return dataclasses.replace(snap, body_pose=pose, time=snap.time + t)
+        pose[0], pose[5] = x, yaw
+        clock[0] += dt
+        cam.update(dataclasses.replace(snap, body_pose=pose, time=clock[0]))
 
-    for k in range(1, 200):  # the robot walks 4 m along +x in 5 s
-        cam.update(at(4.0 * k / 199, 5.0 * k / 199))
-    c = viewer.camera
-    assert 3.5 < c.look_at[0] < 4.0  # it followed, eased (a lag of speed x FOLLOW_S)
-    for k in range(1, 40):
-        cam.update(at(4.0, 5.0 + 0.05 * k))
-    assert c.look_at[0] == pytest.approx(4.0, abs=0.05)
-    offset = c.position - c.look_at
-    assert math.degrees(math.atan2(offset[1], offset[0])) == pytest.approx(-150.0, abs=3)  # behind, aside
-    # The user orbits to the robot's left side and zooms out: following keeps that.
-    c.position = c.look_at + orbit_offset(9.0, math.radians(50), math.radians(90.0))
-    for k in range(1, 41):
-        cam.update(at(4.0 + k / 40, 7.0 + k / 40))
-    offset = viewer.camera.position - viewer.camera.look_at
-    assert math.degrees(math.atan2(offset[1], offset[0])) == pytest.approx(90.0, abs=3)
-    assert np.linalg.norm(offset) == pytest.approx(9.0, abs=0.01)
+    def view() -> tuple[float, float]:
+        offset = viewer.camera.position - viewer.camera.look_at
+        return math.degrees(math.atan2(offset[1], offset[0])) % 360, float(np.linalg.norm(offset))
+
+    for k in range(1, 201):  # the robot walks 4 m along +x in 5 s
+        step(4.0 * k / 200, 0.0)
+    assert 3.5 < viewer.camera.look_at[0] < 4.0  # it followed, eased (a lag of speed x FOLLOW_S)
+    for _ in range(120):
+        step(4.0, 0.0)
+    assert viewer.camera.look_at[0] == pytest.approx(4.0, abs=0.01)
+    assert view()[0] == pytest.approx(180.0, abs=0.1)  # the angle round it kept
+    for _ in range(800):  # it turns left by 90 deg: the view turns with it, eased
+        step(4.0, math.pi / 2)
+    assert view()[0] == pytest.approx(270.0, abs=2.0)
+    # The user orbits to the robot's left side and zooms out: hands off, then following from there.
+    viewer.camera.moved_by_hand(viewer.camera.look_at + orbit_offset(9.0, math.radians(50), 0.0))
+    held = viewer.camera.position.copy()
+    clock[0] = time.monotonic()  # the hand's report is stamped with the monotonic clock, as frames are
+    for k in range(int(HOLD_S / 0.025) - 4):
+        step(4.0 + 0.01 * k, math.pi / 2)
+    assert np.array_equal(viewer.camera.position, held)  # not touched while the hand may still move
+    for k in range(80):
+        step(4.5 + 0.01 * k, math.pi / 2)
+    assert view() == pytest.approx((0.0, 9.0), abs=0.5)
+    assert viewer.camera.look_at[0] == pytest.approx(5.2, abs=0.3)  # and it follows again
     cam.follow.value = False  # free camera: nothing moves it
     before = viewer.camera.position.copy()
-    cam.update(at(8.0, 9.0))
+    step(8.0, 0.0)
     assert np.array_equal(viewer.camera.position, before)

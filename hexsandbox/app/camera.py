@@ -1,11 +1,14 @@
 """The camera of every page: it follows the robot unless the user asks for a free camera.
 
-Following: the point looked at eases towards the body (time constant ``FOLLOW_S``), and the camera
-keeps its angle *relative to the robot's heading*, which itself eases slowly (``HEADING_S``), so that
-the robot is seen from behind and to one side, walking into the picture, without the view swinging
-at every step. The user may orbit and zoom at any time: the distance, the elevation and the angle
-round the robot that the page reports are kept from then on (a camera that fights the user's
-hand is worse than none). *Free camera* stops the following; *Frame the map* shows every object,
+Following: the point looked at eases towards the body (time constant ``FOLLOW_S``), and the view
+turns as the robot's heading turns, eased slowly (``HEADING_S``): the page starts behind the robot
+and to one side, so that it walks into the picture, and keeps that angle round it without swinging
+at every step. The user may orbit and zoom at any time: a page reports its camera when the user
+moves it (and now and then echoes a view it was sent); a report that is none of the views sent
+lately is the user's hand, and that page's camera is left alone until the hand rests (``HOLD_S``)
+-- every view sent would cancel the drag under way -- and followed on from the distance,
+elevation and angle round the robot it chose (a camera that fights the user's hand is worse
+than none). *Free camera* stops the following; *Frame the map* shows every object,
 the start and the robot from above, and turns following off so that the view stays.
 
 The panel is docked to the right edge (``main_panel.dock_right``), so the canvas is the part of the
@@ -15,6 +18,8 @@ window left of it, and the robot, centred in the canvas, is never behind the pan
 from __future__ import annotations
 
 import math
+import time
+from collections import deque
 
 import numpy as np
 import viser
@@ -27,7 +32,9 @@ START_DISTANCE = 5.5  # camera to body at the start [m]
 START_ELEVATION = math.radians(38.0)  # above the horizon
 START_ANGLE = math.radians(-150.0)  # round the body from its heading: behind it, on its right
 LOOK_Z = 0.25  # height of the point looked at [m]
-ORBIT_TOLERANCE = math.radians(12.0)  # a reported angle this far from the one set is the user's orbit
+ECHO_TOLERANCE = math.radians(0.3)  # a page's report this close to a view set lately is its echo
+SENT_KEPT = 40  # views set lately, per page (a second of frames)
+HOLD_S = 1.0  # the camera is left alone this long after the user's hand last moved it [s]
 FOV = math.radians(75.0)  # the page's vertical field of view (viser's default), for framing the map
 
 
@@ -55,8 +62,9 @@ class CameraControl:
         x, y, yaw = (float(v) for v in snap.body_pose[[0, 1, 5]])
         self._focus = np.array([x, y, LOOK_Z])
         self._heading = yaw
-        self._angle = START_ANGLE  # camera round the body, from the (eased) heading
-        self._sent: dict[int, float] = {}  # per client: the azimuth last set
+        self._sent: dict[int, deque[tuple[float, float, float]]] = {}  # per page: views set lately
+        self._hold: dict[int, float] = {}  # per page: follow again from this time on (monotonic) [s]
+        self._heading_sent: dict[int, float] = {}  # per page: the eased heading its view was turned to
         self._time = snap.time
         self._snap = snap
         offset = orbit_offset(START_DISTANCE, START_ELEVATION, yaw + START_ANGLE)
@@ -88,27 +96,57 @@ class CameraControl:
         turn = (yaw - self._heading + math.pi) % (2 * math.pi) - math.pi
         self._heading += turn * (1.0 - math.exp(-dt / HEADING_S))
         if not self.follow.value:
-            self._sent.clear()
+            self._heading_sent.clear()
             return
         for client_id, client in self.server.get_clients().items():
-            self._move(client_id, client)
+            self._move(client_id, client, snap.time)
 
-    def _move(self, client_id: int, client: viser.ClientHandle) -> None:
+    def _watch(self, client_id: int, client: viser.ClientHandle) -> None:
+        """Hear the page's own camera reports: one that is none of the views set lately is the
+        user's hand, and the camera is left alone until it rests."""
+        sent: deque[tuple[float, float, float]] = deque(maxlen=SENT_KEPT)
+        self._sent[client_id] = sent
+
+        def reported(cam: viser.CameraHandle) -> None:
+            seen = _view(cam.position - cam.look_at)
+            if seen is not None and not any(_same(seen, view) for view in list(sent)):
+                self._hold[client_id] = time.monotonic() + HOLD_S
+
+        client.camera.on_update(reported)
+
+    def _move(self, client_id: int, client: viser.ClientHandle, now: float) -> None:
+        if client_id not in self._sent:
+            self._watch(client_id, client)
+        if now < self._hold.get(client_id, -math.inf):
+            self._heading_sent.pop(client_id, None)  # the hand chose the view: follow on from it
+            return
         cam = client.camera
         try:
-            offset = cam.position - cam.look_at
+            view = _view(cam.position - cam.look_at)
         except AssertionError:  # the page has not reported its camera yet
             return
-        distance = float(np.linalg.norm(offset))
-        if distance < 1e-6:
+        if view is None:
             return
-        elevation = math.asin(max(-1.0, min(1.0, offset[2] / distance)))
-        reported = math.atan2(offset[1], offset[0])
-        sent = self._sent.get(client_id)
-        if sent is not None and abs((reported - sent + math.pi) % (2 * math.pi) - math.pi) > ORBIT_TOLERANCE:
-            self._angle = reported - self._heading  # the user orbited: keep their angle round the robot
-        azimuth = self._heading + self._angle
-        self._sent[client_id] = azimuth
+        azimuth, elevation, distance = view
+        # The view turns as much as the (eased) heading turned since the last frame: the angle round
+        # the robot stays whatever the start or the user made it.
+        azimuth += self._heading - self._heading_sent.get(client_id, self._heading)
+        self._heading_sent[client_id] = self._heading
+        self._sent[client_id].append((azimuth, elevation, distance))
+        focus = self._focus.copy()  # eased in place every frame
         with client.atomic():
-            cam.position = self._focus + orbit_offset(distance, elevation, azimuth)
-            cam.look_at = self._focus
+            cam.position = focus + orbit_offset(distance, elevation, azimuth)
+            cam.look_at = focus
+
+
+def _view(offset: np.ndarray) -> tuple[float, float, float] | None:
+    """(azimuth, elevation [rad], distance [m]) of a camera ``offset`` from the point it looks at."""
+    distance = float(np.linalg.norm(offset))
+    if distance < 1e-6:
+        return None
+    return math.atan2(offset[1], offset[0]), math.asin(max(-1.0, min(1.0, offset[2] / distance))), distance
+
+
+def _same(a: tuple[float, float, float], b: tuple[float, float, float]) -> bool:
+    turn = abs((a[0] - b[0] + math.pi) % (2 * math.pi) - math.pi)
+    return turn < ECHO_TOLERANCE and abs(a[1] - b[1]) < ECHO_TOLERANCE and abs(a[2] - b[2]) < 0.005 * b[2]
