@@ -133,11 +133,11 @@ class Sim:
     def read(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
         """Everything the step reads after a period, at once: the body's position ``(3,)`` and
         rotation ``(3, 3)``, the actuator lengths and the feet in the world ``(6, 3)``, and the
-        largest actuator force [N]."""
+        largest actuator force [N]. The rotation is a view into the data: good until the next period."""
         d = self.data
         force = float(np.abs(d.qfrc_actuator[self.slide_dof]).max())
-        pose = d.xpos[self.body].copy(), d.xmat[self.body].reshape(3, 3).copy()
-        return (*pose, d.qpos[self.slide_qpos], d.site_xpos[self.foot_sites].copy(), force)
+        return (d.xpos[self.body].copy(), d.xmat[self.body].reshape(3, 3), d.qpos[self.slide_qpos],
+                d.site_xpos[self.foot_sites], force)  # fmt: skip
 
     def diverged(self) -> bool:
         """Whether MuJoCo found the simulation unstable in the last period (it then resets the data,

@@ -162,7 +162,7 @@ class PhysicsWorld:
                 break
             new = controller.tick(run.lengths[idx].reshape(-1, 3), run.feet_leg[idx].reshape(-1, 3),
                                   targets.targets[t, idx].reshape(-1, 3))  # fmt: skip
-            command = np.clip(new.reshape(-1, 6, 3), lo, hi)
+            command = np.minimum(np.maximum(new.reshape(-1, 6, 3), lo), hi)  # (np.clip is slower)
             bad = ~np.isfinite(command)  # a target the controller has no answer for: hold the legs
             if bad.any():
                 held = np.array([sims[w].setpoints() for w in idx])
