@@ -196,6 +196,9 @@ def test_the_env_takes_world_physics_with_the_same_spaces():
     assert set(info["physics"]) >= {"slip", "tracking", "body_error", "peak_force"}
     # One step later the two worlds' bodies are within a few millimetres of each other.
     assert np.linalg.norm(info["body_pose"][:3] - kin.state.position[0]) < 5e-3
+    from gymnasium.utils.env_checker import check_env
+
+    check_env(HexapodNavEnv(map=demo, world="physics"), skip_render_check=True)  # seeded: the same info
 
 
 def test_the_plan_checks_are_the_kinematic_worlds(robot):

@@ -5,9 +5,9 @@ Worlds are random maps at the env's default density, walked by the greedy baseli
 LLC (or exact IK), reset by hand when an episode ends, ``N`` at a time in one process (one core).
 Per core: steps over the process's CPU seconds, so that other work on a shared machine does not
 count. Each step includes the policy, the physics world's step (planning, every controller tick,
-MuJoCo at 2 ms, the events) and the next observation; ``world_only`` is the physics world's own CPU
-time per step (without the kinematic prediction it also runs for the pose errors). The real-time
-factor is simulated seconds over the physics world's CPU seconds.
+MuJoCo at 2 ms, the events, the kinematic prediction it runs for the pose errors) and the next
+observation; ``env_only`` leaves the policy out. The real-time factor is simulated seconds over the
+env steps' CPU seconds.
 """
 
 from __future__ import annotations
@@ -27,18 +27,20 @@ from hexsandbox.env import EnvConfig, NavCore
 def _walk(core: NavCore, seconds: float, rng: np.random.Generator) -> dict[str, float]:
     """Step ``core`` for about ``seconds`` of CPU time; steps, CPU, wall, simulated and world time."""
     policy = Greedy()
-    steps, sim_time, world_cpu = 0, 0.0, 0.0
+    steps, sim_time, env_cpu = 0, 0.0, 0.0
     cpu0, wall0 = time.process_time(), time.perf_counter()
     while time.process_time() - cpu0 < seconds:
-        _, _, terminated, truncated, info = core.step(policy.act(core.observe(), core.state))
+        actions = policy.act(core.observe(), core.state)
+        t = time.process_time()
+        _, _, terminated, truncated, info = core.step(actions)
+        env_cpu += time.process_time() - t
         steps += core.n
         sim_time += float(info["physics"]["sim_time"].sum())
-        world_cpu += float(info["physics"]["cpu"].sum())
         ended = np.flatnonzero(terminated | truncated)
         maps = [random_map(int(rng.integers(2**31)), density=core.config.density) for _ in ended]
         core.reset_worlds(ended, maps, [np.random.default_rng(int(rng.integers(2**31))) for _ in ended])
     return {"steps": steps, "cpu_s": time.process_time() - cpu0, "wall_s": time.perf_counter() - wall0,
-            "sim_s": sim_time, "world_cpu_s": world_cpu}  # fmt: skip
+            "sim_s": sim_time, "env_cpu_s": env_cpu}  # fmt: skip
 
 
 def bench(sizes: list[int], seconds: float, leg_controller: str, seed: int) -> dict[str, Any]:
@@ -54,8 +56,8 @@ def bench(sizes: list[int], seconds: float, leg_controller: str, seed: int) -> d
         result["sizes"][str(n)] = {
             "steps_per_s_per_core": r["steps"] / r["cpu_s"],
             "steps_per_s_wall": r["steps"] / r["wall_s"],
-            "world_only_steps_per_s_per_core": r["steps"] / r["world_cpu_s"],
-            "real_time_factor": r["sim_s"] / r["world_cpu_s"],
+            "env_only_steps_per_s_per_core": r["steps"] / r["env_cpu_s"],
+            "real_time_factor": r["sim_s"] / r["env_cpu_s"],
             "steps": r["steps"],
             "cpu_s": r["cpu_s"],
         }
@@ -85,6 +87,6 @@ def run(args: argparse.Namespace) -> int:
     print(f"hexsandbox bench physics — leg controller: {result['leg_controller']}")
     for n, r in result["sizes"].items():
         print(f"N = {n}: {r['steps_per_s_per_core']:.1f} HLC steps/s per core "
-              f"({r['steps_per_s_wall']:.1f} wall), world only {r['world_only_steps_per_s_per_core']:.1f}; "
+              f"({r['steps_per_s_wall']:.1f} wall), env step only {r['env_only_steps_per_s_per_core']:.1f}; "
               f"real-time factor {r['real_time_factor']:.1f}")  # fmt: skip
     return 0

@@ -37,6 +37,7 @@ import argparse
 import functools
 import json
 import sys
+import time
 from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -251,7 +252,9 @@ def evaluate(
         actions = np.asarray(policy.act(core.observe(), core.state), dtype=np.float64)
         # Idle worlds (no episode left) take the rest pose's action; their steps are ignored.
         actions[~active] = 0.0
+        cpu = time.process_time()
         _, _, terminated, truncated, info = core.step(actions)
+        cpu = (time.process_time() - cpu) / max(int(active.sum()), 1)  # the step's CPU per episode [s]
         over = _crossed(core.state.obstacles, before, info["body_pose"][:, :3])
         ended = []
         for w in np.flatnonzero(active):
@@ -261,7 +264,7 @@ def evaluate(
             ep.reward_deeploco += float(info["reward_terms"]["deeploco"][w])
             ep.llc_error_sum += float(info["llc_error"][w])
             if ep.measures is not None:
-                ep.measures.add(info["physics"], w)
+                ep.measures.add(info["physics"], w, cpu)
             ep.targets = int(info["targets_reached"][w])
             if over[w] >= 0:
                 ep.crossed.add(int(over[w]))

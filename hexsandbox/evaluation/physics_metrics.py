@@ -13,8 +13,9 @@ sums the episodes up under the keys of :data:`PHYSICS_KEYS` (the eval JSON's ext
 - ``tracking_mean_m`` / ``tracking_p95_m``: the leg controller's tracking error under load, each
   foot's distance from its target as the target passes each waypoint (the last one settled);
 - ``peak_force_n``: the largest actuator force of the evaluation; ``peak_force_p95_n`` over steps;
-- ``cpu_per_step_s``: CPU time of the physics world per HLC step (without the kinematic
-  prediction); ``real_time_factor``: simulated time over that CPU time.
+- ``cpu_per_step_s``: CPU time of the env's step per HLC step and episode (the physics world and
+  its kinematic prediction, rewards, the next observation; not the policy); ``real_time_factor``:
+  simulated time over that CPU time.
 """
 
 from __future__ import annotations
@@ -41,11 +42,12 @@ class EpisodeMeasures:
     yaw: list[float] = field(default_factory=list)  # [rad]
     tracking: list[np.ndarray] = field(default_factory=list)  # [m] each step's finite values
     peak: list[float] = field(default_factory=list)  # [N]
-    cpu: list[float] = field(default_factory=list)  # [s]
+    cpu: list[float] = field(default_factory=list)  # [s] the env step's CPU time
     sim_time: list[float] = field(default_factory=list)  # [s]
 
-    def add(self, measures: dict[str, np.ndarray], w: int) -> None:
-        """Add world ``w``'s row of one step's ``info["physics"]``."""
+    def add(self, measures: dict[str, np.ndarray], w: int, cpu: float) -> None:
+        """Add world ``w``'s row of one step's ``info["physics"]``, and the step's CPU time [s] (not
+        in ``info``: an env's info is the same for the same seed and actions)."""
         self.slip.append(float(measures["slip"][w].max()))
         self.height.append(float(measures["height_error"][w]))
         self.pose.append(float(measures["body_error"][w]))
@@ -53,7 +55,7 @@ class EpisodeMeasures:
         t = measures["tracking"][w].ravel()
         self.tracking.append(t[np.isfinite(t)])
         self.peak.append(float(measures["peak_force"][w]))
-        self.cpu.append(float(measures["cpu"][w]))
+        self.cpu.append(cpu)
         self.sim_time.append(float(measures["sim_time"][w]))
 
 

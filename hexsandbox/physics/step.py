@@ -22,7 +22,6 @@ Besides ``StepInfo``, :attr:`PhysicsStepInfo.measures` holds what only physics m
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -45,8 +44,8 @@ class PhysicsStepInfo(StepInfo):
     as the target passes each waypoint, the last when the step has settled [m] (NaN after an
     event); ``body_error`` (3-D), ``height_error`` [m] and ``yaw_error`` [rad] ``(N,)``, the body
     against the kinematic world's step from the same state (NaN where either had an event);
-    ``peak_force (N,)`` the largest actuator force [N]; ``cpu (N,)`` the step's CPU time per world
-    (without the kinematic prediction) and ``sim_time (N,)`` its simulated time [s]."""
+    ``peak_force (N,)`` the largest actuator force [N]; ``sim_time (N,)`` the step's simulated time
+    [s]. (No CPU times: the same state and footholds give the same info.)"""
 
     measures: dict[str, np.ndarray] | None = None
 
@@ -109,7 +108,6 @@ class PhysicsWorld:
         """One tripod step in every world: the arguments and results of ``hexsandbox.world.step.step``."""
         n = state.n
         self.sync(state, cfg)
-        t_cpu = time.process_time()
         plan = plan_step(robot, state, footholds, cfg)
         targets = schedule(robot, state, plan, self.cfg, cfg.gait)
         run, trajectory = self._loop(plan, targets, controller, cfg, record)
@@ -119,10 +117,9 @@ class PhysicsWorld:
         completed = np.where(run.alive, len(targets.targets), run.end)  # ticks run to their end
         tracking = np.where(at < completed[:, None, None], miss, np.nan)
         new_state, slip = self._finish(state, plan, run)
-        cpu = (time.process_time() - t_cpu) / n
         ticks = run.end + 1
         errors = self._errors(robot, state, footholds, controller, cfg, new_state, run.event)
-        measures = {"slip": slip, "tracking": tracking, "peak_force": run.peak, "cpu": np.full(n, cpu),
+        measures = {"slip": slip, "tracking": tracking, "peak_force": run.peak,
                     "sim_time": ticks * self.cfg.control_period, **errors}  # fmt: skip
         self._last = (new_state.position.copy(), new_state.lengths.copy())
         flat = tracking.reshape(n, -1)
