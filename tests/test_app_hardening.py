@@ -294,9 +294,10 @@ def test_a_restart_reaps_a_leftover_trainer(tmp_path: Path) -> None:
         # A pid that now belongs to another process (another start time) is left alone.
         other = subprocess.Popen(sleeper)
         try:
-            info = RunInfo("reused", RunRequest(), pid=other.pid, pid_start=1)
-            store.run_dir("reused").mkdir()
-            (store.run_dir("reused") / "run.json").write_text(json.dumps(info.to_dict()))
+            for name, start in (("reused", 1), ("unknown", None)):  # another start time, or none known
+                info = RunInfo(name, RunRequest(), pid=other.pid, pid_start=start)
+                store.run_dir(name).mkdir()
+                (store.run_dir(name) / "run.json").write_text(json.dumps(info.to_dict()))
             RunManager(store)
             assert other.poll() is None
         finally:

@@ -420,8 +420,9 @@ def _kill_group(pid: int, sig: int) -> None:
 
 
 def _reap(pid: int, start: int | None, wait_s: float = REAP_WAIT_S) -> bool:
-    """Kill a leftover trainer and wait for it to go; True once it is gone (or was never there)."""
-    if not _alive(pid, start):
+    """Kill a leftover trainer and wait for it to go; True once it is gone (or was never there). Without
+    its start time (no /proc) the pid may belong to another process by now: it is left alone."""
+    if start is None or not _alive(pid, start):
         return True
     _kill_group(pid, signal.SIGKILL)
     deadline = time.monotonic() + wait_s
