@@ -179,6 +179,7 @@ def test_an_evaluation_runs_in_physics_with_the_kinematic_outcomes():
     assert row["same_outcome"] == 1.0 and row["differing"] == []
 
 
+@pytest.mark.filterwarnings("ignore:.*infinity.*")  # check_env on the unbounded observation, as test_gym_api
 def test_the_env_takes_world_physics_with_the_same_spaces():
     from hexsandbox.core.maps import builtin_map
     from hexsandbox.env import HexapodNavEnv
