@@ -8,7 +8,8 @@ moves it (and now and then echoes a view it was sent); a report that is none of 
 lately is the user's hand, and that page's camera is left alone until the hand rests (``HOLD_S``)
 -- every view sent would cancel the drag under way -- and followed on from the distance,
 elevation and angle round the robot it chose (a camera that fights the user's hand is worse
-than none). *Free camera* stops the following; *Frame the map* shows every object,
+than none). While the world is paused the camera keeps still too, so that objects stay under the pointer
+for editing. *Free camera* stops the following; *Frame the map* shows every object,
 the start and the robot from above, and turns following off so that the view stays.
 
 The panel is docked to the right edge (``main_panel.dock_right``), so the canvas is the part of the
@@ -95,7 +96,7 @@ class CameraControl:
         self._focus += (np.array([x, y, LOOK_Z]) - self._focus) * (1.0 - math.exp(-dt / FOLLOW_S))
         turn = (yaw - self._heading + math.pi) % (2 * math.pi) - math.pi
         self._heading += turn * (1.0 - math.exp(-dt / HEADING_S))
-        if not self.follow.value:
+        if not self.follow.value or not snap.playing:  # a paused world keeps still for editing
             self._heading_sent.clear()
             return
         for client_id, client in self.server.get_clients().items():
