@@ -52,6 +52,7 @@ from hexsandbox.core.maps import (
     MapError,
 )
 from hexsandbox.core.paths import STATIC_DIR
+from hexsandbox.env.nav import WORLDS
 
 DOCS_ASSETS = FilePath(fastapi_offline.__file__).parent / "static"  # Swagger UI from a wheel
 SSE_POLL_S = 0.25  # how often the metrics stream looks for new lines [s]
@@ -119,6 +120,12 @@ class ObjectPatch(_Strict):
 
 class PolicyIn(_Strict):
     name: str = Field(max_length=MAX_TEXT, description="a name from GET /api/policies")
+
+
+class WorldIn(_Strict):
+    world: Literal[WORLDS] = Field(  # type: ignore[valid-type]
+        description="kinematic (the toy world) or physics (MuJoCo, the [physics] extra); a switch keeps the "
+        "map and the policy and restarts the episode from the map's start")
 
 
 class PlaybackActionIn(_Strict):
@@ -398,6 +405,19 @@ def create_app(sandbox: Sandbox, viser_port: int | None = None, access: Access |
         except PolicyError as e:
             raise _refused(e) from None
         return {"current": body.name}
+
+    @app.get("/api/world", summary="the world being played, the worlds there are, and why physics cannot "
+             "be played here (null when it can)")  # fmt: skip
+    def get_world() -> dict[str, Any]:
+        return sandbox.worlds()
+
+    @app.put("/api/world", summary="play the map and policy in another world, from the map's start")
+    def set_world(body: WorldIn) -> dict[str, str]:
+        try:
+            sandbox.set_world(body.world)
+        except EditError as e:  # physics without MuJoCo installed
+            raise _refused(e) from None
+        return {"current": sandbox.loop.world}
 
     # --- training runs -------------------------------------------------------------------
 

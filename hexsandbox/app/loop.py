@@ -4,9 +4,11 @@ Two threads, because a policy step (policy + env, tens of milliseconds, more whi
 shares the CPU) must not stall the picture:
 
 - the *world* thread (here) owns the env. It runs the commands that the API and the scene send
-  through :meth:`WorldLoop.call` (edits, resets, policy changes: each is validated against the robot
-  as it stands and takes effect at the policy's next step), and keeps the next step computed one
-  step ahead of the one on screen, as a :class:`StepRecord` (its ticks, its counters, its event);
+  through :meth:`WorldLoop.call` (edits, resets, policy changes, world switches: each is validated
+  against the robot as it stands and takes effect at the policy's next step), and keeps the next step
+  computed one step ahead of the one on screen, as a :class:`StepRecord` (its ticks, its counters,
+  its event). In the physics world a step lasts its simulated time on screen; a step not computed
+  by the time the last one has played holds the picture at its end, and the frames go on;
 - the *frame* thread (``playback.py``) plays the records at a steady ``fps`` and publishes a
   :class:`Snapshot` after every frame.
 
@@ -60,6 +62,18 @@ LATENCY_LEN = 200  # HLC step latencies kept for the statistics
 MAX_BATCH = 64  # commands run between two steps at most (then one commit: env map, saved map)
 COMMIT_PERIOD_S = 0.025  # batches of commands come at most this often [s]
 CALL_TIMEOUT_S = 10.0  # a command not taken by the world thread within this is refused (Busy) [s]
+
+
+def physics_measures(info: dict[str, Any]) -> dict[str, float | None]:
+    """The counters' physics fields from a step's ``info["physics"]`` (None in the kinematic world,
+    and where the step measured nothing: a tracking error is NaN after an event)."""
+    m = info.get("physics")
+    if m is None:
+        return {"physics_slip": None, "physics_tracking": None}
+    slip, tracking = np.asarray(m["slip"], dtype=np.float64), np.asarray(m["tracking"], dtype=np.float64)
+    slip, tracking = slip[np.isfinite(slip)], tracking[np.isfinite(tracking)]
+    return {"physics_slip": float(slip.max()) if slip.size else None,
+            "physics_tracking": float(tracking.mean()) if tracking.size else None}  # fmt: skip
 
 
 class SaveError(OSError):
@@ -202,6 +216,18 @@ class WorldLoop(MapEditing, Playback):
     def set_policy(self, policy: Policy, name: str) -> None:
         self.policy, self.policy_name = policy, name
 
+    def set_env(self, env: HexapodNavEnv) -> None:
+        """Play ``env`` (another world, ``env.core.world_kind``) from now on: the same map and policy,
+        a new episode from the map's start (the old world's state means nothing in the new one)."""
+        self.env = env
+        self._counters = dataclasses.replace(self._counters, physics_slip=None, physics_tracking=None)
+        self._reset_episode()
+
+    @property
+    def world(self) -> str:
+        """The world being played: ``"kinematic"`` or ``"physics"``."""
+        return self.env.core.world_kind
+
     # --- the world thread -----------------------------------------------------------------
 
     def _world_thread(self) -> None:
@@ -304,6 +330,7 @@ class WorldLoop(MapEditing, Playback):
         changes: dict[str, Any] = dict(
             step=c.step + 1, episode_steps=c.episode_steps + 1, targets_reached=int(info["targets_reached"]),
             llc_error=float(info["llc_error"]), foot_slip=float(info["foot_slip"]), step_latency_ms=latency,
+            **physics_measures(info),
         )  # fmt: skip
         if event == "target":
             changes.update(targets_total=c.targets_total + 1, last_event="target", last_detail="",

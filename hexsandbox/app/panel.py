@@ -14,7 +14,7 @@ import viser
 
 from hexsandbox.app.feedback import notify, notify_all, safe_call
 from hexsandbox.app.loop import SPEEDS, Snapshot
-from hexsandbox.app.sandbox import Sandbox
+from hexsandbox.app.sandbox import Sandbox, physics_missing
 from hexsandbox.core.maps import Target, builtin_map, builtin_map_names
 
 TRAIL_FOOTHOLDS = 300  # footholds drawn by default (the trail: a third as many body positions)
@@ -32,6 +32,10 @@ def name_obstacles(detail: str, snap: Snapshot) -> str:
     return OBSTACLE_INDEX.sub(repl, detail)
 
 
+def _mm(value: float | None) -> str:
+    return "—" if value is None else f"{value * 1e3:.1f} mm"
+
+
 def status_text(snap: Snapshot, perf: dict[str, float]) -> str:
     """The status markdown at the top of the panel."""
     c = snap.counters
@@ -39,12 +43,17 @@ def status_text(snap: Snapshot, perf: dict[str, float]) -> str:
     last = "—" if c.last_event is None else f"**{c.last_event}** at step {c.last_event_step}"
     if c.last_detail:
         last += f": {name_obstacles(c.last_detail, snap)}"
+    if snap.world == "physics":  # what only MuJoCo measures, of the step on screen
+        measures = f"**Physics** stance-foot slip {_mm(c.physics_slip)} · " \
+                   f"LLC tracking {_mm(c.physics_tracking)}"  # fmt: skip
+    else:
+        measures = f"**LLC error** {c.llc_error * 1e3:.1f} mm · slip {c.foot_slip * 1e3:.1f} mm"
     return (
         f"**Step** {c.step} · episode {c.episode} ({c.episode_steps} steps) · "
-        f"{'playing' if snap.playing else 'paused'} ×{snap.speed:g} · policy `{snap.policy}`\n\n"
+        f"{'playing' if snap.playing else 'paused'} ×{snap.speed:g} · policy `{snap.policy}` · "
+        f"world `{snap.world}`\n\n"
         f"**Targets** {c.targets_reached} this episode, {c.targets_total} in all · **Clashes** {clashes}\n\n"
-        f"**LLC error** {c.llc_error * 1e3:.1f} mm · slip {c.foot_slip * 1e3:.1f} mm · "
-        f"step {perf['step_mean_ms']:.0f} ms · scene updates {perf['fps']:.0f}/s (server)\n\n"
+        f"{measures} · step {perf['step_mean_ms']:.0f} ms · scene updates {perf['fps']:.0f}/s (server)\n\n"
         f"**Last event** {last}"
     )
 
@@ -57,6 +66,7 @@ class ControlPanel:
         self._status_text = ""
         self._event_step = snap.counters.last_event_step
         self._policy = snap.policy
+        self._world = snap.world
         self._map_loads = snap.map_loads
         self._speed = snap.speed
 
@@ -76,6 +86,14 @@ class ControlPanel:
             "Policy", self.sb.policy_names(), initial_value=self.sb.snapshot().policy
         )
         self.policy_menu.on_update(self._policy_changed)
+        missing = physics_missing()  # then the menu says so and stays on kinematic
+        self.world_menu = gui.add_dropdown(
+            "World", ("kinematic", "physics" if missing is None else "physics (not installed)"),
+            initial_value=self.sb.snapshot().world, disabled=missing is not None,
+            hint=missing or "kinematic: the toy world; physics: MuJoCo, at whatever rate it reaches. "
+            "A switch keeps the map and the policy and restarts from the map's start",
+        )  # fmt: skip
+        self.world_menu.on_update(self._world_changed)
         self.show_heights = gui.add_checkbox("Show height map", False)
         self.show_trail = gui.add_checkbox("Show trail and footholds", True)
         self.trail_footholds = gui.add_slider("Trail [footholds]", min=30, max=3000, step=30,
@@ -110,6 +128,11 @@ class ControlPanel:
             self._policy = snap.policy
             self.policy_menu.value = snap.policy
             notify_all(self.server, "Policy", f"{snap.policy} is in control", seconds=4.0)
+        if snap.world != self._world:
+            self._world = self.world_menu.value = snap.world
+            what = "MuJoCo, at whatever rate it reaches" if snap.world == "physics" else "the toy world"
+            notify_all(self.server, "World", f"{snap.world} ({what}): the same map and policy; the episode "
+                       "restarts from the map's start", seconds=5.0)  # fmt: skip
         if snap.map_loads != self._map_loads:
             self._map_loads = snap.map_loads
             m = snap.map
@@ -126,6 +149,12 @@ class ControlPanel:
     def _policy_changed(self, event: viser.GuiEvent) -> None:
         if event.client is not None and self.policy_menu.value != self.sb.snapshot().policy:
             safe_call(event.client, self.sb.set_policy, self.policy_menu.value)
+
+    def _world_changed(self, event: viser.GuiEvent) -> None:
+        if event.client is not None and self.world_menu.value != self.sb.snapshot().world:
+            safe_call(event.client, self.sb.set_world, self.world_menu.value)
+            if self.sb.loop.world != self.world_menu.value:  # refused: the menu shows the world played
+                self.world_menu.value = self.sb.loop.world
 
     def _map_choices(self) -> tuple[str, ...]:
         return tuple(self.sb.store.list_maps()) + tuple(f"shipped:{n}" for n in builtin_map_names())

@@ -131,4 +131,5 @@ class Playback:
                 playing=self.playing,
                 speed=self.speed,
                 policy=self.policy_name,
+                world=self.env.core.world_kind,
             )

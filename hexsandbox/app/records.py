@@ -34,6 +34,8 @@ class Counters:
     llc_error: float = 0.0  # the LLC's mean foot error in this step [m]
     foot_slip: float = 0.0  # largest stance-fit residual in this step [m]
     step_latency_ms: float = 0.0  # wall time of this step's policy + env call [ms]
+    physics_slip: float | None = None  # physics world: the largest stance-foot slip in this step [m]
+    physics_tracking: float | None = None  # physics world: mean distance foot to target at waypoints [m]
 
 
 @dataclass(frozen=True)
@@ -77,6 +79,7 @@ class Snapshot:
     playing: bool
     speed: float
     policy: str  # menu name of the policy in control
+    world: str = "kinematic"  # the world being played: "kinematic" or "physics" (hexsandbox.env.nav.WORLDS)
 
 
 def interpolate(rec: StepRecord, t: float) -> tuple[np.ndarray, np.ndarray]:

@@ -27,6 +27,8 @@ from hexsandbox.controllers.policies import BASELINES, load_policy
 from hexsandbox.core.maps import OBSTACLE_KINDS, Map, MapError, Target, builtin_map, load_map, save_map
 from hexsandbox.core.paths import POLICY_DIR
 from hexsandbox.env import EnvConfig, HexapodNavEnv
+from hexsandbox.env.nav import WORLDS
+from hexsandbox.physics import require_mujoco
 
 SANDBOX_MAX_STEPS = 1000  # HLC steps before an episode is cut and the robot starts over
 AHEAD = {"cylinder": 2.0, "wall": 2.0, "target": 3.5}  # placement ahead of the body when no x, y [m]
@@ -40,6 +42,16 @@ RUN_PREFIX = "run:"  # policy-menu names of training runs: "run:NAME"
 
 class PolicyError(ValueError):
     """A policy the menu does not have, or whose checkpoint cannot be loaded."""
+
+
+def physics_missing() -> str | None:
+    """Why the physics world cannot be played here (MuJoCo, the ``[physics]`` extra, is not
+    installed), or None when it can."""
+    try:
+        require_mujoco()
+    except ImportError as e:
+        return str(e)
+    return None
 
 
 def item_fields(item: MapItem) -> dict[str, Any]:
@@ -91,18 +103,26 @@ class Sandbox:
     ) -> None:
         self.store = DataStore(data_dir)
         self.warnings: list[str] = []  # said once at start-up (printed by ``serve``)
-        self.env = HexapodNavEnv(
-            leg_controller=self._leg_controller(leg_controller),
-            record_ticks=True,
-            config=EnvConfig(max_steps=SANDBOX_MAX_STEPS),
-        )
+        self._legs = self._leg_controller(leg_controller)
+        self._first_env: HexapodNavEnv | None = self._make_env("kinematic")
         world_map = self._initial_map(map_source)
         self.run_listeners: list[Callable[[RunInfo], None]] = []
         self.runs = RunManager(self.store, train_command, on_end=self._run_ended, stop_grace_s=stop_grace_s)
         name, pol = self._initial_policy(policy)
         kwargs = {} if fps is None else {"fps": fps}
-        self.loop = WorldLoop(self.env, world_map, pol, name, on_edit=self.store.save_current, **kwargs)
+        env = self._first_env
+        self.loop = WorldLoop(env, world_map, pol, name, on_edit=self.store.save_current, **kwargs)
+        self._first_env = None  # the loop's now: ``env`` is the one it plays (a world switch replaces it)
         self.store.save_current(world_map)
+
+    @property
+    def env(self) -> HexapodNavEnv:
+        """The env the world loop plays (a new one after every world switch)."""
+        return self._first_env if self._first_env is not None else self.loop.env
+
+    def _make_env(self, world: str) -> HexapodNavEnv:
+        return HexapodNavEnv(leg_controller=self._legs, record_ticks=True,
+                             config=EnvConfig(max_steps=SANDBOX_MAX_STEPS), world=world)  # fmt: skip
 
     def start(self) -> None:
         self.loop.start()
@@ -166,6 +186,7 @@ class Sandbox:
             "playing": self.loop.playing,  # live, not a frame behind: a script polls it after a command
             "speed": s.speed,
             "policy": s.policy,
+            "world": self.loop.world,  # live, as "playing": a script reads it right after a switch
             "map_version": s.map_version,
             "objects": self.objects(s),
             "performance": self.loop.latency_stats(),
@@ -261,6 +282,24 @@ class Sandbox:
                 return load_policy(source)
         except (OSError, ValueError, KeyError, RuntimeError) as e:
             raise PolicyError(f"policy {name!r} cannot be loaded: {e}") from None
+
+    # --- worlds -------------------------------------------------------------------------------
+
+    def worlds(self) -> dict[str, Any]:
+        """The world being played, the worlds there are, and why physics cannot be played (or None)."""
+        return {"current": self.loop.world, "available": list(WORLDS), "physics_missing": physics_missing()}
+
+    def set_world(self, name: str) -> None:
+        """Play the same map with the same policy in the world ``name`` (``WORLDS``), from the map's
+        start; :class:`EditError` names the field when the world is unknown or cannot be played."""
+        if name not in WORLDS:
+            raise EditError(f"world: unknown world {name!r}, expected one of {list(WORLDS)}")
+        if name == "physics" and (why := physics_missing()) is not None:
+            raise EditError(f"world: {why}; the world stays {self.loop.world}")
+        if name == self.loop.world:
+            return
+        env = self._make_env(name)  # the leg controller's weights load here, not on the loop thread
+        self.loop.call(lambda: self.loop.set_env(env))
 
     # --- runs -------------------------------------------------------------------------------
 
