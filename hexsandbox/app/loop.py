@@ -221,6 +221,7 @@ class WorldLoop(MapEditing, Playback):
         a new episode from the map's start (the old world's state means nothing in the new one)."""
         self.env = env
         self._counters = dataclasses.replace(self._counters, physics_slip=None, physics_tracking=None)
+        self._latencies.clear()  # the step times shown are the new world's
         self._reset_episode()
 
     @property
