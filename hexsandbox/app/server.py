@@ -42,6 +42,7 @@ from hexsandbox.app.guard import Access, guarded_viser, is_loopback
 from hexsandbox.app.sandbox import Sandbox
 from hexsandbox.app.scene import SceneView
 from hexsandbox.app.store import DEFAULT_DATA_DIR
+from hexsandbox.controllers.leg import LEG_CONTROLLERS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -94,7 +95,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--leg-controller",
         default="learned",
-        choices=("learned", "exact"),
+        choices=LEG_CONTROLLERS,
         help="leg controller: the learned LLC (default) or the exact IK",
     )
 

@@ -229,9 +229,10 @@ class PolicyConfig:
                 f"PolicyConfig.foothold_correction must be at most {MAX_MARGIN:g} m (the reach of the "
                 f"clearance), got {self.foothold_correction}"
             )
-        if self.correction is None:  # the tall margin and spacing are checked where they are used
-            FootholdCorrectionConfig(tall_margin=self.foothold_correction_tall,
-                                     spacing=self.foothold_correction_spacing)  # fmt: skip
+        # The safety layer checks its own margins, whether it is on or not (off: with its default margin).
+        FootholdCorrectionConfig(margin=self.foothold_correction or FootholdCorrectionConfig().margin,
+                                 tall_margin=self.foothold_correction_tall,
+                                 spacing=self.foothold_correction_spacing)  # fmt: skip
 
     @property
     def correction(self) -> FootholdCorrectionConfig | None:
@@ -265,7 +266,7 @@ class TrainConfig:
         value checked against its field's type, e.g. ``PAPER.with_fields(num_envs=4, hidden=(64,))``."""
         changes: dict[str, dict[str, Any]] = {}
         for key, value in values.items():
-            section, name = _field_of(key)
+            section, name = field_of(key)
             kind = typing.get_type_hints(SECTIONS[section])[name]
             changes.setdefault(section, {})[name] = _from_json(value, kind, f"{section}.{name}")
         return _replace(self, changes)
@@ -283,9 +284,9 @@ class TrainConfig:
                 continue
             if key in SECTIONS and isinstance(value, dict):
                 for sub, v in value.items():
-                    nested[key][_field_of(f"{key}.{sub}")[1]] = v
+                    nested[key][field_of(f"{key}.{sub}")[1]] = v
             else:  # a flat (pre-section) key
-                section, name = _field_of(key)
+                section, name = field_of(key)
                 nested[section][name] = value
         sections = {}
         for section, values in nested.items():
@@ -306,7 +307,7 @@ FIELDS: dict[str, tuple[str, str]] = {
 ALIASES = {"teacher": ("teacher", "name")}  # flat names of runs made before the sections
 
 
-def _field_of(key: str) -> tuple[str, str]:
+def field_of(key: str) -> tuple[str, str]:
     """``(section, field)`` of ``section.field`` or a bare field name; unknown names are refused."""
     section, dot, name = key.rpartition(".")
     if dot:
@@ -402,7 +403,7 @@ def override(config: TrainConfig, items: list[str]) -> TrainConfig:
             raise ValueError(f"--set expects FIELD=VALUE, got {item!r}")
         if key == "name":
             raise ValueError("--set cannot rename the preset")
-        section, name = _field_of(key)
+        section, name = field_of(key)
         if name in changes.get(section, {}):
             raise ValueError(f"{section}.{name} is set twice")
         kind = typing.get_type_hints(SECTIONS[section])[name]
@@ -476,12 +477,6 @@ def get_config(name: str) -> TrainConfig:
     if name not in CONFIGS:
         raise ValueError(f"unknown training config {name!r}; choose one of {sorted(CONFIGS)}")
     return CONFIGS[name]
-
-
-def field_doc(key: str) -> str:
-    """The docstring of one field (``section.field`` or bare), for ``--help`` and the page."""
-    section, name = _field_of(key)
-    return FIELD_DOCS.get((section, name), "")
 
 
 def _field_docs() -> dict[tuple[str, str], str]:

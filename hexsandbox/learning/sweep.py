@@ -40,10 +40,11 @@ from typing import Any
 
 import numpy as np
 
+from hexsandbox.controllers.leg import LEG_CONTROLLERS
 from hexsandbox.core.provenance import command_line
 from hexsandbox.evaluation.evaluate import METRIC_KEYS
 from hexsandbox.evaluation.plot import EPISODE_METRICS, read_metrics, smooth
-from hexsandbox.learning.config import CONFIGS, _field_of, get_config, override
+from hexsandbox.learning.config import CONFIGS, field_of, get_config, override
 
 # Fields that are arguments of ``train`` rather than of the TrainConfig, and how they are typed.
 TRAIN_ARGS: dict[str, type] = {
@@ -129,7 +130,7 @@ def _check_value(field: str, value: Any) -> Any:
         return kind(parsed)
     text = value if isinstance(value, str) else json.dumps(value)
     config = override(get_config("paper"), [f"{field}={text}"])  # refuses unknown fields and bad values
-    section, name = _field_of(field)
+    section, name = field_of(field)
     got = getattr(getattr(config, section), name)
     return list(got) if isinstance(got, tuple) else got
 
@@ -842,7 +843,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--episodes", type=int, help="budget of each trial: training episodes")
     parser.add_argument("--density", type=float, help="obstacles per m^2 of the training maps")
     parser.add_argument(
-        "--leg-controller", choices=("learned", "exact"), help="leg controller (default learned)"
+        "--leg-controller", choices=LEG_CONTROLLERS, help="leg controller (default learned)"
     )
     parser.add_argument("--max-steps", type=int, help="HLC steps before a training episode is truncated")
     parser.add_argument(

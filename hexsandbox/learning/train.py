@@ -55,6 +55,7 @@ import torch
 from tqdm import tqdm
 
 from hexsandbox.controllers.learned import LearnedPolicy, save_policy
+from hexsandbox.controllers.leg import LEG_CONTROLLERS
 from hexsandbox.controllers.policies import load_policy
 from hexsandbox.controllers.safety import SafePolicy
 from hexsandbox.core.checkpoint import CheckpointError, load_checkpoint
@@ -68,9 +69,8 @@ from hexsandbox.learning.config import CONFIGS, FIELD_DOCS, TEACHERS, TrainConfi
 from hexsandbox.learning.ddpg import Learner
 from hexsandbox.learning.demos import collect_demonstrations
 from hexsandbox.learning.finetune import init_from_policy, load_maps, map_cycle
+from hexsandbox.world.rewards import REWARDS
 
-REWARDS = ("paper", "deeploco")
-LEG_CONTROLLERS = ("learned", "exact")
 TRAIN_KIND = "hlc-train"  # checkpoint.pt format tag: hexsandbox.hlc-train, version 1
 MetricsCallback = Callable[[dict[str, Any]], None]
 
