@@ -14,7 +14,7 @@ import pytest
 import viser
 from fastapi.testclient import TestClient
 from test_app_api import make_sandbox, wait_for
-from test_browser import ARGS, CHROMIUM, READY
+from test_browser import CHROMIUM, Page
 from test_browser import wait_for as wait_until
 
 from hexsandbox.app import panel as panel_module
@@ -127,13 +127,8 @@ def test_page_world_menu_plays_physics_and_shows_slip(tmp_path: Path) -> None:
     servers = start_servers(sb, port=0)
     try:
         with sync_playwright() as p:
-            browser = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
-            page = browser.new_page(viewport={"width": 1280, "height": 800})
-            page.goto(servers.url)
-            frame = page.frame_locator("#scene")
-            frame.get_by_text("Connecting...").wait_for(state="detached", timeout=30_000)
-            scene = next(f for f in page.frames if f is not page.main_frame)
-            wait_until(lambda: scene.evaluate(READY), 30, "the robot in the scene")
+            view = Page(p, servers)
+            frame = view.frame
             assert frame.get_by_text("stance-foot slip").count() == 0  # kinematic: no physics measures
             frame.get_by_label("World", exact=True).click(timeout=60_000)
             frame.get_by_role("option", name="physics").click(timeout=60_000)
@@ -142,6 +137,6 @@ def test_page_world_menu_plays_physics_and_shows_slip(tmp_path: Path) -> None:
             frame.get_by_text("restarts from the map's start").first.wait_for(timeout=30_000)  # the notice
             wait_until(lambda: sb.snapshot().counters.physics_slip is not None, 60, "a physics step shown")
             frame.get_by_text("LLC tracking").first.wait_for(timeout=30_000)
-            browser.close()
+            view.close()
     finally:
         servers.stop()

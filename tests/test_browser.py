@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from hexsandbox.app.sandbox import Sandbox
-from hexsandbox.app.server import start_servers
+from hexsandbox.app.server import Servers, start_servers
 
 CHROMIUM = Path("/usr/bin/chromium")
 ARGS = ["--no-sandbox", "--disable-gpu", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
@@ -31,11 +31,44 @@ PROJECT = """([name, pts]) => {
 READY = "() => !!(window.__viserMutable && window.__viserMutable.nodeRefFromName['/robot/body'])"
 
 
+CLOSE_WEBGL_NOTICE = """() => [...document.querySelectorAll('.mantine-Notification-root')]
+  .filter((n) => n.textContent.includes('Software WebGL'))
+  .forEach((n) => n.querySelector('.mantine-Notification-closeButton').click())"""
+
+
 def wait_for(predicate, timeout: float, what: str) -> None:
     deadline = time.monotonic() + timeout
     while not predicate():
         assert time.monotonic() < deadline, f"timed out waiting for {what}"
         time.sleep(0.2)
+
+
+class Page:
+    """A Chromium page on the sandbox's URL, the scene's frame loaded."""
+
+    def __init__(self, playwright, servers: Servers) -> None:
+        self.browser = playwright.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
+        self.page = self.browser.new_page(viewport={"width": 1280, "height": 800})
+        self.page.goto(servers.url)
+        self.frame = self.page.frame_locator("#scene")
+        self.frame.get_by_text("Connecting...").wait_for(state="detached", timeout=30_000)
+        self.scene = next(f for f in self.page.frames if f is not self.page.main_frame)
+        wait_for(lambda: self.scene.evaluate(READY), 30, "the robot in the scene")
+        self.scene.evaluate(CLOSE_WEBGL_NOTICE)  # headless Chromium renders in software; a user's does not
+
+    def open_folder(self, title: str) -> None:
+        self.frame.get_by_text(title, exact=True).first.click(timeout=60_000)
+
+    def press(self, button: str) -> None:
+        """Click a panel button (slow under load: the software-rendered page shares two cores)."""
+        self.frame.get_by_role("button", name=button).click(timeout=60_000)
+
+    def shot(self, folder: Path, name: str) -> None:
+        self.page.wait_for_timeout(500)
+        self.page.screenshot(path=str(folder / name))
+
+    def close(self) -> None:
+        self.browser.close()
 
 
 @pytest.mark.skipif(not CHROMIUM.exists(), reason="/usr/bin/chromium is not installed")
@@ -46,13 +79,8 @@ def test_page_edit_and_drag(tmp_path: Path) -> None:
     servers = start_servers(sb, port=0)
     try:
         with sync_playwright() as p:
-            browser = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
-            page = browser.new_page(viewport={"width": 1280, "height": 800})
-            page.goto(servers.url)
-            frame = page.frame_locator("#scene")
-            frame.get_by_text("Connecting...").wait_for(state="detached", timeout=30_000)
-            scene = next(f for f in page.frames if f is not page.main_frame)
-            wait_for(lambda: scene.evaluate(READY), 30, "the robot in the scene")
+            view = Page(p, servers)
+            page, frame, scene = view.page, view.frame, view.scene
 
             n_before = len(sb.snapshot().map.obstacles)
             frame.get_by_role("button", name="Add cylinder").click()
@@ -93,6 +121,6 @@ def test_page_edit_and_drag(tmp_path: Path) -> None:
             shot = Path(os.environ.get("HEXSANDBOX_SCREENSHOT") or tmp_path / "screenshot.png")
             shot.parent.mkdir(parents=True, exist_ok=True)
             page.screenshot(path=str(shot))
-            browser.close()
+            view.close()
     finally:
         servers.stop()

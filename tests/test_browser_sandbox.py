@@ -14,11 +14,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_browser import ARGS, CHROMIUM, READY, wait_for
+from test_browser import ARGS, CHROMIUM, Page, wait_for
 
 from hexsandbox.app.runs import RunRequest
 from hexsandbox.app.sandbox import Sandbox
-from hexsandbox.app.server import Servers, start_servers
+from hexsandbox.app.server import start_servers
 
 REPO = Path(__file__).resolve().parents[1]
 REPLAYED = REPO / "docs" / "runs" / "dagger-local-fh-seed2" / "metrics.jsonl"  # a real run, with evals
@@ -49,9 +49,7 @@ PLOT_PIXELS = """() => [...document.querySelectorAll('.uplot canvas')].map((c) =
 })"""
 
 
-CLOSE_WEBGL_NOTICE = """() => [...document.querySelectorAll('.mantine-Notification-root')]
-  .filter((n) => n.textContent.includes('Software WebGL'))
-  .forEach((n) => n.querySelector('.mantine-Notification-closeButton').click())"""
+
 
 
 def replay_command(request: RunRequest, out: Path) -> list[str]:
@@ -62,34 +60,6 @@ def shots_dir(tmp_path: Path) -> Path:
     folder = Path(os.environ.get("HEXSANDBOX_SCREENSHOTS") or tmp_path)
     folder.mkdir(parents=True, exist_ok=True)
     return folder
-
-
-class Page:
-    """A Chromium page on the sandbox's URL, the scene's frame loaded."""
-
-    def __init__(self, playwright, servers: Servers) -> None:
-        self.browser = playwright.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
-        self.page = self.browser.new_page(viewport={"width": 1280, "height": 800})
-        self.page.goto(servers.url)
-        self.frame = self.page.frame_locator("#scene")
-        self.frame.get_by_text("Connecting...").wait_for(state="detached", timeout=30_000)
-        self.scene = next(f for f in self.page.frames if f is not self.page.main_frame)
-        wait_for(lambda: self.scene.evaluate(READY), 30, "the robot in the scene")
-        self.scene.evaluate(CLOSE_WEBGL_NOTICE)  # headless Chromium renders in software; a user's does not
-
-    def open_folder(self, title: str) -> None:
-        self.frame.get_by_text(title, exact=True).first.click(timeout=60_000)
-
-    def press(self, button: str) -> None:
-        """Click a panel button (slow under load: the software-rendered page shares two cores)."""
-        self.frame.get_by_role("button", name=button).click(timeout=60_000)
-
-    def shot(self, folder: Path, name: str) -> None:
-        self.page.wait_for_timeout(500)
-        self.page.screenshot(path=str(folder / name))
-
-    def close(self) -> None:
-        self.browser.close()
 
 
 @pytest.mark.skipif(not CHROMIUM.exists(), reason="/usr/bin/chromium is not installed")
