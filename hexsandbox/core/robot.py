@@ -115,8 +115,9 @@ def load_robot() -> Robot:
 
 @dataclass(frozen=True)
 class Masses:
-    """The robot's masses [kg], from ``pp-hexapod.json``'s ``masses`` (an assumption stated there:
-    the paper gives only the 290 kg total). Each leg has the same parts."""
+    """The robot's masses [kg], from ``data/masses.json`` (an assumption stated there: the paper
+    gives only the 290 kg total, ``pp-hexapod.json``'s ``paper_facts.mass_kg``). Each leg has the
+    same parts."""
 
     body: float  # the body, centre of mass at the BCS origin [kg]
     joint_cross: float  # each universal-joint cross (three per leg: U1, U2, U3) [kg]
@@ -139,8 +140,9 @@ class Masses:
 
 @lru_cache(maxsize=1)
 def load_masses() -> Masses:
-    """The masses of ``pp-hexapod.json`` (its ``masses`` section)."""
-    raw = json.loads(resources.files("hexsandbox.data").joinpath("pp-hexapod.json").read_text())["masses"]
+    """The masses of ``data/masses.json``; kept beside, not inside, ``pp-hexapod.json``, which is
+    the shared robot file unchanged."""
+    raw = json.loads(resources.files("hexsandbox.data").joinpath("masses.json").read_text())
     return Masses(*(float(raw[f"{name}_kg"]) for name in Masses.__dataclass_fields__))
 
 

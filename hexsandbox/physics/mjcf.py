@@ -32,7 +32,7 @@ the stroke), and a velocity servo (critically damped for the actuator's own movi
 same rate, so a moving set-point is tracked without the damper dragging on it. Both take the same
 control, the rate [m/s]; the joint clamps their summed force to the force limit.
 
-Masses: ``pp-hexapod.json``'s ``masses`` (an assumption stated there; 290 kg in all).
+Masses: ``data/masses.json`` (an assumption stated there; 290 kg in all).
 """
 
 from __future__ import annotations
