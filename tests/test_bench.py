@@ -28,3 +28,23 @@ def test_bench_refuses_a_bad_target_or_option(capsys: pytest.CaptureFixture[str]
     with pytest.raises(SystemExit):
         cli.main(["bench", "env", "--no-such-option"])
     assert "hexsandbox bench env" in capsys.readouterr().err
+
+
+def test_bench_hlc_times_every_controller(capsys: pytest.CaptureFixture[str]) -> None:
+    args = ["bench", "hlc", "--json", "--batch", "1,2", "--repeats", "1", "--steps", "2", "--robots", "2"]
+    assert cli.main(args) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["safety_layer"] is True  # the shipped policy names its foothold correction
+    names = {"learned+safety", "learned", "planner-step-local", "planner", "greedy"}
+    for n in ("1", "2"):
+        rows = out["batches"][n]
+        assert set(rows) == names
+        for r in rows.values():
+            assert r["calls"] == 2 * 2 // int(n) and r["median_ms"] > 0 and r["p90_ms"] >= r["median_ms"]
+            assert r["median_ms_per_robot"] == pytest.approx(r["median_ms"] / int(n))
+            assert r["ratio"] > 0
+        assert rows["planner-step-local"]["ratio"] == 1.0
+    assert out["bar"]["ratio"] == out["batches"]["1"]["learned+safety"]["ratio"]
+    with pytest.raises(SystemExit):
+        cli.main(["bench", "hlc", "--help"])
+    assert "per-step compute" in capsys.readouterr().out.lower()

@@ -9,18 +9,31 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from scipy import ndimage
 
 import hexsandbox
 from hexsandbox.controllers.greedy import Greedy
 from hexsandbox.controllers.learned import LearnedPolicy, save_policy
+from hexsandbox.controllers.networks import LOW_KNEE
 from hexsandbox.controllers.policies import load_policy
 from hexsandbox.controllers.safety import FootholdCorrection, FootholdCorrectionConfig, SafePolicy
 from hexsandbox.core.checkpoint import CheckpointError
 from hexsandbox.core.maps import random_map
-from hexsandbox.core.obs import ACT_SIZE, OBS_SIZE, OBS_SLICES
+from hexsandbox.core.obs import (
+    ACT_SIZE,
+    COARSE_CELLS,
+    COARSE_RES,
+    FINE_CELLS,
+    FINE_RES,
+    FINE_SIZE,
+    HEIGHT_MAP_SIZE,
+    OBS_SIZE,
+    OBS_SLICES,
+)
 from hexsandbox.core.robot import load_robot
 from hexsandbox.env import NavCore
 from hexsandbox.env.wrappers import FootholdCorrectionWrapper
+from hexsandbox.evaluation.suite import suite_maps
 from hexsandbox.learning.config import TrainConfig
 from hexsandbox.learning.ddpg import Learner
 from hexsandbox.world import geometry
@@ -196,3 +209,116 @@ def test_any_policy_can_run_inside_the_correction_and_so_can_an_env() -> None:
     assert not terminated and info["event"] is None
     with pytest.raises(RuntimeError, match="reset"):
         FootholdCorrectionWrapper(gym.make(hexsandbox.ENV_ID, leg_controller="exact")).action(np.zeros(6))
+
+
+class _Reference(FootholdCorrection):
+    """The foothold correction as it was before its numpy fast path (commit c1170d4): torch
+    throughout, a distance transform of the whole fine map per observation. Kept to check that the
+    fast path gives the same answers."""
+
+    def _coarse_ok_ref(self, obs: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
+        c = self.config
+        ok = torch.ones(points.shape[:2], dtype=torch.bool)
+        half, edge = COARSE_CELLS * COARSE_RES / 2, FINE_CELLS * FINE_RES / 2
+        if not (points.abs() > edge - max(c.margin, c.tall_margin)).any():
+            return ok
+        for above, margin in ((0.0, c.margin), (LOW_KNEE, c.tall_margin)):
+            for corner in self.corners:
+                pts = points + corner * margin
+                off = (pts.abs() > edge).any(-1)
+                if not off.any():
+                    continue
+                ij = torch.floor((pts + half) / COARSE_RES).long().clamp(0, COARSE_CELLS - 1)
+                flat = (ij * torch.tensor([COARSE_CELLS, 1])).sum(-1)
+                coarse = obs[:, FINE_SIZE:HEIGHT_MAP_SIZE].gather(1, flat.reshape(len(obs), -1))
+                ok &= ~off | (coarse.reshape(flat.shape) <= above)
+        return ok
+
+    def clear_ref(self, obs: torch.Tensor, footholds: torch.Tensor) -> torch.Tensor:
+        c, geo = self.config, self.geometry
+        low = geo.clearance(obs, footholds) >= c.margin
+        clear = low & (geo.clearance(obs, footholds, above=LOW_KNEE) >= c.tall_margin)
+        return clear & self._coarse_ok_ref(obs, footholds)
+
+    def _clear_cells_ref(self, obs: torch.Tensor) -> torch.Tensor:
+        c = self.config
+        fine = obs[:, :FINE_SIZE].reshape(-1, FINE_CELLS, FINE_CELLS).numpy()
+        out = np.ones((len(fine), FINE_SIZE), dtype=bool)
+        for i, hm in enumerate(fine):
+            for above, margin in ((0.0, c.margin), (LOW_KNEE, c.tall_margin)):
+                bare = hm <= above
+                if not bare.all():
+                    out[i] &= (ndimage.distance_transform_edt(bare) * FINE_RES >= margin - 1e-6).ravel()
+        return torch.from_numpy(out) & self._coarse_ok_ref(obs, self.cells.expand(len(obs), -1, -1))
+
+    def __call__(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        geo, spacing = self.geometry, self.config.spacing
+        with torch.no_grad():
+            fh = geo.footholds(obs, action)  # (B, 3, 2)
+            phase = geo.phase(obs)
+            stance = geo.stance_feet(obs)
+            near = torch.cdist(fh, torch.cat([fh, stance], 1)) + torch.eye(3, 6) * 1e3
+            need = ~self.clear_ref(obs, fh) | (near.min(-1).values < spacing)
+            if not need.any():
+                return action
+            moved = torch.zeros_like(need)
+            some = need.any(1).nonzero()[:, 0]
+            clear = torch.zeros(len(obs), FINE_SIZE, dtype=torch.bool)
+            clear[some] = self._clear_cells_ref(obs[some])
+            for k in range(3):
+                rows = need[:, k].nonzero()[:, 0]
+                if len(rows) == 0:
+                    continue
+                idx = self.reach[phase[rows], k]
+                cells = self.cells[idx.clamp_min(0)]
+                swing = fh[rows][:, [j for j in range(3) if j != k]]
+                good = (idx >= 0) & clear[rows].gather(1, idx.clamp_min(0))
+                good &= torch.cdist(cells, torch.cat([swing, stance[rows]], 1)).min(-1).values >= spacing
+                good &= self._stable(cells, swing, stance[rows])
+                dist = (cells - fh[rows, k][:, None]).norm(dim=-1).masked_fill(~good, float("inf"))
+                best = dist.argmin(-1)
+                found = good.any(-1)
+                fh[rows[found], k] = cells[found, best[found]]
+                moved[rows[found], k] = True
+            corrected = action.detach().clone().reshape(-1, 3, 2)
+            corrected[moved] = geo.to_action(obs, fh).reshape(-1, 3, 2)[moved]
+        return action + (corrected.reshape(-1, 6) - action).detach()
+
+
+def _real_observations(worlds: int = 32, steps: int = 6) -> np.ndarray:
+    """Real observations ``(worlds * steps, 1759)``: the greedy baseline walking the suite's four
+    hand-made maps and dense random ones (it walks into obstacles: many footholds need moving)."""
+    core, greedy, out = NavCore(worlds, "exact", "paper"), Greedy(), []
+    maps = suite_maps(4) + [random_map(s, density=0.4) for s in range(worlds - 4)]
+    core.reset_worlds(range(worlds), maps, [np.random.default_rng(s) for s in range(worlds)])
+    for _ in range(steps):
+        obs = core.observe()
+        out.append(obs)
+        core.step(greedy.act(obs))
+    return np.concatenate(out).astype(np.float32)
+
+
+OTHER_MARGINS = FootholdCorrectionConfig(margin=0.05, tall_margin=0.3, spacing=0.25)
+
+
+@pytest.mark.parametrize("config", [None, OTHER_MARGINS])
+def test_the_fast_correction_answers_as_the_reference_does(config: FootholdCorrectionConfig | None) -> None:
+    obs = _real_observations()
+    rng = np.random.default_rng(3)
+    net = load_policy("shipped", correction=False).act(obs).astype(np.float32)
+    fast, ref, moved = FootholdCorrection(config), _Reference(config), 0
+    for action in (net, rng.uniform(-1, 1, net.shape).astype(np.float32)):
+        expected = ref(torch.from_numpy(obs), torch.from_numpy(action)).numpy()
+        moved += int((expected != action).any(-1).sum())
+        np.testing.assert_allclose(fast.correct(obs, action), expected, rtol=0, atol=1e-6)  # batched
+        for i in range(0, len(obs), 3):  # one robot at a time (N = 1)
+            np.testing.assert_allclose(fast.correct(obs[i : i + 1], action[i : i + 1]), expected[i : i + 1],
+                                       rtol=0, atol=1e-6)  # fmt: skip
+        # The torch path and the rule for the feet themselves (FootholdGeometry's clearance).
+        obs_t, act_t = torch.from_numpy(obs), torch.from_numpy(action)
+        np.testing.assert_allclose(fast(obs_t, act_t).numpy(), expected, rtol=0, atol=1e-6)
+        fh = fast.geometry.footholds(obs_t, act_t)
+        assert torch.equal(fast.clear(obs_t, fh), ref.clear_ref(obs_t, fh))
+        cells = fast.cells.expand(len(obs), -1, -1)
+        assert torch.equal(fast._coarse_ok(obs_t, cells), ref._coarse_ok_ref(obs_t, cells))
+    assert moved > 40  # the test moves feet

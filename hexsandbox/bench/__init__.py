@@ -17,6 +17,7 @@ TARGETS = {
     "env": ("hexsandbox.bench.env", "HLC steps per second of the world at N = 1 and 64, and the time split"),
     "geometry": ("hexsandbox.bench.geometry", "clash tests, batched numpy vs pymunk: queries/s and ratio"),
     "physics": ("hexsandbox.bench.physics", "physics world (MuJoCo): HLC steps/s per core, real-time factor"),
+    "hlc": ("hexsandbox.bench.hlc", "HLC policies: ms per act call (N = 1, batched) vs planner-step-local"),
     "llc": ("hexsandbox.bench.llc", "learned leg controller: foot error, ticks, cost, steps/s vs exact IK"),
     "serve": ("hexsandbox.bench.serve", "web app: scene update rate and step latency with clients connected"),
 }
