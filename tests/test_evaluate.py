@@ -10,6 +10,7 @@ import pytest
 
 from hexsandbox.cli import main
 from hexsandbox.controllers.greedy import Greedy
+from hexsandbox.core.families import FAMILIES
 from hexsandbox.core.maps import Map, builtin_map, load_map
 from hexsandbox.evaluation.evaluate import evaluate, metrics_table
 from hexsandbox.evaluation.suite import HANDMADE, SUITE_SEEDS, suite_maps
@@ -17,7 +18,7 @@ from hexsandbox.evaluation.topview import plot_topview
 
 JSON_KEYS = {
     "episodes", "success_rate", "targets_per_episode", "clash_rate", "fall_rate", "mean_steps",
-    "reward_paper", "reward_deeploco", "llc_error_mean",
+    "reward_paper", "reward_deeploco", "llc_error_mean", "families",
 }  # fmt: skip
 
 
@@ -62,6 +63,9 @@ def test_eval_json_has_exactly_the_keys(capsys: pytest.CaptureFixture[str]) -> N
     out = json.loads(capsys.readouterr().out)
     assert set(out) == JSON_KEYS
     assert out["episodes"] == 3
+    handmade = {"episodes": 3, "success_rate": 0.0, "targets_per_episode": 0.0, "clash_rate": 1.0,
+                "fall_rate": 0.0, "stall_rate": 0.0}  # fmt: skip
+    assert out["families"] == {"handmade": handmade}
     assert out["clash_rate"] == 1.0  # greedy walks into both walls
     assert out["success_rate"] == 0.0
     assert out["reward_paper"] < 0  # the clash penalty outweighs the approach
@@ -127,9 +131,9 @@ def test_plot_writes_a_png_of_the_recorded_episodes(tmp_path) -> None:
 
 def test_suite_is_fixed_and_starts_with_the_handmade_maps() -> None:
     full = suite_maps()
-    assert len(full) == len(HANDMADE) + len(SUITE_SEEDS)
+    assert len(full) == len(HANDMADE) + len(FAMILIES) * len(SUITE_SEEDS)
     assert [m.name for m in full[: len(HANDMADE)]] == list(HANDMADE)
-    assert all(len(m.targets) == 1 for m in full)
+    assert all(len(m.targets) >= 1 for m in full)
     assert [m.to_dict() for m in suite_maps(6)] == [m.to_dict() for m in full[:6]]
     assert suite_maps(len(full) + 1)[-1] == full[0]
     with pytest.raises(ValueError, match="episodes"):

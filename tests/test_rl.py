@@ -23,7 +23,7 @@ from hexsandbox.core.checkpoint import CheckpointError, save_checkpoint
 from hexsandbox.core.obs import ACT_SIZE, OBS_SIZE, OBS_SLICES
 from hexsandbox.evaluation.evaluate import METRIC_KEYS
 from hexsandbox.evaluation.plot import plot_runs, smooth
-from hexsandbox.evaluation.suite import VALIDATION_SEED, suite_maps, suite_random_map, validation_maps
+from hexsandbox.evaluation.suite import VALIDATION_SEED, suite_maps, validation_maps
 from hexsandbox.learning.buffer import ReplayBuffer
 from hexsandbox.learning.config import CONFIGS, TrainConfig, get_config, override
 from hexsandbox.learning.ddpg import Learner, OUNoise
@@ -477,7 +477,7 @@ def test_validation_picks_best_pt_by_held_out_episodes(tmp_path: Path) -> None:
         assert line["score"] == pytest.approx(line["success_rate"] - line["clash_rate"])
     best = LearnedPolicy.load(tmp_path / "best.pt")
     assert best.run["validation_score"] == max(line["score"] for line in evals)
-    assert validation_maps(3)[0].name == suite_random_map(VALIDATION_SEED).name
+    assert validation_maps(3)[0].name == f"open-{VALIDATION_SEED}"  # the families, round robin
     assert {m.name for m in validation_maps(32)}.isdisjoint(m.name for m in suite_maps())
     # The learning curves get a fourth panel, the validations (PNG height: IHDR bytes 20-24).
     png = plot_runs([tmp_path], tmp_path / "curves.png", window=1).read_bytes()

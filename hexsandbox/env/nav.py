@@ -19,8 +19,10 @@ comes within 0.5 m (horizontal); the next one appears at once, and the episode g
 ``EnvConfig.max_steps`` HLC steps (default 200).
 
 ``reset(seed=..., options={"map": Map | dict | path, "reward": "paper" | "deeploco"})``; without a
-map, a fresh ``hexsandbox.core.maps.random_map`` is drawn from the env's seeded generator. Same seed,
-same episode.
+map, a fresh ``hexsandbox.core.maps.random_map`` is drawn from the env's seeded generator
+(``maps="random"``, default), or a fresh family map (``maps="families"``:
+``hexsandbox.core.families.draw_family_map``, a family drawn uniformly, then a map of it). Same
+seed, same episode.
 
 ``info``: ``body_pose`` (x, y, z, roll, pitch, yaw), ``feet_body`` (6, 3), ``feet_world`` (6, 3),
 ``actuator_lengths`` (6, 3), ``targets_reached``, ``event`` (None, "target", "collision", "fall",
@@ -45,6 +47,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 
 from hexsandbox.controllers.leg import make_leg_controller
+from hexsandbox.core.families import draw_family_map
 from hexsandbox.core.maps import Map, load_map, random_map, random_target
 from hexsandbox.core.obs import ACT_SIZE, OBS_SIZE, action_to_footholds, build_obs
 from hexsandbox.core.robot import Robot, load_robot
@@ -56,6 +59,21 @@ from hexsandbox.world.rewards import REWARDS, RewardConfig, reward_terms
 from hexsandbox.world.track import LegController
 
 MapSource = Map | dict | str | os.PathLike
+MAP_DRAWS = ("random", "families")  # what an env draws a fresh map from per episode
+
+
+def _check_draw(maps: str) -> str:
+    if maps not in MAP_DRAWS:
+        raise ValueError(f"maps must be one of {MAP_DRAWS} or a sequence of maps, got {maps!r}")
+    return maps
+
+
+def draw_map(kind: str, rng: np.random.Generator, density: float) -> Map:
+    """A fresh map for one episode: ``"random"``, ``random_map`` of a seed from ``rng`` with
+    ``density``; ``"families"``, ``draw_family_map(rng)`` (the families' own densities)."""
+    if kind == "families":
+        return draw_family_map(rng)
+    return random_map(int(rng.integers(2**31)), density=density)
 
 
 @dataclass(frozen=True)
@@ -294,7 +312,10 @@ class HexapodNavEnv(gym.Env):
     """One hexapod walking to targets: ``hexsandbox/HexapodNav-v0``. See the module docstring.
 
     Args:
-        map: the map of every episode (a Map, a dict or a path); None draws a random map per reset.
+        map: the map of every episode (a Map, a dict or a path); None draws a fresh map per reset,
+            as ``maps`` says.
+        maps: without ``map``, ``"random"`` (a ``random_map``, default) or ``"families"`` (a family
+            map, ``hexsandbox.core.families.draw_family_map``) per reset.
         reward: ``"paper"`` (eq. 1) or ``"deeploco"`` (eq. 2-3).
         leg_controller: ``"learned"`` (the shipped LLC, default), ``"exact"`` (closed-form IK), a
             path to LLC weights, or a controller object.
@@ -317,8 +338,10 @@ class HexapodNavEnv(gym.Env):
         record_ticks: bool = False,
         render_mode: str | None = None,
         world: str = "kinematic",
+        maps: str = "random",
     ) -> None:
         _check_render_mode(render_mode)
+        self._draw = _check_draw(maps)
         self.core = NavCore(1, leg_controller, reward, config, record_ticks, world_kind=world)
         self.observation_space = observation_space()
         self.action_space = action_space()
@@ -349,7 +372,7 @@ class HexapodNavEnv(gym.Env):
         elif self._map is not None:
             m = self._map
         else:
-            m = random_map(int(self.np_random.integers(2**31)), density=self.core.config.density)
+            m = draw_map(self._draw, self.np_random, self.core.config.density)
         rng = np.random.default_rng(int(self.np_random.integers(2**63)))
         self.core.reset_worlds([0], [m], [rng])
         return self.core.observe()[0], {
@@ -376,7 +399,9 @@ class HexapodNavVectorEnv(VectorEnv):
     Args:
         num_envs: number of worlds.
         maps: ``"random"`` draws a fresh random map per episode (``density`` obstacles per m^2);
-            a sequence of maps (Map, dict or path) is cycled through, one per episode.
+            ``"families"`` a fresh family map (``hexsandbox.core.families.draw_family_map``: a family
+            drawn uniformly, then a map of it; ``density`` does not apply); a sequence of maps
+            (Map, dict or path) is cycled through, one per episode.
         map: one map for every episode (``HexapodNavEnv``'s argument; ``maps=[map]``).
         reward, leg_controller, config, record_ticks, render_mode, world: as for :class:`HexapodNavEnv`.
         density, max_steps: override those fields of ``config``.
@@ -404,7 +429,7 @@ class HexapodNavVectorEnv(VectorEnv):
     ) -> None:
         _check_render_mode(render_mode)
         if map is not None:
-            if maps != "random":
+            if not (isinstance(maps, str) and maps == "random"):
                 raise ValueError("give either map (one map for every episode) or maps, not both")
             maps = [map]
         if max_episode_steps is not None:
@@ -420,9 +445,9 @@ class HexapodNavVectorEnv(VectorEnv):
         self.single_action_space = action_space()
         self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, num_envs)
         self.action_space = gym.vector.utils.batch_space(self.single_action_space, num_envs)
+        self._draw = "random"
         if isinstance(maps, str):
-            if maps != "random":
-                raise ValueError(f"maps must be 'random' or a sequence of maps, got {maps!r}")
+            self._draw = _check_draw(maps)
             self._maps: list[Map] | None = None
         else:
             self._maps = [_as_map(m) for m in maps]
@@ -439,7 +464,7 @@ class HexapodNavVectorEnv(VectorEnv):
         maps, rngs = [], []
         for _ in idx:
             if self._maps is None:
-                maps.append(random_map(int(self._rng.integers(2**31)), density=self.core.config.density))
+                maps.append(draw_map(self._draw, self._rng, self.core.config.density))
             else:
                 maps.append(self._maps[self._episodes % len(self._maps)])
             rngs.append(np.random.default_rng(int(self._rng.integers(2**63))))
@@ -465,4 +490,3 @@ class HexapodNavVectorEnv(VectorEnv):
             self._new_episodes(ended)
             obs[ended] = self.core.observe(ended)  # only the worlds that started over
         return obs, reward, terminated, truncated, info
-

@@ -17,6 +17,11 @@ Metrics (:meth:`EvalResult.metrics`, the ``--json`` keys):
 - ``mean_steps``: mean episode length in HLC steps.
 - ``reward_paper`` / ``reward_deeploco``: mean episode return under eq. 1 / eq. 2-3.
 - ``llc_error_mean``: mean LLC error over every step of every episode [m].
+- ``families`` (only with ``metrics(by_family=True)``, and in ``hexsandbox eval``'s JSON): per map
+  family (``hexsandbox.core.families.family_of``: the family maps' families, "handmade", "random",
+  "other"), the keys of :data:`FAMILY_KEYS`: episodes, success, targets per episode, clash and
+  fall rates, and ``stall_rate``, the share of episodes out of steps within 1.5 m of their first
+  target (circling it).
 
 With ``world="physics"`` (``--world physics``: MuJoCo, ``hexsandbox.physics``) the same episodes
 run in the physics world, and the metrics add what only it measures
@@ -49,6 +54,7 @@ from hexsandbox.controllers.base import Policy
 from hexsandbox.controllers.leg import LEG_CONTROLLERS, make_leg_controller
 from hexsandbox.controllers.policies import load_policy
 from hexsandbox.controllers.safety import FootholdCorrection, SafePolicy
+from hexsandbox.core.families import FAMILIES, family_of
 from hexsandbox.core.maps import LOW_HEIGHTS, Map, builtin_map, builtin_map_names, load_map, random_map
 from hexsandbox.core.robot import load_robot, swing_legs
 from hexsandbox.env import EnvConfig, NavCore
@@ -71,6 +77,8 @@ METRIC_KEYS = (
     "reward_deeploco",
     "llc_error_mean",
 )
+FAMILY_KEYS = ("episodes", "success_rate", "targets_per_episode", "clash_rate", "fall_rate", "stall_rate")
+FAMILY_ORDER = ("handmade", *FAMILIES, "random", "other")  # the order of the per-family rows
 DEFAULT_RANDOM_EPISODES = 20  # ``--maps random`` without ``--episodes``
 NEAR_TARGET = 1.5  # [m] an episode out of steps this close to its first target was circling it
 
@@ -105,6 +113,11 @@ def clash_cause(part: str, obstacle_height: float | None) -> str:
     return {"workspace": "out of the workspace"}.get(part, part or "clash")
 
 
+def _stalled(e: EpisodeSummary) -> bool:
+    """Out of steps before the first target, within :data:`NEAR_TARGET` of it (circling it)."""
+    return e.targets == 0 and not e.event and e.distance <= NEAR_TARGET
+
+
 @dataclass(frozen=True)
 class EvalResult:
     """Every episode of one evaluation, in episode order; ``records`` with ``record=True``."""
@@ -130,11 +143,33 @@ class EvalResult:
                 out[f"step limit before the first target, {near} {NEAR_TARGET:g} m of it"] += 1
         return out
 
-    def metrics(self) -> dict[str, float | int]:
-        """The summary, keyed by :data:`METRIC_KEYS` (see the module docstring)."""
+    def family_metrics(self) -> dict[str, dict[str, float | int]]:
+        """Per map family (:func:`hexsandbox.core.families.family_of`, in :data:`FAMILY_ORDER`), the
+        figures of :data:`FAMILY_KEYS` over that family's episodes."""
+        groups: dict[str, list[EpisodeSummary]] = {}
+        for e in self.episodes:
+            groups.setdefault(family_of(e.map_name), []).append(e)
+        out = {}
+        for family in sorted(groups, key=FAMILY_ORDER.index):
+            eps = groups[family]
+            events = [e.event for e in eps]
+            out[family] = {
+                "episodes": len(eps),
+                "success_rate": float(np.mean([e.targets >= 1 for e in eps])),
+                "targets_per_episode": float(np.mean([e.targets for e in eps])),
+                "clash_rate": float(np.mean([ev in CLASH_EVENTS for ev in events])),
+                "fall_rate": float(np.mean([ev == "fall" for ev in events])),
+                "stall_rate": float(np.mean([_stalled(e) for e in eps])),
+            }
+        return out
+
+    def metrics(self, by_family: bool = False) -> dict:
+        """The summary, keyed by :data:`METRIC_KEYS` (see the module docstring); with ``by_family``
+        also ``"families"``: :meth:`family_metrics`."""
         eps = self.episodes
         steps = np.array([e.steps for e in eps], dtype=np.float64)
         events = [e.event for e in eps]
+        families = {"families": self.family_metrics()} if by_family else {}
         return {
             "episodes": len(eps),
             "success_rate": float(np.mean([e.targets >= 1 for e in eps])),
@@ -148,6 +183,7 @@ class EvalResult:
             "llc_error_mean": float(np.sum([e.llc_error * e.steps for e in eps]) / max(steps.sum(), 1.0)),
             # In the physics world, also what only it measures (hexsandbox.evaluation.physics_metrics).
             **(physics_metrics([e.measures for e in eps if e.measures]) if eps[0].measures else {}),
+            **families,
         }
 
 
@@ -390,6 +426,25 @@ def metrics_table(rows: dict[str, dict[str, float | int]]) -> str:
     return "\n".join(lines)
 
 
+def family_table(rows: dict[str, EvalResult]) -> str:
+    """A markdown table of every policy's figures per map family (:meth:`EvalResult.family_metrics`),
+    a family's policies on consecutive rows."""
+    head = ("family", "policy", "episodes", "success", "targets/ep", "clash", "fall", "stalls")
+    per = {name: r.family_metrics() for name, r in rows.items()}
+    families = sorted({f for fm in per.values() for f in fm}, key=FAMILY_ORDER.index)
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for family in families:
+        for name, fm in per.items():
+            if family not in fm:
+                continue
+            m = fm[family]
+            cells = [family, name, f"{m['episodes']}", f"{m['success_rate']:.0%}",
+                     f"{m['targets_per_episode']:.2f}", f"{m['clash_rate']:.0%}", f"{m['fall_rate']:.0%}",
+                     f"{m['stall_rate']:.0%}"]  # fmt: skip
+            lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--policy",
@@ -471,6 +526,9 @@ def _report(result: EvalResult, maps_label: str, args: argparse.Namespace) -> st
     }
     lines += [f"  {label:<22}{m[key]:.4g}" for key, label in labels.items()]
     lines += [f"  {key:<22}{m[key]:.4g}" for key in PHYSICS_KEYS if key in m]
+    if len(result.family_metrics()) > 1:
+        lines += ["", "by map family (stalls: out of steps within 1.5 m of the first target):",
+                  family_table({result.policy: result})]  # fmt: skip
     return "\n".join([*lines, "", outcomes_text(result)])
 
 
@@ -541,11 +599,14 @@ def run(args: argparse.Namespace) -> int:
         print(f"top view written to {path}", file=sys.stderr)
     if args.json:
         if args.compare:
-            print(json.dumps({k: r.metrics() for k, r in results.items()}))
+            print(json.dumps({k: r.metrics(by_family=True) for k, r in results.items()}))
         else:
-            print(json.dumps(results[names[0]].metrics()))
+            print(json.dumps(results[names[0]].metrics(by_family=True)))
     elif args.compare:
         print(metrics_table({k: r.metrics() for k, r in results.items()}))
+        if len(next(iter(results.values())).family_metrics()) > 1:
+            print("\nby map family (stalls: out of steps within 1.5 m of the first target):")
+            print(family_table(results))
         for r in results.values():
             print("\n" + outcomes_text(r))
     else:

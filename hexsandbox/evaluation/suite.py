@@ -2,39 +2,41 @@
 
 ``hexsandbox eval --maps suite`` and the README's tables use it. It has two parts:
 
-- :data:`SUITE_SEEDS` random maps (``hexsandbox.core.maps.random_map(seed, SUITE_DENSITY)``), each with
-  one target drawn by ``hexsandbox.core.maps.random_target`` from ``default_rng(seed)`` at least
-  :data:`SUITE_TARGET_DISTANCE` from the start (and 0.6 m from every footprint): the bulk of the
-  score, on the training distribution's kind of map but denser and with the target far enough that
-  walking straight at it usually meets an obstacle on the way.
 - :data:`HANDMADE`, the shipped maps that each test one skill the paper claims (listed there).
+- :data:`SUITE_PER_FAMILY` maps of every map family (``hexsandbox.core.families.FAMILIES``: open
+  clutter, corridors, dead ends, low barriers, gap walls, forests, targets behind walls, stepping
+  fields, mixes), ``family_map(family, seed)`` for the seeds :data:`SUITE_SEEDS` (1000-1011; the
+  family's index seeds its generator too, so the same seed gives each family its own draws). The
+  ``open`` maps are the old suite's random maps (``random_map(seed, 0.12)``: ``open-1000`` has the
+  obstacles of ``random-1000``) with a target 3.5-6 m away.
 
-The hand-made maps come first, then the random ones, so that even a short run (``suite_maps(8)``)
-tests every skill; the full suite is ``len(HANDMADE) + len(SUITE_SEEDS)`` = 104 maps.
+The hand-made maps come first, then the families interleaved (family 0 seed 1000, family 1 seed
+1000, ..., family 0 seed 1001, ...), so that even a short run (``suite_maps(13)``) tests every
+skill and every family; the full suite is ``len(HANDMADE) + len(FAMILIES) * len(SUITE_SEEDS)`` =
+4 + 9 x 12 = 112 maps. :func:`validation_maps` draws from the same families with the seeds
+:data:`VALIDATION_SEED` on (5000, 5001, ...), disjoint from the suite's.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from hexsandbox.core.families import FAMILIES, OPEN_DENSITY, family_map
 from hexsandbox.core.maps import Map, builtin_map, random_map, random_target
 
 SUITE_HALF_EXTENT = 6.0  # half the side of the random maps' arena (``random_map``'s default 12 m) [m]
 
-# Why these numbers: the suite should be hard for the greedy baseline (so that "at least twice the
-# greedy baseline's success" means something) and still passable round every obstacle (so that the
-# planner baseline succeeds). Density is obstacles per m² of the 12 m arena (0.12: about 17, half of
-# them low). Greedy's success on the 100 random maps alone, first target only, exact leg
-# controller, 200 steps, at 0.12 with the target at least 2.5 / 3 / 3.5 / 4 / 5 / 6 m away:
+# Why 0.12 for the open family (and the old suite's random maps): the suite should be hard for the
+# greedy baseline and still passable round every obstacle. Density is obstacles per m² of the 12 m
+# arena (0.12: about 17, half of them low). Greedy's success on 100 such maps, first target only,
+# exact leg controller, 200 steps, with the target at least 2.5 / 3 / 3.5 / 4 / 5 / 6 m away:
 # 50 / 46 / 42 / 37 / 34 / 29 %. With random_map's usual 2 m, most first targets lie before the
-# first obstacle. Measured on the suite's first 100 episodes (4 hand-made + 96 random maps, seed 0,
-# learned leg controller), `hexsandbox eval --compare planner,greedy --maps suite --episodes 100`:
-#   planner: success 97 %, targets/ep 3.45, clash 0 %;  greedy: success 38 %, targets/ep 0.66,
-#   clash 98 % (greedy with the exact leg controller: 39 %).
-SUITE_DENSITY = 0.12
-SUITE_TARGET_DISTANCE = 3.5  # the suite's target at least this far from the start [m]
-SUITE_SEEDS = tuple(range(1000, 1100))  # seeds of the suite's random maps; training uses other seeds
-VALIDATION_SEED = 5000  # training's validation maps: suite-like random maps from this seed on
+# first obstacle.
+SUITE_DENSITY = OPEN_DENSITY
+SUITE_TARGET_DISTANCE = 3.5  # suite_random_map's target at least this far from the start [m]
+SUITE_PER_FAMILY = 12  # suite maps of each family
+SUITE_SEEDS = tuple(range(1000, 1000 + SUITE_PER_FAMILY))  # every family's suite seeds
+VALIDATION_SEED = 5000  # training's validation maps: family maps from this seed on
 
 # The hand-made maps and the skill each one tests.
 HANDMADE = (
@@ -46,10 +48,10 @@ HANDMADE = (
 
 
 def suite_maps(episodes: int | None = None) -> list[Map]:
-    """The first ``episodes`` maps of the suite (all 104 when None): the hand-made ones, then the
-    random ones. Beyond the suite's length the maps repeat in order."""
+    """The first ``episodes`` maps of the suite (all 112 when None): the hand-made ones, then the
+    families interleaved seed by seed. Beyond the suite's length the maps repeat in order."""
     full = [builtin_map(name) for name in HANDMADE]
-    full += [suite_random_map(seed) for seed in SUITE_SEEDS]
+    full += [family_map(family, seed) for seed in SUITE_SEEDS for family in FAMILIES]
     if episodes is None:
         return full
     if episodes < 1:
@@ -58,8 +60,9 @@ def suite_maps(episodes: int | None = None) -> list[Map]:
 
 
 def suite_random_map(seed: int) -> Map:
-    """The suite's random map of ``seed``: ``random_map(seed, SUITE_DENSITY)`` with one target
-    at least :data:`SUITE_TARGET_DISTANCE` from the start, drawn from ``default_rng(seed)``."""
+    """The old suite's random map of ``seed`` (before the families): ``random_map(seed,
+    SUITE_DENSITY)`` with one target at least :data:`SUITE_TARGET_DISTANCE` from the start, drawn
+    from ``default_rng(seed)``."""
     m = random_map(seed, density=SUITE_DENSITY, n_targets=0)
     rng = np.random.default_rng(seed)
     start = [(m.start.x, m.start.y)]
@@ -68,10 +71,11 @@ def suite_random_map(seed: int) -> Map:
 
 
 def validation_maps(episodes: int) -> list[Map]:
-    """``episodes`` held-out maps for validating during training: drawn like the suite's random maps
-    (:func:`suite_random_map`) from the seeds ``VALIDATION_SEED``, ``VALIDATION_SEED + 1``, ...: not
-    the suite's (so that picking the best policy by them does not tune it to the suite), and
+    """``episodes`` held-out maps for validating during training: family maps round robin over the
+    families (``family_map(FAMILIES[k % 9], VALIDATION_SEED + k // 9)`` for map ``k``): not the
+    suite's seeds (so that picking the best policy by them does not tune it to the suite), and
     training draws its maps' seeds from [0, 2^31), so it meets one of them with negligible odds."""
     if episodes < 1:
         raise ValueError(f"validation_maps: episodes must be >= 1, got {episodes}")
-    return [suite_random_map(VALIDATION_SEED + k) for k in range(episodes)]
+    n = len(FAMILIES)
+    return [family_map(FAMILIES[k % n], VALIDATION_SEED + k // n) for k in range(episodes)]
