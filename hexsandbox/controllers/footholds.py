@@ -19,6 +19,8 @@ from hexsandbox.core.obs import (
     HEIGHT_MAP_SIZE,
     OBS_SLICES,
 )
+from hexsandbox.core.maps import LOW_HEIGHTS
+from hexsandbox.core.maps import LOW_HEIGHTS
 from hexsandbox.core.robot import Robot, load_robot, swing_legs
 from hexsandbox.world.heightmap import cell_centers
 
@@ -82,3 +84,89 @@ class FootholdGeometry:
         to_marked = d.masked_fill(~marked, float("inf")).min(-1).values
         to_bare = d.masked_fill(marked, float("inf")).min(-1).values.clamp_max(self.REACH * FINE_RES)
         return torch.where(to_marked > to_bare, to_marked, -to_bare)
+
+
+# --- candidate footholds -----------------------------------------------------------------------
+
+LOW_KNEE = LOW_HEIGHTS[1]  # [m] obstacles up to this tall are low: stepped over
+CELL_REACH = (8, 5)  # candidate cells each way of a nominal foothold along x, y: +-0.40, +-0.25 m
+CELL_PAD = 6  # bare cells round the fine map, so that every candidate cell and its margins fit
+
+
+class FootholdCells:
+    """Candidate footholds and which of them an observation allows.
+
+    The candidates of a swing leg are the centres of a block of 17 x 11 fine-map cells (0.05 m)
+    round its nominal foothold, the whole action range; the block is fixed by the leg and the phase
+    (K = 187 candidates per leg, x-major). The fine map is padded with :data:`CELL_PAD` bare cells
+    each side, since the middle legs reach past its edge. A candidate is refused (``False`` in
+    :meth:`feasible`) when a cell holding any obstacle lies within ``margin_cells`` cells of the
+    candidate's cell (a square block: 1 cell keeps every foothold at least 0.05 m + a cell from a
+    marked cell's edge), a cell of a tall obstacle (taller than ``LOW_KNEE``) within
+    ``tall_cells``, or a standing foot closer than ``spacing`` [m]. The blocks are max-pool
+    dilations of the map, so a check is two pools and one gather per candidate."""
+
+    def __init__(self, margin_cells: int, tall_cells: int, spacing: float, robot: Robot | None = None) -> None:
+        if not 0 <= margin_cells <= tall_cells <= CELL_PAD:
+            raise ValueError(
+                f"FootholdCells: need 0 <= margin_cells <= tall_cells <= {CELL_PAD}, got {margin_cells}, {tall_cells}"
+            )
+        self.margin_cells, self.tall_cells, self.spacing = margin_cells, tall_cells, spacing
+        self.geometry = FootholdGeometry(robot)
+        self.size = FINE_CELLS + 2 * CELL_PAD  # cells per side of the padded map
+        first = -(self.size / 2 - 0.5) * FINE_RES  # centre of padded cell 0 [m]
+        nominal = self.geometry.nominal.double().numpy()  # (phase, 3, 2)
+        reach = np.array(CELL_REACH)
+        start = np.rint((nominal - reach * FINE_RES - first) / FINE_RES).astype(int)  # (phase, 3, 2)
+        di, dj = np.meshgrid(np.arange(2 * reach[0] + 1), np.arange(2 * reach[1] + 1), indexing="ij")
+        ii = start[..., 0, None] + di.ravel()  # (phase, 3, K)
+        jj = start[..., 1, None] + dj.ravel()
+        self.index = torch.as_tensor(ii * self.size + jj, dtype=torch.long)  # into the padded map
+        points = first + FINE_RES * np.stack([ii, jj], -1)  # (phase, 3, K, 2) [m]
+        self.points = torch.as_tensor(points, dtype=torch.float32)
+        p = np.arange(-2, 3)  # each candidate's 5 x 5 patch of cells, for the networks' local score
+        patch = (ii[..., None] + np.repeat(p, 5)) * self.size + (jj[..., None] + np.tile(p, 5))
+        self.patches = torch.as_tensor(patch, dtype=torch.long)  # (phase, 3, K, 25)
+        self.neighbours = self._neighbours(2 * reach + 1)
+
+    @staticmethod
+    def _neighbours(shape: np.ndarray) -> torch.Tensor:
+        """``(K, 9)`` long: each candidate's 3 x 3 neighbourhood in its block (itself where the block ends)."""
+        nx, ny = (int(v) for v in shape)
+        i, j = np.divmod(np.arange(nx * ny), ny)
+        out = []
+        for di in (-1, 0, 1):
+            for dj in (-1, 0, 1):
+                a, b = i + di, j + dj
+                ok = (a >= 0) & (a < nx) & (b >= 0) & (b < ny)
+                out.append(np.where(ok, a * ny + b, i * ny + j))
+        return torch.as_tensor(np.stack(out, -1), dtype=torch.long)
+
+    def padded(self, obs: torch.Tensor) -> torch.Tensor:
+        """``(B, 52 * 52)``: the fine height maps of ``obs`` with the bare border, flattened."""
+        fine = obs[:, :FINE_SIZE].reshape(-1, FINE_CELLS, FINE_CELLS)
+        return torch.nn.functional.pad(fine, (CELL_PAD,) * 4).reshape(len(obs), -1)
+
+    def feasible(self, obs: torch.Tensor) -> torch.Tensor:
+        """``(B, 3, K)`` bool: the candidates each swing leg may land on. A leg with none left keeps
+        those the tall obstacles allow, and with none of those, all of them."""
+        b = len(obs)
+        phase = self.geometry.phase(obs)
+        hm = self.padded(obs).reshape(b, 1, self.size, self.size)
+        index = self.index[phase].reshape(b, -1)  # (B, 3K)
+        hit = []
+        for above, r in ((0.0, self.margin_cells), (LOW_KNEE, self.tall_cells)):
+            near = torch.nn.functional.max_pool2d((hm > above).float(), 2 * r + 1, stride=1, padding=r)
+            hit.append(near.reshape(b, -1).gather(1, index).reshape(b, 3, -1) > 0.5)
+        stance = self.geometry.stance_feet(obs)  # (B, 3, 2)
+        points = self.points[phase]  # (B, 3, K, 2)
+        gap = (points[:, :, :, None, :] - stance[:, None, None, :, :]).square().sum(-1).min(-1).values
+        crowded = gap < self.spacing**2
+        ok = ~(hit[0] | hit[1] | crowded)
+        ok_tall = ~(hit[1] | crowded)
+        ok = torch.where(ok.any(-1, keepdim=True), ok, ok_tall)
+        return torch.where(ok.any(-1, keepdim=True), ok, torch.ones_like(ok))
+
+    def to_action(self, obs: torch.Tensor, footholds: torch.Tensor) -> torch.Tensor:
+        """Actions ``(B, 6)`` of swing footholds ``(B, 3, 2)`` [m] (clipped to the action range)."""
+        return self.geometry.to_action(obs, footholds)

@@ -11,7 +11,10 @@ A policy checkpoint (``best.pt``, ``final.pt``, the shipped ``policies/hlc.pt``)
   ``reward`` ("paper" | "deeploco"), ``run`` (plain values: seed, episodes, env_steps,
   mean_return, leg_controller, ...) and, in policies trained with a safety layer, ``safety``:
   ``{"foothold_correction": {"margin": m, "tall_margin": m, "spacing": m}}``
-  (``hexsandbox.controllers.safety.FootholdCorrectionConfig``), by name.
+  (``hexsandbox.controllers.safety.FootholdCorrectionConfig``), by name;
+- ``meta["arch"]``, in policies of the candidate-cell actor only: ``{"name": "cells", "margin_cells":
+  n, "tall_cells": n, "spacing": m}`` (``hexsandbox.controllers.networks.CellActor``, ``hidden`` its
+  head's widths); without it the policy is the fully connected ``Actor``.
 
 Files written before the named settings carry the correction's margins as a ``(3,)`` tensor
 ``correction`` in the state dict, in the order (margin, tall margin, spacing); :func:`_legacy_correction`
@@ -30,7 +33,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from hexsandbox.controllers.networks import Actor
+from hexsandbox.controllers.networks import Actor, CellActor
 from hexsandbox.controllers.safety import FootholdCorrectionConfig
 from hexsandbox.core.checkpoint import CheckpointError, load_checkpoint, require_shapes, save_checkpoint
 from hexsandbox.core.obs import ACT_SIZE, OBS_SIZE, OBS_SLICES
@@ -48,7 +51,7 @@ def obs_slices_table() -> dict[str, list[int]]:
 
 def save_policy(
     path: str | os.PathLike,
-    actor: Actor,
+    actor: Actor | CellActor,
     hidden: tuple[int, ...],
     config: str,
     reward: str,
@@ -68,6 +71,10 @@ def save_policy(
     }
     if correction is not None:
         meta["safety"] = {"foothold_correction": correction.to_dict()}
+    if isinstance(actor, CellActor):
+        c = actor.cells
+        meta["arch"] = {"name": "cells", "margin_cells": c.margin_cells, "tall_cells": c.tall_cells,
+                        "spacing": c.spacing}  # fmt: skip
     return save_checkpoint(path, POLICY_KIND, actor.state_dict(), meta, version=POLICY_VERSION)
 
 
@@ -110,6 +117,20 @@ def _safety(meta: dict[str, Any], source: str) -> FootholdCorrectionConfig | Non
         raise CheckpointError(f"{source}: meta 'safety': {err}") from err
 
 
+def _arch(meta: dict[str, Any], source: str) -> dict[str, Any] | None:
+    """The candidate-cell actor's settings named in ``meta["arch"]``, or None (the fully connected actor)."""
+    arch = meta.get("arch")
+    if arch is None:
+        return None
+    keys = {"name", "margin_cells", "tall_cells", "spacing"}
+    if not isinstance(arch, dict) or set(arch) != keys or arch["name"] != "cells":
+        raise CheckpointError(f"{source}: meta 'arch' must be {{'name': 'cells', ...}} with {sorted(keys)}, got {arch!r}")
+    ok = all(isinstance(arch[k], int) and arch[k] >= 0 for k in ("margin_cells", "tall_cells"))
+    if not ok or not isinstance(arch["spacing"], (int, float)) or arch["spacing"] < 0:
+        raise CheckpointError(f"{source}: meta 'arch' has bad margins: {arch!r}")
+    return arch
+
+
 def _legacy_correction(state: dict[str, torch.Tensor], source: str) -> FootholdCorrectionConfig | None:
     """The margins of a file from before the named settings: a ``correction`` tensor holding
     (margin, tall margin, spacing) [m], taken out of ``state``."""
@@ -134,7 +155,7 @@ class LearnedPolicy:
     policy in it (``hexsandbox.controllers.safety.SafePolicy``)."""
 
     def __init__(
-        self, actor: Actor, name: str, config: str, reward: str, run: dict[str, Any],
+        self, actor: Actor | CellActor, name: str, config: str, reward: str, run: dict[str, Any],
         correction: FootholdCorrectionConfig | None = None,
     ) -> None:  # fmt: skip
         self.actor = actor.eval()
@@ -161,7 +182,15 @@ class LearnedPolicy:
             raise CheckpointError(f"{source}: both meta 'safety' and a legacy 'correction' tensor")
         scaling = state["obs_offset"].numpy(), state["obs_scale"].numpy()
         low_gain = float(state["low_gain"]) if "low_gain" in state else 0.0
-        actor = Actor(OBS_SIZE, ACT_SIZE, tuple(meta["hidden"]), *scaling, low_gain=low_gain)
+        arch = _arch(meta, source)
+        if arch is None:
+            actor = Actor(OBS_SIZE, ACT_SIZE, tuple(meta["hidden"]), *scaling, low_gain=low_gain)
+        else:
+            try:
+                actor = CellActor(tuple(meta["hidden"]), *scaling, low_gain=low_gain, margin_cells=arch["margin_cells"],
+                                  tall_cells=arch["tall_cells"], spacing=float(arch["spacing"]))  # fmt: skip
+            except ValueError as err:
+                raise CheckpointError(f"{source}: meta 'arch': {err}") from err
         require_shapes(path, state, {k: tuple(v.shape) for k, v in actor.state_dict().items()})
         actor.load_state_dict(state)
         return cls(

@@ -1,5 +1,5 @@
-"""The HLC's networks (paper §IV: 4-layer fully connected actor and critic) and the fixed scaling
-of the observation they see. Networks only: the learner that trains them is
+"""The HLC's networks (paper §IV: 4-layer fully connected actor and critic; and the candidate-cell
+actor :class:`CellActor`) and the fixed scaling of the observation they see. Networks only: the learner that trains them is
 ``hexsandbox.learning.ddpg``, the policy file that stores them ``hexsandbox.controllers.learned``."""
 
 from __future__ import annotations
@@ -8,8 +8,9 @@ import numpy as np
 import torch
 from torch import nn
 
+from hexsandbox.controllers.footholds import FootholdCells
 from hexsandbox.core.maps import LOW_HEIGHTS
-from hexsandbox.core.obs import HEIGHT_MAP_SIZE, OBS_SIZE, OBS_SLICES
+from hexsandbox.core.obs import FINE_SIZE, HEIGHT_MAP_SIZE, OBS_SIZE, OBS_SLICES
 
 # Fixed observation scaling, so that the networks see values of order 1: the scale of each slice
 # [1/unit]. Heights: low obstacles 0.1 m -> 0.2, tall ones 0.5-1.5 m -> 1-3. Feet: the reference
@@ -120,3 +121,86 @@ class Critic(nn.Module):
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         x = torch.cat([scaled(self, obs), action], dim=-1)
         return self.net(x).squeeze(-1)
+
+
+class CellActor(nn.Module):
+    """A policy that places the feet itself: it scores candidate footholds and takes the best one it
+    may land on.
+
+    For each swing leg the candidates are the fine-map cells of its action range
+    (``hexsandbox.controllers.footholds.FootholdCells``: 187 per leg). A convolutional encoder reads
+    the fine height map (padded, 52 x 52 cells), a fully connected head (``hidden``) reads its
+    features with the coarse map, the feet, the phase and the goal and gives each candidate a score:
+    a free score per candidate plus a Gaussian round a foothold it aims at (six outputs, as the
+    fully connected actor's action; the Gaussian's width is learned), so that the nearer a
+    candidate lies to the aim the better, which is quick to learn, while the free scores can prefer
+    other places (one side of an obstacle or the other); a local term adds a score read off the
+    5 x 5 cells round the candidate, so that what lies right at and round a foothold counts at the
+    map's resolution. Candidates the
+    observation refuses (on or near an obstacle, or too close to a standing foot:
+    :meth:`FootholdCells.feasible`) are masked out; the foothold is the best candidate, refined to
+    the score-weighted mean of it and its allowed neighbours (a 3 x 3 block), so footholds are not
+    restricted to cell centres. Masking is part of the network, in training as in use: it is how the
+    network places its feet, not a rule applied afterwards.
+
+    ``scores`` and ``feasible`` serve training (cross-entropy against the teacher's footholds);
+    ``forward`` gives actions ``(B, 6)`` in [-1, 1] like :class:`Actor`.
+    """
+
+    def __init__(
+        self,
+        hidden: tuple[int, ...],
+        obs_offset: np.ndarray,
+        obs_scale: np.ndarray,
+        low_gain: float = 0.0,
+        margin_cells: int = 1,
+        tall_cells: int = 3,
+        spacing: float = 0.18,
+    ) -> None:
+        super().__init__()
+        _scaling_buffers(self, obs_offset, obs_scale, low_gain)
+        self.cells = FootholdCells(margin_cells, tall_cells, spacing)
+        k = self.cells.index.shape[-1]
+        self.encoder = nn.Sequential(
+            nn.Conv2d(1, 8, 4, stride=2, padding=1), nn.ReLU(),  # 26 x 26
+            nn.Conv2d(8, 16, 3, stride=2, padding=1), nn.ReLU(),  # 13 x 13
+            nn.Conv2d(16, 32, 3, stride=2, padding=1), nn.ReLU(),  # 7 x 7
+            nn.Flatten(),
+        )  # fmt: skip
+        rest = OBS_SIZE - FINE_SIZE
+        self.head = mlp(32 * 7 * 7 + rest, hidden, 3 * k + 6)
+        self.local = mlp(25, (16,), 1)  # the 5 x 5 cells round a candidate -> its local score
+        self.log_width = nn.Parameter(torch.tensor(float(np.log(0.1))))  # of the aim's score [m]
+
+    def scores(self, obs: torch.Tensor) -> torch.Tensor:
+        """``(B, 3, K)``: each swing leg's score of each candidate (before masking)."""
+        x = scaled(self, obs)
+        b, size = len(obs), self.cells.size
+        fine = self.cells.padded(x)  # (B, 52 * 52)
+        features = self.encoder(fine.reshape(b, 1, size, size))
+        out = self.head(torch.cat([features, x[:, FINE_SIZE:]], -1))
+        free, aim = out[:, :-6].reshape(b, 3, -1), torch.tanh(out[:, -6:])
+        phase = self.cells.geometry.phase(obs)
+        target = self.cells.geometry.footholds(obs, aim)  # (B, 3, 2) where the head aims each foot
+        d2 = (self.cells.points[phase] - target[:, :, None, :]).square().sum(-1)
+        patches = self.cells.patches[phase]  # (B, 3, K, 25)
+        local = self.local(fine.gather(1, patches.reshape(b, -1)).reshape(*patches.shape))[..., 0]
+        return free + local - d2 / (2 * torch.exp(2 * self.log_width))
+
+    def feasible(self, obs: torch.Tensor) -> torch.Tensor:
+        """``(B, 3, K)`` bool: the candidates the observation allows (:meth:`FootholdCells.feasible`)."""
+        return self.cells.feasible(obs)
+
+    def footholds(self, obs: torch.Tensor, scores: torch.Tensor, feasible: torch.Tensor) -> torch.Tensor:
+        """``(B, 3, 2)`` [m]: the best allowed candidate of each leg, refined over its allowed neighbours."""
+        masked = scores.masked_fill(~feasible, -1e9)
+        best = masked.argmax(-1)  # (B, 3)
+        near = self.cells.neighbours[best]  # (B, 3, 9)
+        weights = torch.softmax(masked.gather(2, near), -1)  # a refused neighbour gets weight 0
+        points = self.cells.points[self.cells.geometry.phase(obs)]  # (B, 3, K, 2)
+        chosen = points.gather(2, near[..., None].expand(-1, -1, -1, 2))  # (B, 3, 9, 2)
+        return (weights[..., None] * chosen).sum(2)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        scores, feasible = self.scores(obs), self.feasible(obs)
+        return self.cells.to_action(obs, self.footholds(obs, scores, feasible))

@@ -32,9 +32,14 @@ import typing
 from dataclasses import dataclass, field
 from typing import Any
 
+from hexsandbox.controllers.footholds import CELL_PAD
 from hexsandbox.controllers.planner import PLANNERS as TEACHERS
 from hexsandbox.controllers.safety import MAX_MARGIN, FootholdCorrectionConfig
 
+
+METHODS = ("ddpg", "clone")  # algo.method
+ARCHS = ("mlp", "cells")  # policy.arch
+TRAIN_MAPS = ("random", "families")  # runner.maps
 
 def _at_least(section: object, low: float, *names: str) -> None:
     for name in names:
@@ -45,7 +50,14 @@ def _at_least(section: object, low: float, *names: str) -> None:
 
 @dataclass(frozen=True)
 class AlgoConfig:
-    """The learning algorithm: DDPG or TD3, with an optional behaviour-cloning term."""
+    """The learning algorithm: DDPG or TD3, with an optional behaviour-cloning term; or cloning alone."""
+
+    method: str = "ddpg"
+    """``ddpg``: DDPG / TD3 (``hexsandbox.learning.ddpg``), the paper's; ``clone``: DAgger with a
+    cross-entropy loss over candidate footholds (``hexsandbox.learning.clone``), for
+    ``policy.arch = cells``; the critic's fields are then unused"""
+    clone_sigma: float = 0.03
+    """``clone``: sd [m] of the Gaussian target round the teacher's foothold over the candidates"""
 
     buffer_size: int = 10_000
     """replay memory D: the most recent transitions kept [transitions]"""
@@ -92,6 +104,10 @@ class AlgoConfig:
     (``hexsandbox.core.obs.mirror_layout``): the robot is symmetric, so this doubles the data"""
 
     def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ValueError(f"AlgoConfig.method must be one of {METHODS}, got {self.method!r}")
+        if self.clone_sigma <= 0.0:
+            raise ValueError(f"AlgoConfig.clone_sigma must be > 0, got {self.clone_sigma}")
         _at_least(self, 1, "buffer_size", "batch_size", "policy_delay")
         _at_least(self, 0, "learning_starts", "ou_sigma", "input_noise", "output_noise", "target_noise",
                   "target_noise_clip", "bc_weight", "actor_lr", "critic_lr")  # fmt: skip
@@ -126,8 +142,14 @@ class RunnerConfig:
     best_window: int = 50
     """best.pt is the policy with the highest mean training return over this many last episodes
     (unless ``validation.eval_every_s`` is set)"""
+    maps: str = "random"
+    """the training maps (unless ``--maps`` gives files): ``random`` (``hexsandbox.core.maps.random_map``,
+    the paper's kind) or ``families`` (``hexsandbox.core.families``: corridors, dead ends, low
+    fields, wall gaps, forests, ... drawn in turn)"""
 
     def __post_init__(self) -> None:
+        if self.maps not in TRAIN_MAPS:
+            raise ValueError(f"RunnerConfig.maps must be one of {TRAIN_MAPS}, got {self.maps!r}")
         _at_least(self, 1, "num_envs", "best_window")
         _at_least(self, 0, "checkpoint_every_s", "log_every_s")
 
@@ -153,8 +175,16 @@ class TeacherConfig:
     Ross et al. 2011); 0: never"""
     pretrain_updates: int = 0
     """gradient updates on the demonstrations alone before the first env step"""
+    mix: float = 0.0
+    """share of the steps (each world, each step) in which the world gets the teacher's label instead
+    of the learner's action (DAgger's beta): the memory then holds the teacher's own paths beside the
+    learner's mistakes; needs ``label_every = 1``; 0: the learner always acts"""
 
     def __post_init__(self) -> None:
+        if not 0.0 <= self.mix <= 1.0:
+            raise ValueError(f"TeacherConfig.mix must be in [0, 1], got {self.mix}")
+        if self.mix > 0.0 and self.label_every != 1:
+            raise ValueError("TeacherConfig.mix needs label_every = 1 (a label at every step)")
         if self.name not in TEACHERS:
             raise ValueError(f"TeacherConfig.name must be one of {TEACHERS}, got {self.name!r}")
         _at_least(self, 0, "demo_transitions", "demo_noise", "label_every", "pretrain_updates")
@@ -205,8 +235,20 @@ class ValidationConfig:
 class PolicyConfig:
     """What the policy file carries besides the weights: the architecture and the safety layer."""
 
+    arch: str = "mlp"
+    """``mlp``: the paper's fully connected actor (``hexsandbox.controllers.networks.Actor``);
+    ``cells``: a convolutional actor that scores each swing leg's candidate footholds and takes the
+    best one its observation allows (``CellActor``; trained by ``algo.method = clone``)"""
     hidden: tuple[int, ...] = (256, 256, 256)
-    """hidden layer widths of actor and critic; len(hidden) + 1 linear layers"""
+    """hidden layer widths of actor and critic (``cells``: of the actor's fully connected head);
+    len(hidden) + 1 linear layers"""
+    cell_margin: int = 1
+    """``cells``: a candidate is refused when a cell holding an obstacle lies within this many cells
+    (0.05 m each, a square block) of its own"""
+    cell_margin_tall: int = 3
+    """``cells``: the same for the cells of tall obstacles (> 0.1 m)"""
+    cell_spacing: float = 0.18
+    """``cells``: a candidate is refused closer than this [m] to a standing foot"""
     low_gain: float = 0.0
     """the networks see each height-map cell ``h`` as ``h + low_gain * min(h, 0.1 m)`` (before the fixed
     scaling; ``hexsandbox.controllers.networks.scaled``): with the plain scaling a low obstacle
@@ -221,6 +263,13 @@ class PolicyConfig:
     """the correction's distance [m] between a swing foothold and every other foot"""
 
     def __post_init__(self) -> None:
+        if self.arch not in ARCHS:
+            raise ValueError(f"PolicyConfig.arch must be one of {ARCHS}, got {self.arch!r}")
+        if not 0 <= self.cell_margin <= self.cell_margin_tall <= CELL_PAD:
+            raise ValueError(
+                f"PolicyConfig: need 0 <= cell_margin <= cell_margin_tall <= {CELL_PAD}, got "
+                f"{self.cell_margin}, {self.cell_margin_tall}"
+            )
         if not self.hidden or min(self.hidden) < 1:
             raise ValueError(f"PolicyConfig.hidden must be non-empty positive widths, got {self.hidden}")
         _at_least(self, 0, "low_gain", "foothold_correction")
@@ -256,6 +305,15 @@ class TrainConfig:
     shaping: ShapingConfig = field(default_factory=ShapingConfig)
     validation: ValidationConfig = field(default_factory=ValidationConfig)
     policy: PolicyConfig = field(default_factory=PolicyConfig)
+
+    def __post_init__(self) -> None:
+        if (self.algo.method == "clone") != (self.policy.arch == "cells"):
+            raise ValueError(
+                f"algo.method {self.algo.method!r} with policy.arch {self.policy.arch!r}: the candidate-cell "
+                "actor (arch cells) is trained by cloning (method clone), the fully connected one by ddpg"
+            )
+        if self.algo.method == "clone" and self.teacher.label_every == 0 and self.teacher.demo_transitions == 0:
+            raise ValueError("algo.method clone needs a teacher: teacher.label_every or teacher.demo_transitions")
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready nested dict (tuples become lists)."""
@@ -468,7 +526,24 @@ foothold term and its probes, the low obstacles lifted in what the networks see,
 correction as the actor's safety layer. ``--config dagger-step`` is the same as the shipped command's
 ``--config dagger --teacher planner-step-local --set ...``."""
 
-CONFIGS: dict[str, TrainConfig] = {c.name: c for c in (PAPER, FAST, DEMO, DAGGER, DAGGER_STEP)}
+CELLS = override(TrainConfig(name="cells"), [
+    "method=clone", "arch=cells", "hidden=256,256", "actor_lr=3e-3", "batch_size=128", "buffer_size=200000",
+    "updates_per_transition=0.15", "learning_starts=0", "num_envs=16", "maps=families",
+    "teacher=planner-step-local", "demo_transitions=4000", "demo_noise=0.05", "demo_fraction=0.2",
+    "pretrain_updates=300", "label_every=1", "mix=0.5", "low_gain=5",
+    "eval_every_s=360", "eval_episodes=27",
+])  # fmt: skip
+"""A network that places the feet itself (``hexsandbox.controllers.networks.CellActor``: a
+convolutional encoder of the height map scoring each swing leg's 187 candidate footholds, the ones
+the observation refuses masked out), trained by DAgger with a cross-entropy loss on the teacher's
+footholds (``hexsandbox.learning.clone``), on the map families. The teacher is
+``planner-step-local`` (sees only the height map's square, steps over the low obstacles). 4000
+demonstrations and 300 updates on them first; then the teacher labels every step the learner takes,
+and acts in half of them (DAgger's beta). One update of 128 per 6-7 transitions (on one busy core an
+update costs about as much as four world steps with the teacher's labels). Validation every 6
+minutes on 27 held-out family maps (3 of each family)."""
+
+CONFIGS: dict[str, TrainConfig] = {c.name: c for c in (PAPER, FAST, DEMO, DAGGER, DAGGER_STEP, CELLS)}
 """The presets, by name: the one list the CLI, the API and the page offer."""
 
 

@@ -170,6 +170,10 @@ class Learner:
         self.actor.train(True)
         return action.numpy().astype(np.float32)
 
+    def reset_exploration(self, done: np.ndarray) -> None:
+        """Restart the OU noise of the worlds where ``done``."""
+        self.ou.reset(done)
+
     def correct(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """``action`` through the safety layer the actor is trained inside, if any (straight-through
         gradient); else unchanged."""

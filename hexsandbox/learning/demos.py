@@ -28,15 +28,16 @@ def collect_demonstrations(
     leg_controller: str,
     density: float | None,
     max_steps: int | None,
+    maps: str = "random",
 ) -> tuple[ReplayBuffer, dict[str, float]]:
-    """Run the ``teacher`` baseline (``"planner"`` or ``"planner-step"``) in ``num_envs`` random
-    worlds until ``transitions`` are stored, each with the teacher's noise-free action as its
+    """Run the ``teacher`` baseline (``"planner"`` or ``"planner-step"``) in ``num_envs`` worlds of
+    fresh ``maps`` (``"random"`` or ``"families"``: ``HexapodNavVectorEnv``'s) until ``transitions`` are stored, each with the teacher's noise-free action as its
     behaviour-cloning target.
 
     Returns the demonstration memory and a summary (episodes, mean return, clash rate, targets per
     episode) for the run's metrics.
     """
-    env = HexapodNavVectorEnv(num_envs, maps="random", reward=reward, leg_controller=leg_controller,
+    env = HexapodNavVectorEnv(num_envs, maps=maps, reward=reward, leg_controller=leg_controller,
                               density=density, max_steps=max_steps, seed=seed)  # fmt: skip
     planner = load_policy(teacher)
     rng = np.random.default_rng(seed)

@@ -20,8 +20,10 @@ from collections.abc import Sequence
 import numpy as np
 
 from hexsandbox.controllers.learned import LearnedPolicy
+from hexsandbox.controllers.networks import CellActor
 from hexsandbox.core.maps import Map, load_map, random_map
 from hexsandbox.learning.config import TrainConfig
+from hexsandbox.learning.clone import CloneLearner
 from hexsandbox.learning.ddpg import Learner
 
 CYCLE = 400  # episodes in one cycle of the map mix: the random maps it holds are distinct
@@ -29,7 +31,17 @@ CYCLE = 400  # episodes in one cycle of the map mix: the random maps it holds ar
 
 def check_compatible(policy: LearnedPolicy, config: TrainConfig, source: str) -> None:
     """Refuse a policy whose network, input gain or safety layer differ from ``config``'s."""
-    hidden = tuple(layer.out_features for layer in policy.actor.net if hasattr(layer, "out_features"))[:-1]
+    arch = "cells" if isinstance(policy.actor, CellActor) else "mlp"
+    if arch != config.policy.arch:
+        raise ValueError(
+            f"--init-from {source}: policy.arch is {arch!r} in the policy file but {config.policy.arch!r} in "
+            f"config {config.name!r}"
+        )
+    if arch == "cells":
+        net = policy.actor.head
+    else:
+        net = policy.actor.net
+    hidden = tuple(layer.out_features for layer in net if hasattr(layer, "out_features"))[:-1]
     low_gain = float(getattr(policy.actor, "low_gain", 0.0))
     checks = (
         ("policy.hidden", hidden, tuple(config.policy.hidden), hidden == tuple(config.policy.hidden)),
@@ -46,13 +58,14 @@ def check_compatible(policy: LearnedPolicy, config: TrainConfig, source: str) ->
             )
 
 
-def init_from_policy(learner: Learner, path: str | os.PathLike, config: TrainConfig) -> LearnedPolicy:
+def init_from_policy(learner: Learner | CloneLearner, path: str | os.PathLike, config: TrainConfig) -> LearnedPolicy:
     """Load the actor of policy file ``path`` into ``learner`` (actor and actor target)."""
     policy = LearnedPolicy.load(path)
     check_compatible(policy, config, str(path))
     state = policy.actor.state_dict()
     learner.actor.load_state_dict(state)
-    learner.actor_target.load_state_dict(state)
+    if hasattr(learner, "actor_target"):  # the cloning learner has no target networks
+        learner.actor_target.load_state_dict(state)
     return policy
 
 

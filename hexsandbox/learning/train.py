@@ -66,6 +66,7 @@ from hexsandbox.evaluation.evaluate import evaluate
 from hexsandbox.evaluation.suite import validation_maps
 from hexsandbox.learning.buffer import ReplayBuffer, ReplaySample, mixed_sample
 from hexsandbox.learning.config import CONFIGS, FIELD_DOCS, TEACHERS, TrainConfig, get_config, override
+from hexsandbox.learning.clone import CloneLearner
 from hexsandbox.learning.ddpg import Learner
 from hexsandbox.learning.demos import collect_demonstrations
 from hexsandbox.learning.finetune import init_from_policy, load_maps, map_cycle
@@ -343,7 +344,7 @@ def train(
     torch.set_num_threads(threads)
     s.out.mkdir(parents=True, exist_ok=True)
 
-    learner = Learner(c, seed=s.seed)
+    learner = Learner(c, seed=s.seed) if c.algo.method == "ddpg" else CloneLearner(c, seed=s.seed)
     episode, env_steps, wall_before, best_mean, recent = 0, 0, 0.0, None, []
     best_score: float | None = None  # the best validation's success rate minus clash rate
     if ckpt is not None:
@@ -360,7 +361,7 @@ def train(
     # A resumed session draws other maps than the first one did.
     env_seed = int(np.random.SeedSequence([s.seed, episode]).generate_state(1)[0])
     density = EnvConfig().density if s.density is None else s.density
-    train_maps = "random" if given is None else map_cycle(given, map_fraction, env_seed, density)
+    train_maps = c.runner.maps if given is None else map_cycle(given, map_fraction, env_seed, density)
     env = HexapodNavVectorEnv(n, maps=train_maps, reward=s.reward, leg_controller=s.leg_controller,
                               density=s.density, max_steps=s.max_steps, seed=env_seed)  # fmt: skip
     run_info = {"config": c.to_dict(), "reward": s.reward, "seed": s.seed, "leg_controller": s.leg_controller,
@@ -397,7 +398,7 @@ def train(
         t = c.teacher
         demos, summary = collect_demonstrations(t.name, t.demo_transitions, n, t.demo_noise,
                                                 env_seed + 1, s.reward, s.leg_controller, s.density,
-                                                s.max_steps)  # fmt: skip
+                                                s.max_steps, maps=c.runner.maps)  # fmt: skip
         log.write({"type": "demos", **summary, "wall_s": time.monotonic() - t_demo})
         if ckpt is None and init_from is None:
             for _ in range(c.teacher.pretrain_updates):
@@ -447,6 +448,9 @@ def train(
                 labels = None
                 if teacher is not None and vector_steps % c.teacher.label_every == 0:
                     labels = teacher.act(obs, env.state)
+                    if c.teacher.mix > 0.0:  # DAgger's beta: the teacher acts in these worlds
+                        led = learner.rng.random(n) < c.teacher.mix
+                        action = np.where(led[:, None], labels, action).astype(np.float32)
                 next_obs, rew, terminated, truncated, info = env.step(action)
                 buffer.add(obs, action, rew, info["final_obs"], terminated, teacher=labels)
                 vector_steps += 1
@@ -461,7 +465,7 @@ def train(
                                "wall_s": wall_s(), **line, "world": int(i)})  # fmt: skip
                     bar.update(1)
                 if done.any():
-                    learner.ou.reset(done)
+                    learner.reset_exploration(done)
                     mean = stats.window_mean()
                     if mean is not None and (best_mean is None or mean > best_mean):
                         best_mean = mean

@@ -1,0 +1,118 @@
+"""The candidate-cell learner: DAgger (Ross et al. 2011) with a cross-entropy loss over the
+footholds of a :class:`hexsandbox.controllers.networks.CellActor`.
+
+The teacher (``teacher.name``, e.g. ``planner-step-local``, which sees only what the height map
+shows) is asked what it would do in every state the learner visits (``teacher.label_every``), and
+in a share ``teacher.mix`` of the steps its answer is what the world gets (DAgger's beta), so that
+the memory holds the teacher's own paths as well as the learner's mistakes. Each update fits the
+network's scores of each swing leg's candidate footholds, masked as in use (the candidates the
+observation refuses never count), to the teacher's foothold: the target is a Gaussian of sd
+``algo.clone_sigma`` [m] round the teacher's foothold over the allowed candidates, so that the best
+allowed candidate and its allowed neighbours share the target and the refinement of
+:meth:`CellActor.footholds` recovers a foothold between cell centres. Where the teacher's foothold
+is refused (it stands closer to an obstacle than the mask allows), the target moves to the allowed
+candidates nearest to it.
+
+No critic: the policy is what the teacher would do, in the states the policy itself reaches. The
+teacher is local and heuristic; the mask and the network's own reading of the map are what let the
+student do better than copy it.
+
+Same interface as :class:`hexsandbox.learning.ddpg.Learner` as far as the training loop uses it.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+
+from hexsandbox.controllers.networks import CellActor, obs_scaling
+from hexsandbox.controllers.safety import FootholdCorrection
+from hexsandbox.learning.buffer import ReplaySample
+from hexsandbox.learning.config import TrainConfig
+
+
+def cell_actor(config: TrainConfig) -> CellActor:
+    """A fresh candidate-cell actor as ``config.policy`` describes it."""
+    p = config.policy
+    return CellActor(p.hidden, *obs_scaling(), low_gain=p.low_gain, margin_cells=p.cell_margin,
+                     tall_cells=p.cell_margin_tall, spacing=p.cell_spacing)  # fmt: skip
+
+
+class CloneLearner:
+    """A :class:`CellActor`, its optimiser, and the cloning update."""
+
+    def __init__(self, config: TrainConfig, seed: int = 0) -> None:
+        self.config = config
+        torch.manual_seed(seed)
+        self.rng = np.random.default_rng(seed)
+        self.actor = cell_actor(config)
+        a = config.algo
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=a.actor_lr, betas=a.adam_betas)
+        self.correction = None if config.policy.correction is None else FootholdCorrection(config.policy.correction)
+        self.updates = 0
+
+    def act(self, obs: np.ndarray, explore: bool) -> np.ndarray:
+        """Actions ``(N, 6)`` of the network (through the safety layer, if the config has one).
+        ``explore`` changes nothing: DAgger explores by the learner's own mistakes and the teacher's mix."""
+        obs_t = torch.as_tensor(np.asarray(obs, dtype=np.float32))
+        self.actor.eval()
+        with torch.no_grad():
+            action = self.actor(obs_t)
+            if self.correction is not None:
+                action = self.correction(obs_t, action)
+        self.actor.train()
+        return action.numpy().astype(np.float32)
+
+    def reset_exploration(self, done: np.ndarray) -> None:
+        """Nothing to reset (no exploration noise)."""
+
+    def update(self, batch: ReplaySample) -> dict[str, float]:
+        """One Adam step on the cross-entropy of the batch's taught samples. Returns ``clone_loss``
+        and ``foothold_error`` (mean distance [m] of the network's footholds from the teacher's)."""
+        taught = batch.taught > 0.5
+        if not bool(taught.any()):
+            return {}
+        obs, teacher = batch.obs[taught], batch.teacher[taught]
+        cells = self.actor.cells
+        with torch.no_grad():
+            feasible = self.actor.feasible(obs)
+            target = cells.geometry.footholds(obs, teacher)  # (B, 3, 2)
+            points = cells.points[cells.geometry.phase(obs)]  # (B, 3, K, 2)
+            d2 = (points - target[:, :, None, :]).square().sum(-1).masked_fill(~feasible, float("inf"))
+            d2 = d2 - d2.min(-1, keepdim=True).values
+            q = torch.softmax(-d2 / (2 * self.config.algo.clone_sigma**2), -1)
+        scores = self.actor.scores(obs)
+        logp = torch.log_softmax(scores.masked_fill(~feasible, -1e9), -1)
+        loss = -(q * logp).sum(-1).mean()
+        self.actor_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.actor_opt.step()
+        self.updates += 1
+        with torch.no_grad():
+            error = (self.actor.footholds(obs, scores.detach(), feasible) - target).norm(dim=-1).mean()
+        return {"clone_loss": loss.item(), "foothold_error": error.item()}
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to resume (the :class:`Learner` layout: networks, optimizers, counters, rng)."""
+        return {
+            "networks": {f"actor.{k}": v for k, v in self.actor.state_dict().items()},
+            "optimizers": {"actor": self.actor_opt.state_dict()},
+            "counters": {"updates": self.updates},
+            "rng": {"numpy": self.rng.bit_generator.state, "torch": torch.get_rng_state()},
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`state_dict` output; other networks are refused by name."""
+        mine = {f"actor.{k}" for k in self.actor.state_dict()}
+        theirs = set(state["networks"])
+        if mine != theirs:
+            raise ValueError(
+                f"learner state networks differ: missing {sorted(mine - theirs)}, unexpected {sorted(theirs - mine)}"
+            )
+        self.actor.load_state_dict({k[len("actor.") :]: v for k, v in state["networks"].items()})
+        self.actor_opt.load_state_dict(state["optimizers"]["actor"])
+        self.updates = int(state["counters"]["updates"])
+        self.rng.bit_generator.state = state["rng"]["numpy"]
+        torch.set_rng_state(state["rng"]["torch"])

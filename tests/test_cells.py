@@ -1,0 +1,133 @@
+"""The candidate-cell actor (controllers.networks.CellActor), its mask (controllers.footholds.FootholdCells)
+and its learner (learning.clone)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from hexsandbox.controllers.footholds import FootholdCells
+from hexsandbox.controllers.learned import LearnedPolicy, save_policy
+from hexsandbox.core.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from hexsandbox.core.obs import FINE_CELLS, FINE_RES, OBS_SIZE, OBS_SLICES
+from hexsandbox.core.robot import load_robot, swing_legs
+from hexsandbox.learning.buffer import ReplayBuffer
+from hexsandbox.learning.clone import CloneLearner
+from hexsandbox.learning.config import CONFIGS
+from hexsandbox.learning.train import train
+
+CELLS = CONFIGS["cells"]
+
+
+def standing_obs(n: int = 1, phase: int = 0) -> torch.Tensor:
+    """Observations of a robot in its reference stance on bare ground, the target 3 m ahead."""
+    robot = load_robot()
+    obs = torch.zeros(n, OBS_SIZE)
+    obs[:, OBS_SLICES["feet"]] = torch.as_tensor(robot.reference_feet[:, :2].ravel(), dtype=torch.float32)
+    obs[:, OBS_SLICES["phase"]] = float(phase)
+    obs[:, OBS_SLICES["goal"]] = torch.tensor([3.0, 0.0])
+    return obs
+
+
+def paint(obs: torch.Tensor, xy: tuple[float, float], height: float) -> None:
+    """Mark the fine cell under the BCS point ``xy`` with an obstacle of ``height``."""
+    i, j = (int(np.floor((v + FINE_CELLS * FINE_RES / 2) / FINE_RES)) for v in xy)
+    obs[:, i * FINE_CELLS + j] = height
+
+
+def test_candidates_cover_the_action_range_round_each_nominal_foothold() -> None:
+    cells = FootholdCells(1, 3, 0.18)
+    robot = load_robot()
+    for phase in (0, 1):
+        nominal = robot.reference_feet[swing_legs(np.array([phase]))[0], :2]
+        points = cells.points[phase].numpy()  # (3, K, 2)
+        assert points.shape == (3, 187, 2)
+        off = points - nominal[:, None, :]
+        # the block spans the whole range (within half a cell of +-0.40 / +-0.25 m)
+        assert np.all(np.abs(off.min(1) + [0.40, 0.25]) <= 0.025 + 1e-6)
+        assert np.all(np.abs(off.max(1) - [0.40, 0.25]) <= 0.025 + 1e-6)
+
+
+def test_the_mask_refuses_candidates_near_obstacles_and_feet_and_never_empties() -> None:
+    cells = FootholdCells(1, 3, 0.18)
+    obs = standing_obs()
+    assert cells.feasible(obs)[0, :, :].float().mean() > 0.6  # bare ground: only cells near the standing feet go
+    foot = cells.points[0, 0, 93].tolist()  # the first swing leg's centre candidate
+    low, tall = obs.clone(), obs.clone()
+    paint(low, foot, 0.05)
+    paint(tall, (foot[0] + 0.15, foot[1]), 0.8)  # three cells ahead of it
+    ok_low, ok_tall = cells.feasible(low)[0, 0], cells.feasible(tall)[0, 0]
+    d = (cells.points[0, 0] - torch.tensor(foot)).abs().max(-1).values  # Chebyshev distance [m]
+    assert not ok_low[d < 0.075].any() and ok_low[(d > 0.075) & ok_tall].any()
+    assert not ok_tall[93] and ok_tall[(cells.points[0, 0, :, 0] < foot[0] - 0.01)].any()
+    flooded = obs.clone()
+    flooded[:, : FINE_CELLS * FINE_CELLS] = 0.05  # a low obstacle everywhere: nothing left but the fallback
+    ok = cells.feasible(flooded)
+    assert ok.any(-1).all()
+
+
+def test_the_actor_lands_only_on_candidates_it_allows() -> None:
+    torch.manual_seed(0)
+    actor = CloneLearner(CELLS).actor.eval()
+    rng = np.random.default_rng(0)
+    obs = standing_obs(64, phase=1)
+    obs[:, : FINE_CELLS * FINE_CELLS] = torch.as_tensor(rng.random((64, FINE_CELLS**2)) < 0.04) * 0.06
+    with torch.no_grad():
+        scores, ok = actor.scores(obs), actor.feasible(obs)
+        best = scores.masked_fill(~ok, -1e9).argmax(-1)
+        action = actor(obs)
+    assert ok.gather(2, best[..., None]).all()
+    assert action.shape == (64, 6) and action.abs().max() <= 1.0
+    footholds = actor.cells.geometry.footholds(obs, action)
+    chosen = actor.cells.points[1][torch.arange(3), best]  # (64, 3, 2)
+    assert (footholds - chosen).norm(dim=-1).max() <= FINE_RES * np.sqrt(2) + 1e-6  # refined within a cell
+
+
+def test_cloning_fits_the_teachers_footholds() -> None:
+    learner = CloneLearner(CELLS.with_fields(hidden=(64,)), seed=0)
+    rng = np.random.default_rng(1)
+    obs = standing_obs(64).numpy()
+    obs[:, OBS_SLICES["goal"]] = rng.uniform(-3, 3, (64, 2))
+    teacher = np.clip(np.tile(obs[:, OBS_SLICES["goal"]] / 3.0, (1, 3)), -1, 1) * 0.6
+    memory = ReplayBuffer(64, OBS_SIZE, 6)
+    memory.add(obs, teacher, np.zeros(64), obs, np.zeros(64, bool), teacher=teacher.astype(np.float32))
+    errors = [learner.update(memory.sample(64, rng))["foothold_error"] for _ in range(150)]
+    assert errors[-1] < 0.5 * errors[0] and errors[-1] < 0.06
+
+
+def test_a_cell_policy_file_round_trips_and_a_bad_arch_is_refused(tmp_path: Path) -> None:
+    learner = CloneLearner(CELLS.with_fields(hidden=(32,)), seed=3)
+    path = save_policy(tmp_path / "cells.pt", learner.actor, (32,), "cells", "paper", {"seed": 3})
+    policy = LearnedPolicy.load(path)
+    obs = standing_obs(4).numpy()
+    np.testing.assert_allclose(policy.act(obs), learner.act(obs, explore=False), atol=1e-6)
+    ckpt = load_checkpoint(path, "hlc", version=1)
+    ckpt["meta"]["arch"] = {"name": "cells", "margin_cells": 4, "tall_cells": 2, "spacing": 0.18}
+    save_checkpoint(tmp_path / "bad.pt", "hlc", ckpt["state_dict"], ckpt["meta"], version=1)
+    with pytest.raises(CheckpointError, match="arch"):
+        LearnedPolicy.load(tmp_path / "bad.pt")
+
+
+def test_cells_config_checks_its_method_and_teacher() -> None:
+    with pytest.raises(ValueError, match="arch"):
+        CELLS.with_fields(method="ddpg")
+    with pytest.raises(ValueError, match="mix needs label_every"):
+        CELLS.with_fields(label_every=2)
+    with pytest.raises(ValueError, match="needs a teacher"):
+        CELLS.with_fields(label_every=0, mix=0.0, demo_transitions=0)
+
+
+def test_train_with_the_cells_preset_writes_a_policy_that_loads(tmp_path: Path) -> None:
+    config = CELLS.with_fields(num_envs=2, buffer_size=256, batch_size=16, hidden=(16,), demo_transitions=16,
+                               pretrain_updates=2, log_every_s=0.0, updates_per_transition=0.5,
+                               eval_every_s=0.0)  # fmt: skip
+    lines: list[dict] = []
+    train(config, "paper", seed=0, out=tmp_path, episodes=2, leg_controller="exact", max_steps=8,
+          on_metrics=lines.append, progress=False)  # fmt: skip
+    logs = [line for line in lines if line["type"] == "train"]
+    assert logs and all(line["taught"] == 1.0 for line in logs) and "clone_loss" in logs[-1]
+    policy = LearnedPolicy.load(tmp_path / "best.pt")
+    assert policy.config == "cells" and policy.act(standing_obs(2).numpy()).shape == (2, 6)
