@@ -47,14 +47,16 @@ def test_candidates_cover_the_action_range_round_each_nominal_foothold() -> None
         assert points.shape == (3, 187, 2)
         off = points - nominal[:, None, :]
         # the block spans the whole range (within half a cell of +-0.40 / +-0.25 m)
-        assert np.all(np.abs(off.min(1) + [0.40, 0.25]) <= 0.025 + 1e-6)
+        assert np.all(np.abs(off.min(1) + np.array([0.40, 0.25])) <= 0.025 + 1e-6)
         assert np.all(np.abs(off.max(1) - [0.40, 0.25]) <= 0.025 + 1e-6)
 
 
 def test_the_mask_refuses_candidates_near_obstacles_and_feet_and_never_empties() -> None:
     cells = FootholdCells(1, 3, 0.18)
     obs = standing_obs()
-    assert cells.feasible(obs)[0, :, :].float().mean() > 0.6  # bare ground: only cells near the standing feet go
+    assert (
+        cells.feasible(obs)[0, :, :].float().mean() > 0.6
+    )  # bare ground: only cells near the standing feet go
     foot = cells.points[0, 0, 93].tolist()  # the first swing leg's centre candidate
     low, tall = obs.clone(), obs.clone()
     paint(low, foot, 0.05)

@@ -104,7 +104,9 @@ def test_the_shipped_recipe_is_a_preset_that_every_front_end_offers() -> None:
     hlc_json = Path(__file__).resolve().parents[1] / "policies" / "hlc.json"
     shipped = json.loads(hlc_json.read_text())["training"]["command"].split()
     sets = [shipped[i + 1] for i, a in enumerate(shipped) if a == "--set"]
-    teacher = shipped[shipped.index("--teacher") + 1]
-    recipe = override(CONFIGS[shipped[shipped.index("--config") + 1]], [*sets, f"teacher={teacher}"])
-    assert dataclasses.replace(recipe, name="dagger-step") == CONFIGS["dagger-step"]
+    if "--teacher" in shipped:
+        sets.append(f"teacher={shipped[shipped.index('--teacher') + 1]}")
+    recipe = override(CONFIGS[shipped[shipped.index("--config") + 1]], sets)
+    presets = [dataclasses.replace(c, name=recipe.name) for c in CONFIGS.values()]
+    assert recipe in presets  # the shipped command is one preset, as the page and the API offer it
     assert tuple(APP_CONFIGS) == tuple(CONFIGS)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from hexsandbox.core.maps import LOW_HEIGHTS
 from hexsandbox.core.obs import (
     ACTION_SCALE,
     COARSE_RES,
@@ -19,8 +20,6 @@ from hexsandbox.core.obs import (
     HEIGHT_MAP_SIZE,
     OBS_SLICES,
 )
-from hexsandbox.core.maps import LOW_HEIGHTS
-from hexsandbox.core.maps import LOW_HEIGHTS
 from hexsandbox.core.robot import Robot, load_robot, swing_legs
 from hexsandbox.world.heightmap import cell_centers
 
@@ -106,10 +105,13 @@ class FootholdCells:
     ``tall_cells``, or a standing foot closer than ``spacing`` [m]. The blocks are max-pool
     dilations of the map, so a check is two pools and one gather per candidate."""
 
-    def __init__(self, margin_cells: int, tall_cells: int, spacing: float, robot: Robot | None = None) -> None:
+    def __init__(
+        self, margin_cells: int, tall_cells: int, spacing: float, robot: Robot | None = None
+    ) -> None:
         if not 0 <= margin_cells <= tall_cells <= CELL_PAD:
             raise ValueError(
-                f"FootholdCells: need 0 <= margin_cells <= tall_cells <= {CELL_PAD}, got {margin_cells}, {tall_cells}"
+                f"FootholdCells: need 0 <= margin_cells <= tall_cells <= {CELL_PAD}, "
+                f"got {margin_cells}, {tall_cells}"
             )
         self.margin_cells, self.tall_cells, self.spacing = margin_cells, tall_cells, spacing
         self.geometry = FootholdGeometry(robot)
@@ -131,7 +133,8 @@ class FootholdCells:
 
     @staticmethod
     def _neighbours(shape: np.ndarray) -> torch.Tensor:
-        """``(K, 9)`` long: each candidate's 3 x 3 neighbourhood in its block (itself where the block ends)."""
+        """``(K, 9)`` long: each candidate's 3 x 3 neighbourhood in its block (itself where the
+        block ends)."""
         nx, ny = (int(v) for v in shape)
         i, j = np.divmod(np.arange(nx * ny), ny)
         out = []

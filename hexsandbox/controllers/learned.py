@@ -124,7 +124,9 @@ def _arch(meta: dict[str, Any], source: str) -> dict[str, Any] | None:
         return None
     keys = {"name", "margin_cells", "tall_cells", "spacing"}
     if not isinstance(arch, dict) or set(arch) != keys or arch["name"] != "cells":
-        raise CheckpointError(f"{source}: meta 'arch' must be {{'name': 'cells', ...}} with {sorted(keys)}, got {arch!r}")
+        raise CheckpointError(
+            f"{source}: meta 'arch' must be {{'name': 'cells', ...}} with {sorted(keys)}, got {arch!r}"
+        )
     ok = all(isinstance(arch[k], int) and arch[k] >= 0 for k in ("margin_cells", "tall_cells"))
     if not ok or not isinstance(arch["spacing"], (int, float)) or arch["spacing"] < 0:
         raise CheckpointError(f"{source}: meta 'arch' has bad margins: {arch!r}")
@@ -187,8 +189,9 @@ class LearnedPolicy:
             actor = Actor(OBS_SIZE, ACT_SIZE, tuple(meta["hidden"]), *scaling, low_gain=low_gain)
         else:
             try:
-                actor = CellActor(tuple(meta["hidden"]), *scaling, low_gain=low_gain, margin_cells=arch["margin_cells"],
-                                  tall_cells=arch["tall_cells"], spacing=float(arch["spacing"]))  # fmt: skip
+                actor = CellActor(tuple(meta["hidden"]), *scaling, low_gain=low_gain,
+                                  margin_cells=arch["margin_cells"], tall_cells=arch["tall_cells"],
+                                  spacing=float(arch["spacing"]))  # fmt: skip
             except ValueError as err:
                 raise CheckpointError(f"{source}: meta 'arch': {err}") from err
         require_shapes(path, state, {k: tuple(v.shape) for k, v in actor.state_dict().items()})
@@ -207,5 +210,12 @@ class LearnedPolicy:
         obs = np.asarray(obs, dtype=np.float32)
         if obs.ndim != 2 or obs.shape[1] != OBS_SIZE:
             raise ValueError(f"LearnedPolicy.act: observations must be (N, {OBS_SIZE}), got {obs.shape}")
-        with torch.no_grad():
-            return self.actor(torch.from_numpy(obs)).numpy()
+        # One thread, as the learned LLC's calls (controllers.llc): on a loaded machine a 2-thread
+        # pool waits for a core that another process holds, and a 0.5 ms step becomes tens of ms.
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            with torch.no_grad():
+                return self.actor(torch.from_numpy(obs)).numpy()
+        finally:
+            torch.set_num_threads(threads)

@@ -1,5 +1,6 @@
 """The HLC's networks (paper §IV: 4-layer fully connected actor and critic; and the candidate-cell
-actor :class:`CellActor`) and the fixed scaling of the observation they see. Networks only: the learner that trains them is
+actor :class:`CellActor`) and the fixed scaling of the observation they see. Networks only: the
+learner that trains them is
 ``hexsandbox.learning.ddpg``, the policy file that stores them ``hexsandbox.controllers.learned``."""
 
 from __future__ import annotations

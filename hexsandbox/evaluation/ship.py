@@ -1,12 +1,14 @@
 """``hexsandbox ship RUN``: make a training run's policy the shipped one, with its provenance.
 
 Copies the run's policy (``best.pt`` by default) to ``policies/hlc.pt`` after loading it strictly,
-evaluates it on the standard suite and on each hand-made map, and writes ``policies/hlc.json``:
+evaluates it on the standard suite (hand-made maps and map families, with per-family figures) and
+on each hand-made map -- with its safety layer as shipped (``learned``) and, if it has one, the
+network alone (``learned-network``) -- and writes ``policies/hlc.json``:
 the training command, config, reward, seed, git commit, wall time and episodes of the run, when
 within it the policy was saved (``policy_saved``: time, episodes, transitions, the training return
 and, with validation, the validation score that chose it), and the
 evaluation figures (the keys of ``hexsandbox eval --json``), beside those of the baselines
-(``hexsandbox.controllers.policies.BASELINES``: greedy, planner, planner-step) on the same episodes.
+(``hexsandbox.controllers.policies.BASELINES``: greedy and the planners) on the same episodes.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from typing import Any
 
 from hexsandbox.controllers.leg import make_leg_controller
 from hexsandbox.controllers.policies import BASELINES, load_policy
+from hexsandbox.controllers.safety import SafePolicy
 from hexsandbox.core.maps import builtin_map
 from hexsandbox.core.paths import PACKAGE_DIR, SHIP_DIR
 from hexsandbox.core.provenance import command_line, git_commit
@@ -34,7 +37,8 @@ SNAPSHOT_KEYS = ("saved", "episodes", "env_steps", "mean_return", "validation_sc
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("run", type=Path, help="a training run directory (hexsandbox train --out)")
     parser.add_argument("--policy", default="best.pt", help="which policy of the run (default best.pt)")
-    parser.add_argument("--episodes", type=int, default=100, help="suite episodes to evaluate (default 100)")
+    parser.add_argument("--episodes", type=int, default=None,
+                        help="suite episodes (default: the whole suite, one per map)")  # fmt: skip
     parser.add_argument(
         "--out",
         type=Path,
@@ -59,7 +63,9 @@ def _run_lines(run: Path) -> tuple[dict[str, Any], dict[str, Any] | None]:
     return starts[0], (ends[-1] if ends else None)
 
 
-def ship(run: Path, policy_name: str, out: Path, episodes: int, command: str | None, baselines: bool) -> dict:
+def ship(
+    run: Path, policy_name: str, out: Path, episodes: int | None, command: str | None, baselines: bool
+) -> dict:
     start, end = _run_lines(run)
     source = run / policy_name
     learned = load_policy(source)  # with its safety layer; refuses a bad file before anything is written
@@ -67,11 +73,14 @@ def ship(run: Path, policy_name: str, out: Path, episodes: int, command: str | N
     if not command:
         raise ValueError(f"{run}: its metrics do not record the training command; pass --train-command")
     controller = make_leg_controller(start["leg_controller"], load_robot())
-    names = ["learned", *(BASELINES if baselines else ())]
+    network = load_policy(source, correction=False)
+    names = ["learned", *(["learned-network"] if isinstance(learned, SafePolicy) else []),
+             *(BASELINES if baselines else ())]  # fmt: skip
     suite, figures = suite_maps(episodes), {}
+    episodes = len(suite)
     for name in names:
-        policy = learned if name == "learned" else load_policy(name)
-        row = {"suite": evaluate(policy, suite, episodes, leg_controller=controller).metrics()}
+        policy = {"learned": learned, "learned-network": network}.get(name) or load_policy(name)
+        row = {"suite": evaluate(policy, suite, episodes, leg_controller=controller).metrics(by_family=True)}
         for map_name in HANDMADE:
             row[map_name] = evaluate(policy, [builtin_map(map_name)], 1, leg_controller=controller).metrics()
         figures[name] = row
@@ -100,7 +109,7 @@ def ship(run: Path, policy_name: str, out: Path, episodes: int, command: str | N
         },
         "evaluation": {
             "suite": f"hexsandbox.evaluation.suite: {episodes} episodes "
-            "(hand-made maps first, then random maps)",
+            "(the hand-made maps, then the map families in turn; 'families': per family)",
             "handmade": "one episode on each hand-made map",
             "figures": figures,
             "shipped_by": command_line(),

@@ -50,7 +50,9 @@ class CloneLearner:
         self.actor = cell_actor(config)
         a = config.algo
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=a.actor_lr, betas=a.adam_betas)
-        self.correction = None if config.policy.correction is None else FootholdCorrection(config.policy.correction)
+        self.correction = (
+            None if config.policy.correction is None else FootholdCorrection(config.policy.correction)
+        )
         self.updates = 0
 
     def act(self, obs: np.ndarray, explore: bool) -> np.ndarray:
@@ -109,7 +111,8 @@ class CloneLearner:
         theirs = set(state["networks"])
         if mine != theirs:
             raise ValueError(
-                f"learner state networks differ: missing {sorted(mine - theirs)}, unexpected {sorted(theirs - mine)}"
+                f"learner state networks differ: missing {sorted(mine - theirs)}, "
+                f"unexpected {sorted(theirs - mine)}"
             )
         self.actor.load_state_dict({k[len("actor.") :]: v for k, v in state["networks"].items()})
         self.actor_opt.load_state_dict(state["optimizers"]["actor"])

@@ -36,7 +36,6 @@ from hexsandbox.controllers.footholds import CELL_PAD
 from hexsandbox.controllers.planner import PLANNERS as TEACHERS
 from hexsandbox.controllers.safety import MAX_MARGIN, FootholdCorrectionConfig
 
-
 METHODS = ("ddpg", "clone")  # algo.method
 ARCHS = ("mlp", "cells")  # policy.arch
 TRAIN_MAPS = ("random", "families")  # runner.maps
@@ -312,8 +311,11 @@ class TrainConfig:
                 f"algo.method {self.algo.method!r} with policy.arch {self.policy.arch!r}: the candidate-cell "
                 "actor (arch cells) is trained by cloning (method clone), the fully connected one by ddpg"
             )
-        if self.algo.method == "clone" and self.teacher.label_every == 0 and self.teacher.demo_transitions == 0:
-            raise ValueError("algo.method clone needs a teacher: teacher.label_every or teacher.demo_transitions")
+        taught = self.teacher.label_every > 0 or self.teacher.demo_transitions > 0
+        if self.algo.method == "clone" and not taught:
+            raise ValueError(
+                "algo.method clone needs a teacher: teacher.label_every or teacher.demo_transitions"
+            )
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready nested dict (tuples become lists)."""

@@ -31,7 +31,8 @@ def collect_demonstrations(
     maps: str = "random",
 ) -> tuple[ReplayBuffer, dict[str, float]]:
     """Run the ``teacher`` baseline (``"planner"`` or ``"planner-step"``) in ``num_envs`` worlds of
-    fresh ``maps`` (``"random"`` or ``"families"``: ``HexapodNavVectorEnv``'s) until ``transitions`` are stored, each with the teacher's noise-free action as its
+    fresh ``maps`` (``"random"`` or ``"families"``: ``HexapodNavVectorEnv``'s) until
+    ``transitions`` are stored, each with the teacher's noise-free action as its
     behaviour-cloning target.
 
     Returns the demonstration memory and a summary (episodes, mean return, clash rate, targets per

@@ -22,8 +22,8 @@ import numpy as np
 from hexsandbox.controllers.learned import LearnedPolicy
 from hexsandbox.controllers.networks import CellActor
 from hexsandbox.core.maps import Map, load_map, random_map
-from hexsandbox.learning.config import TrainConfig
 from hexsandbox.learning.clone import CloneLearner
+from hexsandbox.learning.config import TrainConfig
 from hexsandbox.learning.ddpg import Learner
 
 CYCLE = 400  # episodes in one cycle of the map mix: the random maps it holds are distinct
@@ -58,7 +58,9 @@ def check_compatible(policy: LearnedPolicy, config: TrainConfig, source: str) ->
             )
 
 
-def init_from_policy(learner: Learner | CloneLearner, path: str | os.PathLike, config: TrainConfig) -> LearnedPolicy:
+def init_from_policy(
+    learner: Learner | CloneLearner, path: str | os.PathLike, config: TrainConfig
+) -> LearnedPolicy:
     """Load the actor of policy file ``path`` into ``learner`` (actor and actor target)."""
     policy = LearnedPolicy.load(path)
     check_compatible(policy, config, str(path))

@@ -65,8 +65,8 @@ from hexsandbox.env import EnvConfig, HexapodNavVectorEnv
 from hexsandbox.evaluation.evaluate import evaluate
 from hexsandbox.evaluation.suite import validation_maps
 from hexsandbox.learning.buffer import ReplayBuffer, ReplaySample, mixed_sample
-from hexsandbox.learning.config import CONFIGS, FIELD_DOCS, TEACHERS, TrainConfig, get_config, override
 from hexsandbox.learning.clone import CloneLearner
+from hexsandbox.learning.config import CONFIGS, FIELD_DOCS, TEACHERS, TrainConfig, get_config, override
 from hexsandbox.learning.ddpg import Learner
 from hexsandbox.learning.demos import collect_demonstrations
 from hexsandbox.learning.finetune import init_from_policy, load_maps, map_cycle
