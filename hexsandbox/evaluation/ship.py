@@ -52,6 +52,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="the run's training command, for runs whose metrics do not record it",
     )
     parser.add_argument("--no-baselines", action="store_true", help="skip evaluating the baselines")
+    parser.add_argument("--baselines", default=",".join(BASELINES),
+                        help="baselines to evaluate beside it, comma-separated (default: all of "
+                             f"{','.join(BASELINES)})")  # fmt: skip
 
 
 def _run_lines(run: Path) -> tuple[dict[str, Any], dict[str, Any] | None]:
@@ -64,8 +67,20 @@ def _run_lines(run: Path) -> tuple[dict[str, Any], dict[str, Any] | None]:
 
 
 def ship(
-    run: Path, policy_name: str, out: Path, episodes: int | None, command: str | None, baselines: bool
+    run: Path,
+    policy_name: str,
+    out: Path,
+    episodes: int | None,
+    command: str | None,
+    baselines: bool | tuple[str, ...],
 ) -> dict:
+    """Ship ``run / policy_name`` as ``out``; ``baselines``: True (all of ``BASELINES``), False
+    (none) or the names to evaluate beside it."""
+    if baselines is True:
+        baselines = BASELINES
+    unknown = [b for b in baselines or () if b not in BASELINES]
+    if unknown:
+        raise ValueError(f"unknown baselines {unknown}; choose from {list(BASELINES)}")
     start, end = _run_lines(run)
     source = run / policy_name
     learned = load_policy(source)  # with its safety layer; refuses a bad file before anything is written
@@ -75,7 +90,7 @@ def ship(
     controller = make_leg_controller(start["leg_controller"], load_robot())
     network = load_policy(source, correction=False)
     names = ["learned", *(["learned-network"] if isinstance(learned, SafePolicy) else []),
-             *(BASELINES if baselines else ())]  # fmt: skip
+             *(baselines or ())]  # fmt: skip
     suite, figures = suite_maps(episodes), {}
     episodes = len(suite)
     for name in names:
@@ -129,7 +144,8 @@ def run(args: argparse.Namespace) -> int:
         )
         return 2
     try:
-        ship(args.run, args.policy, args.out, args.episodes, args.train_command, not args.no_baselines)
+        baselines = () if args.no_baselines else tuple(b for b in args.baselines.split(",") if b)
+        ship(args.run, args.policy, args.out, args.episodes, args.train_command, baselines)
     except (ValueError, OSError) as err:
         print(f"hexsandbox ship: {err}", file=sys.stderr)
         return 2
