@@ -13,7 +13,7 @@ from fastapi.testclient import TestClient
 from hexsandbox.app.api import create_app
 from hexsandbox.app.runs import RunRequest, train_command
 from hexsandbox.app.sandbox import Sandbox
-from hexsandbox.app.tuning import FINE_TUNE_CONFIG
+from hexsandbox.controllers.learned import LearnedPolicy
 from hexsandbox.core.paths import POLICY_DIR
 
 RECORD = ("import json, pathlib, sys; "
@@ -41,14 +41,15 @@ def test_a_run_can_start_from_a_policy_on_this_map(app) -> None:
     r = client.post("/api/runs", json=body)
     assert r.status_code == 201, r.text
     info = sb.runs.wait("ft1", timeout=20)
-    assert info.status == "finished" and info.request.config == FINE_TUNE_CONFIG
+    shipped_config = LearnedPolicy.load(POLICY_DIR / "hlc.pt").config  # the recipe that made it
+    assert info.status == "finished" and info.request.config == shipped_config
     run_dir = sb.store.run_dir("ft1")
     assert json.loads((run_dir / "map.json").read_text()) == client.get("/api/map").json()  # this map
     argv = json.loads((run_dir / "argv.json").read_text())
     assert argv[argv.index("--init-from") + 1] == str(POLICY_DIR / "hlc.pt")
     assert argv[argv.index("--maps") + 1] == str(run_dir / "map.json")
     assert argv[argv.index("--map-fraction") + 1] == "0.5"
-    assert argv[argv.index("--config") + 1] == "dagger-step"
+    assert argv[argv.index("--config") + 1] == shipped_config
     assert "eval_every_s=120" in argv  # validated on the map: before and after
     again = RunRequest(**{**json.loads((run_dir / "run.json").read_text())["request"]})
     assert again.train_map == info.request.train_map  # run.json keeps the request (a restart lists it)

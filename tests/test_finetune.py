@@ -48,8 +48,9 @@ def test_shipped_policy_fits_the_shipped_recipe() -> None:
 
     if not (POLICY_DIR / "hlc.pt").exists():
         pytest.skip("no shipped policy in this checkout")
-    check_compatible(LearnedPolicy.load(POLICY_DIR / "hlc.pt"), CONFIGS["dagger-step"], "hlc.pt")
-    with pytest.raises(ValueError, match=r"policy\.low_gain"):
+    shipped = LearnedPolicy.load(POLICY_DIR / "hlc.pt")
+    check_compatible(shipped, CONFIGS[shipped.config], "hlc.pt")  # the preset its file names
+    with pytest.raises(ValueError, match=r"policy\.(low_gain|arch)"):
         check_compatible(LearnedPolicy.load(POLICY_DIR / "hlc.pt"), CONFIGS["dagger"], "hlc.pt")
 
 

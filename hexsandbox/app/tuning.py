@@ -1,8 +1,9 @@
 """Train on this map: the run request of a fine-tune, shared by the page and ``POST /api/runs``.
 
 A fine-tune starts from a policy of the menu (the shipped one or a run's) and trains it on the map
-being played -- alone or mixed with random maps -- with the recipe that made the shipped policy
-(``dagger-step``: DAgger labels from the stepping planner, the foothold term, the safety layer).
+being played -- alone or mixed with random maps -- with the recipe that made that policy (the preset
+its file names: ``cells`` for the shipped one, DAgger on the candidate-cell network; files of an
+unknown preset get :data:`FINE_TUNE_CONFIG`).
 It validates on the map every two minutes, starting before the first step: the first validation is the
 policy's success on the map *before*, the best one is the policy it offers to the menu, *after*.
 """
@@ -14,10 +15,10 @@ from hexsandbox.app.sandbox import RUN_PREFIX, Sandbox
 from hexsandbox.controllers.learned import LearnedPolicy
 from hexsandbox.core.checkpoint import CheckpointError
 from hexsandbox.core.paths import POLICY_DIR
-from hexsandbox.learning.config import get_config, override
+from hexsandbox.learning.config import CONFIGS, get_config, override
 from hexsandbox.learning.finetune import check_compatible
 
-FINE_TUNE_CONFIG = "dagger-step"  # the shipped policy's recipe
+FINE_TUNE_CONFIG = "cells"  # the shipped policy's recipe: for files whose preset is not known
 FINE_TUNE_SETTINGS = (
     "eval_every_s=120",  # validate on the map every two minutes: the curves' validation success
     "eval_episodes=4",  # episodes on the map per validation (a few: each is up to 200 policy steps)
@@ -50,12 +51,13 @@ def fine_tune_request(
     of another make than the recipe's is refused here, at once, rather than by the trainer."""
     path = policy_file(sandbox, init_from)
     try:
-        check_compatible(LearnedPolicy.load(path), override(get_config(FINE_TUNE_CONFIG),
-                                                            list(FINE_TUNE_SETTINGS)), init_from)  # fmt: skip
+        policy = LearnedPolicy.load(path)
+        config = policy.config if policy.config in CONFIGS else FINE_TUNE_CONFIG
+        check_compatible(policy, override(get_config(config), list(FINE_TUNE_SETTINGS)), init_from)
     except (ValueError, CheckpointError) as e:
         raise RunError(f"init_from: {e}") from None
     return RunRequest(
-        config=FINE_TUNE_CONFIG,
+        config=config,
         reward=reward,
         minutes=minutes,
         init_from=path,

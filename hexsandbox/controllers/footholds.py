@@ -90,6 +90,9 @@ class FootholdGeometry:
 LOW_KNEE = LOW_HEIGHTS[1]  # [m] obstacles up to this tall are low: stepped over
 CELL_REACH = (8, 5)  # candidate cells each way of a nominal foothold along x, y: +-0.40, +-0.25 m
 CELL_PAD = 6  # bare cells round the fine map, so that every candidate cell and its margins fit
+# Where a leg's hip-to-foot line is checked against tall obstacles: fractions of the way from the
+# hip (0.96 m up) to the foot, the line's part below 0.55 m (tall obstacles are 0.5 m or more).
+LEG_SAMPLES = np.linspace(0.45, 0.9, 6)
 
 
 class FootholdCells:
@@ -102,18 +105,24 @@ class FootholdCells:
     :meth:`feasible`) when a cell holding any obstacle lies within ``margin_cells`` cells of the
     candidate's cell (a square block: 1 cell keeps every foothold at least 0.05 m + a cell from a
     marked cell's edge), a cell of a tall obstacle (taller than ``LOW_KNEE``) within
-    ``tall_cells``, or a standing foot closer than ``spacing`` [m]. The blocks are max-pool
-    dilations of the map, so a check is two pools and one gather per candidate."""
+    ``tall_cells``, or a standing foot closer than ``spacing`` [m]; and, with ``leg_check``, when the
+    leg's line from its hip to the candidate passes over a tall obstacle's cell or its neighbours
+    (:data:`LEG_SAMPLES` points of the line's lower part, below the tall obstacles' least height,
+    where the actuators of a leg standing there would meet them). The blocks are max-pool dilations
+    of the map, so a check is a few pools and gathers per candidate."""
 
     def __init__(
-        self, margin_cells: int, tall_cells: int, spacing: float, robot: Robot | None = None
-    ) -> None:
+        self, margin_cells: int, tall_cells: int, spacing: float, leg_check: bool = False,
+        robot: Robot | None = None,
+    ) -> None:  # fmt: skip
         if not 0 <= margin_cells <= tall_cells <= CELL_PAD:
             raise ValueError(
                 f"FootholdCells: need 0 <= margin_cells <= tall_cells <= {CELL_PAD}, "
                 f"got {margin_cells}, {tall_cells}"
             )
         self.margin_cells, self.tall_cells, self.spacing = margin_cells, tall_cells, spacing
+        self.leg_check = leg_check
+        robot = robot or load_robot()
         self.geometry = FootholdGeometry(robot)
         self.size = FINE_CELLS + 2 * CELL_PAD  # cells per side of the padded map
         first = -(self.size / 2 - 0.5) * FINE_RES  # centre of padded cell 0 [m]
@@ -130,6 +139,11 @@ class FootholdCells:
         patch = (ii[..., None] + np.repeat(p, 5)) * self.size + (jj[..., None] + np.tile(p, 5))
         self.patches = torch.as_tensor(patch, dtype=torch.long)  # (phase, 3, K, 25)
         self.neighbours = self._neighbours(2 * reach + 1)
+        groups = [swing_legs(np.array([p]))[0] for p in (0, 1)]
+        hips = np.stack([robot.hips[g, :2] for g in groups])[:, :, None, :]  # (phase, 3, 1, 2)
+        along = hips[..., None, :] + LEG_SAMPLES[:, None] * (points - hips)[..., None, :]  # (p, 3, K, S, 2)
+        cell = np.clip(np.rint((along - first) / FINE_RES).astype(int), 0, self.size - 1)
+        self.leg_line = torch.as_tensor(cell[..., 0] * self.size + cell[..., 1], dtype=torch.long)
 
     @staticmethod
     def _neighbours(shape: np.ndarray) -> torch.Tensor:
@@ -161,6 +175,11 @@ class FootholdCells:
         for above, r in ((0.0, self.margin_cells), (LOW_KNEE, self.tall_cells)):
             near = torch.nn.functional.max_pool2d((hm > above).float(), 2 * r + 1, stride=1, padding=r)
             hit.append(near.reshape(b, -1).gather(1, index).reshape(b, 3, -1) > 0.5)
+        if self.leg_check:
+            tall = torch.nn.functional.max_pool2d((hm > LOW_KNEE).float(), 3, stride=1, padding=1)
+            line = self.leg_line[phase].reshape(b, -1)  # (B, 3K S)
+            crossed = tall.reshape(b, -1).gather(1, line).reshape(b, 3, -1, len(LEG_SAMPLES)) > 0.5
+            hit[1] = hit[1] | crossed.any(-1)
         stance = self.geometry.stance_feet(obs)  # (B, 3, 2)
         points = self.points[phase]  # (B, 3, K, 2)
         gap = (points[:, :, :, None, :] - stance[:, None, None, :, :]).square().sum(-1).min(-1).values

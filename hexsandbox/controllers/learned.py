@@ -12,8 +12,9 @@ A policy checkpoint (``best.pt``, ``final.pt``, the shipped ``policies/hlc.pt``)
   mean_return, leg_controller, ...) and, in policies trained with a safety layer, ``safety``:
   ``{"foothold_correction": {"margin": m, "tall_margin": m, "spacing": m}}``
   (``hexsandbox.controllers.safety.FootholdCorrectionConfig``), by name;
-- ``meta["arch"]``, in policies of the candidate-cell actor only: ``{"name": "cells", "margin_cells":
-  n, "tall_cells": n, "spacing": m}`` (``hexsandbox.controllers.networks.CellActor``, ``hidden`` its
+- ``meta["arch"]``, in policies of the candidate-cell actor only: ``{"name": "cells",
+  "margin_cells": n, "tall_cells": n, "spacing": m, "leg_check": bool}`` (without ``leg_check``:
+  False) (``hexsandbox.controllers.networks.CellActor``, ``hidden`` its
   head's widths); without it the policy is the fully connected ``Actor``.
 
 Files written before the named settings carry the correction's margins as a ``(3,)`` tensor
@@ -74,7 +75,7 @@ def save_policy(
     if isinstance(actor, CellActor):
         c = actor.cells
         meta["arch"] = {"name": "cells", "margin_cells": c.margin_cells, "tall_cells": c.tall_cells,
-                        "spacing": c.spacing}  # fmt: skip
+                        "spacing": c.spacing, "leg_check": c.leg_check}  # fmt: skip
     return save_checkpoint(path, POLICY_KIND, actor.state_dict(), meta, version=POLICY_VERSION)
 
 
@@ -122,12 +123,13 @@ def _arch(meta: dict[str, Any], source: str) -> dict[str, Any] | None:
     arch = meta.get("arch")
     if arch is None:
         return None
-    keys = {"name", "margin_cells", "tall_cells", "spacing"}
-    if not isinstance(arch, dict) or set(arch) != keys or arch["name"] != "cells":
+    keys = {"name", "margin_cells", "tall_cells", "spacing"}  # and, optionally, "leg_check"
+    if not isinstance(arch, dict) or set(arch) - {"leg_check"} != keys or arch["name"] != "cells":
         raise CheckpointError(
             f"{source}: meta 'arch' must be {{'name': 'cells', ...}} with {sorted(keys)}, got {arch!r}"
         )
     ok = all(isinstance(arch[k], int) and arch[k] >= 0 for k in ("margin_cells", "tall_cells"))
+    ok = ok and isinstance(arch.get("leg_check", False), bool)
     if not ok or not isinstance(arch["spacing"], (int, float)) or arch["spacing"] < 0:
         raise CheckpointError(f"{source}: meta 'arch' has bad margins: {arch!r}")
     return arch
@@ -191,7 +193,8 @@ class LearnedPolicy:
             try:
                 actor = CellActor(tuple(meta["hidden"]), *scaling, low_gain=low_gain,
                                   margin_cells=arch["margin_cells"], tall_cells=arch["tall_cells"],
-                                  spacing=float(arch["spacing"]))  # fmt: skip
+                                  spacing=float(arch["spacing"]),
+                                  leg_check=arch.get("leg_check", False))  # fmt: skip
             except ValueError as err:
                 raise CheckpointError(f"{source}: meta 'arch': {err}") from err
         require_shapes(path, state, {k: tuple(v.shape) for k, v in actor.state_dict().items()})

@@ -157,10 +157,11 @@ class CellActor(nn.Module):
         margin_cells: int = 1,
         tall_cells: int = 3,
         spacing: float = 0.18,
+        leg_check: bool = False,
     ) -> None:
         super().__init__()
         _scaling_buffers(self, obs_offset, obs_scale, low_gain)
-        self.cells = FootholdCells(margin_cells, tall_cells, spacing)
+        self.cells = FootholdCells(margin_cells, tall_cells, spacing, leg_check)
         k = self.cells.index.shape[-1]
         self.encoder = nn.Sequential(
             nn.Conv2d(1, 8, 4, stride=2, padding=1), nn.ReLU(),  # 26 x 26

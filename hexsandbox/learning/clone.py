@@ -37,7 +37,8 @@ def cell_actor(config: TrainConfig) -> CellActor:
     """A fresh candidate-cell actor as ``config.policy`` describes it."""
     p = config.policy
     return CellActor(p.hidden, *obs_scaling(), low_gain=p.low_gain, margin_cells=p.cell_margin,
-                     tall_cells=p.cell_margin_tall, spacing=p.cell_spacing)  # fmt: skip
+                     tall_cells=p.cell_margin_tall, spacing=p.cell_spacing,
+                     leg_check=p.cell_leg_check)  # fmt: skip
 
 
 class CloneLearner:

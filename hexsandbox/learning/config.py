@@ -248,6 +248,9 @@ class PolicyConfig:
     """``cells``: the same for the cells of tall obstacles (> 0.1 m)"""
     cell_spacing: float = 0.18
     """``cells``: a candidate is refused closer than this [m] to a standing foot"""
+    cell_leg_check: bool = False
+    """``cells``: a candidate is also refused when the leg's line from its hip to it passes over a
+    tall obstacle (``FootholdCells``)"""
     low_gain: float = 0.0
     """the networks see each height-map cell ``h`` as ``h + low_gain * min(h, 0.1 m)`` (before the fixed
     scaling; ``hexsandbox.controllers.networks.scaled``): with the plain scaling a low obstacle
