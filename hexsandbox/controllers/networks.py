@@ -203,6 +203,55 @@ class CellActor(nn.Module):
         chosen = points.gather(2, near[..., None].expand(-1, -1, -1, 2))  # (B, 3, 9, 2)
         return (weights[..., None] * chosen).sum(2)
 
+    def stable_footholds(self, obs: torch.Tensor, scores: torch.Tensor, feasible: torch.Tensor) -> torch.Tensor:
+        """``(B, 3, 2)`` [m]: the three legs' footholds chosen together, so that the robot stands.
+
+        Each leg's :data:`TOP` best allowed candidates (refined as in :meth:`footholds`) make
+        ``TOP ** 3`` combinations; the one with the highest total score is taken among those whose
+        body target -- the centroid of the six feet after the step, which is where the gait's 2-D fit
+        of the nominal stance puts the body (the nominal stance's centroid is the body's origin) --
+        lies at least :data:`STABILITY_MARGIN` inside both support triangles: the feet standing
+        during the step, and the new footholds, which stand during the next. With none such, the
+        per-leg best (:meth:`footholds`). Training fits the per-leg scores; this is how they are read.
+        """
+        b = len(obs)
+        masked = scores.masked_fill(~feasible, -1e9)
+        top, idx = masked.topk(TOP, -1)  # (B, 3, T)
+        near = self.cells.neighbours[idx]  # (B, 3, T, 9)
+        weights = torch.softmax(masked[:, :, None, :].expand(-1, -1, TOP, -1).gather(3, near), -1)
+        points = self.cells.points[self.cells.geometry.phase(obs)]  # (B, 3, K, 2)
+        chosen = points[:, :, None].expand(-1, -1, TOP, -1, -1).gather(3, near[..., None].expand(-1, -1, -1, -1, 2))
+        feet = (weights[..., None] * chosen).sum(3)  # (B, 3, T, 2)
+        t = torch.arange(TOP)
+        combo = torch.stack(torch.meshgrid(t, t, t, indexing="ij"), -1).reshape(-1, 3)  # (C, 3)
+        legs = torch.arange(3)
+        swing = feet[:, legs, combo]  # (B, C, 3, 2)
+        total = top[:, legs, combo].sum(-1)  # (B, C)
+        stance = self.cells.geometry.stance_feet(obs)  # (B, 3, 2)
+        centre = (stance.sum(1)[:, None] + swing.sum(2)) / 6.0  # (B, C, 2)
+        ok = _inside(centre, stance[:, None].expand_as(swing)) & _inside(centre, swing)
+        ok = ok & (top[:, legs, combo] > -1e8).all(-1)  # refused candidates never
+        best = total.masked_fill(~ok, float("-inf")).argmax(-1)  # (B,)
+        stable = swing[torch.arange(b), best]
+        return torch.where(ok.any(-1)[:, None, None], stable, self.footholds(obs, scores, feasible))
+
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         scores, feasible = self.scores(obs), self.feasible(obs)
-        return self.cells.to_action(obs, self.footholds(obs, scores, feasible))
+        return self.cells.to_action(obs, self.stable_footholds(obs, scores, feasible))
+
+
+TOP = 4  # candidates per leg that CellActor.stable_footholds combines (4^3 = 64 combinations)
+STABILITY_MARGIN = 0.05  # [m] the body target's least distance inside a support triangle's edges
+
+
+def _inside(point: torch.Tensor, triangle: torch.Tensor) -> torch.Tensor:
+    """``(...)`` bool: ``point (..., 2)`` lies at least :data:`STABILITY_MARGIN` inside ``triangle (..., 3, 2)``."""
+    a, b, c = triangle.unbind(-2)
+    area = (b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (c[..., 0] - a[..., 0])
+    sign = torch.where(area >= 0, 1.0, -1.0)
+    inside = torch.ones(point.shape[:-1], dtype=torch.bool)
+    for p, q in ((a, b), (b, c), (c, a)):
+        edge = q - p
+        cross = edge[..., 0] * (point[..., 1] - p[..., 1]) - edge[..., 1] * (point[..., 0] - p[..., 0])
+        inside &= sign * cross / edge.norm(dim=-1).clamp_min(1e-9) >= STABILITY_MARGIN
+    return inside
