@@ -78,14 +78,13 @@ def test_the_actor_lands_only_on_candidates_it_allows() -> None:
     obs = standing_obs(64, phase=1)
     obs[:, : FINE_CELLS * FINE_CELLS] = torch.as_tensor(rng.random((64, FINE_CELLS**2)) < 0.04) * 0.06
     with torch.no_grad():
-        scores, ok = actor.scores(obs), actor.feasible(obs)
-        best = scores.masked_fill(~ok, -1e9).argmax(-1)
+        ok = actor.feasible(obs)
         action = actor(obs)
-    assert ok.gather(2, best[..., None]).all()
     assert action.shape == (64, 6) and action.abs().max() <= 1.0
-    footholds = actor.cells.geometry.footholds(obs, action)
-    chosen = actor.cells.points[1][torch.arange(3), best]  # (64, 3, 2)
-    assert (footholds - chosen).norm(dim=-1).max() <= FINE_RES * np.sqrt(2) + 1e-6  # refined within a cell
+    footholds = actor.cells.geometry.footholds(obs, action)  # (64, 3, 2)
+    d = (footholds[:, :, None, :] - actor.cells.points[1][None]).norm(dim=-1)  # to every candidate
+    nearest_allowed = d.masked_fill(~ok, float("inf")).min(-1).values
+    assert nearest_allowed.max() <= FINE_RES * np.sqrt(2) / 2 + 1e-6  # refined near an allowed cell
 
 
 def test_cloning_fits_the_teachers_footholds() -> None:

@@ -12,6 +12,9 @@ from torch import nn
 from hexsandbox.controllers.footholds import FootholdCells
 from hexsandbox.core.maps import LOW_HEIGHTS
 from hexsandbox.core.obs import FINE_SIZE, HEIGHT_MAP_SIZE, OBS_SIZE, OBS_SLICES
+from hexsandbox.core.robot import load_robot, swing_legs
+from hexsandbox.world.heightmap import cell_centers
+from hexsandbox.world.step import NEIGHBOURS
 
 # Fixed observation scaling, so that the networks see values of order 1: the scale of each slice
 # [1/unit]. Heights: low obstacles 0.1 m -> 0.2, tall ones 0.5-1.5 m -> 1-3. Feet: the reference
@@ -162,6 +165,12 @@ class CellActor(nn.Module):
         super().__init__()
         _scaling_buffers(self, obs_offset, obs_scale, low_gain)
         self.cells = FootholdCells(margin_cells, tall_cells, spacing, leg_check)
+        self.cell_centres = torch.as_tensor(cell_centers()[0].reshape(1, -1, 2), dtype=torch.float32)
+        robot = load_robot()
+        self.swing_legs = torch.as_tensor(np.stack([swing_legs(np.array([p]))[0] for p in (0, 1)]))
+        self.nominal = torch.tensor(robot.reference_feet[:, :2], dtype=torch.float32)  # centroid 0
+        self.hips = torch.tensor(robot.hips[:, :2], dtype=torch.float32)
+        self.neighbours_ij = torch.as_tensor(np.array(NEIGHBOURS).T)
         k = self.cells.index.shape[-1]
         self.encoder = nn.Sequential(
             nn.Conv2d(1, 8, 4, stride=2, padding=1), nn.ReLU(),  # 26 x 26
@@ -203,7 +212,9 @@ class CellActor(nn.Module):
         chosen = points.gather(2, near[..., None].expand(-1, -1, -1, 2))  # (B, 3, 9, 2)
         return (weights[..., None] * chosen).sum(2)
 
-    def stable_footholds(self, obs: torch.Tensor, scores: torch.Tensor, feasible: torch.Tensor) -> torch.Tensor:
+    def stable_footholds(
+        self, obs: torch.Tensor, scores: torch.Tensor, feasible: torch.Tensor
+    ) -> torch.Tensor:
         """``(B, 3, 2)`` [m]: the three legs' footholds chosen together, so that the robot stands.
 
         Each leg's :data:`TOP` best allowed candidates (refined as in :meth:`footholds`) make
@@ -220,7 +231,11 @@ class CellActor(nn.Module):
         near = self.cells.neighbours[idx]  # (B, 3, T, 9)
         weights = torch.softmax(masked[:, :, None, :].expand(-1, -1, TOP, -1).gather(3, near), -1)
         points = self.cells.points[self.cells.geometry.phase(obs)]  # (B, 3, K, 2)
-        chosen = points[:, :, None].expand(-1, -1, TOP, -1, -1).gather(3, near[..., None].expand(-1, -1, -1, -1, 2))
+        chosen = (
+            points[:, :, None]
+            .expand(-1, -1, TOP, -1, -1)
+            .gather(3, near[..., None].expand(-1, -1, -1, -1, 2))
+        )
         feet = (weights[..., None] * chosen).sum(3)  # (B, 3, T, 2)
         t = torch.arange(TOP)
         combo = torch.stack(torch.meshgrid(t, t, t, indexing="ij"), -1).reshape(-1, 3)  # (C, 3)
@@ -231,23 +246,70 @@ class CellActor(nn.Module):
         centre = (stance.sum(1)[:, None] + swing.sum(2)) / 6.0  # (B, C, 2)
         ok = _inside(centre, stance[:, None].expand_as(swing)) & _inside(centre, swing)
         ok = ok & (top[:, legs, combo] > -1e8).all(-1)  # refused candidates never
+        ok = ok & self._safe_stance(obs, swing, centre)
+        # The body keeps BODY_CLEARANCE from the tall obstacles' cells where it can; where it cannot,
+        # the combination that comes closest to it.
+        tall = obs[:, :FINE_SIZE] > LOW_KNEE  # (B, 1600)
+        d = torch.cdist(centre, self.cell_centres.expand(b, -1, -1))  # (B, C, 1600)
+        clearance = d.masked_fill(~tall[:, None, :], float("inf")).min(-1).values
+        total = total - 1e3 * (BODY_CLEARANCE - clearance).clamp_min(0.0)
         best = total.masked_fill(~ok, float("-inf")).argmax(-1)  # (B,)
         stable = swing[torch.arange(b), best]
         return torch.where(ok.any(-1)[:, None, None], stable, self.footholds(obs, scores, feasible))
+
+    def _safe_stance(self, obs: torch.Tensor, swing: torch.Tensor, centre: torch.Tensor) -> torch.Tensor:
+        """``(B, C)`` bool: the stance after the step (the swing legs on ``swing (B, C, 3, 2)``) has no
+        two feet closer than :data:`MIN_FOOT_DISTANCE` and no neighbouring legs' hip-to-foot lines
+        crossing in the body's end pose (the 2-D fit: ``centre`` and the fit's yaw), as the world checks."""
+        b, c = swing.shape[:2]
+        feet = obs[:, OBS_SLICES["feet"]].reshape(b, 1, 6, 2).expand(-1, c, -1, -1).clone()
+        legs = self.swing_legs[self.cells.geometry.phase(obs)]  # (B, 3)
+        feet.scatter_(2, legs[:, None, :, None].expand(-1, c, -1, 2), swing)
+        rel = feet - centre[:, :, None, :]
+        h = torch.einsum("ki,bckj->bcij", self.nominal, rel)  # (B, C, 2, 2)
+        yaw = torch.atan2(h[..., 0, 1] - h[..., 1, 0], h[..., 0, 0] + h[..., 1, 1])
+        cos, sin = torch.cos(yaw)[..., None], torch.sin(yaw)[..., None]
+        end = torch.stack([cos * rel[..., 0] + sin * rel[..., 1], -sin * rel[..., 0] + cos * rel[..., 1]], -1)
+        d = (feet[:, :, :, None] - feet[:, :, None, :]).norm(dim=-1) + 1e9 * torch.eye(6)
+        i, j = self.neighbours_ij
+        hips = self.hips
+        crossing = _segments_cross(hips[i], end[:, :, i], hips[j], end[:, :, j]).any(-1)
+        return (d.amin((-1, -2)) >= MIN_FOOT_DISTANCE) & ~crossing
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         scores, feasible = self.scores(obs), self.feasible(obs)
         return self.cells.to_action(obs, self.stable_footholds(obs, scores, feasible))
 
 
-TOP = 4  # candidates per leg that CellActor.stable_footholds combines (4^3 = 64 combinations)
+TOP = 6  # candidates per leg that CellActor.stable_footholds combines (6^3 = 216 combinations)
+BODY_CLEARANCE = 0.95  # [m] from the body target to the nearest tall obstacle's cell, where it can be
 STABILITY_MARGIN = 0.05  # [m] the body target's least distance inside a support triangle's edges
 
 
+MIN_FOOT_DISTANCE = 0.17  # [m] the world's 0.15 m and 2 cm to spare
+
+
+def _segments_cross(p1: torch.Tensor, p2: torch.Tensor, q1: torch.Tensor, q2: torch.Tensor) -> torch.Tensor:
+    """Whether 2-D segments p1-p2 and q1-q2 ``(..., 2)`` properly intersect (as
+    ``world.gait.segments_cross``)."""
+
+    def orient(a: torch.Tensor, b: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
+        return (b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (
+            c[..., 0] - a[..., 0]
+        )
+
+    d1, d2 = orient(q1, q2, p1), orient(q1, q2, p2)
+    d3, d4 = orient(p1, p2, q1), orient(p1, p2, q2)
+    return (d1 * d2 < 0) & (d3 * d4 < 0)
+
+
 def _inside(point: torch.Tensor, triangle: torch.Tensor) -> torch.Tensor:
-    """``(...)`` bool: ``point (..., 2)`` lies at least :data:`STABILITY_MARGIN` inside ``triangle (..., 3, 2)``."""
+    """``(...)`` bool: ``point (..., 2)`` lies at least :data:`STABILITY_MARGIN` inside
+    ``triangle (..., 3, 2)``."""
     a, b, c = triangle.unbind(-2)
-    area = (b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (c[..., 0] - a[..., 0])
+    area = (b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (
+        c[..., 0] - a[..., 0]
+    )
     sign = torch.where(area >= 0, 1.0, -1.0)
     inside = torch.ones(point.shape[:-1], dtype=torch.bool)
     for p, q in ((a, b), (b, c), (c, a)):
