@@ -142,9 +142,11 @@ class CellActor(nn.Module):
     5 x 5 cells round the candidate, so that what lies right at and round a foothold counts at the
     map's resolution. Candidates the
     observation refuses (on or near an obstacle, or too close to a standing foot:
-    :meth:`FootholdCells.feasible`) are masked out; the foothold is the best candidate, refined to
-    the score-weighted mean of it and its allowed neighbours (a 3 x 3 block), so footholds are not
-    restricted to cell centres. Masking is part of the network, in training as in use: it is how the
+    :meth:`FootholdCells.feasible`) are masked out; a candidate's foothold is refined to the
+    score-weighted mean of it and its allowed neighbours (a 3 x 3 block), so footholds are not
+    restricted to cell centres. The three legs are then read together
+    (:meth:`stable_footholds`): the best-scoring combination of each leg's top candidates that the
+    robot can stand on. Masking is part of the network, in training as in use: it is how the
     network places its feet, not a rule applied afterwards.
 
     ``scores`` and ``feasible`` serve training (cross-entropy against the teacher's footholds);
