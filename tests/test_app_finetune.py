@@ -65,12 +65,13 @@ def test_a_fine_tune_from_something_else_is_refused(app) -> None:
 
 
 def test_a_policy_of_another_make_is_refused_before_the_run_starts(tmp_path: Path) -> None:
-    """A run's policy from the ``fast`` preset has no safety layer and no low_gain: the shipped
-    recipe cannot fine-tune it, and the page says so at once instead of a failed run later."""
+    """A run's policy from the ``fast`` preset with other layer widths: the recipe its file names
+    (``fast``) cannot fine-tune it, and the page says so at once instead of a failed run later."""
     from hexsandbox.learning.config import CONFIGS
     from hexsandbox.learning.train import train
 
-    small = CONFIGS["fast"].with_fields(num_envs=2, buffer_size=256, batch_size=16, learning_starts=16)
+    small = CONFIGS["fast"].with_fields(num_envs=2, buffer_size=256, batch_size=16, learning_starts=16,
+                                        hidden=(16, 16))  # fmt: skip
     run_dir = tmp_path / "data" / "runs" / "small"
     train(small, "paper", seed=1, out=run_dir, episodes=1, leg_controller="exact", max_steps=4,
           progress=False)  # fmt: skip
@@ -82,7 +83,7 @@ def test_a_policy_of_another_make_is_refused_before_the_run_starts(tmp_path: Pat
         with TestClient(create_app(sb)) as client:
             assert "run:small" in client.get("/api/policies").json()["available"]
             r = client.post("/api/runs", json={"init_from": "run:small", "minutes": 1})
-            assert r.status_code == 422 and "policy.low_gain" in r.json()["detail"], r.text
+            assert r.status_code == 422 and "policy.hidden" in r.json()["detail"], r.text
             assert sb.runs.active() is None  # nothing was started
     finally:
         sb.stop()
