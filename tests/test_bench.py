@@ -34,7 +34,11 @@ def test_bench_hlc_times_every_controller(capsys: pytest.CaptureFixture[str]) ->
     args = ["bench", "hlc", "--json", "--batch", "1,2", "--repeats", "1", "--steps", "2", "--robots", "2"]
     assert cli.main(args) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["safety_layer"] is True  # the shipped policy names its foothold correction
+    from hexsandbox.controllers.learned import LearnedPolicy
+    from hexsandbox.core.paths import POLICY_DIR
+
+    # whether the shipped policy names a safety layer (the candidate-cell policy does not)
+    assert out["safety_layer"] is (LearnedPolicy.load(POLICY_DIR / "hlc.pt").correction is not None)
     names = {"learned+safety", "learned", "planner-step-local", "planner", "greedy"}
     for n in ("1", "2"):
         rows = out["batches"][n]
