@@ -23,6 +23,8 @@ from hexsandbox.core.obs import (
 from hexsandbox.core.robot import Robot, load_robot, swing_legs
 from hexsandbox.world.heightmap import cell_centers
 
+LOW_KNEE = LOW_HEIGHTS[1]  # [m] the tallest low obstacle (stepped over); taller ones are walked round
+
 
 class FootholdGeometry:
     """The footholds of actions and their clearance from the observation alone. The world's clash
@@ -41,6 +43,7 @@ class FootholdGeometry:
         groups = [swing_legs(np.array([p]))[0] for p in (0, 1)]
         self.nominal = torch.as_tensor(np.stack([robot.reference_feet[g, :2] for g in groups]),
                                        dtype=torch.float32)  # (phase, 3, 2) fmt: skip
+        self.swing = torch.as_tensor(np.stack(groups))  # (phase, 3) the legs that swing
         self.stance = torch.as_tensor(np.stack([groups[1], groups[0]]))  # (phase, 3) the legs that stay
         self.stance_mean = torch.as_tensor(robot.reference_feet[:, :2].mean(0), dtype=torch.float32)
         fine, coarse = (torch.as_tensor(c.reshape(-1, 2), dtype=torch.float32) for c in cell_centers())
@@ -87,7 +90,6 @@ class FootholdGeometry:
 
 # --- candidate footholds -----------------------------------------------------------------------
 
-LOW_KNEE = LOW_HEIGHTS[1]  # [m] obstacles up to this tall are low: stepped over
 CELL_REACH = (8, 5)  # candidate cells each way of a nominal foothold along x, y: +-0.40, +-0.25 m
 CELL_PAD = 6  # bare cells round the fine map, so that every candidate cell and its margins fit
 # Where a leg's hip-to-foot line is checked against tall obstacles: fractions of the way from the
@@ -139,8 +141,7 @@ class FootholdCells:
         patch = (ii[..., None] + np.repeat(p, 5)) * self.size + (jj[..., None] + np.tile(p, 5))
         self.patches = torch.as_tensor(patch, dtype=torch.long)  # (phase, 3, K, 25)
         self.neighbours = self._neighbours(2 * reach + 1)
-        groups = [swing_legs(np.array([p]))[0] for p in (0, 1)]
-        hips = np.stack([robot.hips[g, :2] for g in groups])[:, :, None, :]  # (phase, 3, 1, 2)
+        hips = robot.hips[self.geometry.swing.numpy(), :2][:, :, None, :]  # (phase, 3, 1, 2)
         along = hips[..., None, :] + LEG_SAMPLES[:, None] * (points - hips)[..., None, :]  # (p, 3, K, S, 2)
         cell = np.clip(np.rint((along - first) / FINE_RES).astype(int), 0, self.size - 1)
         self.leg_line = torch.as_tensor(cell[..., 0] * self.size + cell[..., 1], dtype=torch.long)

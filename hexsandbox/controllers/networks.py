@@ -9,10 +9,10 @@ import numpy as np
 import torch
 from torch import nn
 
-from hexsandbox.controllers.footholds import FootholdCells
-from hexsandbox.core.maps import LOW_HEIGHTS
+from hexsandbox.controllers.footholds import LOW_KNEE, FootholdCells
 from hexsandbox.core.obs import FINE_SIZE, HEIGHT_MAP_SIZE, OBS_SIZE, OBS_SLICES
-from hexsandbox.core.robot import load_robot, swing_legs
+from hexsandbox.core.robot import load_robot
+from hexsandbox.world.gait import segments_cross
 from hexsandbox.world.heightmap import cell_centers
 from hexsandbox.world.step import NEIGHBOURS
 
@@ -40,7 +40,6 @@ def obs_scaling() -> tuple[np.ndarray, np.ndarray]:
     return offset, scale
 
 
-LOW_KNEE = LOW_HEIGHTS[1]  # [m] the tallest low obstacle: the knee of ``low_gain``
 
 
 def _scaling_buffers(module: nn.Module, offset: np.ndarray, scale: np.ndarray, low_gain: float) -> None:
@@ -169,7 +168,6 @@ class CellActor(nn.Module):
         self.cells = FootholdCells(margin_cells, tall_cells, spacing, leg_check)
         self.cell_centres = torch.as_tensor(cell_centers()[0].reshape(1, -1, 2), dtype=torch.float32)
         robot = load_robot()
-        self.swing_legs = torch.as_tensor(np.stack([swing_legs(np.array([p]))[0] for p in (0, 1)]))
         self.nominal = torch.tensor(robot.reference_feet[:, :2], dtype=torch.float32)  # centroid 0
         self.hips = torch.tensor(robot.hips[:, :2], dtype=torch.float32)
         self.neighbours_ij = torch.as_tensor(np.array(NEIGHBOURS).T)
@@ -265,7 +263,7 @@ class CellActor(nn.Module):
         crossing in the body's end pose (the 2-D fit: ``centre`` and the fit's yaw), as the world checks."""
         b, c = swing.shape[:2]
         feet = obs[:, OBS_SLICES["feet"]].reshape(b, 1, 6, 2).expand(-1, c, -1, -1).clone()
-        legs = self.swing_legs[self.cells.geometry.phase(obs)]  # (B, 3)
+        legs = self.cells.geometry.swing[self.cells.geometry.phase(obs)]  # (B, 3)
         feet.scatter_(2, legs[:, None, :, None].expand(-1, c, -1, 2), swing)
         rel = feet - centre[:, :, None, :]
         h = torch.einsum("ki,bckj->bcij", self.nominal, rel)  # (B, C, 2, 2)
@@ -275,7 +273,7 @@ class CellActor(nn.Module):
         d = (feet[:, :, :, None] - feet[:, :, None, :]).norm(dim=-1) + 1e9 * torch.eye(6)
         i, j = self.neighbours_ij
         hips = self.hips
-        crossing = _segments_cross(hips[i], end[:, :, i], hips[j], end[:, :, j]).any(-1)
+        crossing = segments_cross(hips[i], end[:, :, i], hips[j], end[:, :, j]).any(-1)
         return (d.amin((-1, -2)) >= MIN_FOOT_DISTANCE) & ~crossing
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
@@ -289,20 +287,6 @@ STABILITY_MARGIN = 0.05  # [m] the body target's least distance inside a support
 
 
 MIN_FOOT_DISTANCE = 0.17  # [m] the world's 0.15 m and 2 cm to spare
-
-
-def _segments_cross(p1: torch.Tensor, p2: torch.Tensor, q1: torch.Tensor, q2: torch.Tensor) -> torch.Tensor:
-    """Whether 2-D segments p1-p2 and q1-q2 ``(..., 2)`` properly intersect (as
-    ``world.gait.segments_cross``)."""
-
-    def orient(a: torch.Tensor, b: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
-        return (b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (
-            c[..., 0] - a[..., 0]
-        )
-
-    d1, d2 = orient(q1, q2, p1), orient(q1, q2, p2)
-    d3, d4 = orient(p1, p2, q1), orient(p1, p2, q2)
-    return (d1 * d2 < 0) & (d3 * d4 < 0)
 
 
 def _inside(point: torch.Tensor, triangle: torch.Tensor) -> torch.Tensor:

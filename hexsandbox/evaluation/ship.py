@@ -88,13 +88,17 @@ def ship(
     if not command:
         raise ValueError(f"{run}: its metrics do not record the training command; pass --train-command")
     controller = make_leg_controller(start["leg_controller"], load_robot())
-    network = load_policy(source, correction=False)
     names = ["learned", *(["learned-network"] if isinstance(learned, SafePolicy) else []),
              *(baselines or ())]  # fmt: skip
     suite, figures = suite_maps(episodes), {}
     episodes = len(suite)
     for name in names:
-        policy = {"learned": learned, "learned-network": network}.get(name) or load_policy(name)
+        if name == "learned":
+            policy = learned
+        elif name == "learned-network":  # the same file without its safety layer
+            policy = learned.policy
+        else:
+            policy = load_policy(name)
         row = {"suite": evaluate(policy, suite, episodes, leg_controller=controller).metrics(by_family=True)}
         for map_name in HANDMADE:
             row[map_name] = evaluate(policy, [builtin_map(map_name)], 1, leg_controller=controller).metrics()
