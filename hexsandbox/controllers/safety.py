@@ -20,8 +20,7 @@ import numpy as np
 import torch
 
 from hexsandbox.controllers.base import Policy
-from hexsandbox.controllers.footholds import FootholdGeometry
-from hexsandbox.controllers.networks import LOW_KNEE
+from hexsandbox.controllers.footholds import LOW_KNEE, FootholdGeometry
 from hexsandbox.core.obs import (
     COARSE_CELLS,
     COARSE_RES,
