@@ -132,3 +132,62 @@ def test_train_with_the_cells_preset_writes_a_policy_that_loads(tmp_path: Path) 
     assert logs and all(line["taught"] == 1.0 for line in logs) and "clone_loss" in logs[-1]
     policy = LearnedPolicy.load(tmp_path / "best.pt")
     assert policy.config == "cells" and policy.act(standing_obs(2).numpy()).shape == (2, 6)
+
+
+def test_the_mask_reads_past_the_fine_map_from_the_coarse_one() -> None:
+    """A tall obstacle just past the fine map's side edge (where the middle legs reach) refuses the
+    candidates there, though the fine map shows bare ground."""
+    from hexsandbox.core.obs import COARSE_CELLS, COARSE_RES, FINE_SIZE
+
+    cells = FootholdCells(1, 3, 0.18)
+    obs = standing_obs()
+    points = cells.points[0, 1]  # phase 0's middle leg (right_middle): y < 0
+    beyond = points[:, 1] < -1.0  # candidates past the fine map's edge
+    assert beyond.any()
+    bare = cells.feasible(obs)[0, 1]
+    ci = np.floor((0.0 + COARSE_CELLS * COARSE_RES / 2) / COARSE_RES).astype(int)
+    cj = np.floor((-1.2 + COARSE_CELLS * COARSE_RES / 2) / COARSE_RES).astype(int)
+    walled = obs.clone()
+    walled[:, FINE_SIZE + ci * COARSE_CELLS + cj] = 0.8  # the coarse cell x 0..0.4, y -1.2..-0.8
+    ok = cells.feasible(walled)[0, 1]
+    inside = (points[:, 0] > 0.05) & (points[:, 0] < 0.35)  # inside that coarse cell's x range
+    assert bare[beyond & inside].all() and not ok[beyond & inside].any()
+    assert ok[points[:, 1] > -0.75].any()  # the tall margin reaches 3 cells, not the whole block
+
+
+def test_the_stance_choice_steps_in_place_rather_than_fall() -> None:
+    """When every candidate would put the body target outside a support triangle, the swing feet
+    go back where they stand (their score is far below the others, but it is the one that passes)."""
+    from hexsandbox.controllers.footholds import stance_choice
+
+    robot = load_robot()
+    feet = robot.reference_feet[None, :, :2].astype(np.float64)
+    swing = swing_legs(np.array([0]))
+    ahead = feet[0, swing[0]] + np.array([2.0, 0.0])  # so far ahead that even one leaves the triangle
+    candidates = np.stack([ahead, feet[0, swing[0]]], 1)[None]  # (1, 3, 2, 2)
+    scores = np.array([[[0.0, -2e6]] * 3])
+    tall = np.zeros((1, FINE_CELLS, FINE_CELLS), dtype=bool)
+    chosen, ok = stance_choice(feet, swing, candidates, scores, tall, robot)
+    assert ok[0] and np.allclose(chosen[0], feet[0, swing[0]])
+    near = feet[0, swing[0]] + np.array([0.15, 0.0])  # a short step passes, and wins on score
+    chosen, ok = stance_choice(feet, swing, np.stack([near, feet[0, swing[0]]], 1)[None], scores, tall, robot)
+    assert ok[0] and np.allclose(chosen[0], near)
+
+
+def test_the_robot_check_counts_contacts_with_tall_obstacles_on_the_swing_path() -> None:
+    from hexsandbox.controllers.footholds import robot_contacts
+    from hexsandbox.world.step import WorldConfig
+
+    robot = load_robot()
+    feet = robot.reference_feet[None, :, :2].astype(np.float64)
+    swing = swing_legs(np.array([0]))
+    new = feet[:, swing[0]] + np.array([0.3, 0.0])
+    cells = FootholdCells(1, 3, 0.18)
+    height = np.zeros((1, cells.size, cells.size))
+    assert robot_contacts(feet, swing, new, height, robot, WorldConfig())[0] == 0
+    # a 0.6 m post under the first swing foot's path, halfway
+    x, y = feet[0, swing[0, 0]] + np.array([0.15, 0.0])
+    first = -(cells.size / 2 - 0.5) * FINE_RES
+    i, j = (round((v - first) / FINE_RES) for v in (x, y))
+    height[0, i - 1 : i + 2, j - 1 : j + 2] = 0.6
+    assert robot_contacts(feet, swing, new, height, robot, WorldConfig())[0] > 0

@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import numpy as np
 import torch
+from scipy.ndimage import distance_transform_edt
 
 from hexsandbox.core.maps import LOW_HEIGHTS
 from hexsandbox.core.obs import (
     ACTION_SCALE,
+    COARSE_CELLS,
     COARSE_RES,
     FINE_CELLS,
     FINE_RES,
@@ -20,8 +22,10 @@ from hexsandbox.core.obs import (
     HEIGHT_MAP_SIZE,
     OBS_SLICES,
 )
-from hexsandbox.core.robot import Robot, load_robot, swing_legs
+from hexsandbox.core.robot import Robot, body_to_leg, feasible_leg, ik_leg, leg_points, load_robot, swing_legs
+from hexsandbox.world.gait import fit_planar, rotate2, segments_cross, stability_margin, swing_path
 from hexsandbox.world.heightmap import cell_centers
+from hexsandbox.world.step import NEIGHBOURS, WorldConfig
 
 LOW_KNEE = LOW_HEIGHTS[1]  # [m] the tallest low obstacle (stepped over); taller ones are walked round
 
@@ -91,7 +95,7 @@ class FootholdGeometry:
 # --- candidate footholds -----------------------------------------------------------------------
 
 CELL_REACH = (8, 5)  # candidate cells each way of a nominal foothold along x, y: +-0.40, +-0.25 m
-CELL_PAD = 6  # bare cells round the fine map, so that every candidate cell and its margins fit
+CELL_PAD = 6  # cells round the fine map (from the coarse one), so that every candidate and its margins fit
 # Where a leg's hip-to-foot line is checked against tall obstacles: fractions of the way from the
 # hip (0.96 m up) to the foot, the line's part below 0.55 m (tall obstacles are 0.5 m or more).
 LEG_SAMPLES = np.linspace(0.45, 0.9, 6)
@@ -102,13 +106,14 @@ class FootholdCells:
 
     The candidates of a swing leg are the centres of a block of 17 x 11 fine-map cells (0.05 m)
     round its nominal foothold, the whole action range; the block is fixed by the leg and the phase
-    (K = 187 candidates per leg, x-major). The fine map is padded with :data:`CELL_PAD` bare cells
-    each side, since the middle legs reach past its edge. A candidate is refused (``False`` in
-    :meth:`feasible`) when a cell holding any obstacle lies within ``margin_cells`` cells of the
+    (K = 187 candidates per leg, x-major). The fine map is padded with :data:`CELL_PAD` cells each
+    side, bare for the networks (:meth:`padded`) and from the coarse map for the mask
+    (:meth:`guarded`), since the middle legs reach past its edge. A candidate is refused (``False``
+    in :meth:`feasible`) when a cell holding any obstacle lies within ``margin_cells`` cells of the
     candidate's cell (a square block: 1 cell keeps every foothold at least 0.05 m + a cell from a
-    marked cell's edge), a cell of a tall obstacle (taller than ``LOW_KNEE``) within
-    ``tall_cells``, or a standing foot closer than ``spacing`` [m]; and, with ``leg_check``, when the
-    leg's line from its hip to the candidate passes over a tall obstacle's cell or its neighbours
+    marked cell's edge), a cell of a tall obstacle (taller than ``LOW_KNEE``) within ``tall_cells``,
+    or a standing foot closer than ``spacing`` [m]; and, with ``leg_check``, when the leg's line
+    from its hip to the candidate passes over a tall obstacle's cell or its neighbours
     (:data:`LEG_SAMPLES` points of the line's lower part, below the tall obstacles' least height,
     where the actuators of a leg standing there would meet them). The blocks are max-pool dilations
     of the map, so a check is a few pools and gathers per candidate."""
@@ -141,6 +146,16 @@ class FootholdCells:
         patch = (ii[..., None] + np.repeat(p, 5)) * self.size + (jj[..., None] + np.tile(p, 5))
         self.patches = torch.as_tensor(patch, dtype=torch.long)  # (phase, 3, K, 25)
         self.neighbours = self._neighbours(2 * reach + 1)
+        # Where each padded cell's height comes from: its fine cell, or past the fine map the coarse
+        # cell under its centre (the coarse grid, 4.8 m, covers the padded one, 2.6 m).
+        centre = first + FINE_RES * np.arange(self.size)
+        fine_ij = np.arange(self.size) - CELL_PAD
+        coarse_ij = np.floor((centre + COARSE_CELLS * COARSE_RES / 2) / COARSE_RES).astype(int)
+        inside = (fine_ij >= 0) & (fine_ij < FINE_CELLS)
+        fi, fj = np.meshgrid(fine_ij, fine_ij, indexing="ij")
+        ci, cj = np.meshgrid(coarse_ij, coarse_ij, indexing="ij")
+        source = np.where(np.outer(inside, inside), fi * FINE_CELLS + fj, FINE_SIZE + ci * COARSE_CELLS + cj)
+        self.source = torch.as_tensor(source.ravel(), dtype=torch.long)  # (52 * 52,) into the observation
         hips = robot.hips[self.geometry.swing.numpy(), :2][:, :, None, :]  # (phase, 3, 1, 2)
         along = hips[..., None, :] + LEG_SAMPLES[:, None] * (points - hips)[..., None, :]  # (p, 3, K, S, 2)
         cell = np.clip(np.rint((along - first) / FINE_RES).astype(int), 0, self.size - 1)
@@ -161,35 +176,270 @@ class FootholdCells:
         return torch.as_tensor(np.stack(out, -1), dtype=torch.long)
 
     def padded(self, obs: torch.Tensor) -> torch.Tensor:
-        """``(B, 52 * 52)``: the fine height maps of ``obs`` with the bare border, flattened."""
+        """``(B, 52 * 52)``: the fine height maps of ``obs`` with a bare border of :data:`CELL_PAD`
+        cells each side, flattened: what the networks read (``CellActor``)."""
         fine = obs[:, :FINE_SIZE].reshape(-1, FINE_CELLS, FINE_CELLS)
         return torch.nn.functional.pad(fine, (CELL_PAD,) * 4).reshape(len(obs), -1)
 
-    def feasible(self, obs: torch.Tensor) -> torch.Tensor:
-        """``(B, 3, K)`` bool: the candidates each swing leg may land on. A leg with none left keeps
-        those the tall obstacles allow, and with none of those, all of them."""
+    def guarded(self, obs: torch.Tensor) -> torch.Tensor:
+        """``(B, 52 * 52)``: the fine height maps of ``obs`` with a border from the coarse map, flattened:
+        what the mask reads. A border cell holds the coarse cell under its centre (the tallest
+        obstacle anywhere in that 0.4 m square), so that what lies past the fine map's edge, where
+        the middle legs reach, is never taken for bare ground."""
+        return obs.index_select(1, self.source)
+
+    def near(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(B, 52 * 52)`` bool twice: the padded cells within ``margin_cells`` of a cell holding any
+        obstacle, and within ``tall_cells`` of a tall obstacle's (square blocks: max-pool dilations)."""
         b = len(obs)
-        phase = self.geometry.phase(obs)
-        hm = self.padded(obs).reshape(b, 1, self.size, self.size)
-        index = self.index[phase].reshape(b, -1)  # (B, 3K)
-        hit = []
+        hm = self.guarded(obs).reshape(b, 1, self.size, self.size)
+        out = []
         for above, r in ((0.0, self.margin_cells), (LOW_KNEE, self.tall_cells)):
             near = torch.nn.functional.max_pool2d((hm > above).float(), 2 * r + 1, stride=1, padding=r)
-            hit.append(near.reshape(b, -1).gather(1, index).reshape(b, 3, -1) > 0.5)
+            out.append(near.reshape(b, -1) > 0.5)
+        return out[0], out[1]
+
+    def _crowded(self, obs: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
+        """``(B, 3, P)`` bool: the points ``(B, 3, P, 2)`` closer than ``spacing`` to a standing foot."""
+        stance = self.geometry.stance_feet(obs)  # (B, 3, 2)
+        gap = (points[:, :, :, None, :] - stance[:, None, None, :, :]).square().sum(-1).min(-1).values
+        return gap < self.spacing**2
+
+    def feasible(
+        self, obs: torch.Tensor, near: tuple[torch.Tensor, torch.Tensor] | None = None
+    ) -> torch.Tensor:
+        """``(B, 3, K)`` bool: the candidates each swing leg may land on. A leg with none left keeps
+        those the tall obstacles allow, and with none of those, all of them. ``near``: :meth:`near`
+        of ``obs``, if at hand."""
+        b = len(obs)
+        phase = self.geometry.phase(obs)
+        index = self.index[phase].reshape(b, -1)  # (B, 3K)
+        near = near if near is not None else self.near(obs)
+        hit = [m.gather(1, index).reshape(b, 3, -1) for m in near]
         if self.leg_check:
+            hm = self.guarded(obs).reshape(b, 1, self.size, self.size)
             tall = torch.nn.functional.max_pool2d((hm > LOW_KNEE).float(), 3, stride=1, padding=1)
             line = self.leg_line[phase].reshape(b, -1)  # (B, 3K S)
             crossed = tall.reshape(b, -1).gather(1, line).reshape(b, 3, -1, len(LEG_SAMPLES)) > 0.5
             hit[1] = hit[1] | crossed.any(-1)
-        stance = self.geometry.stance_feet(obs)  # (B, 3, 2)
-        points = self.points[phase]  # (B, 3, K, 2)
-        gap = (points[:, :, :, None, :] - stance[:, None, None, :, :]).square().sum(-1).min(-1).values
-        crowded = gap < self.spacing**2
+        crowded = self._crowded(obs, self.points[phase])
         ok = ~(hit[0] | hit[1] | crowded)
         ok_tall = ~(hit[1] | crowded)
         ok = torch.where(ok.any(-1, keepdim=True), ok, ok_tall)
         return torch.where(ok.any(-1, keepdim=True), ok, torch.ones_like(ok))
 
+    def allowed(
+        self, obs: torch.Tensor, points: torch.Tensor, near: tuple[torch.Tensor, torch.Tensor] | None = None
+    ) -> torch.Tensor:
+        """``(B, 3, P)`` bool: whether the mask of :meth:`feasible` allows the swing footholds ``points
+        (B, 3, P, 2)`` [m] (BCS, anywhere): the margins of the cell each lies in, and the spacing (no
+        leg check, no fallback). Points off the padded map are refused. ``near`` as for
+        :meth:`feasible`."""
+        b = len(obs)
+        first = -(self.size / 2 - 0.5) * FINE_RES
+        ij = torch.round((points - first) / FINE_RES).long()  # (B, 3, P, 2)
+        on_map = ((ij >= 0) & (ij < self.size)).all(-1)
+        flat = (ij[..., 0] * self.size + ij[..., 1]).clamp(0, self.size**2 - 1).reshape(b, -1)
+        near = near if near is not None else self.near(obs)
+        hit = [m.gather(1, flat).reshape(on_map.shape) for m in near]
+        return on_map & ~(hit[0] | hit[1] | self._crowded(obs, points))
+
     def to_action(self, obs: torch.Tensor, footholds: torch.Tensor) -> torch.Tensor:
         """Actions ``(B, 6)`` of swing footholds ``(B, 3, 2)`` [m] (clipped to the action range)."""
         return self.geometry.to_action(obs, footholds)
+
+
+# --- the stance after a step --------------------------------------------------------------------
+
+STABILITY_MARGIN = 0.05  # [m] the body target's least depth in a support triangle: the world's 0.04 + 1 cm
+MIN_FOOT_DISTANCE = 0.17  # [m] the world's 0.15 m and 2 cm to spare
+BODY_CLEARANCE = 0.95  # [m] from the body target to the nearest tall obstacle's cell, where it can be
+CLEARANCE_WEIGHT = 1e3  # score per metre that the body target lies closer than BODY_CLEARANCE
+APPROACH = 1.2  # [m] within this of the target the stance nearest to it comes first
+APPROACH_WEIGHT = 1e6  # score per metre from it there: more than any candidate's, less than a contact
+
+
+def stance_choice(
+    feet: np.ndarray, swing: np.ndarray, candidates: np.ndarray, scores: np.ndarray, tall: np.ndarray,
+    robot: Robot, tall_height: np.ndarray | None = None, world: WorldConfig | None = None,
+    goal: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """The three swing legs' footholds chosen together so that the robot stands, by the world's own rules
+    (``hexsandbox.world.gait``, ``hexsandbox.world.step``) with some room to spare.
+
+    ``feet (B, 6, 2)``: the feet now (BCS); ``swing (B, 3)``: the swing legs; ``candidates (B, 3, P,
+    2)``: each swing leg's candidate footholds, ``scores (B, 3, P)`` their scores (``-inf``:
+    refused); ``tall (B, 40, 40)`` bool: the fine map's tall cells. Of the ``P ** 3`` combinations,
+    those pass whose body target (the centroid of the six feet after the step, where the gait's 2-D
+    fit of the nominal stance puts the body) lies at least :data:`STABILITY_MARGIN` inside both
+    support triangles (the feet standing during the step, and the new footholds, which stand during
+    the next), whose feet keep :data:`MIN_FOOT_DISTANCE` apart and whose neighbouring legs'
+    hip-to-foot lines do not cross in the end pose. The one taken has the highest total score less
+    :data:`CLEARANCE_WEIGHT` per metre its body target comes closer than :data:`BODY_CLEARANCE` to a
+    tall cell. With ``tall_height`` (``(B, S, S)``, as for :func:`robot_contacts`), the best that
+    pass go through the robot check (the robot's parts against the tall obstacles, in ``world``'s
+    geometry: :func:`_check_robot`), and the best of those with the fewest contacts is taken.
+    With ``goal (B, 2)`` (the target, BCS) within :data:`APPROACH`, the stance whose body target
+    comes nearest to it comes first (after the contacts): near the target the robot walks onto it
+    instead of circling it.
+    Returns the footholds ``(B, 3, 2)`` and whether any combination passed ``(B,)`` (where none did,
+    the footholds are the combination of each leg's first candidate)."""
+    world = world or WorldConfig()
+    b, _, p, _ = candidates.shape
+    rows = np.arange(b)
+    combo = np.stack(np.meshgrid(*(np.arange(p),) * 3, indexing="ij"), -1).reshape(-1, 3)  # (C, 3)
+    c = len(combo)
+    legs = np.arange(3)
+    new = candidates[:, legs, combo]  # (B, C, 3, 2)
+    total = scores[:, legs, combo].sum(-1)  # (B, C)
+    standing = np.ones((b, 6), dtype=bool)
+    standing[rows[:, None], swing] = False
+    stance = feet[standing].reshape(b, 3, 2)
+    centre = (stance.sum(1)[:, None] + new.sum(2)) / 6.0  # (B, C, 2)
+    # The cheap tests on every combination, the others on those that pass them (flat indices w, k).
+    margin = np.minimum(
+        stability_margin(centre.reshape(-1, 2), np.repeat(stance, c, 0)),
+        stability_margin(centre.reshape(-1, 2), new.reshape(-1, 3, 2)),
+    ).reshape(b, c)
+    w, k = np.nonzero(np.isfinite(total) & (margin >= STABILITY_MARGIN))
+    moved = new[w, k]  # (P, 3, 2)
+    pairs = np.concatenate([
+        (moved[:, :, None] - stance[w][:, None]).reshape(-1, 9, 2),  # a new foothold and a standing foot
+        moved[:, [0, 0, 1]] - moved[:, [1, 2, 2]],  # two new footholds
+    ], 1)  # fmt: skip
+    ok = np.einsum("pqi,pqi->pq", pairs, pairs).min(-1) >= MIN_FOOT_DISTANCE**2
+    after = feet[w].copy()  # (P, 6, 2)
+    after[np.arange(len(w))[:, None], swing[w]] = moved
+    t1, yaw1 = fit_planar(robot.reference_feet[:, :2], after)
+    end = rotate2(after - t1[:, None], -yaw1[:, None])
+    i, j = np.array(NEIGHBOURS).T
+    hips = robot.hips[:, :2]
+    ok &= ~segments_cross(hips[i], end[:, i], hips[j], end[:, j]).any(-1)
+    w, k = w[ok], k[ok]
+    passed = np.full((b, c), -np.inf)
+    clearance = _tall_distance(tall, w, centre[w, k])
+    passed[w, k] = total[w, k] - CLEARANCE_WEIGHT * np.maximum(BODY_CLEARANCE - clearance, 0.0)
+    if goal is not None:  # near the target, the step that comes nearest to it (before the robot check)
+        near = np.linalg.norm(goal[w], axis=-1) <= APPROACH
+        passed[w[near], k[near]] -= APPROACH_WEIGHT * np.linalg.norm(centre[w, k] - goal[w], axis=-1)[near]
+    if tall_height is not None:
+        _check_robot(passed, combo, p, feet, swing, new, tall_height, robot, world)
+    best = passed.argmax(-1)
+    return new[rows, best], np.isfinite(passed).any(-1)
+
+
+def _check_robot(
+    passed: np.ndarray, combo: np.ndarray, p: int, feet: np.ndarray, swing: np.ndarray, new: np.ndarray,
+    tall_height: np.ndarray, robot: Robot, world: WorldConfig,
+) -> None:  # fmt: skip
+    """The robot check of :func:`stance_choice`, in place on ``passed (B, C)`` (the combinations'
+    totals, ``-inf`` for those that failed): first the :data:`CLEAR_COMBINATIONS` best; where all of
+    them touch, the best one's variants with some of its legs stepping in place (candidate
+    ``p - 1``). Each checked combination loses :data:`CONTACT_WEIGHT` per contact
+    (:func:`robot_contacts`)."""
+    b = len(passed)
+    rows = np.arange(b)
+    order = np.argsort(-passed, -1)[:, :CLEAR_COMBINATIONS]  # (B, R)
+    legs = np.stack(np.meshgrid(*([0, 1],) * 3, indexing="ij"), -1).reshape(-1, 3)  # 8 variants
+    todo = np.ones(b, dtype=bool)
+    for stage in (0, 1):
+        if stage == 0:
+            w, k = np.repeat(rows, order.shape[1]), order.ravel()
+        else:
+            top = combo[order[todo, 0]]  # (b', 3) the best one's candidates
+            variant = np.where(legs == 0, top[:, None], p - 1)  # (b', 8, 3)
+            w = np.repeat(rows[todo], len(legs))
+            k = (variant[..., 0] * p * p + variant[..., 1] * p + variant[..., 2]).ravel()
+        keep = np.isfinite(passed[w, k])
+        w, k = w[keep], k[keep]
+        if not len(w):
+            return
+        contacts = robot_contacts(feet[w], swing[w], new[w, k], tall_height[w], robot, world)
+        passed[w, k] -= CONTACT_WEIGHT * contacts  # the fewest contacts first, then the score
+        todo = np.ones(b, dtype=bool)
+        todo[w[contacts == 0]] = False
+        todo &= np.isfinite(passed[rows, order[:, 0]])
+        if not todo.any():
+            return
+
+
+def _tall_distance(tall: np.ndarray, world: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """``(P,)`` [m]: from each point ``(P, 2)`` (BCS) of observation ``world (P,)`` to the nearest tall
+    cell's centre of its fine map (``tall (B, 40, 40)``), read off a Euclidean distance transform at
+    the point's cell (``inf`` without tall cells)."""
+    half = FINE_CELLS * FINE_RES / 2
+    ij = np.clip(np.floor((points + half) / FINE_RES).astype(int), 0, FINE_CELLS - 1)
+    out = np.full(len(points), np.inf)
+    for v in np.unique(world):
+        if tall[v].any():
+            field = distance_transform_edt(~tall[v]) * FINE_RES
+            at = world == v
+            out[at] = field[ij[at, 0], ij[at, 1]]
+    return out
+
+
+CLEAR_SAMPLES = 10  # points along each of a leg's four capsules where the robot check looks
+RIM_POINTS = 16  # points round the body's rim where it looks
+CLEAR_COMBINATIONS = 4  # the best-scoring stances the robot check looks at first
+CONTACT_WEIGHT = 1e12  # score per contact point: far more than any score (lexicographic)
+
+
+def robot_contacts(
+    feet: np.ndarray, swing: np.ndarray, new: np.ndarray, tall_height: np.ndarray, robot: Robot,
+    cfg: WorldConfig,
+) -> np.ndarray:  # fmt: skip
+    """``(P,)`` int: how far a step is from keeping the robot clear of the tall obstacles and every
+    leg within its workspace at each of its waypoints, as far as the height map shows them:
+    the number of the robot's sample points that touch an obstacle then but not now, and
+    :data:`CLEAR_SAMPLES` for each leg out of its workspace (0: clear).
+
+    ``feet (P, 6, 2)``: the feet now (BCS of the step's start); ``swing (P, 3)``: the swing legs;
+    ``new (P, 3, 2)``: their footholds; ``tall_height (P, S, S)``: the tall obstacles' heights of the
+    padded fine map (0 elsewhere), dilated by a cell (0.05 m: more than the actuators' 0.04 m
+    radius). The body follows the gait's plan (uniformly to the 2-D fit of the nominal stance, at
+    the hips' height), the stance feet stay, the swing feet follow the gait's rectangles. At each
+    pose the legs' IK gives the four capsules of each leg (``leg_points``), sampled at
+    :data:`CLEAR_SAMPLES` points, and the body's rim (:data:`RIM_POINTS`); a point less than the
+    actuators' radius above the obstacle height of the cell it lies over touches it. The grid is
+    coarse beside the robot's parts, so a point may touch in the robot's pose now, which the world
+    found clear: such points count only where they did not touch at the start."""
+    p = len(feet)
+    rows = np.arange(p)[:, None]
+    after = feet.copy()
+    after[rows, swing] = new
+    t1, yaw1 = fit_planar(robot.reference_feet[:, :2], after)
+    hip = cfg.gait.hip_height
+    # The step's waypoints (the world's: ``gait.swing_path`` and the body's uniform path), and the
+    # pose now, at once, P rows each: the feet in the world (the start's BCS) and the body.
+    gait = cfg.gait
+    k = gait.waypoints
+    m = k + 1
+    ground = np.concatenate([np.concatenate([feet, np.zeros((p, 6, 1))], -1)] * m)  # (mP, 6, 3)
+    path = swing_path(np.concatenate([feet[rows, swing], np.zeros((p, 3, 1))], -1),
+                      np.concatenate([new, np.zeros((p, 3, 1))], -1), gait)  # (P, K, 3, 3) fmt: skip
+    for q in range(1, m):
+        ground[rows + q * p, swing] = path[:, q - 1]
+    s = np.repeat(np.arange(m) / k, p)
+    centre = np.concatenate([s[:, None] * np.concatenate([t1] * m), np.full((m * p, 1), hip)], -1)
+    yaw = s * np.concatenate([yaw1] * m)
+    rel = ground - centre[:, None]
+    feet_body = np.concatenate([rotate2(rel[..., :2], -yaw[:, None]), rel[..., 2:]], -1)
+    sol = ik_leg(robot, body_to_leg(robot, feet_body))
+    out = (~feasible_leg(robot, sol)[p:]).sum(-1) * CLEAR_SAMPLES  # ((m - 1) P,)
+    pts = leg_points(robot, feet_body, sol)
+    a = np.stack([pts[k] for k in ("u1", "knee", "u2", "u3")], 2)  # (mP, 6, 4, 3)
+    b = np.stack([pts[k] for k in ("knee", "foot", "s2", "s3")], 2)
+    along = a[..., None, :] + np.linspace(0.0, 1.0, CLEAR_SAMPLES)[:, None] * (b - a)[..., None, :]
+    angle = np.linspace(0.0, 2 * np.pi, RIM_POINTS, endpoint=False)
+    rim = np.stack([cfg.body_radius * np.cos(angle), cfg.body_radius * np.sin(angle),
+                    np.full(RIM_POINTS, -cfg.body_below_hips)], -1)  # fmt: skip
+    body = np.concatenate([along.reshape(m * p, -1, 3), np.broadcast_to(rim, (m * p, RIM_POINTS, 3))], 1)
+    xy = rotate2(body[..., :2], yaw[:, None]) + centre[:, None, :2]
+    size = tall_height.shape[-1]
+    ij = np.rint((xy - (-(size / 2 - 0.5) * FINE_RES)) / FINE_RES).astype(int)
+    on_map = ((ij >= 0) & (ij < size)).all(-1)
+    ij = np.clip(ij, 0, size - 1)
+    h = np.concatenate([tall_height] * m)[np.arange(m * p)[:, None], ij[..., 0], ij[..., 1]]
+    touch = (on_map & (body[..., 2] + hip - cfg.actuator_radius < h)).reshape(m, p, -1)
+    out = out + (touch[1:] & ~touch[0]).sum(-1).ravel()
+    return out.reshape(m - 1, p).sum(0)

@@ -9,12 +9,9 @@ import numpy as np
 import torch
 from torch import nn
 
-from hexsandbox.controllers.footholds import LOW_KNEE, FootholdCells
-from hexsandbox.core.obs import FINE_SIZE, HEIGHT_MAP_SIZE, OBS_SIZE, OBS_SLICES
+from hexsandbox.controllers.footholds import APPROACH, LOW_KNEE, FootholdCells, stance_choice
+from hexsandbox.core.obs import FINE_CELLS, FINE_SIZE, HEIGHT_MAP_SIZE, OBS_SIZE, OBS_SLICES
 from hexsandbox.core.robot import load_robot
-from hexsandbox.world.gait import segments_cross
-from hexsandbox.world.heightmap import cell_centers
-from hexsandbox.world.step import NEIGHBOURS
 
 # Fixed observation scaling, so that the networks see values of order 1: the scale of each slice
 # [1/unit]. Heights: low obstacles 0.1 m -> 0.2, tall ones 0.5-1.5 m -> 1-3. Feet: the reference
@@ -166,11 +163,7 @@ class CellActor(nn.Module):
         super().__init__()
         _scaling_buffers(self, obs_offset, obs_scale, low_gain)
         self.cells = FootholdCells(margin_cells, tall_cells, spacing, leg_check)
-        self.cell_centres = torch.as_tensor(cell_centers()[0].reshape(1, -1, 2), dtype=torch.float32)
-        robot = load_robot()
-        self.nominal = torch.tensor(robot.reference_feet[:, :2], dtype=torch.float32)  # centroid 0
-        self.hips = torch.tensor(robot.hips[:, :2], dtype=torch.float32)
-        self.neighbours_ij = torch.as_tensor(np.array(NEIGHBOURS).T)
+        self.robot = load_robot()
         k = self.cells.index.shape[-1]
         self.encoder = nn.Sequential(
             nn.Conv2d(1, 8, 4, stride=2, padding=1), nn.ReLU(),  # 26 x 26
@@ -213,93 +206,69 @@ class CellActor(nn.Module):
         return (weights[..., None] * chosen).sum(2)
 
     def stable_footholds(
-        self, obs: torch.Tensor, scores: torch.Tensor, feasible: torch.Tensor
-    ) -> torch.Tensor:
+        self, obs: torch.Tensor, scores: torch.Tensor, feasible: torch.Tensor,
+        near: tuple[torch.Tensor, torch.Tensor] | None = None,
+    ) -> torch.Tensor:  # fmt: skip
         """``(B, 3, 2)`` [m]: the three legs' footholds chosen together, so that the robot stands.
 
-        Each leg's :data:`TOP` best allowed candidates (refined as in :meth:`footholds`) make
-        ``TOP ** 3`` combinations; the one with the highest total score is taken among those whose
-        body target -- the centroid of the six feet after the step, which is where the gait's 2-D fit
-        of the nominal stance puts the body (the nominal stance's centroid is the body's origin) --
-        lies at least :data:`STABILITY_MARGIN` inside both support triangles: the feet standing
-        during the step, and the new footholds, which stand during the next. With none such, the
-        per-leg best (:meth:`footholds`). Training fits the per-leg scores; this is how they are read.
-        """
+        Each leg offers its :data:`TOP` best allowed candidates (refined as in :meth:`footholds`) and
+        two more: within :data:`~hexsandbox.controllers.footholds.APPROACH` of the target, the
+        allowed candidate nearest to where the foot would land if the body moved straight onto
+        the target; and stepping in place (where the foot stands), which counts only when no
+        combination of the others passes. The combination is then picked by the world's
+        stance rules, a check of the legs and body against the map's tall obstacles, and the step
+        that reaches the target first where one does
+        (:func:`hexsandbox.controllers.footholds.stance_choice`, ``robot_contacts``). Stepping in place
+        keeps the last step's stance, whose body target the last step checked against both support
+        triangles, so some combination passes whenever the last step's did: the robot never has to
+        take a step it cannot stand on. With none passing, the per-leg best (:meth:`footholds`).
+        Training fits the per-leg scores; this is how they are read. ``near``: the mask's
+        :meth:`FootholdCells.near` of ``obs``, if at hand."""
         b = len(obs)
+        geometry = self.cells.geometry
+        phase = geometry.phase(obs)
         masked = scores.masked_fill(~feasible, -1e9)
         top, idx = masked.topk(TOP, -1)  # (B, 3, T)
-        near = self.cells.neighbours[idx]  # (B, 3, T, 9)
-        weights = torch.softmax(masked[:, :, None, :].expand(-1, -1, TOP, -1).gather(3, near), -1)
-        points = self.cells.points[self.cells.geometry.phase(obs)]  # (B, 3, K, 2)
+        block = self.cells.neighbours[idx]  # (B, 3, T, 9)
+        weights = torch.softmax(masked[:, :, None, :].expand(-1, -1, TOP, -1).gather(3, block), -1)
+        points = self.cells.points[phase]  # (B, 3, K, 2)
         chosen = (
             points[:, :, None]
             .expand(-1, -1, TOP, -1, -1)
-            .gather(3, near[..., None].expand(-1, -1, -1, -1, 2))
+            .gather(3, block[..., None].expand(-1, -1, -1, -1, 2))
         )
-        feet = (weights[..., None] * chosen).sum(3)  # (B, 3, T, 2)
-        t = torch.arange(TOP)
-        combo = torch.stack(torch.meshgrid(t, t, t, indexing="ij"), -1).reshape(-1, 3)  # (C, 3)
-        legs = torch.arange(3)
-        swing = feet[:, legs, combo]  # (B, C, 3, 2)
-        total = top[:, legs, combo].sum(-1)  # (B, C)
-        stance = self.cells.geometry.stance_feet(obs)  # (B, 3, 2)
-        centre = (stance.sum(1)[:, None] + swing.sum(2)) / 6.0  # (B, C, 2)
-        ok = _inside(centre, stance[:, None].expand_as(swing)) & _inside(centre, swing)
-        ok = ok & (top[:, legs, combo] > -1e8).all(-1)  # refused candidates never
-        ok = ok & self._safe_stance(obs, swing, centre)
-        # The body keeps BODY_CLEARANCE from the tall obstacles' cells where it can; where it cannot,
-        # the combination that comes closest to it.
-        tall = obs[:, :FINE_SIZE] > LOW_KNEE  # (B, 1600)
-        d = torch.cdist(centre, self.cell_centres.expand(b, -1, -1))  # (B, C, 1600)
-        clearance = d.masked_fill(~tall[:, None, :], float("inf")).min(-1).values
-        total = total - 1e3 * (BODY_CLEARANCE - clearance).clamp_min(0.0)
-        best = total.masked_fill(~ok, float("-inf")).argmax(-1)  # (B,)
-        stable = swing[torch.arange(b), best]
-        return torch.where(ok.any(-1)[:, None, None], stable, self.footholds(obs, scores, feasible))
-
-    def _safe_stance(self, obs: torch.Tensor, swing: torch.Tensor, centre: torch.Tensor) -> torch.Tensor:
-        """``(B, C)`` bool: the stance after the step (the swing legs on ``swing (B, C, 3, 2)``) has no
-        two feet closer than :data:`MIN_FOOT_DISTANCE` and no neighbouring legs' hip-to-foot lines
-        crossing in the body's end pose (the 2-D fit: ``centre`` and the fit's yaw), as the world checks."""
-        b, c = swing.shape[:2]
-        feet = obs[:, OBS_SLICES["feet"]].reshape(b, 1, 6, 2).expand(-1, c, -1, -1).clone()
-        legs = self.cells.geometry.swing[self.cells.geometry.phase(obs)]  # (B, 3)
-        feet.scatter_(2, legs[:, None, :, None].expand(-1, c, -1, 2), swing)
-        rel = feet - centre[:, :, None, :]
-        h = torch.einsum("ki,bckj->bcij", self.nominal, rel)  # (B, C, 2, 2)
-        yaw = torch.atan2(h[..., 0, 1] - h[..., 1, 0], h[..., 0, 0] + h[..., 1, 1])
-        cos, sin = torch.cos(yaw)[..., None], torch.sin(yaw)[..., None]
-        end = torch.stack([cos * rel[..., 0] + sin * rel[..., 1], -sin * rel[..., 0] + cos * rel[..., 1]], -1)
-        d = (feet[:, :, :, None] - feet[:, :, None, :]).norm(dim=-1) + 1e9 * torch.eye(6)
-        i, j = self.neighbours_ij
-        hips = self.hips
-        crossing = segments_cross(hips[i], end[:, :, i], hips[j], end[:, :, j]).any(-1)
-        return (d.amin((-1, -2)) >= MIN_FOOT_DISTANCE) & ~crossing
+        best = (weights[..., None] * chosen).sum(3)  # (B, 3, T, 2)
+        feet = obs[:, OBS_SLICES["feet"]].reshape(b, 6, 2)
+        swing = geometry.swing[phase]  # (B, 3)
+        standing = feet.gather(1, swing[..., None].expand(-1, -1, 2))  # (B, 3, 2) the swing feet now
+        # Toward the target, when it is near: each leg's allowed candidate nearest to where the foot
+        # would go if the body moved straight onto the target (the swing feet move twice the body).
+        goal = obs[:, OBS_SLICES["goal"]]
+        d2 = (points - (standing + 2.0 * goal[:, None])[:, :, None]).square().sum(-1)
+        toward = points.gather(2, d2.masked_fill(~feasible, torch.inf).argmin(-1)[..., None, None]
+                               .expand(-1, -1, 1, 2))[:, :, 0]  # fmt: skip
+        near_goal = (goal.norm(dim=-1) <= APPROACH)[:, None].expand(-1, 3)
+        candidates = torch.cat([best, toward[:, :, None], standing[:, :, None]], 2)  # (B, 3, T + 2, 2)
+        extra = torch.stack([torch.where(near_goal, 0.0, -torch.inf),
+                             torch.full_like(toward[..., 0], IN_PLACE)], -1)  # fmt: skip
+        total = torch.cat([top.masked_fill(top < -1e8, -torch.inf), extra], -1)
+        tall = obs[:, :FINE_SIZE].reshape(b, FINE_CELLS, FINE_CELLS) > LOW_KNEE
+        guarded = self.cells.guarded(obs).reshape(b, 1, self.cells.size, self.cells.size)
+        tall_height = torch.nn.functional.max_pool2d(guarded * (guarded > LOW_KNEE), 3, stride=1, padding=1)
+        chosen, ok = stance_choice(feet.double().numpy(), swing.numpy(), candidates.double().numpy(),
+                                   total.double().numpy(), tall.numpy(), self.robot,
+                                   tall_height[:, 0].double().numpy(),
+                                   goal=goal.double().numpy())  # fmt: skip
+        stable = torch.as_tensor(chosen, dtype=torch.float32)
+        if ok.all():
+            return stable
+        return torch.where(torch.as_tensor(ok)[:, None, None], stable, self.footholds(obs, scores, feasible))
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        scores, feasible = self.scores(obs), self.feasible(obs)
-        return self.cells.to_action(obs, self.stable_footholds(obs, scores, feasible))
+        near = self.cells.near(obs)
+        scores, feasible = self.scores(obs), self.cells.feasible(obs, near)
+        return self.cells.to_action(obs, self.stable_footholds(obs, scores, feasible, near))
 
 
-TOP = 6  # candidates per leg that CellActor.stable_footholds combines (6^3 = 216 combinations)
-BODY_CLEARANCE = 0.95  # [m] from the body target to the nearest tall obstacle's cell, where it can be
-STABILITY_MARGIN = 0.05  # [m] the body target's least distance inside a support triangle's edges
-
-
-MIN_FOOT_DISTANCE = 0.17  # [m] the world's 0.15 m and 2 cm to spare
-
-
-def _inside(point: torch.Tensor, triangle: torch.Tensor) -> torch.Tensor:
-    """``(...)`` bool: ``point (..., 2)`` lies at least :data:`STABILITY_MARGIN` inside
-    ``triangle (..., 3, 2)``."""
-    a, b, c = triangle.unbind(-2)
-    area = (b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (
-        c[..., 0] - a[..., 0]
-    )
-    sign = torch.where(area >= 0, 1.0, -1.0)
-    inside = torch.ones(point.shape[:-1], dtype=torch.bool)
-    for p, q in ((a, b), (b, c), (c, a)):
-        edge = q - p
-        cross = edge[..., 0] * (point[..., 1] - p[..., 1]) - edge[..., 1] * (point[..., 0] - p[..., 0])
-        inside &= sign * cross / edge.norm(dim=-1).clamp_min(1e-9) >= STABILITY_MARGIN
-    return inside
+TOP = 4  # candidates per leg that CellActor.stable_footholds combines, besides two more
+IN_PLACE = -2e6  # the score of stepping in place: far below any candidate's (only when none passes)
