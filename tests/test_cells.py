@@ -191,3 +191,29 @@ def test_the_robot_check_counts_contacts_with_tall_obstacles_on_the_swing_path()
     i, j = (round((v - first) / FINE_RES) for v in (x, y))
     height[0, i - 1 : i + 2, j - 1 : j + 2] = 0.6
     assert robot_contacts(feet, swing, new, height, robot, WorldConfig())[0] > 0
+
+
+def test_the_robot_check_never_prefers_a_stance_it_did_not_check(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Where every checked stance touches, the one with the fewest contacts is taken, never one the
+    check did not look at (which would have no contacts counted against it)."""
+    from hexsandbox.controllers import footholds
+
+    p = 3
+    combo = np.stack(np.meshgrid(*(np.arange(p),) * 3, indexing="ij"), -1).reshape(-1, 3)
+    passed = np.linspace(100.0, 0.0, len(combo))[None].copy()  # the first combination scores best
+    looked: list[np.ndarray] = []
+
+    def contacts(feet: np.ndarray, swing: np.ndarray, new: np.ndarray, *rest: object) -> np.ndarray:
+        looked.append(new[:, 0, 0].copy())
+        return np.where(new[:, 0, 0] == 6.0, 1, 2)  # combination 6 touches least
+
+    monkeypatch.setattr(footholds, "robot_contacts", contacts)
+    new = np.zeros((1, len(combo), 3, 2))
+    new[0, :, 0, 0] = np.arange(len(combo))  # combination k's first foothold x = k
+    footholds._check_robot(passed, combo, p, np.zeros((1, 6, 2)), np.zeros((1, 3), int), new,
+                           np.zeros((1, 8, 8)), load_robot(), None)  # fmt: skip
+    # The 4 best (0-3) touch; then the best one's variants with legs in place (candidate 2): 0, 2,
+    # 6, 8, 18, 20, 24, 26. Combinations 4 and 5 score higher than 6 but were never checked.
+    assert sorted(set(np.concatenate(looked).astype(int))) == [0, 1, 2, 3, 6, 8, 18, 20, 24, 26]
+    assert int(passed[0].argmax()) == 6
+    assert np.isinf(passed[0, [4, 5, 7]]).all()

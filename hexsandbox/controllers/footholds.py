@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-from scipy.ndimage import distance_transform_edt
+from scipy.ndimage import distance_transform_edt, maximum_filter
 
 from hexsandbox.core.maps import LOW_HEIGHTS
 from hexsandbox.core.obs import (
@@ -334,33 +334,32 @@ def _check_robot(
 ) -> None:  # fmt: skip
     """The robot check of :func:`stance_choice`, in place on ``passed (B, C)`` (the combinations'
     totals, ``-inf`` for those that failed): first the :data:`CLEAR_COMBINATIONS` best; where all of
-    them touch, the best one's variants with some of its legs stepping in place (candidate
-    ``p - 1``). Each checked combination loses :data:`CONTACT_WEIGHT` per contact
-    (:func:`robot_contacts`)."""
-    b = len(passed)
+    them touch, also the best one's variants with some of its legs stepping in place (candidate
+    ``p - 1``). Where any was checked, only the checked ones stay, each less :data:`CONTACT_WEIGHT`
+    per contact (:func:`robot_contacts`): the fewest contacts first, then the score."""
+    b, c = passed.shape
     rows = np.arange(b)
     order = np.argsort(-passed, -1)[:, :CLEAR_COMBINATIONS]  # (B, R)
     legs = np.stack(np.meshgrid(*([0, 1],) * 3, indexing="ij"), -1).reshape(-1, 3)  # 8 variants
-    todo = np.ones(b, dtype=bool)
+    count = np.full((b, c), -1)  # contacts of the checked combinations, -1: not checked
     for stage in (0, 1):
         if stage == 0:
             w, k = np.repeat(rows, order.shape[1]), order.ravel()
         else:
+            todo = np.isfinite(passed[rows, order[:, 0]]) & ~(count == 0).any(-1)
+            if not todo.any():
+                break
             top = combo[order[todo, 0]]  # (b', 3) the best one's candidates
             variant = np.where(legs == 0, top[:, None], p - 1)  # (b', 8, 3)
             w = np.repeat(rows[todo], len(legs))
             k = (variant[..., 0] * p * p + variant[..., 1] * p + variant[..., 2]).ravel()
-        keep = np.isfinite(passed[w, k])
+        keep = np.isfinite(passed[w, k]) & (count[w, k] < 0)
         w, k = w[keep], k[keep]
-        if not len(w):
-            return
-        contacts = robot_contacts(feet[w], swing[w], new[w, k], tall_height[w], robot, world)
-        passed[w, k] -= CONTACT_WEIGHT * contacts  # the fewest contacts first, then the score
-        todo = np.ones(b, dtype=bool)
-        todo[w[contacts == 0]] = False
-        todo &= np.isfinite(passed[rows, order[:, 0]])
-        if not todo.any():
-            return
+        if len(w):
+            count[w, k] = robot_contacts(feet[w], swing[w], new[w, k], tall_height[w], robot, world)
+    checked = count >= 0
+    passed[:] = np.where(checked.any(-1, keepdims=True),
+                         np.where(checked, passed - CONTACT_WEIGHT * count, -np.inf), passed)  # fmt: skip
 
 
 def _tall_distance(tall: np.ndarray, world: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -389,20 +388,21 @@ def robot_contacts(
     cfg: WorldConfig,
 ) -> np.ndarray:  # fmt: skip
     """``(P,)`` int: how far a step is from keeping the robot clear of the tall obstacles and every
-    leg within its workspace at each of its waypoints, as far as the height map shows them:
-    the number of the robot's sample points that touch an obstacle then but not now, and
-    :data:`CLEAR_SAMPLES` for each leg out of its workspace (0: clear).
+    leg within its workspace at each of its waypoints, as far as the height map shows them: the
+    number of the robot's sample points that touch an obstacle, and :data:`CLEAR_SAMPLES` for each
+    leg out of its workspace (0: clear).
 
     ``feet (P, 6, 2)``: the feet now (BCS of the step's start); ``swing (P, 3)``: the swing legs;
     ``new (P, 3, 2)``: their footholds; ``tall_height (P, S, S)``: the tall obstacles' heights of the
-    padded fine map (0 elsewhere), dilated by a cell (0.05 m: more than the actuators' 0.04 m
-    radius). The body follows the gait's plan (uniformly to the 2-D fit of the nominal stance, at
-    the hips' height), the stance feet stay, the swing feet follow the gait's rectangles. At each
-    pose the legs' IK gives the four capsules of each leg (``leg_points``), sampled at
-    :data:`CLEAR_SAMPLES` points, and the body's rim (:data:`RIM_POINTS`); a point less than the
-    actuators' radius above the obstacle height of the cell it lies over touches it. The grid is
-    coarse beside the robot's parts, so a point may touch in the robot's pose now, which the world
-    found clear: such points count only where they did not touch at the start."""
+    padded fine map (0 elsewhere). The body follows the gait's plan (uniformly to the 2-D fit of the
+    nominal stance, at the hips' height), the stance feet stay, the swing feet follow the gait's
+    rectangles. At each pose the legs' IK gives the four capsules of each leg (``leg_points``),
+    sampled at :data:`CLEAR_SAMPLES` points, and the body's rim (:data:`RIM_POINTS`). A point less
+    than the actuators' radius above the obstacle height of its own cell touches it; so does one
+    over a neighbouring cell's obstacle (the map dilated by a cell: 0.05 m, more than the actuators'
+    0.04 m radius) where it was not so in the robot's pose now, which the world found clear: the
+    grid is too coarse to tell, beside the robot's parts, a near miss from a touch, so what counts
+    there is coming nearer."""
     p = len(feet)
     rows = np.arange(p)[:, None]
     after = feet.copy()
@@ -439,7 +439,10 @@ def robot_contacts(
     ij = np.rint((xy - (-(size / 2 - 0.5) * FINE_RES)) / FINE_RES).astype(int)
     on_map = ((ij >= 0) & (ij < size)).all(-1)
     ij = np.clip(ij, 0, size - 1)
-    h = np.concatenate([tall_height] * m)[np.arange(m * p)[:, None], ij[..., 0], ij[..., 1]]
-    touch = (on_map & (body[..., 2] + hip - cfg.actuator_radius < h)).reshape(m, p, -1)
-    out = out + (touch[1:] & ~touch[0]).sum(-1).ravel()
+    low = body[..., 2] + hip - cfg.actuator_radius  # (mP, points) the parts' lowest reach
+    touch = []
+    for heights in (tall_height, maximum_filter(tall_height, size=(1, 3, 3))):
+        h = np.concatenate([heights] * m)[np.arange(m * p)[:, None], ij[..., 0], ij[..., 1]]
+        touch.append((on_map & (h > 0.0) & (low < h)).reshape(m, p, -1))
+    out = out + (touch[0][1:] | (touch[1][1:] & ~touch[1][0])).sum(-1).ravel()
     return out.reshape(m - 1, p).sum(0)

@@ -254,7 +254,7 @@ class CellActor(nn.Module):
         total = torch.cat([top.masked_fill(top < -1e8, -torch.inf), extra], -1)
         tall = obs[:, :FINE_SIZE].reshape(b, FINE_CELLS, FINE_CELLS) > LOW_KNEE
         guarded = self.cells.guarded(obs).reshape(b, 1, self.cells.size, self.cells.size)
-        tall_height = torch.nn.functional.max_pool2d(guarded * (guarded > LOW_KNEE), 3, stride=1, padding=1)
+        tall_height = guarded * (guarded > LOW_KNEE)
         chosen, ok = stance_choice(feet.double().numpy(), swing.numpy(), candidates.double().numpy(),
                                    total.double().numpy(), tall.numpy(), self.robot,
                                    tall_height[:, 0].double().numpy(),
