@@ -441,8 +441,9 @@ def robot_contacts(
     ij = np.clip(ij, 0, size - 1)
     low = body[..., 2] + hip - cfg.actuator_radius  # (mP, points) the parts' lowest reach
     touch = []
+    world = (np.arange(m * p) % p)[:, None]  # the row of each pose's observation
     for heights in (tall_height, maximum_filter(tall_height, size=(1, 3, 3))):
-        h = np.concatenate([heights] * m)[np.arange(m * p)[:, None], ij[..., 0], ij[..., 1]]
+        h = heights[world, ij[..., 0], ij[..., 1]]
         touch.append((on_map & (h > 0.0) & (low < h)).reshape(m, p, -1))
     out = out + (touch[0][1:] | (touch[1][1:] & ~touch[1][0])).sum(-1).ravel()
     return out.reshape(m - 1, p).sum(0)
