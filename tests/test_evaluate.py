@@ -151,3 +151,19 @@ def test_crossings_count_the_low_obstacles_the_body_passed_over() -> None:
     after = np.array([[1.1, 0.1, 0.5], [0.9, 0.0, 0.5], [3.1, 0.0, 0.5], [1.1, 2.0, 0.5]])
     # across the low wall; short of it; across the tall one (not a step over); past its end
     assert _crossed(obstacles, before, after).tolist() == [0, -1, -1, -1]
+
+
+def test_held_out_maps_are_family_maps_neither_the_suite_nor_training_validation_holds() -> None:
+    from hexsandbox.core.families import family_of
+    from hexsandbox.evaluation.evaluate import resolve_maps
+    from hexsandbox.evaluation.suite import HELD_OUT_EPISODES, HELD_OUT_SKIP, held_out_maps, validation_maps
+
+    held = held_out_maps()
+    names = [m.name for m in held]
+    assert len(held) == HELD_OUT_EPISODES and len(set(names)) == len(names)
+    assert {family_of(m) for m in held} == set(FAMILIES)
+    assert not set(names) & {m.name for m in suite_maps()}
+    assert not set(names) & {m.name for m in validation_maps(HELD_OUT_SKIP)}  # what runs validate on
+    assert [m.name for m in resolve_maps(["held-out"], None, 0, 0.08)] == names
+    with pytest.raises(ValueError, match="stand alone"):
+        resolve_maps(["held-out", "wall_gap"], None, 0, 0.08)

@@ -59,7 +59,7 @@ from hexsandbox.core.maps import LOW_HEIGHTS, Map, builtin_map, builtin_map_name
 from hexsandbox.core.robot import load_robot, swing_legs
 from hexsandbox.env import EnvConfig, NavCore
 from hexsandbox.evaluation.physics_metrics import PHYSICS_KEYS, EpisodeMeasures, physics_metrics
-from hexsandbox.evaluation.suite import suite_maps
+from hexsandbox.evaluation.suite import held_out_maps, suite_maps
 from hexsandbox.evaluation.topview import EpisodeRecord, plot_topview
 from hexsandbox.world import geometry
 from hexsandbox.world.obstacles import Obstacles
@@ -380,7 +380,8 @@ def _record(ep: _Running, core: NavCore, w: int, clash: str | None) -> EpisodeRe
 
 def resolve_maps(specs: Sequence[str], episodes: int | None, seed: int, density: float) -> list[Map]:
     """The maps named on the command line: ``["random"]`` (``episodes`` fresh random maps drawn
-    from ``seed``), ``["suite"]`` (the standard suite), or built-in map names and map files."""
+    from ``seed``), ``["suite"]`` (the standard suite), ``["held-out"]`` (the held-out family maps,
+    ``hexsandbox.evaluation.suite.held_out_maps``), or built-in map names and map files."""
     specs = list(specs)
     if specs == ["random"]:
         n = episodes or DEFAULT_RANDOM_EPISODES
@@ -388,8 +389,10 @@ def resolve_maps(specs: Sequence[str], episodes: int | None, seed: int, density:
         return [random_map(int(s), density=density) for s in seeds]
     if specs == ["suite"]:
         return suite_maps(episodes)
-    if {"random", "suite"} & set(specs):
-        raise ValueError(f"--maps: 'random' and 'suite' stand alone, not among other maps: {specs}")
+    if specs == ["held-out"]:
+        return held_out_maps()
+    if {"random", "suite", "held-out"} & set(specs):
+        raise ValueError(f"--maps: 'random', 'suite' and 'held-out' stand alone, not among others: {specs}")
     names = builtin_map_names()
     return [builtin_map(s) if s in names else load_map(s) for s in specs]
 
@@ -462,7 +465,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         nargs="+",
         default=["suite"],
         metavar="MAP",
-        help="'random', 'suite' (the standard suite, default), or built-in names / map files",
+        help="'random', 'suite' (the standard suite, default), 'held-out' (54 family maps no training "
+        "run validates on, where runs are compared), or built-in names / map files",
     )
     parser.add_argument("--episodes", type=int, help="episodes to run (default: one per map; 20 for random)")
     parser.add_argument("--seed", type=int, default=0, help="seeds random maps and random targets")

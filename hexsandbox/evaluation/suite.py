@@ -14,7 +14,9 @@ The hand-made maps come first, then the families interleaved (family 0 seed 1000
 1000, ..., family 0 seed 1001, ...), so that even a short run (``suite_maps(13)``) tests every
 skill and every family; the full suite is ``len(HANDMADE) + len(FAMILIES) * len(SUITE_SEEDS)`` =
 4 + 9 x 12 = 112 maps. :func:`validation_maps` draws from the same families with the seeds
-:data:`VALIDATION_SEED` on (5000, 5001, ...), disjoint from the suite's.
+:data:`VALIDATION_SEED` on (5000, 5001, ...), disjoint from the suite's; :func:`held_out_maps` are
+validation maps past those a training run validates on, where runs and readings are compared
+(``hexsandbox eval --maps held-out``).
 """
 
 from __future__ import annotations
@@ -79,3 +81,17 @@ def validation_maps(episodes: int) -> list[Map]:
         raise ValueError(f"validation_maps: episodes must be >= 1, got {episodes}")
     n = len(FAMILIES)
     return [family_map(FAMILIES[k % n], VALIDATION_SEED + k // n) for k in range(episodes)]
+
+
+HELD_OUT_SKIP = 36  # validation maps training runs use (eval_episodes: 32 by default, the cells preset 27)
+HELD_OUT_EPISODES = 54  # held-out maps: 6 per family
+
+
+def held_out_maps() -> list[Map]:
+    """The :data:`HELD_OUT_EPISODES` maps on which training runs, checkpoints and the reading of a
+    policy are compared: ``validation_maps(HELD_OUT_SKIP + HELD_OUT_EPISODES)[HELD_OUT_SKIP:]``,
+    family maps of validation seeds past those runs validate on (the first ``eval_episodes`` of
+    :func:`validation_maps`: 27 for the ``cells`` preset, 32 by default; only the ``dagger``
+    preset's 48 reach into them) and that the suite does not hold, so choosing on them tunes
+    nothing to either."""
+    return validation_maps(HELD_OUT_SKIP + HELD_OUT_EPISODES)[HELD_OUT_SKIP:]
