@@ -141,9 +141,11 @@ class CellActor(nn.Module):
     :meth:`FootholdCells.feasible`) are masked out; a candidate's foothold is refined to the
     score-weighted mean of it and its allowed neighbours (a 3 x 3 block), so footholds are not
     restricted to cell centres. The three legs are then read together
-    (:meth:`stable_footholds`): the best-scoring combination of each leg's top candidates that the
-    robot can stand on. Masking is part of the network, in training as in use: it is how the
-    network places its feet, not a rule applied afterwards.
+    (:meth:`stable_footholds`): of each leg's top candidates (and stepping in place, and near the
+    target a step onto it), the combination the robot can stand on and walk through without its
+    legs or body meeting the tall obstacles the map shows, best-scoring first. Masking is part of
+    the network, in training as in use: it is how the network places its feet, not a rule applied
+    afterwards; the joint reading is fixed geometry, used only in acting.
 
     ``scores`` and ``feasible`` serve training (cross-entropy against the teacher's footholds);
     ``forward`` gives actions ``(B, 6)`` in [-1, 1] like :class:`Actor`.
