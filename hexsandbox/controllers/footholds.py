@@ -188,7 +188,7 @@ class FootholdCells:
         the middle legs reach, is never taken for bare ground."""
         return obs.index_select(1, self.source)
 
-    def near(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def _near(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``(B, 52 * 52)`` bool twice: the padded cells within ``margin_cells`` of a cell holding any
         obstacle, and within ``tall_cells`` of a tall obstacle's (square blocks: max-pool dilations)."""
         b = len(obs)
@@ -199,50 +199,27 @@ class FootholdCells:
             out.append(near.reshape(b, -1) > 0.5)
         return out[0], out[1]
 
-    def _crowded(self, obs: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
-        """``(B, 3, P)`` bool: the points ``(B, 3, P, 2)`` closer than ``spacing`` to a standing foot."""
-        stance = self.geometry.stance_feet(obs)  # (B, 3, 2)
-        gap = (points[:, :, :, None, :] - stance[:, None, None, :, :]).square().sum(-1).min(-1).values
-        return gap < self.spacing**2
-
-    def feasible(
-        self, obs: torch.Tensor, near: tuple[torch.Tensor, torch.Tensor] | None = None
-    ) -> torch.Tensor:
+    def feasible(self, obs: torch.Tensor) -> torch.Tensor:
         """``(B, 3, K)`` bool: the candidates each swing leg may land on. A leg with none left keeps
-        those the tall obstacles allow, and with none of those, all of them. ``near``: :meth:`near`
-        of ``obs``, if at hand."""
+        those the tall obstacles allow, and with none of those, all of them."""
         b = len(obs)
         phase = self.geometry.phase(obs)
         index = self.index[phase].reshape(b, -1)  # (B, 3K)
-        near = near if near is not None else self.near(obs)
-        hit = [m.gather(1, index).reshape(b, 3, -1) for m in near]
+        hit = [m.gather(1, index).reshape(b, 3, -1) for m in self._near(obs)]
         if self.leg_check:
             hm = self.guarded(obs).reshape(b, 1, self.size, self.size)
             tall = torch.nn.functional.max_pool2d((hm > LOW_KNEE).float(), 3, stride=1, padding=1)
             line = self.leg_line[phase].reshape(b, -1)  # (B, 3K S)
             crossed = tall.reshape(b, -1).gather(1, line).reshape(b, 3, -1, len(LEG_SAMPLES)) > 0.5
             hit[1] = hit[1] | crossed.any(-1)
-        crowded = self._crowded(obs, self.points[phase])
+        stance = self.geometry.stance_feet(obs)  # (B, 3, 2)
+        points = self.points[phase]  # (B, 3, K, 2)
+        gap = (points[:, :, :, None, :] - stance[:, None, None, :, :]).square().sum(-1).min(-1).values
+        crowded = gap < self.spacing**2
         ok = ~(hit[0] | hit[1] | crowded)
         ok_tall = ~(hit[1] | crowded)
         ok = torch.where(ok.any(-1, keepdim=True), ok, ok_tall)
         return torch.where(ok.any(-1, keepdim=True), ok, torch.ones_like(ok))
-
-    def allowed(
-        self, obs: torch.Tensor, points: torch.Tensor, near: tuple[torch.Tensor, torch.Tensor] | None = None
-    ) -> torch.Tensor:
-        """``(B, 3, P)`` bool: whether the mask of :meth:`feasible` allows the swing footholds ``points
-        (B, 3, P, 2)`` [m] (BCS, anywhere): the margins of the cell each lies in, and the spacing (no
-        leg check, no fallback). Points off the padded map are refused. ``near`` as for
-        :meth:`feasible`."""
-        b = len(obs)
-        first = -(self.size / 2 - 0.5) * FINE_RES
-        ij = torch.round((points - first) / FINE_RES).long()  # (B, 3, P, 2)
-        on_map = ((ij >= 0) & (ij < self.size)).all(-1)
-        flat = (ij[..., 0] * self.size + ij[..., 1]).clamp(0, self.size**2 - 1).reshape(b, -1)
-        near = near if near is not None else self.near(obs)
-        hit = [m.gather(1, flat).reshape(on_map.shape) for m in near]
-        return on_map & ~(hit[0] | hit[1] | self._crowded(obs, points))
 
     def to_action(self, obs: torch.Tensor, footholds: torch.Tensor) -> torch.Tensor:
         """Actions ``(B, 6)`` of swing footholds ``(B, 3, 2)`` [m] (clipped to the action range)."""
@@ -342,6 +319,7 @@ def _check_robot(
     order = np.argsort(-passed, -1)[:, :CLEAR_COMBINATIONS]  # (B, R)
     legs = np.stack(np.meshgrid(*([0, 1],) * 3, indexing="ij"), -1).reshape(-1, 3)  # 8 variants
     count = np.full((b, c), -1)  # contacts of the checked combinations, -1: not checked
+    dilated = maximum_filter(tall_height, size=(1, 3, 3))  # once per observation, for both stages
     for stage in (0, 1):
         if stage == 0:
             w, k = np.repeat(rows, order.shape[1]), order.ravel()
@@ -352,27 +330,28 @@ def _check_robot(
             top = combo[order[todo, 0]]  # (b', 3) the best one's candidates
             variant = np.where(legs == 0, top[:, None], p - 1)  # (b', 8, 3)
             w = np.repeat(rows[todo], len(legs))
-            k = (variant[..., 0] * p * p + variant[..., 1] * p + variant[..., 2]).ravel()
+            k = np.ravel_multi_index(tuple(np.moveaxis(variant, -1, 0)), (p, p, p)).ravel()  # as combo
         keep = np.isfinite(passed[w, k]) & (count[w, k] < 0)
         w, k = w[keep], k[keep]
         if len(w):
-            count[w, k] = robot_contacts(feet[w], swing[w], new[w, k], tall_height[w], robot, world)
+            count[w, k] = robot_contacts(feet[w], swing[w], new[w, k], tall_height[w], robot, world,
+                                         dilated[w])  # fmt: skip
     checked = count >= 0
     passed[:] = np.where(checked.any(-1, keepdims=True),
                          np.where(checked, passed - CONTACT_WEIGHT * count, -np.inf), passed)  # fmt: skip
 
 
-def _tall_distance(tall: np.ndarray, world: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """``(P,)`` [m]: from each point ``(P, 2)`` (BCS) of observation ``world (P,)`` to the nearest tall
+def _tall_distance(tall: np.ndarray, row: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """``(P,)`` [m]: from each point ``(P, 2)`` (BCS) of observation ``row (P,)`` to the nearest tall
     cell's centre of its fine map (``tall (B, 40, 40)``), read off a Euclidean distance transform at
     the point's cell (``inf`` without tall cells)."""
     half = FINE_CELLS * FINE_RES / 2
     ij = np.clip(np.floor((points + half) / FINE_RES).astype(int), 0, FINE_CELLS - 1)
     out = np.full(len(points), np.inf)
-    for v in np.unique(world):
+    for v in np.unique(row):
         if tall[v].any():
             field = distance_transform_edt(~tall[v]) * FINE_RES
-            at = world == v
+            at = row == v
             out[at] = field[ij[at, 0], ij[at, 1]]
     return out
 
@@ -385,7 +364,7 @@ CONTACT_WEIGHT = 1e12  # score per contact point: far more than any score (lexic
 
 def robot_contacts(
     feet: np.ndarray, swing: np.ndarray, new: np.ndarray, tall_height: np.ndarray, robot: Robot,
-    cfg: WorldConfig,
+    cfg: WorldConfig, dilated: np.ndarray | None = None,
 ) -> np.ndarray:  # fmt: skip
     """``(P,)`` int: how far a step is from keeping the robot clear of the tall obstacles and every
     leg within its workspace at each of its waypoints, as far as the height map shows them: the
@@ -402,24 +381,23 @@ def robot_contacts(
     over a neighbouring cell's obstacle (the map dilated by a cell: 0.05 m, more than the actuators'
     0.04 m radius) where it was not so in the robot's pose now, which the world found clear: the
     grid is too coarse to tell, beside the robot's parts, a near miss from a touch, so what counts
-    there is coming nearer."""
+    there is coming nearer. ``dilated``: that dilation of ``tall_height``, if at hand."""
     p = len(feet)
     rows = np.arange(p)[:, None]
     after = feet.copy()
     after[rows, swing] = new
     t1, yaw1 = fit_planar(robot.reference_feet[:, :2], after)
-    hip = cfg.gait.hip_height
+    gait = cfg.gait
+    hip = gait.hip_height
     # The step's waypoints (the world's: ``gait.swing_path`` and the body's uniform path), and the
     # pose now, at once, P rows each: the feet in the world (the start's BCS) and the body.
-    gait = cfg.gait
-    k = gait.waypoints
-    m = k + 1
+    m = gait.waypoints + 1
     ground = np.concatenate([np.concatenate([feet, np.zeros((p, 6, 1))], -1)] * m)  # (mP, 6, 3)
     path = swing_path(np.concatenate([feet[rows, swing], np.zeros((p, 3, 1))], -1),
                       np.concatenate([new, np.zeros((p, 3, 1))], -1), gait)  # (P, K, 3, 3) fmt: skip
     for q in range(1, m):
         ground[rows + q * p, swing] = path[:, q - 1]
-    s = np.repeat(np.arange(m) / k, p)
+    s = np.repeat(np.arange(m) / gait.waypoints, p)
     centre = np.concatenate([s[:, None] * np.concatenate([t1] * m), np.full((m * p, 1), hip)], -1)
     yaw = s * np.concatenate([yaw1] * m)
     rel = ground - centre[:, None]
@@ -441,9 +419,11 @@ def robot_contacts(
     ij = np.clip(ij, 0, size - 1)
     low = body[..., 2] + hip - cfg.actuator_radius  # (mP, points) the parts' lowest reach
     touch = []
-    world = (np.arange(m * p) % p)[:, None]  # the row of each pose's observation
-    for heights in (tall_height, maximum_filter(tall_height, size=(1, 3, 3))):
-        h = heights[world, ij[..., 0], ij[..., 1]]
+    row = (np.arange(m * p) % p)[:, None]  # each pose's step
+    if dilated is None:
+        dilated = maximum_filter(tall_height, size=(1, 3, 3))
+    for heights in (tall_height, dilated):
+        h = heights[row, ij[..., 0], ij[..., 1]]
         touch.append((on_map & (h > 0.0) & (low < h)).reshape(m, p, -1))
     out = out + (touch[0][1:] | (touch[1][1:] & ~touch[1][0])).sum(-1).ravel()
     return out.reshape(m - 1, p).sum(0)

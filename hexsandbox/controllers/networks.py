@@ -200,46 +200,43 @@ class CellActor(nn.Module):
     def footholds(self, obs: torch.Tensor, scores: torch.Tensor, feasible: torch.Tensor) -> torch.Tensor:
         """``(B, 3, 2)`` [m]: the best allowed candidate of each leg, refined over its allowed neighbours."""
         masked = scores.masked_fill(~feasible, -1e9)
-        best = masked.argmax(-1)  # (B, 3)
-        near = self.cells.neighbours[best]  # (B, 3, 9)
-        weights = torch.softmax(masked.gather(2, near), -1)  # a refused neighbour gets weight 0
+        return self._refined(obs, masked, masked.argmax(-1, keepdim=True))[:, :, 0]
+
+    def _refined(self, obs: torch.Tensor, masked: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+        """``(B, 3, T, 2)`` [m]: the candidates ``idx (B, 3, T)`` of each leg, each refined to the
+        score-weighted mean of it and its neighbours (``masked (B, 3, K)``: the scores, refused ones
+        -1e9, which gives them weight 0)."""
+        block = self.cells.neighbours[idx]  # (B, 3, T, 9)
+        t = idx.shape[-1]
+        weights = torch.softmax(masked[:, :, None, :].expand(-1, -1, t, -1).gather(3, block), -1)
         points = self.cells.points[self.cells.geometry.phase(obs)]  # (B, 3, K, 2)
-        chosen = points.gather(2, near[..., None].expand(-1, -1, -1, 2))  # (B, 3, 9, 2)
-        return (weights[..., None] * chosen).sum(2)
+        block_xy = block[..., None].expand(-1, -1, -1, -1, 2)
+        chosen = points[:, :, None].expand(-1, -1, t, -1, -1).gather(3, block_xy)  # (B, 3, T, 9, 2)
+        return (weights[..., None] * chosen).sum(3)
 
     def stable_footholds(
-        self, obs: torch.Tensor, scores: torch.Tensor, feasible: torch.Tensor,
-        near: tuple[torch.Tensor, torch.Tensor] | None = None,
-    ) -> torch.Tensor:  # fmt: skip
+        self, obs: torch.Tensor, scores: torch.Tensor, feasible: torch.Tensor
+    ) -> torch.Tensor:
         """``(B, 3, 2)`` [m]: the three legs' footholds chosen together, so that the robot stands.
 
         Each leg offers its :data:`TOP` best allowed candidates (refined as in :meth:`footholds`) and
         two more: within :data:`~hexsandbox.controllers.footholds.APPROACH` of the target, the
         allowed candidate nearest to where the foot would land if the body moved straight onto
         the target; and stepping in place (where the foot stands), which counts only when no
-        combination of the others passes. The combination is then picked by the world's
-        stance rules, a check of the legs and body against the map's tall obstacles, and the step
-        that reaches the target first where one does
-        (:func:`hexsandbox.controllers.footholds.stance_choice`, ``robot_contacts``). Stepping in place
-        keeps the last step's stance, whose body target the last step checked against both support
-        triangles, so some combination passes whenever the last step's did: the robot never has to
-        take a step it cannot stand on. With none passing, the per-leg best (:meth:`footholds`).
-        Training fits the per-leg scores; this is how they are read. ``near``: the mask's
-        :meth:`FootholdCells.near` of ``obs``, if at hand."""
+        combination of the others passes. The combination is then picked by the world's stance
+        rules, a check of the legs and body against the map's tall obstacles, and near the target
+        the body's end nearest to it (:func:`hexsandbox.controllers.footholds.stance_choice`,
+        ``robot_contacts``). Stepping in place keeps the last step's stance, whose body target the
+        last step checked against both support triangles, so some combination passes whenever the
+        last step's did. With none passing, the per-leg best (:meth:`footholds`).
+        Training fits the per-leg scores; this is how they are read."""
         b = len(obs)
         geometry = self.cells.geometry
         phase = geometry.phase(obs)
         masked = scores.masked_fill(~feasible, -1e9)
         top, idx = masked.topk(TOP, -1)  # (B, 3, T)
-        block = self.cells.neighbours[idx]  # (B, 3, T, 9)
-        weights = torch.softmax(masked[:, :, None, :].expand(-1, -1, TOP, -1).gather(3, block), -1)
+        best = self._refined(obs, masked, idx)  # (B, 3, T, 2)
         points = self.cells.points[phase]  # (B, 3, K, 2)
-        chosen = (
-            points[:, :, None]
-            .expand(-1, -1, TOP, -1, -1)
-            .gather(3, block[..., None].expand(-1, -1, -1, -1, 2))
-        )
-        best = (weights[..., None] * chosen).sum(3)  # (B, 3, T, 2)
         feet = obs[:, OBS_SLICES["feet"]].reshape(b, 6, 2)
         swing = geometry.swing[phase]  # (B, 3)
         standing = feet.gather(1, swing[..., None].expand(-1, -1, 2))  # (B, 3, 2) the swing feet now
@@ -267,9 +264,8 @@ class CellActor(nn.Module):
         return torch.where(torch.as_tensor(ok)[:, None, None], stable, self.footholds(obs, scores, feasible))
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        near = self.cells.near(obs)
-        scores, feasible = self.scores(obs), self.cells.feasible(obs, near)
-        return self.cells.to_action(obs, self.stable_footholds(obs, scores, feasible, near))
+        scores, feasible = self.scores(obs), self.feasible(obs)
+        return self.cells.to_action(obs, self.stable_footholds(obs, scores, feasible))
 
 
 TOP = 4  # candidates per leg that CellActor.stable_footholds combines, besides two more
