@@ -7,6 +7,8 @@ term (``hexsandbox.learning.ddpg.FootholdTerm``). Torch tensors, batched over ob
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import torch
 from scipy.ndimage import distance_transform_edt, maximum_filter
@@ -27,6 +29,7 @@ from hexsandbox.world.gait import fit_planar, rotate2, segments_cross, stability
 from hexsandbox.world.heightmap import cell_centers
 from hexsandbox.world.step import NEIGHBOURS, WorldConfig
 
+PHASE = OBS_SLICES["phase"].start  # the observation's phase entry
 LOW_KNEE = LOW_HEIGHTS[1]  # [m] the tallest low obstacle (stepped over); taller ones are walked round
 
 
@@ -45,8 +48,9 @@ class FootholdGeometry:
     def __init__(self, robot: Robot | None = None) -> None:
         robot = robot or load_robot()
         groups = [swing_legs(np.array([p]))[0] for p in (0, 1)]
-        self.nominal = torch.as_tensor(np.stack([robot.reference_feet[g, :2] for g in groups]),
-                                       dtype=torch.float32)  # (phase, 3, 2) fmt: skip
+        self.nominal = torch.as_tensor(
+            np.stack([robot.reference_feet[g, :2] for g in groups]), dtype=torch.float32
+        )  # (phase, 3, 2) fmt: skip
         self.swing = torch.as_tensor(np.stack(groups))  # (phase, 3) the legs that swing
         self.stance = torch.as_tensor(np.stack([groups[1], groups[0]]))  # (phase, 3) the legs that stay
         self.stance_mean = torch.as_tensor(robot.reference_feet[:, :2].mean(0), dtype=torch.float32)
@@ -59,21 +63,30 @@ class FootholdGeometry:
 
     @staticmethod
     def phase(obs: torch.Tensor) -> torch.Tensor:
-        """``(B,)`` long: the tripod group that swings next (0: A, 1: B)."""
-        return obs[:, OBS_SLICES["phase"]].round().long().clamp(0, 1)[:, 0]
+        """``(B,)`` long: the tripod group that swings next (0: A, 1: B; the observation's phase
+        rounded, as the world writes 0 or 1)."""
+        return (obs[:, PHASE] > 0.5).long()
 
-    def stance_feet(self, obs: torch.Tensor) -> torch.Tensor:
-        """``(B, 3, 2)`` [m]: the feet that stand during the next step, where they are (BCS)."""
+    def stance_feet(self, obs: torch.Tensor, phase: torch.Tensor | None = None) -> torch.Tensor:
+        """``(B, 3, 2)`` [m]: the feet that stand during the next step, where they are (BCS).
+        ``phase``: :meth:`phase` of ``obs``, if at hand (so for the other methods)."""
+        phase = self.phase(obs) if phase is None else phase
         feet = obs[:, OBS_SLICES["feet"]].reshape(-1, 6, 2)
-        return feet.gather(1, self.stance[self.phase(obs)][..., None].expand(-1, -1, 2))
+        return feet.gather(1, self.stance[phase][..., None].expand(-1, -1, 2))
 
-    def footholds(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+    def footholds(
+        self, obs: torch.Tensor, action: torch.Tensor, phase: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """The swing footholds ``(B, 3, 2)`` in BCS [m] (as ``hexsandbox.core.obs.action_to_footholds``)."""
-        return self.nominal[self.phase(obs)] + action.clamp(-1.0, 1.0).reshape(-1, 3, 2) * self.scale
+        phase = self.phase(obs) if phase is None else phase
+        return self.nominal[phase] + action.clamp(-1.0, 1.0).reshape(-1, 3, 2) * self.scale
 
-    def to_action(self, obs: torch.Tensor, footholds: torch.Tensor) -> torch.Tensor:
+    def to_action(
+        self, obs: torch.Tensor, footholds: torch.Tensor, phase: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """Inverse of :meth:`footholds`: actions ``(B, 6)``, clipped to [-1, 1]."""
-        return ((footholds - self.nominal[self.phase(obs)]) / self.scale).clamp(-1.0, 1.0).reshape(-1, 6)
+        phase = self.phase(obs) if phase is None else phase
+        return ((footholds - self.nominal[phase]) / self.scale).clamp(-1.0, 1.0).reshape(-1, 6)
 
     def clearance(self, obs: torch.Tensor, footholds: torch.Tensor, above: float = 0.0) -> torch.Tensor:
         """``(B, K)`` [m]: each of the footholds ``(B, K, 2)``' signed distance to the obstacles
@@ -188,31 +201,33 @@ class FootholdCells:
         the middle legs reach, is never taken for bare ground."""
         return obs.index_select(1, self.source)
 
-    def _near(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def _near(self, hm: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``(B, 52 * 52)`` bool twice: the padded cells within ``margin_cells`` of a cell holding any
-        obstacle, and within ``tall_cells`` of a tall obstacle's (square blocks: max-pool dilations)."""
-        b = len(obs)
-        hm = self.guarded(obs).reshape(b, 1, self.size, self.size)
+        obstacle, and within ``tall_cells`` of a tall obstacle's (square blocks: max-pool dilations,
+        one row and one column pass each), of the :meth:`guarded` maps ``hm (B, 1, 52, 52)``."""
         out = []
         for above, r in ((0.0, self.margin_cells), (LOW_KNEE, self.tall_cells)):
-            near = torch.nn.functional.max_pool2d((hm > above).float(), 2 * r + 1, stride=1, padding=r)
-            out.append(near.reshape(b, -1) > 0.5)
+            near = (hm > above).float()
+            if r > 0:
+                near = torch.nn.functional.max_pool2d(near, (1, 2 * r + 1), stride=1, padding=(0, r))
+                near = torch.nn.functional.max_pool2d(near, (2 * r + 1, 1), stride=1, padding=(r, 0))
+            out.append(near.reshape(len(hm), -1) > 0.5)
         return out[0], out[1]
 
-    def feasible(self, obs: torch.Tensor) -> torch.Tensor:
+    def feasible(self, obs: torch.Tensor, phase: torch.Tensor | None = None) -> torch.Tensor:
         """``(B, 3, K)`` bool: the candidates each swing leg may land on. A leg with none left keeps
         those the tall obstacles allow, and with none of those, all of them."""
         b = len(obs)
-        phase = self.geometry.phase(obs)
+        phase = self.geometry.phase(obs) if phase is None else phase
         index = self.index[phase].reshape(b, -1)  # (B, 3K)
-        hit = [m.gather(1, index).reshape(b, 3, -1) for m in self._near(obs)]
+        hm = self.guarded(obs).reshape(b, 1, self.size, self.size)
+        hit = [m.gather(1, index).reshape(b, 3, -1) for m in self._near(hm)]
         if self.leg_check:
-            hm = self.guarded(obs).reshape(b, 1, self.size, self.size)
             tall = torch.nn.functional.max_pool2d((hm > LOW_KNEE).float(), 3, stride=1, padding=1)
             line = self.leg_line[phase].reshape(b, -1)  # (B, 3K S)
             crossed = tall.reshape(b, -1).gather(1, line).reshape(b, 3, -1, len(LEG_SAMPLES)) > 0.5
             hit[1] = hit[1] | crossed.any(-1)
-        stance = self.geometry.stance_feet(obs)  # (B, 3, 2)
+        stance = self.geometry.stance_feet(obs, phase)  # (B, 3, 2)
         points = self.points[phase]  # (B, 3, K, 2)
         gap = (points[:, :, :, None, :] - stance[:, None, None, :, :]).square().sum(-1).min(-1).values
         crowded = gap < self.spacing**2
@@ -221,9 +236,11 @@ class FootholdCells:
         ok = torch.where(ok.any(-1, keepdim=True), ok, ok_tall)
         return torch.where(ok.any(-1, keepdim=True), ok, torch.ones_like(ok))
 
-    def to_action(self, obs: torch.Tensor, footholds: torch.Tensor) -> torch.Tensor:
+    def to_action(
+        self, obs: torch.Tensor, footholds: torch.Tensor, phase: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """Actions ``(B, 6)`` of swing footholds ``(B, 3, 2)`` [m] (clipped to the action range)."""
-        return self.geometry.to_action(obs, footholds)
+        return self.geometry.to_action(obs, footholds, phase)
 
 
 # --- the stance after a step --------------------------------------------------------------------
@@ -264,7 +281,7 @@ def stance_choice(
     world = world or WorldConfig()
     b, _, p, _ = candidates.shape
     rows = np.arange(b)
-    combo = np.stack(np.meshgrid(*(np.arange(p),) * 3, indexing="ij"), -1).reshape(-1, 3)  # (C, 3)
+    combo = _combinations(p)  # (C, 3)
     c = len(combo)
     legs = np.arange(3)
     new = candidates[:, legs, combo]  # (B, C, 3, 2)
@@ -305,31 +322,43 @@ def stance_choice(
     return new[rows, best], np.isfinite(passed).any(-1)
 
 
+@functools.cache
+def _combinations(p: int) -> np.ndarray:
+    """``(p ** 3, 3)``: every choice of one of ``p`` candidates for each of three legs (the first
+    leg's slowest)."""
+    out = np.stack(np.meshgrid(*(np.arange(p),) * 3, indexing="ij"), -1).reshape(-1, 3)
+    out.flags.writeable = False
+    return out
+
+
 def _check_robot(
     passed: np.ndarray, combo: np.ndarray, p: int, feet: np.ndarray, swing: np.ndarray, new: np.ndarray,
     tall_height: np.ndarray, robot: Robot, world: WorldConfig,
 ) -> None:  # fmt: skip
     """The robot check of :func:`stance_choice`, in place on ``passed (B, C)`` (the combinations'
-    totals, ``-inf`` for those that failed): first the :data:`CLEAR_COMBINATIONS` best; where all of
-    them touch, also the best one's variants with some of its legs stepping in place (candidate
-    ``p - 1``). Where any was checked, only the checked ones stay, each less :data:`CONTACT_WEIGHT`
-    per contact (:func:`robot_contacts`): the fewest contacts first, then the score."""
+    totals, ``-inf`` for those that failed): the :data:`CLEAR_COMBINATIONS` best (the best first,
+    the others only where it touches, since a clear best is taken anyway); where all of them touch,
+    also the best one's variants with some of its legs stepping in place (candidate ``p - 1``).
+    Where any was checked, only the checked ones stay, each less :data:`CONTACT_WEIGHT` per contact
+    (:func:`robot_contacts`): the fewest contacts first, then the score."""
     b, c = passed.shape
     rows = np.arange(b)
     order = np.argsort(-passed, -1)[:, :CLEAR_COMBINATIONS]  # (B, R)
-    legs = np.stack(np.meshgrid(*([0, 1],) * 3, indexing="ij"), -1).reshape(-1, 3)  # 8 variants
     count = np.full((b, c), -1)  # contacts of the checked combinations, -1: not checked
-    dilated = maximum_filter(tall_height, size=(1, 3, 3))  # once per observation, for both stages
-    for stage in (0, 1):
-        if stage == 0:
-            w, k = np.repeat(rows, order.shape[1]), order.ravel()
+    # Once per observation for all stages (and only where some obstacle is tall).
+    dilated = maximum_filter(tall_height, size=(1, 3, 3)) if tall_height.any() else tall_height
+    for stage in range(3):
+        todo = np.isfinite(passed[rows, order[:, 0]]) & ~(count == 0).any(-1)
+        if not todo.any():
+            break
+        if stage == 0:  # the best
+            w, k = rows[todo], order[todo, 0]
+        elif stage == 1:  # the next best
+            w, k = np.repeat(rows[todo], order.shape[1] - 1), order[todo, 1:].ravel()
         else:
-            todo = np.isfinite(passed[rows, order[:, 0]]) & ~(count == 0).any(-1)
-            if not todo.any():
-                break
             top = combo[order[todo, 0]]  # (b', 3) the best one's candidates
-            variant = np.where(legs == 0, top[:, None], p - 1)  # (b', 8, 3)
-            w = np.repeat(rows[todo], len(legs))
+            variant = np.where(_combinations(2) == 0, top[:, None], p - 1)  # (b', 8, 3): 1 steps in place
+            w = np.repeat(rows[todo], len(variant[0]))
             k = np.ravel_multi_index(tuple(np.moveaxis(variant, -1, 0)), (p, p, p)).ravel()  # as combo
         keep = np.isfinite(passed[w, k]) & (count[w, k] < 0)
         w, k = w[keep], k[keep]
@@ -360,6 +389,16 @@ CLEAR_SAMPLES = 10  # points along each of a leg's four capsules where the robot
 RIM_POINTS = 16  # points round the body's rim where it looks
 CLEAR_COMBINATIONS = 4  # the best-scoring stances the robot check looks at first
 CONTACT_WEIGHT = 1e12  # score per contact point: far more than any score (lexicographic)
+_SAMPLE_FRACTIONS = np.linspace(0.0, 1.0, CLEAR_SAMPLES)[:, None]  # along a capsule, (CLEAR_SAMPLES, 1)
+
+
+@functools.cache
+def _rim(radius: float, below_hips: float) -> np.ndarray:
+    """``(RIM_POINTS, 3)``: the points round the body's rim (BCS) where the robot check looks."""
+    angle = np.linspace(0.0, 2 * np.pi, RIM_POINTS, endpoint=False)
+    out = np.stack([radius * np.cos(angle), radius * np.sin(angle), np.full(RIM_POINTS, -below_hips)], -1)
+    out.flags.writeable = False
+    return out
 
 
 def robot_contacts(
@@ -393,8 +432,11 @@ def robot_contacts(
     # pose now, at once, P rows each: the feet in the world (the start's BCS) and the body.
     m = gait.waypoints + 1
     ground = np.concatenate([np.concatenate([feet, np.zeros((p, 6, 1))], -1)] * m)  # (mP, 6, 3)
-    path = swing_path(np.concatenate([feet[rows, swing], np.zeros((p, 3, 1))], -1),
-                      np.concatenate([new, np.zeros((p, 3, 1))], -1), gait)  # (P, K, 3, 3) fmt: skip
+    path = swing_path(
+        np.concatenate([feet[rows, swing], np.zeros((p, 3, 1))], -1),
+        np.concatenate([new, np.zeros((p, 3, 1))], -1),
+        gait,
+    )  # (P, K, 3, 3) fmt: skip
     for q in range(1, m):
         ground[rows + q * p, swing] = path[:, q - 1]
     s = np.repeat(np.arange(m) / gait.waypoints, p)
@@ -404,18 +446,19 @@ def robot_contacts(
     feet_body = np.concatenate([rotate2(rel[..., :2], -yaw[:, None]), rel[..., 2:]], -1)
     sol = ik_leg(robot, body_to_leg(robot, feet_body))
     out = (~feasible_leg(robot, sol)[p:]).sum(-1) * CLEAR_SAMPLES  # ((m - 1) P,)
+    if not tall_height.any():  # nothing the parts could touch
+        return out.reshape(m - 1, p).sum(0)
     pts = leg_points(robot, feet_body, sol)
     a = np.stack([pts[k] for k in ("u1", "knee", "u2", "u3")], 2)  # (mP, 6, 4, 3)
     b = np.stack([pts[k] for k in ("knee", "foot", "s2", "s3")], 2)
-    along = a[..., None, :] + np.linspace(0.0, 1.0, CLEAR_SAMPLES)[:, None] * (b - a)[..., None, :]
-    angle = np.linspace(0.0, 2 * np.pi, RIM_POINTS, endpoint=False)
-    rim = np.stack([cfg.body_radius * np.cos(angle), cfg.body_radius * np.sin(angle),
-                    np.full(RIM_POINTS, -cfg.body_below_hips)], -1)  # fmt: skip
+    along = a[..., None, :] + _SAMPLE_FRACTIONS * (b - a)[..., None, :]
+    rim = _rim(cfg.body_radius, cfg.body_below_hips)
     body = np.concatenate([along.reshape(m * p, -1, 3), np.broadcast_to(rim, (m * p, RIM_POINTS, 3))], 1)
     xy = rotate2(body[..., :2], yaw[:, None]) + centre[:, None, :2]
     size = tall_height.shape[-1]
     ij = np.rint((xy - (-(size / 2 - 0.5) * FINE_RES)) / FINE_RES).astype(int)
-    on_map = ((ij >= 0) & (ij < size)).all(-1)
+    i, j = ij[..., 0], ij[..., 1]
+    on_map = (i >= 0) & (i < size) & (j >= 0) & (j < size)
     ij = np.clip(ij, 0, size - 1)
     low = body[..., 2] + hip - cfg.actuator_radius  # (mP, points) the parts' lowest reach
     touch = []

@@ -37,8 +37,6 @@ def obs_scaling() -> tuple[np.ndarray, np.ndarray]:
     return offset, scale
 
 
-
-
 def _scaling_buffers(module: nn.Module, offset: np.ndarray, scale: np.ndarray, low_gain: float) -> None:
     module.register_buffer("obs_offset", torch.as_tensor(offset, dtype=torch.float32))
     module.register_buffer("obs_scale", torch.as_tensor(scale, dtype=torch.float32))
@@ -178,44 +176,56 @@ class CellActor(nn.Module):
         self.local = mlp(25, (16,), 1)  # the 5 x 5 cells round a candidate -> its local score
         self.log_width = nn.Parameter(torch.tensor(float(np.log(0.1))))  # of the aim's score [m]
 
-    def scores(self, obs: torch.Tensor) -> torch.Tensor:
-        """``(B, 3, K)``: each swing leg's score of each candidate (before masking)."""
+    def scores(self, obs: torch.Tensor, phase: torch.Tensor | None = None) -> torch.Tensor:
+        """``(B, 3, K)``: each swing leg's score of each candidate (before masking). ``phase``: the
+        observations' (``FootholdGeometry.phase``), if at hand (so for the other methods)."""
+        phase = self.cells.geometry.phase(obs) if phase is None else phase
         x = scaled(self, obs)
         b, size = len(obs), self.cells.size
         fine = self.cells.padded(x)  # (B, 52 * 52)
         features = self.encoder(fine.reshape(b, 1, size, size))
         out = self.head(torch.cat([features, x[:, FINE_SIZE:]], -1))
         free, aim = out[:, :-6].reshape(b, 3, -1), torch.tanh(out[:, -6:])
-        phase = self.cells.geometry.phase(obs)
-        target = self.cells.geometry.footholds(obs, aim)  # (B, 3, 2) where the head aims each foot
+        target = self.cells.geometry.footholds(obs, aim, phase)  # (B, 3, 2) where the head aims each foot
         d2 = (self.cells.points[phase] - target[:, :, None, :]).square().sum(-1)
         patches = self.cells.patches[phase]  # (B, 3, K, 25)
         local = self.local(fine.gather(1, patches.reshape(b, -1)).reshape(*patches.shape))[..., 0]
         return free + local - d2 / (2 * torch.exp(2 * self.log_width))
 
-    def feasible(self, obs: torch.Tensor) -> torch.Tensor:
+    def feasible(self, obs: torch.Tensor, phase: torch.Tensor | None = None) -> torch.Tensor:
         """``(B, 3, K)`` bool: the candidates the observation allows (:meth:`FootholdCells.feasible`)."""
-        return self.cells.feasible(obs)
+        return self.cells.feasible(obs, phase)
 
-    def footholds(self, obs: torch.Tensor, scores: torch.Tensor, feasible: torch.Tensor) -> torch.Tensor:
+    def footholds(
+        self,
+        obs: torch.Tensor,
+        scores: torch.Tensor,
+        feasible: torch.Tensor,
+        phase: torch.Tensor | None = None,
+    ) -> torch.Tensor:
         """``(B, 3, 2)`` [m]: the best allowed candidate of each leg, refined over its allowed neighbours."""
+        phase = self.cells.geometry.phase(obs) if phase is None else phase
         masked = scores.masked_fill(~feasible, -1e9)
-        return self._refined(obs, masked, masked.argmax(-1, keepdim=True))[:, :, 0]
+        return self._refined(phase, masked, masked.argmax(-1, keepdim=True))[:, :, 0]
 
-    def _refined(self, obs: torch.Tensor, masked: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    def _refined(self, phase: torch.Tensor, masked: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
         """``(B, 3, T, 2)`` [m]: the candidates ``idx (B, 3, T)`` of each leg, each refined to the
         score-weighted mean of it and its neighbours (``masked (B, 3, K)``: the scores, refused ones
         -1e9, which gives them weight 0)."""
         block = self.cells.neighbours[idx]  # (B, 3, T, 9)
         t = idx.shape[-1]
         weights = torch.softmax(masked[:, :, None, :].expand(-1, -1, t, -1).gather(3, block), -1)
-        points = self.cells.points[self.cells.geometry.phase(obs)]  # (B, 3, K, 2)
+        points = self.cells.points[phase]  # (B, 3, K, 2)
         block_xy = block[..., None].expand(-1, -1, -1, -1, 2)
         chosen = points[:, :, None].expand(-1, -1, t, -1, -1).gather(3, block_xy)  # (B, 3, T, 9, 2)
         return (weights[..., None] * chosen).sum(3)
 
     def stable_footholds(
-        self, obs: torch.Tensor, scores: torch.Tensor, feasible: torch.Tensor
+        self,
+        obs: torch.Tensor,
+        scores: torch.Tensor,
+        feasible: torch.Tensor,
+        phase: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """``(B, 3, 2)`` [m]: the three legs' footholds chosen together, so that the robot stands.
 
@@ -232,10 +242,10 @@ class CellActor(nn.Module):
         Training fits the per-leg scores; this is how they are read."""
         b = len(obs)
         geometry = self.cells.geometry
-        phase = geometry.phase(obs)
+        phase = geometry.phase(obs) if phase is None else phase
         masked = scores.masked_fill(~feasible, -1e9)
         top, idx = masked.topk(TOP, -1)  # (B, 3, T)
-        best = self._refined(obs, masked, idx)  # (B, 3, T, 2)
+        best = self._refined(phase, masked, idx)  # (B, 3, T, 2)
         points = self.cells.points[phase]  # (B, 3, K, 2)
         feet = obs[:, OBS_SLICES["feet"]].reshape(b, 6, 2)
         swing = geometry.swing[phase]  # (B, 3)
@@ -261,11 +271,13 @@ class CellActor(nn.Module):
         stable = torch.as_tensor(chosen, dtype=torch.float32)
         if ok.all():
             return stable
-        return torch.where(torch.as_tensor(ok)[:, None, None], stable, self.footholds(obs, scores, feasible))
+        per_leg = self.footholds(obs, scores, feasible, phase)
+        return torch.where(torch.as_tensor(ok)[:, None, None], stable, per_leg)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        scores, feasible = self.scores(obs), self.feasible(obs)
-        return self.cells.to_action(obs, self.stable_footholds(obs, scores, feasible))
+        phase = self.cells.geometry.phase(obs)
+        scores, feasible = self.scores(obs, phase), self.feasible(obs, phase)
+        return self.cells.to_action(obs, self.stable_footholds(obs, scores, feasible, phase), phase)
 
 
 TOP = 4  # candidates per leg that CellActor.stable_footholds combines, besides two more
