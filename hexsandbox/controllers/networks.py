@@ -246,28 +246,32 @@ class CellActor(nn.Module):
         masked = scores.masked_fill(~feasible, -1e9)
         top, idx = masked.topk(TOP, -1)  # (B, 3, T)
         best = self._refined(phase, masked, idx)  # (B, 3, T, 2)
-        points = self.cells.points[phase]  # (B, 3, K, 2)
-        feet = obs[:, OBS_SLICES["feet"]].reshape(b, 6, 2)
-        swing = geometry.swing[phase]  # (B, 3)
-        standing = feet.gather(1, swing[..., None].expand(-1, -1, 2))  # (B, 3, 2) the swing feet now
+        # The rest in numpy (float32 as the network's, float64 for the stance rules): at one robot a
+        # step is a few hundred small operations, and numpy's cost less than torch's.
+        o, rows = obs.detach().numpy(), np.arange(b)[:, None]
+        points = self.cells.points.numpy()[phase.numpy()]  # (B, 3, K, 2)
+        feet = o[:, OBS_SLICES["feet"]].reshape(b, 6, 2)
+        swing = geometry.swing.numpy()[phase.numpy()]  # (B, 3)
+        standing = feet[rows, swing]  # (B, 3, 2) the swing feet now
         # Toward the target, when it is near: each leg's allowed candidate nearest to where the foot
         # would go if the body moved straight onto the target (the swing feet move twice the body).
-        goal = obs[:, OBS_SLICES["goal"]]
-        d2 = (points - (standing + 2.0 * goal[:, None])[:, :, None]).square().sum(-1)
-        toward = points.gather(2, d2.masked_fill(~feasible, torch.inf).argmin(-1)[..., None, None]
-                               .expand(-1, -1, 1, 2))[:, :, 0]  # fmt: skip
-        near_goal = (goal.norm(dim=-1) <= APPROACH)[:, None].expand(-1, 3)
-        candidates = torch.cat([best, toward[:, :, None], standing[:, :, None]], 2)  # (B, 3, T + 2, 2)
-        extra = torch.stack([torch.where(near_goal, 0.0, -torch.inf),
-                             torch.full_like(toward[..., 0], IN_PLACE)], -1)  # fmt: skip
-        total = torch.cat([top.masked_fill(top < -1e8, -torch.inf), extra], -1)
-        tall = obs[:, :FINE_SIZE].reshape(b, FINE_CELLS, FINE_CELLS) > LOW_KNEE
-        guarded = self.cells.guarded(obs).reshape(b, 1, self.cells.size, self.cells.size)
-        tall_height = guarded * (guarded > LOW_KNEE)
-        chosen, ok = stance_choice(feet.double().numpy(), swing.numpy(), candidates.double().numpy(),
-                                   total.double().numpy(), tall.numpy(), self.robot,
-                                   tall_height[:, 0].double().numpy(),
-                                   goal=goal.double().numpy())  # fmt: skip
+        goal = o[:, OBS_SLICES["goal"]]
+        allowed = feasible.numpy()
+        d2 = np.square(points - (standing + 2.0 * goal[:, None])[:, :, None]).sum(-1)
+        toward = points[rows, np.arange(3), np.where(allowed, d2, np.inf).argmin(-1)]  # (B, 3, 2)
+        near_goal = np.linalg.norm(goal, axis=-1) <= APPROACH
+        candidates = np.concatenate(
+            [best.numpy(), toward[:, :, None], standing[:, :, None]], 2
+        )  # (B, 3, T + 2, 2)
+        top = top.double().numpy()
+        total = np.concatenate([np.where(top < -1e8, -np.inf, top),
+                                np.broadcast_to(np.where(near_goal, 0.0, -np.inf)[:, None, None], (b, 3, 1)),
+                                np.full((b, 3, 1), IN_PLACE)], -1)  # fmt: skip
+        tall = o[:, :FINE_SIZE].reshape(b, FINE_CELLS, FINE_CELLS) > LOW_KNEE
+        guarded = self.cells.guarded(obs).numpy().reshape(b, self.cells.size, self.cells.size)
+        tall_height = np.where(guarded > LOW_KNEE, guarded, 0.0)
+        chosen, ok = stance_choice(feet.astype(np.float64), swing, candidates.astype(np.float64), total, tall,
+                                   self.robot, tall_height, goal=goal.astype(np.float64))  # fmt: skip
         stable = torch.as_tensor(chosen, dtype=torch.float32)
         if ok.all():
             return stable

@@ -142,7 +142,7 @@ def stability_margin(com_xy: np.ndarray, tri: np.ndarray) -> np.ndarray:
     """Signed distance ``(N,)`` from the COM's ground projection ``(N, 2)`` to the edges of the
     stance triangle ``(N, 3, 2)``: positive inside [m]."""
     a = tri
-    b = np.roll(tri, -1, axis=1)
+    b = tri[:, [1, 2, 0]]  # each corner's next one
     edge = b - a
     # Orientation of the triangle, so that 'inside' is positive whichever way it winds.
     area2 = edge[:, 0, 0] * edge[:, 1, 1] - edge[:, 0, 1] * edge[:, 1, 0]
