@@ -193,6 +193,37 @@ def test_the_robot_check_counts_contacts_with_tall_obstacles_on_the_swing_path()
     assert robot_contacts(feet, swing, new, height, robot, WorldConfig())[0] > 0
 
 
+def test_the_robot_check_counts_coming_nearer_to_a_tall_obstacle_beside_the_robot() -> None:
+    """Beside the robot's parts the grid cannot tell a near miss from a touch: a point that comes
+    within NEAR_DISTANCE of a tall cell counts where it comes nearer than it stands now, and not
+    where it keeps its distance."""
+    from hexsandbox.controllers.footholds import NEAR_DISTANCE, robot_contacts
+    from hexsandbox.world.step import WorldConfig
+
+    robot = load_robot()
+    feet = robot.reference_feet[None, :, :2].astype(np.float64)
+    swing = swing_legs(np.array([0]))
+    cells = FootholdCells(1, 3, 0.18)
+    first = -(cells.size / 2 - 0.5) * FINE_RES
+    foot = feet[0, swing[0, 0]]
+    height = np.zeros((1, cells.size, cells.size))
+    # a tall column of cells just ahead of the first swing foot: its nearest cell centre 0.075 m
+    # ahead of the foot, within NEAR_DISTANCE, but the foot's own cell bare
+    i, j = (round((v - first) / FINE_RES) for v in foot)
+    centre_i = first + FINE_RES * i
+    gap = centre_i + 2 * FINE_RES - foot[0]  # from the foot to the centre of the cell two ahead
+    assert FINE_RES < gap < NEAR_DISTANCE + FINE_RES
+    height[0, i + 2 :, j - 1 : j + 2] = 0.8
+    stay = feet[:, swing[0]].copy()  # stepping in place: nothing comes nearer than now
+    assert robot_contacts(feet, swing, stay, height, robot, WorldConfig())[0] == 0
+    ahead = stay.copy()
+    ahead[0, 0, 0] += 0.03  # the first swing foot 3 cm nearer, still in a bare cell
+    assert robot_contacts(feet, swing, ahead, height, robot, WorldConfig())[0] > 0
+    back = stay.copy()
+    back[0, 0, 0] -= 0.03  # 3 cm away from it
+    assert robot_contacts(feet, swing, back, height, robot, WorldConfig())[0] == 0
+
+
 def test_the_robot_check_never_prefers_a_stance_it_did_not_check(monkeypatch: pytest.MonkeyPatch) -> None:
     """Where every checked stance touches, the one with the fewest contacts is taken, never one the
     check did not look at (which would have no contacts counted against it)."""

@@ -386,7 +386,7 @@ def _tall_distance(tall: np.ndarray, row: np.ndarray, points: np.ndarray) -> np.
 
 
 CLEAR_SAMPLES = 10  # points along each of a leg's four capsules where the robot check looks
-RIM_POINTS = 16  # points round the body's rim where it looks
+RIM_POINTS = 48  # points round the body's rim where it looks: 0.07 m apart, less than the thinnest tree
 CLEAR_COMBINATIONS = 4  # the best-scoring stances the robot check looks at first
 CONTACT_WEIGHT = 1e12  # score per contact point: far more than any score (lexicographic)
 _SAMPLE_FRACTIONS = np.linspace(0.0, 1.0, CLEAR_SAMPLES)[:, None]  # along a capsule, (CLEAR_SAMPLES, 1)
@@ -417,10 +417,11 @@ def robot_contacts(
     rectangles. At each pose the legs' IK gives the four capsules of each leg (``leg_points``),
     sampled at :data:`CLEAR_SAMPLES` points, and the body's rim (:data:`RIM_POINTS`). A point less
     than the actuators' radius above the obstacle height of its own cell touches it; so does one
-    over a neighbouring cell's obstacle (the map dilated by a cell: 0.05 m, more than the actuators'
-    0.04 m radius) where it was not so in the robot's pose now, which the world found clear: the
-    grid is too coarse to tell, beside the robot's parts, a near miss from a touch, so what counts
-    there is coming nearer. ``dilated``: that dilation of ``tall_height``, if at hand."""
+    within :data:`NEAR_DISTANCE` of the centre of a cell round it whose obstacle stands that tall,
+    where it comes nearer to such a cell than in the robot's pose now, which the world found clear:
+    the grid is too coarse to tell, beside the robot's parts, a near miss from a touch, so what
+    counts there is coming nearer. ``dilated``: ``tall_height`` dilated by a cell (a 3 x 3 maximum),
+    if at hand."""
     p = len(feet)
     rows = np.arange(p)[:, None]
     after = feet.copy()
@@ -456,17 +457,34 @@ def robot_contacts(
     body = np.concatenate([along.reshape(m * p, -1, 3), np.broadcast_to(rim, (m * p, RIM_POINTS, 3))], 1)
     xy = rotate2(body[..., :2], yaw[:, None]) + centre[:, None, :2]
     size = tall_height.shape[-1]
-    ij = np.rint((xy - (-(size / 2 - 0.5) * FINE_RES)) / FINE_RES).astype(int)
+    first = -(size / 2 - 0.5) * FINE_RES  # centre of cell 0 [m]
+    ij = np.rint((xy - first) / FINE_RES).astype(int)
     i, j = ij[..., 0], ij[..., 1]
     on_map = (i >= 0) & (i < size) & (j >= 0) & (j < size)
     ij = np.clip(ij, 0, size - 1)
     low = body[..., 2] + hip - cfg.actuator_radius  # (mP, points) the parts' lowest reach
-    touch = []
     row = (np.arange(m * p) % p)[:, None]  # each pose's step
+    h = tall_height[row, ij[..., 0], ij[..., 1]]
+    own = (on_map & (h > 0.0) & (low < h)).reshape(m, p, -1)
+    # How near each point comes to the centre of a cell round it (its own and the 8 others) whose
+    # obstacle stands taller than the point's lowest reach, worked out where there is one.
     if dilated is None:
         dilated = maximum_filter(tall_height, size=(1, 3, 3))
-    for heights in (tall_height, dilated):
-        h = heights[row, ij[..., 0], ij[..., 1]]
-        touch.append((on_map & (h > 0.0) & (low < h)).reshape(m, p, -1))
-    out = out + (touch[0][1:] | (touch[1][1:] & ~touch[1][0])).sum(-1).ravel()
+    pose, k = np.nonzero(on_map & (low < dilated[row, ij[..., 0], ij[..., 1]]))
+    cells = np.clip(ij[pose, k][:, None] + _OFFSETS, 0, size - 1)  # (points beside one, 9, 2)
+    hn = tall_height[(pose % p)[:, None], cells[..., 0], cells[..., 1]]
+    gap = np.sqrt(np.square(xy[pose, k][:, None] - (first + FINE_RES * cells)).sum(-1))
+    d = np.full(low.shape, np.inf)
+    d[pose, k] = np.where((hn > 0.0) & (low[pose, k][:, None] < hn), gap, np.inf).min(-1)
+    d = d.reshape(m, p, -1)
+    near = (d[1:] < NEAR_DISTANCE) & (d[1:] < d[0])
+    out = out + (own[1:] | near).sum(-1).ravel()
     return out.reshape(m - 1, p).sum(0)
+
+
+# A point this near an obstacle cell's centre [m] may touch it: the actuators' 0.04 m radius, the
+# 0.035 m from a cell's centre to its corner (the obstacle may fill any part of a cell it marks) and
+# 0.015 m for the body's pose, which the learned LLC reaches to about that (chosen on validation
+# maps, against 0.075 and 0.11).
+NEAR_DISTANCE = 0.09
+_OFFSETS = np.stack(np.meshgrid([-1, 0, 1], [-1, 0, 1], indexing="ij"), -1).reshape(9, 2)
