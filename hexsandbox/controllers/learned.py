@@ -218,7 +218,7 @@ class LearnedPolicy:
         threads = torch.get_num_threads()
         torch.set_num_threads(1)
         try:
-            with torch.no_grad():
+            with torch.inference_mode():  # no autograd bookkeeping at all: cheaper than no_grad
                 return self.actor(torch.from_numpy(obs)).numpy()
         finally:
             torch.set_num_threads(threads)
