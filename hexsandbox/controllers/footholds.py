@@ -291,10 +291,7 @@ def stance_choice(
     stance = feet[standing].reshape(b, 3, 2)
     centre = (stance.sum(1)[:, None] + new.sum(2)) / 6.0  # (B, C, 2)
     # The cheap tests on every combination, the others on those that pass them (flat indices w, k).
-    margin = np.minimum(
-        stability_margin(centre.reshape(-1, 2), np.repeat(stance, c, 0)),
-        stability_margin(centre.reshape(-1, 2), new.reshape(-1, 3, 2)),
-    ).reshape(b, c)
+    margin = np.minimum(stability_margin(centre, stance[:, None]), stability_margin(centre, new))  # (B, C)
     w, k = np.nonzero(np.isfinite(total) & (margin >= STABILITY_MARGIN))
     moved = new[w, k]  # (P, 3, 2)
     pairs = np.concatenate([
@@ -310,6 +307,8 @@ def stance_choice(
     hips = robot.hips[:, :2]
     ok &= ~segments_cross(hips[i], end[:, i], hips[j], end[:, j]).any(-1)
     w, k = w[ok], k[ok]
+    fits = np.zeros((b, c, 2)), np.zeros((b, c))  # the body's end pose of each that passed
+    fits[0][w, k], fits[1][w, k] = t1[ok], yaw1[ok]
     passed = np.full((b, c), -np.inf)
     clearance = _tall_distance(tall, w, centre[w, k])
     passed[w, k] = total[w, k] - CLEARANCE_WEIGHT * np.maximum(BODY_CLEARANCE - clearance, 0.0)
@@ -317,7 +316,7 @@ def stance_choice(
         near = np.linalg.norm(goal[w], axis=-1) <= APPROACH
         passed[w[near], k[near]] -= APPROACH_WEIGHT * np.linalg.norm(centre[w, k] - goal[w], axis=-1)[near]
     if tall_height is not None:
-        _check_robot(passed, combo, p, feet, swing, new, tall_height, robot, world)
+        _check_robot(passed, combo, p, feet, swing, new, tall_height, robot, world, fits)
     best = passed.argmax(-1)
     return new[rows, best], np.isfinite(passed).any(-1)
 
@@ -334,13 +333,15 @@ def _combinations(p: int) -> np.ndarray:
 def _check_robot(
     passed: np.ndarray, combo: np.ndarray, p: int, feet: np.ndarray, swing: np.ndarray, new: np.ndarray,
     tall_height: np.ndarray, robot: Robot, world: WorldConfig,
+    fits: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> None:  # fmt: skip
     """The robot check of :func:`stance_choice`, in place on ``passed (B, C)`` (the combinations'
     totals, ``-inf`` for those that failed): the :data:`CLEAR_COMBINATIONS` best (the best first,
     the others only where it touches, since a clear best is taken anyway); where all of them touch,
     also the best one's variants with some of its legs stepping in place (candidate ``p - 1``).
     Where any was checked, only the checked ones stay, each less :data:`CONTACT_WEIGHT` per contact
-    (:func:`robot_contacts`): the fewest contacts first, then the score."""
+    (:func:`robot_contacts`): the fewest contacts first, then the score. ``fits``: the body's end
+    pose of each combination (``(B, C, 2)`` and ``(B, C)``), if at hand."""
     b, c = passed.shape
     rows = np.arange(b)
     order = np.argsort(-passed, -1)[:, :CLEAR_COMBINATIONS]  # (B, R)
@@ -363,8 +364,9 @@ def _check_robot(
         keep = np.isfinite(passed[w, k]) & (count[w, k] < 0)
         w, k = w[keep], k[keep]
         if len(w):
+            fit = None if fits is None else (fits[0][w, k], fits[1][w, k])
             count[w, k] = robot_contacts(feet[w], swing[w], new[w, k], tall_height[w], robot, world,
-                                         dilated[w])  # fmt: skip
+                                         dilated[w], fit)  # fmt: skip
     checked = count >= 0
     passed[:] = np.where(checked.any(-1, keepdims=True),
                          np.where(checked, passed - CONTACT_WEIGHT * count, -np.inf), passed)  # fmt: skip
@@ -403,7 +405,7 @@ def _rim(radius: float, below_hips: float) -> np.ndarray:
 
 def robot_contacts(
     feet: np.ndarray, swing: np.ndarray, new: np.ndarray, tall_height: np.ndarray, robot: Robot,
-    cfg: WorldConfig, dilated: np.ndarray | None = None,
+    cfg: WorldConfig, dilated: np.ndarray | None = None, fit: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:  # fmt: skip
     """``(P,)`` int: how far a step is from keeping the robot clear of the tall obstacles and every
     leg within its workspace at each of its waypoints, as far as the height map shows them: the
@@ -421,12 +423,15 @@ def robot_contacts(
     where it comes nearer to such a cell than in the robot's pose now, which the world found clear:
     the grid is too coarse to tell, beside the robot's parts, a near miss from a touch, so what
     counts there is coming nearer. ``dilated``: ``tall_height`` dilated by a cell (a 3 x 3 maximum),
-    if at hand."""
+    if at hand; ``fit``: the body's end pose (``fit_planar`` of the nominal stance to the feet after
+    the step, ``(P, 2)`` and ``(P,)``), if at hand."""
     p = len(feet)
     rows = np.arange(p)[:, None]
-    after = feet.copy()
-    after[rows, swing] = new
-    t1, yaw1 = fit_planar(robot.reference_feet[:, :2], after)
+    if fit is None:
+        after = feet.copy()
+        after[rows, swing] = new
+        fit = fit_planar(robot.reference_feet[:, :2], after)
+    t1, yaw1 = fit
     gait = cfg.gait
     hip = gait.hip_height
     # The step's waypoints (the world's: ``gait.swing_path`` and the body's uniform path), and the

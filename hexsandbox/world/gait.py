@@ -13,6 +13,7 @@ Everything is batched over N worlds; poses are ``(N, 3)`` positions with ``(N, 3
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -111,12 +112,20 @@ def fit_rigid(body_pts: np.ndarray, world_pts: np.ndarray) -> tuple[np.ndarray, 
     return t, rot, residual
 
 
+@functools.cache
+def _swing_fractions(lift: int, across: int, down: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """How far each of the swing's lift, across and down waypoints has gone along its side."""
+    out = (np.linspace(0.0, 1.0, lift + 1)[1:], np.linspace(0.0, 1.0, across + 1)[1:],
+           np.linspace(1.0, 0.0, down + 1)[1:])  # fmt: skip
+    for a in out:
+        a.flags.writeable = False
+    return out
+
+
 def swing_path(start: np.ndarray, end: np.ndarray, cfg: GaitConfig) -> np.ndarray:
     """Waypoints ``(N, K, L, 3)`` of the rectangular swing path from ground points ``start`` to
     ``end`` ``(N, L, 3)`` (world frame, z = ground)."""
-    up = np.linspace(0.0, 1.0, cfg.lift_waypoints + 1)[1:]
-    across = np.linspace(0.0, 1.0, cfg.across_waypoints + 1)[1:]
-    down = np.linspace(1.0, 0.0, cfg.down_waypoints + 1)[1:]
+    up, across, down = _swing_fractions(cfg.lift_waypoints, cfg.across_waypoints, cfg.down_waypoints)
     lift = np.array([0.0, 0.0, cfg.swing_lift])
     top0, top1 = start + lift, end + lift
     legs_up = start[:, None] + up[None, :, None, None] * lift
@@ -139,17 +148,17 @@ def body_path(
 
 
 def stability_margin(com_xy: np.ndarray, tri: np.ndarray) -> np.ndarray:
-    """Signed distance ``(N,)`` from the COM's ground projection ``(N, 2)`` to the edges of the
-    stance triangle ``(N, 3, 2)``: positive inside [m]."""
+    """Signed distance ``(...)`` from the COM's ground projection ``(..., 2)`` to the edges of the
+    stance triangle ``(..., 3, 2)`` (the leading dimensions broadcast): positive inside [m]."""
     a = tri
-    b = tri[:, [1, 2, 0]]  # each corner's next one
+    b = tri[..., [1, 2, 0], :]  # each corner's next one
     edge = b - a
     # Orientation of the triangle, so that 'inside' is positive whichever way it winds.
-    area2 = edge[:, 0, 0] * edge[:, 1, 1] - edge[:, 0, 1] * edge[:, 1, 0]
-    rel = com_xy[:, None] - a
+    area2 = edge[..., 0, 0] * edge[..., 1, 1] - edge[..., 0, 1] * edge[..., 1, 0]
+    rel = com_xy[..., None, :] - a
     cross = edge[..., 0] * rel[..., 1] - edge[..., 1] * rel[..., 0]
     dist = cross / np.maximum(np.linalg.norm(edge, axis=-1), 1e-12)
-    return (dist * np.sign(area2)[:, None]).min(1)
+    return (dist * np.sign(area2)[..., None]).min(-1)
 
 
 def segments_cross(p1: np.ndarray, p2: np.ndarray, q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
