@@ -25,9 +25,9 @@ from hexsandbox.core.obs import (
     OBS_SLICES,
 )
 from hexsandbox.core.robot import Robot, body_to_leg, feasible_leg, ik_leg, leg_points, load_robot, swing_legs
-from hexsandbox.world.gait import fit_planar, rotate2, segments_cross, stability_margin, swing_path
+from hexsandbox.world.gait import fit_planar, rotate2, stability_margin, swing_path
 from hexsandbox.world.heightmap import cell_centers
-from hexsandbox.world.step import NEIGHBOURS, WorldConfig
+from hexsandbox.world.step import WorldConfig, legs_cross
 
 PHASE = OBS_SLICES["phase"].start  # the observation's phase entry
 LOW_KNEE = LOW_HEIGHTS[1]  # [m] the tallest low obstacle (stepped over); taller ones are walked round
@@ -302,10 +302,7 @@ def stance_choice(
     after = feet[w].copy()  # (P, 6, 2)
     after[np.arange(len(w))[:, None], swing[w]] = moved
     t1, yaw1 = fit_planar(robot.reference_feet[:, :2], after)
-    end = rotate2(after - t1[:, None], -yaw1[:, None])
-    i, j = np.array(NEIGHBOURS).T
-    hips = robot.hips[:, :2]
-    ok &= ~segments_cross(hips[i], end[:, i], hips[j], end[:, j]).any(-1)
+    ok &= ~legs_cross(robot, after, t1, yaw1)
     w, k = w[ok], k[ok]
     fits = np.zeros((b, c, 2)), np.zeros((b, c))  # the body's end pose of each that passed
     fits[0][w, k], fits[1][w, k] = t1[ok], yaw1[ok]

@@ -173,6 +173,16 @@ def robot_hits(
     return hit, what, detail
 
 
+def legs_cross(robot: Robot, feet_xy: np.ndarray, t1: np.ndarray, yaw1: np.ndarray) -> np.ndarray:
+    """``(N,)`` bool: whether the hip-to-foot lines of some neighbouring legs intersect in the body's
+    end pose (translation ``t1 (N, 2)``, yaw ``yaw1 (N,)``), the feet ``feet_xy (N, 6, 2)`` given in
+    the frame the pose is measured in."""
+    feet_end = rotate2(feet_xy - t1[:, None], -yaw1[:, None])
+    i, j = np.array(NEIGHBOURS).T
+    hips = robot.hips[:, :2]
+    return segments_cross(hips[i], feet_end[:, i], hips[j], feet_end[:, j]).any(1)
+
+
 def _plan_checks(
     robot: Robot, state: WorldState, after: np.ndarray, swing: np.ndarray, p1: np.ndarray, yaw1: np.ndarray,
     cfg: WorldConfig,
@@ -188,11 +198,7 @@ def _plan_checks(
     on = geometry.footprint_hits(state.obstacles, after[rows, swing, :2], cfg.foot_radius)  # (N, 3)
     d = np.linalg.norm(after[:, :, None, :2] - after[:, None, :, :2], axis=-1) + 1e9 * np.eye(6)
     close = d.min((1, 2)) < cfg.gait.min_foot_distance
-    # Legs crossing: hip-to-foot lines of neighbouring legs intersect, in the end pose's frame.
-    feet_end = rotate2(after[..., :2] - p1[:, None, :2], -yaw1[:, None])
-    i, j = np.array(NEIGHBOURS).T
-    hips = robot.hips[:, :2]
-    crossing = segments_cross(hips[i], feet_end[:, i], hips[j], feet_end[:, j]).any(1)
+    crossing = legs_cross(robot, after[..., :2], p1[:, :2], yaw1)
     for w in np.flatnonzero((on >= 0).any(1) | close | crossing):
         if (on[w] >= 0).any():
             k = int(np.flatnonzero(on[w] >= 0)[0])
