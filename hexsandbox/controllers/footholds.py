@@ -128,8 +128,9 @@ class FootholdCells:
     or a standing foot closer than ``spacing`` [m]; and, with ``leg_check``, when the leg's line
     from its hip to the candidate passes over a tall obstacle's cell or its neighbours
     (:data:`LEG_SAMPLES` points of the line's lower part, below the tall obstacles' least height,
-    where the actuators of a leg standing there would meet them). The blocks are max-pool dilations
-    of the map, so a check is a few pools and gathers per candidate."""
+    where the actuators of a leg standing there would meet them). The blocks' counts of marked cells
+    are products with band matrices (:meth:`_near`), read at the candidates' cells; in numpy, since
+    at one robot a check is a few small operations and numpy's cost less than torch's."""
 
     def __init__(
         self, margin_cells: int, tall_cells: int, spacing: float, leg_check: bool = False,
@@ -168,11 +169,24 @@ class FootholdCells:
         fi, fj = np.meshgrid(fine_ij, fine_ij, indexing="ij")
         ci, cj = np.meshgrid(coarse_ij, coarse_ij, indexing="ij")
         source = np.where(np.outer(inside, inside), fi * FINE_CELLS + fj, FINE_SIZE + ci * COARSE_CELLS + cj)
-        self.source = torch.as_tensor(source.ravel(), dtype=torch.long)  # (52 * 52,) into the observation
+        self.source = source.ravel()  # (52 * 52,) into the observation
         hips = robot.hips[self.geometry.swing.numpy(), :2][:, :, None, :]  # (phase, 3, 1, 2)
         along = hips[..., None, :] + LEG_SAMPLES[:, None] * (points - hips)[..., None, :]  # (p, 3, K, S, 2)
         cell = np.clip(np.rint((along - first) / FINE_RES).astype(int), 0, self.size - 1)
-        self.leg_line = torch.as_tensor(cell[..., 0] * self.size + cell[..., 1], dtype=torch.long)
+        self.leg_line = (cell[..., 0] * self.size + cell[..., 1]).reshape(2, -1)  # (phase, 3K S)
+        # For the mask (:meth:`feasible`, in numpy): the candidates' cells in both maps of :meth:`_near`
+        # (phase, 2 3K), the candidates by coordinate (phase, 2, 1, 3K) and the legs that stand (phase, 3).
+        index = (ii * self.size + jj).reshape(2, -1)
+        self._near_index = np.concatenate([index, index + self.size**2], -1)
+        self._points_xy = np.ascontiguousarray(
+            points.astype(np.float32).transpose(0, 3, 1, 2).reshape(2, 2, 1, -1)
+        )
+        self._stance = self.geometry.stance.numpy()
+        k = np.abs(np.subtract.outer(np.arange(self.size), np.arange(self.size)))
+        # The band matrices of :meth:`_near` for the two maps (2, S, S) and for the leg lines.
+        self._bands = (k <= np.array([margin_cells, tall_cells])[:, None, None]).astype(np.float32)
+        self._band_leg = (k <= 1).astype(np.float32)
+        self._above = np.array([0.0, LOW_KNEE], dtype=np.float32)[:, None, None]  # what each map marks
 
     @staticmethod
     def _neighbours(shape: np.ndarray) -> torch.Tensor:
@@ -194,47 +208,46 @@ class FootholdCells:
         fine = obs[:, :FINE_SIZE].reshape(-1, FINE_CELLS, FINE_CELLS)
         return torch.nn.functional.pad(fine, (CELL_PAD,) * 4).reshape(len(obs), -1)
 
-    def guarded(self, obs: torch.Tensor) -> torch.Tensor:
-        """``(B, 52 * 52)``: the fine height maps of ``obs`` with a border from the coarse map, flattened:
-        what the mask reads. A border cell holds the coarse cell under its centre (the tallest
-        obstacle anywhere in that 0.4 m square), so that what lies past the fine map's edge, where
-        the middle legs reach, is never taken for bare ground."""
-        return obs.index_select(1, self.source)
+    def guarded(self, obs: np.ndarray) -> np.ndarray:
+        """``(B, 52 * 52)``: the fine height maps of observations ``obs (B, 1759)`` with a border
+        from the coarse map, flattened: what the mask reads. A border cell holds the coarse cell
+        under its centre (the tallest obstacle anywhere in that 0.4 m square), so that what lies
+        past the fine map's edge, where the middle legs reach, is never taken for bare ground."""
+        return obs[:, self.source]
 
-    def _near(self, hm: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """``(B, 52 * 52)`` bool twice: the padded cells within ``margin_cells`` of a cell holding any
-        obstacle, and within ``tall_cells`` of a tall obstacle's (square blocks: max-pool dilations,
-        one row and one column pass each), of the :meth:`guarded` maps ``hm (B, 1, 52, 52)``."""
-        out = []
-        for above, r in ((0.0, self.margin_cells), (LOW_KNEE, self.tall_cells)):
-            near = (hm > above).float()
-            if r > 0:
-                near = torch.nn.functional.max_pool2d(near, (1, 2 * r + 1), stride=1, padding=(0, r))
-                near = torch.nn.functional.max_pool2d(near, (2 * r + 1, 1), stride=1, padding=(r, 0))
-            out.append(near.reshape(len(hm), -1) > 0.5)
-        return out[0], out[1]
+    @staticmethod
+    def _near(marked: np.ndarray, band: np.ndarray) -> np.ndarray:
+        """``(..., S, S)`` float32: how many of the marked cells of padded maps ``marked (..., S, S)``
+        (1: marked, 0: not) lie in the square block of ``r`` cells each way round each cell, cut at
+        the map's edges (as a max-pool dilation's), given the band matrices ``band (..., S, S)``,
+        ``band[i, k] = 1 if |i - k| <= r else 0``: ``band marked band``, exact in float32 (whole
+        numbers far below 2^24)."""
+        return band @ marked @ band
 
     def feasible(self, obs: torch.Tensor, phase: torch.Tensor | None = None) -> torch.Tensor:
         """``(B, 3, K)`` bool: the candidates each swing leg may land on. A leg with none left keeps
         those the tall obstacles allow, and with none of those, all of them."""
         b = len(obs)
-        phase = self.geometry.phase(obs) if phase is None else phase
-        index = self.index[phase].reshape(b, -1)  # (B, 3K)
-        hm = self.guarded(obs).reshape(b, 1, self.size, self.size)
-        hit = [m.gather(1, index).reshape(b, 3, -1) for m in self._near(hm)]
+        o = obs.detach().numpy()
+        phase = (self.geometry.phase(obs) if phase is None else phase).numpy()
+        # The guarded maps' cells holding any obstacle (0) and a tall one (1), (B, 2, S, S).
+        hm = self.guarded(o).reshape(b, 1, self.size, self.size)
+        marked = (hm > self._above).astype(np.float32)
+        # Within margin_cells of any obstacle (0), within tall_cells of a tall one (1).
+        near = self._near(marked, self._bands)
+        rows = np.arange(b)[:, None]
+        hit = (near.reshape(b, -1)[rows, self._near_index[phase]] > 0.0).reshape(b, 2, 3, -1)
         if self.leg_check:
-            tall = torch.nn.functional.max_pool2d((hm > LOW_KNEE).float(), 3, stride=1, padding=1)
-            line = self.leg_line[phase].reshape(b, -1)  # (B, 3K S)
-            crossed = tall.reshape(b, -1).gather(1, line).reshape(b, 3, -1, len(LEG_SAMPLES)) > 0.5
-            hit[1] = hit[1] | crossed.any(-1)
-        stance = self.geometry.stance_feet(obs, phase)  # (B, 3, 2)
-        points = self.points[phase]  # (B, 3, K, 2)
-        gap = (points[:, :, :, None, :] - stance[:, None, None, :, :]).square().sum(-1).min(-1).values
-        crowded = gap < self.spacing**2
-        ok = ~(hit[0] | hit[1] | crowded)
-        ok_tall = ~(hit[1] | crowded)
-        ok = torch.where(ok.any(-1, keepdim=True), ok, ok_tall)
-        return torch.where(ok.any(-1, keepdim=True), ok, torch.ones_like(ok))
+            tall = self._near(marked[:, 1], self._band_leg).reshape(b, -1)  # tall cells and neighbours
+            crossed = tall[rows, self.leg_line[phase]].reshape(b, 3, -1, len(LEG_SAMPLES)) > 0.0
+            hit[:, 1] |= crossed.any(-1)
+        # Each candidate's distance to the nearest standing foot (squared), as (B, xy, stance, 3K).
+        feet = o[:, OBS_SLICES["feet"]].reshape(b, 6, 2)
+        d = np.square(self._points_xy[phase] - feet[rows, self._stance[phase]].transpose(0, 2, 1)[..., None])
+        crowded = ((d[:, 0] + d[:, 1]).min(1) < np.float32(self.spacing**2)).reshape(b, 3, -1)
+        ok = ~(hit[:, 0] | hit[:, 1] | crowded)
+        ok = np.where(ok.any(-1, keepdims=True), ok, ~(hit[:, 1] | crowded))
+        return torch.from_numpy(ok | ~ok.any(-1, keepdims=True))
 
     def to_action(
         self, obs: torch.Tensor, footholds: torch.Tensor, phase: torch.Tensor | None = None

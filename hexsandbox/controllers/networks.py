@@ -268,7 +268,7 @@ class CellActor(nn.Module):
                                 np.broadcast_to(np.where(near_goal, 0.0, -np.inf)[:, None, None], (b, 3, 1)),
                                 np.full((b, 3, 1), IN_PLACE)], -1)  # fmt: skip
         tall = o[:, :FINE_SIZE].reshape(b, FINE_CELLS, FINE_CELLS) > LOW_KNEE
-        guarded = self.cells.guarded(obs).numpy().reshape(b, self.cells.size, self.cells.size)
+        guarded = self.cells.guarded(o).reshape(b, self.cells.size, self.cells.size)
         tall_height = np.where(guarded > LOW_KNEE, guarded, 0.0)
         chosen, ok = stance_choice(feet.astype(np.float64), swing, candidates.astype(np.float64), total, tall,
                                    self.robot, tall_height, goal=goal.astype(np.float64))  # fmt: skip
