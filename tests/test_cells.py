@@ -3,6 +3,7 @@ and its learner (learning.clone)."""
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 
 import numpy as np
@@ -132,6 +133,32 @@ def test_train_with_the_cells_preset_writes_a_policy_that_loads(tmp_path: Path) 
     assert logs and all(line["taught"] == 1.0 for line in logs) and "clone_loss" in logs[-1]
     policy = LearnedPolicy.load(tmp_path / "best.pt")
     assert policy.config == "cells" and policy.act(standing_obs(2).numpy()).shape == (2, 6)
+
+
+def test_the_cloning_rate_decays_along_a_half_cosine_over_the_budget(tmp_path: Path) -> None:
+    learner = CloneLearner(CELLS.with_fields(hidden=(16,), actor_lr=3e-3, actor_lr_final=3e-4), seed=0)
+    rates = []
+    for used in (0.0, 0.5, 1.0, 1.5):
+        learner.decay_lr(used)
+        rates.append(learner.actor_opt.param_groups[0]["lr"])
+    assert rates == pytest.approx([3e-3, 1.65e-3, 3e-4, 3e-4])
+    constant = CloneLearner(CELLS.with_fields(hidden=(16,)), seed=0)
+    constant.decay_lr(0.9)
+    assert constant.actor_opt.param_groups[0]["lr"] == CELLS.algo.actor_lr
+    with pytest.raises(ValueError, match="only decays"):
+        CELLS.with_fields(actor_lr_final=1.0)
+    with pytest.raises(ValueError, match="method clone only"):
+        CONFIGS["fast"].with_fields(actor_lr_final=1e-5)
+    # In a run the rate falls with the episodes done (the budget here), as its log shows.
+    config = CELLS.with_fields(num_envs=2, buffer_size=256, batch_size=16, hidden=(16,), demo_transitions=16,
+                               pretrain_updates=2, log_every_s=0.0, updates_per_transition=0.5,
+                               eval_every_s=0.0, actor_lr_final=1e-4)  # fmt: skip
+    lines: list[dict] = []
+    train(config, "paper", seed=0, out=tmp_path, episodes=4, leg_controller="exact", max_steps=8,
+          on_metrics=lines.append, progress=False)  # fmt: skip
+    logged = [line["actor_lr"] for line in lines if line["type"] == "train"]
+    assert logged[0] == pytest.approx(3e-3) and logged[-1] < 2e-3
+    assert all(a >= b for a, b in itertools.pairwise(logged))
 
 
 def test_the_mask_reads_past_the_fine_map_from_the_coarse_one() -> None:

@@ -68,6 +68,19 @@ class CloneLearner:
         self.actor.train()
         return action.numpy().astype(np.float32)
 
+    def decay_lr(self, used: float) -> None:
+        """Set the actor's learning rate for a share ``used`` in [0, 1] of the run's budget: from
+        ``algo.actor_lr`` down to ``algo.actor_lr_final`` along a half cosine (a constant
+        ``actor_lr`` where that is negative). A high rate finds the footholds fast; a falling one
+        then settles the scores instead of leaving them as noisy as the last batches."""
+        a = self.config.algo
+        if a.actor_lr_final < 0.0:
+            return
+        share = min(max(used, 0.0), 1.0)
+        lr = a.actor_lr_final + (a.actor_lr - a.actor_lr_final) * 0.5 * (1.0 + np.cos(np.pi * share))
+        for group in self.actor_opt.param_groups:
+            group["lr"] = lr
+
     def reset_exploration(self, done: np.ndarray) -> None:
         """Nothing to reset (no exploration noise)."""
 

@@ -40,6 +40,7 @@ METHODS = ("ddpg", "clone")  # algo.method
 ARCHS = ("mlp", "cells")  # policy.arch
 TRAIN_MAPS = ("random", "families")  # runner.maps
 
+
 def _at_least(section: object, low: float, *names: str) -> None:
     for name in names:
         value = getattr(section, name)
@@ -66,6 +67,10 @@ class AlgoConfig:
     """discount factor per HLC step (one tripod step)"""
     actor_lr: float = 1e-4
     """Adam learning rate of the actor"""
+    actor_lr_final: float = -1.0
+    """``clone``: where the actor's learning rate ends, reached along a half cosine over the run's
+    budget (``--minutes`` and/or ``--episodes``: the share used so far, the larger of the two);
+    negative: constant ``actor_lr``"""
     critic_lr: float = 1e-3
     """Adam learning rate of the critic(s)"""
     adam_betas: tuple[float, float] = (0.9, 0.999)
@@ -110,6 +115,13 @@ class AlgoConfig:
         _at_least(self, 1, "buffer_size", "batch_size", "policy_delay")
         _at_least(self, 0, "learning_starts", "ou_sigma", "input_noise", "output_noise", "target_noise",
                   "target_noise_clip", "bc_weight", "actor_lr", "critic_lr")  # fmt: skip
+        if self.actor_lr_final > self.actor_lr:
+            raise ValueError(
+                f"AlgoConfig.actor_lr_final {self.actor_lr_final} > actor_lr {self.actor_lr}: "
+                "the rate only decays"
+            )
+        if self.actor_lr_final >= 0.0 and self.method != "clone":
+            raise ValueError("AlgoConfig.actor_lr_final (a decaying rate) is for method clone only")
         if self.learning_starts > self.buffer_size:
             raise ValueError(
                 f"AlgoConfig.learning_starts {self.learning_starts} > buffer_size {self.buffer_size}"
@@ -363,7 +375,9 @@ class TrainConfig:
 SECTIONS: dict[str, type] = {f.name: f.default_factory for f in dataclasses.fields(TrainConfig)
                              if f.name != "name"}  # fmt: skip
 FIELDS: dict[str, tuple[str, str]] = {
-    f.name: (section, f.name) for section, kind in SECTIONS.items() for f in dataclasses.fields(kind)
+    f.name: (section, f.name)
+    for section, kind in SECTIONS.items()
+    for f in dataclasses.fields(kind)
     if (section, f.name) != ("teacher", "name")
 }
 """bare field name -> (section, field): every bare name is unique"""

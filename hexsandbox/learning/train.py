@@ -377,6 +377,11 @@ def train(
                "command": command_line(), "git_commit": git_commit()})  # fmt: skip
     t0 = time.monotonic()
 
+    def budget_used() -> float:
+        """The share of this session's budget used so far: the larger of minutes and episodes."""
+        used = 0.0 if minutes is None else (time.monotonic() - t0) / (60.0 * minutes)
+        return max(used, 0.0 if episodes is None else episode / episodes)
+
     def wall_s() -> float:
         return wall_before + time.monotonic() - t0
 
@@ -474,6 +479,8 @@ def train(
 
                 credit += n * c.algo.updates_per_transition
                 if len(buffer) >= update_from:
+                    if c.algo.actor_lr_final >= 0.0:
+                        learner.decay_lr(budget_used())
                     while credit >= 1.0:
                         for key, value in learner.update(batch()).items():
                             losses.setdefault(key, []).append(value)
@@ -487,6 +494,7 @@ def train(
                     log.write({"type": "train", "env_steps": env_steps, "episodes": episode, "sps": sps,
                                "wall_s": wall_s(), "updates": learner.updates, "buffer": len(buffer),
                                "taught": float(buffer.taught[: len(buffer)].mean()),
+                               "actor_lr": learner.actor_opt.param_groups[0]["lr"],
                                **{k: float(np.mean(v)) for k, v in losses.items()}})  # fmt: skip
                     losses.clear()
                     last_log, steps_at_log = now, env_steps
