@@ -54,6 +54,15 @@ def scaled(module: nn.Module, obs: torch.Tensor) -> torch.Tensor:
     return (obs - module.obs_offset) * module.obs_scale
 
 
+def run(net: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
+    """``net(x)``, its layers' ``forward`` one after the other: the same operations without the
+    module call's machinery (hooks, which these networks have none of), which at one robot costs
+    as much as a small layer per call."""
+    for layer in net:
+        x = layer.forward(x)
+    return x
+
+
 def mlp(in_size: int, hidden: tuple[int, ...], out_size: int) -> nn.Sequential:
     """Fully connected ReLU network with ``len(hidden) + 1`` linear layers."""
     layers: list[nn.Module] = []
@@ -183,13 +192,13 @@ class CellActor(nn.Module):
         x = scaled(self, obs)
         b, size = len(obs), self.cells.size
         fine = self.cells.padded(x)  # (B, 52 * 52)
-        features = self.encoder(fine.reshape(b, 1, size, size))
-        out = self.head(torch.cat([features, x[:, FINE_SIZE:]], -1))
+        features = run(self.encoder, fine.reshape(b, 1, size, size))
+        out = run(self.head, torch.cat([features, x[:, FINE_SIZE:]], -1))
         free, aim = out[:, :-6].reshape(b, 3, -1), torch.tanh(out[:, -6:])
         target = self.cells.geometry.footholds(obs, aim, phase)  # (B, 3, 2) where the head aims each foot
-        d2 = (self.cells.points[phase] - target[:, :, None, :]).square().sum(-1)
-        patches = self.cells.patches[phase]  # (B, 3, K, 25)
-        local = self.local(fine.gather(1, patches.reshape(b, -1)).reshape(*patches.shape))[..., 0]
+        d2 = (self.cells.points.index_select(0, phase) - target[:, :, None, :]).square().sum(-1)
+        patches = self.cells.patches.index_select(0, phase)  # (B, 3, K, 25)
+        local = run(self.local, fine.gather(1, patches.reshape(b, -1)).reshape(*patches.shape))[..., 0]
         return free + local - d2 / (2 * torch.exp(2 * self.log_width))
 
     def feasible(self, obs: torch.Tensor, phase: torch.Tensor | None = None) -> torch.Tensor:
@@ -215,7 +224,7 @@ class CellActor(nn.Module):
         block = self.cells.neighbours[idx]  # (B, 3, T, 9)
         t = idx.shape[-1]
         weights = torch.softmax(masked[:, :, None, :].expand(-1, -1, t, -1).gather(3, block), -1)
-        points = self.cells.points[phase]  # (B, 3, K, 2)
+        points = self.cells.points.index_select(0, phase)  # (B, 3, K, 2)
         block_xy = block[..., None].expand(-1, -1, -1, -1, 2)
         chosen = points[:, :, None].expand(-1, -1, t, -1, -1).gather(3, block_xy)  # (B, 3, T, 9, 2)
         return (weights[..., None] * chosen).sum(3)
