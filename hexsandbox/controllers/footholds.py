@@ -11,7 +11,7 @@ import functools
 
 import numpy as np
 import torch
-from scipy.ndimage import distance_transform_edt, maximum_filter
+from scipy.ndimage import distance_transform_edt
 
 from hexsandbox.core.maps import LOW_HEIGHTS
 from hexsandbox.core.obs import (
@@ -174,13 +174,15 @@ class FootholdCells:
         along = hips[..., None, :] + LEG_SAMPLES[:, None] * (points - hips)[..., None, :]  # (p, 3, K, S, 2)
         cell = np.clip(np.rint((along - first) / FINE_RES).astype(int), 0, self.size - 1)
         self.leg_line = (cell[..., 0] * self.size + cell[..., 1]).reshape(2, -1)  # (phase, 3K S)
-        # For the mask (:meth:`feasible`, in numpy): the candidates' cells in both maps of :meth:`_near`
-        # (phase, 2 3K), the candidates by coordinate (phase, 2, 1, 3K) and the legs that stand (phase, 3).
+        # The candidates' coordinates apart (phase, x y, 3K), for the numpy computations: a
+        # candidate's distance then takes two operations over all of them. For the mask
+        # (:meth:`feasible`): the candidates' cells in both maps of :meth:`_near` (phase, 2 3K) and the
+        # legs that stand (phase, 3).
+        self.points_xy = np.ascontiguousarray(
+            points.astype(np.float32).transpose(0, 3, 1, 2).reshape(2, 2, -1)
+        )
         index = (ii * self.size + jj).reshape(2, -1)
         self._near_index = np.concatenate([index, index + self.size**2], -1)
-        self._points_xy = np.ascontiguousarray(
-            points.astype(np.float32).transpose(0, 3, 1, 2).reshape(2, 2, 1, -1)
-        )
         self._stance = self.geometry.stance.numpy()
         k = np.abs(np.subtract.outer(np.arange(self.size), np.arange(self.size)))
         # The band matrices of :meth:`_near` for the two maps (2, S, S) and for the leg lines.
@@ -241,10 +243,10 @@ class FootholdCells:
             tall = self._near(marked[:, 1], self._band_leg).reshape(b, -1)  # tall cells and neighbours
             crossed = tall[rows, self.leg_line[phase]].reshape(b, 3, -1, len(LEG_SAMPLES)) > 0.0
             hit[:, 1] |= crossed.any(-1)
-        # Each candidate's distance to the nearest standing foot (squared), as (B, xy, stance, 3K).
-        feet = o[:, OBS_SLICES["feet"]].reshape(b, 6, 2)
-        d = np.square(self._points_xy[phase] - feet[rows, self._stance[phase]].transpose(0, 2, 1)[..., None])
-        crowded = ((d[:, 0] + d[:, 1]).min(1) < np.float32(self.spacing**2)).reshape(b, 3, -1)
+        # Each candidate's distance to the nearest standing foot (squared), from (B, x y, stance, 3K).
+        stance = o[:, OBS_SLICES["feet"]].reshape(b, 6, 2)[rows, self._stance[phase]]  # (B, 3, 2)
+        d = np.square(self.points_xy[phase][:, :, None] - stance.transpose(0, 2, 1)[..., None])
+        crowded = (d.sum(1).min(1) < np.float32(self.spacing**2)).reshape(b, 3, -1)
         ok = ~(hit[:, 0] | hit[:, 1] | crowded)
         ok = np.where(ok.any(-1, keepdims=True), ok, ~(hit[:, 1] | crowded))
         return torch.from_numpy(ok | ~ok.any(-1, keepdims=True))
@@ -304,7 +306,8 @@ def stance_choice(
     stance = feet[standing].reshape(b, 3, 2)
     centre = (stance.sum(1)[:, None] + new.sum(2)) / 6.0  # (B, C, 2)
     # The cheap tests on every combination, the others on those that pass them (flat indices w, k).
-    margin = np.minimum(stability_margin(centre, stance[:, None]), stability_margin(centre, new))  # (B, C)
+    support = np.stack([np.broadcast_to(stance[:, None], new.shape), new])  # (2, B, C, 3, 2): both triangles
+    margin = stability_margin(centre, support).min(0)  # (B, C)
     w, k = np.nonzero(np.isfinite(total) & (margin >= STABILITY_MARGIN))
     moved = new[w, k]  # (P, 3, 2)
     pairs = np.concatenate([
@@ -324,7 +327,9 @@ def stance_choice(
     passed[w, k] = total[w, k] - CLEARANCE_WEIGHT * np.maximum(BODY_CLEARANCE - clearance, 0.0)
     if goal is not None:  # near the target, the step that comes nearest to it (before the robot check)
         near = np.linalg.norm(goal[w], axis=-1) <= APPROACH
-        passed[w[near], k[near]] -= APPROACH_WEIGHT * np.linalg.norm(centre[w, k] - goal[w], axis=-1)[near]
+        if near.any():
+            wn, kn = w[near], k[near]
+            passed[wn, kn] -= APPROACH_WEIGHT * np.linalg.norm(centre[wn, kn] - goal[wn], axis=-1)
     if tall_height is not None:
         _check_robot(passed, combo, p, feet, swing, new, tall_height, robot, world, fits)
     best = passed.argmax(-1)
@@ -357,7 +362,7 @@ def _check_robot(
     order = np.argsort(-passed, -1)[:, :CLEAR_COMBINATIONS]  # (B, R)
     count = np.full((b, c), -1)  # contacts of the checked combinations, -1: not checked
     # Once per observation for all stages (and only where some obstacle is tall).
-    dilated = maximum_filter(tall_height, size=(1, 3, 3)) if tall_height.any() else tall_height
+    dilated = _dilated(tall_height) if tall_height.any() else tall_height
     for stage in range(3):
         todo = np.isfinite(passed[rows, order[:, 0]]) & ~(count == 0).any(-1)
         if not todo.any():
@@ -382,18 +387,30 @@ def _check_robot(
                          np.where(checked, passed - CONTACT_WEIGHT * count, -np.inf), passed)  # fmt: skip
 
 
+def _dilated(height: np.ndarray) -> np.ndarray:
+    """``(B, S, S)``: the largest of each cell's and its eight neighbours' ``height (B, S, S)`` (a 3 x 3
+    maximum filter, cut at the map's edges), a pass along each axis of slices (cheaper at this size
+    than ``scipy.ndimage.maximum_filter``, with the same result)."""
+    rows = height.copy()
+    np.maximum(rows[:, 1:], height[:, :-1], out=rows[:, 1:])  # the cell above
+    np.maximum(rows[:, :-1], height[:, 1:], out=rows[:, :-1])  # the cell below
+    out = rows.copy()
+    np.maximum(out[:, :, 1:], rows[:, :, :-1], out=out[:, :, 1:])  # left
+    np.maximum(out[:, :, :-1], rows[:, :, 1:], out=out[:, :, :-1])  # right
+    return out
+
+
 def _tall_distance(tall: np.ndarray, row: np.ndarray, points: np.ndarray) -> np.ndarray:
     """``(P,)`` [m]: from each point ``(P, 2)`` (BCS) of observation ``row (P,)`` to the nearest tall
     cell's centre of its fine map (``tall (B, 40, 40)``), read off a Euclidean distance transform at
     the point's cell (``inf`` without tall cells)."""
     half = FINE_CELLS * FINE_RES / 2
-    ij = np.clip(np.floor((points + half) / FINE_RES).astype(int), 0, FINE_CELLS - 1)
     out = np.full(len(points), np.inf)
-    for v in np.unique(row):
-        if tall[v].any():
-            field = distance_transform_edt(~tall[v]) * FINE_RES
-            at = row == v
-            out[at] = field[ij[at, 0], ij[at, 1]]
+    for v in np.flatnonzero(tall.any((1, 2))):  # the observations with tall cells
+        at = row == v
+        if at.any():
+            ij = np.clip(np.floor((points[at] + half) / FINE_RES).astype(int), 0, FINE_CELLS - 1)
+            out[at] = (distance_transform_edt(~tall[v]) * FINE_RES)[ij[:, 0], ij[:, 1]]
     return out
 
 
@@ -447,14 +464,11 @@ def robot_contacts(
     # The step's waypoints (the world's: ``gait.swing_path`` and the body's uniform path), and the
     # pose now, at once, P rows each: the feet in the world (the start's BCS) and the body.
     m = gait.waypoints + 1
-    ground = np.concatenate([np.concatenate([feet, np.zeros((p, 6, 1))], -1)] * m)  # (mP, 6, 3)
-    path = swing_path(
-        np.concatenate([feet[rows, swing], np.zeros((p, 3, 1))], -1),
-        np.concatenate([new, np.zeros((p, 3, 1))], -1),
-        gait,
-    )  # (P, K, 3, 3) fmt: skip
-    for q in range(1, m):
-        ground[rows + q * p, swing] = path[:, q - 1]
+    ground = np.zeros((m, p, 6, 3))
+    ground[..., :2] = feet
+    end = np.concatenate([new, np.zeros((p, 3, 1))], -1)
+    ground[1:, rows, swing] = swing_path(ground[0, rows, swing], end, gait).swapaxes(0, 1)  # (P, K, 3, 3)
+    ground = ground.reshape(m * p, 6, 3)
     s = np.repeat(np.arange(m) / gait.waypoints, p)
     centre = np.concatenate([s[:, None] * np.concatenate([t1] * m), np.full((m * p, 1), hip)], -1)
     yaw = s * np.concatenate([yaw1] * m)
@@ -484,7 +498,7 @@ def robot_contacts(
     # How near each point comes to the centre of a cell round it (its own and the 8 others) whose
     # obstacle stands taller than the point's lowest reach, worked out where there is one.
     if dilated is None:
-        dilated = maximum_filter(tall_height, size=(1, 3, 3))
+        dilated = _dilated(tall_height)
     pose, k = np.nonzero(on_map & (low < dilated[row, ij[..., 0], ij[..., 1]]))
     cells = np.clip(ij[pose, k][:, None] + _OFFSETS, 0, size - 1)  # (points beside one, 9, 2)
     hn = tall_height[(pose % p)[:, None], cells[..., 0], cells[..., 1]]

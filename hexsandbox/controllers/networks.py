@@ -258,7 +258,6 @@ class CellActor(nn.Module):
         # The rest in numpy (float32 as the network's, float64 for the stance rules): at one robot a
         # step is a few hundred small operations, and numpy's cost less than torch's.
         o, rows = obs.detach().numpy(), np.arange(b)[:, None]
-        points = self.cells.points.numpy()[phase.numpy()]  # (B, 3, K, 2)
         feet = o[:, OBS_SLICES["feet"]].reshape(b, 6, 2)
         swing = geometry.swing.numpy()[phase.numpy()]  # (B, 3)
         standing = feet[rows, swing]  # (B, 3, 2) the swing feet now
@@ -266,9 +265,13 @@ class CellActor(nn.Module):
         # would go if the body moved straight onto the target (the swing feet move twice the body).
         goal = o[:, OBS_SLICES["goal"]]
         allowed = feasible.numpy()
-        d2 = np.square(points - (standing + 2.0 * goal[:, None])[:, :, None]).sum(-1)
-        toward = points[rows, np.arange(3), np.where(allowed, d2, np.inf).argmin(-1)]  # (B, 3, 2)
         near_goal = np.linalg.norm(goal, axis=-1) <= APPROACH
+        toward = standing  # far from it, any point: its score is -inf, so it is never taken
+        if near_goal.any():
+            aim = (standing + 2.0 * goal[:, None]).transpose(0, 2, 1)[..., None]  # (B, x y, 3, 1)
+            d2 = np.square(self.cells.points_xy[phase.numpy()].reshape(b, 2, 3, -1) - aim).sum(1)  # (B, 3, K)
+            points = self.cells.points.numpy()[phase.numpy()]  # (B, 3, K, 2)
+            toward = points[rows, np.arange(3), np.where(allowed, d2, np.inf).argmin(-1)]  # (B, 3, 2)
         candidates = np.concatenate(
             [best.numpy(), toward[:, :, None], standing[:, :, None]], 2
         )  # (B, 3, T + 2, 2)
@@ -281,7 +284,7 @@ class CellActor(nn.Module):
         tall_height = np.where(guarded > LOW_KNEE, guarded, 0.0)
         chosen, ok = stance_choice(feet.astype(np.float64), swing, candidates.astype(np.float64), total, tall,
                                    self.robot, tall_height, goal=goal.astype(np.float64))  # fmt: skip
-        stable = torch.as_tensor(chosen, dtype=torch.float32)
+        stable = torch.from_numpy(chosen.astype(np.float32))
         if ok.all():
             return stable
         per_leg = self.footholds(obs, scores, feasible, phase)
