@@ -164,11 +164,12 @@ def stability_margin(com_xy: np.ndarray, tri: np.ndarray) -> np.ndarray:
 def segments_cross(p1: np.ndarray, p2: np.ndarray, q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
     """Whether 2-D segments p1-p2 and q1-q2 ``(..., 2)`` properly intersect."""
 
-    def orient(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
-        return (b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (
-            c[..., 0] - a[..., 0]
-        )
+    def orient(a: np.ndarray, ab: np.ndarray, c: np.ndarray) -> np.ndarray:
+        """Which side of the line from ``a`` along ``ab`` (= b - a) the point ``c`` lies on (the sign)."""
+        ac = c - a
+        return ab[..., 0] * ac[..., 1] - ab[..., 1] * ac[..., 0]
 
-    d1, d2 = orient(q1, q2, p1), orient(q1, q2, p2)
-    d3, d4 = orient(p1, p2, q1), orient(p1, p2, q2)
+    p, q = p2 - p1, q2 - q1
+    d1, d2 = orient(q1, q, p1), orient(q1, q, p2)
+    d3, d4 = orient(p1, p, q1), orient(p1, p, q2)
     return (d1 * d2 < 0) & (d3 * d4 < 0)
