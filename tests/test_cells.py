@@ -201,6 +201,35 @@ def test_the_stance_choice_steps_in_place_rather_than_fall() -> None:
     assert ok[0] and np.allclose(chosen[0], near)
 
 
+def test_the_stance_choice_prefers_a_deeper_stance_to_a_slightly_better_score(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The best-scoring step puts the body target 7 cm inside the stance triangle, shallower than
+    DEEP_MARGIN; steps of a little less score lie deeper, and one of those is taken. Without the
+    depth's weight the score decides."""
+    from hexsandbox.controllers import footholds
+    from hexsandbox.world.gait import stability_margin
+
+    robot = load_robot()
+    feet = robot.reference_feet[None, :, :2].astype(np.float64)
+    swing = swing_legs(np.array([0]))
+    standing = np.setdiff1d(np.arange(6), swing[0])
+    long, short = (feet[0, swing[0]] + np.array([dx, 0.0]) for dx in (0.40, 0.35))  # all long: 0.070 deep
+    candidates = np.stack([long, short, feet[0, swing[0]]], 1)[None]  # (1, 3 legs, 3 candidates, 2)
+    scores = np.array([[[2.0, 0.0, -2e6]] * 3])  # all long scores 6 more than all short
+    tall = np.zeros((1, FINE_CELLS, FINE_CELLS), dtype=bool)
+
+    def depth(new: np.ndarray) -> float:
+        centre = (feet[0, standing].sum(0) + new.sum(0)) / 6.0
+        return min(float(stability_margin(centre[None], t[None])[0]) for t in (feet[0, standing], new))
+
+    chosen, ok = footholds.stance_choice(feet, swing, candidates, scores, tall, robot)
+    assert ok[0] and not np.allclose(chosen[0], long) and depth(chosen[0]) > depth(long) + 0.005
+    monkeypatch.setattr(footholds, "DEPTH_WEIGHT", 0.0)
+    chosen, ok = footholds.stance_choice(feet, swing, candidates, scores, tall, robot)
+    assert ok[0] and np.allclose(chosen[0], long)
+
+
 def test_the_robot_check_counts_contacts_with_tall_obstacles_on_the_swing_path() -> None:
     from hexsandbox.controllers.footholds import robot_contacts
     from hexsandbox.world.step import WorldConfig

@@ -264,6 +264,13 @@ STABILITY_MARGIN = 0.05  # [m] the body target's least depth in a support triang
 MIN_FOOT_DISTANCE = 0.17  # [m] the world's 0.15 m and 2 cm to spare
 BODY_CLEARANCE = 0.95  # [m] from the body target to the nearest tall obstacle's cell, where it can be
 CLEARANCE_WEIGHT = 1e3  # score per metre that the body target lies closer than BODY_CLEARANCE
+# [m] the depth in both support triangles preferred where a stance can have it: in physics
+# (``hexsandbox.physics``) the stance legs' servos push against each other as the swing tripod lifts
+# off, which moves the centre of pressure by some centimetres and unloads a foot of a stance only
+# 5 cm deep (traced; README, physics check). Chosen on validation maps in both worlds (0.10 raised
+# the kinematic clashes).
+DEEP_MARGIN = 0.08
+DEPTH_WEIGHT = 1e3  # score per metre that the body target lies shallower than DEEP_MARGIN
 APPROACH = 1.2  # [m] within this of the target the stance nearest to it comes first
 APPROACH_WEIGHT = 1e6  # score per metre from it there: more than any candidate's, less than a contact
 
@@ -285,7 +292,8 @@ def stance_choice(
     the next), whose feet keep :data:`MIN_FOOT_DISTANCE` apart and whose neighbouring legs'
     hip-to-foot lines do not cross in the end pose. The one taken has the highest total score less
     :data:`CLEARANCE_WEIGHT` per metre its body target comes closer than :data:`BODY_CLEARANCE` to a
-    tall cell. With ``tall_height`` (``(B, S, S)``, as for :func:`robot_contacts`), the best that
+    tall cell and :data:`DEPTH_WEIGHT` per metre it lies shallower than :data:`DEEP_MARGIN` in
+    either triangle. With ``tall_height`` (``(B, S, S)``, as for :func:`robot_contacts`), the best that
     pass go through the robot check (the robot's parts against the tall obstacles, in ``world``'s
     geometry: :func:`_check_robot`), and the best of those with the fewest contacts is taken.
     With ``goal (B, 2)`` (the target, BCS) within :data:`APPROACH`, the stance whose body target
@@ -324,7 +332,8 @@ def stance_choice(
     fits[0][w, k], fits[1][w, k] = t1[ok], yaw1[ok]
     passed = np.full((b, c), -np.inf)
     clearance = _tall_distance(tall, w, centre[w, k])
-    passed[w, k] = total[w, k] - CLEARANCE_WEIGHT * np.maximum(BODY_CLEARANCE - clearance, 0.0)
+    passed[w, k] = (total[w, k] - CLEARANCE_WEIGHT * np.maximum(BODY_CLEARANCE - clearance, 0.0)
+                    - DEPTH_WEIGHT * np.maximum(DEEP_MARGIN - margin[w, k], 0.0))  # fmt: skip
     if goal is not None:  # near the target, the step that comes nearest to it (before the robot check)
         near = np.linalg.norm(goal[w], axis=-1) <= APPROACH
         if near.any():
