@@ -478,9 +478,11 @@ def robot_contacts(
     end = np.concatenate([new, np.zeros((p, 3, 1))], -1)
     ground[1:, rows, swing] = swing_path(ground[0, rows, swing], end, gait).swapaxes(0, 1)  # (P, K, 3, 3)
     ground = ground.reshape(m * p, 6, 3)
-    s = np.repeat(np.arange(m) / gait.waypoints, p)
-    centre = np.concatenate([s[:, None] * np.concatenate([t1] * m), np.full((m * p, 1), hip)], -1)
-    yaw = s * np.concatenate([yaw1] * m)
+    s = (np.arange(m) / gait.waypoints)[:, None]  # (m, 1) how far along its path the body is
+    centre = np.full((m, p, 3), hip)
+    centre[..., :2] = s[..., None] * t1
+    centre = centre.reshape(m * p, 3)
+    yaw = (s * yaw1).ravel()
     rel = ground - centre[:, None]
     feet_body = np.concatenate([rotate2(rel[..., :2], -yaw[:, None]), rel[..., 2:]], -1)
     sol = ik_leg(robot, body_to_leg(robot, feet_body))

@@ -150,14 +150,15 @@ def body_path(
 def stability_margin(com_xy: np.ndarray, tri: np.ndarray) -> np.ndarray:
     """Signed distance ``(...)`` from the COM's ground projection ``(..., 2)`` to the edges of the
     stance triangle ``(..., 3, 2)`` (the leading dimensions broadcast): positive inside [m]."""
-    a = tri
-    b = tri[..., [1, 2, 0], :]  # each corner's next one
-    edge = b - a
+    # With x and y apart, (..., 3) each: the same arithmetic (the edge lengths summed as
+    # np.linalg.norm sums them), cheaper than on (..., 3, 2) arrays.
+    x, y = tri[..., 0], tri[..., 1]
+    ex, ey = x[..., [1, 2, 0]] - x, y[..., [1, 2, 0]] - y  # each corner to the next one
     # Orientation of the triangle, so that 'inside' is positive whichever way it winds.
-    area2 = edge[..., 0, 0] * edge[..., 1, 1] - edge[..., 0, 1] * edge[..., 1, 0]
-    rel = com_xy[..., None, :] - a
-    cross = edge[..., 0] * rel[..., 1] - edge[..., 1] * rel[..., 0]
-    dist = cross / np.maximum(np.linalg.norm(edge, axis=-1), 1e-12)
+    area2 = ex[..., 0] * ey[..., 1] - ey[..., 0] * ex[..., 1]
+    rx, ry = com_xy[..., 0, None] - x, com_xy[..., 1, None] - y
+    cross = ex * ry - ey * rx
+    dist = cross / np.maximum(np.sqrt(ex * ex + ey * ey), 1e-12)
     return (dist * np.sign(area2)[..., None]).min(-1)
 
 
