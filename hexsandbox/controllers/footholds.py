@@ -79,14 +79,16 @@ class FootholdGeometry:
     ) -> torch.Tensor:
         """The swing footholds ``(B, 3, 2)`` in BCS [m] (as ``hexsandbox.core.obs.action_to_footholds``)."""
         phase = self.phase(obs) if phase is None else phase
-        return self.nominal[phase] + action.clamp(-1.0, 1.0).reshape(-1, 3, 2) * self.scale
+        return self.nominal.index_select(0, phase) + action.clamp(-1.0, 1.0).reshape(-1, 3, 2) * self.scale
 
     def to_action(
         self, obs: torch.Tensor, footholds: torch.Tensor, phase: torch.Tensor | None = None
     ) -> torch.Tensor:
         """Inverse of :meth:`footholds`: actions ``(B, 6)``, clipped to [-1, 1]."""
         phase = self.phase(obs) if phase is None else phase
-        return ((footholds - self.nominal[phase]) / self.scale).clamp(-1.0, 1.0).reshape(-1, 6)
+        return (
+            ((footholds - self.nominal.index_select(0, phase)) / self.scale).clamp(-1.0, 1.0).reshape(-1, 6)
+        )
 
     def clearance(self, obs: torch.Tensor, footholds: torch.Tensor, above: float = 0.0) -> torch.Tensor:
         """``(B, K)`` [m]: each of the footholds ``(B, K, 2)``' signed distance to the obstacles
@@ -314,7 +316,7 @@ def stance_choice(
     stance = feet[standing].reshape(b, 3, 2)
     centre = (stance.sum(1)[:, None] + new.sum(2)) / 6.0  # (B, C, 2)
     # The cheap tests on every combination, the others on those that pass them (flat indices w, k).
-    support = np.stack([np.broadcast_to(stance[:, None], new.shape), new])  # (2, B, C, 3, 2): both triangles
+    support = np.stack([stance[:, None].repeat(c, 1), new])  # (2, B, C, 3, 2): both triangles
     margin = stability_margin(centre, support).min(0)  # (B, C)
     w, k = np.nonzero(np.isfinite(total) & (margin >= STABILITY_MARGIN))
     moved = new[w, k]  # (P, 3, 2)
@@ -494,7 +496,7 @@ def robot_contacts(
     b = np.stack([pts[k] for k in ("knee", "foot", "s2", "s3")], 2)
     along = a[..., None, :] + _SAMPLE_FRACTIONS * (b - a)[..., None, :]
     rim = _rim(cfg.body_radius, cfg.body_below_hips)
-    body = np.concatenate([along.reshape(m * p, -1, 3), np.broadcast_to(rim, (m * p, RIM_POINTS, 3))], 1)
+    body = np.concatenate([along.reshape(m * p, -1, 3), rim[None].repeat(m * p, 0)], 1)
     xy = rotate2(body[..., :2], yaw[:, None]) + centre[:, None, :2]
     size = tall_height.shape[-1]
     first = -(size / 2 - 0.5) * FINE_RES  # centre of cell 0 [m]

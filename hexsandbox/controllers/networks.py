@@ -12,6 +12,7 @@ from torch import nn
 from hexsandbox.controllers.footholds import APPROACH, LOW_KNEE, FootholdCells, stance_choice
 from hexsandbox.core.obs import FINE_CELLS, FINE_SIZE, HEIGHT_MAP_SIZE, OBS_SIZE, OBS_SLICES
 from hexsandbox.core.robot import load_robot
+from hexsandbox.world.step import WorldConfig
 
 # Fixed observation scaling, so that the networks see values of order 1: the scale of each slice
 # [1/unit]. Heights: low obstacles 0.1 m -> 0.2, tall ones 0.5-1.5 m -> 1-3. Feet: the reference
@@ -172,7 +173,7 @@ class CellActor(nn.Module):
         super().__init__()
         _scaling_buffers(self, obs_offset, obs_scale, low_gain)
         self.cells = FootholdCells(margin_cells, tall_cells, spacing, leg_check)
-        self.robot = load_robot()
+        self.robot, self.world = load_robot(), WorldConfig()  # the stance reading's robot and world
         k = self.cells.index.shape[-1]
         self.encoder = nn.Sequential(
             nn.Conv2d(1, 8, 4, stride=2, padding=1), nn.ReLU(),  # 26 x 26
@@ -277,13 +278,13 @@ class CellActor(nn.Module):
         )  # (B, 3, T + 2, 2)
         top = top.double().numpy()
         total = np.concatenate([np.where(top < -1e8, -np.inf, top),
-                                np.broadcast_to(np.where(near_goal, 0.0, -np.inf)[:, None, None], (b, 3, 1)),
+                                np.where(near_goal, 0.0, -np.inf)[:, None, None].repeat(3, 1),
                                 np.full((b, 3, 1), IN_PLACE)], -1)  # fmt: skip
         tall = o[:, :FINE_SIZE].reshape(b, FINE_CELLS, FINE_CELLS) > LOW_KNEE
         guarded = self.cells.guarded(o).reshape(b, self.cells.size, self.cells.size)
         tall_height = np.where(guarded > LOW_KNEE, guarded, 0.0)
         chosen, ok = stance_choice(feet.astype(np.float64), swing, candidates.astype(np.float64), total, tall,
-                                   self.robot, tall_height, goal=goal.astype(np.float64))  # fmt: skip
+                                   self.robot, tall_height, self.world, goal.astype(np.float64))  # fmt: skip
         stable = torch.from_numpy(chosen.astype(np.float32))
         if ok.all():
             return stable

@@ -60,6 +60,7 @@ CLASH_PARTS = ("foothold", "swing foot", "body", "leg",
 BODY = "the body"  # what :func:`robot_hits` names when the body touched
 # Neighbouring legs around the body, for the legs-crossing test (leg order of LEG_NAMES).
 NEIGHBOURS = ((0, 1), (1, 2), (2, 5), (5, 4), (4, 3), (3, 0))
+_NEIGHBOUR_PAIRS = np.array(NEIGHBOURS).T  # (2, 6): each pair's first legs and second legs
 
 
 @dataclass(frozen=True)
@@ -178,7 +179,7 @@ def legs_cross(robot: Robot, feet_xy: np.ndarray, t1: np.ndarray, yaw1: np.ndarr
     end pose (translation ``t1 (N, 2)``, yaw ``yaw1 (N,)``), the feet ``feet_xy (N, 6, 2)`` given in
     the frame the pose is measured in."""
     feet_end = rotate2(feet_xy - t1[:, None], -yaw1[:, None])
-    i, j = np.array(NEIGHBOURS).T
+    i, j = _NEIGHBOUR_PAIRS
     hips = robot.hips[:, :2]
     return segments_cross(hips[i], feet_end[:, i], hips[j], feet_end[:, j]).any(1)
 
