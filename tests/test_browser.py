@@ -93,6 +93,7 @@ def test_page_edit_and_drag(tmp_path: Path) -> None:
             # Drag the gizmo's X arrow by 0.5 m. The arrow is grabbed near its tip (0.75 of the gizmo's
             # scale); a miss orbits the camera instead, so a few grab points are tried.
             sb.playback("pause")  # a still scene: the gizmo stays where it was projected
+            time.sleep(1.0)  # and a still camera: a step or a camera move under way finishes first
             moved = False
             for grab in (0.6, 0.75, 0.9):
                 (x1, y1), (x2, y2) = scene.evaluate(PROJECT, [name, [[grab, 0, 0], [grab + 0.5, 0, 0]]])
