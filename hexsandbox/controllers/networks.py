@@ -258,9 +258,9 @@ class CellActor(nn.Module):
         best = self._refined(phase, masked, idx)  # (B, 3, T, 2)
         # The rest in numpy (float32 as the network's, float64 for the stance rules): at one robot a
         # step is a few hundred small operations, and numpy's cost less than torch's.
-        o, rows = obs.detach().numpy(), np.arange(b)[:, None]
+        o, ph, rows = obs.detach().numpy(), phase.numpy(), np.arange(b)[:, None]
         feet = o[:, OBS_SLICES["feet"]].reshape(b, 6, 2)
-        swing = geometry.swing.numpy()[phase.numpy()]  # (B, 3)
+        swing = geometry.swing.numpy()[ph]  # (B, 3)
         standing = feet[rows, swing]  # (B, 3, 2) the swing feet now
         # Toward the target, when it is near: each leg's allowed candidate nearest to where the foot
         # would go if the body moved straight onto the target (the swing feet move twice the body).
@@ -270,8 +270,8 @@ class CellActor(nn.Module):
         toward = standing  # far from it, any point: its score is -inf, so it is never taken
         if near_goal.any():
             aim = (standing + 2.0 * goal[:, None]).transpose(0, 2, 1)[..., None]  # (B, x y, 3, 1)
-            d2 = np.square(self.cells.points_xy[phase.numpy()].reshape(b, 2, 3, -1) - aim).sum(1)  # (B, 3, K)
-            points = self.cells.points.numpy()[phase.numpy()]  # (B, 3, K, 2)
+            d2 = np.square(self.cells.points_xy[ph].reshape(b, 2, 3, -1) - aim).sum(1)  # (B, 3, K)
+            points = self.cells.points.numpy()[ph]  # (B, 3, K, 2)
             toward = points[rows, np.arange(3), np.where(allowed, d2, np.inf).argmin(-1)]  # (B, 3, 2)
         candidates = np.concatenate(
             [best.numpy(), toward[:, :, None], standing[:, :, None]], 2
