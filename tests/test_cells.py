@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import torch
 
+from hexsandbox.app.runs import RunError, RunRequest
 from hexsandbox.controllers.footholds import FootholdCells
 from hexsandbox.controllers.learned import LearnedPolicy, save_policy
 from hexsandbox.core.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
@@ -304,3 +305,23 @@ def test_the_robot_check_never_prefers_a_stance_it_did_not_check(monkeypatch: py
     assert sorted(set(np.concatenate(looked).astype(int))) == [0, 1, 2, 3, 6, 8, 18, 20, 24, 26]
     assert int(passed[0].argmax()) == 6
     assert np.isinf(passed[0, [4, 5, 7]]).all()
+
+
+def test_the_onpolicy_preset_continues_a_cells_policy_and_refuses_to_start_without(tmp_path: Path) -> None:
+    small = dict(num_envs=2, buffer_size=256, batch_size=16, hidden=(16,), demo_transitions=16,
+                 log_every_s=0.0, updates_per_transition=0.5, eval_every_s=0.0)  # fmt: skip
+    onpolicy = CONFIGS["cells-onpolicy"].with_fields(**small)
+    assert onpolicy.teacher.mix == 0.0 and onpolicy.algo.actor_lr < CELLS.algo.actor_lr
+    with pytest.raises(ValueError, match="continues a trained policy: give --init-from"):
+        train(onpolicy, "paper", seed=0, out=tmp_path / "none", episodes=1, progress=False)
+    with pytest.raises(RunError, match="continues a trained policy"):
+        RunRequest("cells-onpolicy", "paper", 1.0).check()
+    train(CELLS.with_fields(**small, pretrain_updates=2), "paper", seed=0, out=tmp_path / "first", episodes=2,
+          leg_controller="exact", max_steps=8, progress=False)  # fmt: skip
+    lines: list[dict] = []
+    train(onpolicy, "paper", seed=1, out=tmp_path / "second", episodes=2, leg_controller="exact", max_steps=8,
+          on_metrics=lines.append, progress=False, init_from=tmp_path / "first" / "best.pt")  # fmt: skip
+    assert lines[0]["init_from"] == str(tmp_path / "first" / "best.pt")
+    logs = [line for line in lines if line["type"] == "train"]
+    assert logs and "clone_loss" in logs[-1]
+    assert LearnedPolicy.load(tmp_path / "second" / "best.pt").config == "cells-onpolicy"

@@ -34,6 +34,7 @@ from typing import Any, Literal
 
 from hexsandbox.app.store import DataStore, check_name
 from hexsandbox.learning.config import CONFIGS as PRESETS
+from hexsandbox.learning.config import CONTINUING
 from hexsandbox.world.rewards import REWARDS
 
 CONFIGS = tuple(PRESETS)  # the training presets, the same list as hexsandbox train --config
@@ -89,6 +90,8 @@ class RunRequest:
             raise RunError(f"minutes must be in (0, {MAX_MINUTES:g}], got {self.minutes!r}")
         if not 0.0 < self.map_fraction <= 1.0:
             raise RunError(f"map_fraction must be in (0, 1], got {self.map_fraction!r}")
+        if self.config in CONTINUING and self.init_from is None:
+            raise RunError(f"config {self.config!r} continues a trained policy: fine-tune one instead")
         if self.init_from is not None and not Path(self.init_from).is_file():
             raise RunError(f"init_from: no policy file {self.init_from!r}")
 

@@ -17,6 +17,7 @@ from hexsandbox.app.feedback import notify_all, safe_call
 from hexsandbox.app.runs import CONFIGS, MAX_MINUTES, REWARDS, RunInfo, RunRequest
 from hexsandbox.app.sandbox import Sandbox
 from hexsandbox.app.tuning import fine_tune_request, fine_tune_sources
+from hexsandbox.learning.config import CONTINUING
 
 MIXES = {"this map only": 1.0, "this map + random maps": 0.5}  # share of the episodes on the map
 
@@ -57,7 +58,8 @@ class TrainingPanel:
             self.mix = gui.add_dropdown("Maps", tuple(MIXES), initial_value=next(iter(MIXES)))
             gui.add_button("Train on this map").on_click(lambda e: self._fine_tune(e.client))
         with gui.add_folder("From scratch", expand_by_default=False):
-            self.config = gui.add_dropdown("Config", CONFIGS, initial_value="fast")
+            fresh = tuple(c for c in CONFIGS if c not in CONTINUING)  # the others need a policy to start from
+            self.config = gui.add_dropdown("Config", fresh, initial_value="fast")
             self.reward = gui.add_dropdown("Reward", REWARDS, initial_value="paper")
             gui.add_button("Start run").on_click(lambda e: self._start(e.client))
         gui.add_button("Stop run").on_click(lambda e: self._stop(e.client))

@@ -562,7 +562,23 @@ and acts in half of them (DAgger's beta). One update of 128 per 6-7 transitions 
 update costs about as much as four world steps with the teacher's labels). Validation every 6
 minutes on 27 held-out family maps (3 of each family)."""
 
-CONFIGS: dict[str, TrainConfig] = {c.name: c for c in (PAPER, FAST, DEMO, DAGGER, DAGGER_STEP, CELLS)}
+CELLS_ONPOLICY = override(dataclasses.replace(CELLS, name="cells-onpolicy"), [
+    "mix=0", "pretrain_updates=0", "actor_lr=3e-4", "demo_fraction=0.5",
+])  # fmt: skip
+"""DAgger's second stage for a ``cells`` policy (``--init-from``, which it needs): the learner
+always acts (beta 0), so every state it stores is one the policy itself walks into -- the dead
+ends it wanders in, the gaps it hesitates before -- with the teacher's foothold there as the label.
+Half of every batch comes from the teacher's own demonstrations, whose full strides keep the
+learner from taking up the short ones the teacher takes in the learner's untidier stances; a tenth
+of ``cells``' learning rate, so that the policy moves from where it stands. No updates on the
+demonstrations alone first: the policy has learned from them already."""
+
+CONTINUING = frozenset({CELLS_ONPOLICY.name})
+"""Presets that continue a trained policy: they need ``--init-from`` (or ``--resume``)."""
+
+CONFIGS: dict[str, TrainConfig] = {
+    c.name: c for c in (PAPER, FAST, DEMO, DAGGER, DAGGER_STEP, CELLS, CELLS_ONPOLICY)
+}
 """The presets, by name: the one list the CLI, the API and the page offer."""
 
 

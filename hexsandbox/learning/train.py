@@ -66,7 +66,15 @@ from hexsandbox.evaluation.evaluate import evaluate
 from hexsandbox.evaluation.suite import validation_maps
 from hexsandbox.learning.buffer import ReplayBuffer, ReplaySample, mixed_sample
 from hexsandbox.learning.clone import CloneLearner
-from hexsandbox.learning.config import CONFIGS, FIELD_DOCS, TEACHERS, TrainConfig, get_config, override
+from hexsandbox.learning.config import (
+    CONFIGS,
+    CONTINUING,
+    FIELD_DOCS,
+    TEACHERS,
+    TrainConfig,
+    get_config,
+    override,
+)
 from hexsandbox.learning.ddpg import Learner
 from hexsandbox.learning.demos import collect_demonstrations
 from hexsandbox.learning.finetune import init_from_policy, load_maps, map_cycle
@@ -341,6 +349,11 @@ def train(
     ckpt = _load_training(resume) if resume is not None else None
     s = _settings(config, reward, seed, out, leg_controller, density, max_steps, resume, ckpt)
     c, n = s.config, s.config.runner.num_envs
+    if c.name in CONTINUING and init_from is None and ckpt is None:
+        raise ValueError(
+            f"config {c.name!r} continues a trained policy: give --init-from POLICY "
+            "(e.g. the best.pt of a --config cells run) or --resume a run of it"
+        )
     torch.set_num_threads(threads)
     s.out.mkdir(parents=True, exist_ok=True)
 
