@@ -71,6 +71,15 @@ def test_the_mask_refuses_candidates_near_obstacles_and_feet_and_never_empties()
     flooded[:, : FINE_CELLS * FINE_CELLS] = 0.05  # a low obstacle everywhere: nothing left but the fallback
     ok = cells.feasible(flooded)
     assert ok.any(-1).all()
+    # A low slab over all of a leg's range but its last row: no candidate is clear of it by a cell,
+    # and the leg lands off it rather than on it (a foothold on any obstacle ends the episode).
+    slab = obs.clone()
+    points = cells.points[0, 0]
+    last = points[:, 0] <= points[:, 0].min() + 1e-6  # the row farthest back
+    for x, y in points[~last].tolist():
+        paint(slab, (x, y), 0.05)
+    ok = cells.feasible(slab)[0, 0]
+    assert ok.any() and not ok[~last].any() and ok[last].any()
 
 
 def test_the_actor_lands_only_on_candidates_it_allows() -> None:

@@ -230,7 +230,8 @@ class FootholdCells:
 
     def feasible(self, obs: torch.Tensor, phase: torch.Tensor | None = None) -> torch.Tensor:
         """``(B, 3, K)`` bool: the candidates each swing leg may land on. A leg with none left keeps
-        those the tall obstacles allow, and with none of those, all of them."""
+        those off every obstacle's own cells that the tall obstacles allow, then those the tall
+        obstacles allow, and with none of those, all of them."""
         b = len(obs)
         o = obs.detach().numpy()
         phase = (self.geometry.phase(obs) if phase is None else phase).numpy()
@@ -250,7 +251,13 @@ class FootholdCells:
         d = np.square(self.points_xy[phase][:, :, None] - stance.transpose(0, 2, 1)[..., None])
         crowded = (d.sum(1).min(1) < np.float32(self.spacing**2)).reshape(b, 3, -1)
         ok = ~(hit[:, 0] | hit[:, 1] | crowded)
-        ok = np.where(ok.any(-1, keepdims=True), ok, ~(hit[:, 1] | crowded))
+        # A leg with none left: first the candidates off every obstacle's own cells (a foothold on
+        # one, low or tall, ends the episode), then those the tall obstacles allow, then all.
+        k = hit.shape[-1]
+        on = (marked.reshape(b, -1)[rows, self._near_index[phase][:, : 3 * k]] > 0.0).reshape(b, 3, k)
+        off = ~(on | hit[:, 1] | crowded)
+        tall_ok = ~(hit[:, 1] | crowded)
+        ok = np.where(ok.any(-1, keepdims=True), ok, np.where(off.any(-1, keepdims=True), off, tall_ok))
         return torch.from_numpy(ok | ~ok.any(-1, keepdims=True))
 
     def to_action(
