@@ -211,6 +211,32 @@ def test_the_stance_choice_steps_in_place_rather_than_fall() -> None:
     assert ok[0] and np.allclose(chosen[0], near)
 
 
+def test_a_leg_left_only_the_masks_fallback_steps_in_place() -> None:
+    """A low slab over all of the first swing leg's range but its last row: the mask keeps that row
+    (against the slab), and the reading has the leg step in place rather than land there, while
+    the other two legs step as they would have."""
+    from hexsandbox.learning.clone import cell_actor
+
+    torch.manual_seed(0)
+    actor = cell_actor(CELLS.with_fields(hidden=(16,))).eval()
+    cells = actor.cells
+    obs = standing_obs()
+    points = cells.points[0, 0]
+    last = points[:, 0] <= points[:, 0].min() + 1e-6
+    for x, y in points[~last].tolist():
+        paint(obs, (x, y), 0.05)
+    allowed, clear = cells.mask(obs)
+    assert allowed[0, 0].any() and clear.tolist() == [[False, True, True]]
+    with torch.no_grad():
+        scores = actor.scores(obs)
+        chosen = actor.stable_footholds(obs, scores, allowed, None, clear)[0]
+        before = actor.stable_footholds(obs, scores, allowed)[0]  # without it: onto the row by the slab
+    feet = obs[0, OBS_SLICES["feet"]].reshape(6, 2)
+    swing = cells.geometry.swing[0]
+    assert torch.allclose(chosen[0], feet[swing[0]]) and not torch.allclose(before[0], feet[swing[0]])
+    assert torch.allclose(chosen[1:], before[1:])
+
+
 def test_the_stance_choice_prefers_a_deeper_stance_to_a_slightly_better_score(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:

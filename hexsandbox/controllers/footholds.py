@@ -232,6 +232,11 @@ class FootholdCells:
         """``(B, 3, K)`` bool: the candidates each swing leg may land on. A leg with none left keeps
         those off every obstacle's own cells that the tall obstacles allow, then those the tall
         obstacles allow, and with none of those, all of them."""
+        return self.mask(obs, phase)[0]
+
+    def mask(self, obs: torch.Tensor, phase: torch.Tensor | None = None) -> tuple[torch.Tensor, np.ndarray]:
+        """:meth:`feasible`'s ``(B, 3, K)`` candidates, and ``(B, 3)`` bool whether each leg has one
+        among them clear of every obstacle by the margins (False: they are the fallback's)."""
         b = len(obs)
         o = obs.detach().numpy()
         phase = (self.geometry.phase(obs) if phase is None else phase).numpy()
@@ -258,7 +263,8 @@ class FootholdCells:
         off = ~(on | hit[:, 1] | crowded)
         tall_ok = ~(hit[:, 1] | crowded)
         ok = np.where(ok.any(-1, keepdims=True), ok, np.where(off.any(-1, keepdims=True), off, tall_ok))
-        return torch.from_numpy(ok | ~ok.any(-1, keepdims=True))
+        ok |= ~ok.any(-1, keepdims=True)
+        return torch.from_numpy(ok), (ok & ~(hit[:, 0] | hit[:, 1])).any(-1)
 
     def to_action(
         self, obs: torch.Tensor, footholds: torch.Tensor, phase: torch.Tensor | None = None

@@ -236,6 +236,7 @@ class CellActor(nn.Module):
         scores: torch.Tensor,
         feasible: torch.Tensor,
         phase: torch.Tensor | None = None,
+        clear: np.ndarray | None = None,
     ) -> torch.Tensor:
         """``(B, 3, 2)`` [m]: the three legs' footholds chosen together, so that the robot stands.
 
@@ -248,8 +249,11 @@ class CellActor(nn.Module):
         the body's end nearest to it (:func:`hexsandbox.controllers.footholds.stance_choice`,
         ``robot_contacts``). Stepping in place keeps the last step's stance, whose body target the
         last step checked against both support triangles, so some combination passes whenever the
-        last step's did. With none passing, the per-leg best (:meth:`footholds`).
-        Training fits the per-leg scores; this is how they are read."""
+        last step's did. With none passing, the per-leg best (:meth:`footholds`). A leg whose
+        allowed candidates are all the mask's fallback (``clear`` False, from
+        :meth:`FootholdCells.mask`: none clear of the obstacles) steps in place where the others'
+        step lets it: its candidates rank below stepping in place, since they lie on or against an
+        obstacle. Training fits the per-leg scores; this is how they are read."""
         b = len(obs)
         geometry = self.cells.geometry
         phase = geometry.phase(obs) if phase is None else phase
@@ -280,6 +284,8 @@ class CellActor(nn.Module):
         total = np.concatenate([np.where(top < -1e8, -np.inf, top),
                                 np.where(near_goal, 0.0, -np.inf)[:, None, None].repeat(3, 1),
                                 np.full((b, 3, 1), IN_PLACE)], -1)  # fmt: skip
+        if clear is not None and not clear.all():
+            total[~clear, :-1] += 2.0 * IN_PLACE  # below stepping in place, still above refused
         tall = o[:, :FINE_SIZE].reshape(b, FINE_CELLS, FINE_CELLS) > LOW_KNEE
         guarded = self.cells.guarded(o).reshape(b, self.cells.size, self.cells.size)
         tall_height = np.where(guarded > LOW_KNEE, guarded, 0.0)
@@ -293,8 +299,9 @@ class CellActor(nn.Module):
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         phase = self.cells.geometry.phase(obs)
-        scores, feasible = self.scores(obs, phase), self.feasible(obs, phase)
-        return self.cells.to_action(obs, self.stable_footholds(obs, scores, feasible, phase), phase)
+        feasible, clear = self.cells.mask(obs, phase)
+        scores = self.scores(obs, phase)
+        return self.cells.to_action(obs, self.stable_footholds(obs, scores, feasible, phase, clear), phase)
 
 
 TOP = 4  # candidates per leg that CellActor.stable_footholds combines, besides two more
