@@ -28,6 +28,7 @@ PROJECT = """([name, pts]) => {
     return [rect.left + (v.x + 1) / 2 * rect.width, rect.top + (1 - v.y) / 2 * rect.height];
   });
 }"""
+CAMERA = "() => window.__viserMutable.camera.position.toArray()"
 READY = "() => !!(window.__viserMutable && window.__viserMutable.nodeRefFromName['/robot/body'])"
 
 
@@ -94,22 +95,32 @@ def test_page_edit_and_drag(tmp_path: Path) -> None:
             # scale); a miss orbits the camera instead, so a few grab points are tried.
             sb.playback("pause")  # a still scene: the gizmo stays where it was projected
             time.sleep(1.0)  # and a still camera: a step or a camera move under way finishes first
-            moved = False
-            for grab in (0.6, 0.75, 0.9):
+            # Slowly, as a hand would: on a loaded machine the software-rendered page draws a few
+            # frames a second, and the gizmo is hit-tested against what it last drew (with both cores
+            # busy, a quick drag failed this test in 1 of 2 runs, this one in 1 of 10; 2026-12-18).
+            moved, tries = False, []
+            for grab in (0.6, 0.75, 0.9, 0.6, 0.75, 0.9):
+                camera = scene.evaluate(CAMERA)
                 (x1, y1), (x2, y2) = scene.evaluate(PROJECT, [name, [[grab, 0, 0], [grab + 0.5, 0, 0]]])
                 page.mouse.move(x1, y1)
+                page.wait_for_timeout(400)  # the hover reaches the arrow
                 page.mouse.down()
+                page.wait_for_timeout(300)
                 for k in range(1, 13):
                     page.mouse.move(x1 + (x2 - x1) * k / 12, y1 + (y2 - y1) * k / 12)
-                    time.sleep(0.03)
+                    page.wait_for_timeout(80)
+                page.wait_for_timeout(300)
                 page.mouse.up()
-                deadline = time.monotonic() + 2.0
+                deadline = time.monotonic() + 3.0
                 while time.monotonic() < deadline and not moved:
                     moved = sb.object(added["id"])["x"] > added["x"] + 0.2
                     time.sleep(0.1)
                 if moved:
                     break
-            assert moved, "the drag on the gizmo did not move the cylinder"
+                turned = max(abs(a - b) for a, b in zip(camera, scene.evaluate(CAMERA), strict=True)) > 1e-3
+                what = "the camera turned" if turned else "nothing moved"
+                tries.append(f"grab {grab} at ({x1:.0f}, {y1:.0f}): {what}")
+            assert moved, f"the drag on the gizmo did not move the cylinder: {'; '.join(tries)}"
             now = sb.object(added["id"])
             assert abs(now["y"] - added["y"]) < 0.05  # X arrow only
             world = [o for o in sb.env.world_map.obstacles if o.kind == "cylinder"]
