@@ -255,13 +255,15 @@ class FootholdCells:
         stance = o[:, OBS_SLICES["feet"]].reshape(b, 6, 2)[rows, self._stance[phase]]  # (B, 3, 2)
         d = np.square(self.points_xy[phase][:, :, None] - stance.transpose(0, 2, 1)[..., None])
         crowded = (d.sum(1).min(1) < np.float32(self.spacing**2)).reshape(b, 3, -1)
-        ok = ~(hit[:, 0] | hit[:, 1] | crowded)
+        tall_ok = ~(hit[:, 1] | crowded)
+        ok = tall_ok & ~hit[:, 0]
+        if ok.any(-1).all():  # every leg has a candidate clear of the obstacles: no fallback
+            return torch.from_numpy(ok), np.ones((b, 3), dtype=bool)
         # A leg with none left: first the candidates off every obstacle's own cells (a foothold on
         # one, low or tall, ends the episode), then those the tall obstacles allow, then all.
         k = hit.shape[-1]
         on = (marked.reshape(b, -1)[rows, self._near_index[phase][:, : 3 * k]] > 0.0).reshape(b, 3, k)
-        off = ~(on | hit[:, 1] | crowded)
-        tall_ok = ~(hit[:, 1] | crowded)
+        off = tall_ok & ~on
         ok = np.where(ok.any(-1, keepdims=True), ok, np.where(off.any(-1, keepdims=True), off, tall_ok))
         ok |= ~ok.any(-1, keepdims=True)
         return torch.from_numpy(ok), (ok & ~(hit[:, 0] | hit[:, 1])).any(-1)
