@@ -211,11 +211,15 @@ def test_the_stance_choice_steps_in_place_rather_than_fall() -> None:
     assert ok[0] and np.allclose(chosen[0], near)
 
 
-def test_a_leg_left_only_the_masks_fallback_steps_in_place() -> None:
+def test_a_leg_left_only_the_masks_fallback_steps_in_place(monkeypatch: pytest.MonkeyPatch) -> None:
     """A low slab over all of the first swing leg's range but its last row: the mask keeps that row
     (against the slab), and the reading has the leg step in place rather than land there, while
-    the other two legs step as they would have."""
+    the other two legs step as they would have (without the pull toward the target, which would
+    weigh their steps against the first leg's)."""
+    from hexsandbox.controllers import footholds
     from hexsandbox.learning.clone import cell_actor
+
+    monkeypatch.setattr(footholds, "FAR_PULL_WEIGHT", 0.0)
 
     torch.manual_seed(0)
     actor = cell_actor(CELLS.with_fields(hidden=(16,))).eval()
@@ -360,3 +364,45 @@ def test_the_onpolicy_preset_continues_a_cells_policy_and_refuses_to_start_witho
     logs = [line for line in lines if line["type"] == "train"]
     assert logs and "clone_loss" in logs[-1]
     assert LearnedPolicy.load(tmp_path / "second" / "best.pt").config == "cells-onpolicy"
+
+
+def test_the_pull_toward_the_target_needs_it_in_sight() -> None:
+    """Within PULL_RADIUS the pull is strong, beyond it weak; a tall coarse cell on the straight
+    line to the target takes it away, one by the target itself (a target beside a wall) does not."""
+    from hexsandbox.controllers import footholds
+    from hexsandbox.core.obs import COARSE_CELLS, COARSE_RES, FINE_SIZE
+
+    def pull(goal: tuple[float, float], tall_at: tuple[float, float] | None = None) -> float:
+        obs = standing_obs()
+        obs[:, OBS_SLICES["goal"]] = torch.tensor(goal)
+        if tall_at is not None:
+            i, j = (int(np.floor((v + COARSE_CELLS * COARSE_RES / 2) / COARSE_RES)) for v in tall_at)
+            obs[:, FINE_SIZE + i * COARSE_CELLS + j] = 0.8
+        return float(footholds.target_pull(obs.numpy())[0])
+
+    assert pull((1.6, 0.0)) == footholds.PULL_WEIGHT and pull((0.0, -1.9)) == footholds.PULL_WEIGHT
+    assert pull((3.0, 0.0)) == footholds.FAR_PULL_WEIGHT < footholds.PULL_WEIGHT
+    assert pull((1.6, 0.0), tall_at=(1.0, 0.1)) == 0.0  # a tree between
+    assert pull((3.0, 0.0), tall_at=(1.0, 0.1)) == 0.0
+    assert pull((1.6, 0.0), tall_at=(1.0, 1.0)) == footholds.PULL_WEIGHT  # off the line
+    assert pull((1.6, 0.0), tall_at=(1.7, 0.1)) == footholds.PULL_WEIGHT  # by the target
+
+
+def test_the_pull_turns_the_robot_toward_a_target_beside_it() -> None:
+    """A target 1.8 m to the left: the step ahead scores a little better, the step toward the
+    target is taken with the pull and not without it."""
+    from hexsandbox.controllers.footholds import PULL_WEIGHT, stance_choice
+
+    robot = load_robot()
+    feet = robot.reference_feet[None, :, :2].astype(np.float64)
+    swing = swing_legs(np.array([0]))
+    ahead, left = (feet[0, swing[0]] + np.array(d) for d in ((0.15, 0.0), (0.0, 0.15)))
+    candidates = np.stack([ahead, left, feet[0, swing[0]]], 1)[None]  # (1, 3 legs, 3 candidates, 2)
+    scores = np.array([[[1.0, 0.0, -2e6]] * 3])
+    tall = np.zeros((1, FINE_CELLS, FINE_CELLS), dtype=bool)
+    goal = np.array([[0.0, 1.8]])
+    chosen, ok = stance_choice(feet, swing, candidates, scores, tall, robot, goal=goal)
+    assert ok[0] and np.allclose(chosen[0], ahead)
+    pull = np.array([PULL_WEIGHT])
+    chosen, ok = stance_choice(feet, swing, candidates, scores, tall, robot, goal=goal, pull=pull)
+    assert ok[0] and np.allclose(chosen[0], left)

@@ -290,12 +290,41 @@ DEEP_MARGIN = 0.08
 DEPTH_WEIGHT = 1e3  # score per metre that the body target lies shallower than DEEP_MARGIN
 APPROACH = 1.2  # [m] within this of the target the stance nearest to it comes first
 APPROACH_WEIGHT = 1e6  # score per metre from it there: more than any candidate's, less than a contact
+# Farther from the target the stance nearer to it gains PULL_WEIGHT per metre within PULL_RADIUS,
+# FAR_PULL_WEIGHT beyond, where the straight line to it crosses no tall cell of the coarse map: the
+# network's own steps circle a target beside it at 1.5-2.5 m, striding on with turns that alternate
+# between the tripods (traced on validation maps), and the teacher labels those states no better.
+# Below a stance's clearance and depth terms (1e3 per metre), above the scores' differences between
+# a leg's best candidates (about 1). Chosen on the 432 validation maps (README).
+PULL_RADIUS = 2.0  # [m]
+PULL_WEIGHT = 300.0  # score per metre of the body target's distance to the target, within PULL_RADIUS
+FAR_PULL_WEIGHT = 10.0  # the same beyond it
+SIGHT_SPARE = 0.4  # [m] the line is looked at up to this short of the target (which may stand by a wall)
+_SIGHT_STEPS = np.arange(0.0, COARSE_CELLS * COARSE_RES / 2 - 0.05, COARSE_RES / 4)  # along the line [m]
+
+
+def target_pull(obs: np.ndarray) -> np.ndarray:
+    """``(B,)``: per metre of the body target's distance to the target, what a stance pays in
+    :func:`stance_choice` (besides :data:`APPROACH`'s rule): :data:`PULL_WEIGHT` within
+    :data:`PULL_RADIUS`, :data:`FAR_PULL_WEIGHT` beyond, and nothing where the straight line to
+    the target crosses a tall cell of the coarse map (a wall or tree between: walking straight at
+    it would hold the robot there, as in a dead end). ``obs (B, 1759)``."""
+    goal = obs[:, OBS_SLICES["goal"]].astype(np.float64)
+    dist = np.sqrt(np.einsum("bi,bi->b", goal, goal))
+    # The line's points (B, S, 2), all inside the coarse map (S ends short of its half-width).
+    xy = goal[:, None, :] * (_SIGHT_STEPS / np.maximum(dist, 1e-9)[:, None])[..., None]
+    ij = ((xy + COARSE_CELLS * COARSE_RES / 2) * (1.0 / COARSE_RES)).astype(np.intp)
+    cell = FINE_SIZE + ij[..., 0] * COARSE_CELLS + ij[..., 1]  # (B, S) into the observation
+    tall = np.take_along_axis(obs, cell, 1) > LOW_KNEE
+    blocked = (tall & (_SIGHT_STEPS <= (dist - SIGHT_SPARE)[:, None])).any(-1)
+    pull = np.where(dist <= PULL_RADIUS, PULL_WEIGHT, FAR_PULL_WEIGHT)
+    return np.where(blocked, 0.0, pull)
 
 
 def stance_choice(
     feet: np.ndarray, swing: np.ndarray, candidates: np.ndarray, scores: np.ndarray, tall: np.ndarray,
     robot: Robot, tall_height: np.ndarray | None = None, world: WorldConfig | None = None,
-    goal: np.ndarray | None = None,
+    goal: np.ndarray | None = None, pull: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """The three swing legs' footholds chosen together so that the robot stands, by the world's own rules
     (``hexsandbox.world.gait``, ``hexsandbox.world.step``) with some room to spare.
@@ -315,7 +344,8 @@ def stance_choice(
     geometry: :func:`_check_robot`), and the best of those with the fewest contacts is taken.
     With ``goal (B, 2)`` (the target, BCS) within :data:`APPROACH`, the stance whose body target
     comes nearest to it comes first (after the contacts): near the target the robot walks onto it
-    instead of circling it.
+    instead of circling it. Farther from it, ``pull (B,)`` (:func:`target_pull`) is what a stance
+    pays per metre of its body target's distance to the target.
     Returns the footholds ``(B, 3, 2)`` and whether any combination passed ``(B,)`` (where none did,
     the footholds are the combination of each leg's first candidate)."""
     world = world or WorldConfig()
@@ -356,6 +386,10 @@ def stance_choice(
         if near.any():
             wn, kn = w[near], k[near]
             passed[wn, kn] -= APPROACH_WEIGHT * np.linalg.norm(centre[wn, kn] - goal[wn], axis=-1)
+        if pull is not None:
+            far = ~near & (pull[w] > 0)
+            wf, kf = w[far], k[far]
+            passed[wf, kf] -= pull[wf] * np.linalg.norm(centre[wf, kf] - goal[wf], axis=-1)
     if tall_height is not None:
         _check_robot(passed, combo, p, feet, swing, new, tall_height, robot, world, fits)
     best = passed.argmax(-1)

@@ -9,7 +9,14 @@ import numpy as np
 import torch
 from torch import nn
 
-from hexsandbox.controllers.footholds import APPROACH, LOW_KNEE, FootholdCells, stance_choice
+from hexsandbox.controllers.footholds import (
+    APPROACH,
+    LOW_KNEE,
+    PULL_RADIUS,
+    FootholdCells,
+    stance_choice,
+    target_pull,
+)
 from hexsandbox.core.obs import FINE_CELLS, FINE_SIZE, HEIGHT_MAP_SIZE, OBS_SIZE, OBS_SLICES
 from hexsandbox.core.robot import load_robot
 from hexsandbox.world.step import WorldConfig
@@ -241,13 +248,16 @@ class CellActor(nn.Module):
         """``(B, 3, 2)`` [m]: the three legs' footholds chosen together, so that the robot stands.
 
         Each leg offers its :data:`TOP` best allowed candidates (refined as in :meth:`footholds`) and
-        two more: within :data:`~hexsandbox.controllers.footholds.APPROACH` of the target, the
-        allowed candidate nearest to where the foot would land if the body moved straight onto
-        the target; and stepping in place (where the foot stands), which counts only when no
-        combination of the others passes. The combination is then picked by the world's stance
-        rules, a check of the legs and body against the map's tall obstacles, and near the target
-        the body's end nearest to it (:func:`hexsandbox.controllers.footholds.stance_choice`,
-        ``robot_contacts``). Stepping in place keeps the last step's stance, whose body target the
+        two more: within :data:`~hexsandbox.controllers.footholds.APPROACH` of the target, or
+        within ``PULL_RADIUS`` where it is in sight (``footholds.target_pull``), the allowed
+        candidate nearest to where the foot would land if the body moved straight onto the target;
+        and stepping in place (where the foot stands), which counts only when no combination of the
+        others passes.
+        The combination is then picked by the world's stance rules, a check of the legs and body
+        against the map's tall obstacles, near the target the body's end nearest to it, and
+        farther a pull toward a target in sight
+        (:func:`hexsandbox.controllers.footholds.stance_choice`, ``robot_contacts``). Stepping in
+        place keeps the last step's stance, whose body target the
         last step checked against both support triangles, so some combination passes whenever the
         last step's did. With none passing, the per-leg best (:meth:`footholds`). A leg whose
         allowed candidates are all the mask's fallback (``clear`` False, from
@@ -266,12 +276,16 @@ class CellActor(nn.Module):
         feet = o[:, OBS_SLICES["feet"]].reshape(b, 6, 2)
         swing = geometry.swing.numpy()[ph]  # (B, 3)
         standing = feet[rows, swing]  # (B, 3, 2) the swing feet now
-        # Toward the target, when it is near: each leg's allowed candidate nearest to where the foot
-        # would go if the body moved straight onto the target (the swing feet move twice the body).
+        # Toward the target, within APPROACH of it or within PULL_RADIUS and in sight: each leg's
+        # allowed candidate nearest to where the foot would go if the body moved straight onto the
+        # target (the swing feet move twice the body). Farther, the weak pull only reorders the
+        # network's candidates (and one more candidate would make the joint reading dearer).
         goal = o[:, OBS_SLICES["goal"]]
         allowed = feasible.numpy()
-        near_goal = np.linalg.norm(goal, axis=-1) <= APPROACH
-        toward = standing  # far from it, any point: its score is -inf, so it is never taken
+        pull = target_pull(o)
+        dist = np.linalg.norm(goal, axis=-1)
+        near_goal = (dist <= APPROACH) | ((dist <= PULL_RADIUS) & (pull > 0))
+        toward = standing  # elsewhere any point: its score is -inf, so it is never taken
         if near_goal.any():
             aim = (standing + 2.0 * goal[:, None]).transpose(0, 2, 1)[..., None]  # (B, x y, 3, 1)
             d2 = np.square(self.cells.points_xy[ph].reshape(b, 2, 3, -1) - aim).sum(1)  # (B, 3, K)
@@ -290,7 +304,8 @@ class CellActor(nn.Module):
         guarded = self.cells.guarded(o).reshape(b, self.cells.size, self.cells.size)
         tall_height = np.where(guarded > LOW_KNEE, guarded, 0.0)
         chosen, ok = stance_choice(feet.astype(np.float64), swing, candidates.astype(np.float64), total, tall,
-                                   self.robot, tall_height, self.world, goal.astype(np.float64))  # fmt: skip
+                                   self.robot, tall_height, self.world, goal.astype(np.float64),
+                                   pull)  # fmt: skip
         stable = torch.from_numpy(chosen.astype(np.float32))
         if ok.all():
             return stable
