@@ -406,3 +406,39 @@ def test_the_pull_turns_the_robot_toward_a_target_beside_it() -> None:
     pull = np.array([PULL_WEIGHT])
     chosen, ok = stance_choice(feet, swing, candidates, scores, tall, robot, goal=goal, pull=pull)
     assert ok[0] and np.allclose(chosen[0], left)
+
+
+def test_where_all_three_legs_would_step_in_place_they_try_each_block_of_their_range(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The scores favour the front of every leg's range, where (by a stand-in robot check) every
+    step touches: the joint reading of the best candidates steps in place with all three legs,
+    which would repeat forever. The legs then offer each block's best, and step to the middle."""
+    from hexsandbox.controllers import footholds, networks
+    from hexsandbox.learning.clone import cell_actor
+
+    def touches(feet, swing, new, *args, **kwargs):  # a step more than 0.3 m ahead touches
+        now = feet[np.arange(len(feet))[:, None], swing]
+        return ((new[..., 0] - now[..., 0]) > 0.3).any(-1).astype(int)
+
+    monkeypatch.setattr(footholds, "robot_contacts", touches)
+    calls = []
+
+    def spy(*args, **kwargs):
+        chosen, ok = footholds.stance_choice(*args, **kwargs)
+        calls.append(chosen.copy())
+        return chosen, ok
+
+    monkeypatch.setattr(networks, "stance_choice", spy)
+    actor = cell_actor(CELLS.with_fields(hidden=(16,))).eval()
+    obs = standing_obs()
+    feet = obs[0, OBS_SLICES["feet"]].reshape(6, 2)
+    swing = actor.cells.geometry.swing[0]
+    ahead = actor.cells.points[0, :, :, 0] - feet[swing, 0, None]  # (3, K) how far ahead of the foot
+    monkeypatch.setattr(actor, "scores", lambda obs, phase=None: 10.0 * ahead[None])
+    allowed, clear = actor.cells.mask(obs)
+    with torch.no_grad():
+        chosen = actor.stable_footholds(obs, actor.scores(obs), allowed, None, clear)[0]
+    assert len(calls) == 2 and np.allclose(calls[0][0], feet[swing].numpy())  # the first froze
+    step = (chosen - feet[swing])[:, 0]
+    assert (step > 0.05).all() and (step < 0.3).all()  # the middle blocks' front, clear of "touching"

@@ -11,6 +11,7 @@ from torch import nn
 
 from hexsandbox.controllers.footholds import (
     APPROACH,
+    CELL_REACH,
     LOW_KNEE,
     PULL_RADIUS,
     FootholdCells,
@@ -237,6 +238,18 @@ class CellActor(nn.Module):
         chosen = points[:, :, None].expand(-1, -1, t, -1, -1).gather(3, block_xy)  # (B, 3, T, 9, 2)
         return (weights[..., None] * chosen).sum(3)
 
+    def _spread(
+        self, phase: torch.Tensor, masked: torch.Tensor, tried: torch.Tensor
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Each leg's best allowed candidate in each of the :data:`SPREAD` blocks of its range that
+        holds none of the candidates ``tried (B, 3, T)`` (refined as in :meth:`footholds`):
+        footholds ``(B, 3, 9, 2)`` and their scores ``(B, 3, 9)`` (below -1e8 where a block is left
+        out or allows none), for ``masked (B, 3, K)`` scores."""
+        per_block = masked[:, :, None, :].masked_fill(~SPREAD, -1e9)  # (B, 3, 9, K)
+        top, idx = per_block.max(-1)
+        used = torch.zeros_like(top, dtype=torch.bool).scatter_(-1, BLOCK_OF[tried], True)
+        return self._refined(phase, masked, idx).numpy(), top.masked_fill(used, -1e9).double().numpy()
+
     def stable_footholds(
         self,
         obs: torch.Tensor,
@@ -259,7 +272,11 @@ class CellActor(nn.Module):
         (:func:`hexsandbox.controllers.footholds.stance_choice`, ``robot_contacts``). Stepping in
         place keeps the last step's stance, whose body target the
         last step checked against both support triangles, so some combination passes whenever the
-        last step's did. With none passing, the per-leg best (:meth:`footholds`). A leg whose
+        last step's did. Where all three would step in place (and so again next time, in the same
+        stance), the legs offer instead their best allowed candidate in each of the 9 blocks of
+        their range (:data:`SPREAD`) that held none of the candidates just tried, and the same
+        rules choose among those. With none passing, the
+        per-leg best (:meth:`footholds`). A leg whose
         allowed candidates are all the mask's fallback (``clear`` False, from
         :meth:`FootholdCells.mask`: none clear of the obstacles) steps in place where the others'
         step lets it: its candidates rank below stepping in place, since they lie on or against an
@@ -306,6 +323,24 @@ class CellActor(nn.Module):
         chosen, ok = stance_choice(feet.astype(np.float64), swing, candidates.astype(np.float64), total, tall,
                                    self.robot, tall_height, self.world, goal.astype(np.float64),
                                    pull)  # fmt: skip
+        # All three stepping in place leaves the same stance, so the same observation and the same
+        # choice next time: the robot would freeze (traced on validation maps: up to 139 steps).
+        # There the legs offer instead their best allowed candidate in each ninth of their range
+        # that held none of the candidates just tried.
+        frozen = ok & (np.abs(chosen - standing).max((-1, -2)) < 1e-9)
+        if frozen.any():
+            f = np.nonzero(frozen)[0]
+            best, top = self._spread(phase[f], masked[f], idx[f])
+            candidates = np.concatenate([best, standing[f][:, :, None]], 2)  # (F, 3, 10, 2)
+            total = np.concatenate(
+                [np.where(top < -1e8, -np.inf, top), np.full((len(f), 3, 1), IN_PLACE)], -1
+            )
+            if clear is not None and not clear[f].all():
+                total[~clear[f], :-1] += 2.0 * IN_PLACE
+            feet64, goal64 = feet[f].astype(np.float64), goal[f].astype(np.float64)
+            wider, _ = stance_choice(feet64, swing[f], candidates.astype(np.float64), total, tall[f],
+                                     self.robot, tall_height[f], self.world, goal64, pull[f])  # fmt: skip
+            chosen[f] = wider  # stepping in place again where nothing else passes
         stable = torch.from_numpy(chosen.astype(np.float32))
         if ok.all():
             return stable
@@ -321,3 +356,16 @@ class CellActor(nn.Module):
 
 TOP = 4  # candidates per leg that CellActor.stable_footholds combines, besides two more
 IN_PLACE = -2e6  # the score of stepping in place: far below any candidate's (only when none passes)
+
+
+def _spread_blocks() -> torch.Tensor:
+    """``(9, K)`` bool: a leg's candidates (x-major, :data:`~hexsandbox.controllers.footholds.CELL_REACH`)
+    split into 3 x 3 blocks of its range, back to front and right to left."""
+    nx, ny = (2 * r + 1 for r in CELL_REACH)
+    i, j = np.divmod(np.arange(nx * ny), ny)
+    bi, bj = i * 3 // nx, j * 3 // ny
+    return torch.as_tensor(np.stack([(bi == a) & (bj == c) for a in range(3) for c in range(3)]))
+
+
+SPREAD = _spread_blocks()  # where the robot would freeze, each leg's best candidate of each block
+BLOCK_OF = SPREAD.long().argmax(0)  # (K,) each candidate's block
