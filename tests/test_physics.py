@@ -233,3 +233,19 @@ def test_a_simulation_that_goes_unstable_is_noticed(robot, tmp_path, monkeypatch
     assert not sim.diverged()
     sim.model.opt.timestep = 0.05  # far beyond what the servos stand
     assert any(sim.advance(sim.lengths() + 0.05) or sim.diverged() for _ in range(20))
+
+
+def test_the_fall_check_works_out_the_hull_again_where_the_feet_down_have_moved(monkeypatch):
+    """The six feet down at the end of a step are not those of its start: a hull kept from the start
+    (one foot a corner then, inside the hull now) put an edge through the stance and counted a fall
+    on flat ground (open-5022 of the validation maps, step 15)."""
+    from hexsandbox.physics import events
+
+    monkeypatch.setattr(events, "support_feet", lambda sim, cfg: np.ones(6, dtype=bool))  # all down
+    start = np.array([[1.74, 0.97], [0.86, 1.05], [0.79, 0.80], [2.02, -0.04], [1.14, -0.61], [1.07, -0.35]])
+    end = np.array([[1.95, 0.94], [0.86, 1.05], [0.99, 0.88], [2.02, -0.04], [1.57, -0.47], [1.07, -0.35]])
+    body = np.array([1.39, 0.33, 0.96])
+    assert events.support_margin(body[:2], end) > 0.3  # deep inside the stance at the step's end
+    check = events.FallCheck(PhysicsConfig(), hip_height=0.96, margin=0.05)
+    for feet in (start, end):
+        assert check(None, body, np.eye(3), np.concatenate([feet, np.zeros((6, 1))], 1)) is None

@@ -93,15 +93,20 @@ def support_margin(com_xy: np.ndarray, points: np.ndarray, edges: np.ndarray | N
     return float(((e[:, 0] * c[:, 1] - e[:, 1] * c[:, 0]) / np.linalg.norm(e, axis=1)).min())
 
 
+HULL_MOVE = 0.01  # [m] a supporting foot moved this far: FallCheck works out the hull again
+
+
 class FallCheck:
-    """Falls by tilt, height or support margin (module docstring), for one world. The support
-    polygon's hull is worked out once per set of supporting feet (a foot slips millimetres, not
-    across its neighbours)."""
+    """Falls by tilt, height or support margin (module docstring), for one world and one step. The
+    support polygon's hull is worked out again for a set of supporting feet once one of them has
+    moved :data:`HULL_MOVE` since it was: a stance foot slips millimetres, but the six feet down at
+    the end of a step are not those of its start (the swing feet have landed elsewhere), and a hull
+    kept from the start once put its edge through the new stance and counted a fall on flat ground."""
 
     def __init__(self, cfg: PhysicsConfig, hip_height: float, margin: float) -> None:
         self.cfg, self.hip_height, self.margin = cfg, hip_height, margin
         self._upright = math.cos(cfg.fall_tilt)  # the body's z axis's z component at the tilt limit
-        self._edges: dict[bytes, np.ndarray] = {}
+        self._hulls: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}  # feet down -> (their xy, edges)
 
     def __call__(self, sim: Sim, pos: np.ndarray, rot: np.ndarray, feet_world: np.ndarray) -> Event | None:
         """The fall of ``sim`` with its body at ``pos``, ``rot``, feet ``feet_world`` ``(6, 3)``; or None."""
@@ -114,9 +119,10 @@ class FallCheck:
         down = support_feet(sim, cfg)
         feet = feet_world[down, :2]
         key = down.tobytes()
-        if key not in self._edges:
-            self._edges[key] = hull_edges(feet)
-        m = support_margin(pos[:2], feet, self._edges[key])
+        hull = self._hulls.get(key)
+        if hull is None or (len(feet) and np.abs(hull[0] - feet).max() > HULL_MOVE):
+            hull = self._hulls[key] = feet, hull_edges(feet)
+        m = support_margin(pos[:2], feet, hull[1])
         if m < self.margin:
             why = f"the centre of mass left the support polygon of {len(feet)} feet (margin {m:.3f} m)"
             return Event("fall", "fall", why)
