@@ -318,6 +318,10 @@ def test_the_robot_check_counts_coming_nearer_to_a_tall_obstacle_beside_the_robo
     back = stay.copy()
     back[0, 0, 0] -= 0.03  # 3 cm away from it
     assert robot_contacts(feet, swing, back, height, robot, WorldConfig())[0] == 0
+    # The body a fraction of a millimetre off the fit of its stance, toward the column: stepping in
+    # place it moves that much, which is no coming nearer.
+    drift = feet + np.array([0.0003, 0.0])
+    assert robot_contacts(drift, swing, stay + np.array([0.0003, 0.0]), height, robot, WorldConfig())[0] == 0
 
 
 def test_the_robot_check_never_prefers_a_stance_it_did_not_check(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -507,11 +507,11 @@ def robot_contacts(
     sampled at :data:`CLEAR_SAMPLES` points, and the body's rim (:data:`RIM_POINTS`). A point less
     than the actuators' radius above the obstacle height of its own cell touches it; so does one
     within :data:`NEAR_DISTANCE` of the centre of a cell round it whose obstacle stands that tall,
-    where it comes nearer to such a cell than in the robot's pose now, which the world found clear:
-    the grid is too coarse to tell, beside the robot's parts, a near miss from a touch, so what
-    counts there is coming nearer. ``dilated``: ``tall_height`` dilated by a cell (a 3 x 3 maximum),
-    if at hand; ``fit``: the body's end pose (``fit_planar`` of the nominal stance to the feet after
-    the step, ``(P, 2)`` and ``(P,)``), if at hand."""
+    where it comes nearer to such a cell (by :data:`NEARER`) than in the robot's pose now, which
+    the world found clear: the grid is too coarse to tell, beside the robot's parts, a near miss
+    from a touch, so what counts there is coming nearer. ``dilated``: ``tall_height`` dilated by a
+    cell (a 3 x 3 maximum), if at hand; ``fit``: the body's end pose (``fit_planar`` of the nominal
+    stance to the feet after the step, ``(P, 2)`` and ``(P,)``), if at hand."""
     p = len(feet)
     rows = np.arange(p)[:, None]
     if fit is None:
@@ -568,7 +568,7 @@ def robot_contacts(
     d = np.full(low.shape, np.inf)
     d[pose, k] = np.where((hn > 0.0) & (low[pose, k][:, None] < hn), gap, np.inf).min(-1)
     d = d.reshape(m, p, -1)
-    near = (d[1:] < NEAR_DISTANCE) & (d[1:] < d[0])
+    near = (d[1:] < NEAR_DISTANCE) & (d[1:] < d[0] - NEARER)
     out = out + (own[1:] | near).sum(-1).ravel()
     return out.reshape(m - 1, p).sum(0)
 
@@ -578,4 +578,9 @@ def robot_contacts(
 # 0.015 m for the body's pose, which the learned LLC reaches to about that (chosen on validation
 # maps, against 0.075 and 0.11).
 NEAR_DISTANCE = 0.09
+# Coming nearer counts from this much on [m]: stepping in place, the body still moves by the
+# fraction of a millimetre between its pose now and the fit of the stance, and a leg standing
+# 0.075 m from a tree then counted in every stance, which left nothing to choose (traced on
+# validation maps: open-5036, step 47; the robot walked its leg into the tree).
+NEARER = 0.001
 _OFFSETS = np.stack(np.meshgrid([-1, 0, 1], [-1, 0, 1], indexing="ij"), -1).reshape(9, 2)
