@@ -308,21 +308,25 @@ class CellActor(nn.Module):
             d2 = np.square(self.cells.points_xy[ph].reshape(b, 2, 3, -1) - aim).sum(1)  # (B, 3, K)
             points = self.cells.points.numpy()[ph]  # (B, 3, K, 2)
             toward = points[rows, np.arange(3), np.where(allowed, d2, np.inf).argmin(-1)]  # (B, 3, 2)
-        candidates = np.concatenate(
-            [best.numpy(), toward[:, :, None], standing[:, :, None]], 2
-        )  # (B, 3, T + 2, 2)
-        top = top.double().numpy()
-        total = np.concatenate([np.where(top < -1e8, -np.inf, top),
-                                np.where(near_goal, 0.0, -np.inf)[:, None, None].repeat(3, 1),
-                                np.full((b, 3, 1), IN_PLACE)], -1)  # fmt: skip
-        if clear is not None and not clear.all():
-            total[~clear, :-1] += 2.0 * IN_PLACE  # below stepping in place, still above refused
         tall = o[:, :FINE_SIZE].reshape(b, FINE_CELLS, FINE_CELLS) > LOW_KNEE
         guarded = self.cells.guarded(o).reshape(b, self.cells.size, self.cells.size)
         tall_height = np.where(guarded > LOW_KNEE, guarded, 0.0)
-        chosen, ok = stance_choice(feet.astype(np.float64), swing, candidates.astype(np.float64), total, tall,
-                                   self.robot, tall_height, self.world, goal.astype(np.float64),
-                                   pull)  # fmt: skip
+
+        def choose(f: slice | np.ndarray, offered: np.ndarray, offered_scores: np.ndarray):
+            """``stance_choice`` in the worlds ``f`` among each leg's ``offered (F, 3, n, 2)``
+            candidates, scored ``offered_scores (F, 3, n)`` (below -1e8: refused), and stepping in place."""
+            candidates = np.concatenate([offered, standing[f][:, :, None]], 2)  # (F, 3, n + 1, 2)
+            total = np.concatenate([np.where(offered_scores < -1e8, -np.inf, offered_scores),
+                                    np.full((len(offered), 3, 1), IN_PLACE)], -1)  # fmt: skip
+            if clear is not None and not clear[f].all():
+                total[~clear[f], :-1] += 2.0 * IN_PLACE  # below stepping in place, still above refused
+            return stance_choice(feet[f].astype(np.float64), swing[f], candidates.astype(np.float64), total,
+                                 tall[f], self.robot, tall_height[f], self.world, goal[f].astype(np.float64),
+                                 pull[f])  # fmt: skip
+
+        toward_score = np.where(near_goal, 0.0, -np.inf)[:, None, None].repeat(3, 1)
+        chosen, ok = choose(slice(None), np.concatenate([best.numpy(), toward[:, :, None]], 2),
+                            np.concatenate([top.double().numpy(), toward_score], -1))  # fmt: skip
         # All three stepping in place leaves the same stance, so the same observation and the same
         # choice next time: the robot would freeze (traced on validation maps: up to 139 steps).
         # There the legs offer instead their best allowed candidate in each ninth of their range
@@ -330,17 +334,8 @@ class CellActor(nn.Module):
         frozen = ok & (np.abs(chosen - standing).max((-1, -2)) < 1e-9)
         if frozen.any():
             f = np.nonzero(frozen)[0]
-            best, top = self._spread(phase[f], masked[f], idx[f])
-            candidates = np.concatenate([best, standing[f][:, :, None]], 2)  # (F, 3, 10, 2)
-            total = np.concatenate(
-                [np.where(top < -1e8, -np.inf, top), np.full((len(f), 3, 1), IN_PLACE)], -1
-            )
-            if clear is not None and not clear[f].all():
-                total[~clear[f], :-1] += 2.0 * IN_PLACE
-            feet64, goal64 = feet[f].astype(np.float64), goal[f].astype(np.float64)
-            wider, _ = stance_choice(feet64, swing[f], candidates.astype(np.float64), total, tall[f],
-                                     self.robot, tall_height[f], self.world, goal64, pull[f])  # fmt: skip
-            chosen[f] = wider  # stepping in place again where nothing else passes
+            # (stepping in place again where nothing else passes)
+            chosen[f], _ = choose(f, *self._spread(phase[f], masked[f], idx[f]))
         stable = torch.from_numpy(chosen.astype(np.float32))
         if ok.all():
             return stable
