@@ -324,6 +324,29 @@ def test_the_robot_check_counts_coming_nearer_to_a_tall_obstacle_beside_the_robo
     assert robot_contacts(drift, swing, stay + np.array([0.0003, 0.0]), height, robot, WorldConfig())[0] == 0
 
 
+def test_the_robot_check_counts_a_part_passing_just_above_a_tall_obstacles_top() -> None:
+    """A tall block ahead of the body, under its rim's path: a top 3 cm below the rim's lowest
+    reach counts (within TOP_SLACK: the check's points lie 0.1 m apart in height along the steep
+    actuators, and a touch of the top edge between two of them went unseen), 6 cm below does not."""
+    from hexsandbox.controllers.footholds import TOP_SLACK, robot_contacts
+    from hexsandbox.world.step import WorldConfig
+
+    assert 0.03 < TOP_SLACK < 0.06
+    cfg = WorldConfig()
+    robot = load_robot()
+    feet = robot.reference_feet[None, :, :2].astype(np.float64)
+    swing = swing_legs(np.array([0]))
+    new = feet[:, swing[0]] + np.array([0.3, 0.0])
+    cells = FootholdCells(1, 3, 0.18)
+    first = -(cells.size / 2 - 0.5) * FINE_RES
+    i, j = (round((v - first) / FINE_RES) for v in (cfg.body_radius + 0.05, 0.0))
+    reach = cfg.gait.hip_height - cfg.body_below_hips - cfg.actuator_radius  # the rim's lowest
+    for below, touches in ((0.03, True), (0.06, False)):
+        height = np.zeros((1, cells.size, cells.size))
+        height[0, i : i + 4, j - 1 : j + 2] = reach - below
+        assert (robot_contacts(feet, swing, new, height, robot, cfg)[0] > 0) == touches
+
+
 def test_the_robot_check_never_prefers_a_stance_it_did_not_check(monkeypatch: pytest.MonkeyPatch) -> None:
     """Where every checked stance touches, the one with the fewest contacts is taken, never one the
     check did not look at (which would have no contacts counted against it)."""
@@ -446,3 +469,36 @@ def test_where_all_three_legs_would_step_in_place_they_try_each_block_of_their_r
     assert len(calls) == 2 and np.allclose(calls[0][0], feet[swing].numpy())  # the first froze
     step = (chosen - feet[swing])[:, 0]
     assert (step > 0.05).all() and (step < 0.3).all()  # the middle blocks' front, clear of "touching"
+
+
+def test_stepping_in_place_from_past_the_action_range_lands_where_the_action_can_reach(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The first swing leg stands 0.1 m behind the end of its action range (the body walked on
+    without it) and, as in the slab test above, can only step in place: its foothold is then the
+    nearest point of the range, which the action reaches exactly, not the spot it stands on, which
+    the clipped action would miss by 0.1 m."""
+    from hexsandbox.controllers import footholds
+    from hexsandbox.learning.clone import cell_actor
+
+    monkeypatch.setattr(footholds, "FAR_PULL_WEIGHT", 0.0)
+    torch.manual_seed(0)
+    actor = cell_actor(CELLS.with_fields(hidden=(16,))).eval()
+    cells, geometry = actor.cells, actor.cells.geometry
+    obs = standing_obs()
+    swing = geometry.swing[0]
+    nominal = geometry.nominal[0, 0]
+    behind = nominal - torch.tensor([geometry.scale[0] + 0.1, 0.0])
+    obs[0, OBS_SLICES["feet"].start + 2 * swing[0] : OBS_SLICES["feet"].start + 2 * swing[0] + 2] = behind
+    points = cells.points[0, 0]
+    last = points[:, 0] <= points[:, 0].min() + 1e-6
+    for x, y in points[~last].tolist():
+        paint(obs, (x, y), 0.05)
+    allowed, clear = cells.mask(obs)
+    assert clear.tolist() == [[False, True, True]]
+    with torch.no_grad():
+        chosen = actor.stable_footholds(obs, actor.scores(obs), allowed, None, clear)[0]
+    edge = torch.tensor([nominal[0] - geometry.scale[0], behind[1]])
+    assert torch.allclose(chosen[0], edge, atol=1e-6)
+    reached = geometry.footholds(obs, geometry.to_action(obs, chosen[None]))[0]
+    assert torch.allclose(reached, chosen, atol=1e-6)

@@ -505,7 +505,8 @@ def robot_contacts(
     nominal stance, at the hips' height), the stance feet stay, the swing feet follow the gait's
     rectangles. At each pose the legs' IK gives the four capsules of each leg (``leg_points``),
     sampled at :data:`CLEAR_SAMPLES` points, and the body's rim (:data:`RIM_POINTS`). A point less
-    than the actuators' radius above the obstacle height of its own cell touches it; so does one
+    than the actuators' radius (and :data:`TOP_SLACK`) above the obstacle height of its own cell
+    touches it; so does one
     within :data:`NEAR_DISTANCE` of the centre of a cell round it whose obstacle stands that tall,
     where it comes nearer to such a cell (by :data:`NEARER`) than in the robot's pose now, which
     the world found clear: the grid is too coarse to tell, beside the robot's parts, a near miss
@@ -553,7 +554,7 @@ def robot_contacts(
     i, j = ij[..., 0], ij[..., 1]
     on_map = (i >= 0) & (i < size) & (j >= 0) & (j < size)
     ij = np.clip(ij, 0, size - 1)
-    low = body[..., 2] + hip - cfg.actuator_radius  # (mP, points) the parts' lowest reach
+    low = body[..., 2] + hip - cfg.actuator_radius - TOP_SLACK  # (mP, points) the parts' lowest reach
     row = (np.arange(m * p) % p)[:, None]  # each pose's step
     h = tall_height[row, ij[..., 0], ij[..., 1]]
     own = (on_map & (h > 0.0) & (low < h)).reshape(m, p, -1)
@@ -583,4 +584,10 @@ NEAR_DISTANCE = 0.09
 # 0.075 m from a tree then counted in every stance, which left nothing to choose (traced on
 # validation maps: open-5036, step 47; the robot walked its leg into the tree).
 NEARER = 0.001
+# A point counts as low enough to touch an obstacle up to this much above its top [m]: the world
+# counts a capsule that reaches the top edge, and along the steep actuators the check's points lie
+# 0.1 m apart in height, so one just above the top and the next well below it missed the touch
+# between them (traced on validation maps: open-5041, step 98, actuator 2 over a wall's end, 0.3 mm
+# into it; chosen on validation maps against 0.1, which gave the same clashes and one target fewer).
+TOP_SLACK = 0.05
 _OFFSETS = np.stack(np.meshgrid([-1, 0, 1], [-1, 0, 1], indexing="ij"), -1).reshape(9, 2)

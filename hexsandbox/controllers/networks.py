@@ -264,8 +264,9 @@ class CellActor(nn.Module):
         two more: within :data:`~hexsandbox.controllers.footholds.APPROACH` of the target, or
         within ``PULL_RADIUS`` where it is in sight (``footholds.target_pull``), the allowed
         candidate nearest to where the foot would land if the body moved straight onto the target;
-        and stepping in place (where the foot stands), which counts only when no combination of the
-        others passes.
+        and stepping in place (where the foot stands, or, where it stands past the action's range,
+        the nearest point of the range if the mask allows its cell), which counts only when no
+        combination of the others passes.
         The combination is then picked by the world's stance rules, a check of the legs and body
         against the map's tall obstacles, near the target the body's end nearest to it, and
         farther a pull toward a target in sight
@@ -293,12 +294,28 @@ class CellActor(nn.Module):
         feet = o[:, OBS_SLICES["feet"]].reshape(b, 6, 2)
         swing = geometry.swing.numpy()[ph]  # (B, 3)
         standing = feet[rows, swing]  # (B, 3, 2) the swing feet now
+        allowed = feasible.numpy()
+        # Stepping in place: where the foot stands, or where the action's range ends nearest to it
+        # where it stands past that range (after a turn or a long stride the body leaves a foot
+        # behind; the action, clipped, would put it there, off the spot the stance rules assumed:
+        # traced on validation maps, low_field-5026, 4-10 cm, onto a low obstacle). Such a spot is
+        # taken only where the mask allows its nearest candidate cell.
+        nominal = geometry.nominal.numpy()[ph]
+        scale = geometry.scale.numpy()
+        in_place = np.clip(standing, nominal - scale, nominal + scale)
+        in_place_score = np.full((b, 3), IN_PLACE)
+        moved = np.nonzero((in_place != standing).any(-1))
+        if len(moved[0]):
+            cells = self.cells.points.numpy()[ph[moved[0]], moved[1]]  # (n, K, 2)
+            nearest = np.square(cells - in_place[moved][:, None]).sum(-1).argmin(-1)
+            in_place_score[moved] = np.where(
+                allowed[moved][np.arange(len(nearest)), nearest], IN_PLACE, -np.inf
+            )
         # Toward the target, within APPROACH of it or within PULL_RADIUS and in sight: each leg's
         # allowed candidate nearest to where the foot would go if the body moved straight onto the
         # target (the swing feet move twice the body). Farther, the weak pull only reorders the
         # network's candidates (and one more candidate would make the joint reading dearer).
         goal = o[:, OBS_SLICES["goal"]]
-        allowed = feasible.numpy()
         pull = target_pull(o)
         dist = np.linalg.norm(goal, axis=-1)
         near_goal = (dist <= APPROACH) | ((dist <= PULL_RADIUS) & (pull > 0))
@@ -315,9 +332,9 @@ class CellActor(nn.Module):
         def choose(f: slice | np.ndarray, offered: np.ndarray, offered_scores: np.ndarray):
             """``stance_choice`` in the worlds ``f`` among each leg's ``offered (F, 3, n, 2)``
             candidates, scored ``offered_scores (F, 3, n)`` (below -1e8: refused), and stepping in place."""
-            candidates = np.concatenate([offered, standing[f][:, :, None]], 2)  # (F, 3, n + 1, 2)
+            candidates = np.concatenate([offered, in_place[f][:, :, None]], 2)  # (F, 3, n + 1, 2)
             total = np.concatenate([np.where(offered_scores < -1e8, -np.inf, offered_scores),
-                                    np.full((len(offered), 3, 1), IN_PLACE)], -1)  # fmt: skip
+                                    in_place_score[f][..., None]], -1)  # fmt: skip
             if clear is not None and not clear[f].all():
                 total[~clear[f], :-1] += 2.0 * IN_PLACE  # below stepping in place, still above refused
             return stance_choice(feet[f].astype(np.float64), swing[f], candidates.astype(np.float64), total,
