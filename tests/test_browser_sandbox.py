@@ -49,9 +49,6 @@ PLOT_PIXELS = """() => [...document.querySelectorAll('.uplot canvas')].map((c) =
 })"""
 
 
-
-
-
 def replay_command(request: RunRequest, out: Path) -> list[str]:
     return [sys.executable, "-c", REPLAY_TRAINER, str(REPLAYED), str(out)]
 
@@ -161,13 +158,21 @@ def test_camera_keeps_the_robot_in_view(tmp_path: Path) -> None:
             turned = abs((angle_round_robot() - before + 180) % 360 - 180)
             assert turned > 30, f"the view turned {turned:.0f} deg round the robot: the drag was undone"
             assert in_view(page.scene.evaluate(BODY_ON_SCREEN))  # and it still follows
-            page.press("Frame the map")  # every object in view, and the view stays
+            page.press("Frame the map")  # every object comes into view, and the view stays
             wait_for(lambda: not servers.scene.camera.follow.value, 10, "following to stop")
-            page.page.wait_for_timeout(1500)
             names = [f"/objects/o{i}" for i, _ in sb.snapshot().objects]
-            for name in names:
-                where = page.scene.evaluate(BODY_ON_SCREEN.replace("'/robot/body'", repr(name)))
-                assert in_view(where, margin=0.0), (name, where)
+
+            def off_screen() -> list[tuple[str, dict]]:
+                seen = (
+                    (n, page.scene.evaluate(BODY_ON_SCREEN.replace("'/robot/body'", repr(n)))) for n in names
+                )
+                return [(n, where) for n, where in seen if not in_view(where, margin=0.0)]
+
+            # The framing reaches the browser as camera messages; on a loaded machine that can take
+            # longer than a fixed wait, so wait for it, then check that the view stays framed.
+            wait_for(lambda: not off_screen(), 15, "every object to come into view")
+            page.page.wait_for_timeout(1500)
+            assert not off_screen(), off_screen()
             page.close()
     finally:
         servers.stop()
