@@ -40,6 +40,16 @@ def paint(obs: torch.Tensor, xy: tuple[float, float], height: float) -> None:
     obs[:, i * FINE_CELLS + j] = height
 
 
+def paint_slab(obs: torch.Tensor, cells: FootholdCells) -> torch.Tensor:
+    """Lay a low slab (0.05 m) over all of the first swing leg's range (phase 0) but its last row,
+    the one farthest back; returns which of the leg's candidates lie in that row."""
+    points = cells.points[0, 0]
+    last = points[:, 0] <= points[:, 0].min() + 1e-6
+    for x, y in points[~last].tolist():
+        paint(obs, (x, y), 0.05)
+    return last
+
+
 def test_candidates_cover_the_action_range_round_each_nominal_foothold() -> None:
     cells = FootholdCells(1, 3, 0.18)
     robot = load_robot()
@@ -74,10 +84,7 @@ def test_the_mask_refuses_candidates_near_obstacles_and_feet_and_never_empties()
     # A low slab over all of a leg's range but its last row: no candidate is clear of it by a cell,
     # and the leg lands off it rather than on it (a foothold on any obstacle ends the episode).
     slab = obs.clone()
-    points = cells.points[0, 0]
-    last = points[:, 0] <= points[:, 0].min() + 1e-6  # the row farthest back
-    for x, y in points[~last].tolist():
-        paint(slab, (x, y), 0.05)
+    last = paint_slab(slab, cells)  # the row farthest back
     ok = cells.feasible(slab)[0, 0]
     assert ok.any() and not ok[~last].any() and ok[last].any()
 
@@ -225,10 +232,7 @@ def test_a_leg_left_only_the_masks_fallback_steps_in_place(monkeypatch: pytest.M
     actor = cell_actor(CELLS.with_fields(hidden=(16,))).eval()
     cells = actor.cells
     obs = standing_obs()
-    points = cells.points[0, 0]
-    last = points[:, 0] <= points[:, 0].min() + 1e-6
-    for x, y in points[~last].tolist():
-        paint(obs, (x, y), 0.05)
+    paint_slab(obs, cells)
     allowed, clear = cells.mask(obs)
     assert allowed[0, 0].any() and clear.tolist() == [[False, True, True]]
     with torch.no_grad():
@@ -490,10 +494,7 @@ def test_stepping_in_place_from_past_the_action_range_lands_where_the_action_can
     nominal = geometry.nominal[0, 0]
     behind = nominal - torch.tensor([geometry.scale[0] + 0.1, 0.0])
     obs[0, OBS_SLICES["feet"].start + 2 * swing[0] : OBS_SLICES["feet"].start + 2 * swing[0] + 2] = behind
-    points = cells.points[0, 0]
-    last = points[:, 0] <= points[:, 0].min() + 1e-6
-    for x, y in points[~last].tolist():
-        paint(obs, (x, y), 0.05)
+    paint_slab(obs, cells)
     allowed, clear = cells.mask(obs)
     assert clear.tolist() == [[False, True, True]]
     with torch.no_grad():

@@ -506,13 +506,13 @@ def robot_contacts(
     rectangles. At each pose the legs' IK gives the four capsules of each leg (``leg_points``),
     sampled at :data:`CLEAR_SAMPLES` points, and the body's rim (:data:`RIM_POINTS`). A point less
     than the actuators' radius (and :data:`TOP_SLACK`) above the obstacle height of its own cell
-    touches it; so does one
-    within :data:`NEAR_DISTANCE` of the centre of a cell round it whose obstacle stands that tall,
-    where it comes nearer to such a cell (by :data:`NEARER`) than in the robot's pose now, which
-    the world found clear: the grid is too coarse to tell, beside the robot's parts, a near miss
-    from a touch, so what counts there is coming nearer. ``dilated``: ``tall_height`` dilated by a
-    cell (a 3 x 3 maximum), if at hand; ``fit``: the body's end pose (``fit_planar`` of the nominal
-    stance to the feet after the step, ``(P, 2)`` and ``(P,)``), if at hand."""
+    touches it; so does one within :data:`NEAR_DISTANCE` of the centre of a cell round it whose
+    obstacle stands that tall, where it comes nearer to such a cell (by :data:`NEARER`) than in the
+    robot's pose now, which the world found clear: the grid is too coarse to tell, beside the
+    robot's parts, a near miss from a touch, so what counts there is coming nearer. ``dilated``:
+    ``tall_height`` dilated by a cell (a 3 x 3 maximum), if at hand; ``fit``: the body's end pose
+    (``fit_planar`` of the nominal stance to the feet after the step, ``(P, 2)`` and ``(P,)``), if
+    at hand."""
     p = len(feet)
     rows = np.arange(p)[:, None]
     if fit is None:
