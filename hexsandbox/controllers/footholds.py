@@ -301,6 +301,17 @@ PULL_WEIGHT = 300.0  # score per metre of the body target's distance to the targ
 FAR_PULL_WEIGHT = 10.0  # the same beyond it
 SIGHT_SPARE = 0.4  # [m] the line is looked at up to this short of the target (which may stand by a wall)
 _SIGHT_STEPS = np.arange(0.0, COARSE_CELLS * COARSE_RES / 2 - 0.05, COARSE_RES / 4)  # along the line [m]
+# [m] how far to either side of the straight line to the target the robot's way must be clear
+# (``way_clear``) for a step of the greedy rule to be offered beyond PULL_RADIUS
+# (``CellActor.stable_footholds``): the feet's half-width. The line alone grazes a wall's end
+# beside a dead end, where that step leads the robot back in (traced on fresh maps: 5 of 16
+# dead ends without a target, none with the band).
+SIGHT_WIDTH = 0.8
+# The coarse map's cell centres (cells, 2) [m] (BCS; row-major as in the observation), and the same
+# turned a quarter back: ``d @ _COARSE_NORMALS.T`` is each centre's offset across a direction ``d``.
+_COARSE_CENTRES = np.stack(np.meshgrid(*(np.arange(COARSE_CELLS),) * 2, indexing="ij"), -1).reshape(-1, 2)
+_COARSE_CENTRES = (_COARSE_CENTRES + 0.5) * COARSE_RES - COARSE_CELLS * COARSE_RES / 2
+_COARSE_NORMALS = np.stack([_COARSE_CENTRES[:, 1], -_COARSE_CENTRES[:, 0]], -1)
 
 
 def target_pull(obs: np.ndarray) -> np.ndarray:
@@ -319,6 +330,19 @@ def target_pull(obs: np.ndarray) -> np.ndarray:
     blocked = (tall & (_SIGHT_STEPS <= (dist - SIGHT_SPARE)[:, None])).any(-1)
     pull = np.where(dist <= PULL_RADIUS, PULL_WEIGHT, FAR_PULL_WEIGHT)
     return np.where(blocked, 0.0, pull)
+
+
+def way_clear(obs: np.ndarray) -> np.ndarray:
+    """``(B,)`` bool: whether no tall cell of the coarse map lies on the robot's way to the
+    target: with its centre ahead, no farther than :data:`SIGHT_SPARE` short of the target, and
+    within :data:`SIGHT_WIDTH` and half a cell of the straight line there (``obs (B, 1759)``)."""
+    goal = obs[:, OBS_SLICES["goal"]].astype(np.float64)
+    dist = np.sqrt(np.einsum("bi,bi->b", goal, goal))
+    ahead = goal / np.maximum(dist, 1e-9)[:, None]  # (B, 2)
+    along, across = ahead @ _COARSE_CENTRES.T, ahead @ _COARSE_NORMALS.T  # (B, cells) [m]
+    on_way = (along >= 0.0) & (along <= (dist - SIGHT_SPARE)[:, None])
+    on_way &= np.abs(across) < SIGHT_WIDTH + COARSE_RES / 2
+    return ~(on_way & (obs[:, FINE_SIZE : FINE_SIZE + COARSE_CELLS**2] > LOW_KNEE)).any(-1)
 
 
 def stance_choice(
@@ -360,10 +384,12 @@ def stance_choice(
     standing[rows[:, None], swing] = False
     stance = feet[standing].reshape(b, 3, 2)
     centre = (stance.sum(1)[:, None] + new.sum(2)) / 6.0  # (B, C, 2)
-    # The cheap tests on every combination, the others on those that pass them (flat indices w, k).
-    support = np.stack([stance[:, None].repeat(c, 1), new])  # (2, B, C, 3, 2): both triangles
-    margin = stability_margin(centre, support).min(0)  # (B, C)
-    w, k = np.nonzero(np.isfinite(total) & (margin >= STABILITY_MARGIN))
+    # The cheap tests on every combination of offered candidates (the support triangles' margin,
+    # -inf for the others), the others on those that pass them (flat indices w, k).
+    fw, fk = np.nonzero(np.isfinite(total))
+    margin = np.full((b, c), -np.inf)
+    margin[fw, fk] = stability_margin(centre[fw, fk], np.stack([stance[fw], new[fw, fk]])).min(0)
+    w, k = np.nonzero(margin >= STABILITY_MARGIN)
     moved = new[w, k]  # (P, 3, 2)
     pairs = np.concatenate([
         (moved[:, :, None] - stance[w][:, None]).reshape(-1, 9, 2),  # a new foothold and a standing foot

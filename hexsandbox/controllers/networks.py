@@ -17,7 +17,9 @@ from hexsandbox.controllers.footholds import (
     FootholdCells,
     stance_choice,
     target_pull,
+    way_clear,
 )
+from hexsandbox.controllers.greedy import greedy_footholds
 from hexsandbox.core.obs import FINE_CELLS, FINE_SIZE, HEIGHT_MAP_SIZE, OBS_SIZE, OBS_SLICES
 from hexsandbox.core.robot import load_robot
 from hexsandbox.world.step import WorldConfig
@@ -313,16 +315,37 @@ class CellActor(nn.Module):
             )
         # Toward the target, within APPROACH of it or within PULL_RADIUS and in sight: each leg's
         # allowed candidate nearest to where the foot would go if the body moved straight onto the
-        # target (the swing feet move twice the body). Farther, the weak pull only reorders the
-        # network's candidates (and one more candidate would make the joint reading dearer).
+        # target (the swing feet move twice the body), scored 0 (the approach and the pull choose
+        # it). Farther, where the target lies more than GREEDY_BEARING off the heading and the
+        # robot's way to it is clear (``target_pull``, ``footholds.way_clear``): the allowed
+        # candidate nearest to the greedy rule's foothold (a stride toward the target, turning to
+        # face it), scored as the leg's best candidate, so that the stance rules and the pull
+        # choose between the network's step and that one. The network alone turns about half as
+        # much per step as its teacher and strides in wide arcs round a target it sees (traced on
+        # fresh forest maps: 0.63 of its steps' length brought it nearer, the teacher's 0.73).
         goal = o[:, OBS_SLICES["goal"]]
         pull = target_pull(o)
         dist = np.linalg.norm(goal, axis=-1)
         near_goal = (dist <= APPROACH) | ((dist <= PULL_RADIUS) & (pull > 0))
+        far_goal = ~near_goal & (pull > 0) & (np.abs(np.arctan2(goal[:, 1], goal[:, 0])) > GREEDY_BEARING)
+        if far_goal.any():
+            far_goal[far_goal] = way_clear(o[far_goal])
         toward = standing  # elsewhere any point: its score is -inf, so it is never taken
-        if near_goal.any():
-            aim = (standing + 2.0 * goal[:, None]).transpose(0, 2, 1)[..., None]  # (B, x y, 3, 1)
-            d2 = np.square(self.cells.points_xy[ph].reshape(b, 2, 3, -1) - aim).sum(1)  # (B, 3, K)
+        top_scores = top.double().numpy()
+        toward_score = np.where(near_goal, 0.0, -np.inf)[:, None].repeat(3, 1)  # (B, 3)
+        aimed = near_goal | far_goal
+        if aimed.any():
+            aim = standing + 2.0 * goal[:, None]  # (B, 3, 2)
+            if far_goal.any():
+                far = np.nonzero(far_goal)[0]
+                aim[far] = greedy_footholds(self.robot, goal[far].astype(np.float64), swing[far])
+                toward_score[far] = top_scores[far, :, 0]
+                # The network's last candidate gives way to it (a leg's best candidates are mostly
+                # neighbouring cells), so that the joint reading weighs as many combinations as
+                # without it: it costs the same per step.
+                top_scores[far, :, -1] = -np.inf
+            aim_xy = aim.transpose(0, 2, 1)[..., None]  # (B, x y, 3, 1)
+            d2 = np.square(self.cells.points_xy[ph].reshape(b, 2, 3, -1) - aim_xy).sum(1)  # (B, 3, K)
             points = self.cells.points.numpy()[ph]  # (B, 3, K, 2)
             toward = points[rows, np.arange(3), np.where(allowed, d2, np.inf).argmin(-1)]  # (B, 3, 2)
         tall = o[:, :FINE_SIZE].reshape(b, FINE_CELLS, FINE_CELLS) > LOW_KNEE
@@ -341,9 +364,8 @@ class CellActor(nn.Module):
                                  tall[f], self.robot, tall_height[f], self.world, goal[f].astype(np.float64),
                                  pull[f])  # fmt: skip
 
-        toward_score = np.where(near_goal, 0.0, -np.inf)[:, None, None].repeat(3, 1)
         chosen, ok = choose(slice(None), np.concatenate([best.numpy(), toward[:, :, None]], 2),
-                            np.concatenate([top.double().numpy(), toward_score], -1))  # fmt: skip
+                            np.concatenate([top_scores, toward_score[..., None]], -1))  # fmt: skip
         # All three stepping in place leaves the same stance, so the same observation and the same
         # choice next time: the robot would freeze (traced on validation maps: up to 139 steps).
         # There the legs offer instead their best allowed candidate in each ninth of their range
@@ -367,6 +389,12 @@ class CellActor(nn.Module):
 
 
 TOP = 4  # candidates per leg that CellActor.stable_footholds combines, besides two more
+# [rad] beyond this bearing of a far target in sight, a leg's last candidate gives way to the greedy
+# rule's (CellActor.stable_footholds): its turning step; nearer the heading the network's own strides
+# go about as straight. Validation maps: 4.24 targets per episode against 3.96 without that
+# candidate; offered at every bearing, 4.41, but at about 5 % more per-step compute, over the bar
+# (README), against about 3 % here.
+GREEDY_BEARING = 0.15
 IN_PLACE = -2e6  # the score of stepping in place: far below any candidate's (only when none passes)
 
 
