@@ -503,3 +503,77 @@ def test_stepping_in_place_from_past_the_action_range_lands_where_the_action_can
     assert torch.allclose(chosen[0], edge, atol=1e-6)
     reached = geometry.footholds(obs, geometry.to_action(obs, chosen[None]))[0]
     assert torch.allclose(reached, chosen, atol=1e-6)
+
+
+def paint_coarse(obs: torch.Tensor, xy: tuple[float, float], height: float = 0.8) -> None:
+    """Mark the coarse cell under the BCS point ``xy`` with an obstacle of ``height``."""
+    from hexsandbox.core.obs import COARSE_CELLS, COARSE_RES, FINE_SIZE
+
+    i, j = (int(np.floor((v + COARSE_CELLS * COARSE_RES / 2) / COARSE_RES)) for v in xy)
+    obs[:, FINE_SIZE + i * COARSE_CELLS + j] = height
+
+
+def test_the_way_to_the_target_is_clear_only_without_a_tall_cell_beside_the_line() -> None:
+    """A tall coarse cell within the feet's half-width of the straight line to the target blocks
+    the way; one farther aside, behind the robot or by the target itself does not."""
+    from hexsandbox.controllers import footholds
+
+    def clear(goal: tuple[float, float], tall_at: tuple[float, float] | None = None) -> bool:
+        obs = standing_obs()
+        obs[:, OBS_SLICES["goal"]] = torch.tensor(goal)
+        if tall_at is not None:
+            paint_coarse(obs, tall_at)
+        return bool(footholds.way_clear(obs.numpy())[0])
+
+    assert clear((3.0, 0.0))
+    assert not clear((3.0, 0.0), tall_at=(1.0, 0.7))  # beside the line: the straight line misses it
+    assert not clear((3.0, 0.0), tall_at=(1.0, -0.7))
+    assert clear((3.0, 0.0), tall_at=(1.0, 1.5))  # farther aside
+    assert clear((3.0, 0.0), tall_at=(-1.0, 0.1))  # behind
+    assert clear((1.5, 0.0), tall_at=(1.3, 0.1))  # by the target
+
+
+def test_a_far_target_off_the_heading_offers_the_greedy_rules_stride(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A target 3 m away and 1 rad to the left, in the open: each leg's candidates include the
+    allowed cell nearest to the greedy rule's foothold, scored as the leg's best, in place of the
+    network's last one. Nearly straight ahead, or with a tree beside the way (not on the line),
+    they do not."""
+    from hexsandbox.controllers import footholds, networks
+    from hexsandbox.controllers.greedy import greedy_footholds
+    from hexsandbox.learning.clone import cell_actor
+
+    calls = []
+
+    def spy(feet, swing, candidates, scores, *args):
+        calls.append((candidates.copy(), scores.copy()))
+        return footholds.stance_choice(feet, swing, candidates, scores, *args)
+
+    monkeypatch.setattr(networks, "stance_choice", spy)
+    torch.manual_seed(0)
+    actor = cell_actor(CELLS.with_fields(hidden=(16,))).eval()
+    swing = actor.cells.geometry.swing[0].numpy()
+    top = networks.TOP
+
+    def offered(goal: tuple[float, float], tree: tuple[float, float] | None = None):
+        calls.clear()
+        obs = standing_obs()
+        obs[:, OBS_SLICES["goal"]] = torch.tensor(goal)
+        if tree is not None:
+            paint_coarse(obs, tree)
+            assert footholds.target_pull(obs.numpy())[0] > 0  # the straight line is in sight
+        allowed, clear = actor.cells.mask(obs)
+        with torch.no_grad():
+            actor.stable_footholds(obs, actor.scores(obs), allowed, None, clear)
+        return calls[0][0][0], calls[0][1][0], allowed[0].numpy()  # (3, n, 2), (3, n), (3, K)
+
+    goal = (3.0 * np.cos(1.0), 3.0 * np.sin(1.0))
+    candidates, scores, allowed = offered(goal)
+    assert np.array_equal(scores[:, top], scores[:, 0]) and np.isneginf(scores[:, top - 1]).all()
+    aim = greedy_footholds(load_robot(), np.array([goal]), swing[None])[0]  # (3, 2)
+    points = actor.cells.points[0].numpy()  # (3, K, 2)
+    d2 = np.where(allowed, np.square(points - aim[:, None]).sum(-1), np.inf)
+    assert np.allclose(candidates[:, top], points[np.arange(3), d2.argmin(-1)])
+    _, scores, _ = offered((3.0, 0.1))  # 0.03 rad off the heading
+    assert np.isneginf(scores[:, top]).all() and np.isfinite(scores[:, top - 1]).all()
+    _, scores, _ = offered(goal, tree=(0.23, 1.28))  # 0.5 m beside the way, 1.2 m along it
+    assert np.isneginf(scores[:, top]).all()

@@ -8,7 +8,7 @@ import itertools
 import numpy as np
 import pytest
 
-from hexsandbox.controllers.greedy import Greedy, step_toward
+from hexsandbox.controllers.greedy import Greedy, greedy_footholds, step_toward
 from hexsandbox.controllers.planner import (
     Planner,
     PlannerConfig,
@@ -24,6 +24,7 @@ from hexsandbox.controllers.planner import (
 from hexsandbox.controllers.policies import load_policy
 from hexsandbox.core.maps import builtin_map, load_map, random_map
 from hexsandbox.core.obs import OBS_SIZE, action_to_footholds
+from hexsandbox.core.robot import load_robot, swing_legs
 from hexsandbox.env import NavCore
 from hexsandbox.evaluation.evaluate import evaluate
 from hexsandbox.world import step as world
@@ -279,3 +280,13 @@ def test_heading_cost_keeps_the_path_on_the_side_the_body_faces(side: float) -> 
     assert path is not None
     beside = path[np.abs(path[:, 0] - 2.0) < 0.15, 1]
     assert np.all(side * beside > 1.0)
+
+
+def test_greedy_footholds_are_where_step_toward_puts_the_swing_feet() -> None:
+    """The closed form and the rule's action agree, at any bearing and distance, both phases."""
+    robot = load_robot()
+    rng = np.random.default_rng(0)
+    goal = rng.normal(size=(200, 2)) * 2.0
+    phase = rng.integers(0, 2, 200)
+    rule = action_to_footholds(robot, step_toward(robot, goal, phase), phase)
+    assert np.abs(greedy_footholds(robot, goal, swing_legs(phase)) - rule).max() < 1e-9
