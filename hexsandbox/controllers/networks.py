@@ -392,8 +392,7 @@ TOP = 4  # candidates per leg that CellActor.stable_footholds combines, besides 
 # [rad] beyond this bearing of a far target in sight, a leg's last candidate gives way to the greedy
 # rule's (CellActor.stable_footholds): its turning step; nearer the heading the network's own strides
 # go about as straight. Validation maps: 4.24 targets per episode against 3.96 without that
-# candidate; offered at every bearing, 4.41, but at about 5 % more per-step compute, over the bar
-# (README), against about 3 % here.
+# candidate; offered at every bearing, 4.41, but at a per-step compute over the bar (README).
 GREEDY_BEARING = 0.15
 IN_PLACE = -2e6  # the score of stepping in place: far below any candidate's (only when none passes)
 
