@@ -40,6 +40,14 @@ def paint(obs: torch.Tensor, xy: tuple[float, float], height: float) -> None:
     obs[:, i * FINE_CELLS + j] = height
 
 
+def paint_coarse(obs: torch.Tensor, xy: tuple[float, float], height: float = 0.8) -> None:
+    """Mark the coarse cell under the BCS point ``xy`` with an obstacle of ``height``."""
+    from hexsandbox.core.obs import COARSE_CELLS, COARSE_RES, FINE_SIZE
+
+    i, j = (int(np.floor((v + COARSE_CELLS * COARSE_RES / 2) / COARSE_RES)) for v in xy)
+    obs[:, FINE_SIZE + i * COARSE_CELLS + j] = height
+
+
 def paint_slab(obs: torch.Tensor, cells: FootholdCells) -> torch.Tensor:
     """Lay a low slab (0.05 m) over all of the first swing leg's range (phase 0) but its last row,
     the one farthest back; returns which of the leg's candidates lie in that row."""
@@ -401,14 +409,12 @@ def test_the_pull_toward_the_target_needs_it_in_sight() -> None:
     """Within PULL_RADIUS the pull is strong, beyond it weak; a tall coarse cell on the straight
     line to the target takes it away, one by the target itself (a target beside a wall) does not."""
     from hexsandbox.controllers import footholds
-    from hexsandbox.core.obs import COARSE_CELLS, COARSE_RES, FINE_SIZE
 
     def pull(goal: tuple[float, float], tall_at: tuple[float, float] | None = None) -> float:
         obs = standing_obs()
         obs[:, OBS_SLICES["goal"]] = torch.tensor(goal)
         if tall_at is not None:
-            i, j = (int(np.floor((v + COARSE_CELLS * COARSE_RES / 2) / COARSE_RES)) for v in tall_at)
-            obs[:, FINE_SIZE + i * COARSE_CELLS + j] = 0.8
+            paint_coarse(obs, tall_at)
         return float(footholds.target_pull(obs.numpy())[0])
 
     assert pull((1.6, 0.0)) == footholds.PULL_WEIGHT and pull((0.0, -1.9)) == footholds.PULL_WEIGHT
@@ -503,14 +509,6 @@ def test_stepping_in_place_from_past_the_action_range_lands_where_the_action_can
     assert torch.allclose(chosen[0], edge, atol=1e-6)
     reached = geometry.footholds(obs, geometry.to_action(obs, chosen[None]))[0]
     assert torch.allclose(reached, chosen, atol=1e-6)
-
-
-def paint_coarse(obs: torch.Tensor, xy: tuple[float, float], height: float = 0.8) -> None:
-    """Mark the coarse cell under the BCS point ``xy`` with an obstacle of ``height``."""
-    from hexsandbox.core.obs import COARSE_CELLS, COARSE_RES, FINE_SIZE
-
-    i, j = (int(np.floor((v + COARSE_CELLS * COARSE_RES / 2) / COARSE_RES)) for v in xy)
-    obs[:, FINE_SIZE + i * COARSE_CELLS + j] = height
 
 
 def test_the_way_to_the_target_is_clear_only_without_a_tall_cell_beside_the_line() -> None:

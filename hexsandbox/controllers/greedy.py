@@ -41,8 +41,8 @@ def greedy_footholds(
     robot: Robot, goal: np.ndarray, swing: np.ndarray, max_advance: float = 0.25, max_turn: float = 0.15
 ) -> np.ndarray:
     """The footholds ``(N, 3, 2)`` (BCS) of the swing legs ``swing (N, 3)`` that
-    :func:`step_toward`'s action puts them on, in closed form (the same to about 1e-15 m, with a
-    third of its operations, for a caller that needs only the footholds): its two turns and moves
+    :func:`step_toward`'s action puts them on, in closed form (the same to about 1e-15 m, with
+    fewer operations, for a caller that needs only the footholds): its two turns and moves
     add up to the nominal feet turned by 1.5 ``turn`` and moved by 1.5 ``move``."""
     turn, move = _greedy_motion(goal, max_advance, max_turn)
     c, s = np.cos(1.5 * turn)[:, None], np.sin(1.5 * turn)[:, None]
