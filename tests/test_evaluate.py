@@ -64,7 +64,7 @@ def test_eval_json_has_exactly_the_keys(capsys: pytest.CaptureFixture[str]) -> N
     assert set(out) == JSON_KEYS
     assert out["episodes"] == 3
     handmade = {"episodes": 3, "success_rate": 0.0, "targets_per_episode": 0.0, "clash_rate": 1.0,
-                "fall_rate": 0.0, "stall_rate": 0.0}  # fmt: skip
+                "fall_rate": 0.0, "stall_rate": 0.0, "shuffle_rate": 0.0}  # fmt: skip
     assert out["families"] == {"handmade": handmade}
     assert out["clash_rate"] == 1.0  # greedy walks into both walls
     assert out["success_rate"] == 0.0
@@ -151,6 +151,45 @@ def test_crossings_count_the_low_obstacles_the_body_passed_over() -> None:
     after = np.array([[1.1, 0.1, 0.5], [0.9, 0.0, 0.5], [3.1, 0.0, 0.5], [1.1, 2.0, 0.5]])
     # across the low wall; short of it; across the tall one (not a step over); past its end
     assert _crossed(obstacles, before, after).tolist() == [0, -1, -1, -1]
+
+
+def test_longest_stay_counts_shuffling_in_place_not_walking() -> None:
+    from hexsandbox.evaluation.evaluate import longest_stay
+
+    none = np.zeros(11, dtype=int)
+    assert longest_stay(np.zeros((11, 2)), none) == 10  # 10 steps without moving
+    walk = np.c_[np.arange(11) * 0.2, np.zeros(11)]
+    assert longest_stay(walk, none) == 1  # 0.2 m a step: out of a 0.3 m disc after one step
+    to_and_fro = np.c_[0.25 * (np.arange(11) % 2), np.zeros(11)]
+    assert longest_stay(to_and_fro, none) == 10
+    away_and_back = np.c_[[0.0, 0.25, 0.6, 1.0, 0.6, 0.25, 0.0], np.zeros(7)]
+    assert longest_stay(away_and_back, np.zeros(7, dtype=int)) == 1  # a walk out and back is no stay
+    # A target reached ends the stretch: 5 steps toward the first, 4 toward the next.
+    assert longest_stay(np.zeros((11, 2)), np.array([0] * 6 + [1] * 5)) == 5
+    assert longest_stay(np.zeros((1, 2)), np.zeros(1, dtype=int)) == 0
+
+
+class _StandStill:
+    """Steps in place: every swing foot back where it stood (the rest pose's action)."""
+
+    name = "stand-still"
+
+    def act(self, obs: np.ndarray, state: object = None) -> np.ndarray:
+        return np.zeros((len(obs), 6))
+
+
+def test_an_episode_that_steps_in_place_is_counted_as_shuffling() -> None:
+    from hexsandbox.evaluation.evaluate import SHUFFLE_STEPS, outcomes_text
+
+    maps = [_open_map("far", 30.0)]
+    steps = SHUFFLE_STEPS + 5
+    still = evaluate(_StandStill(), maps, leg_controller="exact", max_steps=steps)
+    assert still.episodes[0].stay == steps
+    assert still.family_metrics()["other"]["shuffle_rate"] == 1.0
+    assert f"in 1 of the 1 episodes; its longest stay: {steps} steps" in outcomes_text(still)
+    walking = evaluate(Greedy(), maps, leg_controller="exact", max_steps=steps)
+    assert walking.episodes[0].stay < 5
+    assert walking.family_metrics()["other"]["shuffle_rate"] == 0.0
 
 
 def test_held_out_maps_are_family_maps_neither_the_suite_nor_training_validation_holds() -> None:

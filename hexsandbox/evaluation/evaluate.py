@@ -20,8 +20,10 @@ Metrics (:meth:`EvalResult.metrics`, the ``--json`` keys):
 - ``families`` (only with ``metrics(by_family=True)``, and in ``hexsandbox eval``'s JSON): per map
   family (``hexsandbox.core.families.family_of``: the family maps' families, "handmade", "random",
   "other"), the keys of :data:`FAMILY_KEYS`: episodes, success, targets per episode, clash and
-  fall rates, and ``stall_rate``, the share of episodes out of steps within 1.5 m of their first
-  target (circling it).
+  fall rates, ``stall_rate``, the share of episodes out of steps within 1.5 m of their first
+  target (circling it), and ``shuffle_rate``, the share of episodes that shuffled in place
+  (:func:`longest_stay`: :data:`SHUFFLE_STEPS` steps or more with the body within
+  :data:`SHUFFLE_RADIUS` of where they began, pursuing one target), wherever it was.
 
 With ``world="physics"`` (``--world physics``: MuJoCo, ``hexsandbox.physics``) the same episodes
 run in the physics world, and the metrics add what only it measures
@@ -31,7 +33,8 @@ Besides, :meth:`EvalResult.outcomes` counts how the episodes went: the first tar
 each kind of clash before it (a foothold on a low or a tall obstacle, a part of the robot touching
 one, footholds too close, ...: :func:`clash_cause`), or the step limit reached first; and
 ``EpisodeSummary.crossed`` counts the low obstacles each episode's body passed over (stepped over,
-not walked round). The text reports print both; the JSON keeps to the keys above.
+not walked round), and ``EpisodeSummary.stay`` is its longest stretch of shuffling in place. The text
+reports print them; the JSON keeps to the keys above.
 
 Code (the web app, the README tables) calls :func:`evaluate`; the CLI calls :func:`run`.
 """
@@ -77,10 +80,19 @@ METRIC_KEYS = (
     "reward_deeploco",
     "llc_error_mean",
 )
-FAMILY_KEYS = ("episodes", "success_rate", "targets_per_episode", "clash_rate", "fall_rate", "stall_rate")
+FAMILY_KEYS = (
+    "episodes", "success_rate", "targets_per_episode", "clash_rate", "fall_rate", "stall_rate",
+    "shuffle_rate",
+)  # fmt: skip
 FAMILY_ORDER = ("handmade", *FAMILIES, "random", "other")  # the order of the per-family rows
 DEFAULT_RANDOM_EPISODES = 20  # ``--maps random`` without ``--episodes``
 NEAR_TARGET = 1.5  # [m] an episode out of steps this close to its first target was circling it
+# An episode whose body stayed SHUFFLE_STEPS HLC steps or more within SHUFFLE_RADIUS of where they
+# began, pursuing one target, shuffled in place, wherever that was (``longest_stay``). A half turn
+# in place takes the planners about 20 steps (0.15 rad a step at most); walking, the body moves
+# 0.1-0.25 m a step.
+SHUFFLE_STEPS = 30
+SHUFFLE_RADIUS = 0.3  # [m]
 
 
 @dataclass(frozen=True)
@@ -99,6 +111,7 @@ class EpisodeSummary:
     distance: float = float("nan")  # from the body to the target it was pursuing, at the end [m]
     crossed: int = 0  # low obstacles the body passed over (stepped over, not walked round)
     measures: EpisodeMeasures | None = None  # what the physics world measured (``world="physics"``)
+    stay: int = 0  # its longest stretch of shuffling in place [HLC steps] (``longest_stay``)
 
 
 def clash_cause(part: str, obstacle_height: float | None) -> str:
@@ -116,6 +129,28 @@ def clash_cause(part: str, obstacle_height: float | None) -> str:
 def _stalled(e: EpisodeSummary) -> bool:
     """Out of steps before the first target, within :data:`NEAR_TARGET` of it (circling it)."""
     return e.targets == 0 and not e.event and e.distance <= NEAR_TARGET
+
+
+def _shuffled(e: EpisodeSummary) -> bool:
+    """It shuffled in place somewhere: :data:`SHUFFLE_STEPS` steps or more (:func:`longest_stay`)."""
+    return e.stay >= SHUFFLE_STEPS
+
+
+def longest_stay(xy: np.ndarray, target: np.ndarray, radius: float = SHUFFLE_RADIUS) -> int:
+    """The most HLC steps in a row in which the body stayed within ``radius`` [m] of where they
+    began, pursuing one target: ``xy (n + 1, 2)``, the body's positions at the start and after each
+    of ``n`` steps; ``target (n + 1,)``, the number of targets reached by then. Stepping in place or
+    shuffling to and fro counts; walking away and back does not (the stretch ends where the body
+    first leaves the disc round its start)."""
+    n, best = len(xy), 0
+    for i0 in range(0, n - 1, 256):  # 256 starts at a time: (256, n) at most, for long episodes too
+        i = np.arange(i0, min(i0 + 256, n))[:, None]
+        away = np.linalg.norm(xy[None] - xy[i], axis=-1) > radius  # (starts, n): j left i's disc
+        away |= target[None] != target[i]
+        away &= np.arange(n) > i  # only the positions after the stretch's start
+        ends = np.where(away.any(1), away.argmax(1), n)  # the first position out of i's disc, or the end
+        best = max(best, int((ends - 1 - i[:, 0]).max()))
+    return best
 
 
 @dataclass(frozen=True)
@@ -160,6 +195,7 @@ class EvalResult:
                 "clash_rate": float(np.mean([ev in CLASH_EVENTS for ev in events])),
                 "fall_rate": float(np.mean([ev == "fall" for ev in events])),
                 "stall_rate": float(np.mean([_stalled(e) for e in eps])),
+                "shuffle_rate": float(np.mean([_shuffled(e) for e in eps])),
             }
         return out
 
@@ -204,6 +240,8 @@ class _Running:
     targets_xy: list[np.ndarray] = field(default_factory=list)  # (2,) each
     crossed: set[int] = field(default_factory=set)  # the low obstacles the body passed over
     measures: EpisodeMeasures | None = None  # the physics world's, step by step
+    xy: list[np.ndarray] = field(default_factory=list)  # (2,) the body at the start and after each step
+    reached: list[int] = field(default_factory=list)  # the targets reached by then, for each of xy
 
 
 def _pose3(pose6: np.ndarray) -> np.ndarray:
@@ -273,6 +311,9 @@ def evaluate(
             [np.random.default_rng([seed, running[w].index]) for w in fresh],
         )
         core.reset_worlds(idle, [core.maps[w] for w in idle], [np.random.default_rng(0) for _ in idle])
+        for w in fresh:
+            running[w].xy.append(core.state.position[w, :2].copy())
+            running[w].reached.append(0)
         for w in fresh if record else ():
             ep = running[w]
             ep.body.append(_pose3(core.state.body_pose[w]))
@@ -302,6 +343,8 @@ def evaluate(
             if ep.measures is not None:
                 ep.measures.add(info["physics"], w, cpu)
             ep.targets = int(info["targets_reached"][w])
+            ep.xy.append(core.state.position[w, :2].copy())
+            ep.reached.append(ep.targets)
             if over[w] >= 0:
                 ep.crossed.add(int(over[w]))
             event = info["event"][w]
@@ -331,6 +374,7 @@ def evaluate(
                     float(np.linalg.norm(core.target[w] - core.state.position[w, :2])),
                     len(ep.crossed),
                     ep.measures,
+                    longest_stay(np.array(ep.xy), np.array(ep.reached)),
                 )
                 if record:
                     records[ep.index - lo] = _record(ep, core, w, clash)
@@ -429,10 +473,16 @@ def metrics_table(rows: dict[str, dict[str, float | int]]) -> str:
     return "\n".join(lines)
 
 
+FAMILY_NOTE = (
+    f"(stalls: out of steps within {NEAR_TARGET:g} m of the first target; shuffles: {SHUFFLE_STEPS} steps "
+    f"or more within {SHUFFLE_RADIUS:g} m, pursuing one target)"
+)
+
+
 def family_table(rows: dict[str, EvalResult]) -> str:
     """A markdown table of every policy's figures per map family (:meth:`EvalResult.family_metrics`),
     a family's policies on consecutive rows."""
-    head = ("family", "policy", "episodes", "success", "targets/ep", "clash", "fall", "stalls")
+    head = ("family", "policy", "episodes", "success", "targets/ep", "clash", "fall", "stalls", "shuffles")
     per = {name: r.family_metrics() for name, r in rows.items()}
     families = sorted({f for fm in per.values() for f in fm}, key=FAMILY_ORDER.index)
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -443,7 +493,7 @@ def family_table(rows: dict[str, EvalResult]) -> str:
             m = fm[family]
             cells = [family, name, f"{m['episodes']}", f"{m['success_rate']:.0%}",
                      f"{m['targets_per_episode']:.2f}", f"{m['clash_rate']:.0%}", f"{m['fall_rate']:.0%}",
-                     f"{m['stall_rate']:.0%}"]  # fmt: skip
+                     f"{m['stall_rate']:.0%}", f"{m['shuffle_rate']:.0%}"]  # fmt: skip
             lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -531,7 +581,7 @@ def _report(result: EvalResult, maps_label: str, args: argparse.Namespace) -> st
     lines += [f"  {label:<22}{m[key]:.4g}" for key, label in labels.items()]
     lines += [f"  {key:<22}{m[key]:.4g}" for key in PHYSICS_KEYS if key in m]
     if len(result.family_metrics()) > 1:
-        lines += ["", "by map family (stalls: out of steps within 1.5 m of the first target):",
+        lines += ["", f"by map family {FAMILY_NOTE}:",
                   family_table({result.policy: result})]  # fmt: skip
     return "\n".join([*lines, "", outcomes_text(result)])
 
@@ -551,6 +601,10 @@ def outcomes_text(result: EvalResult) -> str:
     crossed = [e.crossed for e in result.episodes]
     lines.append(f"it stepped over {sum(crossed)} low obstacles (the body passed above them), in "
                  f"{sum(c > 0 for c in crossed)} of the {n} episodes")  # fmt: skip
+    stays = [e.stay for e in result.episodes]
+    lines.append(f"it shuffled in place ({SHUFFLE_STEPS} steps or more within {SHUFFLE_RADIUS:g} m, "
+                 f"pursuing one target) in {sum(s >= SHUFFLE_STEPS for s in stays)} of the {n} episodes; "
+                 f"its longest stay: {max(stays)} steps")  # fmt: skip
     return "\n".join(lines)
 
 
@@ -609,7 +663,7 @@ def run(args: argparse.Namespace) -> int:
     elif args.compare:
         print(metrics_table({k: r.metrics() for k, r in results.items()}))
         if len(next(iter(results.values())).family_metrics()) > 1:
-            print("\nby map family (stalls: out of steps within 1.5 m of the first target):")
+            print(f"\nby map family {FAMILY_NOTE}:")
             print(family_table(results))
         for r in results.values():
             print("\n" + outcomes_text(r))
