@@ -14,7 +14,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("hexsandbox.learning.train", "train a high-level controller (DDPG / TD3)"),
     "eval": ("hexsandbox.evaluation.evaluate",
              "evaluate a policy on maps; print a table and how the episodes went (which clashes, "
-             "which ran out of steps, how many low obstacles it stepped over) or JSON, draw a top view"),
+             "which ran out of steps, how many low obstacles it stepped over, whether it shuffled in "
+             "place) or JSON, draw a top view"),
     "plot": ("hexsandbox.evaluation.plot", "draw learning curves of training runs as PNG"),
     "ship": ("hexsandbox.evaluation.ship",
              "make a training run's policy the shipped one, with its evaluation"),
