@@ -24,13 +24,14 @@ from hexsandbox.learning.train import train
 CELLS = CONFIGS["cells"]
 
 
-def standing_obs(n: int = 1, phase: int = 0) -> torch.Tensor:
-    """Observations of a robot in its reference stance on bare ground, the target 3 m ahead."""
+def standing_obs(n: int = 1, phase: int = 0, goal: tuple[float, float] = (3.0, 0.0)) -> torch.Tensor:
+    """Observations of a robot in its reference stance on bare ground, the target at ``goal`` (BCS;
+    3 m ahead)."""
     robot = load_robot()
     obs = torch.zeros(n, OBS_SIZE)
     obs[:, OBS_SLICES["feet"]] = torch.as_tensor(robot.reference_feet[:, :2].ravel(), dtype=torch.float32)
     obs[:, OBS_SLICES["phase"]] = float(phase)
-    obs[:, OBS_SLICES["goal"]] = torch.tensor([3.0, 0.0])
+    obs[:, OBS_SLICES["goal"]] = torch.tensor(goal)
     return obs
 
 
@@ -411,8 +412,7 @@ def test_the_pull_toward_the_target_needs_it_in_sight() -> None:
     from hexsandbox.controllers import footholds
 
     def pull(goal: tuple[float, float], tall_at: tuple[float, float] | None = None) -> float:
-        obs = standing_obs()
-        obs[:, OBS_SLICES["goal"]] = torch.tensor(goal)
+        obs = standing_obs(goal=goal)
         if tall_at is not None:
             paint_coarse(obs, tall_at)
         return float(footholds.target_pull(obs.numpy())[0])
@@ -517,8 +517,7 @@ def test_the_way_to_the_target_is_clear_only_without_a_tall_cell_beside_the_line
     from hexsandbox.controllers import footholds
 
     def clear(goal: tuple[float, float], tall_at: tuple[float, float] | None = None) -> bool:
-        obs = standing_obs()
-        obs[:, OBS_SLICES["goal"]] = torch.tensor(goal)
+        obs = standing_obs(goal=goal)
         if tall_at is not None:
             paint_coarse(obs, tall_at)
         return bool(footholds.way_clear(obs.numpy())[0])
@@ -554,8 +553,7 @@ def test_a_far_target_off_the_heading_offers_the_greedy_rules_stride(monkeypatch
 
     def offered(goal: tuple[float, float], tree: tuple[float, float] | None = None):
         calls.clear()
-        obs = standing_obs()
-        obs[:, OBS_SLICES["goal"]] = torch.tensor(goal)
+        obs = standing_obs(goal=goal)
         if tree is not None:
             paint_coarse(obs, tree)
             assert footholds.target_pull(obs.numpy())[0] > 0  # the straight line is in sight

@@ -601,10 +601,10 @@ def outcomes_text(result: EvalResult) -> str:
     crossed = [e.crossed for e in result.episodes]
     lines.append(f"it stepped over {sum(crossed)} low obstacles (the body passed above them), in "
                  f"{sum(c > 0 for c in crossed)} of the {n} episodes")  # fmt: skip
-    stays = [e.stay for e in result.episodes]
+    shuffled = sum(_shuffled(e) for e in result.episodes)
     lines.append(f"it shuffled in place ({SHUFFLE_STEPS} steps or more within {SHUFFLE_RADIUS:g} m, "
-                 f"pursuing one target) in {sum(s >= SHUFFLE_STEPS for s in stays)} of the {n} episodes; "
-                 f"its longest stay: {max(stays)} steps")  # fmt: skip
+                 f"pursuing one target) in {shuffled} of the {n} episodes; "
+                 f"its longest stay: {max(e.stay for e in result.episodes)} steps")  # fmt: skip
     return "\n".join(lines)
 
 
