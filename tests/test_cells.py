@@ -114,6 +114,39 @@ def test_the_actor_lands_only_on_candidates_it_allows() -> None:
     assert nearest_allowed.max() <= FINE_RES * np.sqrt(2) / 2 + 1e-6  # refined near an allowed cell
 
 
+@pytest.mark.parametrize("low_gain", [0.0, 5.0])
+def test_the_numpy_reading_of_the_scores_is_the_networks_and_follows_its_training(low_gain: float) -> None:
+    torch.manual_seed(1)
+    actor = CloneLearner(CELLS.with_fields(hidden=(48, 32), low_gain=low_gain)).actor
+    rng = np.random.default_rng(2)
+    obs = standing_obs(7).numpy()
+    obs[:, OBS_SLICES["phase"]] = np.array([0, 1, 1, 0, 1, 0, 0])[:, None]
+    obs[:, OBS_SLICES["height_map"]] = (rng.random((7, 1744)) < 0.05) * rng.choice([0.06, 0.8], (7, 1744))
+    obs[:, OBS_SLICES["goal"]] = rng.uniform(-3, 3, (7, 2))
+    x = torch.from_numpy(obs)
+    phase = actor.cells.geometry.phase(x)
+
+    def agree() -> None:
+        with torch.no_grad():
+            ref = actor.scores(x, phase).numpy()
+        for rows in (slice(None), slice(1, 2), slice(0, 1)):  # a batch, and one robot of each phase
+            mine = actor.scores_numpy(obs[rows], phase[rows].numpy())
+            assert mine.shape == ref[rows].shape == (len(obs[rows]), 3, 187)
+            np.testing.assert_allclose(mine, ref[rows], rtol=0, atol=1e-4 * np.abs(ref).max())
+
+    agree()
+    # It reads the weights in place: after a training step and after loading other weights alike.
+    optimiser = torch.optim.SGD(actor.parameters(), lr=0.1)
+    actor.scores(x, phase).square().mean().backward()
+    optimiser.step()
+    agree()
+    other = CloneLearner(CELLS.with_fields(hidden=(48, 32), low_gain=low_gain), seed=5).actor
+    actor.load_state_dict(other.state_dict())
+    agree()
+    with torch.no_grad():  # acting reads them so
+        np.testing.assert_allclose(actor(x).numpy(), other(x).numpy(), atol=1e-5)
+
+
 def test_cloning_fits_the_teachers_footholds() -> None:
     learner = CloneLearner(CELLS.with_fields(hidden=(64,)), seed=0)
     rng = np.random.default_rng(1)

@@ -11,6 +11,7 @@ from torch import nn
 
 from hexsandbox.controllers.footholds import (
     APPROACH,
+    CELL_PAD,
     CELL_REACH,
     LOW_KNEE,
     PULL_RADIUS,
@@ -72,6 +73,23 @@ def run(net: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
     for layer in net:
         x = layer.forward(x)
     return x
+
+
+def _im2col(source: np.ndarray, zero: int, conv: nn.Conv2d) -> tuple[np.ndarray, np.ndarray]:
+    """For a convolution ``conv`` whose input values lie in a flat buffer at ``source (C, H, W)``,
+    with a 0 at ``zero`` (for the padding): the positions of each output cell's inputs, ``(Ho Wo,
+    C k k)`` in the order of the columns of ``conv.weight.reshape(out, -1)``, and where its output
+    values lie when the output is flat, cell by cell (``(out, Ho, Wo)``, ``(Ho Wo, out)`` flat), with
+    its 0 after them."""
+    (k, _), (s, _), (p, _) = conv.kernel_size, conv.stride, conv.padding
+    c, h, w = source.shape
+    padded = np.full((c, h + 2 * p, w + 2 * p), zero)
+    padded[:, p : p + h, p : p + w] = source
+    ho, wo = (h + 2 * p - k) // s + 1, (w + 2 * p - k) // s + 1
+    i = (s * np.arange(ho))[:, None, None, None, None] + np.arange(k)[:, None]  # (Ho, 1, 1, k, 1)
+    j = (s * np.arange(wo))[None, :, None, None, None] + np.arange(k)  # (1, Wo, 1, 1, k)
+    index = padded[np.arange(c)[:, None, None], i, j].reshape(ho * wo, c * k * k)
+    return index, np.arange(ho * wo * conv.out_channels).reshape(ho, wo, -1).transpose(2, 0, 1)
 
 
 def mlp(in_size: int, hidden: tuple[int, ...], out_size: int) -> nn.Sequential:
@@ -166,7 +184,9 @@ class CellActor(nn.Module):
     afterwards; the joint reading is fixed geometry, used only in acting.
 
     ``scores`` and ``feasible`` serve training (cross-entropy against the teacher's footholds);
-    ``forward`` gives actions ``(B, 6)`` in [-1, 1] like :class:`Actor`.
+    ``forward`` gives actions ``(B, 6)`` in [-1, 1] like :class:`Actor`, reading the scores with
+    :meth:`scores_numpy` (the same network in numpy, cheaper at one robot; nothing differentiates
+    through acting).
     """
 
     def __init__(
@@ -193,8 +213,31 @@ class CellActor(nn.Module):
         )  # fmt: skip
         rest = OBS_SIZE - FINE_SIZE
         self.head = mlp(32 * 7 * 7 + rest, hidden, 3 * k + 6)
-        self.local = mlp(25, (16,), 1)  # the 5 x 5 cells round a candidate -> its local score
+        self.local = mlp(PATCH, (16,), 1)  # the 5 x 5 cells round a candidate -> its local score
         self.log_width = nn.Parameter(torch.tensor(float(np.log(0.1))))  # of the aim's score [m]
+        self._gathers, self._patches = self._numpy_plan()
+        self._layers = ([i for i, layer in enumerate(self.encoder) if isinstance(layer, nn.Conv2d)],
+                        [i for i, layer in enumerate(self.head) if isinstance(layer, nn.Linear)])  # fmt: skip
+        geometry = self.cells.geometry
+        points = np.ascontiguousarray(self.cells.points.numpy().transpose(0, 1, 3, 2))  # (phase, 3, x y, K)
+        self._aim = geometry.nominal.numpy(), geometry.scale.numpy(), points
+        self._views: tuple[list[torch.Tensor], list[int], dict[str, np.ndarray]] = ([], [], {})
+
+    def _numpy_plan(self) -> tuple[list[np.ndarray], np.ndarray]:
+        """The gathers of :meth:`scores_numpy`, fixed by the architecture: for each convolution the
+        positions of its inputs in the flat output of the layer before (the fine map for the first),
+        each buffer followed by a 0 for the padding; and each candidate's 5 x 5 patch in the fine
+        map, ``(phase, 3 K 25)``."""
+        # Each cell of the padded map in the fine map, or the 0 after it (the bare border).
+        padded = np.full((self.cells.size,) * 2, FINE_SIZE)
+        padded[CELL_PAD:-CELL_PAD, CELL_PAD:-CELL_PAD] = np.arange(FINE_SIZE).reshape(FINE_CELLS, FINE_CELLS)
+        source, zero, gathers = padded[None], FINE_SIZE, []
+        for conv in self.encoder:
+            if isinstance(conv, nn.Conv2d):
+                index, source = _im2col(source, zero, conv)
+                gathers.append(index)
+                zero = source.size
+        return gathers, padded.ravel()[self.cells.patches.numpy()].reshape(2, -1)
 
     def scores(self, obs: torch.Tensor, phase: torch.Tensor | None = None) -> torch.Tensor:
         """``(B, 3, K)``: each swing leg's score of each candidate (before masking). ``phase``: the
@@ -211,6 +254,61 @@ class CellActor(nn.Module):
         patches = self.cells.patches.index_select(0, phase)  # (B, 3, K, 25)
         local = run(self.local, fine.gather(1, patches.reshape(b, -1)).reshape(*patches.shape))[..., 0]
         return free + local - d2 / (2 * torch.exp(2 * self.log_width))
+
+    def _numpy_weights(self) -> dict[str, np.ndarray]:
+        """The parameters and buffers as numpy arrays sharing their memory (so they follow the
+        optimiser's and ``load_state_dict``'s updates in place), made again only where a tensor was
+        replaced."""
+        tensors, ptrs, views = self._views
+        if not tensors or [t.data_ptr() for t in tensors] != ptrs:
+            named = [*self.named_parameters(), *self.named_buffers()]
+            tensors = [t for _, t in named]
+            self._views = tensors, [t.data_ptr() for t in tensors], {n: t.detach().numpy() for n, t in named}
+        return self._views[2]
+
+    def scores_numpy(self, obs: np.ndarray, phase: np.ndarray) -> np.ndarray:
+        """:meth:`scores` in numpy, for acting, where nothing is differentiated: the same network
+        and weights, equal up to float32 rounding (about 1e-6 of scores of order 10); at one robot
+        it costs less than half as much (a torch call costs several times a numpy one, and the
+        network makes a few dozen), batched about the same. The convolutions are gathers of their
+        inputs (:meth:`_numpy_plan`) and products. ``obs (B, 1759)`` float32, ``phase (B,)``."""
+        w = self._numpy_weights()
+        b = len(obs)
+        if "low_gain" in w:
+            hm = obs[:, :HEIGHT_MAP_SIZE]
+            low = hm + w["low_gain"] * np.minimum(hm, LOW_KNEE)
+            obs = np.concatenate([low, obs[:, HEIGHT_MAP_SIZE:]], -1)
+        x = (obs - w["obs_offset"]) * w["obs_scale"]
+        fine = np.concatenate([x[:, :FINE_SIZE], np.zeros((b, 1), np.float32)], -1)  # and the padding's 0
+        out = fine
+        convs, linear = self._layers
+        for i, index in zip(convs, self._gathers, strict=True):
+            weight = w[f"encoder.{i}.weight"]
+            y = out.take(index, 1).reshape(b * len(index), -1) @ weight.reshape(len(weight), -1).T
+            y += w[f"encoder.{i}.bias"]
+            np.maximum(y, 0.0, out=y)
+            out = np.concatenate([y.reshape(b, -1), np.zeros((b, 1), np.float32)], -1)
+        features = y.reshape(b, len(index), -1).transpose(0, 2, 1).reshape(b, -1)  # (C, H, W) as torch's
+        h = np.concatenate([features, x[:, FINE_SIZE:]], -1)
+        for i in linear:
+            h = h @ w[f"head.{i}.weight"].T + w[f"head.{i}.bias"]
+            if i != linear[-1]:
+                np.maximum(h, 0.0, out=h)
+        free, aim = h[:, :-6].reshape(b, 3, -1), np.tanh(h[:, -6:])
+        nominal, scale, points = self._aim
+        target = nominal[phase] + np.clip(aim, -1.0, 1.0).reshape(b, 3, 2) * scale  # where the head aims
+        d = points[phase] - target[..., None]  # (B, 3, x y, K)
+        d2 = d[:, :, 0] * d[:, :, 0] + d[:, :, 1] * d[:, :, 1]
+        z = np.empty((b, self._patches.shape[-1]), np.float32)
+        for v, index in enumerate(self._patches):  # a gather per phase: cheaper than one index per row
+            rows = phase == v
+            if rows.any():
+                z[rows] = fine[rows].take(index, 1)
+        z = z.reshape(-1, PATCH)
+        z = z @ w["local.0.weight"].T + w["local.0.bias"]
+        np.maximum(z, 0.0, out=z)
+        local = (z @ w["local.2.weight"].T + w["local.2.bias"]).reshape(free.shape)
+        return free + local - d2 / (2 * np.exp(2 * w["log_width"]))
 
     def feasible(self, obs: torch.Tensor, phase: torch.Tensor | None = None) -> torch.Tensor:
         """``(B, 3, K)`` bool: the candidates the observation allows (:meth:`FootholdCells.feasible`)."""
@@ -384,10 +482,11 @@ class CellActor(nn.Module):
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         phase = self.cells.geometry.phase(obs)
         feasible, clear = self.cells.mask(obs, phase)
-        scores = self.scores(obs, phase)
+        scores = torch.from_numpy(self.scores_numpy(obs.detach().numpy(), phase.numpy()))
         return self.cells.to_action(obs, self.stable_footholds(obs, scores, feasible, phase, clear), phase)
 
 
+PATCH = 25  # the cells round a candidate that its local score reads (5 x 5)
 TOP = 4  # candidates per leg that CellActor.stable_footholds combines, besides two more
 # [rad] beyond this bearing of a far target in sight, a leg's last candidate gives way to the greedy
 # rule's (CellActor.stable_footholds): its turning step; nearer the heading the network's own strides

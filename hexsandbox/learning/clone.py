@@ -11,7 +11,8 @@ observation refuses never count), to the teacher's foothold: the target is a Gau
 allowed candidate and its allowed neighbours share the target and the refinement of
 :meth:`CellActor.footholds` recovers a foothold between cell centres. Where the teacher's foothold
 is refused (it stands closer to an obstacle than the mask allows), the target moves to the allowed
-candidates nearest to it.
+candidates nearest to it. With ``algo.turn_weight``, a sample counts the more the farther its
+target lies off the heading (where the network, read alone, turned less than its teacher).
 
 No critic: the policy is what the teacher would do, in the states the policy itself reaches. The
 teacher is local and heuristic; the mask and the network's own reading of the map are what let the
@@ -29,6 +30,7 @@ import torch
 
 from hexsandbox.controllers.networks import CellActor, obs_scaling
 from hexsandbox.controllers.safety import FootholdCorrection
+from hexsandbox.core.obs import OBS_SLICES
 from hexsandbox.learning.buffer import ReplaySample
 from hexsandbox.learning.config import TrainConfig
 
@@ -101,7 +103,13 @@ class CloneLearner:
             q = torch.softmax(-d2 / (2 * self.config.algo.clone_sigma**2), -1)
         scores = self.actor.scores(obs)
         logp = torch.log_softmax(scores.masked_fill(~feasible, -1e9), -1)
-        loss = -(q * logp).sum(-1).mean()
+        per_leg = -(q * logp).sum(-1)  # (B, 3)
+        if self.config.algo.turn_weight > 0.0:  # the samples whose target lies off the heading count more
+            goal = obs[:, OBS_SLICES["goal"]]
+            weight = 1.0 + self.config.algo.turn_weight * torch.atan2(goal[:, 1], goal[:, 0]).abs() / np.pi
+            loss = (weight[:, None] * per_leg).sum() / (3.0 * weight.sum())
+        else:
+            loss = per_leg.mean()
         self.actor_opt.zero_grad(set_to_none=True)
         loss.backward()
         self.actor_opt.step()

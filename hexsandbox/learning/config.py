@@ -58,6 +58,10 @@ class AlgoConfig:
     ``policy.arch = cells``; the critic's fields are then unused"""
     clone_sigma: float = 0.03
     """``clone``: sd [m] of the Gaussian target round the teacher's foothold over the candidates"""
+    turn_weight: float = 0.0
+    """``clone``: how much more a sample counts the farther its target lies off the heading: weight
+    ``1 + turn_weight |bearing| / pi`` (the target straight behind counts ``1 + turn_weight`` times one
+    straight ahead); 0: all alike"""
 
     buffer_size: int = 10_000
     """replay memory D: the most recent transitions kept [transitions]"""
@@ -112,6 +116,8 @@ class AlgoConfig:
             raise ValueError(f"AlgoConfig.method must be one of {METHODS}, got {self.method!r}")
         if self.clone_sigma <= 0.0:
             raise ValueError(f"AlgoConfig.clone_sigma must be > 0, got {self.clone_sigma}")
+        if self.turn_weight < 0.0:
+            raise ValueError(f"AlgoConfig.turn_weight must be >= 0, got {self.turn_weight}")
         _at_least(self, 1, "buffer_size", "batch_size", "policy_delay")
         _at_least(self, 0, "learning_starts", "ou_sigma", "input_noise", "output_noise", "target_noise",
                   "target_noise_clip", "bc_weight", "actor_lr", "critic_lr")  # fmt: skip
