@@ -16,7 +16,7 @@ from hexsandbox.controllers.learned import LearnedPolicy, save_policy
 from hexsandbox.core.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from hexsandbox.core.obs import FINE_CELLS, FINE_RES, OBS_SIZE, OBS_SLICES
 from hexsandbox.core.robot import load_robot, swing_legs
-from hexsandbox.learning.buffer import ReplayBuffer
+from hexsandbox.learning.buffer import ReplayBuffer, ReplaySample
 from hexsandbox.learning.clone import CloneLearner
 from hexsandbox.learning.config import CONFIGS
 from hexsandbox.learning.train import train
@@ -157,6 +157,29 @@ def test_cloning_fits_the_teachers_footholds() -> None:
     memory.add(obs, teacher, np.zeros(64), obs, np.zeros(64, bool), teacher=teacher.astype(np.float32))
     errors = [learner.update(memory.sample(64, rng))["foothold_error"] for _ in range(150)]
     assert errors[-1] < 0.5 * errors[0] and errors[-1] < 0.06
+
+
+def test_the_turn_weight_counts_samples_by_their_targets_bearing() -> None:
+    def first_loss(goals: np.ndarray, turn_weight: float) -> float:
+        learner = CloneLearner(CELLS.with_fields(hidden=(32,), turn_weight=turn_weight), seed=0)
+        n = len(goals)
+        obs = standing_obs(n)
+        obs[:, OBS_SLICES["goal"]] = torch.as_tensor(goals, dtype=torch.float32)
+        teacher = torch.tensor([0.3, -0.2] * 3).repeat(n, 1)
+        batch = ReplaySample(obs, teacher, torch.zeros(n), obs, torch.zeros(n), teacher, torch.ones(n))
+        return learner.update(batch)["clone_loss"]
+
+    ahead, behind = np.array([[3.0, 0.0]] * 4), np.array([[-3.0, 0.1]] * 4)
+    mixed = np.concatenate([ahead, behind])
+    # Alike bearings: the weights cancel (a weighted mean); mixed ones: those behind count 4 times.
+    assert first_loss(ahead, 3.0) == pytest.approx(first_loss(ahead, 0.0), rel=1e-6)
+    assert first_loss(behind, 3.0) == pytest.approx(first_loss(behind, 0.0), rel=1e-6)
+    a, b = first_loss(ahead, 0.0), first_loss(behind, 0.0)
+    w = 1.0 + 3.0 * np.arctan2(0.1, -3.0) / np.pi
+    assert first_loss(mixed, 0.0) == pytest.approx((a + b) / 2, rel=1e-5)
+    assert first_loss(mixed, 3.0) == pytest.approx((a + w * b) / (1 + w), rel=1e-5)
+    with pytest.raises(ValueError, match="turn_weight"):
+        CELLS.with_fields(turn_weight=-1.0)
 
 
 def test_a_cell_policy_file_round_trips_and_a_bad_arch_is_refused(tmp_path: Path) -> None:

@@ -38,6 +38,7 @@ from hexsandbox.controllers.networks import Actor, CellActor
 from hexsandbox.controllers.safety import FootholdCorrectionConfig
 from hexsandbox.core.checkpoint import CheckpointError, load_checkpoint, require_shapes, save_checkpoint
 from hexsandbox.core.obs import ACT_SIZE, OBS_SIZE, OBS_SLICES
+from hexsandbox.core.threads import one_thread
 
 POLICY_KIND = "hlc"
 POLICY_VERSION = 1
@@ -213,12 +214,7 @@ class LearnedPolicy:
         obs = np.asarray(obs, dtype=np.float32)
         if obs.ndim != 2 or obs.shape[1] != OBS_SIZE:
             raise ValueError(f"LearnedPolicy.act: observations must be (N, {OBS_SIZE}), got {obs.shape}")
-        # One thread, as the learned LLC's calls (controllers.llc): on a loaded machine a 2-thread
-        # pool waits for a core that another process holds, and a 0.5 ms step becomes tens of ms.
-        threads = torch.get_num_threads()
-        torch.set_num_threads(1)
-        try:
-            with torch.inference_mode():  # no autograd bookkeeping at all: cheaper than no_grad
-                return self.actor(torch.from_numpy(obs)).numpy()
-        finally:
-            torch.set_num_threads(threads)
+        # One thread, torch's and numpy's products' (hexsandbox.core.threads), as the learned LLC's
+        # calls: on a loaded machine a 2-thread pool waits for a core that another process holds.
+        with one_thread(), torch.inference_mode():  # no autograd bookkeeping at all: cheaper than no_grad
+            return self.actor(torch.from_numpy(obs)).numpy()

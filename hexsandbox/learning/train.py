@@ -61,6 +61,7 @@ from hexsandbox.controllers.safety import SafePolicy
 from hexsandbox.core.checkpoint import CheckpointError, load_checkpoint
 from hexsandbox.core.obs import ACT_SIZE, OBS_SIZE
 from hexsandbox.core.provenance import command_line, git_commit
+from hexsandbox.core.threads import set_threads
 from hexsandbox.env import EnvConfig, HexapodNavVectorEnv
 from hexsandbox.evaluation.evaluate import evaluate
 from hexsandbox.evaluation.suite import validation_maps
@@ -323,7 +324,7 @@ def train(
             the env's defaults (or, on resume, the saved values).
         on_metrics: called with every metrics line as it is written.
         progress: show a tqdm progress bar (stderr).
-        threads: torch CPU threads (1 or 2). 1 is the default: on a busy 2-core machine two threads
+        threads: torch and BLAS CPU threads (1 or 2). 1 is the default: on a busy 2-core machine two threads
             made an update 3-15x slower, not faster (measured).
         init_from: a policy file to start the actor from (``hexsandbox.learning.finetune``); its
             network, low_gain and safety layer must be the config's. The demonstrations are still
@@ -354,7 +355,7 @@ def train(
             f"config {c.name!r} continues a trained policy: give --init-from POLICY "
             "(e.g. the best.pt of a --config cells run) or --resume a run of it"
         )
-    torch.set_num_threads(threads)
+    set_threads(threads)  # torch's and numpy's products' (hexsandbox.core.threads)
     s.out.mkdir(parents=True, exist_ok=True)
 
     learner = Learner(c, seed=s.seed) if c.algo.method == "ddpg" else CloneLearner(c, seed=s.seed)
@@ -599,7 +600,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=int,
         choices=(1, 2),
         default=1,
-        help="torch CPU threads (default 1: best on a busy machine)",
+        help="torch and BLAS CPU threads (default 1: best on a busy machine)",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument(
