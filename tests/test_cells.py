@@ -147,6 +147,28 @@ def test_the_numpy_reading_of_the_scores_is_the_networks_and_follows_its_trainin
         np.testing.assert_allclose(actor(x).numpy(), other(x).numpy(), atol=1e-5)
 
 
+def test_a_learned_policy_acts_on_one_thread_and_restores_the_callers(monkeypatch: pytest.MonkeyPatch) -> None:
+    from threadpoolctl import threadpool_info
+
+    def blas_threads() -> int:
+        return max(lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas")
+
+    actor = CloneLearner(CELLS.with_fields(hidden=(32,))).actor.eval()
+    policy = LearnedPolicy(actor, "test", "cells", "paper", {})
+    seen = []
+    forward = actor.forward
+    monkeypatch.setattr(actor, "forward", lambda obs: seen.append((torch.get_num_threads(), blas_threads()))
+                        or forward(obs))  # fmt: skip
+    before = torch.get_num_threads(), blas_threads()
+    torch.set_num_threads(2)
+    try:
+        policy.act(standing_obs(2).numpy())
+        assert seen == [(1, 1)] and torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before[0])
+    assert blas_threads() == before[1]
+
+
 def test_cloning_fits_the_teachers_footholds() -> None:
     learner = CloneLearner(CELLS.with_fields(hidden=(64,)), seed=0)
     rng = np.random.default_rng(1)
