@@ -147,7 +147,7 @@ def test_the_numpy_reading_of_the_scores_is_the_networks_and_follows_its_trainin
         np.testing.assert_allclose(actor(x).numpy(), other(x).numpy(), atol=1e-5)
 
 
-def test_a_learned_policy_acts_on_one_thread_and_restores_the_callers(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_a_learned_policy_acts_on_one_thread_then_restores_the_count(monkeypatch: pytest.MonkeyPatch) -> None:
     from threadpoolctl import threadpool_info
 
     def blas_threads() -> int:
