@@ -3,6 +3,7 @@ and its learner (learning.clone)."""
 
 from __future__ import annotations
 
+import copy
 import itertools
 from pathlib import Path
 
@@ -126,11 +127,11 @@ def test_the_numpy_reading_of_the_scores_is_the_networks_and_follows_its_trainin
     x = torch.from_numpy(obs)
     phase = actor.cells.geometry.phase(x)
 
-    def agree() -> None:
+    def agree(net: torch.nn.Module = actor) -> None:
         with torch.no_grad():
-            ref = actor.scores(x, phase).numpy()
+            ref = net.scores(x, phase).numpy()
         for rows in (slice(None), slice(1, 2), slice(0, 1)):  # a batch, and one robot of each phase
-            mine = actor.scores_numpy(obs[rows], phase[rows].numpy())
+            mine = net.scores_numpy(obs[rows], phase[rows].numpy())
             assert mine.shape == ref[rows].shape == (len(obs[rows]), 3, 187)
             np.testing.assert_allclose(mine, ref[rows], rtol=0, atol=1e-4 * np.abs(ref).max())
 
@@ -139,6 +140,11 @@ def test_the_numpy_reading_of_the_scores_is_the_networks_and_follows_its_trainin
     optimiser = torch.optim.SGD(actor.parameters(), lr=0.1)
     actor.scores(x, phase).square().mean().backward()
     optimiser.step()
+    agree()
+    copied = copy.deepcopy(actor)  # as training's validation copies it: the copy reads its own weights
+    with torch.no_grad():
+        actor.log_width += 1.0
+    agree(copied)
     agree()
     other = CloneLearner(CELLS.with_fields(hidden=(48, 32), low_gain=low_gain), seed=5).actor
     actor.load_state_dict(other.state_dict())

@@ -76,11 +76,11 @@ def run(net: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
 
 
 def _im2col(source: np.ndarray, zero: int, conv: nn.Conv2d) -> tuple[np.ndarray, np.ndarray]:
-    """For a convolution ``conv`` whose input values lie in a flat buffer at ``source (C, H, W)``,
-    with a 0 at ``zero`` (for the padding): the positions of each output cell's inputs, ``(Ho Wo,
-    C k k)`` in the order of the columns of ``conv.weight.reshape(out, -1)``, and where its output
-    values lie when the output is flat, cell by cell (``(out, Ho, Wo)``, ``(Ho Wo, out)`` flat), with
-    its 0 after them."""
+    """For a convolution ``conv`` (square kernel, stride and padding) whose input values lie in a
+    flat buffer at ``source (C, H, W)``, with a 0 at ``zero`` (for the padding): the positions of
+    each output cell's inputs, ``(Ho Wo, C k k)`` in the order of the columns of
+    ``conv.weight.reshape(out, -1)``, and where its output values lie when the output is flat, cell
+    by cell (``(out, Ho, Wo)``, ``(Ho Wo, out)`` flat), with its 0 after them."""
     (k, _), (s, _), (p, _) = conv.kernel_size, conv.stride, conv.padding
     c, h, w = source.shape
     padded = np.full((c, h + 2 * p, w + 2 * p), zero)
@@ -259,7 +259,7 @@ class CellActor(nn.Module):
         """The parameters and buffers as numpy arrays sharing their memory (so they follow the
         optimiser's and ``load_state_dict``'s updates in place), made again only where a tensor was
         replaced."""
-        tensors, ptrs, views = self._views
+        tensors, ptrs, _ = self._views
         if not tensors or [t.data_ptr() for t in tensors] != ptrs:
             named = [*self.named_parameters(), *self.named_buffers()]
             tensors = [t for _, t in named]
@@ -268,7 +268,7 @@ class CellActor(nn.Module):
 
     def scores_numpy(self, obs: np.ndarray, phase: np.ndarray) -> np.ndarray:
         """:meth:`scores` in numpy, for acting, where nothing is differentiated: the same network
-        and weights, equal up to float32 rounding (about 1e-6 of scores of order 10); at one robot
+        and weights, equal up to float32 rounding (a few 1e-6 on scores of order 10); at one robot
         it costs less than half as much (a torch call costs several times a numpy one, and the
         network makes a few dozen), batched about the same. The convolutions are gathers of their
         inputs (:meth:`_numpy_plan`) and products. ``obs (B, 1759)`` float32, ``phase (B,)``."""
