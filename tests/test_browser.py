@@ -99,7 +99,7 @@ def test_page_edit_and_drag(tmp_path: Path) -> None:
             # frames a second, and the gizmo is hit-tested against what it last drew (with both cores
             # busy, a quick drag failed this test in 1 of 2 runs, this one in 1 of 10; 2026-12-18).
             moved, tries = False, []
-            for grab in (0.6, 0.75, 0.9, 0.6, 0.75, 0.9):
+            for grab in (0.6, 0.75, 0.9) * 3:
                 camera = scene.evaluate(CAMERA)
                 (x1, y1), (x2, y2) = scene.evaluate(PROJECT, [name, [[grab, 0, 0], [grab + 0.5, 0, 0]]])
                 page.mouse.move(x1, y1)
@@ -120,6 +120,8 @@ def test_page_edit_and_drag(tmp_path: Path) -> None:
                 turned = max(abs(a - b) for a, b in zip(camera, scene.evaluate(CAMERA), strict=True)) > 1e-3
                 what = "the camera turned" if turned else "nothing moved"
                 tries.append(f"grab {grab} at ({x1:.0f}, {y1:.0f}): {what}")
+                if not turned:  # the gizmo was not where the page hit-tested it yet: give it a second
+                    page.wait_for_timeout(1000)  # (all six grabs missed so on a quiet machine, 2026-12-18)
             assert moved, f"the drag on the gizmo did not move the cylinder: {'; '.join(tries)}"
             now = sb.object(added["id"])
             assert abs(now["y"] - added["y"]) < 0.05  # X arrow only
