@@ -268,7 +268,7 @@ class CellActor(nn.Module):
 
     def scores_numpy(self, obs: np.ndarray, phase: np.ndarray) -> np.ndarray:
         """:meth:`scores` in numpy, for acting, where nothing is differentiated: the same network
-        and weights, equal up to float32 rounding (a few 1e-6 on scores of order 10); at one robot
+        and weights, equal up to float32 rounding (about 1e-5 on scores of order 10 to 50); at one robot
         it costs less than half as much (a torch call costs several times a numpy one, and the
         network makes a few dozen), batched about the same. The convolutions are gathers of their
         inputs (:meth:`_numpy_plan`) and products. ``obs (B, 1759)`` float32, ``phase (B,)``."""
