@@ -473,10 +473,8 @@ def metrics_table(rows: dict[str, dict[str, float | int]]) -> str:
     return "\n".join(lines)
 
 
-FAMILY_NOTE = (
-    f"(stalls: out of steps within {NEAR_TARGET:g} m of the first target; shuffles: {SHUFFLE_STEPS} steps "
-    f"or more within {SHUFFLE_RADIUS:g} m, pursuing one target)"
-)
+SHUFFLE_NOTE = f"{SHUFFLE_STEPS} steps or more within {SHUFFLE_RADIUS:g} m, pursuing one target"
+FAMILY_NOTE = f"(stalls: out of steps within {NEAR_TARGET:g} m of the first target; shuffles: {SHUFFLE_NOTE})"
 
 
 def family_table(rows: dict[str, EvalResult]) -> str:
@@ -602,8 +600,7 @@ def outcomes_text(result: EvalResult) -> str:
     lines.append(f"it stepped over {sum(crossed)} low obstacles (the body passed above them), in "
                  f"{sum(c > 0 for c in crossed)} of the {n} episodes")  # fmt: skip
     shuffled = sum(_shuffled(e) for e in result.episodes)
-    lines.append(f"it shuffled in place ({SHUFFLE_STEPS} steps or more within {SHUFFLE_RADIUS:g} m, "
-                 f"pursuing one target) in {shuffled} of the {n} episodes; "
+    lines.append(f"it shuffled in place ({SHUFFLE_NOTE}) in {shuffled} of the {n} episodes; "
                  f"its longest stay: {max(e.stay for e in result.episodes)} steps")  # fmt: skip
     return "\n".join(lines)
 
