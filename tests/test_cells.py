@@ -444,6 +444,101 @@ def test_the_robot_check_counts_a_part_passing_just_above_a_tall_obstacles_top()
         assert (robot_contacts(feet, swing, new, height, robot, cfg)[0] > 0) == touches
 
 
+def test_the_robot_check_counts_a_knee_lowered_onto_a_low_obstacle(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The rear legs lean back (their feet 0.3 m behind the nominal stance), which lowers their
+    knees to a reach under LOW_KNEE: a low block round a rear stance foot just taller than its
+    knee's reach counts, one 1 cm lower does not, and neither counts without the knees in the check
+    (the feet's points see only the tall obstacles)."""
+    from hexsandbox.controllers import footholds
+    from hexsandbox.core.robot import leg_points
+    from hexsandbox.world.step import WorldConfig
+
+    cfg = WorldConfig()
+    robot = load_robot()
+    feet = robot.reference_feet[None, :, :2] + np.array([-0.3, 0.0])
+    swing = swing_legs(np.array([0]))
+    leg = 5  # right_rear, standing
+    assert leg not in swing[0]
+    feet_body = np.concatenate([feet, np.full((1, 6, 1), -cfg.gait.hip_height)], -1)
+    knee = leg_points(robot, feet_body)["knee"][0, leg]
+    reach = knee[2] + cfg.gait.hip_height - cfg.actuator_radius
+    assert 0.08 < reach < footholds.LOW_KNEE - 0.002
+    cells = FootholdCells(1, 3, 0.18)
+    first = -(cells.size / 2 - 0.5) * FINE_RES
+    i, j = (round((v - first) / FINE_RES) for v in knee[:2])
+    stay = feet[:, swing[0]].copy()
+
+    def contacts(height: float) -> int:
+        grid = np.zeros((1, cells.size, cells.size))
+        grid[0, i - 1 : i + 2, j - 1 : j + 2] = height  # the knee's cell and those round it, the foot's too
+        return int(footholds.robot_contacts(feet, swing, stay, grid, robot, cfg)[0])
+
+    assert contacts(reach + 0.002) > 0 and contacts(reach - 0.01) == 0
+    monkeypatch.setattr(footholds, "_KNEES", np.array([], dtype=int))
+    assert contacts(reach + 0.002) == 0
+
+
+def test_the_robot_check_keeps_the_legs_a_margin_inside_their_workspace(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Strides ever longer straight on: the longest the check finds clear is shorter with
+    WORKSPACE_MARGIN than without, and the strides between count a leg out of its workspace."""
+    from hexsandbox.controllers import footholds
+    from hexsandbox.world.step import WorldConfig
+
+    robot = load_robot()
+    feet = robot.reference_feet[None, :, :2].astype(np.float64)
+    swing = swing_legs(np.array([0]))
+    strides = np.arange(0.6, 1.0, 0.0025)  # [m] beyond the action range, where the legs run out of reach
+    cells = FootholdCells(1, 3, 0.18)
+    bare = np.zeros((1, cells.size, cells.size))
+
+    def counts() -> np.ndarray:
+        new = feet[:, swing[0]] + np.stack([strides, np.zeros_like(strides)], -1)[:, None]  # (S, 3, 2)
+        n = len(strides)
+        return footholds.robot_contacts(feet.repeat(n, 0), swing.repeat(n, 0), new, bare.repeat(n, 0), robot,
+                                        WorldConfig())  # fmt: skip
+
+    assert footholds.WORKSPACE_MARGIN > 0
+    with_margin = counts()
+    monkeypatch.setattr(footholds, "WORKSPACE_MARGIN", 0.0)
+    without = counts()
+    assert without[0] == 0 and without[-1] > 0
+    longest = [strides[np.flatnonzero(c == 0).max()] for c in (with_margin, without)]
+    assert longest[0] < longest[1]
+    between = (strides > longest[0]) & (strides <= longest[1])
+    assert (with_margin[between] > 0).all() and (with_margin % footholds.CLEAR_SAMPLES == 0).all()
+
+
+def test_the_robot_check_counts_a_stance_the_next_step_cannot_lift_a_foot_from() -> None:
+    """A stance (found by a random search of stances) where the swing legs step in place clear of
+    every limit, but at the step's end pose the right front leg, standing, cannot lift its foot for
+    the next step: the check counts it, and does not with a gait that lifts no foot."""
+    import dataclasses
+
+    from hexsandbox.controllers.footholds import robot_contacts
+    from hexsandbox.core.robot import feasible
+    from hexsandbox.world.gait import fit_planar, rotate2
+    from hexsandbox.world.step import WorldConfig
+
+    cfg = WorldConfig()
+    flat = dataclasses.replace(cfg, gait=dataclasses.replace(cfg.gait, swing_lift=0.0))
+    robot = load_robot()
+    feet = np.array([[[0.74, 0.49], [-0.11, 0.52], [-0.36, 0.36],
+                      [0.21, -0.51], [0.28, -1.06], [-0.32, -0.76]]])  # fmt: skip
+    swing = swing_legs(np.array([0]))
+    leg = 3  # right_front, standing
+    assert leg not in swing[0]
+    t1, yaw1 = fit_planar(robot.reference_feet[:, :2], feet)
+    end = np.concatenate([rotate2(feet[0] - t1, -yaw1), np.full((6, 1), -cfg.gait.hip_height)], -1)
+    lifted = end.copy()
+    lifted[leg, 2] += cfg.gait.swing_lift
+    assert feasible(robot, end[None])[0, leg] and not feasible(robot, lifted[None])[0, leg]
+    cells = FootholdCells(1, 3, 0.18)
+    args = (feet, swing, feet[:, swing[0]], np.zeros((1, cells.size, cells.size)), robot)
+    assert robot_contacts(*args, cfg)[0] > 0 and robot_contacts(*args, flat)[0] == 0
+
+
 def test_the_robot_check_never_prefers_a_stance_it_did_not_check(monkeypatch: pytest.MonkeyPatch) -> None:
     """Where every checked stance touches, the one with the fewest contacts is taken, never one the
     check did not look at (which would have no contacts counted against it)."""
@@ -509,11 +604,10 @@ def test_the_pull_toward_the_target_needs_it_in_sight() -> None:
     assert pull((1.6, 0.0), tall_at=(1.7, 0.1)) == footholds.PULL_WEIGHT  # by the target
 
 
-def test_the_pull_turns_the_robot_toward_a_target_beside_it() -> None:
-    """A target 1.8 m to the left: the step ahead scores a little better, the step toward the
-    target is taken with the pull and not without it."""
-    from hexsandbox.controllers.footholds import PULL_WEIGHT, stance_choice
-
+def _ahead_or_left() -> tuple:
+    """A stance choice between the swing legs' step ahead (scored 1 each) and to the left (0), 15 cm
+    each, and stepping in place, on bare ground: robot, feet, swing, ahead, left, candidates,
+    scores, tall."""
     robot = load_robot()
     feet = robot.reference_feet[None, :, :2].astype(np.float64)
     swing = swing_legs(np.array([0]))
@@ -521,12 +615,49 @@ def test_the_pull_turns_the_robot_toward_a_target_beside_it() -> None:
     candidates = np.stack([ahead, left, feet[0, swing[0]]], 1)[None]  # (1, 3 legs, 3 candidates, 2)
     scores = np.array([[[1.0, 0.0, -2e6]] * 3])
     tall = np.zeros((1, FINE_CELLS, FINE_CELLS), dtype=bool)
+    return robot, feet, swing, ahead, left, candidates, scores, tall
+
+
+def test_the_pull_turns_the_robot_toward_a_target_beside_it() -> None:
+    """A target 1.8 m to the left: the step ahead scores a little better, the step toward the
+    target is taken with the pull and not without it."""
+    from hexsandbox.controllers.footholds import PULL_WEIGHT, stance_choice
+
+    robot, feet, swing, ahead, left, candidates, scores, tall = _ahead_or_left()
     goal = np.array([[0.0, 1.8]])
     chosen, ok = stance_choice(feet, swing, candidates, scores, tall, robot, goal=goal)
     assert ok[0] and np.allclose(chosen[0], ahead)
     pull = np.array([PULL_WEIGHT])
     chosen, ok = stance_choice(feet, swing, candidates, scores, tall, robot, goal=goal, pull=pull)
     assert ok[0] and np.allclose(chosen[0], left)
+
+
+def test_near_the_target_the_robot_steps_round_a_tree_rather_than_in_beside_it(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The target 0.9 m ahead, a tree at the front right: the step straight on brings the body
+    target nearer the target and within HARD_CLEARANCE of the tree, the step to the left keeps it
+    clear; a step that keeps it clear is taken (some legs to the left), and without the hard
+    clearance the approach takes the step straight on."""
+    from hexsandbox.controllers import footholds
+
+    robot, feet, swing, ahead, left, candidates, scores, tall = _ahead_or_left()
+    tree = np.array([0.5, -0.65])  # BCS [m]: 0.78 m from the body target straight on, 0.88 m to the left
+    i, j = np.floor((tree + FINE_CELLS * FINE_RES / 2) / FINE_RES).astype(int)
+    tall[0, i - 1 : i + 2, j - 1 : j + 2] = True
+    goal = np.array([[0.9, 0.0]])
+    standing = feet[0, np.setdiff1d(np.arange(6), swing[0])]
+
+    def clearance(new: np.ndarray) -> float:  # the body target's, from the tree's cells
+        centre = (standing.sum(0) + new.sum(0))[None] / 6
+        return float(footholds._tall_distance(tall, np.array([0]), centre)[0])
+
+    assert clearance(ahead) < footholds.HARD_CLEARANCE < clearance(left)
+    chosen, ok = footholds.stance_choice(feet, swing, candidates, scores, tall, robot, goal=goal)
+    assert ok[0] and clearance(chosen[0]) >= footholds.HARD_CLEARANCE and not np.allclose(chosen[0], ahead)
+    monkeypatch.setattr(footholds, "HARD_CLEARANCE", 0.0)
+    chosen, ok = footholds.stance_choice(feet, swing, candidates, scores, tall, robot, goal=goal)
+    assert ok[0] and np.allclose(chosen[0], ahead)
 
 
 def test_where_all_three_legs_would_step_in_place_they_try_each_block_of_their_range(

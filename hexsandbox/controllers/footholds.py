@@ -281,6 +281,19 @@ STABILITY_MARGIN = 0.05  # [m] the body target's least depth in a support triang
 MIN_FOOT_DISTANCE = 0.17  # [m] the world's 0.15 m and 2 cm to spare
 BODY_CLEARANCE = 0.95  # [m] from the body target to the nearest tall obstacle's cell, where it can be
 CLEARANCE_WEIGHT = 1e3  # score per metre that the body target lies closer than BODY_CLEARANCE
+# Closer than HARD_CLEARANCE to a tall cell a body target pays HARD_CLEARANCE_WEIGHT per metre: more
+# than the approach's, less than a contact, so that near the target the robot walks round a tree
+# instead of straight at the target past it. Without it, the approach (APPROACH_WEIGHT, which
+# outweighs CLEARANCE_WEIGHT) walked the robot in beside a tree until every step on touched it and
+# only stepping in place was clear; it then stepped in place for the rest of the episode, or until
+# the learned LLC's drift of a few millimetres per step made that touch too (traced on fresh forest
+# maps: forest-30012, 0.9 m from the target with a tree 0.7 m beside the body, 43 steps in place,
+# then a clash; forest-30052, 121 steps in place). Every family map has a way to its targets at
+# least 1 m from the tall obstacles (``hexsandbox.core.families.PASSAGE_HALF_WIDTH``), which a body
+# target 0.8 m from the cells' centres leaves room for. Chosen on fresh forest maps and the 432
+# validation maps, against 0.7 (README).
+HARD_CLEARANCE = 0.8  # [m]
+HARD_CLEARANCE_WEIGHT = 1e9  # score per metre that the body target lies closer than HARD_CLEARANCE
 # [m] the depth in both support triangles preferred where a stance can have it: in physics
 # (``hexsandbox.physics``) the stance legs' servos push against each other as the swing tripod lifts
 # off, which moves the centre of pressure by some centimetres and unloads a foot of a stance only
@@ -362,10 +375,12 @@ def stance_choice(
     the next), whose feet keep :data:`MIN_FOOT_DISTANCE` apart and whose neighbouring legs'
     hip-to-foot lines do not cross in the end pose. The one taken has the highest total score less
     :data:`CLEARANCE_WEIGHT` per metre its body target comes closer than :data:`BODY_CLEARANCE` to a
-    tall cell and :data:`DEPTH_WEIGHT` per metre it lies shallower than :data:`DEEP_MARGIN` in
-    either triangle. With ``tall_height`` (``(B, S, S)``, as for :func:`robot_contacts`), the best that
-    pass go through the robot check (the robot's parts against the tall obstacles, in ``world``'s
-    geometry: :func:`_check_robot`), and the best of those with the fewest contacts is taken.
+    tall cell (:data:`HARD_CLEARANCE_WEIGHT` per metre closer than :data:`HARD_CLEARANCE`) and
+    :data:`DEPTH_WEIGHT` per metre it lies shallower than :data:`DEEP_MARGIN` in either triangle.
+    With ``tall_height`` (``(B, S, S)``, as for :func:`robot_contacts`), the best that pass go
+    through the robot check (the robot's parts against the tall obstacles, the actuators' lower
+    ends against the low ones, and the legs' workspace, in ``world``'s geometry:
+    :func:`_check_robot`), and the best of those with the fewest contacts is taken.
     With ``goal (B, 2)`` (the target, BCS) within :data:`APPROACH`, the stance whose body target
     comes nearest to it comes first (after the contacts): near the target the robot walks onto it
     instead of circling it. Farther from it, ``pull (B,)`` (:func:`target_pull`) is what a stance
@@ -406,6 +421,7 @@ def stance_choice(
     passed = np.full((b, c), -np.inf)
     clearance = _tall_distance(tall, w, centre[w, k])
     passed[w, k] = (total[w, k] - CLEARANCE_WEIGHT * np.maximum(BODY_CLEARANCE - clearance, 0.0)
+                    - HARD_CLEARANCE_WEIGHT * np.maximum(HARD_CLEARANCE - clearance, 0.0)
                     - DEPTH_WEIGHT * np.maximum(DEEP_MARGIN - margin[w, k], 0.0))  # fmt: skip
     if goal is not None:  # near the target, the step that comes nearest to it (before the robot check)
         near = np.linalg.norm(goal[w], axis=-1) <= APPROACH
@@ -505,6 +521,30 @@ RIM_POINTS = 48  # points round the body's rim where it looks: 0.07 m apart, les
 CLEAR_COMBINATIONS = 4  # the best-scoring stances the robot check looks at first
 CONTACT_WEIGHT = 1e12  # score per contact point: far more than any score (lexicographic)
 _SAMPLE_FRACTIONS = np.linspace(0.0, 1.0, CLEAR_SAMPLES)[:, None]  # along a capsule, (CLEAR_SAMPLES, 1)
+# The robot check keeps every actuator this far inside its stroke [m] and every joint inside its limit
+# [rad]: the world's legs stand where the learned LLC put them and its body tilts by a milliradian,
+# the check's stand where the observation says, upright (traced on validation maps: open-5050, step
+# 30, a joint the check put 0.3 mrad inside its limit was past it in the world).
+WORKSPACE_MARGIN = 0.005
+# The actuators' lower ends among the robot check's points (the knee, the end of actuator 1, and the
+# ends of actuators 2 and 3 on the shank: the last point of the capsules KNEE_CAPSULES of each leg).
+# They stand 0.145-0.17 m above the foot, so that with the actuators' 0.04 m radius a stance leg
+# that leans as the body moves on lowers them onto a low obstacle of nearly LOW_KNEE beside its foot
+# (traced on fresh maps: forest-30026, forest-31004, open-31016, open-31020, open-31003,
+# forest-30093, each "actuator 1" or "actuator 3 touched" an obstacle 0.098-0.1 m tall, 4-10 cm
+# from the foot). The low obstacles count against these points alone (``_KNEES``): over their own
+# cells, and beside them where a point comes nearer than KNEE_NEAR to such a cell's centre (the
+# actuators' radius, a cell's half-diagonal and 1 cm). With NEAR_DISTANCE, as for the tall cells,
+# the knees of legs standing among the stones of the stepping family counted in nearly every step
+# and the robot stepped in place (traced on validation maps, stepping-5050: 117 steps); with 0.075
+# a knee 4.1 cm from a cylinder's edge went unseen (forest-31004).
+KNEE_CAPSULES = (0, 2, 3)
+_KNEES = (np.arange(6)[:, None] * 4 + np.array(KNEE_CAPSULES)).ravel() * CLEAR_SAMPLES + CLEAR_SAMPLES - 1
+KNEE_NEAR = 0.085  # [m]
+# Low obstacles at least this tall go into the robot check (CellActor.stable_footholds): a knee's
+# lowest reach lies above 0.09 m unless its leg leans far (its foot 0.3 m behind the nominal
+# stance lowers it by 9 mm).
+KNEE_OBSTACLE = 0.085  # [m]
 
 
 @functools.cache
@@ -527,18 +567,25 @@ def robot_contacts(
 
     ``feet (P, 6, 2)``: the feet now (BCS of the step's start); ``swing (P, 3)``: the swing legs;
     ``new (P, 3, 2)``: their footholds; ``tall_height (P, S, S)``: the tall obstacles' heights of the
-    padded fine map (0 elsewhere). The body follows the gait's plan (uniformly to the 2-D fit of the
-    nominal stance, at the hips' height), the stance feet stay, the swing feet follow the gait's
-    rectangles. At each pose the legs' IK gives the four capsules of each leg (``leg_points``),
-    sampled at :data:`CLEAR_SAMPLES` points, and the body's rim (:data:`RIM_POINTS`). A point less
-    than the actuators' radius (and :data:`TOP_SLACK`) above the obstacle height of its own cell
-    touches it; so does one within :data:`NEAR_DISTANCE` of the centre of a cell round it whose
-    obstacle stands that tall, where it comes nearer to such a cell (by :data:`NEARER`) than in the
-    robot's pose now, which the world found clear: the grid is too coarse to tell, beside the
-    robot's parts, a near miss from a touch, so what counts there is coming nearer. ``dilated``:
-    ``tall_height`` dilated by a cell (a 3 x 3 maximum), if at hand; ``fit``: the body's end pose
-    (``fit_planar`` of the nominal stance to the feet after the step, ``(P, 2)`` and ``(P,)``), if
-    at hand."""
+    padded fine map (0 elsewhere), and those of the low ones a knee can touch (from
+    :data:`KNEE_OBSTACLE`), which count only against the actuators' lower ends. The body follows the
+    gait's plan (uniformly to the 2-D fit of the nominal stance, at the hips' height), the stance
+    feet stay, the swing feet follow the gait's rectangles; a last pose is the next step's lift-off,
+    as far as this step decides it: the body at its end pose, the legs standing now lifting their
+    feet straight up (a stance from which the next step cannot lift a foot leaves no step clear:
+    traced on validation and fresh maps, forest-5036, open-31003, forest-30053, each "outside the
+    workspace (waypoint 0)" with every stance offered touching). At each pose the legs' IK gives the
+    four capsules of each leg (``leg_points``), sampled at :data:`CLEAR_SAMPLES` points, and the
+    body's rim (:data:`RIM_POINTS`); a leg counts as out of its workspace within
+    :data:`WORKSPACE_MARGIN` of its limits. A point less than the actuators' radius (and
+    :data:`TOP_SLACK`) above the obstacle height of its own cell touches it; so does one within
+    :data:`NEAR_DISTANCE` of the centre of a cell round it whose obstacle stands that tall, where it
+    comes nearer to such a cell (by :data:`NEARER`) than in the robot's pose now, which the world
+    found clear: the grid is too coarse to tell, beside the robot's parts, a near miss from a touch,
+    so what counts there is coming nearer. ``dilated``: ``tall_height`` dilated by a cell (a 3 x 3
+    maximum), if at hand; ``fit``: the body's end pose (``fit_planar`` of the nominal stance to the
+    feet after the step, ``(P, 2)`` and ``(P,)``), if at hand. The low obstacles count only against
+    the actuators' lower ends (``_KNEES``), beside a cell within :data:`KNEE_NEAR`."""
     p = len(feet)
     rows = np.arange(p)[:, None]
     if fit is None:
@@ -548,15 +595,23 @@ def robot_contacts(
     t1, yaw1 = fit
     gait = cfg.gait
     hip = gait.hip_height
-    # The step's waypoints (the world's: ``gait.swing_path`` and the body's uniform path), and the
-    # pose now, at once, P rows each: the feet in the world (the start's BCS) and the body.
-    m = gait.waypoints + 1
+    # The pose now, the step's waypoints (the world's: ``gait.swing_path`` and the body's uniform
+    # path) and the next step's lift-off, at once, P rows each: the feet in the world (the start's
+    # BCS) and the body.
+    kw = gait.waypoints
+    m = kw + 2
     ground = np.zeros((m, p, 6, 3))
     ground[..., :2] = feet
     end = np.concatenate([new, np.zeros((p, 3, 1))], -1)
-    ground[1:, rows, swing] = swing_path(ground[0, rows, swing], end, gait).swapaxes(0, 1)  # (P, K, 3, 3)
+    ground[1 : kw + 1, rows, swing] = swing_path(ground[0, rows, swing], end, gait).swapaxes(0, 1)
+    # The next step's first waypoint, as far as this one decides it: from the end pose, the legs
+    # standing now lift their feet straight up (``gait.swing_path``) as the other tripod lands.
+    ground[kw + 1, rows, swing] = end
+    lifting = np.ones((p, 6), dtype=bool)
+    lifting[rows, swing] = False
+    ground[kw + 1, lifting, 2] = gait.swing_lift
     ground = ground.reshape(m * p, 6, 3)
-    s = (np.arange(m) / gait.waypoints)[:, None]  # (m, 1) how far along its path the body is
+    s = np.minimum(np.arange(m) / kw, 1.0)[:, None]  # (m, 1) how far along its path the body is
     centre = np.full((m, p, 3), hip)
     centre[..., :2] = s[..., None] * t1
     centre = centre.reshape(m * p, 3)
@@ -564,7 +619,7 @@ def robot_contacts(
     rel = ground - centre[:, None]
     feet_body = np.concatenate([rotate2(rel[..., :2], -yaw[:, None]), rel[..., 2:]], -1)
     sol = ik_leg(robot, body_to_leg(robot, feet_body))
-    out = (~feasible_leg(robot, sol)[p:]).sum(-1) * CLEAR_SAMPLES  # ((m - 1) P,)
+    out = (~feasible_leg(robot, sol, -WORKSPACE_MARGIN)[p:]).sum(-1) * CLEAR_SAMPLES  # ((m - 1) P,)
     if not tall_height.any():  # nothing the parts could touch
         return out.reshape(m - 1, p).sum(0)
     pts = leg_points(robot, feet_body, sol)
@@ -581,6 +636,10 @@ def robot_contacts(
     on_map = (i >= 0) & (i < size) & (j >= 0) & (j < size)
     ij = np.clip(ij, 0, size - 1)
     low = body[..., 2] + hip - cfg.actuator_radius - TOP_SLACK  # (mP, points) the parts' lowest reach
+    # The low obstacles in ``tall_height`` count only against the actuators' lower ends (``_KNEES``,
+    # without TOP_SLACK: each is its capsule's lowest point); the other parts see the tall ones.
+    np.maximum(low, LOW_KNEE, out=low)
+    low[:, _KNEES] = body[:, _KNEES, 2] + hip - cfg.actuator_radius
     row = (np.arange(m * p) % p)[:, None]  # each pose's step
     h = tall_height[row, ij[..., 0], ij[..., 1]]
     own = (on_map & (h > 0.0) & (low < h)).reshape(m, p, -1)
@@ -593,10 +652,18 @@ def robot_contacts(
     hn = tall_height[(pose % p)[:, None], cells[..., 0], cells[..., 1]]
     gap = np.sqrt(np.square(xy[pose, k][:, None] - (first + FINE_RES * cells)).sum(-1))
     d = np.full(low.shape, np.inf)
-    d[pose, k] = np.where((hn > 0.0) & (low[pose, k][:, None] < hn), gap, np.inf).min(-1)
+    d[pose, k] = np.where((hn > LOW_KNEE) & (low[pose, k][:, None] < hn), gap, np.inf).min(-1)
     d = d.reshape(m, p, -1)
     near = (d[1:] < NEAR_DISTANCE) & (d[1:] < d[0] - NEARER)
     out = out + (own[1:] | near).sum(-1).ravel()
+    # The actuators' lower ends beside the low obstacles they can touch, nearer than KNEE_NEAR.
+    knee_ij, knee_low = ij[:, _KNEES], low[:, _KNEES]  # (mP, q, 2), (mP, q)
+    cells = np.clip(knee_ij[..., None, :] + _OFFSETS, 0, size - 1)  # (mP, q, 9, 2)
+    hn = tall_height[row[..., None], cells[..., 0], cells[..., 1]]
+    gap = np.sqrt(np.square(xy[:, _KNEES, None] - (first + FINE_RES * cells)).sum(-1))
+    beside = (hn > 0.0) & (hn <= LOW_KNEE) & (knee_low[..., None] < hn) & on_map[:, _KNEES, None]
+    dk = np.where(beside, gap, np.inf).min(-1).reshape(m, p, -1)
+    out = out + ((dk[1:] < KNEE_NEAR) & (dk[1:] < dk[0] - NEARER)).sum(-1).ravel()
     return out.reshape(m - 1, p).sum(0)
 
 

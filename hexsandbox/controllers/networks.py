@@ -13,6 +13,7 @@ from hexsandbox.controllers.footholds import (
     APPROACH,
     CELL_PAD,
     CELL_REACH,
+    KNEE_OBSTACLE,
     LOW_KNEE,
     PULL_RADIUS,
     FootholdCells,
@@ -448,7 +449,7 @@ class CellActor(nn.Module):
             toward = points[rows, np.arange(3), np.where(allowed, d2, np.inf).argmin(-1)]  # (B, 3, 2)
         tall = o[:, :FINE_SIZE].reshape(b, FINE_CELLS, FINE_CELLS) > LOW_KNEE
         guarded = self.cells.guarded(o).reshape(b, self.cells.size, self.cells.size)
-        tall_height = np.where(guarded > LOW_KNEE, guarded, 0.0)
+        tall_height = np.where(guarded > KNEE_OBSTACLE, guarded, 0.0)  # and the low ones a knee can touch
 
         def choose(f: slice | np.ndarray, offered: np.ndarray, offered_scores: np.ndarray):
             """``stance_choice`` in the worlds ``f`` among each leg's ``offered (F, 3, n, 2)``
