@@ -206,3 +206,18 @@ def test_held_out_maps_are_family_maps_neither_the_suite_nor_training_validation
     assert [m.name for m in resolve_maps(["held-out"], None, 0, 0.08)] == names
     with pytest.raises(ValueError, match="stand alone"):
         resolve_maps(["held-out", "wall_gap"], None, 0, 0.08)
+
+
+def test_family_maps_are_named_on_the_command_line_one_by_one_or_by_a_range_of_seeds() -> None:
+    from hexsandbox.core.families import family_map
+    from hexsandbox.core.maps import builtin_map
+    from hexsandbox.evaluation.evaluate import resolve_maps
+
+    maps = resolve_maps(["forest-30012", "open-5..7", "behind_wall"], None, 0, 0.08)
+    assert [m.name for m in maps] == ["forest-30012", "open-5", "open-6", "open-7", "behind_wall"]
+    assert maps[0].to_dict() == family_map("forest", 30012).to_dict()
+    assert maps[-1].to_dict() == builtin_map("behind_wall").to_dict()  # the built-in map, not the family
+    with pytest.raises(ValueError, match="comes before"):
+        resolve_maps(["open-7..5"], None, 0, 0.08)
+    with pytest.raises(ValueError, match="lava-3"):  # not a family: read as a map file, which is missing
+        resolve_maps(["lava-3"], None, 0, 0.08)

@@ -44,6 +44,7 @@ from __future__ import annotations
 import argparse
 import functools
 import json
+import re
 import sys
 import time
 from collections import Counter
@@ -57,7 +58,7 @@ from hexsandbox.controllers.base import Policy
 from hexsandbox.controllers.leg import LEG_CONTROLLERS, make_leg_controller
 from hexsandbox.controllers.policies import load_policy
 from hexsandbox.controllers.safety import FootholdCorrection, SafePolicy
-from hexsandbox.core.families import FAMILIES, family_of
+from hexsandbox.core.families import FAMILIES, family_map, family_of
 from hexsandbox.core.maps import LOW_HEIGHTS, Map, builtin_map, builtin_map_names, load_map, random_map
 from hexsandbox.core.robot import load_robot, swing_legs
 from hexsandbox.env import EnvConfig, NavCore
@@ -425,7 +426,9 @@ def _record(ep: _Running, core: NavCore, w: int, clash: str | None) -> EpisodeRe
 def resolve_maps(specs: Sequence[str], episodes: int | None, seed: int, density: float) -> list[Map]:
     """The maps named on the command line: ``["random"]`` (``episodes`` fresh random maps drawn
     from ``seed``), ``["suite"]`` (the standard suite), ``["held-out"]`` (the held-out family maps,
-    ``hexsandbox.evaluation.suite.held_out_maps``), or built-in map names and map files."""
+    ``hexsandbox.evaluation.suite.held_out_maps``), or built-in map names, family maps by name
+    (``forest-30012``: ``family_map("forest", 30012)``) or by a range of seeds (``forest-30000..30095``:
+    96 maps, both ends included) and map files."""
     specs = list(specs)
     if specs == ["random"]:
         n = episodes or DEFAULT_RANDOM_EPISODES
@@ -438,7 +441,26 @@ def resolve_maps(specs: Sequence[str], episodes: int | None, seed: int, density:
     if {"random", "suite", "held-out"} & set(specs):
         raise ValueError(f"--maps: 'random', 'suite' and 'held-out' stand alone, not among others: {specs}")
     names = builtin_map_names()
-    return [builtin_map(s) if s in names else load_map(s) for s in specs]
+    maps: list[Map] = []
+    for s in specs:
+        family = _FAMILY_SPEC.fullmatch(s)
+        if s in names:
+            maps.append(builtin_map(s))
+        elif family and family["family"] in FAMILIES:
+            first, last = int(family["first"]), int(family["last"] or family["first"])
+            if last < first:
+                raise ValueError(f"--maps {s}: the last seed {last} comes before the first {first}")
+            if last - first >= MAX_FAMILY_MAPS:
+                raise ValueError(f"--maps {s}: {last - first + 1} maps, at most {MAX_FAMILY_MAPS} a range")
+            maps += [family_map(family["family"], seed) for seed in range(first, last + 1)]
+        else:
+            maps.append(load_map(s))
+    return maps
+
+
+# A family map's name (``forest-30012``) or a range of them (``forest-30000..30095``) on the command line.
+_FAMILY_SPEC = re.compile(r"(?P<family>[a-z_]+)-(?P<first>\d+)(?:\.\.(?P<last>\d+))?")
+MAX_FAMILY_MAPS = 10_000  # maps in one range of seeds
 
 
 def metrics_table(rows: dict[str, dict[str, float | int]]) -> str:
@@ -514,7 +536,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=["suite"],
         metavar="MAP",
         help="'random', 'suite' (the standard suite, default), 'held-out' (54 family maps no training "
-        "run validates on, where runs are compared), or built-in names / map files",
+        "run validates on, where runs are compared), or built-in names, family maps by name "
+        "('forest-30012') or seed range ('forest-30000..30095': 96 fresh forest maps), map files",
     )
     parser.add_argument("--episodes", type=int, help="episodes to run (default: one per map; 20 for random)")
     parser.add_argument("--seed", type=int, default=0, help="seeds random maps and random targets")
