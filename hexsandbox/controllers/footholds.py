@@ -651,19 +651,17 @@ def robot_contacts(
     cells = np.clip(ij[pose, k][:, None] + _OFFSETS, 0, size - 1)  # (points beside one, 9, 2)
     hn = tall_height[(pose % p)[:, None], cells[..., 0], cells[..., 1]]
     gap = np.sqrt(np.square(xy[pose, k][:, None] - (first + FINE_RES * cells)).sum(-1))
-    d = np.full(low.shape, np.inf)
-    d[pose, k] = np.where((hn > LOW_KNEE) & (low[pose, k][:, None] < hn), gap, np.inf).min(-1)
-    d = d.reshape(m, p, -1)
+    reach = (hn > 0.0) & (low[pose, k][:, None] < hn)
+    tall_cell = hn > LOW_KNEE
+    # Nearest tall cell within reach, and nearest low one (only the actuators' lower ends reach a
+    # low cell: the other points' reach is floored at LOW_KNEE above).
+    d, d_low = np.full(low.shape, np.inf), np.full(low.shape, np.inf)
+    d[pose, k] = np.where(tall_cell & reach, gap, np.inf).min(-1)
+    d_low[pose, k] = np.where(~tall_cell & reach, gap, np.inf).min(-1)
+    d, d_low = d.reshape(m, p, -1), d_low.reshape(m, p, -1)
     near = (d[1:] < NEAR_DISTANCE) & (d[1:] < d[0] - NEARER)
-    out = out + (own[1:] | near).sum(-1).ravel()
-    # The actuators' lower ends beside the low obstacles they can touch, nearer than KNEE_NEAR.
-    knee_ij, knee_low = ij[:, _KNEES], low[:, _KNEES]  # (mP, q, 2), (mP, q)
-    cells = np.clip(knee_ij[..., None, :] + _OFFSETS, 0, size - 1)  # (mP, q, 9, 2)
-    hn = tall_height[row[..., None], cells[..., 0], cells[..., 1]]
-    gap = np.sqrt(np.square(xy[:, _KNEES, None] - (first + FINE_RES * cells)).sum(-1))
-    beside = (hn > 0.0) & (hn <= LOW_KNEE) & (knee_low[..., None] < hn) & on_map[:, _KNEES, None]
-    dk = np.where(beside, gap, np.inf).min(-1).reshape(m, p, -1)
-    out = out + ((dk[1:] < KNEE_NEAR) & (dk[1:] < dk[0] - NEARER)).sum(-1).ravel()
+    near_low = (d_low[1:] < KNEE_NEAR) & (d_low[1:] < d_low[0] - NEARER)
+    out = out + (own[1:] | near).sum(-1).ravel() + near_low.sum(-1).ravel()
     return out.reshape(m - 1, p).sum(0)
 
 
