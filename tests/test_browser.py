@@ -83,6 +83,10 @@ def test_page_edit_and_drag(tmp_path: Path) -> None:
             view = Page(p, servers)
             page, frame, scene = view.page, view.frame, view.scene
 
+            # A still robot: the cylinder goes in ahead of it, and a robot that walked on before the
+            # click (the faster the page loads, the farther) left it, and its gizmo, out of the view
+            # (every grab point left of the page, x < 0: 2 of 4 CI runs, 2026-12-21).
+            sb.playback("pause")
             n_before = len(sb.snapshot().map.obstacles)
             frame.get_by_role("button", name="Add cylinder").click()
             wait_for(lambda: len(sb.snapshot().map.obstacles) == n_before + 1, 10, "the new cylinder")
