@@ -279,7 +279,7 @@ def test_the_mask_reads_past_the_fine_map_from_the_coarse_one() -> None:
     cells = FootholdCells(1, 3, 0.18)
     obs = standing_obs()
     points = cells.points[0, 1]  # phase 0's middle leg (right_middle): y < 0
-    beyond = points[:, 1] < -1.0  # candidates past the fine map's edge
+    beyond = (points[:, 1] < -1.0) & torch.as_tensor(cells.in_range[0, 1])  # past the fine map's edge
     assert beyond.any()
     bare = cells.feasible(obs)[0, 1]
     ci = np.floor((0.0 + COARSE_CELLS * COARSE_RES / 2) / COARSE_RES).astype(int)
@@ -687,7 +687,13 @@ def test_where_all_three_legs_would_step_in_place_they_try_each_block_of_their_r
     feet = obs[0, OBS_SLICES["feet"]].reshape(6, 2)
     swing = actor.cells.geometry.swing[0]
     ahead = actor.cells.points[0, :, :, 0] - feet[swing, 0, None]  # (3, K) how far ahead of the foot
-    monkeypatch.setattr(actor, "scores", lambda obs, phase=None: 10.0 * ahead[None])
+    # The front row's best in each of the three front blocks a little above the rest of the row,
+    # so that the best candidates tried cover all of them.
+    scores = 10.0 * ahead.masked_fill(~torch.as_tensor(actor.cells.in_range[0]), -1.0)
+    for block in networks.SPREAD[6:]:
+        best = scores.masked_fill(~block, -1e9).argmax(-1)  # (3,)
+        scores[torch.arange(3), best] += 0.1
+    monkeypatch.setattr(actor, "scores", lambda obs, phase=None: scores[None])
     allowed, clear = actor.cells.mask(obs)
     with torch.no_grad():
         chosen = actor.stable_footholds(obs, actor.scores(obs), allowed, None, clear)[0]
@@ -700,9 +706,10 @@ def test_stepping_in_place_from_past_the_action_range_lands_where_the_action_can
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     """The first swing leg stands 0.1 m behind the end of its action range (the body walked on
-    without it) and, as in the slab test above, can only step in place: its foothold is then the
-    nearest point of the range, which the action reaches exactly, not the spot it stands on, which
-    the clipped action would miss by 0.1 m."""
+    without it), and a slab covers all of its candidates but the block's last row, which lies
+    5 mm past the range: stepping in place (the range's end nearest to the foot, 0.02 m from the
+    slab) is refused, so the leg takes the mask's fallback, that row, and its foothold is where
+    the action puts it (the range's end), not 5 mm off it."""
     from hexsandbox.controllers import footholds
     from hexsandbox.learning.clone import cell_actor
 
@@ -715,15 +722,50 @@ def test_stepping_in_place_from_past_the_action_range_lands_where_the_action_can
     nominal = geometry.nominal[0, 0]
     behind = nominal - torch.tensor([geometry.scale[0] + 0.1, 0.0])
     obs[0, OBS_SLICES["feet"].start + 2 * swing[0] : OBS_SLICES["feet"].start + 2 * swing[0] + 2] = behind
-    paint_slab(obs, cells)
+    last = paint_slab(obs, cells)
+    assert not cells.in_range[0, 0][last.numpy()].any()  # the last row lies past the range
     allowed, clear = cells.mask(obs)
-    assert clear.tolist() == [[False, True, True]]
+    assert clear.tolist() == [[False, True, True]] and allowed[0, 0, last].any()
     with torch.no_grad():
         chosen = actor.stable_footholds(obs, actor.scores(obs), allowed, None, clear)[0]
-    edge = torch.tensor([nominal[0] - geometry.scale[0], behind[1]])
-    assert torch.allclose(chosen[0], edge, atol=1e-6)
+    assert chosen[0, 0] == pytest.approx(float(nominal[0] - geometry.scale[0]), abs=1e-6)
     reached = geometry.footholds(obs, geometry.to_action(obs, chosen[None]))[0]
     assert torch.allclose(reached, chosen, atol=1e-6)
+
+
+def test_stepping_in_place_between_two_cells_needs_both_allowed(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The first swing leg stands behind its range, level with the line between two rows of
+    candidates: stepping in place lands at the range's end, between four candidate cells (two
+    rows, and the block's last row past the range and the first within it). A low obstacle two
+    cells beside two of them refuses them (their margin), and stepping in place is then refused
+    too, though the nearest of the four is allowed; three cells off, it is offered."""
+    from hexsandbox.controllers import footholds, networks
+    from hexsandbox.learning.clone import cell_actor
+
+    offered = []
+
+    def spy(feet, swing, candidates, scores, *args, **kwargs):
+        offered.append((candidates.copy(), scores.copy()))
+        return footholds.stance_choice(feet, swing, candidates, scores, *args, **kwargs)
+
+    monkeypatch.setattr(networks, "stance_choice", spy)
+    torch.manual_seed(0)
+    actor = cell_actor(CELLS.with_fields(hidden=(16,))).eval()
+    cells, geometry = actor.cells, actor.cells.geometry
+    swing = geometry.swing[0]
+    lo = geometry.nominal[0, 0] - geometry.scale  # the range's back end, (x, y)
+    foot = torch.tensor([float(lo[0]) - 0.1, 0.6])  # 0.6: between the candidates at 0.575 and 0.625
+    for beside, refused in ((0.675, True), (0.725, False)):
+        obs = standing_obs()
+        obs[0, OBS_SLICES["feet"].start + 2 * swing[0] : OBS_SLICES["feet"].start + 2 * swing[0] + 2] = foot
+        paint(obs, (float(lo[0]), beside), 0.05)
+        allowed, clear = cells.mask(obs)
+        offered.clear()
+        with torch.no_grad():
+            actor.stable_footholds(obs, actor.scores(obs), allowed, None, clear)
+        candidates, scores = offered[0]
+        assert np.allclose(candidates[0, 0, -1], [lo[0], 0.6], atol=1e-6)  # stepping in place, last
+        assert np.isneginf(scores[0, 0, -1]) == refused
 
 
 def test_the_way_to_the_target_is_clear_only_without_a_tall_cell_beside_the_line() -> None:

@@ -130,7 +130,9 @@ class FootholdCells:
     or a standing foot closer than ``spacing`` [m]; and, with ``leg_check``, when the leg's line
     from its hip to the candidate passes over a tall obstacle's cell or its neighbours
     (:data:`LEG_SAMPLES` points of the line's lower part, below the tall obstacles' least height,
-    where the actuators of a leg standing there would meet them). The blocks' counts of marked cells
+    where the actuators of a leg standing there would meet them). A candidate past the action's
+    range (``in_range`` False), where the clipped action lands the foot off its centre, is refused
+    also where a cell round that landing spot is. The blocks' counts of marked cells
     are products with band matrices (:meth:`_near`), read at the candidates' cells; in numpy, since
     at one robot a check is a few small operations and numpy's cost less than torch's."""
 
@@ -158,6 +160,25 @@ class FootholdCells:
         self.index = torch.as_tensor(ii * self.size + jj, dtype=torch.long)  # into the padded map
         points = first + FINE_RES * np.stack([ii, jj], -1)  # (phase, 3, K, 2) [m]
         self.points = torch.as_tensor(points, dtype=torch.float32)
+        # Where the action puts a foot sent to each candidate: the block is whole cells and the
+        # action's range is not centred on them, so a middle leg's block runs 0.025 m past its
+        # range's end (a front or rear leg's 0.005 m), and the clipped action lands a foot sent
+        # to a cell there up to 0.025 m off it, nearer to what lies beside it than the mask
+        # judged (traced on fresh maps, stepping-34060: a middle leg sent to x = 0.425 m landed
+        # at 0.4 m, 0.051 m from a 0.076 m wall, and its shank, which leans from the foot toward
+        # the body, touched it). Such a cell is allowed only with every cell round its landing
+        # spot (those whose centres lie less than a cell from it each way, itself among them):
+        # ``_round`` (phase, 3 K 4), each candidate's up to four such cells (itself repeated),
+        # as indices into its phase's 3 K candidates.
+        scale = self.geometry.scale.double().numpy()
+        self.in_range = (np.abs(points - nominal[:, :, None]) <= scale + 1e-6).all(-1)  # (phase, 3, K)
+        landing = np.clip(points, nominal[:, :, None] - scale, nominal[:, :, None] + scale)
+        near = (np.abs(points[:, :, None] - landing[:, :, :, None]) < FINE_RES * (1 - 1e-4)).all(-1)
+        k = points.shape[2]
+        own = np.broadcast_to(np.arange(k), near.shape[:3])[..., None]  # (phase, 3, K, 1)
+        order = np.argsort(~near, -1, kind="stable")[..., :4]  # the cells round it first
+        around = np.where(np.take_along_axis(near, order, -1), order, own)  # (phase, 3, K, 4)
+        self._round = (around + k * np.arange(3)[:, None, None]).reshape(2, -1)
         p = np.arange(-2, 3)  # each candidate's 5 x 5 patch of cells, for the networks' local score
         patch = (ii[..., None] + np.repeat(p, 5)) * self.size + (jj[..., None] + np.tile(p, 5))
         self.patches = torch.as_tensor(patch, dtype=torch.long)  # (phase, 3, K, 25)
@@ -256,15 +277,19 @@ class FootholdCells:
         d = np.square(self.points_xy[phase][:, :, None] - stance.transpose(0, 2, 1)[..., None])
         crowded = (d.sum(1).min(1) < np.float32(self.spacing**2)).reshape(b, 3, -1)
         tall_ok = ~(hit[:, 1] | crowded)
-        ok = tall_ok & ~hit[:, 0]
+        clear_ok = tall_ok & ~hit[:, 0]
+        # (a cell past the action's range with the cells round where the foot lands, see _round)
+        ok = clear_ok.reshape(b, -1)[rows, self._round[phase]].reshape(*clear_ok.shape, 4).all(-1)
         if ok.any(-1).all():  # every leg has a candidate clear of the obstacles: no fallback
             return torch.from_numpy(ok), np.ones((b, 3), dtype=bool)
-        # A leg with none left: first the candidates off every obstacle's own cells (a foothold on
-        # one, low or tall, ends the episode), then those the tall obstacles allow, then all.
+        # A leg with none left: first the clear candidates whatever lies round their landing spots,
+        # then those off every obstacle's own cells (a foothold on one, low or tall, ends the
+        # episode), then those the tall obstacles allow, then all.
         k = hit.shape[-1]
         on = (marked.reshape(b, -1)[rows, self._near_index[phase][:, : 3 * k]] > 0.0).reshape(b, 3, k)
         off = tall_ok & ~on
-        ok = np.where(ok.any(-1, keepdims=True), ok, np.where(off.any(-1, keepdims=True), off, tall_ok))
+        for fallback in (clear_ok, off, tall_ok):
+            ok = np.where(ok.any(-1, keepdims=True), ok, fallback)
         ok |= ~ok.any(-1, keepdims=True)
         return torch.from_numpy(ok), (ok & ~(hit[:, 0] | hit[:, 1])).any(-1)
 

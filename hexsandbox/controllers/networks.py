@@ -22,7 +22,7 @@ from hexsandbox.controllers.footholds import (
     way_clear,
 )
 from hexsandbox.controllers.greedy import greedy_footholds
-from hexsandbox.core.obs import FINE_CELLS, FINE_SIZE, HEIGHT_MAP_SIZE, OBS_SIZE, OBS_SLICES
+from hexsandbox.core.obs import FINE_CELLS, FINE_RES, FINE_SIZE, HEIGHT_MAP_SIZE, OBS_SIZE, OBS_SLICES
 from hexsandbox.core.robot import load_robot
 from hexsandbox.world.step import WorldConfig
 
@@ -400,18 +400,20 @@ class CellActor(nn.Module):
         # where it stands past that range (after a turn or a long stride the body leaves a foot
         # behind; the action, clipped, would put it there, off the spot the stance rules assumed:
         # traced on validation maps, low_field-5026, 4-10 cm, onto a low obstacle). Such a spot is
-        # taken only where the mask allows its nearest candidate cell.
-        nominal = geometry.nominal.numpy()[ph]
-        scale = geometry.scale.numpy()
-        in_place = np.clip(standing, nominal - scale, nominal + scale)
+        # taken only where the mask allows every candidate round it (those whose centres lie less
+        # than a cell from it each way: one where it is a cell's centre, up to four where it lies
+        # between them), whose margins together keep it as far from the obstacles as a
+        # candidate's centre; with only its nearest one, a spot half a cell off it kept 0.05 m
+        # where the mask keeps 0.075 m (as ``FootholdCells`` does for the cells past the range).
+        nominal, scale = geometry.nominal.numpy()[ph], geometry.scale.numpy()
+        reach_lo, reach_hi = nominal - scale, nominal + scale
+        in_place = np.clip(standing, reach_lo, reach_hi)
         in_place_score = np.full((b, 3), IN_PLACE)
         moved = np.nonzero((in_place != standing).any(-1))
         if len(moved[0]):
             cells = self.cells.points.numpy()[ph[moved[0]], moved[1]]  # (n, K, 2)
-            nearest = np.square(cells - in_place[moved][:, None]).sum(-1).argmin(-1)
-            in_place_score[moved] = np.where(
-                allowed[moved][np.arange(len(nearest)), nearest], IN_PLACE, -np.inf
-            )
+            round_it = (np.abs(cells - in_place[moved][:, None]) < FINE_RES * (1 - 1e-4)).all(-1)  # (n, K)
+            in_place_score[moved] = np.where((allowed[moved] | ~round_it).all(-1), IN_PLACE, -np.inf)
         # Toward the target, within APPROACH of it or within PULL_RADIUS and in sight: each leg's
         # allowed candidate nearest to where the foot would go if the body moved straight onto the
         # target (the swing feet move twice the body), scored 0 (the approach and the pull choose
@@ -454,6 +456,8 @@ class CellActor(nn.Module):
         def choose(f: slice | np.ndarray, offered: np.ndarray, offered_scores: np.ndarray):
             """``stance_choice`` in the worlds ``f`` among each leg's ``offered (F, 3, n, 2)``
             candidates, scored ``offered_scores (F, 3, n)`` (below -1e8: refused), and stepping in place."""
+            # (a cell past the action's range: where the action lands the foot, see FootholdCells)
+            offered = np.clip(offered, reach_lo[f][:, :, None], reach_hi[f][:, :, None])
             candidates = np.concatenate([offered, in_place[f][:, :, None]], 2)  # (F, 3, n + 1, 2)
             total = np.concatenate([np.where(offered_scores < -1e8, -np.inf, offered_scores),
                                     in_place_score[f][..., None]], -1)  # fmt: skip
