@@ -386,6 +386,27 @@ def test_the_robot_check_counts_contacts_with_tall_obstacles_on_the_swing_path()
     assert robot_contacts(feet, swing, new, height, robot, WorldConfig())[0] > 0
 
 
+def test_a_swing_foot_passes_over_the_tallest_low_obstacle_as_the_map_holds_it() -> None:
+    """A block of the tallest low obstacle (LOW_KNEE, 0.1 m) under the first swing foot's path,
+    halfway, in the height map's float32: the swing rectangle (0.14 m up) clears it and the check
+    counts nothing; a tall block there counts."""
+    from hexsandbox.controllers.footholds import LOW_KNEE, robot_contacts
+    from hexsandbox.world.step import WorldConfig
+
+    robot = load_robot()
+    feet = robot.reference_feet[None, :, :2].astype(np.float64)
+    swing = swing_legs(np.array([0]))
+    new = feet[:, swing[0]] + np.array([0.3, 0.0])
+    cells = FootholdCells(1, 3, 0.18)
+    x, y = feet[0, swing[0, 0]] + np.array([0.15, 0.0])
+    first = -(cells.size / 2 - 0.5) * FINE_RES
+    i, j = (round((v - first) / FINE_RES) for v in (x, y))
+    for top, touches in ((LOW_KNEE, False), (0.3, True)):
+        height = np.zeros((1, cells.size, cells.size), np.float32)
+        height[0, i - 1 : i + 2, j - 1 : j + 2] = top
+        assert (robot_contacts(feet, swing, new, height, robot, WorldConfig())[0] > 0) == touches
+
+
 def test_the_robot_check_counts_coming_nearer_to_a_tall_obstacle_beside_the_robot() -> None:
     """Beside the robot's parts the grid cannot tell a near miss from a touch: a point that comes
     within NEAR_DISTANCE of a tall cell counts where it comes nearer than it stands now, and not

@@ -570,6 +570,12 @@ KNEE_NEAR = 0.085  # [m]
 # lowest reach lies above 0.09 m unless its leg leans far (its foot 0.3 m behind the nominal
 # stance lowers it by 9 mm).
 KNEE_OBSTACLE = 0.085  # [m]
+# LOW_KNEE as the (float32) height map holds it, where the robot check floors the other points'
+# reach, which it works out in float64: with LOW_KNEE itself, a low obstacle exactly LOW_KNEE tall
+# (0.1 m, 0.1000000015 in float32) stood above the floor, and every point within reach of it
+# counted (traced on fresh maps, stepping-35035: the lower ends of a swing leg's shank over
+# 0.1 m stones, 0.14 m up, counted in every step on; the robot stepped in place for 170 steps).
+_LOW_KNEE_MAP = float(np.float32(LOW_KNEE))
 
 
 @functools.cache
@@ -663,7 +669,7 @@ def robot_contacts(
     low = body[..., 2] + hip - cfg.actuator_radius - TOP_SLACK  # (mP, points) the parts' lowest reach
     # The low obstacles in ``tall_height`` count only against the actuators' lower ends (``_KNEES``,
     # without TOP_SLACK: each is its capsule's lowest point); the other parts see the tall ones.
-    np.maximum(low, LOW_KNEE, out=low)
+    np.maximum(low, _LOW_KNEE_MAP, out=low)
     low[:, _KNEES] = body[:, _KNEES, 2] + hip - cfg.actuator_radius
     row = (np.arange(m * p) % p)[:, None]  # each pose's step
     h = tall_height[row, ij[..., 0], ij[..., 1]]
