@@ -116,6 +116,14 @@ CELL_PAD = 6  # cells round the fine map (from the coarse one), so that every ca
 LEG_SAMPLES = np.linspace(0.45, 0.9, 6)
 
 
+def cells_round(points: np.ndarray, spot: np.ndarray) -> np.ndarray:
+    """``(..., K)`` bool: which candidates ``points (..., K, 2)`` lie less than a cell from ``spot
+    (..., 2)`` each way (one where the spot is a cell's centre, up to four where it lies between
+    them): the cells whose mask margins together keep a foot at the spot as far from the obstacles
+    as at a candidate's centre."""
+    return (np.abs(points - spot[..., None, :]) < FINE_RES * (1 - 1e-4)).all(-1)
+
+
 class FootholdCells:
     """Candidate footholds and which of them an observation allows.
 
@@ -173,7 +181,7 @@ class FootholdCells:
         scale = self.geometry.scale.double().numpy()
         self.in_range = (np.abs(points - nominal[:, :, None]) <= scale + 1e-6).all(-1)  # (phase, 3, K)
         landing = np.clip(points, nominal[:, :, None] - scale, nominal[:, :, None] + scale)
-        near = (np.abs(points[:, :, None] - landing[:, :, :, None]) < FINE_RES * (1 - 1e-4)).all(-1)
+        near = cells_round(points[:, :, None], landing)  # (phase, 3, K: landing, K: cell)
         k = points.shape[2]
         own = np.broadcast_to(np.arange(k), near.shape[:3])[..., None]  # (phase, 3, K, 1)
         order = np.argsort(~near, -1, kind="stable")[..., :4]  # the cells round it first

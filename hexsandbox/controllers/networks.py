@@ -17,12 +17,13 @@ from hexsandbox.controllers.footholds import (
     LOW_KNEE,
     PULL_RADIUS,
     FootholdCells,
+    cells_round,
     stance_choice,
     target_pull,
     way_clear,
 )
 from hexsandbox.controllers.greedy import greedy_footholds
-from hexsandbox.core.obs import FINE_CELLS, FINE_RES, FINE_SIZE, HEIGHT_MAP_SIZE, OBS_SIZE, OBS_SLICES
+from hexsandbox.core.obs import FINE_CELLS, FINE_SIZE, HEIGHT_MAP_SIZE, OBS_SIZE, OBS_SLICES
 from hexsandbox.core.robot import load_robot
 from hexsandbox.world.step import WorldConfig
 
@@ -412,7 +413,7 @@ class CellActor(nn.Module):
         moved = np.nonzero((in_place != standing).any(-1))
         if len(moved[0]):
             cells = self.cells.points.numpy()[ph[moved[0]], moved[1]]  # (n, K, 2)
-            round_it = (np.abs(cells - in_place[moved][:, None]) < FINE_RES * (1 - 1e-4)).all(-1)  # (n, K)
+            round_it = cells_round(cells, in_place[moved])  # (n, K)
             in_place_score[moved] = np.where((allowed[moved] | ~round_it).all(-1), IN_PLACE, -np.inf)
         # Toward the target, within APPROACH of it or within PULL_RADIUS and in sight: each leg's
         # allowed candidate nearest to where the foot would go if the body moved straight onto the

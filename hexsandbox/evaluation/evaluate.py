@@ -423,6 +423,11 @@ def _record(ep: _Running, core: NavCore, w: int, clash: str | None) -> EpisodeRe
 # --- the command ------------------------------------------------------------------------------
 
 
+# A family map's name (``forest-30012``) or a range of them (``forest-30000..30095``) on the command line.
+_FAMILY_SPEC = re.compile(r"(?P<family>[a-z_]+)-(?P<first>\d+)(?:\.\.(?P<last>\d+))?")
+MAX_FAMILY_MAPS = 10_000  # maps in one range of seeds
+
+
 def resolve_maps(specs: Sequence[str], episodes: int | None, seed: int, density: float) -> list[Map]:
     """The maps named on the command line: ``["random"]`` (``episodes`` fresh random maps drawn
     from ``seed``), ``["suite"]`` (the standard suite), ``["held-out"]`` (the held-out family maps,
@@ -452,15 +457,10 @@ def resolve_maps(specs: Sequence[str], episodes: int | None, seed: int, density:
                 raise ValueError(f"--maps {s}: the last seed {last} comes before the first {first}")
             if last - first >= MAX_FAMILY_MAPS:
                 raise ValueError(f"--maps {s}: {last - first + 1} maps, at most {MAX_FAMILY_MAPS} a range")
-            maps += [family_map(family["family"], seed) for seed in range(first, last + 1)]
+            maps += [family_map(family["family"], k) for k in range(first, last + 1)]
         else:
             maps.append(load_map(s))
     return maps
-
-
-# A family map's name (``forest-30012``) or a range of them (``forest-30000..30095``) on the command line.
-_FAMILY_SPEC = re.compile(r"(?P<family>[a-z_]+)-(?P<first>\d+)(?:\.\.(?P<last>\d+))?")
-MAX_FAMILY_MAPS = 10_000  # maps in one range of seeds
 
 
 def metrics_table(rows: dict[str, dict[str, float | int]]) -> str:
