@@ -162,9 +162,9 @@ def test_a_learned_policy_acts_on_one_thread_then_restores_the_count(monkeypatch
     actor = CloneLearner(CELLS.with_fields(hidden=(32,))).actor.eval()
     policy = LearnedPolicy(actor, "test", "cells", "paper", {})
     seen = []
-    forward = actor.forward
-    monkeypatch.setattr(actor, "forward", lambda obs: seen.append((torch.get_num_threads(), blas_threads()))
-                        or forward(obs))  # fmt: skip
+    act = actor.act_numpy
+    monkeypatch.setattr(actor, "act_numpy", lambda obs: seen.append((torch.get_num_threads(), blas_threads()))
+                        or act(obs))  # fmt: skip
     before = torch.get_num_threads(), blas_threads()
     torch.set_num_threads(2)
     try:
@@ -712,7 +712,7 @@ def test_where_all_three_legs_would_step_in_place_they_try_each_block_of_their_r
     # so that the best candidates tried cover all of them.
     scores = 10.0 * ahead.masked_fill(~torch.as_tensor(actor.cells.in_range[0]), -1.0)
     for block in networks.SPREAD[6:]:
-        best = scores.masked_fill(~block, -1e9).argmax(-1)  # (3,)
+        best = scores.masked_fill(~torch.as_tensor(block), -1e9).argmax(-1)  # (3,)
         scores[torch.arange(3), best] += 0.1
     monkeypatch.setattr(actor, "scores", lambda obs, phase=None: scores[None])
     allowed, clear = actor.cells.mask(obs)

@@ -168,6 +168,7 @@ class FootholdCells:
         self.index = torch.as_tensor(ii * self.size + jj, dtype=torch.long)  # into the padded map
         points = first + FINE_RES * np.stack([ii, jj], -1)  # (phase, 3, K, 2) [m]
         self.points = torch.as_tensor(points, dtype=torch.float32)
+        self.points_np = self.points.numpy()  # the same in numpy, for acting
         # Where the action puts a foot sent to each candidate: the block is whole cells and the
         # action's range is not centred on them, so a middle leg's block runs 0.025 m past its
         # range's end (a front or rear leg's 0.005 m), and the clipped action lands a foot sent
@@ -179,6 +180,11 @@ class FootholdCells:
         # ``_round`` (phase, 3 K 4), each candidate's up to four such cells (itself repeated),
         # as indices into its phase's 3 K candidates.
         scale = self.geometry.scale.double().numpy()
+        # For acting in numpy: the swing legs (phase, 3), and the action's range (phase, 3, 2) [m],
+        # float32 as the network's footholds.
+        self.swing = self.geometry.swing.numpy()
+        self._nominal, self._scale = self.geometry.nominal.numpy(), self.geometry.scale.numpy()
+        self.reach_lo, self.reach_hi = self._nominal - self._scale, self._nominal + self._scale
         self.in_range = (np.abs(points - nominal[:, :, None]) <= scale + 1e-6).all(-1)  # (phase, 3, K)
         landing = np.clip(points, nominal[:, :, None] - scale, nominal[:, :, None] + scale)
         near = cells_round(points[:, :, None], landing)  # (phase, 3, K: landing, K: cell)
@@ -191,6 +197,7 @@ class FootholdCells:
         patch = (ii[..., None] + np.repeat(p, 5)) * self.size + (jj[..., None] + np.tile(p, 5))
         self.patches = torch.as_tensor(patch, dtype=torch.long)  # (phase, 3, K, 25)
         self.neighbours = self._neighbours(2 * reach + 1)
+        self.neighbours_np = self.neighbours.numpy()
         # Where each padded cell's height comes from: its fine cell, or past the fine map the coarse
         # cell under its centre (the coarse grid, 4.8 m, covers the padded one, 2.6 m).
         centre = first + FINE_RES * np.arange(self.size)
@@ -266,9 +273,14 @@ class FootholdCells:
     def mask(self, obs: torch.Tensor, phase: torch.Tensor | None = None) -> tuple[torch.Tensor, np.ndarray]:
         """:meth:`feasible`'s ``(B, 3, K)`` candidates, and ``(B, 3)`` bool whether each leg has one
         among them clear of every obstacle by the margins (False: they are the fallback's)."""
-        b = len(obs)
-        o = obs.detach().numpy()
-        phase = (self.geometry.phase(obs) if phase is None else phase).numpy()
+        phase = self.geometry.phase(obs) if phase is None else phase
+        ok, clear = self.mask_numpy(obs.detach().numpy(), phase.numpy())
+        return torch.from_numpy(ok), clear
+
+    def mask_numpy(self, o: np.ndarray, phase: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`mask` on numpy arrays: observations ``o (B, 1759)`` float32 and their phases
+        ``(B,)``; both results numpy bool."""
+        b = len(o)
         # The guarded maps' cells holding any obstacle (0) and a tall one (1), (B, 2, S, S).
         hm = self.guarded(o).reshape(b, 1, self.size, self.size)
         marked = (hm > self._above).astype(np.float32)
@@ -289,7 +301,7 @@ class FootholdCells:
         # (a cell past the action's range with the cells round where the foot lands, see _round)
         ok = clear_ok.reshape(b, -1)[rows, self._round[phase]].reshape(*clear_ok.shape, 4).all(-1)
         if ok.any(-1).all():  # every leg has a candidate clear of the obstacles: no fallback
-            return torch.from_numpy(ok), np.ones((b, 3), dtype=bool)
+            return ok, np.ones((b, 3), dtype=bool)
         # A leg with none left: first the clear candidates whatever lies round their landing spots,
         # then those off every obstacle's own cells (a foothold on one, low or tall, ends the
         # episode), then those the tall obstacles allow, then all.
@@ -299,13 +311,18 @@ class FootholdCells:
         for fallback in (clear_ok, off, tall_ok):
             ok = np.where(ok.any(-1, keepdims=True), ok, fallback)
         ok |= ~ok.any(-1, keepdims=True)
-        return torch.from_numpy(ok), (ok & ~(hit[:, 0] | hit[:, 1])).any(-1)
+        return ok, (ok & ~(hit[:, 0] | hit[:, 1])).any(-1)
 
     def to_action(
         self, obs: torch.Tensor, footholds: torch.Tensor, phase: torch.Tensor | None = None
     ) -> torch.Tensor:
         """Actions ``(B, 6)`` of swing footholds ``(B, 3, 2)`` [m] (clipped to the action range)."""
         return self.geometry.to_action(obs, footholds, phase)
+
+    def to_action_numpy(self, footholds: np.ndarray, phase: np.ndarray) -> np.ndarray:
+        """:meth:`to_action` on numpy arrays: footholds ``(B, 3, 2)`` float32 and their
+        observations' phases ``(B,)``."""
+        return ((footholds - self._nominal[phase]) / self._scale).clip(-1.0, 1.0).reshape(-1, 6)
 
 
 # --- the stance after a step --------------------------------------------------------------------

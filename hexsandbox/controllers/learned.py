@@ -217,4 +217,4 @@ class LearnedPolicy:
         # One thread, torch's and numpy's products' (hexsandbox.core.threads), as the learned LLC's
         # calls: on a loaded machine a 2-thread pool waits for a core that another process holds.
         with one_thread(), torch.inference_mode():  # no autograd bookkeeping at all: cheaper than no_grad
-            return self.actor(torch.from_numpy(obs)).numpy()
+            return self.actor.act_numpy(obs)

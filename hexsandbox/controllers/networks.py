@@ -15,6 +15,7 @@ from hexsandbox.controllers.footholds import (
     CELL_REACH,
     KNEE_OBSTACLE,
     LOW_KNEE,
+    PHASE,
     PULL_RADIUS,
     FootholdCells,
     cells_round,
@@ -130,6 +131,10 @@ class Actor(nn.Module):
         self.net = mlp(obs_size, hidden, act_size)
         self.input_noise = input_noise
         self.output_noise = output_noise
+
+    def act_numpy(self, obs: np.ndarray) -> np.ndarray:
+        """The actions ``(B, 6)`` float32 of observations ``(B, 1759)`` float32, in numpy."""
+        return self(torch.from_numpy(obs)).numpy()
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         if self.training and self.input_noise > 0.0:
@@ -323,34 +328,35 @@ class CellActor(nn.Module):
         feasible: torch.Tensor,
         phase: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        """``(B, 3, 2)`` [m]: the best allowed candidate of each leg, refined over its allowed neighbours."""
+        """``(B, 3, 2)`` [m]: the best allowed candidate of each leg, refined over its allowed
+        neighbours (not differentiable: a figure for training, not a loss)."""
         phase = self.cells.geometry.phase(obs) if phase is None else phase
-        masked = scores.masked_fill(~feasible, -1e9)
-        return self._refined(phase, masked, masked.argmax(-1, keepdim=True))[:, :, 0]
+        masked = np.where(feasible.numpy(), scores.detach().numpy(), np.float32(-1e9))
+        return torch.from_numpy(self._refined(phase.numpy(), masked, masked.argmax(-1)[..., None])[:, :, 0])
 
-    def _refined(self, phase: torch.Tensor, masked: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    def _refined(self, phase: np.ndarray, masked: np.ndarray, idx: np.ndarray) -> np.ndarray:
         """``(B, 3, T, 2)`` [m]: the candidates ``idx (B, 3, T)`` of each leg, each refined to the
         score-weighted mean of it and its neighbours (``masked (B, 3, K)``: the scores, refused ones
-        -1e9, which gives them weight 0)."""
-        block = self.cells.neighbours[idx]  # (B, 3, T, 9)
-        t = idx.shape[-1]
-        weights = torch.softmax(masked[:, :, None, :].expand(-1, -1, t, -1).gather(3, block), -1)
-        points = self.cells.points.index_select(0, phase)  # (B, 3, K, 2)
-        block_xy = block[..., None].expand(-1, -1, -1, -1, 2)
-        chosen = points[:, :, None].expand(-1, -1, t, -1, -1).gather(3, block_xy)  # (B, 3, T, 9, 2)
-        return (weights[..., None] * chosen).sum(3)
+        -1e9, which gives them weight 0). The gathers in numpy, the softmax and the mean in torch
+        (its rounding, as the network was trained with)."""
+        block = self.cells.neighbours_np[idx]  # (B, 3, T, 9)
+        rows, legs = np.arange(len(idx))[:, None, None, None], np.arange(3)[:, None, None]
+        weights = torch.softmax(torch.from_numpy(masked[rows, legs, block]), -1)
+        chosen = torch.from_numpy(self.cells.points_np[phase[:, None, None, None], legs, block])  # (.., 9, 2)
+        return (weights[..., None] * chosen).sum(3).numpy()
 
     def _spread(
-        self, phase: torch.Tensor, masked: torch.Tensor, tried: torch.Tensor
+        self, phase: np.ndarray, masked: np.ndarray, tried: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
         """Each leg's best allowed candidate in each of the :data:`SPREAD` blocks of its range that
         holds none of the candidates ``tried (B, 3, T)`` (refined as in :meth:`footholds`):
         footholds ``(B, 3, 9, 2)`` and their scores ``(B, 3, 9)`` (below -1e8 where a block is left
         out or allows none), for ``masked (B, 3, K)`` scores."""
-        per_block = masked[:, :, None, :].masked_fill(~SPREAD, -1e9)  # (B, 3, 9, K)
-        top, idx = per_block.max(-1)
-        used = torch.zeros_like(top, dtype=torch.bool).scatter_(-1, BLOCK_OF[tried], True)
-        return self._refined(phase, masked, idx).numpy(), top.masked_fill(used, -1e9).double().numpy()
+        per_block = np.where(SPREAD, masked[:, :, None, :], np.float32(-1e9))  # (B, 3, 9, K)
+        top, idx = per_block.max(-1), per_block.argmax(-1)
+        used = np.zeros(top.shape, dtype=bool)
+        used[np.arange(len(tried))[:, None, None], np.arange(3)[:, None], BLOCK_OF[tried]] = True
+        return self._refined(phase, masked, idx), np.where(used, -1e9, top.astype(np.float64))
 
     def stable_footholds(
         self,
@@ -384,19 +390,25 @@ class CellActor(nn.Module):
         :meth:`FootholdCells.mask`: none clear of the obstacles) steps in place where the others'
         step lets it: its candidates rank below stepping in place, since they lie on or against an
         obstacle. Training fits the per-leg scores; this is how they are read."""
-        b = len(obs)
-        geometry = self.cells.geometry
-        phase = geometry.phase(obs) if phase is None else phase
-        masked = scores.masked_fill(~feasible, -1e9)
-        top, idx = masked.topk(TOP, -1)  # (B, 3, T)
-        best = self._refined(phase, masked, idx)  # (B, 3, T, 2)
-        # The rest in numpy (float32 as the network's, float64 for the stance rules): at one robot a
-        # step is a few hundred small operations, and numpy's cost less than torch's.
-        o, ph, rows = obs.detach().numpy(), phase.numpy(), np.arange(b)[:, None]
+        phase = self.cells.geometry.phase(obs) if phase is None else phase
+        o, s = obs.detach().numpy(), scores.detach().numpy()
+        return torch.from_numpy(self._stable(o, s, feasible.numpy(), phase.numpy(), clear))
+
+    def _stable(
+        self, o: np.ndarray, scores: np.ndarray, allowed: np.ndarray, ph: np.ndarray, clear: np.ndarray | None
+    ) -> np.ndarray:
+        """:meth:`stable_footholds` on numpy arrays (observations ``(B, 1759)``, scores ``(B, 3,
+        K)`` float32, ``allowed (B, 3, K)``, phases ``(B,)``): at one robot a step is a few hundred
+        small operations, and numpy's cost less than torch's (float32 as the network's, float64 for
+        the stance rules)."""
+        b, cells = len(o), self.cells
+        masked = np.where(allowed, scores, np.float32(-1e9))
+        top, idx = (t.numpy() for t in torch.from_numpy(masked).topk(TOP, -1))  # (B, 3, T)
+        best = self._refined(ph, masked, idx)  # (B, 3, T, 2)
+        rows = np.arange(b)[:, None]
         feet = o[:, OBS_SLICES["feet"]].reshape(b, 6, 2)
-        swing = geometry.swing.numpy()[ph]  # (B, 3)
+        swing = cells.swing[ph]  # (B, 3)
         standing = feet[rows, swing]  # (B, 3, 2) the swing feet now
-        allowed = feasible.numpy()
         # Stepping in place: where the foot stands, or where the action's range ends nearest to it
         # where it stands past that range (after a turn or a long stride the body leaves a foot
         # behind; the action, clipped, would put it there, off the spot the stance rules assumed:
@@ -406,14 +418,12 @@ class CellActor(nn.Module):
         # between them), whose margins together keep it as far from the obstacles as a
         # candidate's centre; with only its nearest one, a spot half a cell off it kept 0.05 m
         # where the mask keeps 0.075 m (as ``FootholdCells`` does for the cells past the range).
-        nominal, scale = geometry.nominal.numpy()[ph], geometry.scale.numpy()
-        reach_lo, reach_hi = nominal - scale, nominal + scale
+        reach_lo, reach_hi = cells.reach_lo[ph], cells.reach_hi[ph]
         in_place = np.clip(standing, reach_lo, reach_hi)
         in_place_score = np.full((b, 3), IN_PLACE)
         moved = np.nonzero((in_place != standing).any(-1))
         if len(moved[0]):
-            cells = self.cells.points.numpy()[ph[moved[0]], moved[1]]  # (n, K, 2)
-            round_it = cells_round(cells, in_place[moved])  # (n, K)
+            round_it = cells_round(cells.points_np[ph[moved[0]], moved[1]], in_place[moved])  # (n, K)
             in_place_score[moved] = np.where((allowed[moved] | ~round_it).all(-1), IN_PLACE, -np.inf)
         # Toward the target, within APPROACH of it or within PULL_RADIUS and in sight: each leg's
         # allowed candidate nearest to where the foot would go if the body moved straight onto the
@@ -433,7 +443,7 @@ class CellActor(nn.Module):
         if far_goal.any():
             far_goal[far_goal] = way_clear(o[far_goal])
         toward = standing  # elsewhere any point: its score is -inf, so it is never taken
-        top_scores = top.double().numpy()
+        top_scores = top.astype(np.float64)
         toward_score = np.where(near_goal, 0.0, -np.inf)[:, None].repeat(3, 1)  # (B, 3)
         aimed = near_goal | far_goal
         if aimed.any():
@@ -447,11 +457,11 @@ class CellActor(nn.Module):
                 # without it: it costs the same per step.
                 top_scores[far, :, -1] = -np.inf
             aim_xy = aim.transpose(0, 2, 1)[..., None]  # (B, x y, 3, 1)
-            d2 = np.square(self.cells.points_xy[ph].reshape(b, 2, 3, -1) - aim_xy).sum(1)  # (B, 3, K)
-            points = self.cells.points.numpy()[ph]  # (B, 3, K, 2)
-            toward = points[rows, np.arange(3), np.where(allowed, d2, np.inf).argmin(-1)]  # (B, 3, 2)
+            d2 = np.square(cells.points_xy[ph].reshape(b, 2, 3, -1) - aim_xy).sum(1)  # (B, 3, K)
+            nearest = np.where(allowed, d2, np.inf).argmin(-1)  # (B, 3)
+            toward = cells.points_np[ph[:, None], np.arange(3), nearest]  # (B, 3, 2)
         tall = o[:, :FINE_SIZE].reshape(b, FINE_CELLS, FINE_CELLS) > LOW_KNEE
-        guarded = self.cells.guarded(o).reshape(b, self.cells.size, self.cells.size)
+        guarded = cells.guarded(o).reshape(b, cells.size, cells.size)
         tall_height = np.where(guarded > KNEE_OBSTACLE, guarded, 0.0)  # and the low ones a knee can touch
 
         def choose(f: slice | np.ndarray, offered: np.ndarray, offered_scores: np.ndarray):
@@ -468,7 +478,7 @@ class CellActor(nn.Module):
                                  tall[f], self.robot, tall_height[f], self.world, goal[f].astype(np.float64),
                                  pull[f])  # fmt: skip
 
-        chosen, ok = choose(slice(None), np.concatenate([best.numpy(), toward[:, :, None]], 2),
+        chosen, ok = choose(slice(None), np.concatenate([best, toward[:, :, None]], 2),
                             np.concatenate([top_scores, toward_score[..., None]], -1))  # fmt: skip
         # All three stepping in place leaves the same stance, so the same observation and the same
         # choice next time: the robot would freeze (traced on validation maps: up to 139 steps).
@@ -478,18 +488,25 @@ class CellActor(nn.Module):
         if frozen.any():
             f = np.nonzero(frozen)[0]
             # (stepping in place again where nothing else passes)
-            chosen[f], _ = choose(f, *self._spread(phase[f], masked[f], idx[f]))
-        stable = torch.from_numpy(chosen.astype(np.float32))
+            chosen[f], _ = choose(f, *self._spread(ph[f], masked[f], idx[f]))
+        stable = chosen.astype(np.float32)
         if ok.all():
             return stable
-        per_leg = self.footholds(obs, scores, feasible, phase)
-        return torch.where(torch.as_tensor(ok)[:, None, None], stable, per_leg)
+        per_leg = self._refined(ph, masked, masked.argmax(-1)[..., None])[:, :, 0]
+        return np.where(ok[:, None, None], stable, per_leg)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        phase = self.cells.geometry.phase(obs)
-        feasible, clear = self.cells.mask(obs, phase)
-        scores = torch.from_numpy(self.scores_numpy(obs.detach().numpy(), phase.numpy()))
-        return self.cells.to_action(obs, self.stable_footholds(obs, scores, feasible, phase, clear), phase)
+        """Actions ``(B, 6)``: the footholds of :meth:`stable_footholds` (:meth:`act_numpy`)."""
+        return torch.from_numpy(self.act_numpy(obs.detach().numpy()))
+
+    def act_numpy(self, o: np.ndarray) -> np.ndarray:
+        """The actions ``(B, 6)`` float32 of observations ``o (B, 1759)`` float32, all in numpy (but
+        for the two small torch operations of :meth:`_stable`): the mask, the scores, the
+        footholds read together and their actions."""
+        ph = (o[:, PHASE] > 0.5).astype(np.int64)  # as FootholdGeometry.phase
+        allowed, clear = self.cells.mask_numpy(o, ph)
+        chosen = self._stable(o, self.scores_numpy(o, ph), allowed, ph, clear)
+        return self.cells.to_action_numpy(chosen, ph)
 
 
 PATCH = 25  # the cells round a candidate that its local score reads (5 x 5)
@@ -502,14 +519,14 @@ GREEDY_BEARING = 0.15
 IN_PLACE = -2e6  # the score of stepping in place: far below any candidate's (only when none passes)
 
 
-def _spread_blocks() -> torch.Tensor:
+def _spread_blocks() -> np.ndarray:
     """``(9, K)`` bool: a leg's candidates (x-major, :data:`~hexsandbox.controllers.footholds.CELL_REACH`)
     split into 3 x 3 blocks of its range, back to front and right to left."""
     nx, ny = (2 * r + 1 for r in CELL_REACH)
     i, j = np.divmod(np.arange(nx * ny), ny)
     bi, bj = i * 3 // nx, j * 3 // ny
-    return torch.as_tensor(np.stack([(bi == a) & (bj == c) for a in range(3) for c in range(3)]))
+    return np.stack([(bi == a) & (bj == c) for a in range(3) for c in range(3)])
 
 
 SPREAD = _spread_blocks()  # where the robot would freeze, each leg's best candidate of each block
-BLOCK_OF = SPREAD.long().argmax(0)  # (K,) each candidate's block
+BLOCK_OF = SPREAD.argmax(0)  # (K,) each candidate's block

@@ -22,14 +22,19 @@ def _blas() -> ThreadpoolController:
 
 @contextlib.contextmanager
 def one_thread() -> Iterator[None]:
-    """Torch and BLAS on one thread within, the caller's counts restored after (about 30 us)."""
-    threads = torch.get_num_threads()
+    """Torch and BLAS on one thread within, the caller's counts restored after (about 5 us: each
+    library's own setter, without ``threadpoolctl.limit``'s bookkeeping, which costs 15 us)."""
+    threads, libs = torch.get_num_threads(), _blas().lib_controllers
+    before = [lib.num_threads for lib in libs]
     torch.set_num_threads(1)
+    for lib in libs:
+        lib.set_num_threads(1)
     try:
-        with _blas().limit(limits=1):
-            yield
+        yield
     finally:
         torch.set_num_threads(threads)
+        for lib, n in zip(libs, before, strict=True):
+            lib.set_num_threads(n)
 
 
 def set_threads(n: int) -> None:
