@@ -389,7 +389,7 @@ def target_pull(obs: np.ndarray) -> np.ndarray:
     xy = goal[:, None, :] * (_SIGHT_STEPS / np.maximum(dist, 1e-9)[:, None])[..., None]
     ij = ((xy + COARSE_CELLS * COARSE_RES / 2) * (1.0 / COARSE_RES)).astype(np.intp)
     cell = FINE_SIZE + ij[..., 0] * COARSE_CELLS + ij[..., 1]  # (B, S) into the observation
-    tall = np.take_along_axis(obs, cell, 1) > LOW_KNEE
+    tall = obs[np.arange(len(obs))[:, None], cell] > LOW_KNEE
     blocked = (tall & (_SIGHT_STEPS <= (dist - SIGHT_SPARE)[:, None])).any(-1)
     pull = np.where(dist <= PULL_RADIUS, PULL_WEIGHT, FAR_PULL_WEIGHT)
     return np.where(blocked, 0.0, pull)
@@ -474,18 +474,23 @@ def stance_choice(
                     - HARD_CLEARANCE_WEIGHT * np.maximum(HARD_CLEARANCE - clearance, 0.0)
                     - DEPTH_WEIGHT * np.maximum(DEEP_MARGIN - margin[w, k], 0.0))  # fmt: skip
     if goal is not None:  # near the target, the step that comes nearest to it (before the robot check)
-        near = np.linalg.norm(goal[w], axis=-1) <= APPROACH
+        near = (_norm(goal) <= APPROACH)[w]
         if near.any():
             wn, kn = w[near], k[near]
-            passed[wn, kn] -= APPROACH_WEIGHT * np.linalg.norm(centre[wn, kn] - goal[wn], axis=-1)
+            passed[wn, kn] -= APPROACH_WEIGHT * _norm(centre[wn, kn] - goal[wn])
         if pull is not None:
             far = ~near & (pull[w] > 0)
             wf, kf = w[far], k[far]
-            passed[wf, kf] -= pull[wf] * np.linalg.norm(centre[wf, kf] - goal[wf], axis=-1)
+            passed[wf, kf] -= pull[wf] * _norm(centre[wf, kf] - goal[wf])
     if tall_height is not None:
         _check_robot(passed, combo, p, feet, swing, new, tall_height, robot, world, fits)
     best = passed.argmax(-1)
     return new[rows, best], np.isfinite(passed).any(-1)
+
+
+def _norm(v: np.ndarray) -> np.ndarray:
+    """``np.linalg.norm(v, axis=-1)`` of real ``v (..., 2)``, its own arithmetic without its wrapper."""
+    return np.sqrt(np.add.reduce(v * v, axis=-1))
 
 
 @functools.cache
@@ -604,6 +609,15 @@ _LOW_KNEE_MAP = float(np.float32(LOW_KNEE))
 
 
 @functools.cache
+def _body_fractions(kw: int) -> np.ndarray:
+    """``(kw + 2, 1)``: how far along its path the body is at each pose of :func:`robot_contacts`
+    (now, the step's ``kw`` waypoints, the next step's lift-off)."""
+    out = np.minimum(np.arange(kw + 2) / kw, 1.0)[:, None]
+    out.flags.writeable = False
+    return out
+
+
+@functools.cache
 def _rim(radius: float, below_hips: float) -> np.ndarray:
     """``(RIM_POINTS, 3)``: the points round the body's rim (BCS) where the robot check looks."""
     angle = np.linspace(0.0, 2 * np.pi, RIM_POINTS, endpoint=False)
@@ -667,7 +681,7 @@ def robot_contacts(
     lifting[rows, swing] = False
     ground[kw + 1, lifting, 2] = gait.swing_lift
     ground = ground.reshape(m * p, 6, 3)
-    s = np.minimum(np.arange(m) / kw, 1.0)[:, None]  # (m, 1) how far along its path the body is
+    s = _body_fractions(kw)  # (m, 1) how far along its path the body is
     centre = np.full((m, p, 3), hip)
     centre[..., :2] = s[..., None] * t1
     centre = centre.reshape(m * p, 3)
