@@ -223,6 +223,12 @@ def test_the_plan_checks_are_the_kinematic_worlds(robot):
         assert getattr(phys, name)[0] == getattr(kin, name)[0], name
     assert phys.event[0] == "collision" and phys.part[0] == "foothold" and phys.ticks[0] == 0
     np.testing.assert_allclose(after.position, state.position, atol=1e-3)  # it stood still
+    # Recorded tick by tick (as the sandbox records), no tick ran: arrays of no ticks, shaped as the
+    # kinematic world's (which the env slices to the ticks run; a list of none made them 1-D).
+    _, kin = step(robot, state, footholds, ExactIK(robot), cfg, record=True)
+    _, phys = PhysicsWorld(robot).step(robot, state, footholds, ExactIK(robot), cfg, record=True)
+    for name, ticks in phys.trajectory.items():
+        assert ticks.shape == (0, *kin.trajectory[name].shape[1:]), name
 
 
 def test_a_simulation_that_goes_unstable_is_noticed(robot, tmp_path, monkeypatch):

@@ -129,7 +129,7 @@ class PhysicsWorld:
         info = PhysicsStepInfo(
             event=run.event, detail=run.detail, part=run.part, obstacle=run.obstacle,
             foot_slip=slip.max(1), llc_error=llc_error, ticks=ticks,
-            trajectory=_trajectory(trajectory) if record else None, measures=measures,
+            trajectory=_trajectory(trajectory, n) if record else None, measures=measures,
         )  # fmt: skip
         return new_state, info
 
@@ -222,7 +222,11 @@ class PhysicsWorld:
         }
 
 
-def _trajectory(ticks: list[tuple[np.ndarray, ...]]) -> dict[str, np.ndarray]:
-    """The recorded ticks as StepInfo.trajectory's arrays ``(T, N, ...)``."""
-    keys = ("body_pose", "feet_body", "actuator_lengths")
-    return {key: np.array([t[i] for t in ticks]) for i, key in enumerate(keys)}
+def _trajectory(ticks: list[tuple[np.ndarray, ...]], n: int) -> dict[str, np.ndarray]:
+    """The recorded ticks as StepInfo.trajectory's arrays ``(T, N, ...)`` of ``n`` worlds, ``T`` = 0
+    where every world's step ended before its first tick (a foothold on an obstacle)."""
+    shapes = {"body_pose": (n, 6), "feet_body": (n, 6, 3), "actuator_lengths": (n, 6, 3)}
+    return {
+        key: np.array([t[i] for t in ticks]).reshape(-1, *shape)
+        for i, (key, shape) in enumerate(shapes.items())
+    }
