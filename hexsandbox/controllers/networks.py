@@ -191,9 +191,9 @@ class CellActor(nn.Module):
     afterwards; the joint reading is fixed geometry, used only in acting.
 
     ``scores`` and ``feasible`` serve training (cross-entropy against the teacher's footholds);
-    ``forward`` gives actions ``(B, 6)`` in [-1, 1] like :class:`Actor`, reading the scores with
-    :meth:`scores_numpy` (the same network in numpy, cheaper at one robot; nothing differentiates
-    through acting).
+    ``forward`` gives actions ``(B, 6)`` in [-1, 1] like :class:`Actor`, and :meth:`act_numpy` the
+    same in numpy, which is how a policy acts: the scores read with :meth:`scores_numpy` (the same
+    network in numpy, cheaper at one robot; nothing differentiates through acting).
     """
 
     def __init__(
