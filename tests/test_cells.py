@@ -367,6 +367,36 @@ def test_the_stance_choice_prefers_a_deeper_stance_to_a_slightly_better_score(
     assert ok[0] and np.allclose(chosen[0], long)
 
 
+def test_near_the_target_the_stance_choice_keeps_some_depth(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The target 0.6 m ahead: the longest step brings the body target nearest to it but only 6 cm
+    inside both triangles, shallower than NEAR_DEEP_MARGIN; near the target a deeper step is taken
+    (in physics a stance that shallow lets the body fall as the swing tripod lifts), and without
+    NEAR_DEPTH_WEIGHT the approach takes the longest."""
+    from hexsandbox.controllers import footholds
+    from hexsandbox.world.gait import stability_margin
+
+    robot = load_robot()
+    feet = robot.reference_feet[None, :, :2].astype(np.float64)
+    swing = swing_legs(np.array([0]))
+    standing = np.setdiff1d(np.arange(6), swing[0])
+    long, short = (feet[0, swing[0]] + np.array([dx, 0.0]) for dx in (0.42, 0.30))  # all long: 0.061 deep
+    candidates = np.stack([long, short, feet[0, swing[0]]], 1)[None]  # (1, 3 legs, 3 candidates, 2)
+    scores = np.array([[[0.0, 0.0, -2e6]] * 3])
+    tall = np.zeros((1, FINE_CELLS, FINE_CELLS), dtype=bool)
+    goal = np.array([[0.6, 0.0]])
+
+    def depth(new: np.ndarray) -> float:
+        centre = (feet[0, standing].sum(0) + new.sum(0)) / 6.0
+        return min(float(stability_margin(centre[None], t[None])[0]) for t in (feet[0, standing], new))
+
+    assert footholds.STABILITY_MARGIN < depth(long) < footholds.NEAR_DEEP_MARGIN
+    chosen, ok = footholds.stance_choice(feet, swing, candidates, scores, tall, robot, goal=goal)
+    assert ok[0] and depth(chosen[0]) >= footholds.NEAR_DEEP_MARGIN
+    monkeypatch.setattr(footholds, "NEAR_DEPTH_WEIGHT", 0.0)
+    chosen, ok = footholds.stance_choice(feet, swing, candidates, scores, tall, robot, goal=goal)
+    assert ok[0] and np.allclose(chosen[0], long)
+
+
 def test_the_robot_check_counts_contacts_with_tall_obstacles_on_the_swing_path() -> None:
     from hexsandbox.controllers.footholds import robot_contacts
     from hexsandbox.world.step import WorldConfig

@@ -353,6 +353,16 @@ DEEP_MARGIN = 0.08
 DEPTH_WEIGHT = 1e3  # score per metre that the body target lies shallower than DEEP_MARGIN
 APPROACH = 1.2  # [m] within this of the target the stance nearest to it comes first
 APPROACH_WEIGHT = 1e6  # score per metre from it there: more than any candidate's, less than a contact
+# Within APPROACH a stance shallower than NEAR_DEEP_MARGIN in either triangle pays NEAR_DEPTH_WEIGHT
+# per metre: more than the approach (a centimetre of depth outweighs a metre nearer the target), less
+# than HARD_CLEARANCE's and a contact. The approach outweighs DEPTH_WEIGHT a thousand times, and near
+# the target the robot took the stance nearest it however shallow: in physics every fall on 108
+# validation maps (60 steps; forest-5024, wall_gaps-5032, open-5033) came in a stance placed near
+# the target 5.1-5.4 cm deep (traced). With the floor at DEEP_MARGIN the robot froze 1.05 m from a
+# target on a fresh forest map, each step 1-3 mm (forest-35046). Chosen on validation maps in both
+# worlds and fresh maps (README).
+NEAR_DEEP_MARGIN = 0.065  # [m]
+NEAR_DEPTH_WEIGHT = 1e8
 # Farther from the target the stance nearer to it gains PULL_WEIGHT per metre within PULL_RADIUS,
 # FAR_PULL_WEIGHT beyond, where the straight line to it crosses no tall cell of the coarse map: the
 # network's own steps circle a target beside it at 1.5-2.5 m, striding on with turns that alternate
@@ -432,9 +442,11 @@ def stance_choice(
     ends against the low ones, and the legs' workspace, in ``world``'s geometry:
     :func:`_check_robot`), and the best of those with the fewest contacts is taken.
     With ``goal (B, 2)`` (the target, BCS) within :data:`APPROACH`, the stance whose body target
-    comes nearest to it comes first (after the contacts): near the target the robot walks onto it
-    instead of circling it. Farther from it, ``pull (B,)`` (:func:`target_pull`) is what a stance
-    pays per metre of its body target's distance to the target.
+    comes nearest to it comes first (after the contacts) among those at least
+    :data:`NEAR_DEEP_MARGIN` deep in both triangles: near the target the robot walks onto it
+    instead of circling it, on stances deep enough to stand in physics. Farther from it, ``pull
+    (B,)`` (:func:`target_pull`) is what a stance pays per metre of its body target's distance to
+    the target.
     Returns the footholds ``(B, 3, 2)`` and whether any combination passed ``(B,)`` (where none did,
     the footholds are the combination of each leg's first candidate)."""
     world = world or WorldConfig()
@@ -477,7 +489,8 @@ def stance_choice(
         near = (_norm(goal) <= APPROACH)[w]
         if near.any():
             wn, kn = w[near], k[near]
-            passed[wn, kn] -= APPROACH_WEIGHT * _norm(centre[wn, kn] - goal[wn])
+            shallow = np.maximum(NEAR_DEEP_MARGIN - margin[wn, kn], 0.0)
+            passed[wn, kn] -= APPROACH_WEIGHT * _norm(centre[wn, kn] - goal[wn]) + NEAR_DEPTH_WEIGHT * shallow
         if pull is not None:
             far = ~near & (pull[w] > 0)
             wf, kf = w[far], k[far]
