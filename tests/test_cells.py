@@ -338,6 +338,28 @@ def test_a_leg_left_only_the_masks_fallback_steps_in_place(monkeypatch: pytest.M
     assert torch.allclose(chosen[1:], before[1:])
 
 
+def _steps_ahead(long: float, short: float) -> tuple:
+    """The reference stance, tripod A swinging, each swing leg offered a step ``long`` or ``short``
+    [m] straight ahead or stepping in place: robot, feet ``(1, 6, 2)``, swing, the all-long and
+    all-short footholds ``(3, 2)``, candidates ``(1, 3, 3, 2)``, a bare map, and the depth of a
+    step's body target (the least of its margins in both triangles)."""
+    from hexsandbox.world.gait import stability_margin
+
+    robot = load_robot()
+    feet = robot.reference_feet[None, :, :2].astype(np.float64)
+    swing = swing_legs(np.array([0]))
+    standing = feet[0, np.setdiff1d(np.arange(6), swing[0])]
+    far, near = (feet[0, swing[0]] + np.array([dx, 0.0]) for dx in (long, short))
+    candidates = np.stack([far, near, feet[0, swing[0]]], 1)[None]  # (1, 3 legs, 3 candidates, 2)
+    tall = np.zeros((1, FINE_CELLS, FINE_CELLS), dtype=bool)
+
+    def depth(new: np.ndarray) -> float:
+        centre = (standing.sum(0) + new.sum(0)) / 6.0
+        return min(float(stability_margin(centre[None], t[None])[0]) for t in (standing, new))
+
+    return robot, feet, swing, far, near, candidates, tall, depth
+
+
 def test_the_stance_choice_prefers_a_deeper_stance_to_a_slightly_better_score(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
@@ -345,21 +367,9 @@ def test_the_stance_choice_prefers_a_deeper_stance_to_a_slightly_better_score(
     DEEP_MARGIN; steps of a little less score lie deeper, and one of those is taken. Without the
     depth's weight the score decides."""
     from hexsandbox.controllers import footholds
-    from hexsandbox.world.gait import stability_margin
 
-    robot = load_robot()
-    feet = robot.reference_feet[None, :, :2].astype(np.float64)
-    swing = swing_legs(np.array([0]))
-    standing = np.setdiff1d(np.arange(6), swing[0])
-    long, short = (feet[0, swing[0]] + np.array([dx, 0.0]) for dx in (0.40, 0.35))  # all long: 0.070 deep
-    candidates = np.stack([long, short, feet[0, swing[0]]], 1)[None]  # (1, 3 legs, 3 candidates, 2)
+    robot, feet, swing, long, _, candidates, tall, depth = _steps_ahead(0.40, 0.35)  # all long: 0.070 deep
     scores = np.array([[[2.0, 0.0, -2e6]] * 3])  # all long scores 6 more than all short
-    tall = np.zeros((1, FINE_CELLS, FINE_CELLS), dtype=bool)
-
-    def depth(new: np.ndarray) -> float:
-        centre = (feet[0, standing].sum(0) + new.sum(0)) / 6.0
-        return min(float(stability_margin(centre[None], t[None])[0]) for t in (feet[0, standing], new))
-
     chosen, ok = footholds.stance_choice(feet, swing, candidates, scores, tall, robot)
     assert ok[0] and not np.allclose(chosen[0], long) and depth(chosen[0]) > depth(long) + 0.005
     monkeypatch.setattr(footholds, "DEPTH_WEIGHT", 0.0)
@@ -373,22 +383,10 @@ def test_near_the_target_the_stance_choice_keeps_some_depth(monkeypatch: pytest.
     (in physics a stance that shallow lets the body fall as the swing tripod lifts), and without
     NEAR_DEPTH_WEIGHT the approach takes the longest."""
     from hexsandbox.controllers import footholds
-    from hexsandbox.world.gait import stability_margin
 
-    robot = load_robot()
-    feet = robot.reference_feet[None, :, :2].astype(np.float64)
-    swing = swing_legs(np.array([0]))
-    standing = np.setdiff1d(np.arange(6), swing[0])
-    long, short = (feet[0, swing[0]] + np.array([dx, 0.0]) for dx in (0.42, 0.30))  # all long: 0.061 deep
-    candidates = np.stack([long, short, feet[0, swing[0]]], 1)[None]  # (1, 3 legs, 3 candidates, 2)
+    robot, feet, swing, long, _, candidates, tall, depth = _steps_ahead(0.42, 0.30)  # all long: 0.061 deep
     scores = np.array([[[0.0, 0.0, -2e6]] * 3])
-    tall = np.zeros((1, FINE_CELLS, FINE_CELLS), dtype=bool)
     goal = np.array([[0.6, 0.0]])
-
-    def depth(new: np.ndarray) -> float:
-        centre = (feet[0, standing].sum(0) + new.sum(0)) / 6.0
-        return min(float(stability_margin(centre[None], t[None])[0]) for t in (feet[0, standing], new))
-
     assert footholds.STABILITY_MARGIN < depth(long) < footholds.NEAR_DEEP_MARGIN
     chosen, ok = footholds.stance_choice(feet, swing, candidates, scores, tall, robot, goal=goal)
     assert ok[0] and depth(chosen[0]) >= footholds.NEAR_DEEP_MARGIN
