@@ -67,6 +67,11 @@ class FootholdGeometry:
         rounded, as the world writes 0 or 1)."""
         return (obs[:, PHASE] > 0.5).long()
 
+    @staticmethod
+    def phase_numpy(obs: np.ndarray) -> np.ndarray:
+        """:meth:`phase` of numpy observations ``(B, 1759)``: ``(B,)`` int64."""
+        return (obs[:, PHASE] > 0.5).astype(np.int64)
+
     def stance_feet(self, obs: torch.Tensor, phase: torch.Tensor | None = None) -> torch.Tensor:
         """``(B, 3, 2)`` [m]: the feet that stand during the next step, where they are (BCS).
         ``phase``: :meth:`phase` of ``obs``, if at hand (so for the other methods)."""
@@ -313,15 +318,10 @@ class FootholdCells:
         ok |= ~ok.any(-1, keepdims=True)
         return ok, (ok & ~(hit[:, 0] | hit[:, 1])).any(-1)
 
-    def to_action(
-        self, obs: torch.Tensor, footholds: torch.Tensor, phase: torch.Tensor | None = None
-    ) -> torch.Tensor:
-        """Actions ``(B, 6)`` of swing footholds ``(B, 3, 2)`` [m] (clipped to the action range)."""
-        return self.geometry.to_action(obs, footholds, phase)
-
     def to_action_numpy(self, footholds: np.ndarray, phase: np.ndarray) -> np.ndarray:
-        """:meth:`to_action` on numpy arrays: footholds ``(B, 3, 2)`` float32 and their
-        observations' phases ``(B,)``."""
+        """:meth:`FootholdGeometry.to_action` on numpy arrays: actions ``(B, 6)`` of swing footholds
+        ``(B, 3, 2)`` float32 [m] (clipped to the action range) and their observations' phases
+        ``(B,)``."""
         return ((footholds - self._nominal[phase]) / self._scale).clip(-1.0, 1.0).reshape(-1, 6)
 
 

@@ -15,7 +15,6 @@ from hexsandbox.controllers.footholds import (
     CELL_REACH,
     KNEE_OBSTACLE,
     LOW_KNEE,
-    PHASE,
     PULL_RADIUS,
     FootholdCells,
     cells_round,
@@ -331,8 +330,12 @@ class CellActor(nn.Module):
         """``(B, 3, 2)`` [m]: the best allowed candidate of each leg, refined over its allowed
         neighbours (not differentiable: a figure for training, not a loss)."""
         phase = self.cells.geometry.phase(obs) if phase is None else phase
-        masked = np.where(feasible.numpy(), scores.detach().numpy(), np.float32(-1e9))
-        return torch.from_numpy(self._refined(phase.numpy(), masked, masked.argmax(-1)[..., None])[:, :, 0])
+        masked = _masked(scores.detach().numpy(), feasible.numpy())
+        return torch.from_numpy(self._per_leg(phase.numpy(), masked))
+
+    def _per_leg(self, phase: np.ndarray, masked: np.ndarray) -> np.ndarray:
+        """:meth:`footholds` on numpy arrays (``masked``: :func:`_masked` scores)."""
+        return self._refined(phase, masked, masked.argmax(-1)[..., None])[:, :, 0]
 
     def _refined(self, phase: np.ndarray, masked: np.ndarray, idx: np.ndarray) -> np.ndarray:
         """``(B, 3, T, 2)`` [m]: the candidates ``idx (B, 3, T)`` of each leg, each refined to the
@@ -402,7 +405,7 @@ class CellActor(nn.Module):
         small operations, and numpy's cost less than torch's (float32 as the network's, float64 for
         the stance rules)."""
         b, cells = len(o), self.cells
-        masked = np.where(allowed, scores, np.float32(-1e9))
+        masked = _masked(scores, allowed)
         top, idx = (t.numpy() for t in torch.from_numpy(masked).topk(TOP, -1))  # (B, 3, T)
         best = self._refined(ph, masked, idx)  # (B, 3, T, 2)
         rows = np.arange(b)[:, None]
@@ -492,8 +495,7 @@ class CellActor(nn.Module):
         stable = chosen.astype(np.float32)
         if ok.all():
             return stable
-        per_leg = self._refined(ph, masked, masked.argmax(-1)[..., None])[:, :, 0]
-        return np.where(ok[:, None, None], stable, per_leg)
+        return np.where(ok[:, None, None], stable, self._per_leg(ph, masked))
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """Actions ``(B, 6)``: the footholds of :meth:`stable_footholds` (:meth:`act_numpy`)."""
@@ -503,10 +505,16 @@ class CellActor(nn.Module):
         """The actions ``(B, 6)`` float32 of observations ``o (B, 1759)`` float32, all in numpy (but
         for the two small torch operations of :meth:`_stable`): the mask, the scores, the
         footholds read together and their actions."""
-        ph = (o[:, PHASE] > 0.5).astype(np.int64)  # as FootholdGeometry.phase
+        ph = self.cells.geometry.phase_numpy(o)
         allowed, clear = self.cells.mask_numpy(o, ph)
         chosen = self._stable(o, self.scores_numpy(o, ph), allowed, ph, clear)
         return self.cells.to_action_numpy(chosen, ph)
+
+
+def _masked(scores: np.ndarray, allowed: np.ndarray) -> np.ndarray:
+    """``scores (B, 3, K)`` float32 with the candidates ``allowed`` refuses at -1e9 (weight 0 in a
+    refinement's softmax, below any score)."""
+    return np.where(allowed, scores, np.float32(-1e9))
 
 
 PATCH = 25  # the cells round a candidate that its local score reads (5 x 5)
