@@ -295,7 +295,7 @@ def test_the_mask_reads_past_the_fine_map_from_the_coarse_one() -> None:
 def test_the_stance_choice_steps_in_place_rather_than_fall() -> None:
     """When every candidate would put the body target outside a support triangle, the swing feet
     go back where they stand (their score is far below the others, but it is the one that passes)."""
-    from hexsandbox.controllers.footholds import stance_choice
+    from hexsandbox.controllers.stance import stance_choice
 
     robot = load_robot()
     feet = robot.reference_feet[None, :, :2].astype(np.float64)
@@ -316,10 +316,10 @@ def test_a_leg_left_only_the_masks_fallback_steps_in_place(monkeypatch: pytest.M
     (against the slab), and the reading has the leg step in place rather than land there, while
     the other two legs step as they would have (without the pull toward the target, which would
     weigh their steps against the first leg's)."""
-    from hexsandbox.controllers import footholds
+    from hexsandbox.controllers import stance
     from hexsandbox.learning.clone import cell_actor
 
-    monkeypatch.setattr(footholds, "FAR_PULL_WEIGHT", 0.0)
+    monkeypatch.setattr(stance, "FAR_PULL_WEIGHT", 0.0)
 
     torch.manual_seed(0)
     actor = cell_actor(CELLS.with_fields(hidden=(16,))).eval()
@@ -366,14 +366,14 @@ def test_the_stance_choice_prefers_a_deeper_stance_to_a_slightly_better_score(
     """The best-scoring step puts the body target 7 cm inside the stance triangle, shallower than
     DEEP_MARGIN; steps of a little less score lie deeper, and one of those is taken. Without the
     depth's weight the score decides."""
-    from hexsandbox.controllers import footholds
+    from hexsandbox.controllers import stance
 
     robot, feet, swing, long, _, candidates, tall, depth = _steps_ahead(0.40, 0.35)  # all long: 0.070 deep
     scores = np.array([[[2.0, 0.0, -2e6]] * 3])  # all long scores 6 more than all short
-    chosen, ok = footholds.stance_choice(feet, swing, candidates, scores, tall, robot)
+    chosen, ok = stance.stance_choice(feet, swing, candidates, scores, tall, robot)
     assert ok[0] and not np.allclose(chosen[0], long) and depth(chosen[0]) > depth(long) + 0.005
-    monkeypatch.setattr(footholds, "DEPTH_WEIGHT", 0.0)
-    chosen, ok = footholds.stance_choice(feet, swing, candidates, scores, tall, robot)
+    monkeypatch.setattr(stance, "DEPTH_WEIGHT", 0.0)
+    chosen, ok = stance.stance_choice(feet, swing, candidates, scores, tall, robot)
     assert ok[0] and np.allclose(chosen[0], long)
 
 
@@ -382,21 +382,21 @@ def test_near_the_target_the_stance_choice_keeps_some_depth(monkeypatch: pytest.
     inside both triangles, shallower than NEAR_DEEP_MARGIN; near the target a deeper step is taken
     (in physics a stance that shallow lets the body fall as the swing tripod lifts), and without
     NEAR_DEPTH_WEIGHT the approach takes the longest."""
-    from hexsandbox.controllers import footholds
+    from hexsandbox.controllers import stance, stance_checks
 
     robot, feet, swing, long, _, candidates, tall, depth = _steps_ahead(0.42, 0.30)  # all long: 0.061 deep
     scores = np.array([[[0.0, 0.0, -2e6]] * 3])
     goal = np.array([[0.6, 0.0]])
-    assert footholds.STABILITY_MARGIN < depth(long) < footholds.NEAR_DEEP_MARGIN
-    chosen, ok = footholds.stance_choice(feet, swing, candidates, scores, tall, robot, goal=goal)
-    assert ok[0] and depth(chosen[0]) >= footholds.NEAR_DEEP_MARGIN
-    monkeypatch.setattr(footholds, "NEAR_DEPTH_WEIGHT", 0.0)
-    chosen, ok = footholds.stance_choice(feet, swing, candidates, scores, tall, robot, goal=goal)
+    assert stance_checks.STABILITY_MARGIN < depth(long) < stance.NEAR_DEEP_MARGIN
+    chosen, ok = stance.stance_choice(feet, swing, candidates, scores, tall, robot, goal=goal)
+    assert ok[0] and depth(chosen[0]) >= stance.NEAR_DEEP_MARGIN
+    monkeypatch.setattr(stance, "NEAR_DEPTH_WEIGHT", 0.0)
+    chosen, ok = stance.stance_choice(feet, swing, candidates, scores, tall, robot, goal=goal)
     assert ok[0] and np.allclose(chosen[0], long)
 
 
 def test_the_robot_check_counts_contacts_with_tall_obstacles_on_the_swing_path() -> None:
-    from hexsandbox.controllers.footholds import robot_contacts
+    from hexsandbox.controllers.stance_checks import robot_contacts
     from hexsandbox.world.step import WorldConfig
 
     robot = load_robot()
@@ -418,7 +418,8 @@ def test_a_swing_foot_passes_over_the_tallest_low_obstacle_as_the_map_holds_it()
     """A block of the tallest low obstacle (LOW_KNEE, 0.1 m) under the first swing foot's path,
     halfway, in the height map's float32: the swing rectangle (0.14 m up) clears it and the check
     counts nothing; a tall block there counts."""
-    from hexsandbox.controllers.footholds import LOW_KNEE, robot_contacts
+    from hexsandbox.controllers.footholds import LOW_KNEE
+    from hexsandbox.controllers.stance_checks import robot_contacts
     from hexsandbox.world.step import WorldConfig
 
     robot = load_robot()
@@ -439,7 +440,7 @@ def test_the_robot_check_counts_coming_nearer_to_a_tall_obstacle_beside_the_robo
     """Beside the robot's parts the grid cannot tell a near miss from a touch: a point that comes
     within NEAR_DISTANCE of a tall cell counts where it comes nearer than it stands now, and not
     where it keeps its distance."""
-    from hexsandbox.controllers.footholds import NEAR_DISTANCE, robot_contacts
+    from hexsandbox.controllers.stance_checks import NEAR_DISTANCE, robot_contacts
     from hexsandbox.world.step import WorldConfig
 
     robot = load_robot()
@@ -474,7 +475,7 @@ def test_the_robot_check_counts_a_part_passing_just_above_a_tall_obstacles_top()
     """A tall block ahead of the body, under its rim's path: a top 3 cm below the rim's lowest
     reach counts (within TOP_SLACK: the check's points lie 0.1 m apart in height along the steep
     actuators, and a touch of the top edge between two of them went unseen), 6 cm below does not."""
-    from hexsandbox.controllers.footholds import TOP_SLACK, robot_contacts
+    from hexsandbox.controllers.stance_checks import TOP_SLACK, robot_contacts
     from hexsandbox.world.step import WorldConfig
 
     assert 0.03 < TOP_SLACK < 0.06
@@ -498,7 +499,7 @@ def test_the_robot_check_counts_a_knee_lowered_onto_a_low_obstacle(monkeypatch: 
     knees to a reach under LOW_KNEE: a low block round a rear stance foot just taller than its
     knee's reach counts, one 1 cm lower does not, and neither counts without the knees in the check
     (the feet's points see only the tall obstacles)."""
-    from hexsandbox.controllers import footholds
+    from hexsandbox.controllers import footholds, stance_checks
     from hexsandbox.core.robot import leg_points
     from hexsandbox.world.step import WorldConfig
 
@@ -520,10 +521,10 @@ def test_the_robot_check_counts_a_knee_lowered_onto_a_low_obstacle(monkeypatch: 
     def contacts(height: float) -> int:
         grid = np.zeros((1, cells.size, cells.size))
         grid[0, i - 1 : i + 2, j - 1 : j + 2] = height  # the knee's cell and those round it, the foot's too
-        return int(footholds.robot_contacts(feet, swing, stay, grid, robot, cfg)[0])
+        return int(stance_checks.robot_contacts(feet, swing, stay, grid, robot, cfg)[0])
 
     assert contacts(reach + 0.002) > 0 and contacts(reach - 0.01) == 0
-    monkeypatch.setattr(footholds, "_KNEES", np.array([], dtype=int))
+    monkeypatch.setattr(stance_checks, "_KNEES", np.array([], dtype=int))
     assert contacts(reach + 0.002) == 0
 
 
@@ -532,7 +533,7 @@ def test_the_robot_check_keeps_the_legs_a_margin_inside_their_workspace(
 ) -> None:
     """Strides ever longer straight on: the longest the check finds clear is shorter with
     WORKSPACE_MARGIN than without, and the strides between count a leg out of its workspace."""
-    from hexsandbox.controllers import footholds
+    from hexsandbox.controllers import stance_checks
     from hexsandbox.world.step import WorldConfig
 
     robot = load_robot()
@@ -545,18 +546,18 @@ def test_the_robot_check_keeps_the_legs_a_margin_inside_their_workspace(
     def counts() -> np.ndarray:
         new = feet[:, swing[0]] + np.stack([strides, np.zeros_like(strides)], -1)[:, None]  # (S, 3, 2)
         n = len(strides)
-        return footholds.robot_contacts(feet.repeat(n, 0), swing.repeat(n, 0), new, bare.repeat(n, 0), robot,
-                                        WorldConfig())  # fmt: skip
+        return stance_checks.robot_contacts(feet.repeat(n, 0), swing.repeat(n, 0), new, bare.repeat(n, 0),
+                                            robot, WorldConfig())  # fmt: skip
 
-    assert footholds.WORKSPACE_MARGIN > 0
+    assert stance_checks.WORKSPACE_MARGIN > 0
     with_margin = counts()
-    monkeypatch.setattr(footholds, "WORKSPACE_MARGIN", 0.0)
+    monkeypatch.setattr(stance_checks, "WORKSPACE_MARGIN", 0.0)
     without = counts()
     assert without[0] == 0 and without[-1] > 0
     longest = [strides[np.flatnonzero(c == 0).max()] for c in (with_margin, without)]
     assert longest[0] < longest[1]
     between = (strides > longest[0]) & (strides <= longest[1])
-    assert (with_margin[between] > 0).all() and (with_margin % footholds.CLEAR_SAMPLES == 0).all()
+    assert (with_margin[between] > 0).all() and (with_margin % stance_checks.CLEAR_SAMPLES == 0).all()
 
 
 def test_the_robot_check_counts_a_stance_the_next_step_cannot_lift_a_foot_from() -> None:
@@ -565,7 +566,7 @@ def test_the_robot_check_counts_a_stance_the_next_step_cannot_lift_a_foot_from()
     the next step: the check counts it, and does not with a gait that lifts no foot."""
     import dataclasses
 
-    from hexsandbox.controllers.footholds import robot_contacts
+    from hexsandbox.controllers.stance_checks import robot_contacts
     from hexsandbox.core.robot import feasible
     from hexsandbox.world.gait import fit_planar, rotate2
     from hexsandbox.world.step import WorldConfig
@@ -591,7 +592,7 @@ def test_the_robot_check_counts_a_stance_the_next_step_cannot_lift_a_foot_from()
 def test_the_robot_check_never_prefers_a_stance_it_did_not_check(monkeypatch: pytest.MonkeyPatch) -> None:
     """Where every checked stance touches, the one with the fewest contacts is taken, never one the
     check did not look at (which would have no contacts counted against it)."""
-    from hexsandbox.controllers import footholds
+    from hexsandbox.controllers import stance
 
     p = 3
     combo = np.stack(np.meshgrid(*(np.arange(p),) * 3, indexing="ij"), -1).reshape(-1, 3)
@@ -602,10 +603,10 @@ def test_the_robot_check_never_prefers_a_stance_it_did_not_check(monkeypatch: py
         looked.append(new[:, 0, 0].copy())
         return np.where(new[:, 0, 0] == 6.0, 1, 2)  # combination 6 touches least
 
-    monkeypatch.setattr(footholds, "robot_contacts", contacts)
+    monkeypatch.setattr(stance, "robot_contacts", contacts)
     new = np.zeros((1, len(combo), 3, 2))
     new[0, :, 0, 0] = np.arange(len(combo))  # combination k's first foothold x = k
-    footholds._check_robot(passed, combo, p, np.zeros((1, 6, 2)), np.zeros((1, 3), int), new,
+    stance._check_robot(passed, combo, p, np.zeros((1, 6, 2)), np.zeros((1, 3), int), new,
                            np.zeros((1, 8, 8)), load_robot(), None)  # fmt: skip
     # The 4 best (0-3) touch; then the best one's variants with legs in place (candidate 2): 0, 2,
     # 6, 8, 18, 20, 24, 26. Combinations 4 and 5 score higher than 6 but were never checked.
@@ -637,20 +638,20 @@ def test_the_onpolicy_preset_continues_a_cells_policy_and_refuses_to_start_witho
 def test_the_pull_toward_the_target_needs_it_in_sight() -> None:
     """Within PULL_RADIUS the pull is strong, beyond it weak; a tall coarse cell on the straight
     line to the target takes it away, one by the target itself (a target beside a wall) does not."""
-    from hexsandbox.controllers import footholds
+    from hexsandbox.controllers import stance
 
     def pull(goal: tuple[float, float], tall_at: tuple[float, float] | None = None) -> float:
         obs = standing_obs(goal=goal)
         if tall_at is not None:
             paint_coarse(obs, tall_at)
-        return float(footholds.target_pull(obs.numpy())[0])
+        return float(stance.target_pull(obs.numpy())[0])
 
-    assert pull((1.6, 0.0)) == footholds.PULL_WEIGHT and pull((0.0, -1.9)) == footholds.PULL_WEIGHT
-    assert pull((3.0, 0.0)) == footholds.FAR_PULL_WEIGHT < footholds.PULL_WEIGHT
+    assert pull((1.6, 0.0)) == stance.PULL_WEIGHT and pull((0.0, -1.9)) == stance.PULL_WEIGHT
+    assert pull((3.0, 0.0)) == stance.FAR_PULL_WEIGHT < stance.PULL_WEIGHT
     assert pull((1.6, 0.0), tall_at=(1.0, 0.1)) == 0.0  # a tree between
     assert pull((3.0, 0.0), tall_at=(1.0, 0.1)) == 0.0
-    assert pull((1.6, 0.0), tall_at=(1.0, 1.0)) == footholds.PULL_WEIGHT  # off the line
-    assert pull((1.6, 0.0), tall_at=(1.7, 0.1)) == footholds.PULL_WEIGHT  # by the target
+    assert pull((1.6, 0.0), tall_at=(1.0, 1.0)) == stance.PULL_WEIGHT  # off the line
+    assert pull((1.6, 0.0), tall_at=(1.7, 0.1)) == stance.PULL_WEIGHT  # by the target
 
 
 def _ahead_or_left() -> tuple:
@@ -670,7 +671,7 @@ def _ahead_or_left() -> tuple:
 def test_the_pull_turns_the_robot_toward_a_target_beside_it() -> None:
     """A target 1.8 m to the left: the step ahead scores a little better, the step toward the
     target is taken with the pull and not without it."""
-    from hexsandbox.controllers.footholds import PULL_WEIGHT, stance_choice
+    from hexsandbox.controllers.stance import PULL_WEIGHT, stance_choice
 
     robot, feet, swing, ahead, left, candidates, scores, tall = _ahead_or_left()
     goal = np.array([[0.0, 1.8]])
@@ -688,7 +689,7 @@ def test_near_the_target_the_robot_steps_round_a_tree_rather_than_in_beside_it(
     target nearer the target and within HARD_CLEARANCE of the tree, the step to the left keeps it
     clear; a step that keeps it clear is taken (some legs to the left), and without the hard
     clearance the approach takes the step straight on."""
-    from hexsandbox.controllers import footholds
+    from hexsandbox.controllers import stance
 
     robot, feet, swing, ahead, left, candidates, scores, tall = _ahead_or_left()
     tree = np.array([0.5, -0.65])  # BCS [m]: 0.78 m from the body target straight on, 0.88 m to the left
@@ -699,13 +700,13 @@ def test_near_the_target_the_robot_steps_round_a_tree_rather_than_in_beside_it(
 
     def clearance(new: np.ndarray) -> float:  # the body target's, from the tree's cells
         centre = (standing.sum(0) + new.sum(0))[None] / 6
-        return float(footholds._tall_distance(tall, np.array([0]), centre)[0])
+        return float(stance._tall_distance(tall, np.array([0]), centre)[0])
 
-    assert clearance(ahead) < footholds.HARD_CLEARANCE < clearance(left)
-    chosen, ok = footholds.stance_choice(feet, swing, candidates, scores, tall, robot, goal=goal)
-    assert ok[0] and clearance(chosen[0]) >= footholds.HARD_CLEARANCE and not np.allclose(chosen[0], ahead)
-    monkeypatch.setattr(footholds, "HARD_CLEARANCE", 0.0)
-    chosen, ok = footholds.stance_choice(feet, swing, candidates, scores, tall, robot, goal=goal)
+    assert clearance(ahead) < stance.HARD_CLEARANCE < clearance(left)
+    chosen, ok = stance.stance_choice(feet, swing, candidates, scores, tall, robot, goal=goal)
+    assert ok[0] and clearance(chosen[0]) >= stance.HARD_CLEARANCE and not np.allclose(chosen[0], ahead)
+    monkeypatch.setattr(stance, "HARD_CLEARANCE", 0.0)
+    chosen, ok = stance.stance_choice(feet, swing, candidates, scores, tall, robot, goal=goal)
     assert ok[0] and np.allclose(chosen[0], ahead)
 
 
@@ -715,18 +716,18 @@ def test_where_all_three_legs_would_step_in_place_they_try_each_block_of_their_r
     """The scores favour the front of every leg's range, where (by a stand-in robot check) every
     step touches: the joint reading of the best candidates steps in place with all three legs,
     which would repeat forever. The legs then offer each block's best, and step to the middle."""
-    from hexsandbox.controllers import footholds, networks
+    from hexsandbox.controllers import networks, stance
     from hexsandbox.learning.clone import cell_actor
 
     def touches(feet, swing, new, *args, **kwargs):  # a step more than 0.3 m ahead touches
         now = feet[np.arange(len(feet))[:, None], swing]
         return ((new[..., 0] - now[..., 0]) > 0.3).any(-1).astype(int)
 
-    monkeypatch.setattr(footholds, "robot_contacts", touches)
+    monkeypatch.setattr(stance, "robot_contacts", touches)
     calls = []
 
     def spy(*args, **kwargs):
-        chosen, ok = footholds.stance_choice(*args, **kwargs)
+        chosen, ok = stance.stance_choice(*args, **kwargs)
         calls.append(chosen.copy())
         return chosen, ok
 
@@ -759,10 +760,10 @@ def test_stepping_in_place_from_past_the_action_range_lands_where_the_action_can
     5 mm past the range: stepping in place (the range's end nearest to the foot, 0.02 m from the
     slab) is refused, so the leg takes the mask's fallback, that row, and its foothold is where
     the action puts it (the range's end), not 5 mm off it."""
-    from hexsandbox.controllers import footholds
+    from hexsandbox.controllers import stance
     from hexsandbox.learning.clone import cell_actor
 
-    monkeypatch.setattr(footholds, "FAR_PULL_WEIGHT", 0.0)
+    monkeypatch.setattr(stance, "FAR_PULL_WEIGHT", 0.0)
     torch.manual_seed(0)
     actor = cell_actor(CELLS.with_fields(hidden=(16,))).eval()
     cells, geometry = actor.cells, actor.cells.geometry
@@ -788,14 +789,14 @@ def test_stepping_in_place_between_two_cells_needs_both_allowed(monkeypatch: pyt
     rows, and the block's last row past the range and the first within it). A low obstacle two
     cells beside two of them refuses them (their margin), and stepping in place is then refused
     too, though the nearest of the four is allowed; three cells off, it is offered."""
-    from hexsandbox.controllers import footholds, networks
+    from hexsandbox.controllers import networks, stance
     from hexsandbox.learning.clone import cell_actor
 
     offered = []
 
     def spy(feet, swing, candidates, scores, *args, **kwargs):
         offered.append((candidates.copy(), scores.copy()))
-        return footholds.stance_choice(feet, swing, candidates, scores, *args, **kwargs)
+        return stance.stance_choice(feet, swing, candidates, scores, *args, **kwargs)
 
     monkeypatch.setattr(networks, "stance_choice", spy)
     torch.manual_seed(0)
@@ -820,13 +821,13 @@ def test_stepping_in_place_between_two_cells_needs_both_allowed(monkeypatch: pyt
 def test_the_way_to_the_target_is_clear_only_without_a_tall_cell_beside_the_line() -> None:
     """A tall coarse cell within the feet's half-width of the straight line to the target blocks
     the way; one farther aside, behind the robot or by the target itself does not."""
-    from hexsandbox.controllers import footholds
+    from hexsandbox.controllers import stance
 
     def clear(goal: tuple[float, float], tall_at: tuple[float, float] | None = None) -> bool:
         obs = standing_obs(goal=goal)
         if tall_at is not None:
             paint_coarse(obs, tall_at)
-        return bool(footholds.way_clear(obs.numpy())[0])
+        return bool(stance.way_clear(obs.numpy())[0])
 
     assert clear((3.0, 0.0))
     assert not clear((3.0, 0.0), tall_at=(1.0, 0.7))  # beside the line: the straight line misses it
@@ -841,7 +842,7 @@ def test_a_far_target_off_the_heading_offers_the_greedy_rules_stride(monkeypatch
     allowed cell nearest to the greedy rule's foothold, scored as the leg's best, in place of the
     network's last one. Nearly straight ahead, or with a tree beside the way (not on the line),
     they do not."""
-    from hexsandbox.controllers import footholds, networks
+    from hexsandbox.controllers import networks, stance
     from hexsandbox.controllers.greedy import greedy_footholds
     from hexsandbox.learning.clone import cell_actor
 
@@ -849,7 +850,7 @@ def test_a_far_target_off_the_heading_offers_the_greedy_rules_stride(monkeypatch
 
     def spy(feet, swing, candidates, scores, *args):
         calls.append((candidates.copy(), scores.copy()))
-        return footholds.stance_choice(feet, swing, candidates, scores, *args)
+        return stance.stance_choice(feet, swing, candidates, scores, *args)
 
     monkeypatch.setattr(networks, "stance_choice", spy)
     torch.manual_seed(0)
@@ -862,7 +863,7 @@ def test_a_far_target_off_the_heading_offers_the_greedy_rules_stride(monkeypatch
         obs = standing_obs(goal=goal)
         if tree is not None:
             paint_coarse(obs, tree)
-            assert footholds.target_pull(obs.numpy())[0] > 0  # the straight line is in sight
+            assert stance.target_pull(obs.numpy())[0] > 0  # the straight line is in sight
         allowed, clear = actor.cells.mask(obs)
         with torch.no_grad():
             actor.stable_footholds(obs, actor.scores(obs), allowed, None, clear)

@@ -9,20 +9,10 @@ import numpy as np
 import torch
 from torch import nn
 
-from hexsandbox.controllers.footholds import (
-    APPROACH,
-    CELL_PAD,
-    CELL_REACH,
-    KNEE_OBSTACLE,
-    LOW_KNEE,
-    PULL_RADIUS,
-    FootholdCells,
-    cells_round,
-    stance_choice,
-    target_pull,
-    way_clear,
-)
+from hexsandbox.controllers.footholds import CELL_PAD, CELL_REACH, LOW_KNEE, FootholdCells, cells_round
 from hexsandbox.controllers.greedy import greedy_footholds
+from hexsandbox.controllers.stance import APPROACH, PULL_RADIUS, stance_choice, target_pull, way_clear
+from hexsandbox.controllers.stance_checks import KNEE_OBSTACLE
 from hexsandbox.core.obs import FINE_CELLS, FINE_SIZE, HEIGHT_MAP_SIZE, OBS_SIZE, OBS_SLICES
 from hexsandbox.core.robot import load_robot
 from hexsandbox.world.step import WorldConfig
@@ -372,8 +362,8 @@ class CellActor(nn.Module):
         """``(B, 3, 2)`` [m]: the three legs' footholds chosen together, so that the robot stands.
 
         Each leg offers its :data:`TOP` best allowed candidates (refined as in :meth:`footholds`) and
-        two more: within :data:`~hexsandbox.controllers.footholds.APPROACH` of the target, or
-        within ``PULL_RADIUS`` where it is in sight (``footholds.target_pull``), the allowed
+        two more: within :data:`~hexsandbox.controllers.stance.APPROACH` of the target, or
+        within ``PULL_RADIUS`` where it is in sight (``stance.target_pull``), the allowed
         candidate nearest to where the foot would land if the body moved straight onto the target;
         and stepping in place (where the foot stands, or, where it stands past the action's range,
         the nearest point of the range if the mask allows its cell), which counts only when no
@@ -381,7 +371,7 @@ class CellActor(nn.Module):
         The combination is then picked by the world's stance rules, a check of the legs and body
         against the map's tall obstacles, near the target the body's end nearest to it, and
         farther a pull toward a target in sight
-        (:func:`hexsandbox.controllers.footholds.stance_choice`, ``robot_contacts``). Stepping in
+        (:func:`hexsandbox.controllers.stance.stance_choice`, ``robot_contacts``). Stepping in
         place keeps the last step's stance, whose body target the
         last step checked against both support triangles, so some combination passes whenever the
         last step's did. Where all three would step in place (and so again next time, in the same
@@ -432,7 +422,7 @@ class CellActor(nn.Module):
         # allowed candidate nearest to where the foot would go if the body moved straight onto the
         # target (the swing feet move twice the body), scored 0 (the approach and the pull choose
         # it). Farther, where the target lies more than GREEDY_BEARING off the heading and the
-        # robot's way to it is clear (``target_pull``, ``footholds.way_clear``): the allowed
+        # robot's way to it is clear (``target_pull``, ``stance.way_clear``): the allowed
         # candidate nearest to the greedy rule's foothold (a stride toward the target, turning to
         # face it), scored as the leg's best candidate, so that the stance rules and the pull
         # choose between the network's step and that one. The network alone turns about half as
