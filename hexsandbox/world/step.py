@@ -51,7 +51,7 @@ from hexsandbox.world.gait import (
     transform,
 )
 from hexsandbox.world.obstacles import Obstacles
-from hexsandbox.world.track import LegController, run_track
+from hexsandbox.world.track import LegController, Trace, run_track
 
 CLASH_EVENTS = ("collision", "fall", "unsafe")
 # What a clash was, as ``StepInfo.part`` says: the first four touch an obstacle (``StepInfo.obstacle``).
@@ -278,30 +278,81 @@ def step(
     record: bool = False,
 ) -> tuple[WorldState, StepInfo]:
     """One tripod step in every world. ``footholds`` ``(N, 3, 2)``: the swing feet's footholds
-    (x, y) in BCS at the step's start, for the legs ``robot.groups[phase]`` in that order."""
-    gait = cfg.gait
-    n = state.n
-    rows = np.arange(n)[:, None]
-    plan = plan_step(robot, state, footholds, cfg)
-    swing, stance = plan.swing, plan.stance
-    event, detail = plan.event.copy(), plan.detail.copy()
-    part, obstacle = plan.part.copy(), plan.obstacle.copy()
-    alive = event == None  # noqa: E711 (elementwise on an object array)
-    pos0 = state.position
-    k_total = gait.waypoints
-    leg_wp, wp_ik, reachable = plan.leg_waypoints, plan.waypoint_ik, plan.reachable
+    (x, y) in BCS at the step's start, for the legs ``robot.groups[phase]`` in that order.
 
-    # The leg controller's closed loop through all waypoints (it only sees BCS targets).
+    In stages: the gait plan and its checks (:func:`plan_step`), the leg controller's closed loop
+    (:func:`_closed_loop`), the toy physics of every tick (:func:`_tick_physics`), each world's
+    first event (:func:`_first_events`) and its state at the tick it stopped at
+    (:func:`_stopped_state`). ``record``: keep the tick-by-tick trajectory in ``StepInfo``."""
+    n = state.n
+    plan = plan_step(robot, state, footholds, cfg)
+    trace, feet_body = _closed_loop(robot, state, plan, controller)
+    ticks = _tick_physics(robot, state, plan, trace, feet_body, cfg)
+    event, detail, part, obstacle, end = _first_events(plan, trace, ticks, cfg, n)
+    new_state = _stopped_state(state, plan, trace, ticks, feet_body, event, end)
+    slip = np.zeros(n)
+    upto = ticks.tt <= end[ticks.ww]
+    np.maximum.at(slip, ticks.ww[upto], ticks.slip[upto])
+    err = trace.error.reshape(cfg.gait.waypoints, n, 6)
+    info = StepInfo(
+        event=event,
+        detail=detail,
+        part=part,
+        obstacle=obstacle,
+        foot_slip=slip,
+        llc_error=err.mean((0, 2)),
+        ticks=end + 1,
+        trajectory={
+            "body_pose": np.concatenate([ticks.position, matrix_to_rpy(ticks.rotation)], -1),
+            "feet_body": feet_body,
+            "actuator_lengths": trace.lengths.reshape(len(trace.waypoint), n, 6, 3),
+        }
+        if record
+        else None,
+    )
+    return new_state, info
+
+
+def _closed_loop(
+    robot: Robot, state: WorldState, plan: StepPlan, controller: LegController
+) -> tuple[Trace, np.ndarray]:
+    """The leg controller's closed loop through all the plan's waypoints (it only sees BCS
+    targets): its trace, and the feet in BCS after every tick ``(T, N, 6, 3)`` [m]."""
     trace = run_track(
         controller, robot, state.lengths.reshape(-1, 3), body_to_leg(robot, state.feet_body).reshape(-1, 3),
-        leg_wp, wp_ik,
+        plan.leg_waypoints, plan.waypoint_ik,
     )  # fmt: skip
-    t_total = len(trace.waypoint)
-    feet_body = leg_to_body(robot, trace.feet.reshape(t_total, n, 6, 3))  # (T, N, 6, 3)
+    return trace, leg_to_body(robot, trace.feet.reshape(len(trace.waypoint), state.n, 6, 3))
 
-    # Toy physics, for every tick at once (a tick's body pose depends only on that tick's feet):
-    # the stance feet do not move in the world, the body is their 3-D least-squares fit. Only the
-    # (tick, world) pairs where some leg moved are worked out; in the others nothing changed.
+
+@dataclass(frozen=True)
+class _Ticks:
+    """The toy physics of every tick of a step. Only the ``P`` (tick, world) pairs where some leg
+    moved are worked out (``tt``, ``ww``, tick-major); the per-pair arrays are indexed by pair."""
+
+    tt: np.ndarray  # (P,) each pair's tick
+    ww: np.ndarray  # (P,) and world
+    position: np.ndarray  # (T, N, 3) the body's position at every tick [m]
+    rotation: np.ndarray  # (T, N, 3, 3) and its rotation, body -> world
+    swing_world: np.ndarray  # (T, N, 3, 3) the swing feet in the world [m]
+    slip: np.ndarray  # (P,) the stance fit's residual [m]
+    hit: np.ndarray  # (P,) int: the obstacle the robot touched, or -1 (:func:`robot_hits`)
+    what: np.ndarray  # (P,) object: the part that touched it
+    why: np.ndarray  # (P,) object: and the sentence saying so
+    path: np.ndarray  # (P, 3) int: the obstacle each swing foot's path since the last tick hit, or -1
+    margin: np.ndarray  # (P,) the body's static stability margin in the stance triangle [m]
+
+
+def _tick_physics(
+    robot: Robot, state: WorldState, plan: StepPlan, trace: Trace, feet_body: np.ndarray, cfg: WorldConfig
+) -> _Ticks:
+    """Toy physics, for every tick at once (a tick's body pose depends only on that tick's feet
+    ``feet_body (T, N, 6, 3)``): the stance feet do not move in the world, the body is their 3-D
+    least-squares fit; then the clash tests and the static stability margin of each pair."""
+    n = state.n
+    rows = np.arange(n)[:, None]
+    swing, stance = plan.swing, plan.stance
+    t_total = len(trace.waypoint)
     stance_world = state.feet_world[rows, stance]  # (N, 3, 3)
     tt, ww = np.nonzero(trace.moved.reshape(t_total, n, 6).any(-1))  # the P pairs, tick-major
     pairs = np.arange(len(tt))
@@ -312,10 +363,10 @@ def step(
     latest[tt, ww] = pairs
     latest = np.maximum.accumulate(latest, axis=0)
     started = (latest >= 0)[..., None]
-    position = np.where(started, pos_p[latest], pos0)  # (T, N, 3)
+    position = np.where(started, pos_p[latest], state.position)  # (T, N, 3)
     rotation = np.where(started[..., None], rot_p[latest], state.rotation)  # (T, N, 3, 3)
     # Clash tests against the obstacles the robot can reach during this step.
-    near = state.obstacles.near(pos0[:, :2], cfg.cull_radius).take(ww)
+    near = state.obstacles.near(state.position[:, :2], cfg.cull_radius).take(ww)
     # The controller's own IK of the feet, where it has one, spares working it out again.
     sol_p = None
     if trace.ik is not None:
@@ -326,9 +377,23 @@ def step(
     swing_prev = np.concatenate([state.feet_world[rows, swing][None], swing_world[:-1]], 0)
     path_p = geometry.segment_hits(near, swing_prev[tt, ww], swing_world[tt, ww], cfg.foot_radius)  # (P, 3)
     margin_p = stability_margin(pos_p[:, :2], stance_world[ww][..., :2])
+    return _Ticks(tt, ww, position, rotation, swing_world, slip_p, hit_p, what_p, why_p, path_p, margin_p)
 
-    # The first event of each world, tick by tick; collision before fall before unsafe.
+
+def _first_events(
+    plan: StepPlan, trace: Trace, ticks: _Ticks, cfg: WorldConfig, n: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The first event of each world the plan let start, tick by tick: collision before fall
+    before unsafe. Returns event, detail, part, obstacle (as in :class:`StepInfo`, the plan
+    checks' where they found one) and ``(N,)`` the tick each world stopped at (-1: it never
+    moved)."""
+    event, detail = plan.event.copy(), plan.detail.copy()
+    part, obstacle = plan.part.copy(), plan.obstacle.copy()
+    alive = event == None  # noqa: E711 (elementwise on an object array)
+    tt, ww = ticks.tt, ticks.ww
+    k_total = cfg.gait.waypoints
     ticks_k = trace.waypoint
+    t_total = len(ticks_k)
     never = t_total
 
     def first_tick(flags: np.ndarray) -> np.ndarray:
@@ -336,15 +401,16 @@ def step(
         np.minimum.at(out, ww[flags], tt[flags])
         return out
 
-    collide = (hit_p >= 0) | (path_p >= 0).any(-1)
-    unsafe_tick = np.where(~reachable, np.searchsorted(ticks_k, np.arange(k_total))[None], never)  # (N, K)
+    collide = (ticks.hit >= 0) | (ticks.path >= 0).any(-1)
+    waypoint_tick = np.searchsorted(ticks_k, np.arange(k_total))[None]  # (1, K) each waypoint's first tick
+    unsafe_tick = np.where(~plan.reachable, waypoint_tick, never)  # (N, K)
     first = {
         "collision": first_tick(collide),
-        "fall": first_tick(margin_p < gait.stability_margin),
+        "fall": first_tick(ticks.margin < cfg.gait.stability_margin),
         "unsafe": unsafe_tick.min(1) if k_total else np.full(n, never),
     }
     pair_at = np.full((t_total, n), -1)
-    pair_at[tt, ww] = pairs
+    pair_at[tt, ww] = np.arange(len(tt))
     end = np.where(alive, t_total - 1, -1)  # the tick each world stops at; -1: it never moved
     for w in np.flatnonzero(alive):
         name = min(first, key=lambda e: first[e][w])
@@ -353,22 +419,35 @@ def step(
             continue
         event[w], end[w] = name, t
         j = pair_at[t, w]
-        if name == "collision" and hit_p[j] >= 0:
-            detail[w], obstacle[w] = why_p[j], hit_p[j]
-            part[w] = "body" if what_p[j] == BODY else "leg"
+        if name == "collision" and ticks.hit[j] >= 0:
+            detail[w], obstacle[w] = ticks.why[j], ticks.hit[j]
+            part[w] = "body" if ticks.what[j] == BODY else "leg"
         elif name == "collision":
-            leg = int(np.flatnonzero(path_p[j] >= 0)[0])
-            part[w], obstacle[w] = "swing foot", path_p[j, leg]
-            detail[w] = f"the {LEG_NAMES[swing[w, leg]]} swing foot touched obstacle {obstacle[w]}"
+            leg = int(np.flatnonzero(ticks.path[j] >= 0)[0])
+            part[w], obstacle[w] = "swing foot", ticks.path[j, leg]
+            detail[w] = f"the {LEG_NAMES[plan.swing[w, leg]]} swing foot touched obstacle {obstacle[w]}"
         elif name == "fall":
             part[w] = "fall"
-            detail[w] = f"the centre of mass left the stance triangle (margin {margin_p[j]:.3f} m)"
+            detail[w] = f"the centre of mass left the stance triangle (margin {ticks.margin[j]:.3f} m)"
         else:
             part[w] = "workspace"
             detail[w] = f"a waypoint is outside the workspace (waypoint {int(ticks_k[t])})"
-    alive = event == None  # noqa: E711
+    return event, detail, part, obstacle, end
 
-    # Each world's state at the tick it stopped at (its last tick, or its event's).
+
+def _stopped_state(
+    state: WorldState, plan: StepPlan, trace: Trace, ticks: _Ticks, feet_body: np.ndarray, event: np.ndarray,
+    end: np.ndarray,
+) -> WorldState:  # fmt: skip
+    """Each world's state at the tick ``end (N,)`` it stopped at (its last tick, or its event's;
+    -1: the start state), from the feet in BCS ``feet_body (T, N, 6, 3)`` and the ticks' poses.
+    The swing feet stand on their footholds, and the phase turns, only where no event ended the
+    step."""
+    n = state.n
+    rows = np.arange(n)[:, None]
+    swing = plan.swing
+    alive = event == None  # noqa: E711
+    t_total = len(trace.waypoint)
     lengths_t = trace.lengths.reshape(t_total, n, 6, 3)
     moved = end >= 0
     at = np.maximum(end, 0), np.arange(n)
@@ -377,34 +456,13 @@ def step(
         return np.where(moved.reshape((n,) + (1,) * (before.ndim - 1)), per_tick[at], before)
 
     feet_world = state.feet_world.copy()
-    feet_world[rows, swing] = np.where(alive[:, None, None], swing_world[at], feet_world[rows, swing])
-    new_state = replace(
+    feet_world[rows, swing] = np.where(alive[:, None, None], ticks.swing_world[at], feet_world[rows, swing])
+    return replace(
         state,
-        position=pick(position, pos0),
-        rotation=pick(rotation, state.rotation),
+        position=pick(ticks.position, state.position),
+        rotation=pick(ticks.rotation, state.rotation),
         lengths=pick(lengths_t, state.lengths),
         feet_body=pick(feet_body, state.feet_body),
         feet_world=feet_world,
         phase=np.where(alive, 1 - state.phase, state.phase),
     )
-    slip = np.zeros(n)
-    upto = tt <= end[ww]
-    np.maximum.at(slip, ww[upto], slip_p[upto])
-    err = trace.error.reshape(k_total, n, 6)
-    info = StepInfo(
-        event=event,
-        detail=detail,
-        part=part,
-        obstacle=obstacle,
-        foot_slip=slip,
-        llc_error=err.mean((0, 2)),
-        ticks=end + 1,
-        trajectory={
-            "body_pose": np.concatenate([position, matrix_to_rpy(rotation)], -1),
-            "feet_body": feet_body,
-            "actuator_lengths": lengths_t,
-        }
-        if record
-        else None,
-    )
-    return new_state, info
