@@ -20,6 +20,7 @@ import pytest
 from hexsandbox.cli import main
 from hexsandbox.evaluation.parallel import split_episodes
 from hexsandbox.learning import sweep
+from hexsandbox.learning.sweep import runner
 
 # A trial of seconds: two worlds, small networks, 15-step episodes, exact IK, 1-episode score.
 TINY = [
@@ -109,7 +110,7 @@ def test_t_interval():
 def test_trials_record_their_train_command(tmp_path):
     trials = sweep.make_trials(tiny_spec(), tmp_path)
     assert [t["id"] for t in trials] == ["a00-reward-paper-s0", "a01-reward-deeploco-s0"]
-    cmd = sweep.train_command(trials[1])
+    cmd = sweep.trial_command(trials[1])
     assert cmd[:8] == ["hexsandbox", "train", "--config", "fast", "--reward", "deeploco", "--seed", "0"]
     assert cmd[-2:] == ["--out", trials[1]["dir"]]
 
@@ -160,7 +161,7 @@ def test_one_trial_without_ray_then_only_scored_again(tmp_path):
     score = sweep.run_trial(trial)
     assert sweep.trial_state(run) == "scored" and score["episodes"] >= 2 and score["eval"]["mean_steps"] <= 8
     start = _lines(run)[0]
-    assert start["command"] == " ".join(sweep.train_command(trial)) and start["reward"] == "deeploco"
+    assert start["command"] == " ".join(sweep.trial_command(trial)) and start["reward"] == "deeploco"
     (run / "score.json").unlink()
     assert sweep.trial_state(run) == "trained"
     assert sweep.run_trial(trial)["eval"] == score["eval"]
@@ -179,7 +180,7 @@ def test_checkpoint_resume_drops_the_lines_after_it(tmp_path):
         {"type": "episode", "episode": 2, "env_steps": 30},
     ]
     (tmp_path / "metrics.jsonl").write_text("".join(json.dumps(x) + "\n" for x in lines) + '{"type": "epi')
-    assert sweep._drop_after_checkpoint(tmp_path, 20) == 2
+    assert runner._drop_after_checkpoint(tmp_path, 20) == 2
     assert _lines(tmp_path) == lines[:3]
 
 

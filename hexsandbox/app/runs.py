@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from hexsandbox.app.store import DataStore, check_name
+from hexsandbox.learning import command as train_cli
 from hexsandbox.learning.config import CONFIGS as PRESETS
 from hexsandbox.learning.config import CONTINUING
 from hexsandbox.world.rewards import REWARDS
@@ -123,19 +124,19 @@ class RunInfo:
 
 
 def train_command(request: RunRequest, out: Path) -> list[str]:
-    """The trainer's command line for one run (a fine-tune's map is ``out/map.json``)."""
-    argv = [
-        sys.executable, "-m", "hexsandbox.cli", "train",
-        "--config", request.config, "--reward", request.reward,
-        "--minutes", f"{request.minutes:g}", "--out", str(out),
-    ]  # fmt: skip
-    if request.init_from is not None:
-        argv += ["--init-from", request.init_from]
-    if request.train_map is not None:
-        argv += ["--maps", str(out / "map.json"), "--map-fraction", f"{request.map_fraction:g}"]
-    for item in request.overrides:
-        argv += ["--set", item]
-    return argv
+    """The trainer's command line for one run, run by this interpreter (a fine-tune's map is
+    ``out/map.json``)."""
+    return train_cli.train_command(
+        out,
+        config=request.config,
+        reward=request.reward,
+        init_from=request.init_from,
+        maps=() if request.train_map is None else (out / "map.json",),
+        map_fraction=None if request.train_map is None else request.map_fraction,
+        overrides=request.overrides,
+        minutes=request.minutes,
+        program=train_cli.THIS_PYTHON,
+    )
 
 
 def run_policy(run_dir: Path) -> Path | None:
