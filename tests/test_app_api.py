@@ -14,7 +14,7 @@ from fastapi.testclient import TestClient
 from hexsandbox.app.api import create_app
 from hexsandbox.app.runs import RunRequest
 from hexsandbox.app.sandbox import Sandbox
-from hexsandbox.core.maps import builtin_map
+from hexsandbox.core.maps import builtin_map, map_schema
 
 # A trainer stand-in: writes an episode line every 50 ms, and final.pt when interrupted.
 FAKE_TRAINER = """
@@ -81,6 +81,13 @@ def test_bad_map_names_the_field_and_changes_nothing(app) -> None:
     assert r.status_code == 422
     assert "obstacles[1]" in r.json()["detail"]
     assert client.get("/api/map").json() == before
+
+
+def test_the_openapi_documents_the_map_from_its_one_definition(app) -> None:
+    _, client = app
+    body = client.get("/openapi.json").json()["paths"]["/api/map"]["put"]["requestBody"]
+    schema = body["content"]["application/json"]["schema"]
+    assert body["required"] and {k: v for k, v in schema.items() if k != "title"} == map_schema()
 
 
 def test_add_patch_delete_objects(app) -> None:

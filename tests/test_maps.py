@@ -164,6 +164,53 @@ def test_constructors_validate():
     json.dumps(m.to_dict())
 
 
+# Within the format but beyond what a sandbox's map keeps to (check_limits), and the field named.
+OVER_LIMITS = [
+    (_set(["start", "x"], 30.5), "start.x"),
+    (_set(["targets", 0, "y"], -31.0), "targets[0].y"),
+    (_set(["start", "yaw"], -100.5), "start.yaw"),
+    (_set(["obstacles", 1, "yaw"], 100.5), "obstacles[1].yaw"),
+    (_set(["obstacles", 0, "radius"], 10.5), "obstacles[0].radius"),
+    (_set(["obstacles", 0, "height"], 0.0005), "obstacles[0].height"),
+    (_set(["obstacles", 1, "length"], 60.5), "obstacles[1].length"),
+    (_set(["obstacles", 1, "thickness"], 10.5), "obstacles[1].thickness"),
+    (_set(["name"], "x" * 101), "name"),
+    (_set(["name"], "de\x7fmo"), "name"),
+    (_set(["targets"], [{"x": 1.0, "y": 1.0}] * 101), "targets"),
+]
+
+
+def test_schema_agrees_with_the_checks():
+    """map_schema() (the body of the sandbox's PUT /api/map) accepts the maps that load_map and
+    check_limits accept and refuses those they refuse: every bad file of BAD that JSON can carry, and
+    every map over a limit."""
+    jsonschema = pytest.importorskip("jsonschema")
+    jsonschema.Draft202012Validator.check_schema(maps.map_schema())
+    schema = jsonschema.Draft202012Validator(maps.map_schema())
+    good = [SPEC_EXAMPLE, *(builtin_map(n).to_dict() for n in builtin_map_names())]
+    good += [random_map(seed, density=0.1, n_targets=3, random_yaw=True).to_dict() for seed in range(5)]
+    for d in good:
+        maps.check_limits(load_map(d))
+        assert schema.is_valid(d), d["name"]
+    for mutate, field in BAD + OVER_LIMITS:
+        d = copy.deepcopy(SPEC_EXAMPLE)
+        mutate(d)
+        with pytest.raises(MapError) as e:
+            maps.check_limits(load_map(d))
+        assert e.value.field == field
+        if not any(isinstance(v, float) and not math.isfinite(v) for v in _numbers(d)):  # JSON has no NaN
+            assert not schema.is_valid(d), field
+
+
+def _numbers(d):
+    """Every value of a nested JSON object."""
+    if isinstance(d, dict):
+        return [v for x in d.values() for v in _numbers(x)]
+    if isinstance(d, list):
+        return [v for x in d for v in _numbers(x)]
+    return [d]
+
+
 def test_save_is_atomic(tmp_path, monkeypatch):
     path = tmp_path / "m.json"
     save_map(load_map(SPEC_EXAMPLE), path)

@@ -8,7 +8,9 @@ map or run is 404; a second training run while one is going is 409; a name that 
 dir, or a body that is not JSON, is 400; a foreign Host or Origin is 403 and a missing token 401
 (``guard.py``); a body over ``guard.MAX_BODY`` is 413; a world that did not take the command in time
 is 503, and then nothing was applied; a data dir that cannot save is 507. The OpenAPI documents
-all of them, and the map's JSON Schema.
+all of them, and the map's JSON Schema (``core.maps.map_schema``, from the format's one definition).
+The routes come in one router per resource (the page, the map, its objects, the world's controls,
+training runs), each built from what it needs.
 
 ``GET /`` serves ``static/index.html``: the viser scene (with all the controls in its panel) in a
 full-window frame, so that the one printed URL gives both the page and the API.
@@ -24,7 +26,7 @@ from pathlib import Path as FilePath
 from typing import Annotated, Any, Literal
 
 import fastapi_offline
-from fastapi import Body, FastAPI, HTTPException, Path, Request
+from fastapi import APIRouter, Body, FastAPI, HTTPException, Path, Request
 from fastapi.exception_handlers import http_exception_handler
 from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.docs import get_swagger_ui_html
@@ -40,17 +42,7 @@ from hexsandbox.app.runs import CONFIGS, MAX_MINUTES, REWARDS, RunConflict, RunE
 from hexsandbox.app.sandbox import PolicyError, Sandbox
 from hexsandbox.app.store import StoreError
 from hexsandbox.app.tuning import fine_tune_request
-from hexsandbox.core.maps import (
-    AREA,
-    FORMAT,
-    MAX_ANGLE,
-    MAX_NAME,
-    MAX_OBSTACLES,
-    MAX_SIZE,
-    MAX_TARGETS,
-    MIN_SIZE,
-    MapError,
-)
+from hexsandbox.core.maps import NUMBERS, MapError, map_schema
 from hexsandbox.core.paths import STATIC_DIR
 from hexsandbox.env.nav import WORLDS
 
@@ -61,13 +53,12 @@ NAME_PATTERN = r"^(?!.*\.\.)[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}$"  # store.check_na
 
 # The area and the largest sizes are in the schema, and checked by the world (core.maps.check_item_limits),
 # whose 422 names the field in a sentence, as for a whole map.
-_YAW_LIMITS = {"minimum": -MAX_ANGLE, "maximum": MAX_ANGLE}
-Coord = Annotated[float, Field(json_schema_extra={"minimum": -AREA, "maximum": AREA})]
+_YAW_LIMITS = NUMBERS["yaw"].limits()
+Coord = Annotated[float, Field(json_schema_extra=NUMBERS["x"].limits())]
 
 
 def _size(name: str, what: str) -> Any:
-    limits = {"minimum": MIN_SIZE, "maximum": MAX_SIZE[name]}
-    return Field(None, gt=0, json_schema_extra=limits, description=f"{what} [m]")
+    return Field(None, gt=0, json_schema_extra=NUMBERS[name].limits(), description=f"{what} [m]")
 
 
 class _Strict(BaseModel):
@@ -161,42 +152,9 @@ class Error(BaseModel):
     detail: str | list[dict[str, Any]]
 
 
-def _number(minimum: float | None = None, maximum: float | None = None) -> dict:
-    out: dict[str, Any] = {"type": "number"}
-    if minimum is not None:
-        out["minimum"] = minimum
-    if maximum is not None:
-        out["maximum"] = maximum
-    return out
-
-
-def _object(props: dict[str, Any], required: list[str] | None = None) -> dict[str, Any]:
-    return {"type": "object", "properties": props, "required": required or list(props),
-            "additionalProperties": False}  # fmt: skip
-
-
-_NO_CONTROL = "^[^\\x00-\\x1f\\x7f-\\x9f]*$"  # no control characters (Unicode category Cc)
-_YAW = _number(-MAX_ANGLE, MAX_ANGLE)
-_XY = {"x": _number(-AREA, AREA), "y": _number(-AREA, AREA)}
-# The body of PUT /api/map as JSON Schema: hexsandbox.map/1 (core/maps.py) within check_limits. The
-# route validates with load_map and check_map, whose MapError names the field in a 422; the schema
-# documents the same rules (the robot's clearance at the start excepted: that needs the robot).
-MAP_SCHEMA = _object({
-    "format": {"type": "string", "enum": [FORMAT]},
-    "name": {"type": "string", "minLength": 1, "maxLength": MAX_NAME, "pattern": _NO_CONTROL},
-    "start": _object({**_XY, "yaw": _YAW}),
-    "targets": {"type": "array", "maxItems": MAX_TARGETS, "items": _object(_XY)},
-    "obstacles": {"type": "array", "maxItems": MAX_OBSTACLES, "items": {"oneOf": [
-        _object({"kind": {"type": "string", "enum": ["cylinder"]}, **_XY,
-                 "radius": _number(MIN_SIZE, MAX_SIZE["radius"]),
-                 "height": _number(MIN_SIZE, MAX_SIZE["height"])}),
-        _object({"kind": {"type": "string", "enum": ["wall"]}, **_XY, "yaw": _YAW,
-                 "length": _number(MIN_SIZE, MAX_SIZE["length"]),
-                 "thickness": _number(MIN_SIZE, MAX_SIZE["thickness"]),
-                 "height": _number(MIN_SIZE, MAX_SIZE["height"])}),
-    ]}},
-})  # fmt: skip
-_JSON_MAP = {"content": {"application/json": {"schema": MAP_SCHEMA}}}
+# The body of PUT /api/map: the route validates with load_map and check_map, whose MapError names the field
+# in a 422; the schema, made from the same definition, documents the same rules.
+_JSON_MAP = {"content": {"application/json": {"schema": map_schema()}}}
 _EVENTS = {
     "description": "``data:`` lines, one metrics line each, then an ``end`` event with the run's record",
     "content": {"text/event-stream": {"schema": {  # one event
@@ -264,6 +222,18 @@ def create_app(sandbox: Sandbox, viser_port: int | None = None, access: Access |
     )
     app.add_middleware(AccessMiddleware, access=access)  # type: ignore[arg-type]
     app.mount("/docs-assets", StaticFiles(directory=DOCS_ASSETS), name="docs-assets")  # /docs offline
+    routers = (_page_routes(viser_port, access), _map_routes(sandbox), _object_routes(sandbox),
+               _control_routes(sandbox), _run_routes(sandbox))  # fmt: skip
+    for router in routers:
+        app.include_router(router)
+    _add_error_handlers(app, [r for router in routers for r in router.routes if isinstance(r, APIRoute)])
+    return app
+
+
+def _add_error_handlers(app: FastAPI, routes: list[APIRoute]) -> None:
+    """The answers to refusals raised anywhere below a route: a bad name 400, a failed save 507, a busy
+    world 503, a malformed body 422 (its echo made JSON-safe), a wrong method 405 with every method of
+    the path among ``routes`` in ``Allow``."""
 
     @app.exception_handler(StoreError)
     async def _bad_name(request: Request, exc: StoreError) -> JSONResponse:
@@ -272,8 +242,7 @@ def create_app(sandbox: Sandbox, viser_port: int | None = None, access: Access |
     @app.exception_handler(StarletteHTTPException)
     async def _http(request: Request, exc: StarletteHTTPException) -> Response:
         if exc.status_code == 405:  # Allow: every method of the path, not only its first route's
-            methods = sorted({m for r in app.routes if isinstance(r, APIRoute)
-                              and r.path_regex.match(request.url.path) for m in r.methods})  # fmt: skip
+            methods = sorted({m for r in routes if r.path_regex.match(request.url.path) for m in r.methods})
             exc.headers = {**(exc.headers or {}), "Allow": ", ".join(methods)}
         return await http_exception_handler(request, exc)
 
@@ -294,9 +263,12 @@ def create_app(sandbox: Sandbox, viser_port: int | None = None, access: Access |
         ]
         return JSONResponse({"detail": errors}, status_code=422)
 
-    # --- the page -----------------------------------------------------------------------
 
-    @app.get("/", response_class=HTMLResponse, include_in_schema=False)
+def _page_routes(viser_port: int | None, access: Access) -> APIRouter:
+    """``GET /`` (the page framing the scene on ``viser_port``) and ``GET /docs`` (Swagger UI, offline)."""
+    router = APIRouter()
+
+    @router.get("/", response_class=HTMLResponse, include_in_schema=False)
     def index(token: str | None = None) -> HTMLResponse:
         if viser_port is None:
             raise HTTPException(404, "this server runs without a scene")
@@ -306,7 +278,7 @@ def create_app(sandbox: Sandbox, viser_port: int | None = None, access: Access |
             response.set_cookie(TOKEN_COOKIE, token, httponly=True, samesite="strict")
         return response
 
-    @app.get("/docs", include_in_schema=False)
+    @router.get("/docs", include_in_schema=False)
     def docs() -> HTMLResponse:
         page = get_swagger_ui_html(openapi_url="/openapi.json", title="hexsandbox API", **_DOCS_URLS)
         page = page.body.decode()
@@ -314,30 +286,35 @@ def create_app(sandbox: Sandbox, viser_port: int | None = None, access: Access |
         hook = f'requestInterceptor: (r) => {{ r.headers["{CSRF_HEADER}"] = "1"; return r; }},'
         return HTMLResponse(page.replace('"dom_id": "#swagger-ui",', f'"dom_id": "#swagger-ui", {hook}'))
 
-    # --- the map ------------------------------------------------------------------------
+    return router
 
-    @app.get("/api/map", summary="the map being played (hexsandbox.map/1)")
+
+def _map_routes(sandbox: Sandbox) -> APIRouter:
+    """The map being played (read it, play a new one) and the maps saved in the data dir."""
+    router = APIRouter()
+
+    @router.get("/api/map", summary="the map being played (hexsandbox.map/1)")
     def get_map() -> dict[str, Any]:
         return sandbox.loop.map.to_dict()
 
-    @app.put("/api/map", summary="play a new map (hexsandbox.map/1) from its start",
-             openapi_extra={"requestBody": {**_JSON_MAP, "required": True}})  # fmt: skip
+    @router.put("/api/map", summary="play a new map (hexsandbox.map/1) from its start",
+                openapi_extra={"requestBody": {**_JSON_MAP, "required": True}})  # fmt: skip
     def put_map(body: Annotated[dict[str, Any], Body(include_in_schema=False)]) -> dict[str, Any]:
         try:
             return sandbox.load_map(body).to_dict()
         except (MapError, EditError) as e:
             raise _refused(e) from None
 
-    @app.get("/api/maps", summary="names of the maps saved in the data dir")
+    @router.get("/api/maps", summary="names of the maps saved in the data dir")
     def list_maps() -> list[str]:
         return sandbox.store.list_maps()
 
-    @app.put("/api/maps/{name}", summary="save the current map under a name", responses=_err(400))
+    @router.put("/api/maps/{name}", summary="save the current map under a name", responses=_err(400))
     def save_map(name: Annotated[str, _NAME]) -> dict[str, str]:
         sandbox.save_map_as(name)
         return {"name": name}
 
-    @app.post("/api/maps/{name}/load", summary="play a saved map from its start", responses=_err(400, 404))
+    @router.post("/api/maps/{name}/load", summary="play a saved map from its start", responses=_err(400, 404))
     def load_saved(name: Annotated[str, _NAME]) -> dict[str, Any]:
         try:
             return sandbox.load_named_map(name).to_dict()
@@ -346,13 +323,18 @@ def create_app(sandbox: Sandbox, viser_port: int | None = None, access: Access |
         except (MapError, EditError) as e:
             raise _refused(e) from None
 
-    # --- objects ------------------------------------------------------------------------
+    return router
 
-    @app.get("/api/objects", summary="obstacles and targets with their ids")
+
+def _object_routes(sandbox: Sandbox) -> APIRouter:
+    """The map's obstacles and targets as objects with ids: list, add, move or resize, delete."""
+    router = APIRouter()
+
+    @router.get("/api/objects", summary="obstacles and targets with their ids")
     def list_objects() -> list[dict[str, Any]]:
         return sandbox.objects()
 
-    @app.post("/api/objects", status_code=201, summary="add a cylinder, wall or target")
+    @router.post("/api/objects", status_code=201, summary="add a cylinder, wall or target")
     def add_object(body: ObjectIn) -> dict[str, Any]:
         fields = body.model_dump(exclude={"kind"}, exclude_none=True)
         try:
@@ -360,7 +342,7 @@ def create_app(sandbox: Sandbox, viser_port: int | None = None, access: Access |
         except EditError as e:
             raise _refused(e) from None
 
-    @app.patch("/api/objects/{obj_id}", summary="move or resize an object", responses=_err(404))
+    @router.patch("/api/objects/{obj_id}", summary="move or resize an object", responses=_err(404))
     def patch_object(obj_id: int, body: ObjectPatch) -> dict[str, Any]:
         try:
             return sandbox.update_object(obj_id, body.model_dump(exclude_none=True))
@@ -369,33 +351,38 @@ def create_app(sandbox: Sandbox, viser_port: int | None = None, access: Access |
         except EditError as e:
             raise _refused(e) from None
 
-    @app.delete("/api/objects/{obj_id}", status_code=204, summary="delete an object", responses=_err(404))
+    @router.delete("/api/objects/{obj_id}", status_code=204, summary="delete an object", responses=_err(404))
     def delete_object(obj_id: int) -> None:
         try:
             sandbox.delete_object(obj_id)
         except KeyError as e:
             raise HTTPException(404, str(e.args[0])) from None
 
-    @app.delete("/api/objects", status_code=204, summary="delete every obstacle and target")
+    @router.delete("/api/objects", status_code=204, summary="delete every obstacle and target")
     def clear_objects() -> None:
         sandbox.clear()
 
-    # --- world, playback, policies --------------------------------------------------------
+    return router
 
-    @app.get("/api/state", summary="counters, pose, playback and objects at the latest frame")
+
+def _control_routes(sandbox: Sandbox) -> APIRouter:
+    """The world's state, its playback, the policy in control and the world (kinematic or physics)."""
+    router = APIRouter()
+
+    @router.get("/api/state", summary="counters, pose, playback and objects at the latest frame")
     def get_state() -> dict[str, Any]:
         return sandbox.state()
 
-    @app.post("/api/playback", summary="play, pause, step, reset or set the speed")
+    @router.post("/api/playback", summary="play, pause, step, reset or set the speed")
     def playback(body: PlaybackIn) -> dict[str, Any]:
         sandbox.playback(body.action, getattr(body, "speed", None))
         return {"playing": sandbox.loop.playing, "speed": sandbox.loop.speed}
 
-    @app.get("/api/policies", summary="the policy menu and the one in control")
+    @router.get("/api/policies", summary="the policy menu and the one in control")
     def policies() -> dict[str, Any]:
         return {"current": sandbox.snapshot().policy, "available": sandbox.policy_names()}
 
-    @app.put("/api/policy", summary="hand control to a policy of the menu", responses=_err(404))
+    @router.put("/api/policy", summary="hand control to a policy of the menu", responses=_err(404))
     def set_policy(body: PolicyIn) -> dict[str, str]:
         menu = sandbox.policy_names()
         if body.name not in menu:
@@ -406,12 +393,12 @@ def create_app(sandbox: Sandbox, viser_port: int | None = None, access: Access |
             raise _refused(e) from None
         return {"current": body.name}
 
-    @app.get("/api/world", summary="the world being played, the worlds there are, and why physics cannot "
-             "be played here (null when it can)")  # fmt: skip
+    @router.get("/api/world", summary="the world being played, the worlds there are, and why physics cannot "
+                "be played here (null when it can)")  # fmt: skip
     def get_world() -> dict[str, Any]:
         return sandbox.worlds()
 
-    @app.put("/api/world", summary="play the map and policy in another world, from the map's start")
+    @router.put("/api/world", summary="play the map and policy in another world, from the map's start")
     def set_world(body: WorldIn) -> dict[str, str]:
         try:
             sandbox.set_world(body.world)
@@ -419,10 +406,16 @@ def create_app(sandbox: Sandbox, viser_port: int | None = None, access: Access |
             raise _refused(e) from None
         return {"current": sandbox.loop.world}
 
-    # --- training runs -------------------------------------------------------------------
+    return router
 
-    @app.post("/api/runs", status_code=201, summary="start a training run (one at a time)",
-              responses=_err(400, 409))  # fmt: skip
+
+def _run_routes(sandbox: Sandbox) -> APIRouter:
+    """Training runs: start one (from scratch, or a fine-tune on this map), list, read, stop, and follow
+    a run's metrics as server-sent events."""
+    router = APIRouter()
+
+    @router.post("/api/runs", status_code=201, summary="start a training run (one at a time)",
+                 responses=_err(400, 409))  # fmt: skip
     def start_run(body: RunIn) -> dict[str, Any]:
         try:
             request = RunRequest(body.config, body.reward, body.minutes)
@@ -436,7 +429,7 @@ def create_app(sandbox: Sandbox, viser_port: int | None = None, access: Access |
             raise _refused(e) from None
         return info.to_dict()
 
-    @app.get("/api/runs", summary="every run of this data dir")
+    @router.get("/api/runs", summary="every run of this data dir")
     def list_runs() -> list[dict[str, Any]]:
         return [r.to_dict() for r in sandbox.runs.runs()]
 
@@ -446,17 +439,17 @@ def create_app(sandbox: Sandbox, viser_port: int | None = None, access: Access |
         except KeyError as e:
             raise HTTPException(404, str(e.args[0])) from None
 
-    @app.get("/api/runs/{name}", summary="one run's record", responses=_err(400, 404))
+    @router.get("/api/runs/{name}", summary="one run's record", responses=_err(400, 404))
     def get_run(name: Annotated[str, _NAME]) -> dict[str, Any]:
         return _run(name).to_dict()
 
-    @app.post("/api/runs/{name}/stop", summary="stop a run (SIGINT, then SIGKILL after a grace time)",
-              responses=_err(400, 404))  # fmt: skip
+    @router.post("/api/runs/{name}/stop", summary="stop a run (SIGINT, then SIGKILL after a grace time)",
+                 responses=_err(400, 404))  # fmt: skip
     def stop_run(name: Annotated[str, _NAME]) -> dict[str, Any]:
         _run(name)
         return sandbox.runs.stop(name).to_dict()
 
-    @app.get(
+    @router.get(
         "/api/runs/{name}/metrics",
         summary="metrics.jsonl as server-sent events, live",
         response_class=StreamingResponse,
@@ -464,20 +457,22 @@ def create_app(sandbox: Sandbox, viser_port: int | None = None, access: Access |
     )
     async def run_metrics(name: Annotated[str, _NAME], follow: bool = True) -> StreamingResponse:
         _run(name)
+        return StreamingResponse(_metric_events(sandbox, name, follow), media_type="text/event-stream")
 
-        async def events() -> AsyncIterator[str]:
-            offset = 0
-            while True:
-                # Ended before the read: that read had every line the trainer wrote.
-                ended = sandbox.runs.get(name).status not in ("running", "stopping")
-                lines, offset = sandbox.runs.read_metrics(name, offset)
-                for line in lines:
-                    yield f"data: {json.dumps(line)}\n\n"
-                if not follow or (ended and not lines):
-                    yield f"event: end\ndata: {json.dumps(sandbox.runs.get(name).to_dict())}\n\n"
-                    return
-                await asyncio.sleep(SSE_POLL_S)
+    return router
 
-        return StreamingResponse(events(), media_type="text/event-stream")
 
-    return app
+async def _metric_events(sandbox: Sandbox, name: str, follow: bool) -> AsyncIterator[str]:
+    """A run's metrics lines as ``data:`` events, polled every :data:`SSE_POLL_S` while it runs (only
+    those there are when not ``follow``), then an ``end`` event with its record."""
+    offset = 0
+    while True:
+        # Ended before the read: that read had every line the trainer wrote.
+        ended = sandbox.runs.get(name).status not in ("running", "stopping")
+        lines, offset = sandbox.runs.read_metrics(name, offset)
+        for line in lines:
+            yield f"data: {json.dumps(line)}\n\n"
+        if not follow or (ended and not lines):
+            yield f"event: end\ndata: {json.dumps(sandbox.runs.get(name).to_dict())}\n\n"
+            return
+        await asyncio.sleep(SSE_POLL_S)

@@ -6,6 +6,8 @@ along world x). Units are m and rad. A map with no targets asks the world for ra
 
 Every value is validated when it is built, so a :class:`Map` that exists is a valid map; a bad file
 raises :class:`MapError`, naming the field (``obstacles[2].radius``), before anything is returned.
+The format is defined once: the dataclasses' fields and :data:`NUMBERS` (the rule of each number)
+give the checks of :func:`load_map` and :func:`check_limits`, and :func:`map_schema` its JSON Schema.
 
 The footprint of an obstacle is its ground shape (disc or oriented rectangle); :func:`clearance` is
 the exact distance to the nearest footprint. :func:`random_map` draws seeded training maps.
@@ -18,8 +20,8 @@ import json
 import math
 import numbers
 import os
+import re
 import tempfile
-import unicodedata
 from collections.abc import Sequence
 from dataclasses import dataclass
 from importlib import resources
@@ -51,7 +53,33 @@ MAX_NAME = 100  # characters of a map's name
 MAX_SIZE = {"radius": 10.0, "length": 2 * AREA, "thickness": 10.0, "height": 10.0}  # largest sizes [m]
 MAX_ANGLE = 100.0  # |yaw| of the start and of walls at most this (the world works in float32) [rad]
 MIN_SIZE = 0.001  # smallest radius, length, thickness, height: 1 mm (the world works in float32) [m]
+_NAME_CHAR = "[^\\x00-\\x1f\\x7f-\\x9f]"  # a name's characters: none of Unicode's control characters (Cc)
 _TARGET_BATCH = 256  # candidate target points drawn at once
+
+
+@dataclass(frozen=True)
+class NumberRule:
+    """The rule of one number of the format, the same in every object that has it: ``positive`` (a size)
+    holds in every map, ``[low, high]`` [``unit``] in a map that :func:`check_limits` accepts."""
+
+    low: float
+    high: float
+    unit: str
+    positive: bool = False
+    refusal: str = "must be in [{low:g}, {high:g}] {unit}, got {value}"  # the message of a value outside
+
+    def limits(self) -> dict[str, float]:
+        """``[low, high]`` as JSON Schema keywords."""
+        return {"minimum": self.low, "maximum": self.high}
+
+
+_IN_AREA = "{value} is outside the area |x|, |y| <= {high:g} m"
+NUMBERS: dict[str, NumberRule] = {  # every number field of Pose2, Target, Cylinder and Wall, by name
+    "x": NumberRule(-AREA, AREA, "m", refusal=_IN_AREA),
+    "y": NumberRule(-AREA, AREA, "m", refusal=_IN_AREA),
+    "yaw": NumberRule(-MAX_ANGLE, MAX_ANGLE, "rad"),
+    **{name: NumberRule(MIN_SIZE, top, "m", positive=True) for name, top in MAX_SIZE.items()},
+}
 
 
 class MapError(ValueError):
@@ -86,10 +114,12 @@ def _number(value: Any, field: str, positive: bool = False) -> float:
     return out
 
 
-def _check_numbers(obj: Any, positive: Sequence[str] = ()) -> None:
-    """Validate and coerce to float every field of a frozen dataclass (the ``__post_init__`` of each)."""
+def _check_numbers(obj: Any) -> None:
+    """Validate and coerce to float every field of a frozen dataclass (the ``__post_init__`` of each),
+    sizes > 0 as :data:`NUMBERS` says."""
     for f in dataclasses.fields(obj):
-        object.__setattr__(obj, f.name, _number(getattr(obj, f.name), f.name, f.name in positive))
+        value = _number(getattr(obj, f.name), f.name, NUMBERS[f.name].positive)
+        object.__setattr__(obj, f.name, value)
 
 
 @dataclass(frozen=True)
@@ -125,7 +155,7 @@ class Cylinder:
     height: float  # [m], > 0
 
     def __post_init__(self) -> None:
-        _check_numbers(self, positive=("radius", "height"))
+        _check_numbers(self)
 
     @property
     def kind(self) -> str:
@@ -144,7 +174,7 @@ class Wall:
     height: float  # [m], > 0
 
     def __post_init__(self) -> None:
-        _check_numbers(self, positive=("length", "thickness", "height"))
+        _check_numbers(self)
 
     @property
     def kind(self) -> str:
@@ -214,7 +244,7 @@ class Map:
     @classmethod
     def from_dict(cls, d: Any) -> Map:
         """Validate a parsed ``hexsandbox.map/1`` object strictly (unknown keys are errors too)."""
-        _keys(d, "", ("format", "name", "start", "targets", "obstacles"))
+        _keys(d, "", ("format", *_names(cls)))
         if d["format"] != FORMAT:
             raise MapError("format", f"must be {FORMAT!r}, got {_short(d['format'])}")
         for key in ("targets", "obstacles"):
@@ -230,21 +260,15 @@ def _fmt(value: float) -> str:
 
 
 def check_item_limits(item: Target | Obstacle | Pose2, path: str = "") -> None:
-    """:data:`AREA` for the position, :data:`MAX_ANGLE` for a yaw, :data:`MIN_SIZE` and :data:`MAX_SIZE` for
-    the sizes; :class:`MapError` names the field
-    (``path.x``; just ``x`` when ``path`` is empty)."""
+    """Every field within its :data:`NUMBERS` range (:data:`AREA` for the position, :data:`MAX_ANGLE` for
+    a yaw, :data:`MIN_SIZE` and :data:`MAX_SIZE` for the sizes); :class:`MapError` names the first bad
+    field (``path.x``; just ``x`` when ``path`` is empty)."""
     prefix = f"{path}." if path else ""
-    for axis in ("x", "y"):
-        value = getattr(item, axis)
-        if not abs(value) <= AREA:
-            raise MapError(prefix + axis, f"{_fmt(value)} is outside the area |x|, |y| <= {AREA:g} m")
-    yaw = getattr(item, "yaw", None)
-    if yaw is not None and not abs(yaw) <= MAX_ANGLE:
-        raise MapError(prefix + "yaw", f"must be in [-{MAX_ANGLE:g}, {MAX_ANGLE:g}] rad, got {_fmt(yaw)}")
-    for name, top in MAX_SIZE.items():
-        value = getattr(item, name, None)
-        if value is not None and not MIN_SIZE <= value <= top:
-            raise MapError(prefix + name, f"must be in [{MIN_SIZE:g}, {top:g}] m, got {_fmt(value)}")
+    for name in _names(type(item)):
+        rule, value = NUMBERS[name], getattr(item, name)
+        if not rule.low <= value <= rule.high:
+            problem = rule.refusal.format(low=rule.low, high=rule.high, unit=rule.unit, value=_fmt(value))
+            raise MapError(prefix + name, problem)
 
 
 def check_name(name: str) -> None:
@@ -252,7 +276,7 @@ def check_name(name: str) -> None:
     if not isinstance(name, str) or not 1 <= len(name) <= MAX_NAME:
         shown = f"{len(name)} characters" if isinstance(name, str) else type(name).__name__
         raise MapError("name", f"must be 1 to {MAX_NAME} characters, got {shown}")
-    if any(unicodedata.category(c) == "Cc" for c in name):
+    if not re.fullmatch(f"{_NAME_CHAR}*", name):
         raise MapError("name", "must not contain control characters")
 
 
@@ -270,6 +294,33 @@ def check_limits(m: Map) -> None:
     for field, items in (("targets", m.targets), ("obstacles", m.obstacles)):
         for i, item in enumerate(items):
             check_item_limits(item, f"{field}[{i}]")
+
+
+def map_schema() -> dict[str, Any]:
+    """The JSON Schema of a ``hexsandbox.map/1`` object within :func:`check_limits` (the body of the
+    sandbox's ``PUT /api/map``), made from the fields and :data:`NUMBERS` that :func:`load_map` and
+    :func:`check_limits` check. The robot's clearance at the start is not in it: that needs the robot."""
+
+    def exactly(props: dict[str, Any]) -> dict[str, Any]:
+        return {"type": "object", "properties": props, "required": list(props), "additionalProperties": False}
+
+    def numbers(cls: type) -> dict[str, Any]:
+        return {name: {"type": "number", **NUMBERS[name].limits()} for name in _names(cls)}
+
+    kinds = [exactly({"kind": {"type": "string", "enum": [kind]}, **numbers(cls)})
+             for kind, cls in OBSTACLE_KINDS.items()]  # fmt: skip
+    return exactly({
+        "format": {"type": "string", "enum": [FORMAT]},
+        "name": {"type": "string", "minLength": 1, "maxLength": MAX_NAME, "pattern": f"^{_NAME_CHAR}*$"},
+        "start": exactly(numbers(Pose2)),
+        "targets": {"type": "array", "maxItems": MAX_TARGETS, "items": exactly(numbers(Target))},
+        "obstacles": {"type": "array", "maxItems": MAX_OBSTACLES, "items": {"oneOf": kinds}},
+    })  # fmt: skip
+
+
+def _names(cls: type) -> list[str]:
+    """The field names of a dataclass, in order: the keys of its JSON object."""
+    return [f.name for f in dataclasses.fields(cls)]
 
 
 def _build_obstacle(o: Any, path: str) -> Obstacle:
@@ -299,7 +350,7 @@ def _keys(d: Any, path: str, expected: Sequence[str]) -> None:
 
 def _build(cls: type, d: Any, path: str, extra: Sequence[str] = ()) -> Any:
     """One dataclass from its JSON object, errors named by their full path."""
-    names = [f.name for f in dataclasses.fields(cls)]
+    names = _names(cls)
     _keys(d, path, (*extra, *names))
     try:
         return cls(**{name: d[name] for name in names})
