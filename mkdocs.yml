@@ -46,6 +46,7 @@ nav:
       - hexsandbox.controllers: reference/controllers.md
       - hexsandbox.env: reference/env.md
       - hexsandbox.evaluation: reference/evaluation.md
+      - hexsandbox.learning.config: reference/learning.md
       - hexsandbox.physics: reference/physics.md
   - Changelog: changelog.md
 
