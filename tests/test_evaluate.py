@@ -82,7 +82,7 @@ def test_compare_prints_a_markdown_table(capsys: pytest.CaptureFixture[str]) -> 
 
 
 def test_clash_causes_name_the_part_and_the_obstacle_kind() -> None:
-    from hexsandbox.evaluation.evaluate import clash_cause
+    from hexsandbox.evaluation.episodes import clash_cause
     from hexsandbox.world.step import CLASH_PARTS
 
     assert clash_cause("foothold", 0.06) == "foothold on a low obstacle"
@@ -142,7 +142,7 @@ def test_suite_is_fixed_and_starts_with_the_handmade_maps() -> None:
 
 def test_crossings_count_the_low_obstacles_the_body_passed_over() -> None:
     from hexsandbox.core.maps import Map, Pose2, Wall
-    from hexsandbox.evaluation.evaluate import _crossed
+    from hexsandbox.evaluation.episodes import _crossed
     from hexsandbox.world.obstacles import Obstacles
 
     walls = [Wall(1.0, 0.0, 1.5708, 3.0, 0.08, 0.06), Wall(3.0, 0.0, 1.5708, 3.0, 0.08, 0.8)]
@@ -154,7 +154,7 @@ def test_crossings_count_the_low_obstacles_the_body_passed_over() -> None:
 
 
 def test_longest_stay_counts_shuffling_in_place_not_walking() -> None:
-    from hexsandbox.evaluation.evaluate import longest_stay
+    from hexsandbox.evaluation.episodes import longest_stay
 
     none = np.zeros(11, dtype=int)
     assert longest_stay(np.zeros((11, 2)), none) == 10  # 10 steps without moving
@@ -179,7 +179,8 @@ class _StandStill:
 
 
 def test_an_episode_that_steps_in_place_is_counted_as_shuffling() -> None:
-    from hexsandbox.evaluation.evaluate import SHUFFLE_STEPS, outcomes_text
+    from hexsandbox.evaluation.episodes import SHUFFLE_STEPS
+    from hexsandbox.evaluation.evaluate import outcomes_text
 
     maps = [_open_map("far", 30.0)]
     steps = SHUFFLE_STEPS + 5

@@ -28,7 +28,8 @@ from typing import Any
 from hexsandbox.controllers.leg import LEG_CONTROLLERS, make_leg_controller
 from hexsandbox.controllers.policies import load_policy
 from hexsandbox.core.robot import load_robot
-from hexsandbox.evaluation.evaluate import EpisodeSummary, EvalResult, evaluate
+from hexsandbox.evaluation.episodes import EpisodeSummary
+from hexsandbox.evaluation.evaluate import EvalResult, evaluate
 from hexsandbox.evaluation.suite import suite_maps
 
 PAPER_LLC_ERROR = 0.0403  # the paper's mean LLC error in V-REP [m]
