@@ -1,5 +1,6 @@
-"""The candidate-cell actor (controllers.networks.CellActor), its mask (controllers.footholds.FootholdCells)
-and its learner (learning.clone)."""
+"""The candidate-cell actor (controllers.networks.CellActor), its mask (controllers.footholds.FootholdCells),
+its stance choice and the checks under it (controllers.stance, controllers.stance_checks) and its learner
+(learning.clone)."""
 
 from __future__ import annotations
 
