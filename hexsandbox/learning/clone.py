@@ -18,7 +18,8 @@ No critic: the policy is what the teacher would do, in the states the policy its
 teacher is local and heuristic; the mask and the network's own reading of the map are what let the
 student do better than copy it.
 
-Same interface as :class:`hexsandbox.learning.ddpg.Learner` as far as the training loop uses it.
+A :class:`hexsandbox.learning.learner.HLCLearner`, as :class:`hexsandbox.learning.ddpg.Learner` is:
+the training loop drives both alike.
 """
 
 from __future__ import annotations

@@ -104,7 +104,8 @@ def soft_update(target: nn.Module, online: nn.Module, tau: float) -> None:
 
 
 class Learner:
-    """Actor, critic(s), their targets and optimisers, and the exploration noise of N worlds."""
+    """Actor, critic(s), their targets and optimisers, and the exploration noise of N worlds
+    (a :class:`hexsandbox.learning.learner.HLCLearner`)."""
 
     def __init__(
         self, config: TrainConfig, seed: int = 0, obs_size: int = OBS_SIZE, act_size: int = ACT_SIZE
@@ -173,6 +174,9 @@ class Learner:
     def reset_exploration(self, done: np.ndarray) -> None:
         """Restart the OU noise of the worlds where ``done``."""
         self.ou.reset(done)
+
+    def decay_lr(self, used: float) -> None:
+        """Nothing: DDPG / TD3 keep the config's rates (``algo.actor_lr_final`` is for ``clone`` only)."""
 
     def correct(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """``action`` through the safety layer the actor is trained inside, if any (straight-through

@@ -1,11 +1,14 @@
 """``hexsandbox train``: train the high-level controller on the toy world (paper §IV, §VI).
 
-One loop serves every preset of ``hexsandbox.learning.config``: N worlds (``HexapodNavVectorEnv`` with
-random maps) step together; each vector step stores N transitions and earns
-``N * updates_per_transition`` gradient updates, once the replay memory holds
-``learning_starts`` transitions. The actor acts from the first step, with the paper's exploration
-noise (as in the original DDPG): uniform random footholds almost always make the robot unsafe
-within a step or two, so they would fill the memory with one kind of ending only.
+One loop serves every preset of ``hexsandbox.learning.config`` (SB3's shape: a learner, a loop,
+callbacks). :class:`Trainer` is the off-policy loop: N worlds (``HexapodNavVectorEnv`` with random
+maps) step together; each vector step stores N transitions and earns
+``N * updates_per_transition`` gradient updates of the learner, once the replay memory holds
+``learning_starts`` transitions. The learner (a :class:`hexsandbox.learning.learner.HLCLearner`:
+DDPG / TD3 or the cloning learner, by ``algo.method``) acts from the first step with its own
+exploration: uniform random footholds almost always make the robot unsafe within a step or two,
+so they would fill the memory with one kind of ending only. What the run writes is done by the
+callbacks of ``hexsandbox.learning.callbacks``.
 
 A run directory holds:
 
@@ -14,6 +17,8 @@ A run directory holds:
   training reward), return_paper, return_deeploco, targets_reached, clash (the ending event or
   null), steps, world), ``"train"`` (every ``log_every_s``: losses, q_mean, steps/s, buffer size)
   ``"eval"`` (with ``eval_every_s``, see best.pt) and ``"end"`` (why the session stopped);
+- ``events.out.tfevents.*``: the same curves for TensorBoard (``tensorboard --logdir runs/``):
+  ``episode/*``, ``train/*``, ``eval/*`` against env steps;
 - ``config.json``: the learner config and the run's settings;
 - ``checkpoint.pt``: everything needed to resume (networks, targets, optimisers, counters, RNG
   states), written every ``checkpoint_every_s`` and at the end. The replay memory is not saved (up
@@ -36,36 +41,44 @@ SIGINT (Ctrl-C) or SIGTERM stops cleanly after the current step: checkpoint, fin
 from __future__ import annotations
 
 import argparse
-import copy
 import json
 import os
 import signal
 import sys
 import threading
 import time
-from collections import deque
-from collections.abc import Callable
+from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
-from tqdm import tqdm
 
-from hexsandbox.controllers.learned import LearnedPolicy, save_policy
 from hexsandbox.controllers.leg import LEG_CONTROLLERS
 from hexsandbox.controllers.policies import load_policy
-from hexsandbox.controllers.safety import SafePolicy
-from hexsandbox.core.checkpoint import CheckpointError, load_checkpoint
+from hexsandbox.core.checkpoint import CheckpointError
+from hexsandbox.core.maps import Map
 from hexsandbox.core.obs import ACT_SIZE, OBS_SIZE
 from hexsandbox.core.provenance import command_line, git_commit
 from hexsandbox.core.threads import set_threads
 from hexsandbox.env import EnvConfig, HexapodNavVectorEnv
-from hexsandbox.evaluation.evaluate import evaluate
 from hexsandbox.evaluation.suite import validation_maps
 from hexsandbox.learning.buffer import ReplayBuffer, ReplaySample, mixed_sample
+from hexsandbox.learning.callbacks import (
+    TRAIN_KIND,
+    Callback,
+    CallbackList,
+    Checkpointer,
+    EpisodeStats,
+    MetricsCallback,
+    MetricsLogger,
+    ProgressBar,
+    RunLog,
+    Validator,
+    load_training,
+    now_iso,
+)
 from hexsandbox.learning.clone import CloneLearner
 from hexsandbox.learning.config import (
     CONFIGS,
@@ -79,10 +92,12 @@ from hexsandbox.learning.config import (
 from hexsandbox.learning.ddpg import Learner
 from hexsandbox.learning.demos import collect_demonstrations
 from hexsandbox.learning.finetune import init_from_policy, load_maps, map_cycle
+from hexsandbox.learning.learner import HLCLearner
 from hexsandbox.world.rewards import REWARDS
 
-TRAIN_KIND = "hlc-train"  # checkpoint.pt format tag: hexsandbox.hlc-train, version 1
-MetricsCallback = Callable[[dict[str, Any]], None]
+__all__ = ["LEARNERS", "TRAIN_KIND", "TrainResult", "Trainer", "add_arguments", "default_out", "run", "train"]
+
+LEARNERS: dict[str, type[HLCLearner]] = {"ddpg": Learner, "clone": CloneLearner}  # by ``algo.method``
 
 
 @dataclass(frozen=True)
@@ -92,7 +107,7 @@ class TrainResult:
     out: Path  # the run directory
     episodes: int  # finished episodes of the run, all sessions
     env_steps: int  # transitions collected, all sessions
-    stopped: str  # "episodes" | "minutes" | "interrupted"
+    stopped: str  # "episodes" | "minutes" | "interrupted" | "callback" (a callback's on_step said stop)
     best_mean_return: float | None  # the best window mean of the training return, if a window filled
 
 
@@ -125,57 +140,8 @@ class _StopOnSignal:
             signal.signal(sig, handler)
 
 
-class _MetricsLog:
-    """Appends JSON lines to ``metrics.jsonl`` (flushed per line, so a reader can stream them) and
-    hands each line to the callback."""
-
-    def __init__(self, path: Path, callback: MetricsCallback | None) -> None:
-        self.file = path.open("a", encoding="utf-8")
-        self.callback = callback
-
-    def write(self, line: dict[str, Any]) -> None:
-        self.file.write(json.dumps(line) + "\n")
-        self.file.flush()
-        if self.callback is not None:
-            self.callback(line)
-
-    def close(self) -> None:
-        self.file.close()
-
-
-def _save_training(path: Path, learner: Learner, meta: dict[str, Any]) -> None:
-    """checkpoint.pt in the ``hexsandbox.core.checkpoint`` envelope: the networks as ``state_dict``,
-    the run's counters as ``meta``, optimiser and RNG states beside them. Written atomically."""
-    state = learner.state_dict()
-    payload = {
-        "format": f"hexsandbox.{TRAIN_KIND}",
-        "version": 1,
-        "state_dict": state["networks"],
-        "meta": meta,
-        "optimizers": state["optimizers"],
-        "counters": state["counters"],
-        "rng": state["rng"],
-    }
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(payload, tmp)
-    os.replace(tmp, path)
-
-
-TRAIN_META = ("config", "reward", "seed", "leg_controller", "density", "max_steps", "episodes", "env_steps",
-              "wall_s", "best_mean_return", "recent_returns")  # fmt: skip
-
-
-def _load_training(path: str | os.PathLike) -> dict[str, Any]:
-    ckpt = load_checkpoint(path, TRAIN_KIND)
-    missing = [k for k in ("optimizers", "counters", "rng") if k not in ckpt]
-    missing += [f"meta.{k}" for k in TRAIN_META if k not in ckpt["meta"]]
-    if missing:
-        raise CheckpointError(f"{path}: training checkpoint lacks {missing}")
-    return ckpt
-
-
 @dataclass(frozen=True)
-class _Settings:
+class RunSettings:
     """One session's settings: the caller's, with defaults filled in or taken from the checkpoint."""
 
     config: TrainConfig
@@ -197,17 +163,18 @@ def _settings(
     max_steps: int | None,
     resume: str | os.PathLike | None,
     ckpt: dict[str, Any] | None,
-) -> _Settings:
+) -> RunSettings:
     if ckpt is None:
         if config is None:
             raise ValueError("config is required for a fresh run")
         reward, seed = reward or "paper", 0 if seed is None else seed
         out = out if out is not None else default_out(config.name, reward, seed)
-        settings = _Settings(config, reward, seed, Path(out), leg_controller or "learned", density, max_steps)
+        leg_controller = leg_controller or "learned"
+        settings = RunSettings(config, reward, seed, Path(out), leg_controller, density, max_steps)
     else:
         meta = ckpt["meta"]
         config, reward = _resolve_resume(ckpt, config, reward, str(resume))
-        settings = _Settings(
+        settings = RunSettings(
             config,
             reward,
             meta["seed"] if seed is None else seed,
@@ -246,48 +213,202 @@ def _resolve_resume(
     return saved, ckpt["meta"]["reward"]
 
 
-class _EpisodeStats:
-    """Running sums of the N worlds' current episodes and a window of the last finished ones."""
+class Trainer:
+    """The off-policy loop of one session: the learner acts in N worlds with its exploration (and,
+    with ``teacher.label_every``, the teacher labels the states, acting itself in a share
+    ``teacher.mix`` of them: DAgger); the transitions go to the replay memory; each earns
+    ``updates_per_transition`` updates once the memory holds enough, on batches mixed with the
+    demonstrations if the config collects any. The callbacks write everything else. Its attributes
+    are what :class:`hexsandbox.learning.callbacks.TrainingLoop` lists; ``resumed`` is the meta of
+    the checkpoint it continues (the run's counters), ``pretrain`` whether to update on the
+    demonstrations alone before the first step."""
 
-    def __init__(self, n: int, window: int, recent_returns: list[float]) -> None:
-        self.sums = {key: np.zeros(n) for key in ("return", "return_paper", "return_deeploco")}
-        self.returns: deque[float] = deque(recent_returns, maxlen=window)  # training return
-        self.targets: deque[int] = deque(maxlen=window)
-        self.clashes: deque[bool] = deque(maxlen=window)
+    def __init__(
+        self,
+        settings: RunSettings,
+        learner: HLCLearner,
+        env: HexapodNavVectorEnv,
+        env_seed: int,
+        log: RunLog,
+        run_info: dict[str, Any],
+        resumed: dict[str, Any] | None = None,
+        pretrain: bool = True,
+    ) -> None:
+        c = self.config = settings.config
+        self.settings, self.learner, self.env, self.env_seed = settings, learner, env, env_seed
+        self.log, self.run_info, self.out, self.pretrain = log, run_info, settings.out, pretrain
+        self.buffer = ReplayBuffer(c.algo.buffer_size, OBS_SIZE, ACT_SIZE)
+        self.demos: ReplayBuffer | None = None  # not saved in checkpoints (like the memory): collected anew
+        meta = resumed or {}
+        self.episodes: int = meta.get("episodes", 0)
+        self.env_steps: int = meta.get("env_steps", 0)
+        self.wall_before: float = meta.get("wall_s", 0.0)
+        self.best_mean: float | None = meta.get("best_mean_return")
+        self.best_score: float | None = meta.get("best_eval_score")  # success rate minus clash rate
+        self.stats = EpisodeStats(c.runner.num_envs, c.runner.best_window, meta.get("recent_returns", []))
+        self.update_from = max(c.algo.batch_size, c.algo.learning_starts)
+        self.vector_steps, self.credit = 0, 0.0  # credit: gradient updates earned and not yet done
+        self.stopped = ""
+        self.budget: tuple[int | None, float | None] = (None, None)
+        self.callbacks = CallbackList([])
+        self.t0 = time.monotonic()
 
-    def add(self, reward: np.ndarray, info: dict[str, Any]) -> None:
-        """Accumulate one vector step: training rewards ``(N,)`` and the info's reward terms."""
-        self.sums["return"] += reward
-        self.sums["return_paper"] += info["reward_terms"]["paper"]
-        self.sums["return_deeploco"] += info["reward_terms"]["deeploco"]
+    @property
+    def learning(self) -> bool:
+        """Whether the memory holds enough transitions for updates."""
+        return len(self.buffer) >= self.update_from
 
-    def finish(self, i: int, terminated: bool, info: dict[str, Any]) -> dict[str, Any]:
-        """Close world i's episode; its metrics line fields."""
-        line: dict[str, Any] = {key: float(total[i]) for key, total in self.sums.items()}
-        line["targets_reached"] = int(info["targets_reached"][i])
-        line["clash"] = info["event"][i] if terminated else None
-        line["steps"] = int(info["steps"][i])
-        for total in self.sums.values():
-            total[i] = 0.0
-        self.returns.append(line["return"])
-        self.targets.append(line["targets_reached"])
-        self.clashes.append(line["clash"] is not None)
-        return line
+    def wall_s(self) -> float:
+        """Wall-clock seconds of the run, all sessions."""
+        return self.wall_before + time.monotonic() - self.t0
 
-    def window_mean(self) -> float | None:
-        """Mean training return over the window, once it is full."""
-        full = len(self.returns) == self.returns.maxlen
-        return float(np.mean(self.returns)) if full else None
+    def budget_used(self) -> float:
+        """The share of this session's budget used so far: the larger of minutes and episodes."""
+        episodes, minutes = self.budget
+        used = 0.0 if minutes is None else (time.monotonic() - self.t0) / (60.0 * minutes)
+        return max(used, 0.0 if episodes is None else self.episodes / episodes)
 
-    def summary(self) -> dict[str, str]:
-        """Progress-bar fields: return of the last 20 episodes, targets and clash rate of the window."""
-        if not self.returns:
-            return {}
-        return {
-            "ret": f"{np.mean(list(self.returns)[-20:]):.2f}",
-            "tgt": f"{np.mean(self.targets):.2f}" if self.targets else "-",
-            "clash": f"{np.mean(self.clashes):.2f}" if self.clashes else "-",
-        }
+    def learn(self, episodes: int | None, minutes: float | None, callbacks: Sequence[Callback] = ()) -> str:
+        """Run the session until the run has ``episodes`` episodes or this session ``minutes``
+        minutes, a callback stops it or a signal does; returns why it stopped (``stopped``)."""
+        self.budget, self.callbacks = (episodes, minutes), CallbackList(callbacks)
+        self._demonstrations()
+        self.callbacks.on_training_start(self)
+        c = self.config
+        teacher = load_policy(c.teacher.name) if c.teacher.label_every > 0 else None
+        obs, _ = self.env.reset(seed=self.env_seed)
+        try:
+            with _StopOnSignal() as stop:
+                while not self.stopped:
+                    obs = self._step(obs, teacher)
+                    self._update()
+                    going = self.callbacks.on_step(self)
+                    self.stopped = self._stop_reason(stop.requested, going)
+        finally:
+            self.env.close()
+        self.callbacks.on_training_end(self)
+        return self.stopped
+
+    def _demonstrations(self) -> None:
+        """The teacher's demonstrations, if the config asks for them, and the updates on them alone."""
+        c, s, t = self.config, self.settings, self.config.teacher
+        if t.demo_transitions <= 0:
+            return
+        start = time.monotonic()
+        self.demos, summary = collect_demonstrations(
+            t.name, t.demo_transitions, c.runner.num_envs, t.demo_noise, self.env_seed + 1, s.reward,
+            s.leg_controller, s.density, s.max_steps, maps=c.runner.maps
+        )  # fmt: skip
+        self.log.write({"type": "demos", **summary, "wall_s": time.monotonic() - start})
+        if self.pretrain:
+            for _ in range(t.pretrain_updates):
+                self.learner.update(self.demos.sample(c.algo.batch_size, self.learner.rng))
+            self.log.write({"type": "pretrain", "updates": t.pretrain_updates, "wall_s": self.wall_s()})
+
+    def _step(self, obs: np.ndarray, teacher: Any) -> np.ndarray:
+        """One vector step from ``obs`` ``(N, obs_size)``: act, store, close the finished episodes;
+        the next observations."""
+        c, n = self.config, self.config.runner.num_envs
+        action = self.learner.act(obs, explore=True)
+        labels = None
+        if teacher is not None and self.vector_steps % c.teacher.label_every == 0:
+            labels = teacher.act(obs, self.env.state)
+            if c.teacher.mix > 0.0:  # DAgger's beta: the teacher acts in these worlds
+                led = self.learner.rng.random(n) < c.teacher.mix
+                action = np.where(led[:, None], labels, action).astype(np.float32)
+        next_obs, rew, terminated, truncated, info = self.env.step(action)
+        self.buffer.add(obs, action, rew, info["final_obs"], terminated, teacher=labels)
+        self.vector_steps += 1
+        self.env_steps += n
+        self.stats.add(rew, info)
+        done = terminated | truncated
+        for i in np.flatnonzero(done):
+            self.episodes += 1
+            line = self.stats.finish(i, bool(terminated[i]), info)
+            self.callbacks.on_episode_end(self, {"type": "episode", "episode": self.episodes,
+                                                 "env_steps": self.env_steps, "wall_s": self.wall_s(),
+                                                 **line, "world": int(i)})  # fmt: skip
+        if done.any():
+            self.learner.reset_exploration(done)
+            mean = self.stats.window_mean()
+            if mean is not None and (self.best_mean is None or mean > self.best_mean):
+                self.best_mean = mean
+                self.callbacks.on_new_best_return(self)
+        return next_obs
+
+    def _update(self) -> None:
+        """The step's earned gradient updates (none, and no credit kept, before learning starts)."""
+        a = self.config.algo
+        self.credit += self.config.runner.num_envs * a.updates_per_transition
+        if not self.learning:
+            self.credit = 0.0
+            return
+        self.learner.decay_lr(self.budget_used())
+        while self.credit >= 1.0:
+            self.callbacks.on_update(self, self.learner.update(self._batch()))
+            self.credit -= 1.0
+
+    def _batch(self) -> ReplaySample:
+        a = self.config.algo
+        if self.demos is None:
+            return self.buffer.sample(a.batch_size, self.learner.rng)
+        return mixed_sample(self.buffer, self.demos, a.batch_size, self.config.teacher.demo_fraction,
+                            self.learner.rng)  # fmt: skip
+
+    def _stop_reason(self, interrupted: bool, going: bool) -> str:
+        episodes, minutes = self.budget
+        if interrupted:
+            return "interrupted"
+        if not going:
+            return "callback"
+        if episodes is not None and self.episodes >= episodes:
+            return "episodes"
+        if minutes is not None and time.monotonic() - self.t0 >= 60.0 * minutes:
+            return "minutes"
+        return ""
+
+
+def _trainer(
+    s: RunSettings,
+    ckpt: dict[str, Any] | None,
+    resume: str | os.PathLike | None,
+    init_from: str | os.PathLike | None,
+    maps: list[str | os.PathLike] | None,
+    given: list[Map] | None,
+    map_fraction: float,
+    on_metrics: MetricsCallback | None,
+) -> Trainer:
+    """The session's learner (fresh, resumed or started from a policy), worlds and run log (its
+    ``start`` line written, config.json beside it), as a :class:`Trainer`."""
+    c, n = s.config, s.config.runner.num_envs
+    learner = LEARNERS[c.algo.method](c, seed=s.seed)
+    if ckpt is not None:
+        learner.load_state_dict(
+            {"networks": ckpt["state_dict"], **{k: ckpt[k] for k in ("optimizers", "counters", "rng")}}
+        )
+    elif init_from is not None:
+        init_from_policy(learner, init_from, c)
+    episodes = 0 if ckpt is None else ckpt["meta"]["episodes"]
+    # A resumed session draws other maps than the first one did.
+    env_seed = int(np.random.SeedSequence([s.seed, episodes]).generate_state(1)[0])
+    density = EnvConfig().density if s.density is None else s.density
+    train_maps = c.runner.maps if given is None else map_cycle(given, map_fraction, env_seed, density)
+    env = HexapodNavVectorEnv(n, maps=train_maps, reward=s.reward, leg_controller=s.leg_controller,
+                              density=s.density, max_steps=s.max_steps, seed=env_seed)  # fmt: skip
+    run_info = {"config": c.to_dict(), "reward": s.reward, "seed": s.seed, "leg_controller": s.leg_controller,
+                "density": env.core.config.density, "max_steps": env.core.config.max_steps,
+                "init_from": None if init_from is None else str(init_from),
+                "maps": None if maps is None else [str(m) for m in maps],
+                "map_fraction": None if maps is None else map_fraction}  # fmt: skip
+    (s.out / "config.json").write_text(json.dumps(run_info, indent=2) + "\n")
+    log = RunLog(s.out, on_metrics)
+    log.write({"type": "start", **run_info, "num_envs": n, "episodes": episodes,
+               "env_steps": 0 if ckpt is None else ckpt["meta"]["env_steps"],
+               "resumed_from": None if resume is None else str(resume), "time": now_iso(),
+               "command": command_line(), "git_commit": git_commit()})  # fmt: skip
+    resumed = None if ckpt is None else ckpt["meta"]
+    pretrain = ckpt is None and init_from is None  # a policy started from has learned from them already
+    return Trainer(s, learner, env, env_seed, log, run_info, resumed, pretrain)
 
 
 def train(
@@ -307,6 +428,7 @@ def train(
     init_from: str | os.PathLike | None = None,
     maps: list[str | os.PathLike] | None = None,
     map_fraction: float = 1.0,
+    callbacks: Sequence[Callback] = (),
 ) -> TrainResult:
     """Train (or resume training) an HLC; see the module docstring for what is written.
 
@@ -333,7 +455,47 @@ def train(
             than the policy it started from, and the first ``eval`` line is the "before".
         maps: map files to train on for a share ``map_fraction`` of the episodes (random maps for
             the rest); with validation, these maps are the validation set.
+        callbacks: more :class:`hexsandbox.learning.callbacks.Callback` s, called after the run's own
+            (metrics, progress bar, validation, checkpoints).
     """
+    _check_arguments(episodes, minutes, threads, init_from, resume, maps, map_fraction)
+    given = load_maps(maps) if maps is not None else None
+    ckpt = load_training(resume) if resume is not None else None
+    s = _settings(config, reward, seed, out, leg_controller, density, max_steps, resume, ckpt)
+    c = s.config
+    if c.name in CONTINUING and init_from is None and ckpt is None:
+        raise ValueError(
+            f"config {c.name!r} continues a trained policy: give --init-from POLICY "
+            "(e.g. the best.pt of a --config cells run) or --resume a run of it"
+        )
+    set_threads(threads)  # torch's and numpy's products' (hexsandbox.core.threads)
+    s.out.mkdir(parents=True, exist_ok=True)
+    trainer = _trainer(s, ckpt, resume, init_from, maps, given, map_fraction, on_metrics)
+    logger = MetricsLogger(c.runner.log_every_s)
+    run_callbacks: list[Callback] = [logger, ProgressBar(episodes, logger, progress)]
+    validating = c.validation.eval_every_s > 0
+    if validating:
+        validation = validation_maps(c.validation.eval_episodes) if given is None else given
+        v = c.validation
+        before = init_from is not None and ckpt is None  # the policy it starts from: the "before"
+        run_callbacks.append(Validator(validation, v.eval_episodes, v.eval_every_s, s.leg_controller, before))
+    run_callbacks.append(Checkpointer(c.runner.checkpoint_every_s, best_by_return=not validating))
+    try:
+        stopped = trainer.learn(episodes, minutes, [*run_callbacks, *callbacks])
+    finally:
+        trainer.log.close()
+    return TrainResult(s.out, trainer.episodes, trainer.env_steps, stopped, trainer.best_mean)
+
+
+def _check_arguments(
+    episodes: int | None,
+    minutes: float | None,
+    threads: int,
+    init_from: str | os.PathLike | None,
+    resume: str | os.PathLike | None,
+    maps: list[str | os.PathLike] | None,
+    map_fraction: float,
+) -> None:
     if episodes is None and minutes is None:
         raise ValueError("give a budget: episodes and/or minutes")
     if episodes is not None and episodes < 1:
@@ -346,207 +508,6 @@ def train(
         raise ValueError("give either --init-from (a new run from a policy) or --resume, not both")
     if maps is None and map_fraction != 1.0:
         raise ValueError("--map-fraction needs --maps")
-    given = load_maps(maps) if maps is not None else None
-    ckpt = _load_training(resume) if resume is not None else None
-    s = _settings(config, reward, seed, out, leg_controller, density, max_steps, resume, ckpt)
-    c, n = s.config, s.config.runner.num_envs
-    if c.name in CONTINUING and init_from is None and ckpt is None:
-        raise ValueError(
-            f"config {c.name!r} continues a trained policy: give --init-from POLICY "
-            "(e.g. the best.pt of a --config cells run) or --resume a run of it"
-        )
-    set_threads(threads)  # torch's and numpy's products' (hexsandbox.core.threads)
-    s.out.mkdir(parents=True, exist_ok=True)
-
-    learner = Learner(c, seed=s.seed) if c.algo.method == "ddpg" else CloneLearner(c, seed=s.seed)
-    episode, env_steps, wall_before, best_mean, recent = 0, 0, 0.0, None, []
-    best_score: float | None = None  # the best validation's success rate minus clash rate
-    if ckpt is not None:
-        learner.load_state_dict(
-            {"networks": ckpt["state_dict"], **{k: ckpt[k] for k in ("optimizers", "counters", "rng")}}
-        )
-        meta = ckpt["meta"]
-        episode, env_steps, wall_before = meta["episodes"], meta["env_steps"], meta["wall_s"]
-        best_mean, recent = meta["best_mean_return"], meta["recent_returns"]
-        best_score = meta.get("best_eval_score")
-    elif init_from is not None:
-        init_from_policy(learner, init_from, c)
-    stats = _EpisodeStats(n, c.runner.best_window, recent)
-    # A resumed session draws other maps than the first one did.
-    env_seed = int(np.random.SeedSequence([s.seed, episode]).generate_state(1)[0])
-    density = EnvConfig().density if s.density is None else s.density
-    train_maps = c.runner.maps if given is None else map_cycle(given, map_fraction, env_seed, density)
-    env = HexapodNavVectorEnv(n, maps=train_maps, reward=s.reward, leg_controller=s.leg_controller,
-                              density=s.density, max_steps=s.max_steps, seed=env_seed)  # fmt: skip
-    run_info = {"config": c.to_dict(), "reward": s.reward, "seed": s.seed, "leg_controller": s.leg_controller,
-                "density": env.core.config.density, "max_steps": env.core.config.max_steps,
-                "init_from": None if init_from is None else str(init_from),
-                "maps": None if maps is None else [str(m) for m in maps],
-                "map_fraction": None if maps is None else map_fraction}  # fmt: skip
-    (s.out / "config.json").write_text(json.dumps(run_info, indent=2) + "\n")
-    buffer = ReplayBuffer(c.algo.buffer_size, OBS_SIZE, ACT_SIZE)
-    log = _MetricsLog(s.out / "metrics.jsonl", on_metrics)
-    log.write({"type": "start", **run_info, "num_envs": n, "episodes": episode, "env_steps": env_steps,
-               "resumed_from": None if resume is None else str(resume), "time": _now(),
-               "command": command_line(), "git_commit": git_commit()})  # fmt: skip
-    t0 = time.monotonic()
-
-    def budget_used() -> float:
-        """The share of this session's budget used so far: the larger of minutes and episodes."""
-        used = 0.0 if minutes is None else (time.monotonic() - t0) / (60.0 * minutes)
-        return max(used, 0.0 if episodes is None else episode / episodes)
-
-    def wall_s() -> float:
-        return wall_before + time.monotonic() - t0
-
-    def save_policy_as(name: str, mean_return: float | None, **extra: float) -> None:
-        run = {**run_info, "config": c.name, "episodes": episode, "env_steps": env_steps,
-               "mean_return": mean_return, "saved": _now(), **extra}  # fmt: skip
-        correction = None if learner.correction is None else learner.correction.config
-        save_policy(s.out / name, learner.actor, c.policy.hidden, c.name, s.reward, run, correction)
-
-    def save_state() -> None:
-        meta = {**run_info, "episodes": episode, "env_steps": env_steps, "wall_s": wall_s(),
-                "best_mean_return": best_mean, "recent_returns": list(stats.returns),
-                "best_eval_score": best_score}  # fmt: skip
-        _save_training(s.out / "checkpoint.pt", learner, meta)
-
-    demos = None
-    if c.teacher.demo_transitions > 0:  # not saved in checkpoints (like the replay memory): collected anew
-        t_demo = time.monotonic()
-        t = c.teacher
-        demos, summary = collect_demonstrations(t.name, t.demo_transitions, n, t.demo_noise,
-                                                env_seed + 1, s.reward, s.leg_controller, s.density,
-                                                s.max_steps, maps=c.runner.maps)  # fmt: skip
-        log.write({"type": "demos", **summary, "wall_s": time.monotonic() - t_demo})
-        if ckpt is None and init_from is None:
-            for _ in range(c.teacher.pretrain_updates):
-                learner.update(demos.sample(c.algo.batch_size, learner.rng))
-            log.write({"type": "pretrain", "updates": c.teacher.pretrain_updates, "wall_s": wall_s()})
-
-    def batch() -> ReplaySample:
-        if demos is None:
-            return buffer.sample(c.algo.batch_size, learner.rng)
-        return mixed_sample(buffer, demos, c.algo.batch_size, c.teacher.demo_fraction, learner.rng)
-
-    validation = None
-    if c.validation.eval_every_s > 0:
-        validation = validation_maps(c.validation.eval_episodes) if given is None else given
-
-    def validate() -> None:
-        nonlocal best_score
-        t_eval = time.monotonic()
-        policy = LearnedPolicy(copy.deepcopy(learner.actor), "validation", c.name, s.reward, {})
-        if learner.correction is not None:
-            policy = SafePolicy(policy, learner.correction)
-        episodes_ = max(c.validation.eval_episodes, len(validation))
-        m = evaluate(policy, validation, episodes_, leg_controller=s.leg_controller).metrics()
-        score = m["success_rate"] - m["clash_rate"]
-        log.write({"type": "eval", "env_steps": env_steps, "train_episodes": episode, "wall_s": wall_s(),
-                   **m, "score": score, "eval_s": time.monotonic() - t_eval})  # fmt: skip
-        if best_score is None or score > best_score:
-            best_score = score
-            save_policy_as("best.pt", stats.window_mean(), validation_score=score)
-
-    if validation is not None and init_from is not None and ckpt is None:
-        validate()  # the policy it starts from: the "before", and best.pt until beaten
-    teacher = load_policy(c.teacher.name) if c.teacher.label_every > 0 else None
-    obs, _ = env.reset(seed=env_seed)
-    vector_steps = 0
-    update_from = max(c.algo.batch_size, c.algo.learning_starts)
-    credit = 0.0  # gradient updates earned and not yet done
-    losses: dict[str, list[float]] = {}
-    last_log = last_ckpt = last_bar = last_eval = time.monotonic()
-    steps_at_log, sps = env_steps, 0.0
-    stopped = ""
-    bar = tqdm(total=episodes, initial=episode, unit="ep", disable=not progress, dynamic_ncols=True)
-    try:
-        with _StopOnSignal() as stop:
-            while not stopped:
-                action = learner.act(obs, explore=True)
-                labels = None
-                if teacher is not None and vector_steps % c.teacher.label_every == 0:
-                    labels = teacher.act(obs, env.state)
-                    if c.teacher.mix > 0.0:  # DAgger's beta: the teacher acts in these worlds
-                        led = learner.rng.random(n) < c.teacher.mix
-                        action = np.where(led[:, None], labels, action).astype(np.float32)
-                next_obs, rew, terminated, truncated, info = env.step(action)
-                buffer.add(obs, action, rew, info["final_obs"], terminated, teacher=labels)
-                vector_steps += 1
-                obs = next_obs
-                env_steps += n
-                stats.add(rew, info)
-                done = terminated | truncated
-                for i in np.flatnonzero(done):
-                    episode += 1
-                    line = stats.finish(i, bool(terminated[i]), info)
-                    log.write({"type": "episode", "episode": episode, "env_steps": env_steps,
-                               "wall_s": wall_s(), **line, "world": int(i)})  # fmt: skip
-                    bar.update(1)
-                if done.any():
-                    learner.reset_exploration(done)
-                    mean = stats.window_mean()
-                    if mean is not None and (best_mean is None or mean > best_mean):
-                        best_mean = mean
-                        if validation is None:
-                            save_policy_as("best.pt", best_mean)
-
-                credit += n * c.algo.updates_per_transition
-                if len(buffer) >= update_from:
-                    if c.algo.actor_lr_final >= 0.0:
-                        learner.decay_lr(budget_used())
-                    while credit >= 1.0:
-                        for key, value in learner.update(batch()).items():
-                            losses.setdefault(key, []).append(value)
-                        credit -= 1.0
-                else:
-                    credit = 0.0
-
-                now = time.monotonic()
-                if now - last_log >= c.runner.log_every_s:
-                    sps = (env_steps - steps_at_log) / (now - last_log)
-                    log.write({"type": "train", "env_steps": env_steps, "episodes": episode, "sps": sps,
-                               "wall_s": wall_s(), "updates": learner.updates, "buffer": len(buffer),
-                               "taught": float(buffer.taught[: len(buffer)].mean()),
-                               "actor_lr": learner.actor_opt.param_groups[0]["lr"],
-                               **{k: float(np.mean(v)) for k, v in losses.items()}})  # fmt: skip
-                    losses.clear()
-                    last_log, steps_at_log = now, env_steps
-                if now - last_bar >= 1.0:
-                    bar.set_postfix(**stats.summary(), sps=f"{sps:.0f}")
-                    last_bar = now
-                learning = len(buffer) >= update_from
-                if validation is not None and learning and now - last_eval >= c.validation.eval_every_s:
-                    validate()
-                    last_eval = time.monotonic()
-                if now - last_ckpt >= c.runner.checkpoint_every_s:
-                    save_state()
-                    last_ckpt = now
-
-                if stop.requested:
-                    stopped = "interrupted"
-                elif episodes is not None and episode >= episodes:
-                    stopped = "episodes"
-                elif minutes is not None and now - t0 >= 60.0 * minutes:
-                    stopped = "minutes"
-    finally:
-        bar.close()
-        env.close()
-    save_state()
-    final_mean = float(np.mean(stats.returns)) if stats.returns else None
-    save_policy_as("final.pt", final_mean)
-    if validation is not None and stopped != "interrupted":
-        validate()  # the final policy competes for best.pt too
-    if (best_score if validation is not None else best_mean) is None:
-        save_policy_as("best.pt", final_mean)  # nothing to choose from: the final policy
-    log.write({"type": "end", "stopped": stopped, "episodes": episode, "env_steps": env_steps,
-               "wall_s": wall_s(), "best_mean_return": best_mean})  # fmt: skip
-    log.close()
-    return TrainResult(s.out, episode, env_steps, stopped, best_mean)
-
-
-def _now() -> str:
-    return datetime.now().isoformat(timespec="seconds")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -646,7 +607,7 @@ def run(args: argparse.Namespace) -> int:
         if args.teacher is not None:
             items.append(f"teacher={args.teacher}")
         if config is None and items:
-            saved = TrainConfig.from_dict(_load_training(args.resume)["meta"]["config"])
+            saved = TrainConfig.from_dict(load_training(args.resume)["meta"]["config"])
             if [item.partition("=")[0].strip() for item in items] != ["num_envs"]:
                 raise ValueError("a resumed run keeps its config: only --num-envs may change")
             config = saved
