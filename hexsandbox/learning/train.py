@@ -55,6 +55,7 @@ from typing import Any
 
 import numpy as np
 
+from hexsandbox.controllers.base import Policy
 from hexsandbox.controllers.leg import LEG_CONTROLLERS
 from hexsandbox.controllers.policies import load_policy
 from hexsandbox.core.checkpoint import CheckpointError
@@ -305,7 +306,7 @@ class Trainer:
                 self.learner.update(self.demos.sample(c.algo.batch_size, self.learner.rng))
             self.log.write({"type": "pretrain", "updates": t.pretrain_updates, "wall_s": self.wall_s()})
 
-    def _step(self, obs: np.ndarray, teacher: Any) -> np.ndarray:
+    def _step(self, obs: np.ndarray, teacher: Policy | None) -> np.ndarray:
         """One vector step from ``obs`` ``(N, obs_size)``: act, store, close the finished episodes;
         the next observations."""
         c, n = self.config, self.config.runner.num_envs
@@ -349,6 +350,7 @@ class Trainer:
             self.credit -= 1.0
 
     def _batch(self) -> ReplaySample:
+        """A batch of the memory, with the demonstrations' share if there are any."""
         a = self.config.algo
         if self.demos is None:
             return self.buffer.sample(a.batch_size, self.learner.rng)
@@ -356,6 +358,7 @@ class Trainer:
                             self.learner.rng)  # fmt: skip
 
     def _stop_reason(self, interrupted: bool, going: bool) -> str:
+        """Why the session stops after this step ("" if it goes on): a signal, a callback, a budget."""
         episodes, minutes = self.budget
         if interrupted:
             return "interrupted"
@@ -496,6 +499,7 @@ def _check_arguments(
     maps: list[str | os.PathLike] | None,
     map_fraction: float,
 ) -> None:
+    """Refuse a session without a budget or with arguments that contradict each other."""
     if episodes is None and minutes is None:
         raise ValueError("give a budget: episodes and/or minutes")
     if episodes is not None and episodes < 1:
