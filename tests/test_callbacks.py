@@ -3,13 +3,16 @@ metrics.jsonl, a callback that stops a session, and the order in which a callbac
 
 from __future__ import annotations
 
+import itertools
 import json
 from pathlib import Path
 from typing import Any
 
 import pytest
+import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
+from hexsandbox.core.maps import builtin_map, save_map
 from hexsandbox.learning.callbacks import Callback, CallbackList, TrainingLoop
 from hexsandbox.learning.config import CONFIGS
 from hexsandbox.learning.train import train
@@ -95,3 +98,38 @@ def test_callback_list_asks_every_callback_and_ends_in_reverse() -> None:
     assert both.on_step(loop) is False
     both.on_training_end(loop)
     assert calls == ["step a", "step b", "end b", "end a"]
+
+
+def test_a_step_budget_reproduces_the_run(tmp_path: Path) -> None:
+    runs = []
+    for name in ("a", "b"):
+        out = tmp_path / name
+        result = train(QUICK, "paper", seed=3, out=out, steps=40, leg_controller="exact", max_steps=8,
+                       progress=False)  # fmt: skip
+        assert result.stopped == "steps"
+        assert 40 <= result.env_steps < 40 + QUICK.runner.num_envs
+        runs.append(torch.load(out / "final.pt", weights_only=True))
+    a, b = runs
+    tensors = [k for k, v in a["state_dict"].items() if isinstance(v, torch.Tensor)]
+    assert tensors
+    assert all(torch.equal(a["state_dict"][k], b["state_dict"][k]) for k in tensors)
+
+
+def test_validation_every_so_many_env_steps(tmp_path: Path) -> None:
+    config = QUICK.with_fields(eval_every_steps=20, eval_episodes=1)
+    maps_dir = tmp_path / "maps"
+    maps_dir.mkdir()
+    save_map(builtin_map("demo"), maps_dir / "demo.json")
+    train(config, "paper", seed=1, out=tmp_path / "run", steps=70, leg_controller="exact", max_steps=8,
+          progress=False, maps=[maps_dir / "demo.json"])  # fmt: skip
+    evals = [line["env_steps"] for line in read_lines(tmp_path / "run") if line["type"] == "eval"]
+    periodic = evals[:-1]  # the last one is the session's end
+    assert len(periodic) >= 2
+    assert all(later - earlier >= 20 for earlier, later in itertools.pairwise(periodic))
+
+
+def test_a_budget_is_required_and_positive(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="give a budget"):
+        train(QUICK, "paper", seed=0, out=tmp_path, leg_controller="exact", progress=False)
+    with pytest.raises(ValueError, match="steps must be >= 1"):
+        train(QUICK, "paper", seed=0, out=tmp_path, steps=0, leg_controller="exact", progress=False)

@@ -41,6 +41,7 @@ def test_every_option_reaches_train(tmp_path: Path) -> None:
         overrides=["actor_lr=1e-3", "hidden=32,32"],
         minutes=2.5,
         episodes=40,
+        steps=5000,
     )
     args = _parse(argv[1:])
     assert {k: args[k] for k in ("config", "reward", "seed", "density", "leg_controller", "max_steps")} == {
@@ -53,7 +54,8 @@ def test_every_option_reaches_train(tmp_path: Path) -> None:
     }
     assert args["init_from"] == "policies/hlc.pt" and args["maps"] == [str(tmp_path / "a.json"), "b.json"]
     assert args["map_fraction"] == 0.5 and args["set"] == ["actor_lr=1e-3", "hidden=32,32"]
-    assert (args["minutes"], args["episodes"], args["out"]) == (2.5, 40, str(tmp_path / "run"))
+    assert (args["minutes"], args["episodes"], args["steps"]) == (2.5, 40, 5000)
+    assert args["out"] == str(tmp_path / "run")
 
 
 def test_a_sandbox_run_is_this_python_s_trainer(tmp_path: Path) -> None:

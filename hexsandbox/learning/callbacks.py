@@ -30,6 +30,7 @@ import os
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
 from typing import Any, Protocol
@@ -52,6 +53,17 @@ TRAIN_KIND = "hlc-train"  # checkpoint.pt format tag: hexsandbox.hlc-train, vers
 TRAIN_META = ("config", "reward", "seed", "leg_controller", "density", "max_steps", "episodes", "env_steps",
               "wall_s", "best_mean_return", "recent_returns")  # fmt: skip
 MetricsCallback = Callable[[dict[str, Any]], None]
+
+
+@dataclass(frozen=True)
+class Budget:
+    """When a session stops: at the first of its limits that the run reaches (None: no limit).
+    Episodes and env steps count the whole run, earlier sessions included, so a seed and a step or
+    episode budget reproduce a run on any machine; minutes count this session's wall clock."""
+
+    episodes: int | None = None  # finished episodes of the run
+    steps: int | None = None  # env steps of the run, all worlds together
+    minutes: float | None = None  # [min] this session's wall clock
 
 
 def now_iso() -> str:
@@ -159,6 +171,7 @@ class TrainingLoop(Protocol):
     env_steps: int  # transitions collected, all sessions
     best_mean: float | None  # the best window mean of the training return (None: no window filled)
     best_score: float | None  # the best validation score (None: no validation yet)
+    budget: Budget  # this session's
     stopped: str  # why the session stopped; "" while it runs
 
     @property
@@ -267,21 +280,31 @@ class MetricsLogger(Callback):
 
 
 class ProgressBar(Callback):
-    """A tqdm bar of the run's episodes (stderr; towards ``episodes`` if given), showing every
-    second the recent return, targets and clash rate, and the logger's steps/s."""
+    """A tqdm bar (stderr) of the run's env steps towards the budget's ``steps`` if it has them,
+    else of its episodes (towards ``episodes`` if given), showing every second the recent return,
+    targets and clash rate, and the logger's steps/s."""
 
-    def __init__(self, episodes: int | None, logger: MetricsLogger, enabled: bool = True) -> None:
-        self.total, self.logger, self.enabled = episodes, logger, enabled
+    def __init__(self, budget: Budget, logger: MetricsLogger, enabled: bool = True) -> None:
+        self.budget, self.logger, self.enabled = budget, logger, enabled
+        self.by_steps = budget.steps is not None and budget.episodes is None
 
     def on_training_start(self, loop: TrainingLoop) -> None:
-        self.bar = tqdm(total=self.total, initial=loop.episodes, unit="ep", disable=not self.enabled,
-                        dynamic_ncols=True)  # fmt: skip
+        total, done = (
+            (self.budget.steps, loop.env_steps) if self.by_steps else (self.budget.episodes, loop.episodes)
+        )
+        self.bar = tqdm(total=total, initial=done, unit="step" if self.by_steps else "ep",
+                        disable=not self.enabled, dynamic_ncols=True)  # fmt: skip
         self.last = time.monotonic()
+        self.steps_shown = loop.env_steps
 
     def on_episode_end(self, loop: TrainingLoop, line: dict[str, Any]) -> None:
-        self.bar.update(1)
+        if not self.by_steps:
+            self.bar.update(1)
 
     def on_step(self, loop: TrainingLoop) -> bool:
+        if self.by_steps:
+            self.bar.update(loop.env_steps - self.steps_shown)
+            self.steps_shown = loop.env_steps
         now = time.monotonic()
         if now - self.last >= 1.0:
             self.bar.set_postfix(**loop.stats.summary(), sps=f"{self.logger.sps:.0f}")
@@ -303,28 +326,39 @@ def save_run_policy(loop: TrainingLoop, name: str, mean_return: float | None, **
 
 
 class Validator(Callback):
-    """Every ``every_s`` [s] once the learner updates, and when the session stops (unless
-    interrupted), the noise-free actor runs ``episodes`` episodes on the held-out ``maps`` (at least
+    """Every ``every_s`` [s] (or, with ``every_steps``, every that many env steps: reproducible on
+    any machine) once the learner updates, and when the session stops (unless interrupted), the
+    noise-free actor runs ``episodes`` episodes on the held-out ``maps`` (at least
     one each), logged as an ``eval`` line (the ``hexsandbox eval --json`` keys) with its ``score``,
     success rate minus clash rate. best.pt is the policy of the best score, or the final policy if
     none was validated. With ``before``, also before the first step: the "before" of a run started
     from a policy, and its best.pt until beaten."""
 
     def __init__(
-        self, maps: Sequence[Map], episodes: int, every_s: float, leg_controller: str, before: bool
+        self,
+        maps: Sequence[Map],
+        episodes: int,
+        every_s: float,
+        leg_controller: str,
+        before: bool,
+        every_steps: int = 0,
     ) -> None:
-        self.maps, self.episodes, self.every_s = list(maps), episodes, every_s
+        self.maps, self.episodes, self.every_s, self.every_steps = list(maps), episodes, every_s, every_steps
         self.leg_controller, self.before = leg_controller, before
 
     def on_training_start(self, loop: TrainingLoop) -> None:
         if self.before:
             self.validate(loop)
-        self.last = time.monotonic()
+        self.last, self.last_steps = time.monotonic(), loop.env_steps
 
     def on_step(self, loop: TrainingLoop) -> bool:
-        if loop.learning and time.monotonic() - self.last >= self.every_s:
+        if self.every_steps > 0:
+            due = loop.env_steps - self.last_steps >= self.every_steps
+        else:
+            due = time.monotonic() - self.last >= self.every_s
+        if loop.learning and due:
             self.validate(loop)
-            self.last = time.monotonic()
+            self.last, self.last_steps = time.monotonic(), loop.env_steps
         return True
 
     def on_training_end(self, loop: TrainingLoop) -> None:

@@ -28,6 +28,7 @@ def train_command(
     overrides: Sequence[str] = (),
     minutes: float | None = None,
     episodes: int | None = None,
+    steps: int | None = None,
     resume: str | os.PathLike | None = None,
     program: Sequence[str] = TYPED,
 ) -> list[str]:
@@ -70,4 +71,6 @@ def train_command(
         argv += ["--minutes", f"{minutes:g}"]
     if episodes is not None:
         argv += ["--episodes", str(episodes)]
+    if steps is not None:
+        argv += ["--steps", str(steps)]
     return [*argv, "--out", str(out)]

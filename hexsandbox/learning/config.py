@@ -240,11 +240,15 @@ class ValidationConfig:
     eval_every_s: float = 0.0
     """wall-clock seconds between validations on ``eval_episodes`` held-out maps; with it best.pt is
     the policy of the best validation (success rate minus clash rate). 0: no validation"""
+    eval_every_steps: int = 0
+    """env steps between validations; above 0 it replaces ``eval_every_s`` (and validates even where
+    that is 0), so that a run picks the same best.pt on any machine. 0: validate by ``eval_every_s``"""
     eval_episodes: int = 32
     """episodes of each validation"""
 
     def __post_init__(self) -> None:
         _at_least(self, 0, "eval_every_s")
+        _at_least(self, 0, "eval_every_steps")
         _at_least(self, 1, "eval_episodes")
 
 

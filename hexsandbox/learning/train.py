@@ -16,7 +16,7 @@ A run directory holds:
   settings), ``"episode"`` (one per finished episode: episode, env_steps, wall_s, return (the
   training reward), return_paper, return_deeploco, targets_reached, clash (the ending event or
   null), steps, world), ``"train"`` (every ``log_every_s``: losses, q_mean, steps/s, buffer size)
-  ``"eval"`` (with ``eval_every_s``, see best.pt) and ``"end"`` (why the session stopped);
+  ``"eval"`` (with ``eval_every_s`` or ``eval_every_steps``, see best.pt) and ``"end"`` (why the session stopped);
 - ``events.out.tfevents.*``: the same curves for TensorBoard (``tensorboard --logdir runs/``):
   ``episode/*``, ``train/*``, ``eval/*`` against env steps;
 - ``config.json``: the learner config and the run's settings;
@@ -26,15 +26,18 @@ A run directory holds:
   updating again;
 - ``best.pt``: the policy with the highest mean training return over the last ``best_window``
   finished episodes (noisy training episodes, no separate evaluation: it costs no extra env steps);
-  if the run ends before a full window, the final policy. With ``eval_every_s``, instead the
-  policy of the best validation: every ``eval_every_s`` the noise-free actor runs
+  if the run ends before a full window, the final policy. With validation, instead the policy of
+  the best validation: every ``eval_every_s`` (or ``eval_every_steps``) the noise-free actor runs
   ``eval_episodes`` episodes on held-out suite-like maps (``hexsandbox.evaluation.suite.validation_maps``),
   logged as an ``"eval"`` line (the ``hexsandbox eval --json`` keys), scored by success rate minus
   clash rate;
 - ``final.pt``: the policy when the session stops.
 
-Budgets: ``episodes`` counts all episodes of the run, earlier sessions included (so resuming an
-interrupted run with the same command finishes it); ``minutes`` counts this session's wall clock.
+Budgets (:class:`hexsandbox.learning.callbacks.Budget`, the first reached stops the session):
+``steps`` counts the env steps of the run and ``episodes`` its episodes, earlier sessions included
+(so resuming an interrupted run with the same command finishes it); with a seed they reproduce a
+run on any machine (validate with ``eval_every_steps`` for the same best.pt too). ``minutes``
+counts this session's wall clock, which no other machine repeats.
 SIGINT (Ctrl-C) or SIGTERM stops cleanly after the current step: checkpoint, final policy, exit 0.
 """
 
@@ -68,6 +71,7 @@ from hexsandbox.evaluation.suite import validation_maps
 from hexsandbox.learning.buffer import ReplayBuffer, ReplaySample, mixed_sample
 from hexsandbox.learning.callbacks import (
     TRAIN_KIND,
+    Budget,
     Callback,
     CallbackList,
     Checkpointer,
@@ -250,7 +254,7 @@ class Trainer:
         self.update_from = max(c.algo.batch_size, c.algo.learning_starts)
         self.vector_steps, self.credit = 0, 0.0  # credit: gradient updates earned and not yet done
         self.stopped = ""
-        self.budget: tuple[int | None, float | None] = (None, None)
+        self.budget = Budget()
         self.callbacks = CallbackList([])
         self.t0 = time.monotonic()
 
@@ -264,15 +268,16 @@ class Trainer:
         return self.wall_before + time.monotonic() - self.t0
 
     def budget_used(self) -> float:
-        """The share of this session's budget used so far: the larger of minutes and episodes."""
-        episodes, minutes = self.budget
-        used = 0.0 if minutes is None else (time.monotonic() - self.t0) / (60.0 * minutes)
-        return max(used, 0.0 if episodes is None else self.episodes / episodes)
+        """The share of the budget used so far: the largest of its episodes, env steps and minutes."""
+        b = self.budget
+        used = 0.0 if b.minutes is None else (time.monotonic() - self.t0) / (60.0 * b.minutes)
+        used = max(used, 0.0 if b.steps is None else self.env_steps / b.steps)
+        return max(used, 0.0 if b.episodes is None else self.episodes / b.episodes)
 
-    def learn(self, episodes: int | None, minutes: float | None, callbacks: Sequence[Callback] = ()) -> str:
-        """Run the session until the run has ``episodes`` episodes or this session ``minutes``
-        minutes, a callback stops it or a signal does; returns why it stopped (``stopped``)."""
-        self.budget, self.callbacks = (episodes, minutes), CallbackList(callbacks)
+    def learn(self, budget: Budget, callbacks: Sequence[Callback] = ()) -> str:
+        """Run the session until the run reaches the ``budget`` (the first of its limits), a
+        callback stops it or a signal does; returns why it stopped (``stopped``)."""
+        self.budget, self.callbacks = budget, CallbackList(callbacks)
         self._demonstrations()
         self.callbacks.on_training_start(self)
         c = self.config
@@ -359,14 +364,16 @@ class Trainer:
 
     def _stop_reason(self, interrupted: bool, going: bool) -> str:
         """Why the session stops after this step ("" if it goes on): a signal, a callback, a budget."""
-        episodes, minutes = self.budget
+        b = self.budget
         if interrupted:
             return "interrupted"
         if not going:
             return "callback"
-        if episodes is not None and self.episodes >= episodes:
+        if b.episodes is not None and self.episodes >= b.episodes:
             return "episodes"
-        if minutes is not None and time.monotonic() - self.t0 >= 60.0 * minutes:
+        if b.steps is not None and self.env_steps >= b.steps:
+            return "steps"
+        if b.minutes is not None and time.monotonic() - self.t0 >= 60.0 * b.minutes:
             return "minutes"
         return ""
 
@@ -432,6 +439,7 @@ def train(
     maps: list[str | os.PathLike] | None = None,
     map_fraction: float = 1.0,
     callbacks: Sequence[Callback] = (),
+    steps: int | None = None,
 ) -> TrainResult:
     """Train (or resume training) an HLC; see the module docstring for what is written.
 
@@ -443,6 +451,8 @@ def train(
             checkpoint's directory).
         episodes: stop when the run has this many finished episodes.
         minutes: stop after this many minutes of this session.
+        steps: stop when the run has taken this many env steps (all worlds, all sessions): the budget
+            that reproduces a run on any machine (episodes too; minutes do not).
         resume: a ``checkpoint.pt`` to continue from.
         leg_controller: ``"learned"`` (default) or ``"exact"``.
         density, max_steps: random-map obstacle density [1/m^2] and episode step limit; None keeps
@@ -461,7 +471,8 @@ def train(
         callbacks: more :class:`hexsandbox.learning.callbacks.Callback` s, called after the run's own
             (metrics, progress bar, validation, checkpoints).
     """
-    _check_arguments(episodes, minutes, threads, init_from, resume, maps, map_fraction)
+    budget = Budget(episodes, steps, minutes)
+    _check_arguments(budget, threads, init_from, resume, maps, map_fraction)
     given = load_maps(maps) if maps is not None else None
     ckpt = load_training(resume) if resume is not None else None
     s = _settings(config, reward, seed, out, leg_controller, density, max_steps, resume, ckpt)
@@ -475,24 +486,24 @@ def train(
     s.out.mkdir(parents=True, exist_ok=True)
     trainer = _trainer(s, ckpt, resume, init_from, maps, given, map_fraction, on_metrics)
     logger = MetricsLogger(c.runner.log_every_s)
-    run_callbacks: list[Callback] = [logger, ProgressBar(episodes, logger, progress)]
-    validating = c.validation.eval_every_s > 0
+    run_callbacks: list[Callback] = [logger, ProgressBar(budget, logger, progress)]
+    v = c.validation
+    validating = v.eval_every_s > 0 or v.eval_every_steps > 0
     if validating:
-        validation = validation_maps(c.validation.eval_episodes) if given is None else given
-        v = c.validation
+        validation = validation_maps(v.eval_episodes) if given is None else given
         before = init_from is not None and ckpt is None  # the policy it starts from: the "before"
-        run_callbacks.append(Validator(validation, v.eval_episodes, v.eval_every_s, s.leg_controller, before))
+        run_callbacks.append(Validator(validation, v.eval_episodes, v.eval_every_s, s.leg_controller, before,
+                                       every_steps=v.eval_every_steps))  # fmt: skip
     run_callbacks.append(Checkpointer(c.runner.checkpoint_every_s, best_by_return=not validating))
     try:
-        stopped = trainer.learn(episodes, minutes, [*run_callbacks, *callbacks])
+        stopped = trainer.learn(budget, [*run_callbacks, *callbacks])
     finally:
         trainer.log.close()
     return TrainResult(s.out, trainer.episodes, trainer.env_steps, stopped, trainer.best_mean)
 
 
 def _check_arguments(
-    episodes: int | None,
-    minutes: float | None,
+    budget: Budget,
     threads: int,
     init_from: str | os.PathLike | None,
     resume: str | os.PathLike | None,
@@ -500,10 +511,13 @@ def _check_arguments(
     map_fraction: float,
 ) -> None:
     """Refuse a session without a budget or with arguments that contradict each other."""
-    if episodes is None and minutes is None:
-        raise ValueError("give a budget: episodes and/or minutes")
+    episodes, steps, minutes = budget.episodes, budget.steps, budget.minutes
+    if episodes is None and steps is None and minutes is None:
+        raise ValueError("give a budget: steps, episodes and/or minutes")
     if episodes is not None and episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
+    if steps is not None and steps < 1:
+        raise ValueError(f"steps must be >= 1, got {steps}")
     if minutes is not None and minutes <= 0:
         raise ValueError(f"minutes must be > 0, got {minutes}")
     if threads not in (1, 2):
@@ -525,8 +539,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--reward", choices=REWARDS, default=None, help="training reward: eq. 1 or eq. 2-3 (default: paper)"
     )
     parser.add_argument("--seed", type=int, default=None, help="seed of networks, noise and maps (default 0)")
+    parser.add_argument(
+        "--steps",
+        type=int,
+        default=None,
+        help="stop when the run has this many env steps (all worlds): a seed and a step budget "
+        "reproduce a run on any machine",
+    )
     parser.add_argument("--episodes", type=int, default=None, help="stop when the run has this many episodes")
-    parser.add_argument("--minutes", type=float, default=None, help="stop after this many minutes")
+    parser.add_argument(
+        "--minutes",
+        type=float,
+        default=None,
+        help="stop after this many minutes (not reproducible across machines)",
+    )
     parser.add_argument(
         "--out", default=None, help="run directory (default runs/<config>-<reward>-<seed>-<time>)"
     )
@@ -633,6 +659,7 @@ def run(args: argparse.Namespace) -> int:
             init_from=args.init_from,
             maps=args.maps,
             map_fraction=args.map_fraction,
+            steps=args.steps,
         )
     except (ValueError, CheckpointError) as err:
         print(f"hexsandbox train: {err}", file=sys.stderr)
