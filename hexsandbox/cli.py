@@ -11,7 +11,8 @@ import sys
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "serve": ("hexsandbox.app.server", "run the browser sandbox: world, 3-D scene, editing, training"),
-    "train": ("hexsandbox.learning.train", "train a high-level controller (DDPG / TD3 on the reward, or cloning a planner by DAgger)"),
+    "train": ("hexsandbox.learning.train",
+              "train a high-level controller (DDPG / TD3 on the reward, or cloning a planner by DAgger)"),
     "eval": ("hexsandbox.evaluation.evaluate",
              "evaluate a policy on maps; print a table and how the episodes went (which clashes, "
              "which ran out of steps, how many low obstacles it stepped over, whether it shuffled in "

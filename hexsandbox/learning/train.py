@@ -16,7 +16,8 @@ A run directory holds:
   settings), ``"episode"`` (one per finished episode: episode, env_steps, wall_s, return (the
   training reward), return_paper, return_deeploco, targets_reached, clash (the ending event or
   null), steps, world), ``"train"`` (every ``log_every_s``: losses, q_mean, steps/s, buffer size)
-  ``"eval"`` (with ``eval_every_s`` or ``eval_every_steps``, see best.pt) and ``"end"`` (why the session stopped);
+  ``"eval"`` (with ``eval_every_s`` or ``eval_every_steps``, see best.pt) and ``"end"`` (why the
+  session stopped);
 - ``events.out.tfevents.*``: the same curves for TensorBoard (``tensorboard --logdir runs/``):
   ``episode/*``, ``train/*``, ``eval/*`` against env steps;
 - ``config.json``: the learner config and the run's settings;
