@@ -491,13 +491,35 @@ class CellActor(nn.Module):
         """Actions ``(B, 6)``: the footholds of :meth:`stable_footholds` (:meth:`act_numpy`)."""
         return torch.from_numpy(self.act_numpy(obs.detach().numpy()))
 
-    def act_numpy(self, o: np.ndarray) -> np.ndarray:
+    def act_numpy(
+        self,
+        o: np.ndarray,
+        ablate: str | None = None,
+        joint: bool = True,
+        rng: np.random.Generator | None = None,
+    ) -> np.ndarray:
         """The actions ``(B, 6)`` float32 of observations ``o (B, 1759)`` float32, all in numpy (but
         for the two small torch operations of :meth:`_stable`): the mask, the scores, the
-        footholds read together and their actions."""
+        footholds read together and their actions.
+
+        The ablations (``hexsandbox.controllers.ablation``) change one part and keep the rest:
+        ``ablate`` ``"zero"`` scores every candidate 0 and ``"random"`` draws each score from
+        ``rng`` (standard normal), in place of the network's; ``joint`` False takes each leg's best
+        allowed candidate (:meth:`footholds`) instead of the joint reading."""
         ph = self.cells.geometry.phase_numpy(o)
         allowed, clear = self.cells.mask_numpy(o, ph)
-        chosen = self._stable(o, self.scores_numpy(o, ph), allowed, ph, clear)
+        if ablate is None:
+            scores = self.scores_numpy(o, ph)
+        elif ablate == "zero":
+            scores = np.zeros(allowed.shape, np.float32)
+        elif ablate == "random" and rng is not None:
+            scores = rng.standard_normal(allowed.shape).astype(np.float32)
+        else:
+            raise ValueError(f"ablate must be None, 'zero' or 'random' (with an rng), got {ablate!r}")
+        if joint:
+            chosen = self._stable(o, scores, allowed, ph, clear)
+        else:
+            chosen = self._per_leg(ph, _masked(scores, allowed))
         return self.cells.to_action_numpy(chosen, ph)
 
 

@@ -13,6 +13,9 @@ to actions ``(N, 6)``. Learned policies ignore the state.
 - ``planner-local``, ``planner-step-local`` — the same two, seeing only the obstacles within the
   height map's 4.8 m square: what a policy that reads the height map alone can know; teachers whose
   choices a learner can copy.
+- ``rules`` — the shipped cell policy's mask and joint reading with every score 0: hand-written
+  rules choose every foothold (``hexsandbox.controllers.ablation.Rules``), the baseline that shows
+  what the network adds.
 - ``shipped`` — the trained HLC in ``policies/hlc.pt`` (``hexsandbox.controllers.learned``).
 
 A learned policy trained with the foothold correction comes back wrapped in it
@@ -23,6 +26,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from hexsandbox.controllers.ablation import Rules
 from hexsandbox.controllers.base import Policy
 from hexsandbox.controllers.greedy import Greedy
 from hexsandbox.controllers.learned import LearnedPolicy
@@ -30,15 +34,17 @@ from hexsandbox.controllers.planner import Planner, named_config
 from hexsandbox.controllers.safety import FootholdCorrection, SafePolicy
 from hexsandbox.core.paths import POLICY_DIR
 
-BASELINES = ("greedy", "planner", "planner-step", "planner-local", "planner-step-local")
+BASELINES = ("greedy", "planner", "planner-step", "planner-local", "planner-step-local", "rules")
 
 
 def load_policy(name: str | Path, correction: bool = True) -> Policy:
-    """``"greedy"``, a planner (``hexsandbox.controllers.planner.PLANNERS``), ``"shipped"``
+    """``"greedy"``, ``"rules"``, a planner (``hexsandbox.controllers.planner.PLANNERS``), ``"shipped"``
     (``policies/hlc.pt``) or a path to an HLC checkpoint. A learned policy comes with the safety
     layer its file names, unless ``correction`` is False."""
     if name == "greedy":
         return Greedy()
+    if name == "rules":
+        return Rules()
     if name in BASELINES:
         return Planner(named_config(name), name=name)
     path = POLICY_DIR / "hlc.pt" if name == "shipped" else Path(name)

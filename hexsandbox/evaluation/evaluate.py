@@ -53,8 +53,11 @@ from pathlib import Path
 
 import numpy as np
 
+from hexsandbox.controllers.ablation import ABLATIONS, AblatedPolicy
 from hexsandbox.controllers.base import Policy
+from hexsandbox.controllers.learned import LearnedPolicy
 from hexsandbox.controllers.leg import LEG_CONTROLLERS, make_leg_controller
+from hexsandbox.controllers.networks import CellActor
 from hexsandbox.controllers.policies import load_policy
 from hexsandbox.controllers.safety import FootholdCorrection, SafePolicy
 from hexsandbox.core.families import FAMILIES, family_map, family_of
@@ -315,7 +318,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--policy",
         default="shipped",
         help="'shipped' (policies/hlc.pt), 'greedy', 'planner', 'planner-step', 'planner-local', "
-        "'planner-step-local' (the planners seeing only the height map's square) or a checkpoint path",
+        "'planner-step-local' (the planners seeing only the height map's square), 'rules' (the shipped "
+        "policy's mask and joint reading with every score 0) or a checkpoint path",
     )
     parser.add_argument(
         "--compare",
@@ -371,6 +375,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="put every policy that has none (greedy, the planners, a network alone) inside the foothold "
         "correction, with its default margins (hexsandbox.controllers.safety)",
     )
+    parser.add_argument(
+        "--ablate",
+        choices=ABLATIONS,
+        help="replace the learned cell policies' scores, everything else unchanged: 'zero' (every "
+        "candidate 0: the mask and the joint reading alone, as --policy rules) or 'random' "
+        "(hexsandbox.controllers.ablation)",
+    )
+    parser.add_argument(
+        "--no-shield",
+        action="store_true",
+        help="act with the learned cell policies' own choice, each leg's best candidate its mask "
+        "allows, without the joint reading's stance, leg and body checks and its preferences",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object of metrics")
     parser.add_argument("--plot", metavar="FILE.png", help="draw top views of the first six episodes")
 
@@ -420,6 +437,25 @@ def outcomes_text(result: EvalResult) -> str:
     return "\n".join(lines)
 
 
+def _ablated(
+    names: list[str], policies: list[Policy], ablate: str | None, joint: bool, seed: int
+) -> tuple[list[str], list[Policy]]:
+    """The learned cell policies among ``policies`` ablated (``AblatedPolicy``), named for it; the
+    others as they are. ValueError if none is a learned cell policy."""
+    flags = " ".join(([f"--ablate {ablate}"] if ablate else []) + ([] if joint else ["--no-shield"]))
+    out_names, out = [], []
+    for name, policy in zip(names, policies, strict=True):
+        if isinstance(policy, LearnedPolicy) and isinstance(policy.actor, CellActor):
+            out_names.append(f"{name} {flags}")
+            out.append(AblatedPolicy(policy, ablate, joint, seed))
+        else:
+            out_names.append(name)
+            out.append(policy)
+    if out_names == names:
+        raise ValueError(f"{flags} needs a learned cell policy (policy.arch = cells), such as 'shipped'")
+    return out_names, out
+
+
 def run(args: argparse.Namespace) -> int:
     names = [n.strip() for n in (args.compare.split(",") if args.compare else [args.policy])]
     if args.correction and args.no_correction:
@@ -434,6 +470,8 @@ def run(args: argparse.Namespace) -> int:
         if args.correction:
             correction = FootholdCorrection()
             policies = [p if isinstance(p, SafePolicy) else SafePolicy(p, correction) for p in policies]
+        if args.ablate or args.no_shield:
+            names, policies = _ablated(names, policies, args.ablate, not args.no_shield, args.seed)
         controller = make_leg_controller(args.leg_controller, load_robot())
     except (ValueError, OSError) as err:  # MapError and CheckpointError are ValueErrors
         print(f"hexsandbox eval: {err}", file=sys.stderr)
