@@ -21,7 +21,8 @@ from hexsandbox.app.sandbox import Sandbox
 from hexsandbox.app.server import start_servers
 
 REPO = Path(__file__).resolve().parents[1]
-REPLAYED = REPO / "docs" / "runs" / "dagger-local-fh-seed2" / "metrics.jsonl"  # a real run, with evals
+# The first 640 lines of a real training run's metrics.jsonl (episodes, train lines, five validations)
+REPLAYED = REPO / "tests" / "data" / "replayed-metrics.jsonl"
 # A trainer stand-in: replays a real run's metrics.jsonl, 50 lines a second; final.pt on SIGINT.
 REPLAY_TRAINER = """
 import signal, sys, time, pathlib
