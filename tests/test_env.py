@@ -9,7 +9,8 @@ from gymnasium.utils.env_checker import check_env
 
 import hexsandbox.env  # registers the env id
 from hexsandbox.controllers.greedy import Greedy
-from hexsandbox.core.maps import Cylinder, Map, Pose2, Target, builtin_map
+from hexsandbox.core.families import family_map
+from hexsandbox.core.maps import Cylinder, Map, MapError, Pose2, Target, builtin_map
 from hexsandbox.core.obs import OBS_SIZE, OBS_SLICES
 from hexsandbox.env import HexapodNavEnv, HexapodNavVectorEnv, NavCore
 from hexsandbox.world.rewards import RewardConfig, reward_terms
@@ -169,6 +170,29 @@ def test_live_map_edit_keeps_the_robot():
     # The policy's next observation sees the new cylinder ahead in its height map.
     obs = env.core.observe()[0]
     assert obs[OBS_SLICES["height_map"]].max() == pytest.approx(0.08)
+
+
+def test_the_map_option_takes_the_names_eval_takes(tmp_path):
+    env = HexapodNavEnv(leg_controller="exact")
+    env.reset(seed=0, options={"map": "demo"})
+    assert env.world_map == builtin_map("demo")
+    env.reset(seed=0, options={"map": "forest-30012"})
+    assert env.world_map == family_map("forest", 30012)
+    named = HexapodNavEnv(leg_controller="exact", map="wall_gap")
+    named.reset(seed=0)
+    assert named.world_map == builtin_map("wall_gap")
+    vec = HexapodNavVectorEnv(1, maps=["demo"], leg_controller="exact")
+    vec.reset(seed=0)
+    assert vec.core.maps[0] == builtin_map("demo")
+    # Anything else is still a path: a file is read, a missing one named.
+    path = tmp_path / "m.json"
+    path.write_text(builtin_map("behind_wall").to_json())
+    env.reset(seed=0, options={"map": str(path)})
+    assert env.world_map == builtin_map("behind_wall")
+    with pytest.raises(MapError, match="no such file"):
+        env.reset(options={"map": "no_such_map"})
+    with pytest.raises(MapError, match="no such file"):
+        env.reset(options={"map": "nofamily-3"})
 
 
 def test_bad_reset_options_are_refused():

@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import re
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -56,6 +57,7 @@ from hexsandbox.core.maps import (
     Pose2,
     Target,
     Wall,
+    builtin_map,
     builtin_map_names,
     clearance,
     random_map,
@@ -537,6 +539,21 @@ def draw_family_map(rng: np.random.Generator, families: Sequence[str] = FAMILIES
         raise ValueError("draw_family_map: no families given")
     family = families[int(rng.integers(len(families)))]
     return family_map(family, int(rng.integers(2**31)))
+
+
+_FAMILY_NAME = re.compile(r"(?P<family>[a-z_]+)-(?P<seed>\d+)")
+
+
+def named_map(name: str) -> Map | None:
+    """The map a name stands for, as ``hexsandbox eval --maps`` reads one: a shipped map
+    (``demo``) or a family map (``forest-30012``: ``family_map("forest", 30012)``); None for any
+    other name (a path, say)."""
+    if name in builtin_map_names():
+        return builtin_map(name)
+    family = _FAMILY_NAME.fullmatch(name)
+    if family and family["family"] in FAMILIES:
+        return family_map(family["family"], int(family["seed"]))
+    return None
 
 
 def family_of(m: Map | str) -> str:

@@ -18,9 +18,10 @@ comes within 0.5 m (horizontal); the next one appears at once, and the episode g
 (terminated) on a clash event — ``"collision"``, ``"fall"``, ``"unsafe"`` — and is truncated after
 ``EnvConfig.max_steps`` HLC steps (default 200).
 
-``reset(seed=..., options={"map": Map | dict | path, "reward": "paper" | "deeploco"})``; without a
-map, a fresh ``hexsandbox.core.maps.random_map`` is drawn from the env's seeded generator
-(``maps="random"``, default), or a fresh family map (``maps="families"``:
+``reset(seed=..., options={"map": Map | dict | name | path, "reward": "paper" | "deeploco"})``, a
+name being a shipped map's (``"demo"``) or a family map's (``"forest-30012"``), as ``hexsandbox eval
+--maps`` takes them; without a map, a fresh ``hexsandbox.core.maps.random_map`` is drawn from the
+env's seeded generator (``maps="random"``, default), or a fresh family map (``maps="families"``:
 ``hexsandbox.core.families.draw_family_map``, a family drawn uniformly, then a map of it). Same
 seed, same episode.
 
@@ -47,7 +48,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 
 from hexsandbox.controllers.leg import make_leg_controller
-from hexsandbox.core.families import draw_family_map
+from hexsandbox.core.families import draw_family_map, named_map
 from hexsandbox.core.maps import Map, load_map, random_map, random_target
 from hexsandbox.core.obs import ACT_SIZE, OBS_SIZE, action_to_footholds, build_obs
 from hexsandbox.core.robot import Robot, load_robot
@@ -291,7 +292,12 @@ def _check_render_mode(render_mode: str | None) -> None:
 
 
 def _as_map(source: MapSource) -> Map:
-    return source if isinstance(source, Map) else load_map(source)
+    """A map from what the env's ``map`` options take: a Map, a dict, a shipped or family map's
+    name (``"demo"``, ``"forest-30012"``, as ``hexsandbox eval --maps``) or a map file's path."""
+    if isinstance(source, Map):
+        return source
+    named = named_map(source) if isinstance(source, str) else None
+    return named if named is not None else load_map(source)
 
 
 def _unbatch(info: dict[str, Any]) -> dict[str, Any]:
@@ -312,7 +318,8 @@ class HexapodNavEnv(gym.Env):
     """One hexapod walking to targets: ``hexsandbox/HexapodNav-v0``. See the module docstring.
 
     Args:
-        map: the map of every episode (a Map, a dict or a path); None draws a fresh map per reset,
+        map: the map of every episode (a Map, a dict, a shipped or family map's name such as
+            ``"demo"`` or ``"forest-30012"``, or a path); None draws a fresh map per reset,
             as ``maps`` says.
         maps: without ``map``, ``"random"`` (a ``random_map``, default) or ``"families"`` (a family
             map, ``hexsandbox.core.families.draw_family_map``) per reset.
@@ -401,7 +408,7 @@ class HexapodNavVectorEnv(VectorEnv):
         maps: ``"random"`` draws a fresh random map per episode (``density`` obstacles per m^2);
             ``"families"`` a fresh family map (``hexsandbox.core.families.draw_family_map``: a family
             drawn uniformly, then a map of it; ``density`` does not apply); a sequence of maps
-            (Map, dict or path) is cycled through, one per episode.
+            (Map, dict, shipped or family map name, or path) is cycled through, one per episode.
         map: one map for every episode (``HexapodNavEnv``'s argument; ``maps=[map]``).
         reward, leg_controller, config, record_ticks, render_mode, world: as for :class:`HexapodNavEnv`.
         density, max_steps: override those fields of ``config``.
