@@ -14,7 +14,7 @@ from fastapi.testclient import TestClient
 from hexsandbox.app.api import create_app
 from hexsandbox.app.runs import RunRequest
 from hexsandbox.app.sandbox import Sandbox
-from hexsandbox.core.maps import builtin_map, map_schema
+from hexsandbox.core.maps import Map, Pose2, Target, builtin_map, map_schema
 
 # A trainer stand-in: writes an episode line every 50 ms, and final.pt when interrupted.
 FAKE_TRAINER = """
@@ -117,6 +117,23 @@ def test_add_patch_delete_objects(app) -> None:
     assert len(sb.env.world_map.obstacles) == n0
     assert client.delete(f"/api/objects/{obj['id']}").status_code == 404
     assert client.patch("/api/objects/999", json={"x": 1.0}).status_code == 404
+
+
+def test_an_edit_far_from_the_robot_keeps_its_current_target(app) -> None:
+    sb, client = app
+    two = Map("two", Pose2(0.0, 0.0, 0.0), (Target(1.5, 0.0), Target(1.5, 4.0)), ())
+    assert client.put("/api/map", json=two.to_dict()).status_code == 200
+    client.post("/api/playback", json={"action": "speed", "speed": 10.0})
+    wait_for(lambda: client.get("/api/state").json()["targets_reached"] >= 1, timeout=30.0)
+    client.post("/api/playback", json={"action": "pause"})
+    target = sb.env.core.target[0].tolist()
+    assert target == [1.5, 4.0]  # the robot is on its way to the second target
+    x, y = sb.env.state.position[0, :2]
+    r = client.post("/api/objects", json={"kind": "cylinder", "x": float(x) - 25.0, "y": float(y),
+                                          "radius": 0.3, "height": 1.0})  # fmt: skip
+    assert r.status_code == 201, r.text
+    assert sb.env.core.target[0].tolist() == target
+    assert sb.env.core.targets_reached[0] >= 1
 
 
 def test_edit_on_the_robot_is_refused(app) -> None:

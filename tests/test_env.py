@@ -172,6 +172,24 @@ def test_live_map_edit_keeps_the_robot():
     assert obs[OBS_SLICES["height_map"]].max() == pytest.approx(0.08)
 
 
+def test_an_edit_that_leaves_the_targets_keeps_the_current_target():
+    two = Map("two", Pose2(0, 0, 0), (Target(1.0, 0.0), Target(1.0, 3.0)), ())
+    env = HexapodNavEnv(leg_controller="exact", map=two)
+    obs, _ = env.reset(seed=0)
+    info = {"targets_reached": 0}
+    while info["targets_reached"] == 0:
+        obs, _, terminated, truncated, info = env.step(Greedy().act(obs)[0])
+        assert not (terminated or truncated)
+    target, d_best = env.core.target.copy(), env.core.d_best.copy()
+    np.testing.assert_array_equal(target[0], (1.0, 3.0))
+    env.set_map(two.with_obstacles([Cylinder(25.0, 0.0, 0.3, 1.0)]))  # far away: the targets stay
+    np.testing.assert_array_equal(env.core.target, target)
+    np.testing.assert_array_equal(env.core.d_best, d_best)
+    # Changing the targets starts their list again from the first.
+    env.set_map(two.with_targets([Target(-2.0, 0.0), Target(1.0, 3.0)]))
+    np.testing.assert_array_equal(env.core.target[0], (-2.0, 0.0))
+
+
 def test_the_map_option_takes_the_names_eval_takes(tmp_path):
     env = HexapodNavEnv(leg_controller="exact")
     env.reset(seed=0, options={"map": "demo"})

@@ -153,12 +153,16 @@ class NavCore:
 
     def set_map(self, i: int, m: Map) -> None:
         """Replace world i's obstacles and targets while its robot stays where it is (a live edit).
-        The current target becomes the map's first one (or stays, if the map has none)."""
+        An edit that leaves the targets as they were keeps the current target and the progress to it
+        (an obstacle placed far away must not turn the robot round); one that changes them makes the
+        map's first target the current one (or keeps the current one, if the map has none)."""
+        targets_changed = m.targets != self.maps[i].targets
         self.maps[i] = m
         self.state = replace(self.state, obstacles=self.state.obstacles.set_world(i, m))
-        self.queues[i] = [(t.x, t.y) for t in m.targets]
-        if self.queues[i]:
-            self._next_target(i)
+        if targets_changed:
+            self.queues[i] = [(t.x, t.y) for t in m.targets]
+            if self.queues[i]:
+                self._next_target(i)
 
     def _next_target(self, i: int) -> None:
         if self.queues[i]:
