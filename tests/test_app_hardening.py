@@ -433,7 +433,7 @@ def test_startup_refuses_a_saved_map_it_cannot_play_and_keeps_it(tmp_path: Path)
         kept = list(tmp_path.glob("map.json.bad-*"))
         assert len(kept) == 1 and json.loads(kept[0].read_text()) == blocked  # kept beside the fresh one
     finally:
-        sb.loop.stop()
+        sb.stop()
     (tmp_path / "blocked.json").write_text(json.dumps(blocked))
     with pytest.raises(MapError, match="start is not free"):
         Sandbox(tmp_path, map_source=tmp_path / "blocked.json", policy="greedy", leg_controller="exact")

@@ -130,6 +130,7 @@ class Sandbox:
     def stop(self) -> None:
         self.runs.shutdown()
         self.loop.stop()
+        self.store.close()  # the data dir is free for the next server
 
     # --- start-up -----------------------------------------------------------------------
 

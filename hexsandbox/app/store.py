@@ -5,7 +5,11 @@ Layout (default root ``~/.hexsandbox``, chosen with ``hexsandbox serve --data-di
     ROOT/map.json          the map being played; rewritten (atomically) after every accepted edit
     ROOT/maps/NAME.json    maps saved by name from the page or the API
     ROOT/runs/NAME/        one training run: run.json, metrics.jsonl, stdout.log, stderr.log, *.pt
+    ROOT/serve.lock        held (``flock``) by the one server using the dir; it holds that server's pid
 
+One server per data dir: a second one would reap the first one's trainer as a leftover and race its
+saves, so :class:`DataStore` takes the lock before it touches anything and refuses a dir that another
+process holds (:class:`DataDirBusy`); the lock goes with :meth:`DataStore.close` or the process.
 At start the temp files of writes that a kill cut short (``.map-*.json.tmp``, ``run.json.tmp``) are
 removed (one server per data dir), and a saved map that cannot be played is kept beside the fresh
 one as ``map.json.bad-TIME`` rather than overwritten.
@@ -17,6 +21,7 @@ absolute paths, no leading ``-``) -- a name can never point outside the data dir
 
 from __future__ import annotations
 
+import fcntl
 import os
 import re
 import time
@@ -25,6 +30,7 @@ from pathlib import Path
 from hexsandbox.core.maps import Map, load_map, save_map
 
 DEFAULT_DATA_DIR = Path("~/.hexsandbox")
+LOCK_FILE = "serve.lock"
 _NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}")
 
 
@@ -42,16 +48,51 @@ def check_name(name: str, what: str = "name") -> str:
     return name
 
 
+class DataDirBusy(StoreError):
+    """Another server (another process, or a store not closed yet) is using the data dir."""
+
+
+def _lock(root: Path) -> int:
+    """Open and ``flock`` ``root/serve.lock`` without waiting; the fd, or :class:`DataDirBusy`
+    naming the holder's pid. The pid is written only once the lock is ours."""
+    fd = os.open(root / LOCK_FILE, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        holder = os.pread(fd, 32, 0).decode("ascii", "replace").strip() or "unknown"
+        os.close(fd)
+        raise DataDirBusy(
+            f"data dir {root} is in use by another hexsandbox serve (pid {holder}); stop that one "
+            "first, or give this one another --data-dir"
+        ) from None
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+    return fd
+
+
 class DataStore:
-    """Paths and atomic saves under one data dir (created on first use)."""
+    """Paths and atomic saves under one data dir (created on first use), locked for this store's life
+    (:meth:`close` unlocks it)."""
 
     def __init__(self, root: str | os.PathLike[str] = DEFAULT_DATA_DIR) -> None:
+        self._lock_fd: int | None = None
         self.root = Path(root).expanduser().resolve()
         self.maps_dir = self.root / "maps"
         self.runs_dir = self.root / "runs"
-        for d in (self.root, self.maps_dir, self.runs_dir):
-            d.mkdir(parents=True, exist_ok=True)
+        self.root.mkdir(parents=True, exist_ok=True)
+        self._lock_fd = _lock(self.root)
+        for d in (self.maps_dir, self.runs_dir):
+            d.mkdir(exist_ok=True)
         self.removed_temp_files = self._clean_temp_files()
+
+    def close(self) -> None:
+        """Give the data dir up: another server may use it from now on. Idempotent."""
+        if self._lock_fd is not None:
+            os.close(self._lock_fd)  # closing the only fd of the open file drops the flock
+            self._lock_fd = None
+
+    def __del__(self) -> None:
+        self.close()
 
     def _clean_temp_files(self) -> list[Path]:
         """Remove what an interrupted atomic write left behind (save_map's and run.json's temp files)."""
@@ -98,4 +139,3 @@ class DataStore:
 
     def run_dir(self, name: str) -> Path:
         return self.runs_dir / check_name(name, "run name")
-
