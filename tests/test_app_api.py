@@ -4,6 +4,7 @@ exact leg IK) and a fake trainer injected for the run tests."""
 from __future__ import annotations
 
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -14,7 +15,7 @@ from fastapi.testclient import TestClient
 from hexsandbox.app.api import create_app
 from hexsandbox.app.runs import RunRequest
 from hexsandbox.app.sandbox import Sandbox
-from hexsandbox.core.maps import Map, Pose2, Target, builtin_map, map_schema
+from hexsandbox.core.maps import Cylinder, Map, Pose2, Target, Wall, builtin_map, map_schema
 
 # A trainer stand-in: writes an episode line every 50 ms, and final.pt when interrupted.
 FAKE_TRAINER = """
@@ -134,6 +135,21 @@ def test_an_edit_far_from_the_robot_keeps_its_current_target(app) -> None:
     assert r.status_code == 201, r.text
     assert sb.env.core.target[0].tolist() == target
     assert sb.env.core.targets_reached[0] >= 1
+
+
+def test_a_clash_names_the_obstacle_by_its_id(app) -> None:
+    """Ids are never reused: once an earlier obstacle is deleted, the wall ahead is the map's
+    obstacle 1 but keeps its id 3, the one the API and the panel show."""
+    sb, client = app
+    far = [Cylinder(-20.0, 20.0, 0.3, 1.0), Cylinder(-20.0, -20.0, 0.3, 1.0)]
+    wall = Wall(2.0, 0.0, math.pi / 2, 4.0, 0.2, 1.0)
+    ahead = Map("ahead", Pose2(0.0, 0.0, 0.0), (Target(5.0, 0.0),), (*far, wall))
+    assert client.put("/api/map", json=ahead.to_dict()).status_code == 200
+    assert client.delete("/api/objects/1").status_code == 204
+    client.post("/api/playback", json={"action": "speed", "speed": 10.0})
+    wait_for(lambda: client.get("/api/state").json()["last_event"] == "collision", timeout=30.0)
+    detail = client.get("/api/state").json()["last_detail"]
+    assert detail.endswith("obstacle #3"), detail
 
 
 def test_edit_on_the_robot_is_refused(app) -> None:

@@ -17,7 +17,8 @@ import viser
 
 from hexsandbox.app.camera import frame_points, orbit_offset
 from hexsandbox.app.curves import RunCurves, _at_least_two, smooth
-from hexsandbox.app.panel import TRAIL_FOOTHOLDS, name_obstacles
+from hexsandbox.app.editing import name_obstacles
+from hexsandbox.app.panel import TRAIL_FOOTHOLDS
 from hexsandbox.app.sandbox import Sandbox
 from hexsandbox.app.scene import SceneView
 from hexsandbox.app.server import free_port
@@ -58,9 +59,9 @@ def test_clash_sentences_name_obstacles_by_their_ids(view) -> None:
     _, sb = view
     snap = sb.snapshot()
     obstacle_ids = [i for i, item in snap.objects if not isinstance(item, Target)]
-    text = name_obstacles("the left_front swing foot touched obstacle 2", snap)
+    text = name_obstacles("the left_front swing foot touched obstacle 2", obstacle_ids)
     assert text == f"the left_front swing foot touched obstacle #{obstacle_ids[2]}"
-    assert name_obstacles("touched obstacle 99", snap) == "touched obstacle 99"  # not an index: kept
+    assert name_obstacles("touched obstacle 99", obstacle_ids) == "touched obstacle 99"  # not an index: kept
 
 
 def test_run_curves_read_episodes_validations_and_losses() -> None:

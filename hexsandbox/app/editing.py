@@ -11,8 +11,10 @@ the env has it. Ids start at 1 in map order (obstacles, then targets) and are ne
 from __future__ import annotations
 
 import dataclasses
+import re
 import threading
 from collections import deque
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -31,6 +33,19 @@ from hexsandbox.core.maps import (
 from hexsandbox.world.gait import rpy_to_matrix
 from hexsandbox.world.obstacles import Obstacles
 from hexsandbox.world.step import reset_state, robot_hits
+
+OBSTACLE_INDEX = re.compile(r"\bobstacle (\d+)\b")  # how the world's sentences name an obstacle
+
+
+def name_obstacles(detail: str, ids: Sequence[int]) -> str:
+    """The world's sentence with each obstacle's index in the map (from 0) replaced by its object id
+    (``obstacle #18``), the name the panel and the API use; an index out of range is kept."""
+
+    def repl(m: re.Match[str]) -> str:
+        k = int(m.group(1))
+        return f"obstacle #{ids[k]}" if 0 <= k < len(ids) else m.group(0)
+
+    return OBSTACLE_INDEX.sub(repl, detail)
 
 
 class EditError(ValueError):
@@ -132,6 +147,10 @@ class MapEditing:
             self.map = world_map
             self._map_version += 1
         self._dirty = True
+
+    def _name_obstacles(self, detail: str) -> str:
+        """``detail`` (a sentence of the world about the map the env has) naming obstacles by id."""
+        return name_obstacles(detail, [k for k, v in self._items.items() if not isinstance(v, Target)])
 
     def _notify_edit(self) -> None:
         if self.on_edit is not None:

@@ -338,7 +338,8 @@ class WorldLoop(MapEditing, Playback):
                            last_event_step=c.step + 1)  # fmt: skip
         if terminated:
             changes.update(clashes={**c.clashes, event: c.clashes.get(event, 0) + 1}, last_event=event,
-                           last_detail=str(info.get("detail", "")), last_event_step=c.step + 1)  # fmt: skip
+                           last_detail=self._name_obstacles(str(info.get("detail", ""))),
+                           last_event_step=c.step + 1)  # fmt: skip
         self._counters = dataclasses.replace(c, **changes)
         feet_world = np.asarray(info["feet_world"], dtype=np.float64)
         landed = np.zeros((0, 3)) if terminated else np.array([[*feet_world[leg, :2], leg] for leg in swing])

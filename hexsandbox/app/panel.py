@@ -8,28 +8,15 @@ they came from this page, another one or a script on the API.
 from __future__ import annotations
 
 import json
-import re
 
 import viser
 
 from hexsandbox.app.feedback import notify, notify_all, safe_call
 from hexsandbox.app.loop import SPEEDS, Snapshot
 from hexsandbox.app.sandbox import Sandbox, physics_missing
-from hexsandbox.core.maps import Target, builtin_map, builtin_map_names
+from hexsandbox.core.maps import builtin_map, builtin_map_names
 
 TRAIL_FOOTHOLDS = 300  # footholds drawn by default (the trail: a third as many body positions)
-OBSTACLE_INDEX = re.compile(r"\bobstacle (\d+)\b")
-
-
-def name_obstacles(detail: str, snap: Snapshot) -> str:
-    """The world's sentence with each obstacle's index in the map replaced by its object id."""
-    ids = [obj_id for obj_id, item in snap.objects if not isinstance(item, Target)]
-
-    def repl(m: re.Match[str]) -> str:
-        k = int(m.group(1))
-        return f"obstacle #{ids[k]}" if 0 <= k < len(ids) else m.group(0)
-
-    return OBSTACLE_INDEX.sub(repl, detail)
 
 
 def _mm(value: float | None) -> str:
@@ -42,7 +29,7 @@ def status_text(snap: Snapshot, perf: dict[str, float]) -> str:
     clashes = " · ".join(f"{k} {v}" for k, v in c.clashes.items())
     last = "—" if c.last_event is None else f"**{c.last_event}** at step {c.last_event_step}"
     if c.last_detail:
-        last += f": {name_obstacles(c.last_detail, snap)}"
+        last += f": {c.last_detail}"
     if snap.world == "physics":  # what only MuJoCo measures, of the step on screen
         measures = f"**Physics** stance-foot slip {_mm(c.physics_slip)} · " \
                    f"LLC tracking {_mm(c.physics_tracking)}"  # fmt: skip
@@ -119,7 +106,7 @@ class ControlPanel:
         if c.last_event_step != self._event_step:
             self._event_step = c.last_event_step
             if c.last_event not in (None, "target"):
-                body = f"{name_obstacles(c.last_detail, snap) or c.last_event} (step {c.last_event_step}); " \
+                body = f"{c.last_detail or c.last_event} (step {c.last_event_step}); " \
                        "the robot starts over."  # fmt: skip
                 notify_all(self.server, f"Clash: {c.last_event}", body, color="orange", seconds=5.0)
         if snap.speed != self._speed:  # the slider shows a speed set elsewhere (another page, the API)

@@ -29,7 +29,7 @@ class Counters:
     targets_total: int = 0  # targets reached since the server started
     clashes: dict[str, int] = field(default_factory=lambda: {e: 0 for e in CLASH_EVENTS})  # by event
     last_event: str | None = None  # the last "target", clash event or "error"
-    last_detail: str = ""  # the world's sentence about it
+    last_detail: str = ""  # the world's sentence about it, naming obstacles by their ids
     last_event_step: int = 0  # the step it happened at
     llc_error: float = 0.0  # the LLC's mean foot error in this step [m]
     foot_slip: float = 0.0  # largest stance-fit residual in this step [m]
