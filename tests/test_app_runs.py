@@ -3,14 +3,17 @@ hung trainers. Stand-in trainers only (a few lines of Python), so every test tak
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
+import hexsandbox.app.runs as runs_module
 from hexsandbox.app.runs import RunManager, RunRequest, _alive
-from hexsandbox.app.store import DataDirBusy, DataStore
+from hexsandbox.app.store import DataDirBusy, DataStore, write_atomic
+from hexsandbox.core.maps import builtin_map
 
 # Runs until SIGINT, then exits 0 as the real trainer does after saving final.pt.
 UNTIL_SIGINT = (
@@ -65,3 +68,58 @@ def test_the_lock_goes_with_close(tmp_path: Path) -> None:
     store = DataStore(tmp_path)  # free again
     store.close()
     store.close()  # twice is harmless
+
+
+# --- records written atomically -------------------------------------------------------------------
+
+
+def test_a_record_is_fsynced_file_and_folder_and_a_failed_write_keeps_the_old_one(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    synced: list[int] = []  # inodes fsynced
+    real_fsync = os.fsync
+    monkeypatch.setattr(os, "fsync", lambda fd: (synced.append(os.fstat(fd).st_ino), real_fsync(fd))[1])
+    path = tmp_path / "run.json"
+    write_atomic(path, b'{"a": 1}')
+    assert path.read_bytes() == b'{"a": 1}'
+    assert synced == [path.stat().st_ino, tmp_path.stat().st_ino]  # the data, then the rename
+
+    def full(src: object, dst: object) -> None:
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(os, "replace", full)
+    with pytest.raises(OSError, match="No space"):
+        write_atomic(path, b'{"a": 2}')
+    assert path.read_bytes() == b'{"a": 1}' and sorted(p.name for p in tmp_path.iterdir()) == ["run.json"]
+
+
+def test_a_run_record_goes_through_write_atomic(manager: RunManager, monkeypatch: pytest.MonkeyPatch) -> None:
+    written: list[Path] = []
+    real = runs_module.write_atomic
+    monkeypatch.setattr(
+        runs_module, "write_atomic", lambda path, data: (written.append(path), real(path, data))
+    )
+    manager.start(RunRequest(minutes=1.0, train_map=builtin_map("demo").to_dict()), "atomic")
+    run_dir = manager.store.run_dir("atomic")
+    assert written == [run_dir / "map.json", run_dir / "run.json"]
+
+
+@pytest.mark.parametrize("content", [None, "", '{"name": "torn", "requ', "[1, 2]", '{"name": "other"}'])
+def test_a_run_with_a_missing_or_torn_record_is_listed_as_failed(tmp_path: Path, content: str | None) -> None:
+    """Nothing vanishes: the run is listed, failed, saying why; its checkpoint stays in the menu and
+    what is left of its record is not overwritten."""
+    store = DataStore(tmp_path)
+    run_dir = store.run_dir("torn")
+    run_dir.mkdir()
+    (run_dir / "best.pt").write_bytes(b"weights")
+    if content is not None:
+        (run_dir / "run.json").write_text(content)
+    (store.runs_dir / ".hidden").mkdir()  # not a run name: not ours, not listed
+    info = RunManager(store).get("torn")
+    assert info.status == "failed" and info.policy == str(run_dir / "best.pt")
+    assert info.error is not None and info.error.startswith("run.json ") and str(run_dir) in info.error
+    assert info.error.startswith("run.json is missing") == (content is None)
+    assert [r.name for r in RunManager(store).runs()] == ["torn"]
+    if content is not None:
+        assert (run_dir / "run.json").read_text() == content
+    store.close()

@@ -32,7 +32,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from hexsandbox.app.store import DataStore, check_name
+from hexsandbox.app.store import DataStore, StoreError, check_name, write_atomic
 from hexsandbox.learning import command as train_cli
 from hexsandbox.learning.config import CONFIGS as PRESETS
 from hexsandbox.learning.config import CONTINUING
@@ -225,7 +225,7 @@ class RunManager:
                 raise RunConflict(f"name: a run named {name!r} exists already")
             run_dir.mkdir(parents=True)
             if request.train_map is not None:
-                (run_dir / "map.json").write_text(json.dumps(request.train_map, indent=1))
+                write_atomic(run_dir / "map.json", json.dumps(request.train_map, indent=1).encode())
             info = RunInfo(name=name, request=request)
             argv = self.command(request, run_dir)
             proc = self._spawn(argv, run_dir)
@@ -329,20 +329,28 @@ class RunManager:
             self.on_end(info)
 
     def _save(self, info: RunInfo) -> None:
-        path = self.store.run_dir(info.name) / "run.json"
-        tmp = path.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(info.to_dict(), indent=1))
-        os.replace(tmp, path)
+        write_atomic(
+            self.store.run_dir(info.name) / "run.json", json.dumps(info.to_dict(), indent=1).encode()
+        )
 
     def _load_finished(self) -> None:
         """Runs of earlier sessions. One that was going when its server died: its trainer, if it is still
-        alive (same pid and start time), is killed and waited for; then it counts as stopped."""
-        for path in sorted(self.store.runs_dir.glob("*/run.json")):
+        alive (same pid and start time), is killed and waited for; then it counts as stopped. A folder
+        whose ``run.json`` is missing or unreadable is listed as failed with the reason, its files
+        untouched (its checkpoints stay in the menu)."""
+        for run_dir in sorted(p for p in self.store.runs_dir.iterdir() if p.is_dir()):
+            try:
+                check_name(run_dir.name, "run name")
+            except StoreError:
+                continue  # not a name this server gives (a hand-made folder): no run of ours
+            path = run_dir / "run.json"
             try:
                 info = RunInfo.from_dict(json.loads(path.read_text()))
                 check_name(info.name, "run name")
-            except (ValueError, TypeError, KeyError):
-                continue  # a hand-edited or foreign folder is not a run of ours; leave it alone
+                if info.name != run_dir.name:
+                    raise ValueError(f"it names the run {info.name!r}")
+            except (OSError, ValueError, TypeError, KeyError, AttributeError) as e:
+                info = _unreadable(path, e)
             if info.status in ("running", "stopping"):
                 if info.pid is not None and not _reap(info.pid, info.pid_start):
                     # It will not die (yet): it stays "stopping", and counts as the one run going.
@@ -372,6 +380,18 @@ class RunManager:
             policy = run_policy(self.store.run_dir(info.name))
             info.policy = str(policy) if policy else None
             self._save(info)
+
+
+def _unreadable(path: Path, e: Exception) -> RunInfo:
+    """The record of a run folder whose ``run.json`` cannot be read: failed, saying why (not saved, so
+    whatever is left of the file stays for a human to look at)."""
+    why = "is missing" if isinstance(e, FileNotFoundError) else f"cannot be read ({type(e).__name__}: {e})"
+    try:
+        started = path.parent.stat().st_mtime
+    except OSError:
+        started = time.time()
+    error = f"run.json {why}; the run's files are kept in {path.parent}"
+    return RunInfo(path.parent.name, RunRequest(), "failed", started=started, ended=started, error=error)
 
 
 def _which(program: str) -> str:

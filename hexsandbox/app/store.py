@@ -10,9 +10,10 @@ Layout (default root ``~/.hexsandbox``, chosen with ``hexsandbox serve --data-di
 One server per data dir: a second one would reap the first one's trainer as a leftover and race its
 saves, so :class:`DataStore` takes the lock before it touches anything and refuses a dir that another
 process holds (:class:`DataDirBusy`); the lock goes with :meth:`DataStore.close` or the process.
-At start the temp files of writes that a kill cut short (``.map-*.json.tmp``, ``run.json.tmp``) are
-removed (one server per data dir), and a saved map that cannot be played is kept beside the fresh
-one as ``map.json.bad-TIME`` rather than overwritten.
+Every record is written atomically (a temp file, fsync, ``os.replace``, fsync of the folder:
+:func:`write_atomic`, and ``save_map`` for maps). At start the temp files of writes that a kill cut
+short (``.map-*.json.tmp``, ``runs/NAME/.run.json-*.tmp``) are removed, and a saved map that cannot
+be played is kept beside the fresh one as ``map.json.bad-TIME`` rather than overwritten.
 
 Every name that reaches a path comes from the browser or the API, so it is checked here, once:
 letters, digits, ``_ - .``, at most 64 characters, no leading dot (so no ``..``, no ``/``, no
@@ -21,9 +22,11 @@ absolute paths, no leading ``-``) -- a name can never point outside the data dir
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import os
 import re
+import tempfile
 import time
 from pathlib import Path
 
@@ -70,6 +73,33 @@ def _lock(root: Path) -> int:
     return fd
 
 
+def fsync_dir(path: Path) -> None:
+    """Make a rename or a new file in folder ``path`` durable (the entry lives in the folder)."""
+    fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def write_atomic(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` so that a crash or a full disk leaves the old file or the new one,
+    never part of one: a temp file beside it (``.NAME-*.tmp``), fsync, ``os.replace``, fsync of the
+    folder. A failed write removes its temp file and raises."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}-", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+    fsync_dir(path.parent)
+
+
 class DataStore:
     """Paths and atomic saves under one data dir (created on first use), locked for this store's life
     (:meth:`close` unlocks it)."""
@@ -95,9 +125,11 @@ class DataStore:
         self.close()
 
     def _clean_temp_files(self) -> list[Path]:
-        """Remove what an interrupted atomic write left behind (save_map's and run.json's temp files)."""
+        """Remove what an interrupted atomic write left behind (save_map's and write_atomic's temp files;
+        ``run.json.tmp`` is the temp name of earlier versions)."""
         removed = []
-        for pattern in (".map-*.json.tmp", "maps/.map-*.json.tmp", "runs/*/run.json.tmp"):
+        patterns = (".map-*.json.tmp", "maps/.map-*.json.tmp", "runs/*/.*.tmp", "runs/*/run.json.tmp")
+        for pattern in patterns:
             for path in self.root.glob(pattern):
                 try:
                     path.unlink()
@@ -129,7 +161,7 @@ class DataStore:
         return load_map(path) if path.exists() else None
 
     def save_current(self, world_map: Map) -> None:
-        save_map(world_map, self.current_map_path)  # atomic: a crash never leaves half a map
+        save_map(world_map, self.current_map_path)  # atomic and fsynced, folder included
 
     def map_path(self, name: str) -> Path:
         return self.maps_dir / f"{check_name(name, 'map name')}.json"

@@ -381,7 +381,8 @@ def load_map(source: str | os.PathLike | dict) -> Map:
 
 def save_map(m: Map, path: str | os.PathLike) -> None:
     """Write ``m`` as pretty JSON, atomically: a temporary file in the same folder, then
-    ``os.replace``, so that a crash leaves either the old file or the new one, never half of one."""
+    ``os.replace`` and an fsync of file and folder, so that a crash leaves either the old file or the
+    new one, never half of one."""
     if not isinstance(m, Map):
         raise TypeError(f"save_map: expected a Map, got {type(m).__name__}")
     path = os.fspath(path)
@@ -395,6 +396,11 @@ def save_map(m: Map, path: str | os.PathLike) -> None:
     except BaseException:
         os.unlink(tmp)
         raise
+    dir_fd = os.open(os.path.dirname(path) or ".", os.O_RDONLY)
+    try:
+        os.fsync(dir_fd)  # the rename lives in the folder: without this a power cut may undo it
+    finally:
+        os.close(dir_fd)
 
 
 def builtin_map_names() -> list[str]:
