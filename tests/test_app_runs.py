@@ -123,3 +123,49 @@ def test_a_run_with_a_missing_or_torn_record_is_listed_as_failed(tmp_path: Path,
     if content is not None:
         assert (run_dir / "run.json").read_text() == content
     store.close()
+
+
+# --- a start that cannot save ----------------------------------------------------------------------
+
+
+def _full_disk(*args: object) -> None:
+    raise OSError(28, "No space left on device")
+
+
+def test_a_start_that_cannot_save_leaves_nothing_going(
+    manager: RunManager, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The start raises, its trainer is gone, its folder too, and the next start (same name) works."""
+    spawned: list[subprocess.Popen[bytes]] = []
+    real_spawn = manager._spawn
+    monkeypatch.setattr(
+        manager, "_spawn", lambda argv, run_dir: spawned.append(real_spawn(argv, run_dir)) or spawned[-1]
+    )
+    monkeypatch.setattr(manager, "_save", _full_disk)
+    with pytest.raises(OSError, match="No space"):
+        manager.start(RunRequest(minutes=1.0), "full")
+    assert len(spawned) == 1 and spawned[0].poll() is not None  # killed and waited for
+    assert manager.active() is None and manager.runs() == [] and not manager.store.run_dir("full").exists()
+    monkeypatch.undo()
+    assert manager.start(RunRequest(minutes=1.0), "full").status == "running"
+
+
+def test_the_api_answers_a_start_that_cannot_save_with_507(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from fastapi.testclient import TestClient
+
+    from hexsandbox.app.api import create_app
+    from hexsandbox.app.sandbox import Sandbox
+
+    sb = Sandbox(tmp_path, policy="greedy", leg_controller="exact", train_command=command_of(UNTIL_SIGINT))
+    try:
+        with TestClient(create_app(sb)) as client:
+            monkeypatch.setattr(sb.runs, "_save", _full_disk)
+            r = client.post("/api/runs", json={"minutes": 1, "name": "full"})
+            assert r.status_code == 507 and r.json()["detail"].startswith("data dir:"), r.text
+            monkeypatch.undo()
+            r = client.post("/api/runs", json={"minutes": 1, "name": "full"})
+            assert r.status_code == 201, r.text
+    finally:
+        sb.stop()

@@ -415,7 +415,7 @@ def _run_routes(sandbox: Sandbox) -> APIRouter:
     router = APIRouter()
 
     @router.post("/api/runs", status_code=201, summary="start a training run (one at a time)",
-                 responses=_err(400, 409))  # fmt: skip
+                 responses=_err(400, 409, 507))  # fmt: skip
     def start_run(body: RunIn) -> dict[str, Any]:
         try:
             request = RunRequest(body.config, body.reward, body.minutes)

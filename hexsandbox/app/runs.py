@@ -21,6 +21,7 @@ from __future__ import annotations
 import json
 import os
 import queue
+import shutil
 import signal
 import subprocess
 import sys
@@ -224,15 +225,19 @@ class RunManager:
             if name in self._runs or run_dir.exists():
                 raise RunConflict(f"name: a run named {name!r} exists already")
             run_dir.mkdir(parents=True)
-            if request.train_map is not None:
-                write_atomic(run_dir / "map.json", json.dumps(request.train_map, indent=1).encode())
-            info = RunInfo(name=name, request=request)
-            argv = self.command(request, run_dir)
-            proc = self._spawn(argv, run_dir)
-            info.pid, info.pid_start = proc.pid, _start_time(proc.pid)
+            proc: subprocess.Popen[bytes] | None = None
+            try:
+                if request.train_map is not None:
+                    write_atomic(run_dir / "map.json", json.dumps(request.train_map, indent=1).encode())
+                info = RunInfo(name=name, request=request)
+                proc = self._spawn(self.command(request, run_dir), run_dir)
+                info.pid, info.pid_start = proc.pid, _start_time(proc.pid)
+                self._save(info)  # with the pid: a server killed from now on is followed by one that reaps it
+            except BaseException:
+                _abandon(proc, run_dir)  # nothing left active or on disk: the next start may go
+                raise
             self._runs[name] = info
             self._procs[name] = proc
-            self._save(info)
         watcher = threading.Thread(target=self._watch, args=(name, proc), name=f"run-{name}", daemon=True)
         watcher.start()
         self._watchers.append(watcher)
@@ -394,12 +399,19 @@ def _unreadable(path: Path, e: Exception) -> RunInfo:
     return RunInfo(path.parent.name, RunRequest(), "failed", started=started, ended=started, error=error)
 
 
+def _abandon(proc: subprocess.Popen[bytes] | None, run_dir: Path) -> None:
+    """Undo a start that failed half-way (a full disk, a trainer that cannot be found): kill the
+    trainer if it was spawned and remove the run's new folder."""
+    if proc is not None:
+        _signal(proc, signal.SIGKILL)
+        proc.wait()
+    shutil.rmtree(run_dir, ignore_errors=True)
+
+
 def _which(program: str) -> str:
     """``execv`` needs a path: a bare program name is looked up on PATH as Popen would."""
     if os.sep in program:
         return program
-    import shutil
-
     found = shutil.which(program)
     if found is None:
         raise RunError(f"command: {program!r} is not on PATH")
