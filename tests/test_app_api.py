@@ -3,6 +3,7 @@ exact leg IK) and a fake trainer injected for the run tests."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import sys
@@ -13,6 +14,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from hexsandbox.app.api import create_app
+from hexsandbox.app.panel import status_text
 from hexsandbox.app.runs import RunRequest
 from hexsandbox.app.sandbox import Sandbox
 from hexsandbox.core.maps import Cylinder, Map, Pose2, Target, Wall, builtin_map, map_schema
@@ -150,6 +152,28 @@ def test_a_clash_names_the_obstacle_by_its_id(app) -> None:
     wait_for(lambda: client.get("/api/state").json()["last_event"] == "collision", timeout=30.0)
     detail = client.get("/api/state").json()["last_detail"]
     assert detail.endswith("obstacle #3"), detail
+
+
+def test_the_status_says_when_and_why_an_episode_restarted(tmp_path: Path) -> None:
+    sb = Sandbox(tmp_path, policy="greedy", leg_controller="exact", train_command=fake_command)
+    sb.env.core.config = dataclasses.replace(sb.env.core.config, max_steps=4)
+    sb.start()
+    try:
+        with TestClient(create_app(sb)) as client:
+            assert client.get("/api/state").json()["restart"] == "server start"
+            far = Map("far", Pose2(0.0, 0.0, 0.0), (Target(25.0, 0.0),), ())
+            assert client.put("/api/map", json=far.to_dict()).status_code == 200
+            wait_for(lambda: client.get("/api/state").json()["restart"] == "new map")
+            client.post("/api/playback", json={"action": "speed", "speed": 10.0})
+            wait_for(lambda: client.get("/api/state").json()["restart"] == "out of steps (4)", timeout=30.0)
+            state = client.get("/api/state").json()
+            assert state["last_event"] is None and state["restart_step"] >= 4  # no event said it
+            text = status_text(sb.snapshot(), sb.loop.latency_stats())
+            assert f"began** after step {state['restart_step']}: out of steps (4)" in text
+            client.post("/api/playback", json={"action": "reset"})
+            wait_for(lambda: client.get("/api/state").json()["restart"] == "reset")
+    finally:
+        sb.stop()
 
 
 def test_edit_on_the_robot_is_refused(app) -> None:

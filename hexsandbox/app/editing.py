@@ -119,11 +119,11 @@ class MapEditing:
             obs, _ = self.env.reset(seed=self._seed, options={"map": world_map})
             self.env.step(self.policy.act(obs[None], self.env.state)[0])
         except Exception as e:
-            self._reset_episode()  # the old map, from its start: the env's state was the trial's
+            self._reset_episode(why="map refused")  # the old map, from its start: the env had the trial
             raise EditError(f"map: the world cannot step on it ({type(e).__name__}: {e})") from None
         self._set_objects(world_map)
         self.map_loads += 1
-        self._reset_episode()  # the env has it now; the disk gets it at the batch's commit
+        self._reset_episode(why="new map")  # the env has it now; the disk gets it at the batch's commit
         self._dirty, self._unsaved = False, True
 
     # --- the map as objects with ids ------------------------------------------------------

@@ -139,7 +139,7 @@ class WorldLoop(MapEditing, Playback):
         self._trail_version = 0
         self._snapshot: Snapshot | None = None
 
-        self._reset_episode()
+        self._reset_episode(why="server start")
         self._publish()
 
     # --- the public face (any thread) ---------------------------------------------------
@@ -222,7 +222,7 @@ class WorldLoop(MapEditing, Playback):
         self.env = env
         self._counters = dataclasses.replace(self._counters, physics_slip=None, physics_tracking=None)
         self._latencies.clear()  # the step times shown are the new world's
-        self._reset_episode()
+        self._reset_episode(why=f"world switched to {env.core.world_kind}")
 
     @property
     def world(self) -> str:
@@ -301,7 +301,7 @@ class WorldLoop(MapEditing, Playback):
             self._counters = dataclasses.replace(
                 self._counters, last_event="error", last_detail=msg, last_event_step=self._counters.step
             )
-            self._reset_episode(hold_s=CLASH_HOLD_S)
+            self._reset_episode(hold_s=CLASH_HOLD_S, why="error")
             # Errors in a row back off (up to 1 s): a world that cannot step must not spin a CPU on
             # resets. A command (a new map, an edit) still wakes it at once.
             self._error_streak += 1
@@ -359,13 +359,16 @@ class WorldLoop(MapEditing, Playback):
             end=(s.position.copy(), s.rotation.copy(), s.feet_body.copy()),
         )
         if terminated or truncated:  # the step is shown to its end, then the robot starts over
-            return [record, self._reset_record(START_HOLD_S)]
+            why = event if terminated else f"out of steps ({self._counters.episode_steps})"
+            return [record, self._reset_record(START_HOLD_S, why)]
         return [record]
 
-    def _reset_record(self, hold_s: float) -> StepRecord:
-        """Start a new episode at the map's start; the record showing the start pose."""
+    def _reset_record(self, hold_s: float, why: str) -> StepRecord:
+        """Start a new episode at the map's start (``why``: the reason the status gives); the record
+        showing the start pose."""
         c = self._counters
-        self._counters = dataclasses.replace(c, episode=c.episode + 1, episode_steps=0, targets_reached=0)
+        self._counters = dataclasses.replace(c, episode=c.episode + 1, episode_steps=0, targets_reached=0,
+                                             restart=why, restart_step=c.step)  # fmt: skip
         obs, info = self.env.reset(seed=self._seed + self._counters.episode, options={"map": self.map})
         self._obs = obs
         s = self.env.state
@@ -377,9 +380,10 @@ class WorldLoop(MapEditing, Playback):
             end=(s.position.copy(), s.rotation.copy(), s.feet_body.copy()),
         )  # fmt: skip
 
-    def _reset_episode(self, hold_s: float = START_HOLD_S) -> None:
-        """A new episode now: what was queued is dropped and the start pose shows at once."""
-        record = self._reset_record(hold_s)
+    def _reset_episode(self, why: str, hold_s: float = START_HOLD_S) -> None:
+        """A new episode now (``why``: as :meth:`_reset_record`): what was queued is dropped and the
+        start pose shows at once."""
+        record = self._reset_record(hold_s, why)
         with self._lock:
             self._records.clear()
             self._records.append(record)

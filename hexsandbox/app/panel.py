@@ -41,7 +41,8 @@ def status_text(snap: Snapshot, perf: dict[str, float]) -> str:
         f"world `{snap.world}`\n\n"
         f"**Targets** {c.targets_reached} this episode, {c.targets_total} in all · **Clashes** {clashes}\n\n"
         f"{measures} · step {perf['step_mean_ms']:.0f} ms · scene updates {perf['fps']:.0f}/s (server)\n\n"
-        f"**Last event** {last}"
+        f"**Last event** {last}\n\n"
+        f"**Episode {c.episode} began** after step {c.restart_step}: {c.restart}"
     )
 
 
@@ -52,6 +53,7 @@ class ControlPanel:
         self.server, self.sb = server, sandbox
         self._status_text = ""
         self._event_step = snap.counters.last_event_step
+        self._episode = snap.counters.episode
         self._policy = snap.policy
         self._world = snap.world
         self._map_loads = snap.map_loads
@@ -109,6 +111,11 @@ class ControlPanel:
                 body = f"{c.last_detail or c.last_event} (step {c.last_event_step}); " \
                        "the robot starts over."  # fmt: skip
                 notify_all(self.server, f"Clash: {c.last_event}", body, color="orange", seconds=5.0)
+        if c.episode != self._episode:
+            self._episode = c.episode
+            if c.restart.startswith("out of steps"):  # a clash has its notice above; this had none
+                notify_all(self.server, "Episode", f"{c.restart} after step {c.restart_step}; the robot "
+                           "starts over.", seconds=5.0)  # fmt: skip
         if snap.speed != self._speed:  # the slider shows a speed set elsewhere (another page, the API)
             self._speed = self.speed.value = snap.speed
         if snap.policy != self._policy:

@@ -38,7 +38,7 @@ class Playback:
         """``play``, ``pause``, ``step`` (one step, then pause), ``reset`` (back to the map start) or
         ``speed`` (set ``speed``, times real time)."""
         if action == "reset":
-            self._reset_episode()
+            self._reset_episode("reset")
             return
         with self._lock:
             if action == "play":

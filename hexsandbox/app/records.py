@@ -31,6 +31,8 @@ class Counters:
     last_event: str | None = None  # the last "target", clash event or "error"
     last_detail: str = ""  # the world's sentence about it, naming obstacles by their ids
     last_event_step: int = 0  # the step it happened at
+    restart: str = "server start"  # why this episode began: "out of steps (200)", a clash event, "reset", ...
+    restart_step: int = 0  # the step it began after
     llc_error: float = 0.0  # the LLC's mean foot error in this step [m]
     foot_slip: float = 0.0  # largest stance-fit residual in this step [m]
     step_latency_ms: float = 0.0  # wall time of this step's policy + env call [ms]
