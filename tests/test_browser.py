@@ -50,6 +50,8 @@ class Page:
     def __init__(self, playwright, servers: Servers) -> None:
         self.browser = playwright.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
         self.page = self.browser.new_page(viewport={"width": 1280, "height": 800})
+        self.errors: list[str] = []  # the console's errors, of the page and of the scene's frame
+        self.page.on("console", lambda m: m.type == "error" and self.errors.append(m.text))
         self.page.goto(servers.url)
         self.frame = self.page.frame_locator("#scene")
         self.frame.get_by_text("Connecting...").wait_for(state="detached", timeout=30_000)
@@ -139,6 +141,27 @@ def test_page_edit_and_drag(tmp_path: Path) -> None:
             shot = Path(os.environ.get("HEXSANDBOX_SCREENSHOT") or tmp_path / "screenshot.png")
             shot.parent.mkdir(parents=True, exist_ok=True)
             page.screenshot(path=str(shot))
+            # Issue 34: the page asked for /favicon.ico (a 404 in the console). Chromium's CSP
+            # complaints are test_page_loads_without_console_errors's.
+            assert [e for e in view.errors if "Content-Security-Policy" not in e] == []
+            view.close()
+    finally:
+        servers.stop()
+
+
+@pytest.mark.skipif(not CHROMIUM.exists(), reason="/usr/bin/chromium is not installed")
+@pytest.mark.xfail(strict=True, reason="guard.Access.frame_ancestors lists http://[::1]:PORT sources, which "
+                   "Chromium's CSP rejects (two console errors); the fix belongs to guard.py's work")
+def test_page_loads_without_console_errors(tmp_path: Path) -> None:
+    from playwright.sync_api import sync_playwright
+
+    sb = Sandbox(tmp_path, policy="greedy", leg_controller="exact")
+    servers = start_servers(sb, port=0)
+    try:
+        with sync_playwright() as p:
+            view = Page(p, servers)
+            view.page.wait_for_timeout(1000)  # the icon, fetched after the load
+            assert view.errors == []
             view.close()
     finally:
         servers.stop()
