@@ -92,7 +92,8 @@ def test_physics_not_installed_says_so_and_stays_kinematic(app, monkeypatch) -> 
     sb, client = app
     why = "the physics world needs MuJoCo, an optional extra: pip install 'hexsandbox[physics]'"
     monkeypatch.setattr(sandbox_module, "physics_missing", lambda: why)
-    assert client.get("/api/world").json()["physics_missing"] == why
+    assert client.get("/api/world").json() == {"current": "kinematic", "available": ["kinematic"],
+                                               "physics_missing": why}  # fmt: skip
     r = client.put("/api/world", json={"world": "physics"})
     assert r.status_code == 422
     assert r.json()["detail"].startswith("world: ") and "pip install" in r.json()["detail"]
@@ -102,14 +103,25 @@ def test_physics_not_installed_says_so_and_stays_kinematic(app, monkeypatch) -> 
 
 def test_the_world_menu_without_physics_says_so_and_is_kinematic(tmp_path: Path, monkeypatch) -> None:
     why = "the physics world needs MuJoCo, an optional extra: pip install 'hexsandbox[physics]'"
-    monkeypatch.setattr(panel_module, "physics_missing", lambda: why)
+    monkeypatch.setattr(sandbox_module, "physics_missing", lambda: why)
     sb = Sandbox(tmp_path, policy="greedy", leg_controller="exact")
     with contextlib.redirect_stdout(io.StringIO()):
         server = viser.ViserServer(port=free_port(), verbose=False)
     try:
-        menu = SceneView(server, sb).panel.world_menu
+        panel = SceneView(server, sb).panel
+        menu = panel.world_menu
         assert menu.value == "kinematic" and menu.disabled and menu.hint == why
         assert menu.options == ("kinematic", "physics (not installed)")
+        # Issue 34: the extra installed while the server runs. The menu offers physics within a
+        # second, as GET /api/world does, and shows it when another page or a script switches to it.
+        monkeypatch.setattr(sandbox_module, "physics_missing", lambda: None)
+        snap = sb.snapshot()
+        later = dataclasses.replace(snap, time=snap.time + panel_module.WORLD_CHECK_S)
+        panel.update(later, refresh=True)
+        assert menu.options == ("kinematic", "physics") and not menu.disabled and menu.hint != why
+        assert sb.worlds()["available"] == ["kinematic", "physics"]
+        panel.update(dataclasses.replace(later, world="physics"), refresh=True)
+        assert menu.value == "physics"
     finally:
         sb.stop()
         with contextlib.redirect_stdout(io.StringIO()):

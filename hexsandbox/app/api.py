@@ -393,8 +393,8 @@ def _control_routes(sandbox: Sandbox) -> APIRouter:
             raise _refused(e) from None
         return {"current": body.name}
 
-    @router.get("/api/world", summary="the world being played, the worlds there are, and why physics cannot "
-                "be played here (null when it can)")  # fmt: skip
+    @router.get("/api/world", summary="the world being played, the worlds it can play now, and why physics "
+                "cannot be played here (null when it can)")  # fmt: skip
     def get_world() -> dict[str, Any]:
         return sandbox.worlds()
 

@@ -8,15 +8,28 @@ they came from this page, another one or a script on the API.
 from __future__ import annotations
 
 import json
+from typing import Any
 
 import viser
 
 from hexsandbox.app.feedback import notify, notify_all, safe_call
 from hexsandbox.app.loop import SPEEDS, Snapshot
-from hexsandbox.app.sandbox import Sandbox, physics_missing
+from hexsandbox.app.sandbox import Sandbox
 from hexsandbox.core.maps import builtin_map, builtin_map_names
 
 TRAIL_FOOTHOLDS = 300  # footholds drawn by default (the trail: a third as many body positions)
+WORLD_CHECK_S = 1.0  # how often the World menu asks whether MuJoCo imports now (an extra installed live) [s]
+
+
+def _world_menu(missing: str | None) -> dict[str, Any]:
+    """The World menu's options, ``disabled`` and hint when physics cannot be played (``missing``:
+    why) or can (None): then the menu says so and stays on kinematic."""
+    return {
+        "options": ("kinematic", "physics" if missing is None else "physics (not installed)"),
+        "disabled": missing is not None,
+        "hint": missing or "kinematic: the toy world; physics: MuJoCo, at whatever rate it reaches. "
+        "A switch keeps the map and the policy and restarts from the map's start",
+    }
 
 
 def _mm(value: float | None) -> str:
@@ -75,13 +88,11 @@ class ControlPanel:
             "Policy", self.sb.policy_names(), initial_value=self.sb.snapshot().policy
         )
         self.policy_menu.on_update(self._policy_changed)
-        missing = physics_missing()  # then the menu says so and stays on kinematic
-        self.world_menu = gui.add_dropdown(
-            "World", ("kinematic", "physics" if missing is None else "physics (not installed)"),
-            initial_value=self.sb.snapshot().world, disabled=missing is not None,
-            hint=missing or "kinematic: the toy world; physics: MuJoCo, at whatever rate it reaches. "
-            "A switch keeps the map and the policy and restarts from the map's start",
-        )  # fmt: skip
+        self._physics_missing = self.sb.worlds()["physics_missing"]  # as GET /api/world says
+        menu = _world_menu(self._physics_missing)
+        self.world_menu = gui.add_dropdown("World", menu["options"], initial_value=self.sb.snapshot().world,
+                                           disabled=menu["disabled"], hint=menu["hint"])  # fmt: skip
+        self._worlds_checked = 0.0
         self.world_menu.on_update(self._world_changed)
         self.show_heights = gui.add_checkbox("Show height map", False)
         self.show_trail = gui.add_checkbox("Show trail and footholds", True)
@@ -122,6 +133,9 @@ class ControlPanel:
             self._policy = snap.policy
             self.policy_menu.value = snap.policy
             notify_all(self.server, "Policy", f"{snap.policy} is in control", seconds=4.0)
+        if snap.world != self._world or snap.time - self._worlds_checked >= WORLD_CHECK_S:
+            self._worlds_checked = snap.time
+            self._show_worlds()  # before the value: the menu must offer the world being played
         if snap.world != self._world:
             self._world = self.world_menu.value = snap.world
             what = "MuJoCo, at whatever rate it reaches" if snap.world == "physics" else "the toy world"
@@ -143,6 +157,16 @@ class ControlPanel:
     def _policy_changed(self, event: viser.GuiEvent) -> None:
         if event.client is not None and self.policy_menu.value != self.sb.snapshot().policy:
             safe_call(event.client, self.sb.set_policy, self.policy_menu.value)
+
+    def _show_worlds(self) -> None:
+        """The World menu as ``GET /api/world`` has the worlds now: physics becomes playable once MuJoCo
+        imports, with the ``[physics]`` extra installed while the server runs."""
+        missing = self.sb.worlds()["physics_missing"]
+        if missing != self._physics_missing:
+            self._physics_missing = missing
+            menu = _world_menu(missing)
+            self.world_menu.options = menu["options"]
+            self.world_menu.disabled, self.world_menu.hint = menu["disabled"], menu["hint"]
 
     def _world_changed(self, event: viser.GuiEvent) -> None:
         if event.client is not None and self.world_menu.value != self.sb.snapshot().world:

@@ -287,8 +287,11 @@ class Sandbox:
     # --- worlds -------------------------------------------------------------------------------
 
     def worlds(self) -> dict[str, Any]:
-        """The world being played, the worlds there are, and why physics cannot be played (or None)."""
-        return {"current": self.loop.world, "available": list(WORLDS), "physics_missing": physics_missing()}
+        """The world being played, the worlds it can play now, and why physics cannot be played (or
+        None); asked afresh each time, so that an extra installed while the server runs shows."""
+        missing = physics_missing()
+        available = [w for w in WORLDS if w != "physics" or missing is None]
+        return {"current": self.loop.world, "available": available, "physics_missing": missing}
 
     def set_world(self, name: str) -> None:
         """Play the same map with the same policy in the world ``name`` (``WORLDS``), from the map's
