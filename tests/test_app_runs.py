@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import pytest
@@ -138,9 +139,7 @@ def test_a_start_that_cannot_save_leaves_nothing_going(
     """The start raises, its trainer is gone, its folder too, and the next start (same name) works."""
     spawned: list[subprocess.Popen[bytes]] = []
     real_spawn = manager._spawn
-    monkeypatch.setattr(
-        manager, "_spawn", lambda argv, run_dir: spawned.append(real_spawn(argv, run_dir)) or spawned[-1]
-    )
+    monkeypatch.setattr(manager, "_spawn", lambda argv: spawned.append(real_spawn(argv)) or spawned[-1])
     monkeypatch.setattr(manager, "_save", _full_disk)
     with pytest.raises(OSError, match="No space"):
         manager.start(RunRequest(minutes=1.0), "full")
@@ -169,3 +168,82 @@ def test_the_api_answers_a_start_that_cannot_save_with_507(
             assert r.status_code == 201, r.text
     finally:
         sb.stop()
+
+
+# --- trainer logs, and disk work off the lock -----------------------------------------------------
+
+CHATTY = (
+    "import sys\n"
+    "for i in range(40_000): print(f'episode {i:05d} ' + 'x' * 60)\n"  # 2.8 MB
+    "for i in range(5_000): print(f'warning {i:04d} ' + 'y' * 60, file=sys.stderr)\n"
+    "sys.stderr.write('Traceback: the last words\\n'); sys.exit(3)\n"
+)
+
+
+def test_a_chatty_trainer_s_logs_are_capped_and_keep_their_tail(tmp_path: Path) -> None:
+    store = DataStore(tmp_path)
+    cap = 64 * 1024
+    runs = RunManager(store, command=command_of(CHATTY), log_cap=cap)
+    try:
+        runs.start(RunRequest(minutes=1.0), "chatty")
+        info = runs.wait("chatty", 60.0)
+    finally:
+        runs.shutdown()
+        store.close()
+    assert info.status == "failed" and info.error is not None
+    assert info.error.startswith("exit code 3: ") and info.error.endswith("Traceback: the last words")
+    for name, last in (("stdout.log", "episode 39999 "), ("stderr.log", "Traceback: the last words")):
+        text = (store.run_dir("chatty") / name).read_text()
+        assert cap // 2 <= len(text) <= cap + 100, (name, len(text))
+        first, *lines = text.splitlines()
+        assert first.startswith("[hexsandbox: earlier output cut, this log keeps its last ")
+        assert lines[-1].startswith(last) and all(len(line) > 60 for line in lines[:-1])  # whole lines
+
+
+class OwnedLock:
+    """A lock that knows which thread holds it (``threading.Lock`` only knows that one does)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self.owner: int | None = None
+
+    def __enter__(self) -> OwnedLock:
+        self._lock.acquire()
+        self.owner = threading.get_ident()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.owner = None
+        self._lock.release()
+
+    def held_here(self) -> bool:
+        return self.owner == threading.get_ident()
+
+
+def test_the_run_manager_does_no_disk_work_under_its_lock(
+    manager: RunManager, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The page's status and the API take the manager's lock: records are written and checkpoints
+    looked for off it, when a run starts, is stopped and ends."""
+    lock = OwnedLock()
+    monkeypatch.setattr(manager, "_lock", lock)
+    under_lock: list[str] = []
+    real_write, real_policy = runs_module.write_atomic, runs_module.run_policy
+
+    def write(path: Path, data: bytes) -> None:
+        if lock.held_here():
+            under_lock.append(f"write {path.name}")
+        real_write(path, data)
+
+    def policy(run_dir: Path) -> Path | None:
+        if lock.held_here():
+            under_lock.append("run_policy")
+        return real_policy(run_dir)
+
+    monkeypatch.setattr(runs_module, "write_atomic", write)
+    monkeypatch.setattr(runs_module, "run_policy", policy)
+    manager.start(RunRequest(minutes=1.0, train_map=builtin_map("demo").to_dict()), "offlock")
+    manager.stop("offlock")
+    manager.shutdown()  # joins the watcher: its last save is done
+    assert manager.get("offlock").status == "stopped"
+    assert under_lock == []

@@ -8,17 +8,20 @@ forked by one long-lived spawner thread) and then ``exec`` the trainer. Its pid 
 kept in ``run.json``, so a server that was killed anyway (or on a system without prctl) finds a
 leftover at its next start, kills it and waits until it has gone before it reports the run
 ``stopped``. A run reads ``running`` or ``stopping`` exactly while its process lives. It writes into
-``DATA_DIR/runs/NAME/``: the trainer's ``metrics.jsonl`` and checkpoints, plus ``stdout.log``,
-``stderr.log`` and ``run.json`` (request and outcome, kept so that a restarted server still lists
-finished runs and their policies). A watcher thread per run waits for the exit, records the outcome
-(``finished``, ``stopped`` or ``failed`` with the stderr tail) and tells the server, which adds the
-run's policy to the menu. Stopping sends SIGINT (the trainer saves ``final.pt`` and exits) and kills
-the process if it has not gone after a grace time. The world loop never waits on any of this.
+``DATA_DIR/runs/NAME/``: the trainer's ``metrics.jsonl`` and checkpoints, plus ``stdout.log`` and
+``stderr.log`` (copied from its pipes, each cut to its tail past :data:`LOG_CAP`) and ``run.json``
+(request and outcome, kept so that a restarted server still lists finished runs and their
+policies). A watcher thread per run waits for the exit, records the outcome (``finished``,
+``stopped`` or ``failed`` with the stderr tail) and tells the server, which adds the run's policy to
+the menu; the disk work is done off the lock that the page's status and the API take. Stopping
+sends SIGINT (the trainer saves ``final.pt`` and exits) and kills the process if it has not gone
+after a grace time. The world loop never waits on any of this.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import os
 import queue
 import shutil
@@ -31,7 +34,7 @@ from collections.abc import Callable
 from concurrent.futures import Future
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import IO, Any, Literal
 
 from hexsandbox.app.store import DataStore, StoreError, check_name, write_atomic
 from hexsandbox.learning import command as train_cli
@@ -44,6 +47,10 @@ MAX_MINUTES = 30.0  # budget cap of a run started from the page [min]
 STOP_GRACE_S = 15.0  # time between SIGINT and SIGKILL when a run is stopped [s]
 STDERR_TAIL = 2000  # characters of stderr kept in the report of a failed run
 REAP_WAIT_S = 5.0  # how long a restart waits for a leftover trainer to die after SIGKILL [s]
+LOG_CAP = 16 * 2**20  # largest stdout.log / stderr.log of a run; past it the log keeps its tail [bytes]
+LOG_DRAIN_S = 5.0  # how long a run's end waits for the rest of its output [s]
+
+logger = logging.getLogger(__name__)
 
 # Run before the trainer, in the child: SIGKILL when the parent (the spawner thread) dies, out at once if
 # it died already, then exec the trainer (argv[2:]) in this same process. Plain python -c: no imports
@@ -148,6 +155,67 @@ def run_policy(run_dir: Path) -> Path | None:
     return None
 
 
+class CappedLog:
+    """One output stream of a trainer, copied from its pipe into ``path`` by a thread of its own.
+
+    A file that passes ``cap`` bytes is cut to its last half (from a line start, after a line saying
+    so), so a chatty trainer cannot fill the disk; the last :data:`STDERR_TAIL` bytes stay in memory
+    for a failed run's report. A file that cannot be written (a full disk) is given up, but the pipe
+    is drained to its end all the same: the trainer never blocks on its output.
+    """
+
+    def __init__(self, pipe: IO[bytes], path: Path, cap: int = LOG_CAP) -> None:
+        self.pipe, self.path, self.cap = pipe, path, cap
+        self._tail = b""
+        self._thread = threading.Thread(target=self._pump, name=f"log-{path.parent.name}-{path.stem}",
+                                        daemon=True)  # fmt: skip
+        self._thread.start()
+
+    def tail(self) -> str:
+        """The last :data:`STDERR_TAIL` bytes read so far, decoded."""
+        return self._tail.decode("utf-8", "replace")
+
+    def join(self, timeout: float) -> None:
+        self._thread.join(timeout)
+
+    def _pump(self) -> None:
+        try:
+            out: IO[bytes] | None = self.path.open("w+b")
+        except OSError as e:
+            out = None
+            logger.warning("%s: cannot be written (%s); the output is dropped", self.path, e)
+        with self.pipe:
+            for chunk in iter(lambda: os.read(self.pipe.fileno(), 1 << 16), b""):
+                self._tail = (self._tail + chunk)[-STDERR_TAIL:]
+                if out is None:
+                    continue
+                try:
+                    out.write(chunk)
+                    if out.tell() > self.cap:
+                        self._cut(out)
+                    out.flush()
+                except OSError as e:
+                    out.close()
+                    out = None
+                    logger.warning(
+                        "%s: cannot be written (%s); the rest of the output is dropped", self.path, e
+                    )
+        if out is not None:
+            out.close()
+
+    def _cut(self, out: IO[bytes]) -> None:
+        """Keep the file's last ``cap / 2`` bytes, from the first line start among them."""
+        out.flush()
+        size = out.tell()
+        out.seek(size - self.cap // 2)
+        kept = out.read()
+        kept = kept[kept.find(b"\n") + 1 :]
+        out.seek(0)
+        out.write(f"[hexsandbox: earlier output cut, this log keeps its last {len(kept)} bytes]\n".encode())
+        out.write(kept)
+        out.truncate()
+
+
 class RunManager:
     """Starts, watches, stops and lists runs; thread-safe.
 
@@ -161,12 +229,15 @@ class RunManager:
         command: Callable[[RunRequest, Path], list[str]] = train_command,
         on_end: Callable[[RunInfo], None] | None = None,
         stop_grace_s: float = STOP_GRACE_S,
+        log_cap: int = LOG_CAP,
     ) -> None:
         self.store = store
         self.command = command
         self.on_end = on_end
         self.stop_grace_s = stop_grace_s
-        self._lock = threading.Lock()
+        self.log_cap = log_cap
+        self._lock = threading.Lock()  # the records and the processes; no disk work under it
+        self._save_lock = threading.Lock()  # one run.json write at a time
         self._runs: dict[str, RunInfo] = {}
         self._procs: dict[str, subprocess.Popen[bytes]] = {}
         self._watchers: list[threading.Thread] = []
@@ -224,21 +295,32 @@ class RunManager:
                 raise RunConflict(f"run {busy.name!r} is still going; stop it first (one run at a time)")
             if name in self._runs or run_dir.exists():
                 raise RunConflict(f"name: a run named {name!r} exists already")
+            info = RunInfo(name=name, request=request)
+            self._runs[name] = info  # the one run going from here on; the disk work is done off the lock
+        proc: subprocess.Popen[bytes] | None = None
+        try:
             run_dir.mkdir(parents=True)
-            proc: subprocess.Popen[bytes] | None = None
-            try:
-                if request.train_map is not None:
-                    write_atomic(run_dir / "map.json", json.dumps(request.train_map, indent=1).encode())
-                info = RunInfo(name=name, request=request)
-                proc = self._spawn(self.command(request, run_dir), run_dir)
-                info.pid, info.pid_start = proc.pid, _start_time(proc.pid)
-                self._save(info)  # with the pid: a server killed from now on is followed by one that reaps it
-            except BaseException:
-                _abandon(proc, run_dir)  # nothing left active or on disk: the next start may go
-                raise
-            self._runs[name] = info
+            if request.train_map is not None:
+                write_atomic(run_dir / "map.json", json.dumps(request.train_map, indent=1).encode())
+            proc = self._spawn(self.command(request, run_dir))
+            info.pid, info.pid_start = proc.pid, _start_time(proc.pid)
+            self._save(info)  # with the pid: a server killed from now on is followed by one that reaps it
+        except BaseException:
+            _abandon(proc, run_dir)  # nothing left active or on disk: the next start may go
+            with self._lock:
+                del self._runs[name]
+            raise
+        assert proc.stdout is not None and proc.stderr is not None
+        logs = (CappedLog(proc.stdout, run_dir / "stdout.log", self.log_cap),
+                CappedLog(proc.stderr, run_dir / "stderr.log", self.log_cap))  # fmt: skip
+        with self._lock:
             self._procs[name] = proc
-        watcher = threading.Thread(target=self._watch, args=(name, proc), name=f"run-{name}", daemon=True)
+            stopped_meanwhile = info.status == "stopping"
+        if stopped_meanwhile:
+            self._interrupt(proc)
+        watcher = threading.Thread(
+            target=self._watch, args=(name, proc, logs), name=f"run-{name}", daemon=True
+        )
         watcher.start()
         self._watchers.append(watcher)
         return info
@@ -247,15 +329,13 @@ class RunManager:
         """SIGINT now, SIGKILL after the grace time; returns at once (the watcher records the end)."""
         info = self.get(name)
         with self._lock:
-            proc = self._procs.get(name)
-            if proc is None or info.status != "running":
+            if info.status != "running":
                 return info
             info.status = "stopping"
-            self._save(info)
-        _signal(proc, signal.SIGINT)
-        killer = threading.Timer(self.stop_grace_s, _signal, args=(proc, signal.SIGKILL))
-        killer.daemon = True
-        killer.start()
+            proc = self._procs.get(name)  # None while start() is still spawning it: start() interrupts it
+        self._save(info)
+        if proc is not None:
+            self._interrupt(proc)
         return info
 
     def shutdown(self, timeout: float = 20.0) -> None:
@@ -278,14 +358,21 @@ class RunManager:
 
     # --- internals ----------------------------------------------------------------------
 
-    def _spawn(self, argv: list[str], run_dir: Path) -> subprocess.Popen[bytes]:
-        """Start ``argv`` under :data:`ORPHAN_GUARD`, forked by the spawner thread (see the module doc)."""
+    def _interrupt(self, proc: subprocess.Popen[bytes]) -> None:
+        _signal(proc, signal.SIGINT)
+        killer = threading.Timer(self.stop_grace_s, _signal, args=(proc, signal.SIGKILL))
+        killer.daemon = True
+        killer.start()
+
+    def _spawn(self, argv: list[str]) -> subprocess.Popen[bytes]:
+        """Start ``argv`` under :data:`ORPHAN_GUARD`, forked by the spawner thread (see the module doc);
+        its stdout and stderr are pipes, for :class:`CappedLog`."""
         argv = [sys.executable, "-c", ORPHAN_GUARD, str(os.getpid()), _which(argv[0]), *argv[1:]]
 
         def popen() -> subprocess.Popen[bytes]:
-            with (run_dir / "stdout.log").open("wb") as out, (run_dir / "stderr.log").open("wb") as err:
-                return subprocess.Popen(argv, stdout=out, stderr=err, stdin=subprocess.DEVNULL,
-                                        start_new_session=True)  # fmt: skip
+            pipe = subprocess.PIPE
+            return subprocess.Popen(argv, stdout=pipe, stderr=pipe, stdin=subprocess.DEVNULL,
+                                    start_new_session=True)  # fmt: skip
 
         if self._spawner is None or not self._spawner.is_alive():
             self._spawner = threading.Thread(target=self._spawn_loop, name="run-spawner", daemon=True)
@@ -310,14 +397,17 @@ class RunManager:
             name = f"{base}-{k}"
         return name
 
-    def _watch(self, name: str, proc: subprocess.Popen[bytes]) -> None:
+    def _watch(self, name: str, proc: subprocess.Popen[bytes], logs: tuple[CappedLog, CappedLog]) -> None:
+        """Wait for the trainer's exit and record it. The files are read off the lock (the page's
+        status and the API take it); only the record's fields change under it."""
         rc = proc.wait()
-        run_dir = self.store.run_dir(name)
+        for log in logs:
+            log.join(LOG_DRAIN_S)  # its last words; a grandchild that holds the pipe is not waited for
+        policy = run_policy(self.store.run_dir(name))
         with self._lock:
             info = self._runs[name]
             info.returncode = rc
             info.ended = time.time()
-            policy = run_policy(run_dir)
             info.policy = str(policy) if policy else None
             if info.status == "stopping":
                 info.status = "stopped"
@@ -325,18 +415,23 @@ class RunManager:
                 info.status = "finished"
             else:
                 info.status = "failed"
-                tail = (run_dir / "stderr.log").read_bytes()[-STDERR_TAIL:].decode("utf-8", "replace")
-                info.error = f"exit code {rc}: {tail.strip() or '(no stderr)'}"
+                info.error = f"exit code {rc}: {logs[1].tail().strip() or '(no stderr)'}"
             self._procs.pop(name, None)
             info.pid = info.pid_start = None
+        try:
             self._save(info)
+        except OSError as e:  # the run has ended all the same: the menu and the page hear of it
+            logger.warning("run %s: its record could not be saved: %s", name, e)
         if self.on_end is not None:
             self.on_end(info)
 
     def _save(self, info: RunInfo) -> None:
-        write_atomic(
-            self.store.run_dir(info.name) / "run.json", json.dumps(info.to_dict(), indent=1).encode()
-        )
+        """Write ``run.json``: the record as it is now, taken under the lock, written off it. Saves go
+        one at a time, so the last one written has the latest state."""
+        with self._save_lock:
+            with self._lock:
+                data = json.dumps(info.to_dict(), indent=1).encode()
+            write_atomic(self.store.run_dir(info.name) / "run.json", data)
 
     def _load_finished(self) -> None:
         """Runs of earlier sessions. One that was going when its server died: its trainer, if it is still
@@ -379,12 +474,12 @@ class RunManager:
         while _alive(info.pid, info.pid_start):
             _kill_group(info.pid, signal.SIGKILL)
             time.sleep(0.5)
+        policy = run_policy(self.store.run_dir(info.name))
         with self._lock:
             info.status, info.ended = "stopped", time.time()
             info.pid = info.pid_start = None
-            policy = run_policy(self.store.run_dir(info.name))
             info.policy = str(policy) if policy else None
-            self._save(info)
+        self._save(info)
 
 
 def _unreadable(path: Path, e: Exception) -> RunInfo:
@@ -405,6 +500,9 @@ def _abandon(proc: subprocess.Popen[bytes] | None, run_dir: Path) -> None:
     if proc is not None:
         _signal(proc, signal.SIGKILL)
         proc.wait()
+        for pipe in (proc.stdout, proc.stderr):
+            if pipe is not None:
+                pipe.close()
     shutil.rmtree(run_dir, ignore_errors=True)
 
 
