@@ -3,6 +3,7 @@ hung trainers. Stand-in trainers only (a few lines of Python), so every test tak
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -247,3 +248,34 @@ def test_the_run_manager_does_no_disk_work_under_its_lock(
     manager.shutdown()  # joins the watcher: its last save is done
     assert manager.get("offlock").status == "stopped"
     assert under_lock == []
+
+
+# --- a deadline on the server's side --------------------------------------------------------------
+
+# Hung: notes a SIGINT in its folder and goes on; only SIGKILL ends it.
+DEAF = (
+    "import pathlib, signal, sys, time\n"
+    "signal.signal(signal.SIGINT, lambda *a: pathlib.Path(sys.argv[1], 'sigint').touch())\n"
+    "while True: time.sleep(0.1)\n"
+)
+
+
+def test_a_hung_trainer_is_stopped_at_its_deadline(tmp_path: Path) -> None:
+    """Past its minutes plus the grace, the trainer gets SIGINT, then SIGKILL; the run reads stopped,
+    saying why, on the page and on disk."""
+    store = DataStore(tmp_path)
+    runs = RunManager(store, command=lambda request, out: [sys.executable, "-c", DEAF, str(out)],
+                      stop_grace_s=0.5, deadline_grace_s=0.5)  # fmt: skip
+    try:
+        runs.start(RunRequest(minutes=0.001), "hung")
+        info = runs.wait("hung", 60.0)
+        runs.shutdown()  # the watcher's last save is done
+    finally:
+        store.close()
+    assert (info.status, info.returncode) == ("stopped", -9)
+    assert (store.run_dir("hung") / "sigint").exists()  # asked first
+    assert (
+        info.error is not None and "stopped by the server" in info.error and "0.001 min budget" in info.error
+    )
+    saved = json.loads((store.run_dir("hung") / "run.json").read_text())
+    assert (saved["status"], saved["error"]) == ("stopped", info.error)

@@ -48,6 +48,7 @@ STOP_GRACE_S = 15.0  # time between SIGINT and SIGKILL when a run is stopped [s]
 STDERR_TAIL = 2000  # characters of stderr kept in the report of a failed run
 REAP_WAIT_S = 5.0  # how long a restart waits for a leftover trainer to die after SIGKILL [s]
 LOG_CAP = 16 * 2**20  # largest stdout.log / stderr.log of a run; past it the log keeps its tail [bytes]
+DEADLINE_GRACE_S = 300.0  # time a run may take past its minutes (start-up, a last validation, saves) [s]
 LOG_DRAIN_S = 5.0  # how long a run's end waits for the rest of its output [s]
 
 logger = logging.getLogger(__name__)
@@ -230,12 +231,14 @@ class RunManager:
         on_end: Callable[[RunInfo], None] | None = None,
         stop_grace_s: float = STOP_GRACE_S,
         log_cap: int = LOG_CAP,
+        deadline_grace_s: float = DEADLINE_GRACE_S,
     ) -> None:
         self.store = store
         self.command = command
         self.on_end = on_end
         self.stop_grace_s = stop_grace_s
         self.log_cap = log_cap
+        self.deadline_grace_s = deadline_grace_s
         self._lock = threading.Lock()  # the records and the processes; no disk work under it
         self._save_lock = threading.Lock()  # one run.json write at a time
         self._runs: dict[str, RunInfo] = {}
@@ -399,8 +402,15 @@ class RunManager:
 
     def _watch(self, name: str, proc: subprocess.Popen[bytes], logs: tuple[CappedLog, CappedLog]) -> None:
         """Wait for the trainer's exit and record it. The files are read off the lock (the page's
-        status and the API take it); only the record's fields change under it."""
-        rc = proc.wait()
+        status and the API take it); only the record's fields change under it. A trainer still going
+        at its deadline (its minutes plus :data:`DEADLINE_GRACE_S`: hung, or deaf to its budget) is
+        stopped as by :meth:`stop`, the reason in the record."""
+        deadline_s = self.get(name).request.minutes * 60.0 + self.deadline_grace_s
+        try:
+            rc = proc.wait(deadline_s)
+        except subprocess.TimeoutExpired:
+            self._overdue(name, proc, deadline_s)
+            rc = proc.wait()
         for log in logs:
             log.join(LOG_DRAIN_S)  # its last words; a grandchild that holds the pipe is not waited for
         policy = run_policy(self.store.run_dir(name))
@@ -424,6 +434,19 @@ class RunManager:
             logger.warning("run %s: its record could not be saved: %s", name, e)
         if self.on_end is not None:
             self.on_end(info)
+
+    def _overdue(self, name: str, proc: subprocess.Popen[bytes], deadline_s: float) -> None:
+        with self._lock:
+            info = self._runs[name]
+            if info.status != "running":
+                return  # stopped already: its SIGKILL is on the way
+            info.status = "stopping"
+            info.error = (
+                f"still going {deadline_s:.0f} s after its start ({info.request.minutes:g} min budget + "
+                f"{self.deadline_grace_s:g} s grace): stopped by the server"
+            )
+        self._save(info)
+        self._interrupt(proc)
 
     def _save(self, info: RunInfo) -> None:
         """Write ``run.json``: the record as it is now, taken under the lock, written off it. Saves go
