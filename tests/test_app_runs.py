@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
 import threading
@@ -279,3 +280,22 @@ def test_a_hung_trainer_is_stopped_at_its_deadline(tmp_path: Path) -> None:
     )
     saved = json.loads((store.run_dir("hung") / "run.json").read_text())
     assert (saved["status"], saved["error"]) == ("stopped", info.error)
+
+
+def test_a_stop_while_the_run_is_starting_is_honoured(
+    manager: RunManager, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The trainer is spawned off the lock: a stop that comes in meanwhile (here: just before the
+    spawn) stops it once it is there."""
+    real_spawn = manager._spawn
+
+    def spawn(argv: list[str]) -> subprocess.Popen[bytes]:
+        assert manager.stop("early").status == "stopping"
+        return real_spawn(argv)
+
+    monkeypatch.setattr(manager, "_spawn", spawn)
+    manager.start(RunRequest(minutes=1.0), "early")
+    info = manager.wait("early", 60.0)
+    # Ended by the SIGINT (which may come before the trainer's handler: then Python's own exit), not by
+    # the SIGKILL 10 s later.
+    assert info.status == "stopped" and info.returncode != -signal.SIGKILL

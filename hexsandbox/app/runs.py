@@ -335,10 +335,11 @@ class RunManager:
             if info.status != "running":
                 return info
             info.status = "stopping"
-            proc = self._procs.get(name)  # None while start() is still spawning it: start() interrupts it
+            proc = self._procs.get(name)
+        if proc is None:
+            return info  # start() is still spawning it, and interrupts it once it has
         self._save(info)
-        if proc is not None:
-            self._interrupt(proc)
+        self._interrupt(proc)
         return info
 
     def shutdown(self, timeout: float = 20.0) -> None:

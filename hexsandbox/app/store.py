@@ -149,6 +149,7 @@ class DataStore:
             k += 1
             kept = path.with_name(f"map.json.bad-{time.strftime('%Y%m%d-%H%M%S')}-{k}")
         os.replace(path, kept)
+        fsync_dir(self.root)
         return kept
 
     @property
