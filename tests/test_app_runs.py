@@ -299,3 +299,14 @@ def test_a_stop_while_the_run_is_starting_is_honoured(
     # Ended by the SIGINT (which may come before the trainer's handler: then Python's own exit), not by
     # the SIGKILL 10 s later.
     assert info.status == "stopped" and info.returncode != -signal.SIGKILL
+
+
+def test_a_stop_that_cannot_save_still_stops(manager: RunManager, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A full disk at the stop: the caller hears of it (507 from the API), the trainer is stopped all
+    the same and its end is recorded in memory (the watcher only warns that it could not save)."""
+    manager.start(RunRequest(minutes=1.0), "full-stop")
+    monkeypatch.setattr(manager, "_save", _full_disk)
+    with pytest.raises(OSError, match="No space"):
+        manager.stop("full-stop")
+    info = manager.wait("full-stop", 60.0)
+    assert info.status == "stopped" and info.returncode != -signal.SIGKILL  # by SIGINT

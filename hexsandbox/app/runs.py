@@ -338,8 +338,8 @@ class RunManager:
             proc = self._procs.get(name)
         if proc is None:
             return info  # start() is still spawning it, and interrupts it once it has
+        self._interrupt(proc)  # first: a record that cannot be saved (507) does not keep it going
         self._save(info)
-        self._interrupt(proc)
         return info
 
     def shutdown(self, timeout: float = 20.0) -> None:
@@ -429,10 +429,7 @@ class RunManager:
                 info.error = f"exit code {rc}: {logs[1].tail().strip() or '(no stderr)'}"
             self._procs.pop(name, None)
             info.pid = info.pid_start = None
-        try:
-            self._save(info)
-        except OSError as e:  # the run has ended all the same: the menu and the page hear of it
-            logger.warning("run %s: its record could not be saved: %s", name, e)
+        self._save_or_warn(info)  # the run has ended all the same: the menu and the page hear of it
         if self.on_end is not None:
             self.on_end(info)
 
@@ -446,8 +443,15 @@ class RunManager:
                 f"still going {deadline_s:.0f} s after its start ({info.request.minutes:g} min budget + "
                 f"{self.deadline_grace_s:g} s grace): stopped by the server"
             )
-        self._save(info)
         self._interrupt(proc)
+        self._save_or_warn(info)
+
+    def _save_or_warn(self, info: RunInfo) -> None:
+        """:meth:`_save` from a watcher thread, which has no one to raise to."""
+        try:
+            self._save(info)
+        except OSError as e:
+            logger.warning("run %s: its record could not be saved: %s", info.name, e)
 
     def _save(self, info: RunInfo) -> None:
         """Write ``run.json``: the record as it is now, taken under the lock, written off it. Saves go
@@ -503,7 +507,7 @@ class RunManager:
             info.status, info.ended = "stopped", time.time()
             info.pid = info.pid_start = None
             info.policy = str(policy) if policy else None
-        self._save(info)
+        self._save_or_warn(info)
 
 
 def _unreadable(path: Path, e: Exception) -> RunInfo:
