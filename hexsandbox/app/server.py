@@ -11,7 +11,9 @@ control live in viser's panel, where its GUI handles keep them in sync with the 
 origin serves ``/api`` and ``/docs``. One URL gives the page, the API and its documentation.
 
 Data dir (``--data-dir``, default ``~/.hexsandbox``): the live map (saved after every accepted edit
-and brought back at the next start), maps saved by name, and training runs.
+and brought back at the next start), maps saved by name, and training runs. One server per data
+dir: a second ``serve`` on a dir in use exits 2 with a message before it touches anything
+(``store.py``'s lock).
 
 Who may use it (``guard.py``): only the page's own origin and this server's host names, on both
 ports. Binding beyond loopback needs ``--allow-remote``, prints a warning, and then every request
