@@ -141,17 +141,14 @@ def test_page_edit_and_drag(tmp_path: Path) -> None:
             shot = Path(os.environ.get("HEXSANDBOX_SCREENSHOT") or tmp_path / "screenshot.png")
             shot.parent.mkdir(parents=True, exist_ok=True)
             page.screenshot(path=str(shot))
-            # Issue 34: the page asked for /favicon.ico (a 404 in the console). Chromium's CSP
-            # complaints are test_page_loads_without_console_errors's.
-            assert [e for e in view.errors if "Content-Security-Policy" not in e] == []
+            # Issue 34: the page asked for /favicon.ico and listed [::1] in its CSP (console errors).
+            assert view.errors == []
             view.close()
     finally:
         servers.stop()
 
 
 @pytest.mark.skipif(not CHROMIUM.exists(), reason="/usr/bin/chromium is not installed")
-@pytest.mark.xfail(strict=True, reason="guard.Access.frame_ancestors lists http://[::1]:PORT sources, which "
-                   "Chromium's CSP rejects (two console errors); the fix belongs to guard.py's work")
 def test_page_loads_without_console_errors(tmp_path: Path) -> None:
     from playwright.sync_api import sync_playwright
 

@@ -161,8 +161,11 @@ class Access:
         return any(hmac.compare_digest(t.encode(), self.token.encode()) for t in offered)
 
     def frame_ancestors(self) -> str:
-        """CSP ``frame-ancestors`` value: only this server's own pages may frame the scene."""
-        names = sorted(f"[{h}]" if ":" in h else h for h in self.hosts)
+        """CSP ``frame-ancestors`` value: only this server's own pages may frame the scene. IPv6
+        literals are left out: CSP's host-source grammar has none, and Chromium logs each one as an
+        error and ignores it, so a page opened at ``http://[::1]:PORT`` cannot frame the scene
+        either way (open 127.0.0.1 or localhost)."""
+        names = sorted(h for h in self.hosts if ":" not in h)
         srcs = [f"http://{h}:{p}" for h in names for p in sorted(self.ports)]
         return "frame-ancestors 'self' " + " ".join(srcs) + (" http: https:" if self.remote else "")
 
