@@ -17,7 +17,10 @@ those parts put together (:class:`MapEditing`, :class:`Playback`) round the worl
 
 After a clash the step plays up to the clash, holds for ``CLASH_HOLD_S``, and the robot goes back to
 the map's start. A policy or env error is caught, reported as the event ``"error"``, and the
-episode restarts; the loop never dies of it.
+episode restarts. Both threads are supervised besides: anything else an iteration raises (the
+error path's own reset included) is logged with its traceback, reported as the event ``"error"``
+naming the thread, and the thread goes on after a back-off -- a dead world thread would answer every
+command with 503 for ever, a dead frame thread would freeze the picture.
 
 This module imports neither viser nor FastAPI: it is the headless half of the app.
 """
@@ -25,6 +28,7 @@ This module imports neither viser nor FastAPI: it is the headless half of the ap
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 import queue
 import sys
@@ -48,6 +52,7 @@ from hexsandbox.core.robot import GROUP_A, GROUP_B
 from hexsandbox.env import HexapodNavEnv
 
 T = TypeVar("T")
+logger = logging.getLogger(__name__)
 __all__ = ["SPEEDS", "Busy", "EditError", "MapItem", "Snapshot", "WorldLoop"]  # what the app imports
 
 FPS = 40.0  # frames published per second (scene updates) [1/s]
@@ -62,6 +67,8 @@ LATENCY_LEN = 200  # HLC step latencies kept for the statistics
 MAX_BATCH = 64  # commands run between two steps at most (then one commit: env map, saved map)
 COMMIT_PERIOD_S = 0.025  # batches of commands come at most this often [s]
 CALL_TIMEOUT_S = 10.0  # a command not taken by the world thread within this is refused (Busy) [s]
+FAULT_BACKOFF_S = (0.05, 2.0)  # a thread's wait after a fault: first, and most (it doubles in a row) [s]
+FAULT_RESET_S = 10.0  # a fault this long after the last one starts the back-off afresh [s]
 
 
 def physics_measures(info: dict[str, Any]) -> dict[str, float | None]:
@@ -111,6 +118,8 @@ class WorldLoop(MapEditing, Playback):
         self._stop = threading.Event()
         self._wake = threading.Event()  # wakes the world thread: a command, or a record was taken
         self._threads: list[threading.Thread] = []
+        self._faults: dict[str, tuple[float, float]] = {}  # by thread: (its last back-off [s], when)
+        self._faults_seen: set[str] = set()  # messages logged with their traceback
         self._lock = threading.Lock()  # guards the records queue, the playback state, the snapshot
 
         # World thread state.
@@ -234,18 +243,60 @@ class WorldLoop(MapEditing, Playback):
     def _world_thread(self) -> None:
         last_batch = -math.inf
         while not self._stop.is_set():
-            pending = not self._commands.empty()
-            wait = COMMIT_PERIOD_S - (time.monotonic() - last_batch)
-            if pending and wait <= 0:
-                self._run_commands()
-                last_batch = time.monotonic()
-            with self._lock:
-                ahead = len(self._records) < 2  # the record on screen, and one step computed ahead
-            if ahead:
-                self._produce()
+            try:  # free unless it raises (zero-cost exceptions): the normal path pays nothing
+                pending = not self._commands.empty()
+                wait = COMMIT_PERIOD_S - (time.monotonic() - last_batch)
+                if pending and wait <= 0:
+                    self._run_commands()
+                    last_batch = time.monotonic()
+                with self._lock:
+                    ahead = len(self._records) < 2  # the record on screen, and one step computed ahead
+                if ahead:
+                    self._produce()
+                else:
+                    self._wake.wait(min(0.05, wait) if pending else 0.05)
+                    self._wake.clear()
+            except Exception as e:
+                self._fault("world", e)
+
+    def _fault(self, thread: str, error: Exception) -> None:
+        """The supervisor of both threads: an iteration of ``thread`` (``"world"`` or ``"frame"``)
+        raised ``error``. Log it (its traceback the first time its message is seen), report it on the
+        page, and wait before the next iteration: 50 ms, doubling while faults come in a row, up to 2 s
+        (a stop ends the wait at once). Never raises, so the thread outlives it."""
+        msg = f"{thread} thread: {type(error).__name__}: {error}"[:500]
+        try:
+            if msg not in self._faults_seen and len(self._faults_seen) < 100:
+                self._faults_seen.add(msg)
+                logger.error("the world loop's %s thread failed; it goes on", thread, exc_info=error)
             else:
-                self._wake.wait(min(0.05, wait) if pending else 0.05)
-                self._wake.clear()
+                logger.error("the world loop's %s thread failed again (%s); it goes on", thread, msg)
+            if thread == "world":
+                self._report_fault(msg)
+            else:  # the counters are the world thread's: it reports, between two steps
+                self._commands.put((lambda: self._report_fault(msg), Future()))
+                self._wake.set()
+        except Exception:
+            logger.exception("the world loop's %s thread could not report its failure", thread)
+        now = time.monotonic()
+        delay, last = self._faults.get(thread, (0.0, -math.inf))
+        delay = FAULT_BACKOFF_S[0] if now - last > FAULT_RESET_S else min(FAULT_BACKOFF_S[1], 2 * delay)
+        self._faults[thread] = (delay, now)
+        self._stop.wait(delay)
+
+    def _report_fault(self, msg: str) -> None:
+        """Make ``msg`` the last event ``"error"`` (world thread): of the counters from now on, of the
+        records not yet shown and of the snapshot -- so the page has it even while no frame is drawn."""
+        c = self._counters
+        event = dict(last_event="error", last_detail=msg, last_event_step=c.step)
+        self._counters = dataclasses.replace(c, **event)
+        with self._lock:
+            for i, rec in enumerate(self._records):
+                patched = dataclasses.replace(rec.counters, **event)
+                self._records[i] = dataclasses.replace(rec, counters=patched)
+            if self._snapshot is not None:
+                counters = dataclasses.replace(self._snapshot.counters, **event)
+                self._snapshot = dataclasses.replace(self._snapshot, counters=counters)
 
     def _run_commands(self) -> None:
         """One batch: up to ``MAX_BATCH`` commands in order, then one commit of what they changed (the

@@ -5,7 +5,8 @@ Each step is shown over ``max(STEP_S, ticks * TICK_S) / speed`` seconds, interpo
 recorded ticks; after every frame an immutable :class:`Snapshot` is published and handed to the
 listeners (the viser scene). The counters in a snapshot belong to the step on screen, so the page
 never runs ahead of the picture. :class:`Playback` is the part of
-:class:`hexsandbox.app.loop.WorldLoop` that owns the clock of the picture.
+:class:`hexsandbox.app.loop.WorldLoop` that owns the clock of the picture. A frame that raises is
+handed to the loop's supervisor (logged, reported, a back-off) and the record on screen gives way.
 """
 
 from __future__ import annotations
@@ -62,18 +63,33 @@ class Playback:
         period = 1.0 / self.fps
         deadline = time.monotonic()
         while not self._stop.is_set():
-            self._advance(period)
-            self._publish()
-            snap = self._snapshot
-            for fn in self._listeners:
-                try:
-                    fn(snap)  # type: ignore[arg-type]
-                except Exception:  # a listener's bug (a client gone mid-update) must not stop playback
-                    traceback.print_exc(file=sys.stderr)
-            deadline += period
-            # A late frame (the CPU was busy) moves the clock on instead of rushing to catch up.
-            deadline = max(deadline, time.monotonic() - period)
-            self._stop.wait(max(0.0, deadline - time.monotonic()))
+            try:  # free unless it raises (zero-cost exceptions): the normal frame pays nothing
+                self._advance(period)
+                self._publish()
+                snap = self._snapshot
+                for fn in self._listeners:
+                    try:
+                        fn(snap)  # type: ignore[arg-type]
+                    except Exception:  # a listener's bug (a client gone mid-update) must not stop playback
+                        traceback.print_exc(file=sys.stderr)
+                deadline += period
+                # A late frame (the CPU was busy) moves the clock on instead of rushing to catch up.
+                deadline = max(deadline, time.monotonic() - period)
+                self._stop.wait(max(0.0, deadline - time.monotonic()))
+            except Exception as e:
+                self._fault("frame", e)  # the loop's supervisor: logs, reports, backs off
+                self._skip_shown()
+                deadline = time.monotonic()
+
+    def _skip_shown(self) -> None:
+        """After a fault: the record on screen gives way to the next, if one is computed (a record
+        that cannot be shown must not hold the picture for ever)."""
+        with self._lock:
+            if len(self._records) > 1:
+                self._records.popleft()
+                self._seq += 1
+                self._t = 0.0
+                self._wake.set()
 
     def _advance(self, dt: float) -> None:
         with self._lock:
