@@ -183,13 +183,13 @@ def test_edit_on_the_robot_is_refused(app) -> None:
     x, y = client.get("/api/state").json()["body_pose"][:2]
     r = client.post("/api/objects", json={"kind": "wall", "x": x, "y": y, "yaw": 0.0, "length": 3.0,
                                           "thickness": 0.2, "height": 1.0})  # fmt: skip
-    assert r.status_code == 422
+    assert r.status_code == 409  # the world's state refuses it, not the request's form
     assert "robot" in r.json()["detail"]
     assert client.get("/api/map").json() == before
     # Moving an existing obstacle onto the robot is refused too, and it stays where it was.
     obj = client.post("/api/objects", json={"kind": "cylinder", "x": 6.0, "y": 6.0, "height": 1.0}).json()
     r = client.patch(f"/api/objects/{obj['id']}", json={"x": x + 0.7, "y": y + 0.4})
-    assert r.status_code == 422 and "robot" in r.json()["detail"]
+    assert r.status_code == 409 and "robot" in r.json()["detail"]
     assert sb.object(obj["id"])["x"] == 6.0
 
 
@@ -214,13 +214,37 @@ def test_invalid_bodies_name_the_field(app) -> None:
     assert client.put("/api/policy", json={"name": "nonsense"}).status_code == 404
 
 
+def test_refusals_for_the_worlds_state_are_409_and_of_the_form_422(app) -> None:
+    """A request the schema allows but the world's state refuses is 409 (documented on each route); one
+    against the schema is 422 (the policy to fine-tune: shipped or run:NAME; the playback's actions)."""
+    _, client = app
+    r = client.post("/api/runs", json={"init_from": "run:nope", "minutes": 1})
+    assert r.status_code == 409 and r.json()["detail"] == "init_from: no run named 'nope'", r.text
+    for init_from in ("", "nonsense", "shipped\n", "run:a..b"):
+        assert client.post("/api/runs", json={"init_from": init_from, "minutes": 1}).status_code == 422
+    for body in ({"action": "play", "speed": 2.0}, {"action": "speed"}, {"action": None}, [], "play"):
+        assert client.post("/api/playback", json=body).status_code == 422, body
+    paths = client.get("/openapi.json").json()["paths"]
+    # Each action matches one of the body's schemas (no discriminator, whose mapping tools misread).
+    playback = paths["/api/playback"]["post"]["requestBody"]["content"]["application/json"]["schema"]
+    assert len(playback["oneOf"]) == 2 and "discriminator" not in playback
+    assert client.post("/api/playback", json={"action": "pause"}).status_code == 200
+    for path, method in (("/api/objects", "post"), ("/api/objects/{obj_id}", "patch"), ("/api/map", "put"),
+                         ("/api/maps/{name}/load", "post"), ("/api/runs", "post")):  # fmt: skip
+        assert "409" in paths[path][method]["responses"], (method, path)
+    schemas = client.get("/openapi.json").json()["components"]["schemas"]
+    init_from = next(s for s in schemas["RunIn"]["properties"]["init_from"]["anyOf"] if s["type"] == "string")
+    assert init_from["minLength"] == 1 and init_from["pattern"].startswith("^(?!.*\\n)(shipped|run:")
+
+
 def test_names_cannot_escape_the_data_dir(app) -> None:
     sb, client = app
     for name in ("..", ".hidden", "a b", "-rf", "x" * 65):
         assert client.put(f"/api/maps/{name}").status_code in (400, 404, 405), name
     assert client.put("/api/maps/..%2F..%2Fevil").status_code in (400, 404)
-    r = client.post("/api/runs", json={"name": "../escape", "minutes": 1})
-    assert r.status_code == 400 and "run name" in r.json()["detail"]
+    for name in ("../escape", "", "a\n"):  # the body's schema has the pattern
+        r = client.post("/api/runs", json={"name": name, "minutes": 1})
+        assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "name"], r.text
     assert not (sb.store.root.parent / "escape").exists()
     assert client.put("/api/maps/mine").status_code == 200
     assert client.get("/api/maps").json() == ["mine"]

@@ -341,23 +341,24 @@ BIG_MAP = [{"kind": "cylinder", "x": 20.0, "y": 20.0, "radius": 0.2, "height": 0
 ON_START = {"kind": "cylinder", "x": 0.0, "y": 0.0, "radius": 0.3, "height": 1.0}
 
 
-@pytest.mark.parametrize("change, field", [
-    (lambda m: m["start"].update(x=1e308), "start.x"),
-    (lambda m: m["targets"].append({"x": 3.0, "y": -1e308}), "targets[2].y"),
-    (lambda m: m["obstacles"][0].update(x=31.0), "obstacles[0].x"),
-    (lambda m: m["obstacles"][0].update(height=1e9), "obstacles[0].height"),
-    (lambda m: m.update(name="n" * 101), "name"),
-    (lambda m: m.update(name="a\x00b"), "name"),
-    (lambda m: m["obstacles"].extend(BIG_MAP), "obstacles"),
-    (lambda m: m["obstacles"].append(ON_START), "obstacles[8]"),
+@pytest.mark.parametrize("change, field, status", [
+    (lambda m: m["start"].update(x=1e308), "start.x", 422),
+    (lambda m: m["targets"].append({"x": 3.0, "y": -1e308}), "targets[2].y", 422),
+    (lambda m: m["obstacles"][0].update(x=31.0), "obstacles[0].x", 422),
+    (lambda m: m["obstacles"][0].update(height=1e9), "obstacles[0].height", 422),
+    (lambda m: m.update(name="n" * 101), "name", 422),
+    (lambda m: m.update(name="a\x00b"), "name", 422),
+    (lambda m: m["obstacles"].extend(BIG_MAP), "obstacles", 422),
+    (lambda m: m["obstacles"].append(ON_START), "obstacles[8]", 409),  # the start, for the robot's geometry
 ])
-def test_put_map_refuses_what_the_world_cannot_play_and_keeps_stepping(app, change, field) -> None:
+def test_put_map_refuses_what_the_world_cannot_play_and_keeps_stepping(app, change, field, status) -> None:
+    """A malformed map is 422; one whose start is not clear for the robot is 409 (the world's state)."""
     sb, client = app
     before, saved = client.get("/api/map").json(), sb.store.current_map_path.read_text()
     bad = _demo()
     change(bad)
     r = client.put("/api/map", json=bad)
-    assert r.status_code == 422, r.text
+    assert r.status_code == status, r.text
     detail = r.json()["detail"]
     assert detail.startswith(field + ":") and len(detail) < 200, detail
     assert client.get("/api/map").json() == before and sb.store.current_map_path.read_text() == saved
@@ -396,7 +397,7 @@ def test_a_map_the_world_cannot_step_never_goes_live(app, monkeypatch) -> None:
     poison = _demo()
     poison["name"] = "poison"
     r = client.put("/api/map", json=poison)
-    assert r.status_code == 422 and r.json()["detail"].startswith("map: the world cannot step"), r.text
+    assert r.status_code == 409 and r.json()["detail"].startswith("map: the world cannot step"), r.text
     assert client.get("/api/map").json() == before
     assert json.loads(sb.store.current_map_path.read_text())["name"] == before["name"]
     assert _steps_in(sb, 1.6) >= 2

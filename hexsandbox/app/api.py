@@ -3,12 +3,15 @@
 Every route is a thin layer over :class:`hexsandbox.app.sandbox.Sandbox`, so the page's buttons and
 a script get the same validation. Errors: a malformed body is FastAPI's 422 (its ``loc`` names the
 field; NaN, infinities, strings or booleans for numbers and unknown fields are malformed, in every
-route); a refused edit or map is 422 with ``detail`` starting with the field's name; an unknown id,
-map or run is 404; a second training run while one is going is 409; a name that could leave the data
-dir, or a body that is not JSON, is 400; a foreign Host or Origin is 403 and a missing token 401
-(``guard.py``); a body over ``guard.MAX_BODY`` is 413; a world that did not take the command in time
-is 503, and then nothing was applied; a data dir that cannot save is 507. The OpenAPI documents
-all of them, and the map's JSON Schema (``core.maps.map_schema``, from the format's one definition).
+route); a refused edit or map is 422 with ``detail`` starting with the field's name, or 409 when the
+refusal depends on the world's state (an obstacle that would touch the robot where it stands, a start
+not clear of the map's obstacles, a map the world cannot step on, a run to fine-tune that is not
+there); an unknown id, map or run is 404; a second training run while one is going is 409; a name
+that could leave the data dir, or a body that is not JSON, is 400; a foreign Host or Origin is 403 and
+a missing token 401 (``guard.py``); a body over ``guard.MAX_BODY`` is 413; a world that did not take
+the command in time is 503, and then nothing was applied; a data dir that cannot save is 507. The
+OpenAPI documents all of them, and the map's JSON Schema (``core.maps.map_schema``, from the format's
+one definition).
 The routes come in one router per resource (the page, the map, its objects, the world's controls,
 training runs), each built from what it needs.
 
@@ -33,23 +36,33 @@ from fastapi.openapi.docs import get_swagger_ui_html
 from fastapi.responses import HTMLResponse, JSONResponse, Response, StreamingResponse
 from fastapi.routing import APIRoute
 from fastapi.staticfiles import StaticFiles
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from hexsandbox.app.guard import CSRF_HEADER, TOKEN_COOKIE, Access, AccessMiddleware
 from hexsandbox.app.loop import SPEEDS, Busy, EditError, SaveError
 from hexsandbox.app.runs import CONFIGS, MAX_MINUTES, REWARDS, RunConflict, RunError, RunInfo, RunRequest
-from hexsandbox.app.sandbox import PolicyError, Sandbox
+from hexsandbox.app.sandbox import RUN_PREFIX, PolicyError, Sandbox
 from hexsandbox.app.store import StoreError
 from hexsandbox.app.tuning import fine_tune_request
 from hexsandbox.core.maps import NUMBERS, MapError, map_schema
 from hexsandbox.core.paths import STATIC_DIR
 from hexsandbox.env.nav import WORLDS
+from hexsandbox.learning.config import CONTINUING
 
 DOCS_ASSETS = FilePath(fastapi_offline.__file__).parent / "static"  # Swagger UI from a wheel
 SSE_POLL_S = 0.25  # how often the metrics stream looks for new lines [s]
 MAX_TEXT = 200  # longest policy name accepted, and longest echo of a bad input in an error [chars]
-NAME_PATTERN = r"^(?!.*\.\.)[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}$"  # store.check_name, as a regex
+_NAME_BODY = r"(?!.*\.\.)[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}"  # store.check_name, as a regex
+# (?!.*\n): Python's $ (hypothesis, pydantic) also matches before a final newline, ECMA's does not
+NAME_PATTERN = rf"^(?!.*\n){_NAME_BODY}$"
+# A learned policy to fine-tune, as GET /api/policies names it: the shipped one or a run's.
+INIT_FROM_PATTERN = rf"^(?!.*\n)(shipped|{RUN_PREFIX}{_NAME_BODY})$"
+FROM_SCRATCH = tuple(c for c in CONFIGS if c not in CONTINUING)  # the presets a run can start from nothing
+# Refusals that depend on the world's state, not on the request's form (409): where the robot stands,
+# whether the map's start is clear for the robot's geometry, the trial step, the objects already there.
+_STATE_REFUSALS = ("would touch the robot", "the map's start is not free", "the world cannot step on it",
+                   "the target is inside an obstacle", "the map has the most")
 
 # The area and the largest sizes are in the schema, and checked by the world (core.maps.check_item_limits),
 # whose 422 names the field in a sentence, as for a whole map.
@@ -128,17 +141,26 @@ class PlaybackSpeedIn(_Strict):
     speed: float = Field(ge=SPEEDS[0], le=SPEEDS[1], description="times real time")
 
 
-PlaybackIn = Annotated[PlaybackActionIn | PlaybackSpeedIn, Field(discriminator="action")]
+def _playback_kind(body: Any) -> str:
+    return "speed" if isinstance(body, dict) and body.get("action") == "speed" else "action"
+
+
+# Chosen by a function, so errors name the field of the one model tried, and the schema is a plain oneOf
+# (the actions' enums are disjoint): a discriminator's mapping of four actions to one schema is misread
+# by schemathesis, which takes it as that schema's last.
+PlaybackIn = Annotated[Annotated[PlaybackActionIn, Tag("action")] | Annotated[PlaybackSpeedIn, Tag("speed")],
+                       Discriminator(_playback_kind)]  # fmt: skip
 
 
 class RunIn(_Strict):
-    config: Literal[CONFIGS] = "fast"  # type: ignore[valid-type]
+    config: Literal[FROM_SCRATCH] = Field(  # type: ignore[valid-type]
+        "fast", description="the preset of a run from scratch (those that continue a trained policy are a "
+        "fine-tune's: init_from)")
     reward: Literal[REWARDS] = "paper"  # type: ignore[valid-type]
     minutes: float = Field(5.0, gt=0, le=MAX_MINUTES, description="wall-clock budget [min]")
-    name: str | None = Field(None, json_schema_extra={"pattern": NAME_PATTERN},
-                             description="run name (default: config-reward-time)")  # fmt: skip
+    name: str | None = Field(None, pattern=NAME_PATTERN, description="run name (default: config-reward-time)")
     init_from: str | None = Field(
-        None, max_length=MAX_TEXT,
+        None, min_length=1, max_length=MAX_TEXT, pattern=INIT_FROM_PATTERN,
         description="a learned policy of GET /api/policies (shipped, run:NAME) to fine-tune; with it "
         "the run trains on the map being played with the shipped policy's recipe (config is ignored)")
     map_fraction: float = Field(1.0, gt=0, le=1, description="share of a fine-tune's episodes on the map "
@@ -171,7 +193,8 @@ def _err(*codes: int) -> dict[int | str, dict[str, Any]]:
         401: "no token, or a wrong one (beyond loopback)",
         403: "a foreign Host or Origin, or a page's body-less change",
         404: "no such object, map, run or policy",
-        409: "a run is going already, or the name is taken",
+        409: "refused for the world's state (the robot where it stands, the map's start, a trial step, "
+        "the objects there, a run to fine-tune), a run is going already, or the name is taken",
         413: "the body is larger than the limit",
         422: "a refused value; detail names the field",
         503: "the world is busy: nothing was applied",
@@ -197,7 +220,9 @@ def _json_safe(value: Any) -> Any:
 
 
 def _refused(e: Exception) -> HTTPException:
-    return HTTPException(422, str(e))
+    """A refused edit or map: 409 when the world's state refused it (:data:`_STATE_REFUSALS`), else 422."""
+    detail = str(e)
+    return HTTPException(409 if any(s in detail for s in _STATE_REFUSALS) else 422, detail)
 
 
 _DOCS_URLS = {  # Swagger UI's files served here, not from a CDN: /docs works offline
@@ -297,7 +322,7 @@ def _map_routes(sandbox: Sandbox) -> APIRouter:
     def get_map() -> dict[str, Any]:
         return sandbox.loop.map.to_dict()
 
-    @router.put("/api/map", summary="play a new map (hexsandbox.map/1) from its start",
+    @router.put("/api/map", summary="play a new map (hexsandbox.map/1) from its start", responses=_err(409),
                 openapi_extra={"requestBody": {**_JSON_MAP, "required": True}})  # fmt: skip
     def put_map(body: Annotated[dict[str, Any], Body(include_in_schema=False)]) -> dict[str, Any]:
         try:
@@ -314,7 +339,8 @@ def _map_routes(sandbox: Sandbox) -> APIRouter:
         sandbox.save_map_as(name)
         return {"name": name}
 
-    @router.post("/api/maps/{name}/load", summary="play a saved map from its start", responses=_err(400, 404))
+    @router.post("/api/maps/{name}/load", summary="play a saved map from its start",
+                 responses=_err(400, 404, 409))  # fmt: skip
     def load_saved(name: Annotated[str, _NAME]) -> dict[str, Any]:
         try:
             return sandbox.load_named_map(name).to_dict()
@@ -334,7 +360,8 @@ def _object_routes(sandbox: Sandbox) -> APIRouter:
     def list_objects() -> list[dict[str, Any]]:
         return sandbox.objects()
 
-    @router.post("/api/objects", status_code=201, summary="add a cylinder, wall or target")
+    @router.post("/api/objects", status_code=201, summary="add a cylinder, wall or target",
+                 responses=_err(409))  # fmt: skip
     def add_object(body: ObjectIn) -> dict[str, Any]:
         fields = body.model_dump(exclude={"kind"}, exclude_none=True)
         try:
@@ -342,7 +369,7 @@ def _object_routes(sandbox: Sandbox) -> APIRouter:
         except EditError as e:
             raise _refused(e) from None
 
-    @router.patch("/api/objects/{obj_id}", summary="move or resize an object", responses=_err(404))
+    @router.patch("/api/objects/{obj_id}", summary="move or resize an object", responses=_err(404, 409))
     def patch_object(obj_id: int, body: ObjectPatch) -> dict[str, Any]:
         try:
             return sandbox.update_object(obj_id, body.model_dump(exclude_none=True))
@@ -417,11 +444,18 @@ def _run_routes(sandbox: Sandbox) -> APIRouter:
     @router.post("/api/runs", status_code=201, summary="start a training run (one at a time)",
                  responses=_err(400, 409, 507))  # fmt: skip
     def start_run(body: RunIn) -> dict[str, Any]:
-        try:
-            request = RunRequest(body.config, body.reward, body.minutes)
-            if body.init_from is not None:  # train on this map
+        if body.init_from is None:
+            try:
+                request = RunRequest(body.config, body.reward, body.minutes)
+            except RunError as e:
+                raise _refused(e) from None
+        else:  # train on this map; the schema has the name's form, what it names is the runs' state
+            try:
                 request = fine_tune_request(sandbox, body.init_from, body.minutes, body.map_fraction,
                                             body.reward)  # fmt: skip
+            except RunError as e:
+                raise HTTPException(409, str(e)) from None
+        try:
             info = sandbox.start_run(request, body.name)
         except RunConflict as e:
             raise HTTPException(409, str(e)) from None
