@@ -218,6 +218,9 @@ def test_refusals_for_the_worlds_state_are_409_and_of_the_form_422(app) -> None:
     """A request the schema allows but the world's state refuses is 409 (documented on each route); one
     against the schema is 422 (the policy to fine-tune: shipped or run:NAME; the playback's actions)."""
     _, client = app
+    client.post("/api/objects", json={"kind": "cylinder", "x": 12.0, "y": 12.0, "radius": 1.0, "height": 1.0})
+    r = client.post("/api/objects", json={"kind": "target", "x": 12.0, "y": 12.0})
+    assert r.status_code == 409 and r.json()["detail"] == "x: the target is inside an obstacle", r.text
     r = client.post("/api/runs", json={"init_from": "run:nope", "minutes": 1})
     assert r.status_code == 409 and r.json()["detail"] == "init_from: no run named 'nope'", r.text
     for init_from in ("", "nonsense", "shipped\n", "run:a..b"):
