@@ -57,9 +57,11 @@ def test_a_run_can_start_from_a_policy_on_this_map(app) -> None:
 
 def test_a_fine_tune_from_something_else_is_refused(app) -> None:
     _, client = app
-    for bad in ("greedy", "run:nothere", "planner"):
+    for bad in ("greedy", "planner"):  # not a policy that can be fine-tuned: the request's form
         r = client.post("/api/runs", json={"init_from": bad, "minutes": 1})
-        assert r.status_code == 422 and r.json()["detail"].startswith("init_from"), r.text
+        assert r.status_code == 422 and r.json()["detail"][0]["loc"][-1] == "init_from", r.text
+    r = client.post("/api/runs", json={"init_from": "run:nothere", "minutes": 1})  # no such run now
+    assert r.status_code == 409 and r.json()["detail"].startswith("init_from"), r.text
     r = client.post("/api/runs", json={"init_from": "shipped", "minutes": 1, "map_fraction": 0})
     assert r.status_code == 422
 
@@ -83,7 +85,7 @@ def test_a_policy_of_another_make_is_refused_before_the_run_starts(tmp_path: Pat
         with TestClient(create_app(sb)) as client:
             assert "run:small" in client.get("/api/policies").json()["available"]
             r = client.post("/api/runs", json={"init_from": "run:small", "minutes": 1})
-            assert r.status_code == 422 and "policy.hidden" in r.json()["detail"], r.text
+            assert r.status_code == 409 and "policy.hidden" in r.json()["detail"], r.text  # the file's make
             assert sb.runs.active() is None  # nothing was started
     finally:
         sb.stop()
