@@ -39,6 +39,7 @@ from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from hexsandbox.app.editing import WorldRefusal
 from hexsandbox.app.guard import CSRF_HEADER, TOKEN_COOKIE, Access, AccessMiddleware
 from hexsandbox.app.loop import SPEEDS, Busy, EditError, SaveError
 from hexsandbox.app.runs import CONFIGS, MAX_MINUTES, REWARDS, RunConflict, RunError, RunInfo, RunRequest
@@ -59,11 +60,6 @@ NAME_PATTERN = rf"^(?!.*\n){_NAME_BODY}$"
 # A learned policy to fine-tune, as GET /api/policies names it: the shipped one or a run's.
 INIT_FROM_PATTERN = rf"^(?!.*\n)(shipped|{RUN_PREFIX}{_NAME_BODY})$"
 FROM_SCRATCH = tuple(c for c in CONFIGS if c not in CONTINUING)  # the presets a run can start from nothing
-# Refusals that depend on the world's state, not on the request's form (409): where the robot stands,
-# whether the map's start is clear for the robot's geometry, the trial step, the objects already there.
-_STATE_REFUSALS = ("would touch the robot", "the map's start is not free", "the world cannot step on it",
-                   "the target is inside an obstacle", "the map has the most")
-
 # The area and the largest sizes are in the schema, and checked by the world (core.maps.check_item_limits),
 # whose 422 names the field in a sentence, as for a whole map.
 _YAW_LIMITS = NUMBERS["yaw"].limits()
@@ -220,9 +216,8 @@ def _json_safe(value: Any) -> Any:
 
 
 def _refused(e: Exception) -> HTTPException:
-    """A refused edit or map: 409 when the world's state refused it (:data:`_STATE_REFUSALS`), else 422."""
-    detail = str(e)
-    return HTTPException(409 if any(s in detail for s in _STATE_REFUSALS) else 422, detail)
+    """A refused edit or map: 409 when the world's state refused it (``WorldRefusal``), else 422."""
+    return HTTPException(409 if isinstance(e, WorldRefusal) else 422, str(e))
 
 
 _DOCS_URLS = {  # Swagger UI's files served here, not from a CDN: /docs works offline

@@ -52,6 +52,11 @@ class EditError(ValueError):
     """An edit the world refuses; the message starts with the field and says why. Nothing changed."""
 
 
+class WorldRefusal(EditError):
+    """An edit refused for the world's state, not for the request's form: where the robot stands, the
+    map's start, a trial step, the map's room for objects (the API answers 409, not 422)."""
+
+
 def check_map(robot: Any, wcfg: Any, world_map: Map) -> None:
     """Everything a map must pass before a world plays it, whichever way it came (the API, a saved map,
     a file at start-up): the limits of :func:`hexsandbox.core.maps.check_limits`, and the robot's
@@ -65,7 +70,7 @@ def check_map(robot: Any, wcfg: Any, world_map: Map) -> None:
     s = reset_state(robot, start, obstacles, wcfg)
     hit, _, detail = robot_hits(robot, s.position, s.rotation, s.feet_body, obstacles, wcfg)
     if hit[0] >= 0:
-        raise EditError(f"obstacles[{hit[0]}]: the map's start is not free ({detail[0]})")
+        raise WorldRefusal(f"obstacles[{hit[0]}]: the map's start is not free ({detail[0]})")
 
 
 class MapEditing:
@@ -79,9 +84,9 @@ class MapEditing:
 
     def add_object(self, item: MapItem) -> int:
         if isinstance(item, Target) and len(self.map.targets) >= MAX_TARGETS:
-            raise EditError(f"targets: the map has the most targets it may have ({MAX_TARGETS})")
+            raise WorldRefusal(f"targets: the map has the most targets it may have ({MAX_TARGETS})")
         if not isinstance(item, Target) and len(self.map.obstacles) >= MAX_OBSTACLES:
-            raise EditError(f"obstacles: the map has the most obstacles it may have ({MAX_OBSTACLES})")
+            raise WorldRefusal(f"obstacles: the map has the most obstacles it may have ({MAX_OBSTACLES})")
         self._check_item(item)
         new_id = self._next_id
         self._apply_objects({**self._items, new_id: item})
@@ -120,7 +125,7 @@ class MapEditing:
             self.env.step(self.policy.act(obs[None], self.env.state)[0])
         except Exception as e:
             self._reset_episode(why="map refused")  # the old map, from its start: the env had the trial
-            raise EditError(f"map: the world cannot step on it ({type(e).__name__}: {e})") from None
+            raise WorldRefusal(f"map: the world cannot step on it ({type(e).__name__}: {e})") from None
         self._set_objects(world_map)
         self.map_loads += 1
         self._reset_episode(why="new map")  # the env has it now; the disk gets it at the batch's commit
@@ -171,7 +176,7 @@ class MapEditing:
             raise EditError(str(e)) from None
         if isinstance(item, Target):
             if clearance(self.map, item.x, item.y) <= 0.0:
-                raise EditError(f"{field}: the target is inside an obstacle")
+                raise WorldRefusal(f"{field}: the target is inside an obstacle")
             return
         obstacles = Obstacles.from_maps([[item]])
         shown = self.snapshot()
@@ -184,7 +189,7 @@ class MapEditing:
         for position, rotation, feet_body in poses:
             hit, part, _ = robot_hits(self._robot, position, rotation, feet_body, obstacles, self._wcfg)
             if hit[0] >= 0:
-                raise EditError(f"{field}: the {item.kind} would touch the robot ({part[0]})")
+                raise WorldRefusal(f"{field}: the {item.kind} would touch the robot ({part[0]})")
 
 
 def _kind(item: MapItem) -> str:
