@@ -54,22 +54,13 @@ class AblatedPolicy:
             return self.policy.actor.act_numpy(obs, self.ablate, self.joint, self.rng)
 
 
-class Rules:
+class Rules(AblatedPolicy):
     """The ``rules`` baseline: the shipped cell policy's mask and joint reading with every score 0,
     so hand-written rules choose every foothold; no network and no trained file. Its arguments are
     the mask's margins (``FootholdCells``), by default those of the shipped policy."""
 
-    name = "rules"
-
     def __init__(self, margin_cells: int = 1, tall_cells: int = 3, spacing: float = 0.18) -> None:
         scaling = np.zeros(OBS_SIZE, np.float32), np.ones(OBS_SIZE, np.float32)  # unused: no scores
-        self.actor = CellActor((8,), *scaling, margin_cells=margin_cells, tall_cells=tall_cells,
-                               spacing=spacing).eval()  # fmt: skip
-
-    def act(self, obs: np.ndarray, state: WorldState | None = None) -> np.ndarray:
-        """Actions ``(N, 6)`` in [-1, 1] for observations ``(N, 1759)``."""
-        obs = np.asarray(obs, dtype=np.float32)
-        if obs.ndim != 2 or obs.shape[1] != OBS_SIZE:
-            raise ValueError(f"rules: observations must be (N, {OBS_SIZE}), got {obs.shape}")
-        with one_thread(), torch.inference_mode():
-            return self.actor.act_numpy(obs, "zero")
+        actor = CellActor((8,), *scaling, margin_cells=margin_cells, tall_cells=tall_cells, spacing=spacing)
+        super().__init__(LearnedPolicy(actor, "rules", "rules", "paper", {}), "zero")
+        self.name = "rules"
