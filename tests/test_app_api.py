@@ -10,7 +10,6 @@ import sys
 import time
 from pathlib import Path
 
-import pytest
 from fastapi.testclient import TestClient
 
 from hexsandbox.app.api import create_app
@@ -47,14 +46,6 @@ def make_sandbox(data_dir: Path) -> Sandbox:
                  stop_grace_s=3.0)  # fmt: skip
     sb.start()
     return sb
-
-
-@pytest.fixture
-def app(tmp_path: Path):
-    sb = make_sandbox(tmp_path)
-    with TestClient(create_app(sb)) as client:
-        yield sb, client
-    sb.stop()
 
 
 def wait_for(predicate, timeout: float = 10.0) -> None:

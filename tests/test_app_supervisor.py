@@ -6,21 +6,8 @@ from __future__ import annotations
 
 import logging
 import time
-from pathlib import Path
 
-import pytest
-from fastapi.testclient import TestClient
-from test_app_api import make_sandbox, wait_for
-
-from hexsandbox.app.api import create_app
-
-
-@pytest.fixture
-def app(tmp_path: Path):
-    sb = make_sandbox(tmp_path)
-    with TestClient(create_app(sb)) as client:
-        yield sb, client
-    sb.stop()
+from test_app_api import wait_for
 
 
 def test_a_fault_in_the_world_error_path_is_reported_and_stepping_resumes(app, monkeypatch, caplog) -> None:

@@ -12,27 +12,17 @@ from pathlib import Path
 
 import pytest
 import viser
-from fastapi.testclient import TestClient
-from test_app_api import make_sandbox, wait_for
+from test_app_api import wait_for
 from test_browser import CHROMIUM, Page
 from test_browser import wait_for as wait_until
 
 from hexsandbox.app import panel as panel_module
 from hexsandbox.app import sandbox as sandbox_module
-from hexsandbox.app.api import create_app
 from hexsandbox.app.panel import status_text
 from hexsandbox.app.sandbox import Sandbox
 from hexsandbox.app.scene import SceneView
 from hexsandbox.app.server import free_port, start_servers
 from hexsandbox.core.maps import builtin_map
-
-
-@pytest.fixture
-def app(tmp_path: Path):
-    sb = make_sandbox(tmp_path)
-    with TestClient(create_app(sb)) as client:
-        yield sb, client
-    sb.stop()
 
 
 def test_switch_to_physics_and_back(app) -> None:
