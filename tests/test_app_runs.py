@@ -15,7 +15,8 @@ import pytest
 
 import hexsandbox.app.runs as runs_module
 from hexsandbox.app.runs import RunManager, RunRequest, _alive
-from hexsandbox.app.store import DataDirBusy, DataStore, write_atomic
+from hexsandbox.app.store import DataDirBusy, DataStore
+from hexsandbox.core.files import write_atomic
 from hexsandbox.core.maps import builtin_map
 
 # Runs until SIGINT, then exits 0 as the real trainer does after saving final.pt.

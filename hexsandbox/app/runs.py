@@ -36,7 +36,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import IO, Any, Literal
 
-from hexsandbox.app.store import DataStore, StoreError, check_name, write_atomic
+from hexsandbox.app.store import DataStore, StoreError, check_name
+from hexsandbox.core.files import write_atomic
 from hexsandbox.learning import command as train_cli
 from hexsandbox.learning.config import CONFIGS as PRESETS
 from hexsandbox.learning.config import CONTINUING

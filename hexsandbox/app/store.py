@@ -11,9 +11,10 @@ One server per data dir: a second one would reap the first one's trainer as a le
 saves, so :class:`DataStore` takes the lock before it touches anything and refuses a dir that another
 process holds (:class:`DataDirBusy`); the lock goes with :meth:`DataStore.close` or the process.
 Every record is written atomically (a temp file, fsync, ``os.replace``, fsync of the folder:
-:func:`write_atomic`, and ``save_map`` for maps). At start the temp files of writes that a kill cut
-short (``.map-*.json.tmp``, ``runs/NAME/.run.json-*.tmp``) are removed, and a saved map that cannot
-be played is kept beside the fresh one as ``map.json.bad-TIME`` rather than overwritten.
+``hexsandbox.core.files.write_atomic``, which ``save_map`` uses too). At start the temp files of
+writes that a kill cut short (``.map-*.json.tmp``, ``runs/NAME/.run.json-*.tmp``) are removed, and a
+saved map that cannot be played is kept beside the fresh one as ``map.json.bad-TIME`` rather than
+overwritten.
 
 Every name that reaches a path comes from the browser or the API, so it is checked here, once:
 letters, digits, ``_ - .``, at most 64 characters, no leading dot (so no ``..``, no ``/``, no
@@ -22,14 +23,13 @@ absolute paths, no leading ``-``) -- a name can never point outside the data dir
 
 from __future__ import annotations
 
-import contextlib
 import fcntl
 import os
 import re
-import tempfile
 import time
 from pathlib import Path
 
+from hexsandbox.core.files import fsync_dir
 from hexsandbox.core.maps import Map, load_map, save_map
 
 DEFAULT_DATA_DIR = Path("~/.hexsandbox")
@@ -71,33 +71,6 @@ def _lock(root: Path) -> int:
     os.ftruncate(fd, 0)
     os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
     return fd
-
-
-def fsync_dir(path: Path) -> None:
-    """Make a rename or a new file in folder ``path`` durable (the entry lives in the folder)."""
-    fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def write_atomic(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` so that a crash or a full disk leaves the old file or the new one,
-    never part of one: a temp file beside it (``.NAME-*.tmp``), fsync, ``os.replace``, fsync of the
-    folder. A failed write removes its temp file and raises."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}-", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-    fsync_dir(path.parent)
 
 
 class DataStore:

@@ -21,13 +21,14 @@ import math
 import numbers
 import os
 import re
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from importlib import resources
 from typing import Any
 
 import numpy as np
+
+from hexsandbox.core.files import write_atomic
 
 FORMAT = "hexsandbox.map/1"
 
@@ -385,22 +386,7 @@ def save_map(m: Map, path: str | os.PathLike) -> None:
     new one, never half of one."""
     if not isinstance(m, Map):
         raise TypeError(f"save_map: expected a Map, got {type(m).__name__}")
-    path = os.fspath(path)
-    fd, tmp = tempfile.mkstemp(dir=os.path.dirname(path) or ".", prefix=".map-", suffix=".json.tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(m.to_json())
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
-    dir_fd = os.open(os.path.dirname(path) or ".", os.O_RDONLY)
-    try:
-        os.fsync(dir_fd)  # the rename lives in the folder: without this a power cut may undo it
-    finally:
-        os.close(dir_fd)
+    write_atomic(path, m.to_json().encode("utf-8"), prefix=".map-", suffix=".json.tmp")
 
 
 def builtin_map_names() -> list[str]:
