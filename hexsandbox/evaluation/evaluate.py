@@ -60,8 +60,8 @@ from hexsandbox.controllers.leg import LEG_CONTROLLERS, make_leg_controller
 from hexsandbox.controllers.networks import CellActor
 from hexsandbox.controllers.policies import load_policy
 from hexsandbox.controllers.safety import FootholdCorrection, SafePolicy
-from hexsandbox.core.families import FAMILIES, family_map, family_of
-from hexsandbox.core.maps import Map, builtin_map, builtin_map_names, load_map, random_map
+from hexsandbox.core.families import FAMILIES, family_map, family_of, named_map
+from hexsandbox.core.maps import Map, load_map, random_map
 from hexsandbox.core.robot import load_robot
 from hexsandbox.env import EnvConfig, NavCore
 from hexsandbox.evaluation.episodes import SHUFFLE_RADIUS, SHUFFLE_STEPS, EpisodeBatch, EpisodeSummary
@@ -240,13 +240,13 @@ def resolve_maps(specs: Sequence[str], episodes: int | None, seed: int, density:
         return held_out_maps()
     if {"random", "suite", "held-out"} & set(specs):
         raise ValueError(f"--maps: 'random', 'suite' and 'held-out' stand alone, not among others: {specs}")
-    names = builtin_map_names()
     maps: list[Map] = []
     for s in specs:
+        named = named_map(s)  # a built-in map or one family map, as the env's map option reads names
         family = _FAMILY_SPEC.fullmatch(s)
-        if s in names:
-            maps.append(builtin_map(s))
-        elif family and family["family"] in FAMILIES:
+        if named is not None:
+            maps.append(named)
+        elif family and family["family"] in FAMILIES:  # a range of seeds
             first, last = int(family["first"]), int(family["last"] or family["first"])
             if last < first:
                 raise ValueError(f"--maps {s}: the last seed {last} comes before the first {first}")
