@@ -29,6 +29,11 @@ from hexsandbox.world.step import WorldState
 ABLATIONS = ("zero", "random")
 
 
+def ablatable(policy: object) -> bool:
+    """Whether ``policy`` is a learned cell policy, the kind an :class:`AblatedPolicy` takes."""
+    return isinstance(getattr(policy, "actor", None), CellActor)
+
+
 class AblatedPolicy:
     """A learned cell policy with its scores replaced (``ablate``: ``"zero"`` or ``"random"``, drawn
     from ``seed``) and/or without its joint reading (``joint=False``); its ``name`` says which."""
@@ -36,7 +41,7 @@ class AblatedPolicy:
     def __init__(
         self, policy: LearnedPolicy, ablate: str | None = None, joint: bool = True, seed: int = 0
     ) -> None:
-        if not isinstance(getattr(policy, "actor", None), CellActor):
+        if not ablatable(policy):
             raise ValueError(f"{policy.name}: ablations need a cell policy (policy.arch = cells)")
         if ablate is not None and ablate not in ABLATIONS:
             raise ValueError(f"ablate must be one of {ABLATIONS}, got {ablate!r}")

@@ -53,11 +53,9 @@ from pathlib import Path
 
 import numpy as np
 
-from hexsandbox.controllers.ablation import ABLATIONS, AblatedPolicy
+from hexsandbox.controllers.ablation import ABLATIONS, AblatedPolicy, ablatable
 from hexsandbox.controllers.base import Policy
-from hexsandbox.controllers.learned import LearnedPolicy
 from hexsandbox.controllers.leg import LEG_CONTROLLERS, make_leg_controller
-from hexsandbox.controllers.networks import CellActor
 from hexsandbox.controllers.policies import load_policy
 from hexsandbox.controllers.safety import FootholdCorrection, SafePolicy
 from hexsandbox.core.families import FAMILIES, family_map, family_of, named_map
@@ -445,7 +443,7 @@ def _ablated(
     flags = " ".join(([f"--ablate {ablate}"] if ablate else []) + ([] if joint else ["--no-shield"]))
     out_names, out = [], []
     for name, policy in zip(names, policies, strict=True):
-        if isinstance(policy, LearnedPolicy) and isinstance(policy.actor, CellActor):
+        if ablatable(policy):
             out_names.append(f"{name} {flags}")
             out.append(AblatedPolicy(policy, ablate, joint, seed))
         else:
