@@ -22,6 +22,7 @@ import torch
 
 from hexsandbox.controllers.learned import LearnedPolicy
 from hexsandbox.controllers.networks import CellActor
+from hexsandbox.controllers.stance_net import StanceActor
 from hexsandbox.core.obs import OBS_SIZE
 from hexsandbox.core.threads import one_thread
 from hexsandbox.world.step import WorldState
@@ -30,8 +31,8 @@ ABLATIONS = ("zero", "random")
 
 
 def ablatable(policy: object) -> bool:
-    """Whether ``policy`` is a learned cell policy, the kind an :class:`AblatedPolicy` takes."""
-    return isinstance(getattr(policy, "actor", None), CellActor)
+    """Whether ``policy`` is a learned cell or stance policy, the kinds an :class:`AblatedPolicy` takes."""
+    return isinstance(getattr(policy, "actor", None), (CellActor, StanceActor))
 
 
 class AblatedPolicy:

@@ -15,7 +15,10 @@ A policy checkpoint (``best.pt``, ``final.pt``, the shipped ``policies/hlc.pt``)
 - ``meta["arch"]``, in policies of the candidate-cell actor only: ``{"name": "cells",
   "margin_cells": n, "tall_cells": n, "spacing": m, "leg_check": bool}`` (without ``leg_check``:
   False) (``hexsandbox.controllers.networks.CellActor``, ``hidden`` its
-  head's widths); without it the policy is the fully connected ``Actor``.
+  head's widths); in policies of the stance network, ``{"name": "stance", "shield": {...}}``
+  (``hexsandbox.controllers.stance_net.StanceActor``, its shield's margins
+  ``hexsandbox.controllers.shield.ShieldConfig``, by name); without it the policy is the fully
+  connected ``Actor``.
 
 Files written before the named settings carry the correction's margins as a ``(3,)`` tensor
 ``correction`` in the state dict, in the order (margin, tall margin, spacing); :func:`_legacy_correction`
@@ -36,6 +39,8 @@ import torch
 
 from hexsandbox.controllers.networks import Actor, CellActor
 from hexsandbox.controllers.safety import FootholdCorrectionConfig
+from hexsandbox.controllers.shield import ShieldConfig
+from hexsandbox.controllers.stance_net import StanceActor
 from hexsandbox.core.checkpoint import CheckpointError, load_checkpoint, require_shapes, save_checkpoint
 from hexsandbox.core.obs import ACT_SIZE, OBS_SIZE, OBS_SLICES
 from hexsandbox.core.threads import one_thread
@@ -53,7 +58,7 @@ def obs_slices_table() -> dict[str, list[int]]:
 
 def save_policy(
     path: str | os.PathLike,
-    actor: Actor | CellActor,
+    actor: Actor | CellActor | StanceActor,
     hidden: tuple[int, ...],
     config: str,
     reward: str,
@@ -73,7 +78,9 @@ def save_policy(
     }
     if correction is not None:
         meta["safety"] = {"foothold_correction": correction.to_dict()}
-    if isinstance(actor, CellActor):
+    if isinstance(actor, StanceActor):
+        meta["arch"] = {"name": "stance", "shield": actor.shield.config.to_dict()}
+    elif isinstance(actor, CellActor):
         c = actor.cells
         meta["arch"] = {"name": "cells", "margin_cells": c.margin_cells, "tall_cells": c.tall_cells,
                         "spacing": c.spacing, "leg_check": c.leg_check}  # fmt: skip
@@ -124,6 +131,14 @@ def _arch(meta: dict[str, Any], source: str) -> dict[str, Any] | None:
     arch = meta.get("arch")
     if arch is None:
         return None
+    if isinstance(arch, dict) and arch.get("name") == "stance":
+        if set(arch) != {"name", "shield"}:
+            raise CheckpointError(f"{source}: meta 'arch' of a stance network must be {{'name', 'shield'}}, got {arch!r}")
+        try:
+            ShieldConfig.from_dict(arch["shield"])
+        except ValueError as err:
+            raise CheckpointError(f"{source}: meta 'arch': {err}") from err
+        return arch
     keys = {"name", "margin_cells", "tall_cells", "spacing"}  # and, optionally, "leg_check"
     if not isinstance(arch, dict) or set(arch) - {"leg_check"} != keys or arch["name"] != "cells":
         raise CheckpointError(
@@ -160,7 +175,7 @@ class LearnedPolicy:
     policy in it (``hexsandbox.controllers.safety.SafePolicy``)."""
 
     def __init__(
-        self, actor: Actor | CellActor, name: str, config: str, reward: str, run: dict[str, Any],
+        self, actor: Actor | CellActor | StanceActor, name: str, config: str, reward: str, run: dict[str, Any],
         correction: FootholdCorrectionConfig | None = None,
     ) -> None:  # fmt: skip
         self.actor = actor.eval()
@@ -178,18 +193,21 @@ class LearnedPolicy:
         meta = ckpt["meta"]
         _check_meta(meta, source)
         state = dict(ckpt["state_dict"])
+        arch = _arch(meta, source)
+        at = "legs." if arch is not None and arch["name"] == "stance" else ""  # the per-leg scorer's
         for key in ("obs_offset", "obs_scale"):
-            if key not in state:
-                raise CheckpointError(f"{source}: state_dict lacks the observation scaling {key!r}")
+            if at + key not in state:
+                raise CheckpointError(f"{source}: state_dict lacks the observation scaling {at + key!r}")
         correction = _safety(meta, source)
         legacy = _legacy_correction(state, source)
         if legacy is not None and correction is not None:
             raise CheckpointError(f"{source}: both meta 'safety' and a legacy 'correction' tensor")
-        scaling = state["obs_offset"].numpy(), state["obs_scale"].numpy()
-        low_gain = float(state["low_gain"]) if "low_gain" in state else 0.0
-        arch = _arch(meta, source)
+        scaling = state[at + "obs_offset"].numpy(), state[at + "obs_scale"].numpy()
+        low_gain = float(state[at + "low_gain"]) if at + "low_gain" in state else 0.0
         if arch is None:
             actor = Actor(OBS_SIZE, ACT_SIZE, tuple(meta["hidden"]), *scaling, low_gain=low_gain)
+        elif arch["name"] == "stance":
+            actor = StanceActor(tuple(meta["hidden"]), *scaling, low_gain, ShieldConfig.from_dict(arch["shield"]))
         else:
             try:
                 actor = CellActor(tuple(meta["hidden"]), *scaling, low_gain=low_gain,

@@ -235,21 +235,27 @@ class CellActor(nn.Module):
                 zero = source.size
         return gathers, padded.ravel()[self.cells.patches.numpy()].reshape(2, -1)
 
-    def scores(self, obs: torch.Tensor, phase: torch.Tensor | None = None) -> torch.Tensor:
+    def scores(
+        self, obs: torch.Tensor, phase: torch.Tensor | None = None, hidden: bool = False
+    ) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
         """``(B, 3, K)``: each swing leg's score of each candidate (before masking). ``phase``: the
-        observations' (``FootholdGeometry.phase``), if at hand (so for the other methods)."""
+        observations' (``FootholdGeometry.phase``), if at hand (so for the other methods). With
+        ``hidden``, also the head's last hidden layer ``(B, hidden[-1])``, what the stance network
+        reads of the observation (``hexsandbox.controllers.stance_net``)."""
         phase = self.cells.geometry.phase(obs) if phase is None else phase
         x = scaled(self, obs)
         b, size = len(obs), self.cells.size
         fine = self.cells.padded(x)  # (B, 52 * 52)
         features = run(self.encoder, fine.reshape(b, 1, size, size))
-        out = run(self.head, torch.cat([features, x[:, FINE_SIZE:]], -1))
+        last = run(self.head[:-1], torch.cat([features, x[:, FINE_SIZE:]], -1))
+        out = self.head[-1].forward(last)
         free, aim = out[:, :-6].reshape(b, 3, -1), torch.tanh(out[:, -6:])
         target = self.cells.geometry.footholds(obs, aim, phase)  # (B, 3, 2) where the head aims each foot
         d2 = (self.cells.points.index_select(0, phase) - target[:, :, None, :]).square().sum(-1)
         patches = self.cells.patches.index_select(0, phase)  # (B, 3, K, 25)
         local = run(self.local, fine.gather(1, patches.reshape(b, -1)).reshape(*patches.shape))[..., 0]
-        return free + local - d2 / (2 * torch.exp(2 * self.log_width))
+        out = free + local - d2 / (2 * torch.exp(2 * self.log_width))
+        return (out, last) if hidden else out
 
     def _numpy_weights(self) -> dict[str, np.ndarray]:
         """The parameters and buffers as numpy arrays sharing their memory (so they follow the
@@ -262,12 +268,15 @@ class CellActor(nn.Module):
             self._views = tensors, [t.data_ptr() for t in tensors], {n: t.detach().numpy() for n, t in named}
         return self._views[2]
 
-    def scores_numpy(self, obs: np.ndarray, phase: np.ndarray) -> np.ndarray:
+    def scores_numpy(
+        self, obs: np.ndarray, phase: np.ndarray, hidden: bool = False
+    ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
         """:meth:`scores` in numpy, for acting, where nothing is differentiated: the same network
         and weights, equal up to float32 rounding (about 1e-5 on scores of order 10 to 50); at one robot
         it costs less than half as much (a torch call costs several times a numpy one, and the
         network makes a few dozen), batched about the same. The convolutions are gathers of their
-        inputs (:meth:`_numpy_plan`) and products. ``obs (B, 1759)`` float32, ``phase (B,)``."""
+        inputs (:meth:`_numpy_plan`) and products. ``obs (B, 1759)`` float32, ``phase (B,)``;
+        ``hidden`` as for :meth:`scores`."""
         w = self._numpy_weights()
         b = len(obs)
         if "low_gain" in w:
@@ -287,6 +296,7 @@ class CellActor(nn.Module):
         features = y.reshape(b, len(index), -1).transpose(0, 2, 1).reshape(b, -1)  # (C, H, W) as torch's
         h = np.concatenate([features, x[:, FINE_SIZE:]], -1)
         for i in linear:
+            last = h
             h = h @ w[f"head.{i}.weight"].T + w[f"head.{i}.bias"]
             if i != linear[-1]:
                 np.maximum(h, 0.0, out=h)
@@ -304,7 +314,8 @@ class CellActor(nn.Module):
         z = z @ w["local.0.weight"].T + w["local.0.bias"]
         np.maximum(z, 0.0, out=z)
         local = (z @ w["local.2.weight"].T + w["local.2.bias"]).reshape(free.shape)
-        return free + local - d2 / (2 * np.exp(2 * w["log_width"]))
+        out = free + local - d2 / (2 * np.exp(2 * w["log_width"]))
+        return (out, last) if hidden else out
 
     def feasible(self, obs: torch.Tensor, phase: torch.Tensor | None = None) -> torch.Tensor:
         """``(B, 3, K)`` bool: the candidates the observation allows (:meth:`FootholdCells.feasible`)."""

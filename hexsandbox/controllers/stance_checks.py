@@ -13,6 +13,7 @@ Numpy, batched over steps; the world's own rules are ``hexsandbox.world.gait`` a
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import numpy as np
@@ -31,7 +32,7 @@ MIN_FOOT_DISTANCE = 0.17  # [m] the world's 0.15 m and 2 cm to spare
 
 def passing_stances(
     feet: np.ndarray, swing: np.ndarray, stance: np.ndarray, new: np.ndarray, centre: np.ndarray,
-    offered: np.ndarray, robot: Robot,
+    offered: np.ndarray, robot: Robot, margins: Margins | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
     """Which stances the world's plan checks let stand, with room to spare: the body target
     ``centre (B, C, 2)`` at least :data:`STABILITY_MARGIN` inside both support triangles (the feet
@@ -43,18 +44,20 @@ def passing_stances(
     Returns the body target's depth in the shallower triangle ``(B, C)`` [m] (``-inf`` where not
     offered), and of the stances that pass, their flat indices ``w, k (P,)`` and the body's end
     pose (``fit_planar`` of the nominal stance: ``(P, 2)`` and ``(P,)``). The margin is worked out
-    on every offered combination, the other checks only on those it passes."""
+    on every offered combination, the other checks only on those it passes. ``margins``: the
+    checks' margins (default: this module's constants)."""
+    m = margins or Margins.defaults()
     b, c = offered.shape
     fw, fk = np.nonzero(offered)
     margin = np.full((b, c), -np.inf)
     margin[fw, fk] = stability_margin(centre[fw, fk], np.stack([stance[fw], new[fw, fk]])).min(0)
-    w, k = np.nonzero(margin >= STABILITY_MARGIN)
+    w, k = np.nonzero(margin >= m.stability)
     moved = new[w, k]  # (P, 3, 2)
     pairs = np.concatenate([
         (moved[:, :, None] - stance[w][:, None]).reshape(-1, 9, 2),  # a new foothold and a standing foot
         moved[:, [0, 0, 1]] - moved[:, [1, 2, 2]],  # two new footholds
     ], 1)  # fmt: skip
-    ok = np.einsum("pqi,pqi->pq", pairs, pairs).min(-1) >= MIN_FOOT_DISTANCE**2
+    ok = np.einsum("pqi,pqi->pq", pairs, pairs).min(-1) >= m.foot_distance**2
     after = feet[w].copy()  # (P, 6, 2)
     after[np.arange(len(w))[:, None], swing[w]] = moved
     t1, yaw1 = fit_planar(robot.reference_feet[:, :2], after)
@@ -137,6 +140,7 @@ def _rim(radius: float, below_hips: float) -> np.ndarray:
 def robot_contacts(
     feet: np.ndarray, swing: np.ndarray, new: np.ndarray, tall_height: np.ndarray, robot: Robot,
     cfg: WorldConfig, dilated: np.ndarray | None = None, fit: tuple[np.ndarray, np.ndarray] | None = None,
+    margins: Margins | None = None,
 ) -> np.ndarray:  # fmt: skip
     """``(P,)`` int: how far a step is from keeping the robot clear of the tall obstacles and every
     leg within its workspace at each of its waypoints, as far as the height map shows them: the
@@ -163,7 +167,9 @@ def robot_contacts(
     so what counts there is coming nearer. ``dilated``: ``tall_height`` dilated by a cell (a 3 x 3
     maximum), if at hand; ``fit``: the body's end pose (``fit_planar`` of the nominal stance to the
     feet after the step, ``(P, 2)`` and ``(P,)``), if at hand. The low obstacles count only against
-    the actuators' lower ends (``_KNEES``), beside a cell within :data:`KNEE_NEAR`."""
+    the actuators' lower ends (``_KNEES``), beside a cell within :data:`KNEE_NEAR`. ``margins``: the
+    check's margins (default: this module's constants)."""
+    mg = margins or Margins.defaults()
     p = len(feet)
     if fit is None:
         after = feet.copy()
@@ -172,13 +178,13 @@ def robot_contacts(
     feet_body, centre, yaw = _poses(feet, swing, new, fit, cfg.gait)
     m = cfg.gait.waypoints + 2
     sol = ik_leg(robot, body_to_leg(robot, feet_body))
-    out = (~feasible_leg(robot, sol, -WORKSPACE_MARGIN)[p:]).sum(-1) * CLEAR_SAMPLES  # ((m - 1) P,)
+    out = (~feasible_leg(robot, sol, -mg.workspace)[p:]).sum(-1) * CLEAR_SAMPLES  # ((m - 1) P,)
     if not tall_height.any():  # nothing the parts could touch
         return out.reshape(m - 1, p).sum(0)
-    xy, low = _sample_points(robot, cfg, feet_body, sol, centre, yaw)
+    xy, low = _sample_points(robot, cfg, feet_body, sol, centre, yaw, mg.top_slack)
     if dilated is None:
         dilated = dilate_cells(tall_height)
-    out = out + _touches(xy, low, tall_height, dilated, m, p)
+    out = out + _touches(xy, low, tall_height, dilated, m, p, mg)
     return out.reshape(m - 1, p).sum(0)
 
 
@@ -219,7 +225,8 @@ def _poses(
 
 
 def _sample_points(
-    robot: Robot, cfg: WorldConfig, feet_body: np.ndarray, sol: LegIK, centre: np.ndarray, yaw: np.ndarray
+    robot: Robot, cfg: WorldConfig, feet_body: np.ndarray, sol: LegIK, centre: np.ndarray, yaw: np.ndarray,
+    top_slack: float,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The robot check's points at the poses of :func:`_poses` (``feet_body``, their IK ``sol``, the
     body's ``centre`` and ``yaw``): :data:`CLEAR_SAMPLES` along each of a leg's four capsules, then
@@ -234,7 +241,7 @@ def _sample_points(
     rim = _rim(cfg.body_radius, cfg.body_below_hips)
     body = np.concatenate([along.reshape(poses, -1, 3), rim[None].repeat(poses, 0)], 1)
     xy = rotate2(body[..., :2], yaw[:, None]) + centre[:, None, :2]
-    low = body[..., 2] + hip - cfg.actuator_radius - TOP_SLACK  # (mP, points) the parts' lowest reach
+    low = body[..., 2] + hip - cfg.actuator_radius - top_slack  # (mP, points) the parts' lowest reach
     # The low obstacles in ``tall_height`` count only against the actuators' lower ends (``_KNEES``,
     # without TOP_SLACK: each is its capsule's lowest point); the other parts see the tall ones.
     np.maximum(low, _LOW_KNEE_MAP, out=low)
@@ -243,7 +250,8 @@ def _sample_points(
 
 
 def _touches(
-    xy: np.ndarray, low: np.ndarray, tall_height: np.ndarray, dilated: np.ndarray, m: int, p: int
+    xy: np.ndarray, low: np.ndarray, tall_height: np.ndarray, dilated: np.ndarray, m: int, p: int,
+    margins: Margins,
 ) -> np.ndarray:
     """``((m - 1) P,)`` int: at each pose after the first (the robot's pose now, found clear by the
     world), how many of the points ``xy``, reaching down to ``low`` (:func:`_sample_points`), touch
@@ -273,8 +281,8 @@ def _touches(
     d[pose, k] = np.where(tall_cell & reach, gap, np.inf).min(-1)
     d_low[pose, k] = np.where(~tall_cell & reach, gap, np.inf).min(-1)
     d, d_low = d.reshape(m, p, -1), d_low.reshape(m, p, -1)
-    near = (d[1:] < NEAR_DISTANCE) & (d[1:] < d[0] - NEARER)
-    near_low = (d_low[1:] < KNEE_NEAR) & (d_low[1:] < d_low[0] - NEARER)
+    near = (d[1:] < margins.near_distance) & (d[1:] < d[0] - margins.nearer)
+    near_low = (d_low[1:] < margins.knee_near) & (d_low[1:] < d_low[0] - margins.nearer)
     return (own[1:] | near).sum(-1).ravel() + near_low.sum(-1).ravel()
 
 
@@ -289,3 +297,49 @@ def dilate_cells(height: np.ndarray) -> np.ndarray:
     np.maximum(out[:, :, 1:], rows[:, :, :-1], out=out[:, :, 1:])  # left
     np.maximum(out[:, :, :-1], rows[:, :, 1:], out=out[:, :, :-1])  # right
     return out
+
+
+@dataclasses.dataclass(frozen=True)
+class Margins:
+    """The margins of the checks of this module, one per rule, as a policy file carries them
+    (``hexsandbox.controllers.shield``): each is the module constant of the same rule by default."""
+
+    stability: float = STABILITY_MARGIN
+    """[m] the body target's least depth in both support triangles"""
+    foot_distance: float = MIN_FOOT_DISTANCE
+    """[m] the least distance between any two feet after the step"""
+    workspace: float = WORKSPACE_MARGIN
+    """[m or rad] how far inside its strokes and joint limits every leg stays"""
+    near_distance: float = NEAR_DISTANCE
+    """[m] a part this near a tall obstacle's cell centre, and coming nearer, touches it"""
+    knee_near: float = KNEE_NEAR
+    """[m] the same for the actuators' lower ends against the low obstacles a knee reaches"""
+    knee_obstacle: float = KNEE_OBSTACLE
+    """[m] low obstacles at least this tall count against the actuators' lower ends"""
+    top_slack: float = TOP_SLACK
+    """[m] a part counts as low enough to touch an obstacle up to this much above its top"""
+    nearer: float = NEARER
+    """[m] coming nearer counts from this much on"""
+
+    @classmethod
+    def defaults(cls) -> Margins:
+        """The module constants as they are now (read at the call, so that a test may change one)."""
+        g = globals()
+        return cls(stability=g["STABILITY_MARGIN"], foot_distance=g["MIN_FOOT_DISTANCE"],
+                   workspace=g["WORKSPACE_MARGIN"], near_distance=g["NEAR_DISTANCE"],
+                   knee_near=g["KNEE_NEAR"], knee_obstacle=g["KNEE_OBSTACLE"], top_slack=g["TOP_SLACK"],
+                   nearer=g["NEARER"])  # fmt: skip
+
+    def to_dict(self) -> dict[str, float]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, float]) -> Margins:
+        """The margins of a policy file; ``ValueError`` names a missing, unknown or negative one."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        if not isinstance(data, dict) or set(data) != names:
+            raise ValueError(f"shield margins must name exactly {sorted(names)}, got {data!r}")
+        bad = [k for k, v in data.items() if not isinstance(v, (int, float)) or isinstance(v, bool) or v < 0]
+        if bad:
+            raise ValueError(f"shield margins must be numbers >= 0, got {bad}: {data!r}")
+        return cls(**{k: float(v) for k, v in data.items()})

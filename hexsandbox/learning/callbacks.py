@@ -330,7 +330,8 @@ class Validator(Callback):
     any machine) once the learner updates, and when the session stops (unless interrupted), the
     noise-free actor runs ``episodes`` episodes on the held-out ``maps`` (at least
     one each), logged as an ``eval`` line (the ``hexsandbox eval --json`` keys) with its ``score``,
-    success rate minus clash rate. best.pt is the policy of the best score, or the final policy if
+    success rate minus clash rate (plus a thousandth of the targets per episode, which decides
+    ties). best.pt is the policy of the best score, or the final policy if
     none was validated. With ``before``, also before the first step: the "before" of a run started
     from a policy, and its best.pt until beaten."""
 
@@ -377,7 +378,8 @@ class Validator(Callback):
             policy = SafePolicy(policy, learner.correction)
         episodes = max(self.episodes, len(self.maps))
         m = evaluate(policy, self.maps, episodes, leg_controller=self.leg_controller).metrics()
-        score = m["success_rate"] - m["clash_rate"]
+        # ties (in episodes, 1 / eval_episodes apart) go to the more targets per episode
+        score = m["success_rate"] - m["clash_rate"] + 1e-3 * m["targets_per_episode"]
         loop.log.write({"type": "eval", "env_steps": loop.env_steps, "train_episodes": loop.episodes,
                         "wall_s": loop.wall_s(), **m, "score": score,
                         "eval_s": time.monotonic() - start})  # fmt: skip

@@ -119,6 +119,10 @@ class CloneLearner:
             error = (self.actor.footholds(obs, scores.detach(), feasible) - target).norm(dim=-1).mean()
         return {"clone_loss": loss.item(), "foothold_error": error.item()}
 
+    def observe(self, *outcome: np.ndarray) -> list[dict[str, float]]:
+        """Nothing: this learner learns from the replay memory (:meth:`update`)."""
+        return []
+
     def state_dict(self) -> dict[str, Any]:
         """Everything needed to resume (the :class:`Learner` layout: networks, optimizers, counters, rng)."""
         return {

@@ -36,8 +36,9 @@ from hexsandbox.controllers.footholds import CELL_PAD
 from hexsandbox.controllers.planner import PLANNERS as TEACHERS
 from hexsandbox.controllers.safety import MAX_MARGIN, FootholdCorrectionConfig
 
-METHODS = ("ddpg", "clone")  # algo.method
-ARCHS = ("mlp", "cells")  # policy.arch
+METHODS = ("ddpg", "clone", "ppo")  # algo.method
+ARCHS = ("mlp", "cells", "stance")  # policy.arch
+ARCH_OF = {"ddpg": "mlp", "clone": "cells", "ppo": "stance"}  # what each method trains
 TRAIN_MAPS = ("random", "families")  # runner.maps
 
 
@@ -55,7 +56,8 @@ class AlgoConfig:
     method: str = "ddpg"
     """``ddpg``: DDPG / TD3 (``hexsandbox.learning.ddpg``), the paper's; ``clone``: DAgger with a
     cross-entropy loss over candidate footholds (``hexsandbox.learning.clone``), for
-    ``policy.arch = cells``; the critic's fields are then unused"""
+    ``policy.arch = cells``; ``ppo``: PPO on the stance network's masked categorical
+    (``hexsandbox.learning.ppo``, section ``ppo``), for ``policy.arch = stance``"""
     clone_sigma: float = 0.03
     """``clone``: sd [m] of the Gaussian target round the teacher's foothold over the candidates"""
     turn_weight: float = 0.0
@@ -100,7 +102,8 @@ class AlgoConfig:
     target_noise_clip: float = 0.5
     """TD3 target policy smoothing: the noise is clipped to +-this"""
     updates_per_transition: float = 1.0
-    """gradient (critic) updates per collected transition; the paper does one per env step"""
+    """gradient (critic) updates per collected transition; the paper does one per env step; 0 for
+    ``ppo``, which learns on its own rollouts"""
     learning_starts: int = 1000
     """transitions in the replay memory before the first update (the actor explores meanwhile)"""
     bc_weight: float = 0.0
@@ -140,9 +143,10 @@ class AlgoConfig:
             raise ValueError(f"AlgoConfig.tau must be in (0, 1], got {self.tau}")
         if not all(0.0 <= b < 1.0 for b in self.adam_betas):
             raise ValueError(f"AlgoConfig.adam_betas must be in [0, 1), got {self.adam_betas}")
-        if self.updates_per_transition <= 0.0:
+        if (self.updates_per_transition <= 0.0) != (self.method == "ppo"):
             raise ValueError(
-                f"AlgoConfig.updates_per_transition must be > 0, got {self.updates_per_transition}"
+                f"AlgoConfig.updates_per_transition must be > 0 (0 for method ppo), got "
+                f"{self.updates_per_transition} with method {self.method!r}"
             )
 
 
@@ -253,13 +257,53 @@ class ValidationConfig:
 
 
 @dataclass(frozen=True)
+class PPOConfig:
+    """PPO's settings (``algo.method = ppo``, ``hexsandbox.learning.ppo``); ``algo`` gives gamma,
+    the learning rates (actor, critic) and Adam's betas."""
+
+    rollout: int = 64
+    """vector steps of every world between updates (a rollout: ``rollout * num_envs`` env steps)"""
+    epochs: int = 4
+    """passes over each rollout"""
+    minibatch: int = 256
+    """samples per gradient step"""
+    clip_range: float = 0.2
+    """the surrogate's clip of the probability ratio, 1 +- this"""
+    gae_lambda: float = 0.95
+    """GAE's lambda"""
+    entropy_coef: float = 0.003
+    """weight of the entropy bonus"""
+    value_coef: float = 0.5
+    """weight of the value loss"""
+    max_grad_norm: float = 0.5
+    """gradients are clipped to this norm"""
+    target_kl: float = 0.02
+    """a rollout's epochs stop once the approximate KL passes 1.5 times this"""
+    value_warmup: int = 2
+    """rollouts that train the critic alone first"""
+    stance_lr: float = 3e-4
+    """Adam learning rate of the stance score and of stepping in place's (the per-leg scores:
+    ``algo.actor_lr``; the critic: ``algo.critic_lr``)"""
+
+    def __post_init__(self) -> None:
+        _at_least(self, 1, "rollout", "epochs", "minibatch")
+        _at_least(self, 0, "clip_range", "entropy_coef", "value_coef", "max_grad_norm", "target_kl",
+                  "value_warmup", "stance_lr")  # fmt: skip
+        if not 0.0 <= self.gae_lambda <= 1.0:
+            raise ValueError(f"PPOConfig.gae_lambda must be in [0, 1], got {self.gae_lambda}")
+
+
+@dataclass(frozen=True)
 class PolicyConfig:
     """What the policy file carries besides the weights: the architecture and the safety layer."""
 
     arch: str = "mlp"
     """``mlp``: the paper's fully connected actor (``hexsandbox.controllers.networks.Actor``);
     ``cells``: a convolutional actor that scores each swing leg's candidate footholds and takes the
-    best one its observation allows (``CellActor``; trained by ``algo.method = clone``)"""
+    best one its observation allows (``CellActor``; trained by ``algo.method = clone``);
+    ``stance``: the same per-leg scores and a learned score over whole stances, inside the shield
+    (``hexsandbox.controllers.stance_net``; trained by ``algo.method = ppo``; ``cell_margin``,
+    ``cell_margin_tall`` and ``cell_spacing`` are its shield's foothold margins)"""
     hidden: tuple[int, ...] = (256, 256, 256)
     """hidden layer widths of actor and critic (``cells``: of the actor's fully connected head);
     len(hidden) + 1 linear layers"""
@@ -329,12 +373,13 @@ class TrainConfig:
     shaping: ShapingConfig = field(default_factory=ShapingConfig)
     validation: ValidationConfig = field(default_factory=ValidationConfig)
     policy: PolicyConfig = field(default_factory=PolicyConfig)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
 
     def __post_init__(self) -> None:
-        if (self.algo.method == "clone") != (self.policy.arch == "cells"):
+        if ARCH_OF[self.algo.method] != self.policy.arch:
             raise ValueError(
-                f"algo.method {self.algo.method!r} with policy.arch {self.policy.arch!r}: the candidate-cell "
-                "actor (arch cells) is trained by cloning (method clone), the fully connected one by ddpg"
+                f"algo.method {self.algo.method!r} with policy.arch {self.policy.arch!r}: each method trains "
+                f"one network: {', '.join(f'{m} {a}' for m, a in ARCH_OF.items())}"
             )
         taught = self.teacher.label_every > 0 or self.teacher.demo_transitions > 0
         if self.algo.method == "clone" and not taught:
@@ -583,11 +628,24 @@ learner from taking up the short ones the teacher takes in the learner's untidie
 of ``cells``' learning rate, so that the policy moves from where it stands. No updates on the
 demonstrations alone first: the policy has learned from them already."""
 
-CONTINUING = frozenset({CELLS_ONPOLICY.name})
+STANCE_PPO = override(TrainConfig(name="stance-ppo"), [
+    "method=ppo", "arch=stance", "hidden=256,256", "low_gain=5", "actor_lr=3e-5", "critic_lr=3e-4",
+    "updates_per_transition=0", "learning_starts=0", "buffer_size=1000", "batch_size=256", "num_envs=16",
+    "maps=families", "eval_every_steps=16384", "eval_episodes=27",
+])  # fmt: skip
+"""Reinforcement learning past the teacher (``--init-from``, which it needs: a ``cells`` policy,
+cloned from the teacher, whose network becomes the stance network's per-leg scores, the stance
+score starting at 0; or a ``stance`` policy): PPO on eq. 1 (``hexsandbox.learning.ppo``) in the
+shield's masked choice set, 16 worlds of the map families, rollouts of 64 steps each, a small
+actor learning rate so that the policy moves from where it stands. Validation every 16,384 env
+steps on 27 held-out family maps (the ``cells`` preset's), so a seed and a step budget give the
+same best.pt on any machine."""
+
+CONTINUING = frozenset({CELLS_ONPOLICY.name, STANCE_PPO.name})
 """Presets that continue a trained policy: they need ``--init-from`` (or ``--resume``)."""
 
 CONFIGS: dict[str, TrainConfig] = {
-    c.name: c for c in (PAPER, FAST, DEMO, DAGGER, DAGGER_STEP, CELLS, CELLS_ONPOLICY)
+    c.name: c for c in (PAPER, FAST, DEMO, DAGGER, DAGGER_STEP, CELLS, CELLS_ONPOLICY, STANCE_PPO)
 }
 """The presets, by name: the one list the CLI, the API and the page offer."""
 

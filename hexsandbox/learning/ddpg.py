@@ -269,6 +269,10 @@ class Learner:
             "critic_targets": self.critic_targets,
         }
 
+    def observe(self, *outcome: np.ndarray) -> list[dict[str, float]]:
+        """Nothing: this learner learns from the replay memory (:meth:`update`)."""
+        return []
+
     def state_dict(self) -> dict[str, Any]:
         """Everything needed to resume: ``networks`` (flat tensors), ``optimizers``, ``counters``,
         ``rng`` (numpy, torch, OU state). Tensors, plain containers and numbers only, so that

@@ -1,7 +1,8 @@
 """Fine-tuning: a run that starts from a trained policy and trains on given maps.
 
 ``hexsandbox train --init-from POLICY.pt`` starts the actor (and its target) from a policy file
-instead of random weights; the critic starts fresh. The file must be a policy of the same make as
+instead of random weights; the critic starts fresh. A stance network (``--config stance-ppo``) may
+also start from a ``cells`` policy: its network becomes the per-leg scores, the stance score 0. The file must be a policy of the same make as
 the config asks for -- hidden widths, ``low_gain`` and safety layer -- because a policy runs inside
 its safety layer and sees through its gain: a mismatch would fine-tune a different controller from
 the one that was shipped, so it is refused, naming the field and both values.
@@ -21,28 +22,33 @@ import numpy as np
 
 from hexsandbox.controllers.learned import LearnedPolicy
 from hexsandbox.controllers.networks import CellActor
+from hexsandbox.controllers.stance_net import StanceActor
 from hexsandbox.core.maps import Map, load_map, random_map
 from hexsandbox.learning.clone import CloneLearner
 from hexsandbox.learning.config import TrainConfig
 from hexsandbox.learning.ddpg import Learner
+from hexsandbox.learning.ppo import PPOLearner
 
 CYCLE = 400  # episodes in one cycle of the map mix: the random maps it holds are distinct
 
 
 def check_compatible(policy: LearnedPolicy, config: TrainConfig, source: str) -> None:
     """Refuse a policy whose network, input gain or safety layer differ from ``config``'s."""
-    arch = "cells" if isinstance(policy.actor, CellActor) else "mlp"
-    if arch != config.policy.arch:
+    arch = {StanceActor: "stance", CellActor: "cells"}.get(type(policy.actor), "mlp")
+    cloned_start = arch == "cells" and config.policy.arch == "stance"  # its network scores the legs
+    if arch != config.policy.arch and not cloned_start:
         raise ValueError(
             f"--init-from {source}: policy.arch is {arch!r} in the policy file but {config.policy.arch!r} in "
             f"config {config.name!r}"
         )
-    if arch == "cells":
+    if arch == "stance":
+        net = policy.actor.legs.head
+    elif arch == "cells":
         net = policy.actor.head
     else:
         net = policy.actor.net
     hidden = tuple(layer.out_features for layer in net if hasattr(layer, "out_features"))[:-1]
-    low_gain = float(getattr(policy.actor, "low_gain", 0.0))
+    low_gain = float(getattr(getattr(policy.actor, "legs", policy.actor), "low_gain", 0.0))
     checks = (
         ("policy.hidden", hidden, tuple(config.policy.hidden), hidden == tuple(config.policy.hidden)),
         ("policy.low_gain", low_gain, config.policy.low_gain,
@@ -59,11 +65,14 @@ def check_compatible(policy: LearnedPolicy, config: TrainConfig, source: str) ->
 
 
 def init_from_policy(
-    learner: Learner | CloneLearner, path: str | os.PathLike, config: TrainConfig
+    learner: Learner | CloneLearner | PPOLearner, path: str | os.PathLike, config: TrainConfig
 ) -> LearnedPolicy:
     """Load the actor of policy file ``path`` into ``learner`` (actor and actor target)."""
     policy = LearnedPolicy.load(path)
     check_compatible(policy, config, str(path))
+    if isinstance(policy.actor, CellActor) and isinstance(learner.actor, StanceActor):
+        learner.actor.legs.load_state_dict(policy.actor.state_dict())  # the stance score stays at 0
+        return policy
     state = policy.actor.state_dict()
     learner.actor.load_state_dict(state)
     if hasattr(learner, "actor_target"):  # the cloning learner has no target networks

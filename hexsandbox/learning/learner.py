@@ -1,8 +1,9 @@
 """What a learner is to the training loop (SB3's algorithm half of ``learn``): the interface
 :class:`hexsandbox.learning.train.Trainer` drives and its callbacks read.
 
-Two learners implement it: :class:`hexsandbox.learning.ddpg.Learner` (DDPG / TD3, the paper's)
-and :class:`hexsandbox.learning.clone.CloneLearner` (DAgger over candidate footholds). A third
+Three learners implement it: :class:`hexsandbox.learning.ddpg.Learner` (DDPG / TD3, the paper's),
+:class:`hexsandbox.learning.clone.CloneLearner` (DAgger over candidate footholds), both off-policy,
+and :class:`hexsandbox.learning.ppo.PPOLearner` (on-policy, on its own rollouts). A third
 algorithm is a third class with these methods, not a branch inside the loop.
 """
 
@@ -44,6 +45,15 @@ class HLCLearner(Protocol):
 
     def update(self, batch: ReplaySample) -> dict[str, float]:
         """One gradient update on ``batch``; the losses it logs, by name."""
+        ...
+
+    def observe(
+        self, next_obs: np.ndarray, reward: np.ndarray, terminated: np.ndarray, truncated: np.ndarray,
+        final_obs: np.ndarray,
+    ) -> list[dict[str, float]]:
+        """The outcome of the last exploring :meth:`act` (an on-policy learner keeps its rollout,
+        and learns from it when full); the figures of any update that ran. Off-policy learners
+        learn from the replay memory (:meth:`update`) and return nothing here."""
         ...
 
     def state_dict(self) -> dict[str, Any]:

@@ -60,6 +60,7 @@ from typing import Any
 import numpy as np
 
 from hexsandbox.controllers.base import Policy
+from hexsandbox.controllers.learned import save_policy
 from hexsandbox.controllers.leg import LEG_CONTROLLERS
 from hexsandbox.controllers.policies import load_policy
 from hexsandbox.core.checkpoint import CheckpointError
@@ -99,11 +100,12 @@ from hexsandbox.learning.ddpg import Learner
 from hexsandbox.learning.demos import collect_demonstrations
 from hexsandbox.learning.finetune import init_from_policy, load_maps, map_cycle
 from hexsandbox.learning.learner import HLCLearner
+from hexsandbox.learning.ppo import PPOLearner
 from hexsandbox.world.rewards import REWARDS
 
 __all__ = ["LEARNERS", "TRAIN_KIND", "TrainResult", "Trainer", "add_arguments", "default_out", "run", "train"]
 
-LEARNERS: dict[str, type[HLCLearner]] = {"ddpg": Learner, "clone": CloneLearner}  # by ``algo.method``
+LEARNERS: dict[str, type[HLCLearner]] = {"ddpg": Learner, "clone": CloneLearner, "ppo": PPOLearner}  # by algo.method
 
 
 @dataclass(frozen=True)
@@ -325,6 +327,8 @@ class Trainer:
                 action = np.where(led[:, None], labels, action).astype(np.float32)
         next_obs, rew, terminated, truncated, info = self.env.step(action)
         self.buffer.add(obs, action, rew, info["final_obs"], terminated, teacher=labels)
+        for figures in self.learner.observe(next_obs, rew, terminated, truncated, info["final_obs"]):
+            self.callbacks.on_update(self, figures)  # an on-policy learner's update on its rollout
         self.vector_steps += 1
         self.env_steps += n
         self.stats.add(rew, info)
@@ -399,6 +403,8 @@ def _trainer(
         )
     elif init_from is not None:
         init_from_policy(learner, init_from, c)
+        save_policy(s.out / "start.pt", learner.actor, c.policy.hidden, c.name, s.reward,
+                    {"seed": s.seed, "init_from": str(init_from), "episodes": 0, "env_steps": 0})  # fmt: skip
     episodes = 0 if ckpt is None else ckpt["meta"]["episodes"]
     # A resumed session draws other maps than the first one did.
     env_seed = int(np.random.SeedSequence([s.seed, episodes]).generate_state(1)[0])

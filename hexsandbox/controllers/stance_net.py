@@ -1,0 +1,290 @@
+"""The stance network: a policy that chooses whole tripod stances, and the shield that refuses what
+the world would (``hexsandbox.controllers.shield``); nothing else decides.
+
+Why a score over stances. The per-leg scores of :class:`~hexsandbox.controllers.networks.CellActor`
+rank each leg's footholds alone, and cannot say anything about the stance as a whole: whether
+the body target lies deep in both support triangles, how far the three footholds together move
+and turn the body, whether they bring it toward the target. Those are properties of the
+combination. An autoregressive head (each leg conditioned on the ones before) can express them
+too, but the shield's checks are checks of whole stances (stability, spacing, crossing, the
+robot's parts at every waypoint), so a leg chosen first can leave the later legs nothing the
+shield allows; scoring the combinations lets the shield mask exactly the action space the
+network samples from. So:
+
+1. each swing leg proposes the :data:`TOP` peaks of its per-leg scores (:func:`_proposals`,
+   refined as ``CellActor``'s), and stepping in place (a learned score, ``in_place``), among those the shield's
+   foothold rule allows;
+2. of the ``(TOP + 1) ** 3`` combinations, those the shield's stance rules pass get a score: the
+   three legs' scores plus a learned term ``combo`` read off the stance (the body's move and turn,
+   the target as seen from the body's end pose, the depth of the stance, the legs' strides:
+   :func:`stance_features`) and of the observation (the per-leg head's last hidden layer);
+3. the policy is the softmax over the :data:`CHOICES` best-scoring of them that the shield's robot
+   check passes; acting takes its most likely stance. Where the shield refuses every one, the robot
+   steps in place.
+
+Everything that decides is a network output or the shield; the candidate lists are the network's
+own top choices. Training: ``hexsandbox.learning.ppo`` (PPO on the masked categorical, from a
+cloned start).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import numpy as np
+import torch
+from torch import nn
+
+from hexsandbox.controllers.footholds import CELL_REACH
+from hexsandbox.controllers.networks import CellActor, _masked, mlp
+from hexsandbox.controllers.shield import Shield, ShieldConfig
+from hexsandbox.core.obs import OBS_SLICES
+from hexsandbox.world.gait import rotate2
+
+TOP = 4  # candidates per leg by its own score (and stepping in place)
+CHOICES = 16  # stances the policy chooses among, the best-scoring ones that pass the stance rules
+FEATURES = 12  # stance_features per stance
+CONTEXT = 16  # what the stance score reads of the observation (from the per-leg head)
+
+
+@functools.cache
+def combinations(p: int) -> np.ndarray:
+    """``(p ** 3, 3)``: every choice of one of ``p`` proposals for each of three legs."""
+    out = np.stack(np.meshgrid(*(np.arange(p),) * 3, indexing="ij"), -1).reshape(-1, 3)
+    out.flags.writeable = False
+    return out
+
+
+def stance_features(
+    goal: np.ndarray, standing: np.ndarray, new: np.ndarray, t1: np.ndarray, yaw1: np.ndarray,
+    margin: np.ndarray, in_place: np.ndarray,
+) -> np.ndarray:  # fmt: skip
+    """``(P, FEATURES)`` float32: what a stance does, of order 1, for the stance score. For ``P``
+    stances: ``goal (P, 2)`` the target (BCS now), ``standing (P, 3, 2)`` the swing feet now,
+    ``new (P, 3, 2)`` their footholds, ``t1 (P, 2)``, ``yaw1 (P,)`` the body's end pose, ``margin
+    (P,)`` the stance's depth [m], ``in_place (P,)`` how many legs step in place. The features: the
+    body's move (2) and turn (1), the target from the end pose (2, /4 m), its bearing there (/pi),
+    the progress toward it (1), the depth (1), the legs in place (/3), each leg's stride (3)."""
+    ahead = rotate2(goal - t1, -yaw1)
+    progress = np.linalg.norm(goal, axis=-1) - np.linalg.norm(goal - t1, axis=-1)
+    stride = np.linalg.norm(new - standing, axis=-1)
+    out = np.concatenate([
+        t1 / 0.3, yaw1[:, None] / 0.3, ahead / 4.0, np.arctan2(ahead[:, 1], ahead[:, 0])[:, None] / np.pi,
+        progress[:, None] / 0.3, np.clip(margin, 0.0, 0.2)[:, None] * 10.0, in_place[:, None] / 3.0,
+        stride / 0.3,
+    ], -1)  # fmt: skip
+    return out.astype(np.float32)
+
+
+def _separation() -> np.ndarray:
+    """``(K, K)`` bool: which candidates of a leg (its block of cells, x-major) lie within
+    :data:`SEPARATION` cells of each other each way."""
+    nx, ny = (2 * r + 1 for r in CELL_REACH)
+    i, j = np.divmod(np.arange(nx * ny), ny)
+    return (np.abs(i[:, None] - i) <= SEPARATION) & (np.abs(j[:, None] - j) <= SEPARATION)
+
+
+SEPARATION = 2  # cells: a leg's proposals lie further apart than this each way (0.1 m)
+_NEAR = _separation()
+
+
+def _proposals(masked: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each leg's :data:`TOP` proposals from its ``masked (B, 3, K)`` scores (refused: -1e9): the
+    best candidate, then the best one further than :data:`SEPARATION` cells from those taken, and so
+    on (non-maximum suppression), so that they are the peaks of the scores and not one peak's
+    neighbouring cells. Returns their indices ``(B, 3, TOP)`` and scores (below -1e8: none left)."""
+    left = masked.copy()
+    idx = np.empty((*masked.shape[:2], TOP), np.int64)
+    for t in range(TOP):
+        idx[..., t] = left.argmax(-1)
+        left = np.where(_NEAR[idx[..., t]], np.float32(-1e9), left)
+    return idx, np.take_along_axis(masked, idx, -1)
+
+
+@dataclasses.dataclass
+class Proposals:
+    """What :meth:`StanceActor.propose` offers for a batch of ``B`` observations: the choice set of
+    each (``M`` = :data:`CHOICES` stances) and what scores them again in training."""
+
+    phase: np.ndarray  # (B,)
+    cells: np.ndarray  # (B, 3, TOP) int: each leg's proposed candidate cells
+    leg_ok: np.ndarray  # (B, 3, TOP + 1) bool: which proposals the foothold rule allows (last: in place)
+    footholds: np.ndarray  # (B, 3, TOP + 1, 2) float64 [m]
+    combos: np.ndarray  # (B, M, 3) int: each stance's proposal of each leg
+    features: np.ndarray  # (B, M, FEATURES) float32
+    offered: np.ndarray  # (B, M) bool: passes the stance rules (False: padding)
+    logits: np.ndarray  # (B, M) float32: the network's scores now
+    fits: tuple[np.ndarray, np.ndarray]  # (B, M, 2), (B, M): the body's end pose of each
+
+    def new(self, rows: np.ndarray, k: np.ndarray) -> np.ndarray:
+        """``(P, 3, 2)``: the footholds of stances ``k`` of observations ``rows``."""
+        legs = np.arange(3)
+        return self.footholds[rows[:, None], legs, self.combos[rows, k]]
+
+
+class StanceActor(nn.Module):
+    """The stance network (see the module docstring): the per-leg scorer ``legs`` (a
+    :class:`CellActor`, whose own joint reading is not used), the score of stepping in place, and
+    the stance score ``combo`` over :func:`stance_features` and a ``context`` of the observation.
+    ``shield``: its margins (:class:`ShieldConfig`), stored in the policy file."""
+
+    def __init__(
+        self, hidden: tuple[int, ...], obs_offset: np.ndarray, obs_scale: np.ndarray, low_gain: float = 0.0,
+        shield: ShieldConfig | None = None,
+    ) -> None:  # fmt: skip
+        super().__init__()
+        self.shield = Shield(shield)
+        s = self.shield.config
+        self.legs = CellActor(hidden, obs_offset, obs_scale, low_gain, s.margin_cells, s.tall_cells, s.spacing)
+        self.in_place = nn.Parameter(torch.tensor(0.0))  # a leg's score of stepping in place
+        self.context = nn.Linear(hidden[-1], CONTEXT)
+        self.combo = mlp(FEATURES + CONTEXT, (64,), 1)
+        nn.init.zeros_(self.combo[-1].weight)  # the stance score starts at 0: the per-leg scores alone
+        nn.init.zeros_(self.combo[-1].bias)
+        self._views: tuple[list[torch.Tensor], list[int], dict[str, np.ndarray]] = ([], [], {})
+
+    # --- the choice set, in numpy -----------------------------------------------------------------
+
+    def propose(
+        self, o: np.ndarray, ablate: str | None = None, plan: bool = True, rng: np.random.Generator | None = None
+    ) -> Proposals:  # fmt: skip
+        """The choice set of observations ``o (B, 1759)`` float32 and the network's scores of it
+        (before the robot check: :meth:`choose`). The ablations (``hexsandbox.controllers.ablation``):
+        ``ablate`` ``"zero"`` scores everything 0 and ``"random"`` draws every score from ``rng``
+        (standard normal) in place of the network's; ``plan`` False offers every combination of
+        the legs' proposals, without the shield's stance rules."""
+        sh, legs = self.shield, self.legs
+        b, p = len(o), TOP + 1
+        ph = legs.cells.geometry.phase_numpy(o)
+        allowed = sh.footholds(o, ph)
+        scores, last = legs.scores_numpy(o, ph, hidden=True)
+        if ablate == "zero":
+            scores = np.zeros_like(scores)
+        elif ablate == "random" and rng is not None:
+            scores = rng.standard_normal(scores.shape).astype(np.float32)
+        elif ablate is not None:
+            raise ValueError(f"ablate must be None, 'zero' or 'random' (with an rng), got {ablate!r}")
+        masked = _masked(scores, allowed)
+        idx, top = _proposals(masked)  # (B, 3, T)
+        best = legs._refined(ph, masked, idx)  # (B, 3, T, 2)
+        spot, spot_ok = sh.in_place(o, ph, allowed)
+        footholds = np.concatenate([best, spot[:, :, None]], 2).astype(np.float64)
+        cells = sh.cells
+        footholds = np.clip(footholds, cells.reach_lo[ph][:, :, None], cells.reach_hi[ph][:, :, None])
+        leg_ok = np.concatenate([top > -1e8, spot_ok[..., None]], -1)
+        place = np.broadcast_to(self._np("in_place"), (b, 3, 1))
+        if ablate is not None:
+            place = np.zeros((b, 3, 1), np.float32) if ablate == "zero" else rng.standard_normal((b, 3, 1))
+        leg_scores = np.concatenate([top, place.astype(np.float32)], -1)
+        combo = combinations(p)
+        ar = np.arange(3)
+        new = footholds[:, ar, combo]  # (B, C, 3, 2)
+        offered = leg_ok[:, ar, combo].all(-1)  # (B, C)
+        if plan:
+            centre, margin, w, k, t1, yaw1 = sh.plan(o, ph, new, offered)
+        else:
+            centre, margin, w, k, t1, yaw1 = sh.unchecked(o, ph, new, offered)
+        goal = o[:, OBS_SLICES["goal"]].astype(np.float64)
+        feet = o[:, OBS_SLICES["feet"]].reshape(b, 6, 2).astype(np.float64)
+        standing = feet[np.arange(b)[:, None], cells.swing[ph]]
+        n_place = (combo == p - 1).sum(-1)
+        feats = stance_features(goal[w], standing[w], new[w, k], t1, yaw1, margin[w, k], n_place[k])
+        ctx = last @ self._np("context.weight").T + self._np("context.bias")
+        logit = np.full((b, len(combo)), -np.inf, np.float32)
+        if ablate is None:
+            stance_score = self._combo_numpy(feats, ctx[w])
+        else:
+            stance_score = np.zeros(len(w), np.float32) if ablate == "zero" else rng.standard_normal(len(w))
+        logit[w, k] = leg_scores[w[:, None], ar, combo[k]].sum(-1) + stance_score
+        order = np.argsort(-logit, -1, kind="stable")[:, :CHOICES]  # (B, M)
+        rows = np.arange(b)[:, None]
+        chosen_logit = logit[rows, order]
+        full_f = np.zeros((b, len(combo), FEATURES), np.float32)
+        full_f[w, k] = feats
+        fit_t, fit_y = np.zeros((b, len(combo), 2)), np.zeros((b, len(combo)))
+        fit_t[w, k], fit_y[w, k] = t1, yaw1
+        return Proposals(ph, idx, leg_ok, footholds, combo[order], full_f[rows, order],
+                         np.isfinite(chosen_logit), np.where(np.isfinite(chosen_logit), chosen_logit, 0.0),
+                         (fit_t[rows, order], fit_y[rows, order]))  # fmt: skip
+
+    def _np(self, name: str) -> np.ndarray:
+        """The stance score's parameter ``name`` as a numpy array sharing its memory (made again
+        only where a tensor was replaced, as ``CellActor._numpy_weights``)."""
+        tensors, ptrs, views = self._views
+        if not tensors or [t.data_ptr() for t in tensors] != ptrs:
+            named = [(n, t) for n, t in self.named_parameters() if not n.startswith("legs.")]
+            tensors = [t for _, t in named]
+            self._views = tensors, [t.data_ptr() for t in tensors], {n: t.detach().numpy() for n, t in named}
+        return self._views[2][name]
+
+    def _combo_numpy(self, feats: np.ndarray, ctx: np.ndarray) -> np.ndarray:
+        z = np.concatenate([feats, ctx], -1) @ self._np("combo.0.weight").T + self._np("combo.0.bias")
+        np.maximum(z, 0.0, out=z)
+        return (z @ self._np("combo.2.weight").T + self._np("combo.2.bias"))[:, 0]
+
+    def robot_ok(self, o: np.ndarray, props: Proposals, rows: np.ndarray, k: np.ndarray) -> np.ndarray:
+        """``(P,)`` bool: the shield's robot check of stances ``k`` of observations ``rows``."""
+        fit = props.fits[0][rows, k], props.fits[1][rows, k]
+        return self.shield.robot_clear(o, props.phase, rows, props.new(rows, k), fit)
+
+    def choose(self, o: np.ndarray, props: Proposals, robot: bool = True) -> np.ndarray:
+        """``(B,)`` int: each observation's most likely stance the shield allows, ``-1`` where it
+        allows none: the robot check of the best-scoring stances in turn until one passes
+        (``robot`` False: the best-scoring stance offered, unchecked)."""
+        b, m = props.offered.shape
+        out = np.full(b, -1)
+        order = np.argsort(-np.where(props.offered, props.logits, -np.inf), -1, kind="stable")
+        if not robot:
+            first = order[:, 0]
+            return np.where(props.offered[np.arange(b), first], first, -1)
+        todo = np.arange(b)
+        heights = self.shield.obstacle_heights(o)
+        for r in range(m):
+            k = order[todo, r]
+            live = props.offered[todo, k]
+            todo, k = todo[live], k[live]
+            if not len(todo):
+                break
+            fit = props.fits[0][todo, k], props.fits[1][todo, k]
+            ok = self.shield.robot_clear(o, props.phase, todo, props.new(todo, k), fit, heights)
+            out[todo[ok]] = k[ok]
+            todo = todo[~ok]
+        return out
+
+    def footholds_of(self, o: np.ndarray, props: Proposals, choice: np.ndarray) -> np.ndarray:
+        """``(B, 3, 2)`` float32: the chosen stances' footholds; stepping in place where ``choice``
+        is -1."""
+        b = len(o)
+        rows = np.arange(b)
+        out = props.footholds[rows, :, -1].copy()  # (B, 3, 2) in place
+        some = choice >= 0
+        if some.any():
+            out[some] = props.new(rows[some], choice[some])
+        return out.astype(np.float32)
+
+    def act_numpy(
+        self, o: np.ndarray, ablate: str | None = None, joint: bool = True, rng: np.random.Generator | None = None
+    ) -> np.ndarray:  # fmt: skip
+        """Actions ``(B, 6)`` float32 of observations ``o (B, 1759)`` float32: the most likely stance
+        the shield allows. ``ablate``, ``rng``: as for :meth:`propose`; ``joint`` False acts without
+        the shield's stance and robot checks (its foothold rule, the mask, stays: ``--no-shield``)."""
+        props = self.propose(o, ablate, joint, rng)
+        chosen = self.footholds_of(o, props, self.choose(o, props, joint))
+        return self.legs.cells.to_action_numpy(chosen, props.phase)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return torch.from_numpy(self.act_numpy(obs.detach().numpy()))
+
+    # --- the same scores in torch, for training ----------------------------------------------------
+
+    def logits(self, obs: torch.Tensor, cells: torch.Tensor, combos: torch.Tensor,
+               features: torch.Tensor, phase: torch.Tensor) -> torch.Tensor:  # fmt: skip
+        """``(B, M)``: the scores of stored choice sets under the current weights (``cells (B, 3,
+        TOP)``, ``combos (B, M, 3)``, ``features (B, M, FEATURES)`` of :class:`Proposals`)."""
+        scores, last = self.legs.scores(obs, phase, hidden=True)
+        top = scores.gather(2, cells)  # (B, 3, T)
+        leg = torch.cat([top, self.in_place.expand(len(obs), 3, 1)], -1)  # (B, 3, T + 1)
+        per = leg.gather(2, combos.transpose(1, 2))  # (B, 3, M)
+        ctx = self.context(last)[:, None].expand(-1, combos.shape[1], -1)
+        return per.sum(1) + self.combo(torch.cat([features, ctx], -1))[..., 0]

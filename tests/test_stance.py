@@ -1,0 +1,143 @@
+"""The stance network and its shield (hexsandbox.controllers.stance_net, .shield): the network
+chooses among whole stances, the shield only refuses what the world would, and the policy file
+carries the shield's margins."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from hexsandbox.controllers.ablation import AblatedPolicy
+from hexsandbox.controllers.learned import LearnedPolicy, save_policy
+from hexsandbox.controllers.networks import obs_scaling
+from hexsandbox.controllers.shield import ShieldConfig
+from hexsandbox.controllers.stance_checks import Margins, passing_stances, robot_contacts
+from hexsandbox.controllers.stance_net import CHOICES, TOP, StanceActor, _proposals
+from hexsandbox.core.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from hexsandbox.core.families import family_map
+from hexsandbox.core.obs import OBS_SLICES
+from hexsandbox.env import HexapodNavVectorEnv
+
+
+@pytest.fixture(scope="module")
+def actor() -> StanceActor:
+    """A stance network whose per-leg scores are the shipped cloned network's, stance score 0."""
+    shipped = LearnedPolicy.load("policies/hlc-start.pt")
+    cells = shipped.actor.legs if isinstance(shipped.actor, StanceActor) else shipped.actor
+    net = StanceActor((256, 256), *obs_scaling(), low_gain=5.0)
+    net.legs.load_state_dict(cells.state_dict())
+    with torch.no_grad():  # a stance score that is not 0, so that the tests see it
+        net.combo[-1].weight.normal_(0.0, 0.3)
+    return net.eval()
+
+
+@pytest.fixture(scope="module")
+def observations(actor: StanceActor) -> np.ndarray:
+    """Observations along the network's own walk on maps with tall and low obstacles."""
+    maps = [family_map(f, 5002) for f in ("forest", "wall_gaps", "low_field", "dead_end")]
+    env = HexapodNavVectorEnv(4, maps=maps, leg_controller="exact", seed=1)
+    obs, _ = env.reset(seed=1)
+    seen = []
+    with torch.inference_mode():
+        for _ in range(10):
+            seen.append(obs)
+            obs, *_ = env.step(actor.act_numpy(obs))
+    env.close()
+    return np.concatenate(seen)
+
+
+def test_every_chosen_stance_passes_the_shield_or_steps_in_place(actor, observations) -> None:
+    """The footholds acted on are a stance the shield's checks pass (recomputed here with
+    ``stance_checks`` directly), or stepping in place where it passes none."""
+    o = observations
+    props = actor.propose(o)
+    choice = actor.choose(o, props)
+    chosen = actor.footholds_of(o, props, choice).astype(np.float64)
+    sh = actor.shield
+    b = len(o)
+    feet = o[:, OBS_SLICES["feet"]].reshape(b, 6, 2).astype(np.float64)
+    swing = sh.cells.swing[props.phase]
+    standing = np.ones((b, 6), dtype=bool)
+    standing[np.arange(b)[:, None], swing] = False
+    stance = feet[standing].reshape(b, 3, 2)
+    centre = (stance.sum(1) + chosen.sum(1)) / 6.0
+    _, w, _, t1, yaw1 = passing_stances(feet, swing, stance, chosen[:, None], centre[:, None],
+                                        np.ones((b, 1), bool), sh.robot)  # fmt: skip
+    acted = np.flatnonzero(choice >= 0)
+    assert len(acted) > 0.8 * b
+    assert set(acted) <= set(w)
+    at = np.searchsorted(w, acted)
+    heights = sh.obstacle_heights(o)
+    contacts = robot_contacts(feet[acted], swing[acted], chosen[acted], heights[acted], sh.robot, sh.world,
+                              None, (t1[at], yaw1[at]))  # fmt: skip
+    assert (contacts == 0).all()
+    # where none passes, the swing feet stay where they stand (or the range's nearest point)
+    for i in np.flatnonzero(choice < 0):
+        np.testing.assert_allclose(chosen[i], props.footholds[i, :, -1])
+
+
+def test_the_shield_does_not_read_the_target(actor, observations) -> None:
+    """With every score 0 (``--ablate zero``) what is left is the shield, which never reads the
+    target: moving the target changes no action; the network's own choice does change."""
+    o = observations[:16].copy()
+    moved = o.copy()
+    moved[:, OBS_SLICES["goal"]] = moved[:, OBS_SLICES["goal"]][:, ::-1] * np.array([-1.0, 1.0], np.float32)
+    with torch.inference_mode():
+        np.testing.assert_array_equal(actor.act_numpy(o, "zero"), actor.act_numpy(moved, "zero"))
+        assert not np.array_equal(actor.act_numpy(o), actor.act_numpy(moved))
+
+
+def test_the_torch_scores_are_the_numpy_ones(actor, observations) -> None:
+    """Training scores a stored choice set again in torch (``logits``); at the weights that made it,
+    the scores are the acting ones up to float32 rounding, so PPO's ratio starts at 1."""
+    o = observations[:12]
+    props = actor.propose(o)
+    with torch.no_grad():
+        again = actor.logits(torch.from_numpy(o), torch.from_numpy(props.cells), torch.from_numpy(props.combos),
+                             torch.from_numpy(props.features), torch.from_numpy(props.phase)).numpy()  # fmt: skip
+    live = props.offered
+    np.testing.assert_allclose(again[live], props.logits[live], rtol=1e-4, atol=1e-3)
+    assert props.combos.shape == (12, CHOICES, 3) and props.cells.shape == (12, 3, TOP)
+
+
+def test_proposals_are_the_peaks_of_the_scores() -> None:
+    """Non-maximum suppression: the best cell, then the best one more than SEPARATION cells away."""
+    masked = np.full((1, 3, 187), -1e9, np.float32)
+    masked[0, :, 20] = 5.0
+    masked[0, :, 21] = 4.9  # next to the best: suppressed
+    masked[0, :, 120] = 1.0
+    idx, top = _proposals(masked)
+    assert list(idx[0, 0, :2]) == [20, 120]
+    assert (top[0, :, 2:] < -1e8).all()  # nothing else allowed
+
+
+def test_the_policy_file_carries_the_shield(tmp_path, actor, observations) -> None:
+    """A stance policy file acts as the network it was saved from, with its shield's margins; a
+    file with bad margins is refused naming them."""
+    wide = StanceActor((256, 256), *obs_scaling(), low_gain=5.0,
+                       shield=ShieldConfig(plan=dataclasses.replace(Margins(), stability=0.07)))  # fmt: skip
+    wide.load_state_dict(actor.state_dict())
+    path = save_policy(tmp_path / "p.pt", wide, (256, 256), "stance-ppo", "paper", {})
+    loaded = LearnedPolicy.load(path)
+    assert loaded.actor.shield.config.plan.stability == 0.07
+    np.testing.assert_allclose(loaded.act(observations[:8]), wide.eval().act_numpy(observations[:8]), atol=1e-5)
+    ckpt = load_checkpoint(path, "hlc", version=1)
+    ckpt["meta"]["arch"]["shield"]["plan"]["stability"] = -1.0
+    save_checkpoint(tmp_path / "bad.pt", "hlc", ckpt["state_dict"], ckpt["meta"], version=1)
+    with pytest.raises(CheckpointError, match="shield margins must be numbers >= 0"):
+        LearnedPolicy.load(tmp_path / "bad.pt")
+    with pytest.raises(ValueError, match="exactly"):
+        ShieldConfig.from_dict({"margin_cells": 1})
+
+
+def test_ablations_take_a_stance_policy(actor, observations) -> None:
+    """``--ablate`` and ``--no-shield`` act on a stance policy too; without the shield the stance
+    acted on may be one the shield refuses."""
+    policy = LearnedPolicy(actor, "stance", "stance-ppo", "paper", {})
+    o = observations[:20]
+    for ablate, joint in (("zero", True), ("random", True), (None, False)):
+        out = AblatedPolicy(policy, ablate, joint, seed=0).act(o)
+        assert out.shape == (20, 6) and np.isfinite(out).all() and np.abs(out).max() <= 1.0
