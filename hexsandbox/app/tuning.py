@@ -2,9 +2,10 @@
 
 A fine-tune starts from a policy of the menu (the shipped one or a run's) and trains it on the map
 being played -- alone or mixed with random maps -- with the recipe that made that policy (the preset
-its file names: ``cells`` for the shipped one, DAgger on the candidate-cell network; files of an
-unknown preset get :data:`FINE_TUNE_CONFIG`).
-It validates on the map every two minutes, starting before the first step: the first validation is the
+its file names: ``stance-ppo`` for the shipped one, PPO on the stance network inside its shield;
+files of an unknown preset get :data:`FINE_TUNE_CONFIG`).
+It validates on the map every two minutes (a PPO run every 2,048 env steps), starting before the
+first step: the first validation is the
 policy's success on the map *before*, the best one is the policy it offers to the menu, *after*.
 """
 
@@ -18,12 +19,19 @@ from hexsandbox.core.paths import POLICY_DIR
 from hexsandbox.learning.config import CONFIGS, get_config, override
 from hexsandbox.learning.finetune import check_compatible
 
-FINE_TUNE_CONFIG = "cells"  # the shipped policy's recipe: for files whose preset is not known
+FINE_TUNE_CONFIG = "stance-ppo"  # the shipped policy's recipe: for files whose preset is not known
 FINE_TUNE_SETTINGS = (
     "eval_every_s=120",  # validate on the map every two minutes: the curves' validation success
     "eval_episodes=4",  # episodes on the map per validation (a few: each is up to 200 policy steps)
-    "demo_transitions=4000",  # a small demonstration memory: a fine-tune of minutes cannot wait for 30k
 )
+# what each method adds: a cloning run a small demonstration memory (a fine-tune of minutes cannot
+# wait for 30k); PPO validation by env steps (its preset's 16,384 are most of a fine-tune)
+METHOD_SETTINGS = {"clone": ("demo_transitions=4000",), "ppo": ("eval_every_steps=2048",)}
+
+
+def fine_tune_settings(config: str) -> tuple[str, ...]:
+    """The overrides of a fine-tune with preset ``config``."""
+    return FINE_TUNE_SETTINGS + METHOD_SETTINGS.get(get_config(config).algo.method, ())
 
 
 def policy_file(sandbox: Sandbox, name: str) -> str:
@@ -53,7 +61,7 @@ def fine_tune_request(
     try:
         policy = LearnedPolicy.load(path)
         config = policy.config if policy.config in CONFIGS else FINE_TUNE_CONFIG
-        check_compatible(policy, override(get_config(config), list(FINE_TUNE_SETTINGS)), init_from)
+        check_compatible(policy, override(get_config(config), list(fine_tune_settings(config))), init_from)
     except (ValueError, CheckpointError) as e:
         raise RunError(f"init_from: {e}") from None
     return RunRequest(
@@ -63,7 +71,7 @@ def fine_tune_request(
         init_from=path,
         train_map=sandbox.snapshot().map.to_dict(),
         map_fraction=map_fraction,
-        overrides=FINE_TUNE_SETTINGS,
+        overrides=fine_tune_settings(config),
     )
 
 

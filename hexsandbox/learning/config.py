@@ -79,6 +79,9 @@ class AlgoConfig:
     negative: constant ``actor_lr``"""
     critic_lr: float = 1e-3
     """Adam learning rate of the critic(s)"""
+    stance_lr: float = 3e-4
+    """``policy.arch = stance``: Adam learning rate of the stance score and of stepping in place's
+    (the per-leg scores learn at ``actor_lr``)"""
     adam_betas: tuple[float, float] = (0.9, 0.999)
     """Adam momentum factors beta1, beta2 (actor and critics)"""
     tau: float = 0.005
@@ -123,7 +126,7 @@ class AlgoConfig:
             raise ValueError(f"AlgoConfig.turn_weight must be >= 0, got {self.turn_weight}")
         _at_least(self, 1, "buffer_size", "batch_size", "policy_delay")
         _at_least(self, 0, "learning_starts", "ou_sigma", "input_noise", "output_noise", "target_noise",
-                  "target_noise_clip", "bc_weight", "actor_lr", "critic_lr")  # fmt: skip
+                  "target_noise_clip", "bc_weight", "actor_lr", "critic_lr", "stance_lr")  # fmt: skip
         if self.actor_lr_final > self.actor_lr:
             raise ValueError(
                 f"AlgoConfig.actor_lr_final {self.actor_lr_final} > actor_lr {self.actor_lr}: "
@@ -281,14 +284,11 @@ class PPOConfig:
     """a rollout's epochs stop once the approximate KL passes 1.5 times this"""
     value_warmup: int = 2
     """rollouts that train the critic alone first"""
-    stance_lr: float = 3e-4
-    """Adam learning rate of the stance score and of stepping in place's (the per-leg scores:
-    ``algo.actor_lr``; the critic: ``algo.critic_lr``)"""
 
     def __post_init__(self) -> None:
         _at_least(self, 1, "rollout", "epochs", "minibatch")
         _at_least(self, 0, "clip_range", "entropy_coef", "value_coef", "max_grad_norm", "target_kl",
-                  "value_warmup", "stance_lr")  # fmt: skip
+                  "value_warmup")  # fmt: skip
         if not 0.0 <= self.gae_lambda <= 1.0:
             raise ValueError(f"PPOConfig.gae_lambda must be in [0, 1], got {self.gae_lambda}")
 

@@ -98,7 +98,7 @@ class PPOLearner:
         legs = list(self.actor.legs.parameters())
         stance = [t for n, t in self.actor.named_parameters() if not n.startswith("legs.")]
         self.actor_opt = torch.optim.Adam([{"params": legs, "lr": a.actor_lr},
-                                           {"params": stance, "lr": config.ppo.stance_lr}], betas=a.adam_betas)  # fmt: skip
+                                           {"params": stance, "lr": a.stance_lr}], betas=a.adam_betas)  # fmt: skip
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=a.critic_lr, betas=a.adam_betas)
         self.correction = None
         self.updates = 0  # gradient steps of the actor

@@ -1,0 +1,82 @@
+"""PPO on the stance network (hexsandbox.learning.ppo, ``--config stance-ppo``): a run from a
+cloned start, counted in env steps, reproduces itself, and its update does what PPO's does."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from hexsandbox.controllers.learned import LearnedPolicy
+from hexsandbox.core.paths import POLICY_DIR
+from hexsandbox.learning.config import get_config, override
+from hexsandbox.learning.ppo import PPOLearner
+from hexsandbox.learning.train import train
+
+START = POLICY_DIR / "hlc-start.pt"
+TINY = ("num_envs=2", "log_every_s=0", "rollout=8", "minibatch=8", "value_warmup=1", "eval_every_steps=0", "eval_every_s=0")
+
+
+def _tiny():
+    return override(get_config("stance-ppo"), list(TINY))
+
+
+def _run(tmp_path, name: str):
+    return train(_tiny(), seed=3, steps=64, out=tmp_path / name, progress=False, init_from=START, max_steps=30)
+
+
+@pytest.mark.skipif(not START.exists(), reason="no cloned start in this checkout")
+def test_a_seed_and_a_step_budget_reproduce_a_run(tmp_path) -> None:
+    """Two runs of the same seed and step budget write the same policy, tensor for tensor; the run
+    starts from its start.pt (the cloned start as given), learns on its rollouts and logs PPO's
+    figures."""
+    first, second = _run(tmp_path, "a"), _run(tmp_path, "b")
+    assert first.env_steps == second.env_steps == 64
+    a = LearnedPolicy.load(first.out / "final.pt").actor.state_dict()
+    b = LearnedPolicy.load(second.out / "final.pt").actor.state_dict()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    start = LearnedPolicy.load(first.out / "start.pt").actor.state_dict()
+    given = LearnedPolicy.load(START).actor.state_dict()
+    assert all(torch.equal(start[k], given[k]) for k in given)
+    assert any(not torch.equal(a[k], start[k]) for k in a)  # it learned
+    lines = [json.loads(line) for line in (first.out / "metrics.jsonl").read_text().splitlines()]
+    updates = [line for line in lines if line["type"] == "train"]
+    assert updates and {"policy_loss", "value_loss", "entropy", "approx_kl"} <= set(updates[-1])
+
+
+def test_the_update_raises_the_chosen_stances_with_positive_advantage() -> None:
+    """On a rollout where one world's choices earn reward and the other's do not, the update makes
+    the rewarded world's chosen stances more likely."""
+    config = get_config("stance-ppo").with_fields(num_envs=2, rollout=6, minibatch=12, epochs=8,
+                                                  value_warmup=0, target_kl=1.0, stance_lr=3e-3)  # fmt: skip
+    learner = PPOLearner(config, seed=0)
+    if START.exists():
+        learner.actor.load_state_dict(LearnedPolicy.load(START).actor.state_dict())
+    from hexsandbox.core.families import family_map
+    from hexsandbox.env import HexapodNavVectorEnv
+
+    env = HexapodNavVectorEnv(2, maps=[family_map("open", 5003)] * 2, leg_controller="exact", seed=0)
+    obs, _ = env.reset(seed=0)
+    steps = []
+    for _ in range(6):
+        learner.act(obs, explore=True)
+        steps.append(learner._pending)
+        nxt, *_ = env.step(np.zeros((2, 6), np.float32))
+        figures = learner.observe(nxt, np.array([1.0, 0.0]), np.zeros(2, bool), np.zeros(2, bool), nxt)
+        obs = nxt
+    env.close()
+    assert len(figures) == 1 and learner.rollouts == 1
+
+    def logp(step, world):
+        i = np.array([world])
+        with torch.no_grad():
+            logits = learner.actor.logits(torch.from_numpy(step.obs[i]), torch.from_numpy(step.cells[i]),
+                                          torch.from_numpy(step.combos[i]), torch.from_numpy(step.features[i]),
+                                          torch.from_numpy(step.phase[i]))  # fmt: skip
+            logits = logits.masked_fill(~torch.from_numpy(step.allowed[i]), -1e9)
+            return torch.log_softmax(logits, -1)[0, step.choice[world]].item()
+
+    rewarded = [logp(s, 0) - s.logp[0] for s in steps if s.choice[0] >= 0 and s.allowed[0].sum() > 1]
+    assert rewarded and np.mean(rewarded) > 0.0
