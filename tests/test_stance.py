@@ -15,7 +15,7 @@ from hexsandbox.controllers.learned import LearnedPolicy, save_policy
 from hexsandbox.controllers.networks import obs_scaling
 from hexsandbox.controllers.shield import ShieldConfig
 from hexsandbox.controllers.stance_checks import Margins, passing_stances, robot_contacts
-from hexsandbox.controllers.stance_net import CHOICES, TOP, StanceActor, _proposals
+from hexsandbox.controllers.stance_net import CHOICES, REFUSED, TOP, StanceActor, _proposals
 from hexsandbox.core.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from hexsandbox.core.families import family_map
 from hexsandbox.core.obs import OBS_SLICES
@@ -99,8 +99,9 @@ def test_the_torch_scores_are_the_numpy_ones(actor, observations) -> None:
         again = actor.logits(torch.from_numpy(o), torch.from_numpy(props.cells), torch.from_numpy(props.combos),
                              torch.from_numpy(props.features), torch.from_numpy(props.phase)).numpy()  # fmt: skip
     live = props.offered
+    assert (props.shielded <= props.offered).all()
     np.testing.assert_allclose(again[live], props.logits[live], rtol=1e-4, atol=1e-3)
-    assert props.combos.shape == (12, CHOICES, 3) and props.cells.shape == (12, 3, TOP)
+    assert props.combos.shape == (12, CHOICES + REFUSED, 3) and props.cells.shape == (12, 3, TOP)
 
 
 def test_proposals_are_the_peaks_of_the_scores() -> None:

@@ -44,6 +44,7 @@ from hexsandbox.world.gait import rotate2
 
 TOP = 4  # candidates per leg by its own score (and stepping in place)
 CHOICES = 16  # stances the policy chooses among, the best-scoring ones that pass the stance rules
+REFUSED = 8  # and the best-scoring ones they refuse, which training teaches the network to rank lower
 FEATURES = 12  # stance_features per stance
 CONTEXT = 16  # what the stance score reads of the observation (from the per-leg head)
 
@@ -89,6 +90,11 @@ SEPARATION = 2  # cells: a leg's proposals lie further apart than this each way 
 _NEAR = _separation()
 
 
+def _best(logit: np.ndarray, n: int) -> np.ndarray:
+    """``(B, n)``: the indices of the ``n`` largest of ``logit (B, C)`` (``-inf``: not offered), largest first."""
+    return np.argsort(-logit, -1, kind="stable")[:, :n]
+
+
 def _proposals(masked: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Each leg's :data:`TOP` proposals from its ``masked (B, 3, K)`` scores (refused: -1e9): the
     best candidate, then the best one further than :data:`SEPARATION` cells from those taken, and so
@@ -111,9 +117,10 @@ class Proposals:
     cells: np.ndarray  # (B, 3, TOP) int: each leg's proposed candidate cells
     leg_ok: np.ndarray  # (B, 3, TOP + 1) bool: which proposals the foothold rule allows (last: in place)
     footholds: np.ndarray  # (B, 3, TOP + 1, 2) float64 [m]
-    combos: np.ndarray  # (B, M, 3) int: each stance's proposal of each leg
+    combos: np.ndarray  # (B, M, 3) int: each stance's proposal of each leg (M = CHOICES + REFUSED)
     features: np.ndarray  # (B, M, FEATURES) float32
-    offered: np.ndarray  # (B, M) bool: passes the stance rules (False: padding)
+    offered: np.ndarray  # (B, M) bool: in the set (False: padding, where fewer stances are offered)
+    shielded: np.ndarray  # (B, M) bool: passes the shield's stance rules (the first CHOICES entries)
     logits: np.ndarray  # (B, M) float32: the network's scores now
     fits: tuple[np.ndarray, np.ndarray]  # (B, M, 2), (B, M): the body's end pose of each
 
@@ -147,66 +154,61 @@ class StanceActor(nn.Module):
     # --- the choice set, in numpy -----------------------------------------------------------------
 
     def propose(
-        self, o: np.ndarray, ablate: str | None = None, plan: bool = True, rng: np.random.Generator | None = None
+        self, o: np.ndarray, ablate: str | None = None, rng: np.random.Generator | None = None
     ) -> Proposals:  # fmt: skip
         """The choice set of observations ``o (B, 1759)`` float32 and the network's scores of it
-        (before the robot check: :meth:`choose`). The ablations (``hexsandbox.controllers.ablation``):
-        ``ablate`` ``"zero"`` scores everything 0 and ``"random"`` draws every score from ``rng``
-        (standard normal) in place of the network's; ``plan`` False offers every combination of
-        the legs' proposals, without the shield's stance rules."""
+        (before the robot check: :meth:`choose`): the :data:`CHOICES` best-scoring stances that pass
+        the shield's stance rules and the :data:`REFUSED` best-scoring ones they refuse (which only
+        training and the ``--no-shield`` ablation read). The ablations
+        (``hexsandbox.controllers.ablation``): ``ablate`` ``"zero"`` scores everything 0 and
+        ``"random"`` draws every score from ``rng`` (standard normal) in place of the network's."""
         sh, legs = self.shield, self.legs
         b, p = len(o), TOP + 1
         ph = legs.cells.geometry.phase_numpy(o)
         allowed = sh.footholds(o, ph)
         scores, last = legs.scores_numpy(o, ph, hidden=True)
+        place = np.broadcast_to(self._np("in_place"), (b, 3, 1)).astype(np.float32)
         if ablate == "zero":
-            scores = np.zeros_like(scores)
+            scores, place = np.zeros_like(scores), np.zeros_like(place)
         elif ablate == "random" and rng is not None:
             scores = rng.standard_normal(scores.shape).astype(np.float32)
+            place = rng.standard_normal(place.shape).astype(np.float32)
         elif ablate is not None:
             raise ValueError(f"ablate must be None, 'zero' or 'random' (with an rng), got {ablate!r}")
         masked = _masked(scores, allowed)
         idx, top = _proposals(masked)  # (B, 3, T)
-        best = legs._refined(ph, masked, idx)  # (B, 3, T, 2)
         spot, spot_ok = sh.in_place(o, ph, allowed)
-        footholds = np.concatenate([best, spot[:, :, None]], 2).astype(np.float64)
+        footholds = np.concatenate([legs._refined(ph, masked, idx), spot[:, :, None]], 2).astype(np.float64)
         cells = sh.cells
         footholds = np.clip(footholds, cells.reach_lo[ph][:, :, None], cells.reach_hi[ph][:, :, None])
         leg_ok = np.concatenate([top > -1e8, spot_ok[..., None]], -1)
-        place = np.broadcast_to(self._np("in_place"), (b, 3, 1))
-        if ablate is not None:
-            place = np.zeros((b, 3, 1), np.float32) if ablate == "zero" else rng.standard_normal((b, 3, 1))
-        leg_scores = np.concatenate([top, place.astype(np.float32)], -1)
-        combo = combinations(p)
-        ar = np.arange(3)
+        leg_scores = np.concatenate([top, place], -1)
+        combo, ar = combinations(p), np.arange(3)
         new = footholds[:, ar, combo]  # (B, C, 3, 2)
         offered = leg_ok[:, ar, combo].all(-1)  # (B, C)
-        if plan:
-            centre, margin, w, k, t1, yaw1 = sh.plan(o, ph, new, offered)
-        else:
-            centre, margin, w, k, t1, yaw1 = sh.unchecked(o, ph, new, offered)
+        _, margin, w, k, t1, yaw1 = sh.unchecked(o, ph, new, offered)
+        passing = np.zeros(offered.shape, dtype=bool)
+        passing[sh.plan(o, ph, new, offered)[2:4]] = True
         goal = o[:, OBS_SLICES["goal"]].astype(np.float64)
         feet = o[:, OBS_SLICES["feet"]].reshape(b, 6, 2).astype(np.float64)
         standing = feet[np.arange(b)[:, None], cells.swing[ph]]
-        n_place = (combo == p - 1).sum(-1)
-        feats = stance_features(goal[w], standing[w], new[w, k], t1, yaw1, margin[w, k], n_place[k])
-        ctx = last @ self._np("context.weight").T + self._np("context.bias")
-        logit = np.full((b, len(combo)), -np.inf, np.float32)
+        feats = stance_features(goal[w], standing[w], new[w, k], t1, yaw1, margin[w, k], (combo == p - 1).sum(-1)[k])
         if ablate is None:
+            ctx = last @ self._np("context.weight").T + self._np("context.bias")
             stance_score = self._combo_numpy(feats, ctx[w])
         else:
             stance_score = np.zeros(len(w), np.float32) if ablate == "zero" else rng.standard_normal(len(w))
+        logit = np.full(offered.shape, -np.inf, np.float32)
         logit[w, k] = leg_scores[w[:, None], ar, combo[k]].sum(-1) + stance_score
-        order = np.argsort(-logit, -1, kind="stable")[:, :CHOICES]  # (B, M)
+        order = np.concatenate([_best(np.where(passing, logit, -np.inf), CHOICES),
+                                _best(np.where(passing, -np.inf, logit), REFUSED)], -1)  # fmt: skip
         rows = np.arange(b)[:, None]
-        chosen_logit = logit[rows, order]
-        full_f = np.zeros((b, len(combo), FEATURES), np.float32)
-        full_f[w, k] = feats
-        fit_t, fit_y = np.zeros((b, len(combo), 2)), np.zeros((b, len(combo)))
-        fit_t[w, k], fit_y[w, k] = t1, yaw1
-        return Proposals(ph, idx, leg_ok, footholds, combo[order], full_f[rows, order],
-                         np.isfinite(chosen_logit), np.where(np.isfinite(chosen_logit), chosen_logit, 0.0),
-                         (fit_t[rows, order], fit_y[rows, order]))  # fmt: skip
+        chosen, in_set = logit[rows, order], np.isfinite(logit[rows, order])
+        table = np.zeros((b, len(combo), FEATURES), np.float32), np.zeros((b, len(combo), 2)), np.zeros((b, len(combo)))
+        table[0][w, k], table[1][w, k], table[2][w, k] = feats, t1, yaw1
+        return Proposals(ph, idx, leg_ok, footholds, combo[order], table[0][rows, order], in_set,
+                         in_set & passing[rows, order], np.where(in_set, chosen, 0.0),
+                         (table[1][rows, order], table[2][rows, order]))  # fmt: skip
 
     def _np(self, name: str) -> np.ndarray:
         """The stance score's parameter ``name`` as a numpy array sharing its memory (made again
@@ -234,15 +236,15 @@ class StanceActor(nn.Module):
         (``robot`` False: the best-scoring stance offered, unchecked)."""
         b, m = props.offered.shape
         out = np.full(b, -1)
-        order = np.argsort(-np.where(props.offered, props.logits, -np.inf), -1, kind="stable")
-        if not robot:
-            first = order[:, 0]
+        if not robot:  # the network's own choice among all it was offered, refused ones too
+            first = np.where(props.offered, props.logits, -np.inf).argmax(-1)
             return np.where(props.offered[np.arange(b), first], first, -1)
+        order = np.argsort(-np.where(props.shielded, props.logits, -np.inf), -1, kind="stable")
         todo = np.arange(b)
         heights = self.shield.obstacle_heights(o)
         for r in range(m):
             k = order[todo, r]
-            live = props.offered[todo, k]
+            live = props.shielded[todo, k]
             todo, k = todo[live], k[live]
             if not len(todo):
                 break
@@ -269,7 +271,7 @@ class StanceActor(nn.Module):
         """Actions ``(B, 6)`` float32 of observations ``o (B, 1759)`` float32: the most likely stance
         the shield allows. ``ablate``, ``rng``: as for :meth:`propose`; ``joint`` False acts without
         the shield's stance and robot checks (its foothold rule, the mask, stays: ``--no-shield``)."""
-        props = self.propose(o, ablate, joint, rng)
+        props = self.propose(o, ablate, rng)
         chosen = self.footholds_of(o, props, self.choose(o, props, joint))
         return self.legs.cells.to_action_numpy(chosen, props.phase)
 

@@ -26,6 +26,13 @@ ahead along +x, then the whole map turns by a random angle, the start facing the
 - ``mix``: two or three of a low barrier, a gap wall, a stepping patch and tall pillars, one after
   the other, with a little clutter beside the way.
 
+Besides them, :data:`EXTRA_FAMILIES` are named and drawn the same way but are not in :data:`FAMILIES`,
+so the suite, validation and ``maps="families"`` training do not meet them:
+
+- ``empty``: open ground, no obstacles at all, one target 3-6 m away in any direction (the
+  robot may have to turn round first): the task on which the paper's DDPG is checked to walk at
+  all (greedy reaches the first target in every episode).
+
 Every map (:func:`family_map`) has its start clear of footprints by ``START_CLEARANCE``, its targets
 clear by ``TARGET_CLEARANCE``, the first target 3-6 m from the start, and every target reachable by
 :func:`reachable`: a flood fill on a 0.1 m grid whose tall footprints are inflated by
@@ -75,6 +82,8 @@ FAMILIES = (
     "stepping",
     "mix",
 )
+EXTRA_FAMILIES = ("empty",)  # named family maps outside the suite, validation and training draws
+NAMED_FAMILIES = (*FAMILIES, *EXTRA_FAMILIES)  # every family ``family_map`` and map names know
 
 # The checks every family map passes.
 # The planners keep the body centre at least 0.95 m from a tall obstacle (PlannerConfig.hard_clearance;
@@ -411,6 +420,12 @@ def _mix(rng: np.random.Generator) -> Layout:
     return obstacles, [(x + _u(rng, 0.5, 1.0), _u(rng, -1.0, 1.0))]
 
 
+def _empty(rng: np.random.Generator) -> Layout:
+    """No obstacles; the target :data:`FIRST_TARGET_DISTANCE` away at any bearing from the heading."""
+    d, bearing = _u(rng, *FIRST_TARGET_DISTANCE), _u(rng, -math.pi, math.pi)
+    return [], [(d * math.cos(bearing), d * math.sin(bearing))]
+
+
 _LAYOUTS: dict[str, Callable[[np.random.Generator], Layout]] = {
     "corridor": _corridor,
     "dead_end": _dead_end,
@@ -420,6 +435,7 @@ _LAYOUTS: dict[str, Callable[[np.random.Generator], Layout]] = {
     "behind_wall": _behind_wall,
     "stepping": _stepping,
     "mix": _mix,
+    "empty": _empty,
 }
 
 
@@ -506,14 +522,14 @@ def _open(seed: int, attempt: int, rng: np.random.Generator) -> Map:
 
 
 def family_map(family: str, seed: int) -> Map:
-    """The map of ``family`` (one of :data:`FAMILIES`) and ``seed``, named ``<family>-<seed>``: the
-    same map for the same arguments. Draws from ``default_rng([family's index, seed])`` until a map
-    passes :func:`check_family_map`."""
-    if family not in FAMILIES:
-        raise ValueError(f"unknown map family {family!r}, expected one of {list(FAMILIES)}")
+    """The map of ``family`` (one of :data:`NAMED_FAMILIES`) and ``seed``, named ``<family>-<seed>``:
+    the same map for the same arguments. Draws from ``default_rng([family's index, seed])`` until a
+    map passes :func:`check_family_map`."""
+    if family not in NAMED_FAMILIES:
+        raise ValueError(f"unknown map family {family!r}, expected one of {list(NAMED_FAMILIES)}")
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise ValueError(f"family_map: seed must be an int >= 0, got {seed!r}")
-    rng = np.random.default_rng([FAMILIES.index(family), int(seed)])
+    rng = np.random.default_rng([NAMED_FAMILIES.index(family), int(seed)])
     name = f"{family}-{seed}"
     for attempt in range(MAX_TRIES):
         if family == "open":
@@ -551,7 +567,7 @@ def named_map(name: str) -> Map | None:
     if name in builtin_map_names():
         return builtin_map(name)
     family = _FAMILY_NAME.fullmatch(name)
-    if family and family["family"] in FAMILIES:
+    if family and family["family"] in NAMED_FAMILIES:
         return family_map(family["family"], int(family["seed"]))
     return None
 
@@ -560,7 +576,7 @@ def family_of(m: Map | str) -> str:
     """The family of a map (or of a map's name): its name's ``<family>-`` prefix; ``"random"`` for
     ``random_map``'s maps, ``"handmade"`` for the shipped maps and ``"other"`` for anything else."""
     name = m if isinstance(m, str) else m.name
-    for family in (*FAMILIES, "random"):
+    for family in (*NAMED_FAMILIES, "random"):
         if name.startswith(f"{family}-"):
             return family
     return "handmade" if name in builtin_map_names() else "other"

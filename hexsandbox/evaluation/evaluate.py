@@ -58,7 +58,7 @@ from hexsandbox.controllers.base import Policy
 from hexsandbox.controllers.leg import LEG_CONTROLLERS, make_leg_controller
 from hexsandbox.controllers.policies import load_policy
 from hexsandbox.controllers.safety import FootholdCorrection, SafePolicy
-from hexsandbox.core.families import FAMILIES, family_map, family_of, named_map
+from hexsandbox.core.families import NAMED_FAMILIES, family_map, family_of, named_map
 from hexsandbox.core.maps import Map, load_map, random_map
 from hexsandbox.core.robot import load_robot
 from hexsandbox.env import EnvConfig, NavCore
@@ -84,7 +84,7 @@ FAMILY_KEYS = (
     "episodes", "success_rate", "targets_per_episode", "clash_rate", "fall_rate", "stall_rate",
     "shuffle_rate",
 )  # fmt: skip
-FAMILY_ORDER = ("handmade", *FAMILIES, "random", "other")  # the order of the per-family rows
+FAMILY_ORDER = ("handmade", *NAMED_FAMILIES, "random", "other")  # the order of the per-family rows
 DEFAULT_RANDOM_EPISODES = 20  # ``--maps random`` without ``--episodes``
 NEAR_TARGET = 1.5  # [m] an episode out of steps this close to its first target was circling it
 
@@ -244,7 +244,7 @@ def resolve_maps(specs: Sequence[str], episodes: int | None, seed: int, density:
         family = _FAMILY_SPEC.fullmatch(s)
         if named is not None:
             maps.append(named)
-        elif family and family["family"] in FAMILIES:  # a range of seeds
+        elif family and family["family"] in NAMED_FAMILIES:  # a range of seeds
             first, last = int(family["first"]), int(family["last"] or family["first"])
             if last < first:
                 raise ValueError(f"--maps {s}: the last seed {last} comes before the first {first}")

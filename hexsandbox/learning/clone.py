@@ -31,6 +31,8 @@ import torch
 
 from hexsandbox.controllers.networks import CellActor, obs_scaling
 from hexsandbox.controllers.safety import FootholdCorrection
+from hexsandbox.controllers.shield import ShieldConfig
+from hexsandbox.controllers.stance_net import StanceActor
 from hexsandbox.core.obs import OBS_SLICES
 from hexsandbox.learning.buffer import ReplaySample
 from hexsandbox.learning.config import TrainConfig
@@ -44,16 +46,33 @@ def cell_actor(config: TrainConfig) -> CellActor:
                      leg_check=p.cell_leg_check)  # fmt: skip
 
 
+def stance_actor(config: TrainConfig) -> StanceActor:
+    """A fresh stance network as ``config.policy`` describes it (its shield's foothold margins from
+    ``cell_margin``, ``cell_margin_tall``, ``cell_spacing``)."""
+    p = config.policy
+    shield = ShieldConfig(p.cell_margin, p.cell_margin_tall, p.cell_spacing)
+    return StanceActor(p.hidden, *obs_scaling(), low_gain=p.low_gain, shield=shield)
+
+
 class CloneLearner:
-    """A :class:`CellActor`, its optimiser, and the cloning update."""
+    """A :class:`CellActor` (or a :class:`StanceActor`, ``policy.arch = stance``), its optimiser,
+    and the cloning update."""
 
     def __init__(self, config: TrainConfig, seed: int = 0) -> None:
         self.config = config
         torch.manual_seed(seed)
         self.rng = np.random.default_rng(seed)
-        self.actor = cell_actor(config)
         a = config.algo
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=a.actor_lr, betas=a.adam_betas)
+        if config.policy.arch == "stance":
+            self.actor: CellActor | StanceActor = stance_actor(config)
+            self.cells_net = self.actor.legs
+            legs = list(self.actor.legs.parameters())
+            stance = [t for n, t in self.actor.named_parameters() if not n.startswith("legs.")]
+            groups = [{"params": legs, "lr": a.actor_lr}, {"params": stance, "lr": a.stance_lr}]
+        else:
+            self.actor = self.cells_net = cell_actor(config)
+            groups = [{"params": list(self.actor.parameters()), "lr": a.actor_lr}]
+        self.actor_opt = torch.optim.Adam(groups, betas=a.adam_betas)
         self.correction = (
             None if config.policy.correction is None else FootholdCorrection(config.policy.correction)
         )
@@ -94,15 +113,16 @@ class CloneLearner:
         if not bool(taught.any()):
             return {}
         obs, teacher = batch.obs[taught], batch.teacher[taught]
-        cells = self.actor.cells
+        net = self.cells_net
+        cells = net.cells
         with torch.no_grad():
-            feasible = self.actor.feasible(obs)
+            feasible = net.feasible(obs)
             target = cells.geometry.footholds(obs, teacher)  # (B, 3, 2)
             points = cells.points[cells.geometry.phase(obs)]  # (B, 3, K, 2)
             d2 = (points - target[:, :, None, :]).square().sum(-1).masked_fill(~feasible, float("inf"))
             d2 = d2 - d2.min(-1, keepdim=True).values
             q = torch.softmax(-d2 / (2 * self.config.algo.clone_sigma**2), -1)
-        scores = self.actor.scores(obs)
+        scores = net.scores(obs)
         logp = torch.log_softmax(scores.masked_fill(~feasible, -1e9), -1)
         per_leg = -(q * logp).sum(-1)  # (B, 3)
         if self.config.algo.turn_weight > 0.0:  # the samples whose target lies off the heading count more
@@ -111,13 +131,41 @@ class CloneLearner:
             loss = (weight[:, None] * per_leg).sum() / (3.0 * weight.sum())
         else:
             loss = per_leg.mean()
+        figures = {}
+        if isinstance(self.actor, StanceActor):
+            stance_loss, figures = self._stance_loss(obs, target)
+            loss = loss + stance_loss
         self.actor_opt.zero_grad(set_to_none=True)
         loss.backward()
         self.actor_opt.step()
         self.updates += 1
         with torch.no_grad():
-            error = (self.actor.footholds(obs, scores.detach(), feasible) - target).norm(dim=-1).mean()
-        return {"clone_loss": loss.item(), "foothold_error": error.item()}
+            error = (net.footholds(obs, scores.detach(), feasible) - target).norm(dim=-1).mean()
+        return {"clone_loss": loss.item(), "foothold_error": error.item(), **figures}
+
+    def _stance_loss(self, obs: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor, dict[str, float]]:
+        """The stance network's choice cloned: the cross-entropy of its scores over its whole choice
+        set (refused stances included, so that it learns to rank them lower) against a Gaussian of
+        sd ``algo.clone_sigma`` per leg round the teacher's stance ``target (B, 3, 2)`` over the
+        stances the shield's stance rules pass; and the share of samples whose best-scoring passing
+        stance is the one nearest to the teacher's."""
+        o = obs.numpy()
+        with torch.no_grad():
+            props = self.actor.propose(o)
+            rows = np.arange(len(o))[:, None, None]
+            chosen = props.footholds[rows, np.arange(3)[:, None], props.combos.transpose(0, 2, 1)]  # (B, 3, M, 2)
+            d2 = torch.from_numpy((chosen - target.numpy()[:, :, None].astype(np.float64)) ** 2).sum((1, 3))
+            offered, shielded = torch.from_numpy(props.offered), torch.from_numpy(props.shielded)
+            d2 = d2.masked_fill(~shielded, float("inf"))
+            d2 = d2 - d2.min(-1, keepdim=True).values
+            q = torch.softmax(-d2 / (2 * self.config.algo.clone_sigma**2), -1).float()
+        some = shielded.any(-1)
+        logits = self.actor.logits(obs, torch.from_numpy(props.cells), torch.from_numpy(props.combos),
+                                   torch.from_numpy(props.features), torch.from_numpy(props.phase))  # fmt: skip
+        logp = torch.log_softmax(logits.masked_fill(~offered, -1e9), -1)
+        loss = -(q * logp.masked_fill(~offered, 0.0)).sum(-1)[some].mean()
+        agree = (logits.detach().masked_fill(~shielded, -1e9).argmax(-1) == q.argmax(-1))[some].float().mean()
+        return loss, {"stance_loss": loss.item(), "stance_agreement": agree.item()}
 
     def observe(self, *outcome: np.ndarray) -> list[dict[str, float]]:
         """Nothing: this learner learns from the replay memory (:meth:`update`)."""

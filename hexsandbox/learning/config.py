@@ -38,7 +38,7 @@ from hexsandbox.controllers.safety import MAX_MARGIN, FootholdCorrectionConfig
 
 METHODS = ("ddpg", "clone", "ppo")  # algo.method
 ARCHS = ("mlp", "cells", "stance")  # policy.arch
-ARCH_OF = {"ddpg": "mlp", "clone": "cells", "ppo": "stance"}  # what each method trains
+ARCHS_OF = {"ddpg": ("mlp",), "clone": ("cells", "stance"), "ppo": ("stance",)}  # what each method trains
 TRAIN_MAPS = ("random", "families")  # runner.maps
 
 
@@ -284,11 +284,13 @@ class PPOConfig:
     """a rollout's epochs stop once the approximate KL passes 1.5 times this"""
     value_warmup: int = 2
     """rollouts that train the critic alone first"""
+    shield_coef: float = 0.1
+    """weight of the loss that teaches the network the shield's refusals (``hexsandbox.learning.ppo``)"""
 
     def __post_init__(self) -> None:
         _at_least(self, 1, "rollout", "epochs", "minibatch")
         _at_least(self, 0, "clip_range", "entropy_coef", "value_coef", "max_grad_norm", "target_kl",
-                  "value_warmup")  # fmt: skip
+                  "value_warmup", "shield_coef")  # fmt: skip
         if not 0.0 <= self.gae_lambda <= 1.0:
             raise ValueError(f"PPOConfig.gae_lambda must be in [0, 1], got {self.gae_lambda}")
 
@@ -376,10 +378,10 @@ class TrainConfig:
     ppo: PPOConfig = field(default_factory=PPOConfig)
 
     def __post_init__(self) -> None:
-        if ARCH_OF[self.algo.method] != self.policy.arch:
+        if self.policy.arch not in ARCHS_OF[self.algo.method]:
             raise ValueError(
-                f"algo.method {self.algo.method!r} with policy.arch {self.policy.arch!r}: each method trains "
-                f"one network: {', '.join(f'{m} {a}' for m, a in ARCH_OF.items())}"
+                f"algo.method {self.algo.method!r} with policy.arch {self.policy.arch!r}: the methods train "
+                + "; ".join(f"{m}: {' or '.join(a)}" for m, a in ARCHS_OF.items())
             )
         taught = self.teacher.label_every > 0 or self.teacher.demo_transitions > 0
         if self.algo.method == "clone" and not taught:
@@ -628,6 +630,15 @@ learner from taking up the short ones the teacher takes in the learner's untidie
 of ``cells``' learning rate, so that the policy moves from where it stands. No updates on the
 demonstrations alone first: the policy has learned from them already."""
 
+STANCE_CLONE = override(dataclasses.replace(CELLS_ONPOLICY, name="stance-clone"), [
+    "arch=stance", "stance_lr=1e-3", "mix=0.25", "eval_every_s=0", "eval_every_steps=8192",
+])  # fmt: skip
+"""DAgger for the stance network (``--init-from``, which it needs: a ``cells`` policy, whose network
+becomes its per-leg scores, or a ``stance`` one): ``cells-onpolicy``'s recipe, with the stance
+score cloned too -- the cross-entropy of the network's scores over its choice set against the
+teacher's stance (``hexsandbox.learning.clone``) -- the teacher acting in a quarter of the steps,
+and validation every 8,192 env steps."""
+
 STANCE_PPO = override(TrainConfig(name="stance-ppo"), [
     "method=ppo", "arch=stance", "hidden=256,256", "low_gain=5", "actor_lr=3e-5", "critic_lr=3e-4",
     "updates_per_transition=0", "learning_starts=0", "buffer_size=1000", "batch_size=256", "num_envs=16",
@@ -641,11 +652,11 @@ actor learning rate so that the policy moves from where it stands. Validation ev
 steps on 27 held-out family maps (the ``cells`` preset's), so a seed and a step budget give the
 same best.pt on any machine."""
 
-CONTINUING = frozenset({CELLS_ONPOLICY.name, STANCE_PPO.name})
+CONTINUING = frozenset({CELLS_ONPOLICY.name, STANCE_CLONE.name, STANCE_PPO.name})
 """Presets that continue a trained policy: they need ``--init-from`` (or ``--resume``)."""
 
 CONFIGS: dict[str, TrainConfig] = {
-    c.name: c for c in (PAPER, FAST, DEMO, DAGGER, DAGGER_STEP, CELLS, CELLS_ONPOLICY, STANCE_PPO)
+    c.name: c for c in (PAPER, FAST, DEMO, DAGGER, DAGGER_STEP, CELLS, CELLS_ONPOLICY, STANCE_CLONE, STANCE_PPO)
 }
 """The presets, by name: the one list the CLI, the API and the page offer."""
 

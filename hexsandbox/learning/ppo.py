@@ -12,7 +12,10 @@ validation, checkpoints and the sandbox's runs serve it unchanged.
 
 Each rollout is ``ppo.rollout`` vector steps of every world; then ``ppo.epochs`` passes over it in
 minibatches of ``ppo.minibatch``: the clipped surrogate on GAE(lambda) advantages, an entropy
-bonus and a value loss (a critic of its own, :class:`ValueNet`), stopping a rollout's epochs early
+bonus, a value loss (a critic of its own, :class:`ValueNet`) and ``ppo.shield_coef`` times the
+shield's refusals taught (minus the log of the probability the network's scores give, over its whole
+choice set, refused stances included, to the stances the shield allows: so that the network's own
+choice, without the shield, is one the shield would allow), stopping a rollout's epochs early
 once the approximate KL to the rollout's policy passes ``ppo.target_kl``. The first
 ``ppo.value_warmup`` rollouts train the critic alone, so that the cloned policy is not moved by the
 advantages of an untrained critic. A truncated episode (out of steps) is bootstrapped with the
@@ -31,10 +34,10 @@ from torch import nn
 
 from hexsandbox.controllers.footholds import CELL_PAD
 from hexsandbox.controllers.networks import _scaling_buffers, mlp, obs_scaling, run, scaled
-from hexsandbox.controllers.shield import ShieldConfig
 from hexsandbox.controllers.stance_net import StanceActor
 from hexsandbox.core.obs import FINE_CELLS, FINE_SIZE, OBS_SIZE
 from hexsandbox.learning.buffer import ReplaySample
+from hexsandbox.learning.clone import stance_actor
 from hexsandbox.learning.config import TrainConfig
 
 
@@ -60,14 +63,6 @@ class ValueNet(nn.Module):
         return run(self.head, torch.cat([run(self.encoder, fine), x[:, FINE_SIZE:]], -1))[:, 0]
 
 
-def stance_actor(config: TrainConfig) -> StanceActor:
-    """A fresh stance network as ``config.policy`` describes it (its shield's foothold margins from
-    ``cell_margin``, ``cell_margin_tall``, ``cell_spacing``)."""
-    p = config.policy
-    shield = ShieldConfig(p.cell_margin, p.cell_margin_tall, p.cell_spacing)
-    return StanceActor(p.hidden, *obs_scaling(), low_gain=p.low_gain, shield=shield)
-
-
 @dataclass
 class _Step:
     """One vector step of a rollout, what the update reads again."""
@@ -77,6 +72,7 @@ class _Step:
     cells: np.ndarray
     combos: np.ndarray
     features: np.ndarray
+    offered: np.ndarray
     allowed: np.ndarray
     choice: np.ndarray
     logp: np.ndarray
@@ -118,9 +114,9 @@ class PPOLearner:
             if not explore:
                 choice = actor.choose(o, props)
             else:
-                rows, k = np.nonzero(props.offered)
+                rows, k = np.nonzero(props.shielded)
                 ok = actor.robot_ok(o, props, rows, k)
-                allowed = np.zeros_like(props.offered)
+                allowed = np.zeros_like(props.shielded)
                 allowed[rows[ok], k[ok]] = True
                 logits = np.where(allowed, props.logits.astype(np.float64), -np.inf)
                 some = allowed.any(-1)
@@ -132,7 +128,7 @@ class PPOLearner:
                 logp = np.where(some, np.where(some, picked, 0.0) - logz, 0.0)
                 value = self.critic(torch.from_numpy(o)).numpy()
                 self._pending = _Step(o.copy(), props.phase, props.cells, props.combos, props.features,
-                                      allowed, choice, logp, value)  # fmt: skip
+                                      props.offered, allowed, choice, logp, value)  # fmt: skip
             chosen = actor.footholds_of(o, props, choice)
         return actor.legs.cells.to_action_numpy(chosen, props.phase)
 
@@ -192,7 +188,7 @@ class PPOLearner:
         p = self.config.ppo
         adv, ret = self._advantages(last)
         cat = {name: np.concatenate([getattr(s, name) for s in self._steps]) for name in
-               ("obs", "phase", "cells", "combos", "features", "allowed", "choice", "logp")}  # fmt: skip
+               ("obs", "phase", "cells", "combos", "features", "offered", "allowed", "choice", "logp")}  # fmt: skip
         adv, ret = adv.reshape(-1), ret.reshape(-1)
         chose = cat["choice"] >= 0
         if chose.sum() > 1:
@@ -239,7 +235,11 @@ class PPOLearner:
         advantage = adv[rows]
         surrogate = torch.min(ratio * advantage, ratio.clamp(1 - p.clip_range, 1 + p.clip_range) * advantage)
         entropy = -(logp_all.exp() * logp_all).masked_fill(~allowed, 0.0).sum(-1).mean()
-        loss = -surrogate.mean() - p.entropy_coef * entropy
+        # the shield's refusals taught: the probability the scores give, over the whole set, to what it allows
+        offered = t["offered"][rows]
+        refused = (torch.logsumexp(logits.masked_fill(~offered, -1e9), -1)
+                   - torch.logsumexp(logits.masked_fill(~allowed, -1e9), -1)).mean()  # fmt: skip
+        loss = -surrogate.mean() - p.entropy_coef * entropy + p.shield_coef * refused
         self.actor_opt.zero_grad(set_to_none=True)
         loss.backward()
         nn.utils.clip_grad_norm_(self.actor.parameters(), p.max_grad_norm)
@@ -250,7 +250,7 @@ class PPOLearner:
             kl = ((ratio - 1) - log_ratio).mean().item()
             clipped = ((ratio - 1).abs() > p.clip_range).float().mean().item()
         return {**out, "policy_loss": loss.item(), "entropy": entropy.item(), "approx_kl": kl,
-                "clip_fraction": clipped}  # fmt: skip
+                "clip_fraction": clipped, "refused_nll": refused.item()}  # fmt: skip
 
     # --- saving -----------------------------------------------------------------------------------
 
