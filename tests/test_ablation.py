@@ -69,7 +69,7 @@ def test_ablations_refuse_what_they_cannot_ablate(shipped) -> None:
         AblatedPolicy(load_policy("greedy"), "zero")
     with pytest.raises(ValueError, match="ablate must be"):
         AblatedPolicy(shipped, "ones")
-    with pytest.raises(ValueError, match="needs a learned cell policy"):
+    with pytest.raises(ValueError, match="needs a learned cell or stance policy"):
         _ablated(["planner"], [load_policy("planner")], "zero", True, 0)
     names, policies = _ablated(["planner", "shipped"], [load_policy("planner"), shipped], None, False, 0)
     assert names == ["planner", "shipped --no-shield"] and isinstance(policies[1], AblatedPolicy)

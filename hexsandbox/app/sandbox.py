@@ -23,7 +23,7 @@ from hexsandbox.app.runs import RunInfo, RunManager, RunRequest, train_command
 from hexsandbox.app.store import DataStore
 from hexsandbox.controllers.base import Policy
 from hexsandbox.controllers.llc import DEFAULT_WEIGHTS
-from hexsandbox.controllers.policies import BASELINES, load_policy
+from hexsandbox.controllers.policies import BASELINES, SHIPPED, load_policy
 from hexsandbox.core.maps import OBSTACLE_KINDS, Map, MapError, Target, builtin_map, load_map, save_map
 from hexsandbox.core.paths import POLICY_DIR
 from hexsandbox.env import EnvConfig, HexapodNavEnv
@@ -254,7 +254,7 @@ class Sandbox:
     # --- policies ---------------------------------------------------------------------------
 
     def policy_names(self) -> list[str]:
-        names = ["shipped"] if (POLICY_DIR / "hlc.pt").exists() else []
+        names = [n for n, file in SHIPPED.items() if (POLICY_DIR / file).exists()]
         names += list(BASELINES)
         names += [RUN_PREFIX + r.name for r in self.runs.runs() if r.policy and r.status != "running"]
         return names
@@ -269,10 +269,10 @@ class Sandbox:
             if not run.policy:
                 raise PolicyError(f"run {run.name!r} has no checkpoint yet")
             source: str | Path = run.policy
-        elif name == "shipped":
-            source = "shipped"
-            if not (POLICY_DIR / "hlc.pt").exists():
-                raise PolicyError(f"{POLICY_DIR / 'hlc.pt'} does not exist yet")
+        elif name in SHIPPED:
+            source = name
+            if not (POLICY_DIR / SHIPPED[name]).exists():
+                raise PolicyError(f"{POLICY_DIR / SHIPPED[name]} does not exist yet")
         elif name in BASELINES:
             source = name
         else:

@@ -1,5 +1,11 @@
-"""Ablations of a learned cell policy, and the ``rules`` baseline: what the network adds to the path
-round it.
+"""Ablations of a learned cell or stance policy, and the ``rules`` baseline: what the network adds
+to the path round it.
+
+A stance policy (``policy.arch = stance``, :class:`hexsandbox.controllers.stance_net.StanceActor`)
+acts in two parts, the network and the shield: ``ablate="zero"`` scores everything 0 (what is left
+is the shield, which does not navigate), ``"random"`` draws the scores, and ``joint=False``
+(``--no-shield``) takes the network's best-scoring stance among all its choice set, the ones the
+shield refuses included (only the per-foothold mask stays).
 
 A cell policy (``policy.arch = cells``, :class:`hexsandbox.controllers.networks.CellActor`) acts in
 three parts: the network scores every candidate foothold, the mask refuses the candidates the
@@ -43,7 +49,7 @@ class AblatedPolicy:
         self, policy: LearnedPolicy, ablate: str | None = None, joint: bool = True, seed: int = 0
     ) -> None:
         if not ablatable(policy):
-            raise ValueError(f"{policy.name}: ablations need a cell policy (policy.arch = cells)")
+            raise ValueError(f"{policy.name}: ablations need a cell or stance policy (policy.arch = cells or stance)")
         if ablate is not None and ablate not in ABLATIONS:
             raise ValueError(f"ablate must be one of {ABLATIONS}, got {ablate!r}")
         self.policy, self.ablate, self.joint = policy, ablate, joint

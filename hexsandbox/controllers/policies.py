@@ -16,7 +16,8 @@ to actions ``(N, 6)``. Learned policies ignore the state.
 - ``rules`` — the shipped cell policy's mask and joint reading with every score 0: hand-written
   rules choose every foothold (``hexsandbox.controllers.ablation.Rules``), the baseline that shows
   what the network adds.
-- ``shipped`` — the trained HLC in ``policies/hlc.pt`` (``hexsandbox.controllers.learned``).
+- ``shipped`` — the trained HLC in ``policies/hlc.pt`` (``hexsandbox.controllers.learned``); ``start``
+  its cloned start (``policies/hlc-start.pt``), ``paper`` the paper's DDPG (``policies/hlc-paper.pt``).
 
 A learned policy trained with the foothold correction comes back wrapped in it
 (``hexsandbox.controllers.safety.SafePolicy``); ``correction=False`` gives the network alone.
@@ -35,11 +36,13 @@ from hexsandbox.controllers.safety import FootholdCorrection, SafePolicy
 from hexsandbox.core.paths import POLICY_DIR
 
 BASELINES = ("greedy", "planner", "planner-step", "planner-local", "planner-step-local", "rules")
+# The shipped learned policies by name, the files of policies/ (those present are offered)
+SHIPPED = {"shipped": "hlc.pt", "start": "hlc-start.pt", "paper": "hlc-paper.pt"}
 
 
 def load_policy(name: str | Path, correction: bool = True) -> Policy:
-    """``"greedy"``, ``"rules"``, a planner (``hexsandbox.controllers.planner.PLANNERS``), ``"shipped"``
-    (``policies/hlc.pt``) or a path to an HLC checkpoint. A learned policy comes with the safety
+    """``"greedy"``, ``"rules"``, a planner (``hexsandbox.controllers.planner.PLANNERS``), a shipped
+    policy by name (:data:`SHIPPED`: ``"shipped"`` is ``policies/hlc.pt``) or a path to an HLC checkpoint. A learned policy comes with the safety
     layer its file names, unless ``correction`` is False."""
     if name == "greedy":
         return Greedy()
@@ -47,7 +50,7 @@ def load_policy(name: str | Path, correction: bool = True) -> Policy:
         return Rules()
     if name in BASELINES:
         return Planner(named_config(name), name=name)
-    path = POLICY_DIR / "hlc.pt" if name == "shipped" else Path(name)
+    path = POLICY_DIR / SHIPPED[name] if name in SHIPPED else Path(name)
     policy = LearnedPolicy.load(path)
     if correction and policy.correction is not None:
         return SafePolicy(policy, FootholdCorrection(policy.correction))

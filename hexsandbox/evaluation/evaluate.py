@@ -315,9 +315,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--policy",
         default="shipped",
-        help="'shipped' (policies/hlc.pt), 'greedy', 'planner', 'planner-step', 'planner-local', "
-        "'planner-step-local' (the planners seeing only the height map's square), 'rules' (the shipped "
-        "policy's mask and joint reading with every score 0) or a checkpoint path",
+        help="'shipped' (policies/hlc.pt), 'start' (its cloned start, policies/hlc-start.pt), 'paper' (the "
+        "paper's DDPG, policies/hlc-paper.pt), 'greedy', 'planner', 'planner-step', 'planner-local', "
+        "'planner-step-local' (the planners seeing only the height map's square), 'rules' (the cell "
+        "network's mask and joint reading with every score 0: no network) or a checkpoint path",
     )
     parser.add_argument(
         "--compare",
@@ -376,15 +377,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--ablate",
         choices=ABLATIONS,
-        help="replace the learned cell policies' scores, everything else unchanged: 'zero' (every "
-        "candidate 0: the mask and the joint reading alone, as --policy rules) or 'random' "
-        "(hexsandbox.controllers.ablation)",
+        help="replace the learned policies' scores, everything else unchanged: 'zero' (every score 0: "
+        "a stance policy's shield alone; a cell policy's mask and joint reading, as --policy rules) or "
+        "'random' (hexsandbox.controllers.ablation)",
     )
     parser.add_argument(
         "--no-shield",
         action="store_true",
-        help="act with the learned cell policies' own choice, each leg's best candidate its mask "
-        "allows, without the joint reading's stance, leg and body checks and its preferences",
+        help="act with the learned policies' own choice among the candidates their per-foothold mask "
+        "allows (feet off obstacles and apart), without the stance, leg and body checks: a stance "
+        "policy's best-scoring stance, refused ones included; a cell policy's best candidate per leg, "
+        "without its joint reading",
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object of metrics")
     parser.add_argument("--plot", metavar="FILE.png", help="draw top views of the first six episodes")
@@ -450,7 +453,8 @@ def _ablated(
             out_names.append(name)
             out.append(policy)
     if out_names == names:
-        raise ValueError(f"{flags} needs a learned cell policy (policy.arch = cells), such as 'shipped'")
+        raise ValueError(f"{flags} needs a learned cell or stance policy (policy.arch = cells or stance), "
+                         "such as 'shipped'")
     return out_names, out
 
 

@@ -3,7 +3,10 @@
 Copies the run's policy (``best.pt`` by default) to ``policies/hlc.pt`` after loading it strictly,
 evaluates it on the standard suite (hand-made maps and map families, with per-family figures) and
 on each hand-made map -- with its safety layer as shipped (``learned``) and, if it has one, the
-network alone (``learned-network``) -- and writes ``policies/hlc.json``:
+network alone (``learned-network``); a stance policy also without its shield (``learned-no-shield``),
+and the policy the run started from (``start``, a run's ``start.pt``, which ships beside it as
+``policies/hlc-start.pt`` with ``hlc-start.json``: where it came from, run by run) -- and writes
+``policies/hlc.json``:
 the training command, config, reward, seed, git commit, wall time and episodes of the run, when
 within it the policy was saved (``policy_saved``: time, episodes, transitions, the training return
 and, with validation, the validation score that chose it), and the
@@ -20,9 +23,11 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from hexsandbox.controllers.ablation import AblatedPolicy
 from hexsandbox.controllers.leg import make_leg_controller
 from hexsandbox.controllers.policies import BASELINES, load_policy
 from hexsandbox.controllers.safety import SafePolicy
+from hexsandbox.controllers.stance_net import StanceActor
 from hexsandbox.core.maps import builtin_map
 from hexsandbox.core.paths import PACKAGE_DIR, SHIP_DIR
 from hexsandbox.core.provenance import command_line, git_commit
@@ -66,6 +71,20 @@ def _run_lines(run: Path) -> tuple[dict[str, Any], dict[str, Any] | None]:
     return starts[0], (ends[-1] if ends else None)
 
 
+def _provenance(path: Path) -> dict[str, Any] | None:
+    """Where a policy file came from: the start and end lines of its training run (when it lies in
+    a run directory), else the metadata file beside it (a shipped policy's ``.json``), else None."""
+    if (path.parent / "metrics.jsonl").exists():
+        start, end = _run_lines(path.parent)
+        keys = ("command", "config", "reward", "seed", "init_from", "git_commit", "time")
+        return {"run": {k: start.get(k) for k in keys},
+                "end": None if end is None else {k: end.get(k) for k in ("episodes", "env_steps", "wall_s")},
+                "policy": path.name, "made_by": _provenance(Path(start["init_from"])) if start.get("init_from") else None}  # fmt: skip
+    if path.with_suffix(".json").exists():
+        return json.loads(path.with_suffix(".json").read_text())
+    return None
+
+
 def ship(
     run: Path,
     policy_name: str,
@@ -88,17 +107,18 @@ def ship(
     if not command:
         raise ValueError(f"{run}: its metrics do not record the training command; pass --train-command")
     controller = make_leg_controller(start["leg_controller"], load_robot())
-    names = ["learned", *(["learned-network"] if isinstance(learned, SafePolicy) else []),
-             *(baselines or ())]  # fmt: skip
+    started = run / "start.pt" if (run / "start.pt").exists() else None  # the policy the run started from
+    rows: dict[str, Any] = {"learned": learned}
+    if isinstance(learned, SafePolicy):  # the same file without its safety layer
+        rows["learned-network"] = learned.policy
+    if isinstance(getattr(learned, "actor", None), StanceActor):  # the network's own choice, unshielded
+        rows["learned-no-shield"] = AblatedPolicy(learned, joint=False)
+    if started is not None:
+        rows["start"] = load_policy(started)
+    rows.update({name: load_policy(name) for name in baselines or ()})
     suite, figures = suite_maps(episodes), {}
     episodes = len(suite)
-    for name in names:
-        if name == "learned":
-            policy = learned
-        elif name == "learned-network":  # the same file without its safety layer
-            policy = learned.policy
-        else:
-            policy = load_policy(name)
+    for name, policy in rows.items():
         row = {"suite": evaluate(policy, suite, episodes, leg_controller=controller).metrics(by_family=True)}
         for map_name in HANDMADE:
             row[map_name] = evaluate(policy, [builtin_map(map_name)], 1, leg_controller=controller).metrics()
@@ -106,6 +126,14 @@ def ship(
         m = row["suite"]
         print(f"{name}: suite success {m['success_rate']:.2f}, clash {m['clash_rate']:.2f}", file=sys.stderr)
     out.parent.mkdir(parents=True, exist_ok=True)
+    start_meta = None
+    if started is not None:  # shipped beside it, with its own provenance, before hlc.json is replaced
+        start_out = out.with_name(f"{out.stem}-start.pt")
+        start_meta = {"policy": start_out.name, "started_from_file": start.get("init_from"),
+                      "made_by": _provenance(Path(start["init_from"])) if start.get("init_from") else None,
+                      "figures": figures.get("start")}  # fmt: skip
+        shutil.copyfile(started, start_out)
+        start_out.with_suffix(".json").write_text(json.dumps(start_meta, indent=1) + "\n")
     shutil.copyfile(source, out)
     meta = {
         "policy": out.name,
@@ -125,6 +153,7 @@ def ship(
             "env_steps": None if end is None else end["env_steps"],
             # When the shipped policy was saved within the run (best.pt: the best so far).
             "policy_saved": {k: learned.run[k] for k in SNAPSHOT_KEYS if k in learned.run},
+            "started_from": None if start_meta is None else start_meta["policy"],
         },
         "evaluation": {
             "suite": f"hexsandbox.evaluation.suite: {episodes} episodes "
