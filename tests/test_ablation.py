@@ -65,7 +65,7 @@ def test_no_joint_reading_is_each_leg_s_best_allowed_candidate(shipped, observat
 
 
 def test_ablations_refuse_what_they_cannot_ablate(shipped) -> None:
-    with pytest.raises(ValueError, match="cell policy"):
+    with pytest.raises(ValueError, match="cell or stance policy"):
         AblatedPolicy(load_policy("greedy"), "zero")
     with pytest.raises(ValueError, match="ablate must be"):
         AblatedPolicy(shipped, "ones")
