@@ -80,3 +80,20 @@ def test_the_update_raises_the_chosen_stances_with_positive_advantage() -> None:
 
     rewarded = [logp(s, 0) - s.logp[0] for s in steps if s.choice[0] >= 0 and s.allowed[0].sum() > 1]
     assert rewarded and np.mean(rewarded) > 0.0
+
+
+@pytest.mark.skipif(not START.exists(), reason="no cloned start in this checkout")
+def test_ship_puts_the_start_beside_the_policy(tmp_path) -> None:
+    """Shipping a run that started from a policy ships that start beside it (``hlc-start.pt``) with
+    where it came from, and evaluates the start and the unshielded network beside the policy."""
+    from hexsandbox.evaluation.ship import ship
+
+    run = _run(tmp_path, "run")
+    out = tmp_path / "policies" / "hlc.pt"
+    meta = ship(run.out, "final.pt", out, episodes=1, command=None, baselines=False)
+    assert (out.parent / "hlc-start.pt").read_bytes() == (run.out / "start.pt").read_bytes()
+    start = json.loads((out.parent / "hlc-start.json").read_text())
+    assert start["started_from_file"] == str(START) and start["figures"]["suite"]["episodes"] == 1
+    assert meta["training"]["started_from"] == "hlc-start.pt"
+    assert meta["training"]["command"].startswith("hexsandbox") or "pytest" in meta["training"]["command"]
+    assert {"learned", "learned-no-shield", "start"} <= set(meta["evaluation"]["figures"])
