@@ -312,7 +312,8 @@ def map_schema() -> dict[str, Any]:
              for kind, cls in OBSTACLE_KINDS.items()]  # fmt: skip
     return exactly({
         "format": {"type": "string", "enum": [FORMAT]},
-        "name": {"type": "string", "minLength": 1, "maxLength": MAX_NAME, "pattern": f"^{_NAME_CHAR}*$"},
+        # (?!.*\n): Python's $ also matches before a final newline, ECMA's does not
+        "name": {"type": "string", "minLength": 1, "maxLength": MAX_NAME, "pattern": f"^(?!.*\\n){_NAME_CHAR}*$"},
         "start": exactly(numbers(Pose2)),
         "targets": {"type": "array", "maxItems": MAX_TARGETS, "items": exactly(numbers(Target))},
         "obstacles": {"type": "array", "maxItems": MAX_OBSTACLES, "items": {"oneOf": kinds}},
