@@ -100,6 +100,9 @@ def test_the_torch_scores_are_the_numpy_ones(actor, observations) -> None:
                              torch.from_numpy(props.features), torch.from_numpy(props.phase)).numpy()  # fmt: skip
     live = props.offered
     assert (props.shielded <= props.offered).all()
+    for i in range(len(o)):  # every stance of the set once
+        combos = props.combos[i][props.offered[i]]
+        assert len({tuple(c) for c in combos}) == len(combos)
     np.testing.assert_allclose(again[live], props.logits[live], rtol=1e-4, atol=1e-3)
     assert props.combos.shape == (12, CHOICES + REFUSED, 3) and props.cells.shape == (12, 3, TOP)
 
@@ -112,7 +115,10 @@ def test_proposals_are_the_peaks_of_the_scores() -> None:
     masked[0, :, 120] = 1.0
     idx, top = _proposals(masked)
     assert list(idx[0, 0, :2]) == [20, 120]
-    assert (top[0, :, 2:] < -1e8).all()  # nothing else allowed
+    assert (top[0, :, 2:] < -1e8).all()  # nothing else allowed, not even the suppressed neighbour
+    masked[0, :, 120] = -1e9
+    idx, top = _proposals(masked)
+    assert top[0, 0, 0] == 5.0 and (top[0, :, 1:] < -1e8).all()
 
 
 def test_the_policy_file_carries_the_shield(tmp_path, actor, observations) -> None:

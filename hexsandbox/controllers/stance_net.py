@@ -102,10 +102,12 @@ def _proposals(masked: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     neighbouring cells. Returns their indices ``(B, 3, TOP)`` and scores (below -1e8: none left)."""
     left = masked.copy()
     idx = np.empty((*masked.shape[:2], TOP), np.int64)
+    top = np.empty(idx.shape, np.float32)
     for t in range(TOP):
         idx[..., t] = left.argmax(-1)
+        top[..., t] = np.take_along_axis(left, idx[..., t, None], -1)[..., 0]  # -1e9: none left
         left = np.where(_NEAR[idx[..., t]], np.float32(-1e9), left)
-    return idx, np.take_along_axis(masked, idx, -1)
+    return idx, top
 
 
 @dataclasses.dataclass
@@ -200,10 +202,13 @@ class StanceActor(nn.Module):
             stance_score = np.zeros(len(w), np.float32) if ablate == "zero" else rng.standard_normal(len(w))
         logit = np.full(offered.shape, -np.inf, np.float32)
         logit[w, k] = leg_scores[w[:, None], ar, combo[k]].sum(-1) + stance_score
-        order = np.concatenate([_best(np.where(passing, logit, -np.inf), CHOICES),
-                                _best(np.where(passing, -np.inf, logit), REFUSED)], -1)  # fmt: skip
+        groups = np.where(passing, logit, -np.inf), np.where(passing, -np.inf, logit)
+        first, second = _best(groups[0], CHOICES), _best(groups[1], REFUSED)
+        order = np.concatenate([first, second], -1)
         rows = np.arange(b)[:, None]
-        chosen, in_set = logit[rows, order], np.isfinite(logit[rows, order])
+        chosen = logit[rows, order]
+        # (where a group has fewer stances than its places, the rest is padding, out of the set)
+        in_set = np.concatenate([np.isfinite(groups[0][rows, first]), np.isfinite(groups[1][rows, second])], -1)
         table = np.zeros((b, len(combo), FEATURES), np.float32), np.zeros((b, len(combo), 2)), np.zeros((b, len(combo)))
         table[0][w, k], table[1][w, k], table[2][w, k] = feats, t1, yaw1
         return Proposals(ph, idx, leg_ok, footholds, combo[order], table[0][rows, order], in_set,
