@@ -554,6 +554,16 @@ PAPER = TrainConfig(name="paper")
 """DDPG exactly as the paper (§VI), one world, one update per env step: the sections' defaults are
 the paper's numbers."""
 
+PAPER_OPEN = override(TrainConfig(name="paper-open"), ["ou_sigma=0.05", "twin_critics=true"])
+"""``paper`` with the two changes without which it learns nothing on open ground (issue 33; train
+with ``--density 0``), the reward (eq. 1, -20 per refused stance) and the 6-D action unchanged.
+OU sigma 0.05, not 0.2: under the paper's noise (sd 0.38 of the action range) every episode ends
+unsafe or fallen within ~30 steps whatever the actor does (greedy's walk plus that noise: 11 steps,
+the 3-6 m target in 2 % of episodes, -18 per episode against standing's -20); with 0.05 greedy's
+walk reaches it every time (+30). Twin critics (TD3's clipped double Q, no delay or smoothing):
+with one, the small noise let Q climb to +25 while episodes returned -17, and the actor followed
+it to the action range's corners (36 % of actions beyond 0.95; 85 % of corners are refused)."""
+
 FAST = override(TrainConfig(name="fast"), [
     "num_envs=16", "buffer_size=100000", "twin_critics=true", "policy_delay=2", "target_noise=0.2",
     "target_noise_clip=0.5", "ou_sigma=0.1", "updates_per_transition=0.25", "learning_starts=5000",
@@ -656,7 +666,8 @@ CONTINUING = frozenset({CELLS_ONPOLICY.name, STANCE_CLONE.name, STANCE_PPO.name}
 """Presets that continue a trained policy: they need ``--init-from`` (or ``--resume``)."""
 
 CONFIGS: dict[str, TrainConfig] = {
-    c.name: c for c in (PAPER, FAST, DEMO, DAGGER, DAGGER_STEP, CELLS, CELLS_ONPOLICY, STANCE_CLONE, STANCE_PPO)
+    c.name: c for c in (PAPER, PAPER_OPEN, FAST, DEMO, DAGGER, DAGGER_STEP, CELLS, CELLS_ONPOLICY,
+                        STANCE_CLONE, STANCE_PPO)
 }
 """The presets, by name: the one list the CLI, the API and the page offer."""
 
