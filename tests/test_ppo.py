@@ -15,7 +15,7 @@ from hexsandbox.learning.config import get_config, override
 from hexsandbox.learning.ppo import PPOLearner
 from hexsandbox.learning.train import train
 
-START = POLICY_DIR / "hlc-start.pt"
+START = POLICY_DIR / "hlc.pt"  # a cloned cells policy: its network becomes the per-leg scores
 TINY = ("num_envs=2", "log_every_s=0", "rollout=8", "minibatch=8", "value_warmup=1", "eval_every_steps=0", "eval_every_s=0")
 
 
@@ -27,7 +27,7 @@ def _run(tmp_path, name: str):
     return train(_tiny(), seed=3, steps=64, out=tmp_path / name, progress=False, init_from=START, max_steps=30)
 
 
-@pytest.mark.skipif(not START.exists(), reason="no cloned start in this checkout")
+@pytest.mark.skipif(not START.exists(), reason="no shipped policy in this checkout")
 def test_a_seed_and_a_step_budget_reproduce_a_run(tmp_path) -> None:
     """Two runs of the same seed and step budget write the same policy, tensor for tensor; the run
     starts from its start.pt (the cloned start as given), learns on its rollouts and logs PPO's
@@ -37,9 +37,10 @@ def test_a_seed_and_a_step_budget_reproduce_a_run(tmp_path) -> None:
     a = LearnedPolicy.load(first.out / "final.pt").actor.state_dict()
     b = LearnedPolicy.load(second.out / "final.pt").actor.state_dict()
     assert all(torch.equal(a[k], b[k]) for k in a)
-    start = LearnedPolicy.load(first.out / "start.pt").actor.state_dict()
+    start = LearnedPolicy.load(first.out / "start.pt").actor.legs.state_dict()
     given = LearnedPolicy.load(START).actor.state_dict()
     assert all(torch.equal(start[k], given[k]) for k in given)
+    start = LearnedPolicy.load(first.out / "start.pt").actor.state_dict()
     assert any(not torch.equal(a[k], start[k]) for k in a)  # it learned
     lines = [json.loads(line) for line in (first.out / "metrics.jsonl").read_text().splitlines()]
     updates = [line for line in lines if line["type"] == "train"]
@@ -53,7 +54,7 @@ def test_the_update_raises_the_chosen_stances_with_positive_advantage() -> None:
                                                   value_warmup=0, target_kl=1.0, stance_lr=3e-3)  # fmt: skip
     learner = PPOLearner(config, seed=0)
     if START.exists():
-        learner.actor.load_state_dict(LearnedPolicy.load(START).actor.state_dict())
+        learner.actor.legs.load_state_dict(LearnedPolicy.load(START).actor.state_dict())
     from hexsandbox.core.families import family_map
     from hexsandbox.env import HexapodNavVectorEnv
 
@@ -82,7 +83,7 @@ def test_the_update_raises_the_chosen_stances_with_positive_advantage() -> None:
     assert rewarded and np.mean(rewarded) > 0.0
 
 
-@pytest.mark.skipif(not START.exists(), reason="no cloned start in this checkout")
+@pytest.mark.skipif(not START.exists(), reason="no shipped policy in this checkout")
 def test_ship_puts_the_start_beside_the_policy(tmp_path) -> None:
     """Shipping a run that started from a policy ships that start beside it (``hlc-start.pt``) with
     where it came from, and evaluates the start and the unshielded network beside the policy."""

@@ -19,13 +19,14 @@ from hexsandbox.controllers.stance_net import CHOICES, REFUSED, TOP, StanceActor
 from hexsandbox.core.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from hexsandbox.core.families import family_map
 from hexsandbox.core.obs import OBS_SLICES
+from hexsandbox.core.paths import POLICY_DIR
 from hexsandbox.env import HexapodNavVectorEnv
 
 
 @pytest.fixture(scope="module")
 def actor() -> StanceActor:
     """A stance network whose per-leg scores are the shipped cloned network's, stance score 0."""
-    shipped = LearnedPolicy.load("policies/hlc-start.pt")
+    shipped = LearnedPolicy.load(POLICY_DIR / "hlc.pt")
     cells = shipped.actor.legs if isinstance(shipped.actor, StanceActor) else shipped.actor
     net = StanceActor((256, 256), *obs_scaling(), low_gain=5.0)
     net.legs.load_state_dict(cells.state_dict())
