@@ -35,6 +35,27 @@ def test_the_readme_python_runs_as_written(capsys: pytest.CaptureFixture[str]) -
         exec(compile(block, "README.md", "exec"), {"__name__": "readme"})
 
 
+SKIP = re.compile(r"<!-- not run by the tests: (.+?) -->\s*$")
+
+
+def test_the_docs_python_runs_as_written(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every Python block of a documentation page runs, the blocks of a page in turn in one
+    namespace (as a reader pastes them), in a scratch directory; a block the page marks with
+    ``<!-- not run by the tests: why -->`` on the line before is left out, and says why."""
+    monkeypatch.chdir(tmp_path)
+    ran = 0
+    for page in sorted((REPO / "docs").rglob("*.md")):
+        text = page.read_text()
+        namespace: dict = {"__name__": "docs"}
+        for match in re.finditer(r"```python\n(.*?)```", text, flags=re.S):
+            before = text[: match.start()].rstrip("\n").rsplit("\n", 1)[-1]
+            if SKIP.search(before):
+                continue
+            exec(compile(match.group(1), str(page.relative_to(REPO)), "exec"), namespace)
+            ran += 1
+    assert ran >= 4
+
+
 def test_every_route_the_docs_name_exists(tmp_path: Path) -> None:
     pages = [README, *sorted((REPO / "docs").rglob("*.md"))]
     named = set()
