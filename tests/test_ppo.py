@@ -16,7 +16,15 @@ from hexsandbox.learning.ppo import PPOLearner
 from hexsandbox.learning.train import train
 
 START = POLICY_DIR / "hlc.pt"  # a cloned cells policy: its network becomes the per-leg scores
-TINY = ("num_envs=2", "log_every_s=0", "rollout=8", "minibatch=8", "value_warmup=1", "eval_every_steps=0", "eval_every_s=0")
+TINY = (
+    "num_envs=2",
+    "log_every_s=0",
+    "rollout=8",
+    "minibatch=8",
+    "value_warmup=1",
+    "eval_every_steps=0",
+    "eval_every_s=0",
+)
 
 
 def _tiny():
@@ -24,7 +32,9 @@ def _tiny():
 
 
 def _run(tmp_path, name: str):
-    return train(_tiny(), seed=3, steps=64, out=tmp_path / name, progress=False, init_from=START, max_steps=30)
+    return train(
+        _tiny(), seed=3, steps=64, out=tmp_path / name, progress=False, init_from=START, max_steps=30
+    )
 
 
 @pytest.mark.skipif(not START.exists(), reason="no shipped policy in this checkout")
@@ -73,9 +83,8 @@ def test_the_update_raises_the_chosen_stances_with_positive_advantage() -> None:
     def logp(step, world):
         i = np.array([world])
         with torch.no_grad():
-            logits = learner.actor.logits(torch.from_numpy(step.obs[i]), torch.from_numpy(step.cells[i]),
-                                          torch.from_numpy(step.combos[i]), torch.from_numpy(step.features[i]),
-                                          torch.from_numpy(step.phase[i]))  # fmt: skip
+            parts = (step.obs, step.cells, step.combos, step.features, step.phase)
+            logits = learner.actor.logits(*(torch.from_numpy(a[i]) for a in parts))
             logits = logits.masked_fill(~torch.from_numpy(step.allowed[i]), -1e9)
             return torch.log_softmax(logits, -1)[0, step.choice[world]].item()
 

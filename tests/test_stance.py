@@ -97,8 +97,8 @@ def test_the_torch_scores_are_the_numpy_ones(actor, observations) -> None:
     o = observations[:12]
     props = actor.propose(o)
     with torch.no_grad():
-        again = actor.logits(torch.from_numpy(o), torch.from_numpy(props.cells), torch.from_numpy(props.combos),
-                             torch.from_numpy(props.features), torch.from_numpy(props.phase)).numpy()  # fmt: skip
+        parts = (o, props.cells, props.combos, props.features, props.phase)
+        again = actor.logits(*(torch.from_numpy(a) for a in parts)).numpy()
     live = props.offered
     assert (props.shielded <= props.offered).all()
     for i in range(len(o)):  # every stance of the set once
@@ -131,7 +131,9 @@ def test_the_policy_file_carries_the_shield(tmp_path, actor, observations) -> No
     path = save_policy(tmp_path / "p.pt", wide, (256, 256), "stance-ppo", "paper", {})
     loaded = LearnedPolicy.load(path)
     assert loaded.actor.shield.config.plan.stability == 0.07
-    np.testing.assert_allclose(loaded.act(observations[:8]), wide.eval().act_numpy(observations[:8]), atol=1e-5)
+    np.testing.assert_allclose(
+        loaded.act(observations[:8]), wide.eval().act_numpy(observations[:8]), atol=1e-5
+    )
     ckpt = load_checkpoint(path, "hlc", version=1)
     ckpt["meta"]["arch"]["shield"]["plan"]["stability"] = -1.0
     save_checkpoint(tmp_path / "bad.pt", "hlc", ckpt["state_dict"], ckpt["meta"], version=1)

@@ -49,7 +49,9 @@ class AblatedPolicy:
         self, policy: LearnedPolicy, ablate: str | None = None, joint: bool = True, seed: int = 0
     ) -> None:
         if not ablatable(policy):
-            raise ValueError(f"{policy.name}: ablations need a cell or stance policy (policy.arch = cells or stance)")
+            raise ValueError(
+                f"{policy.name}: ablations need a cell or stance policy (policy.arch = cells or stance)"
+            )
         if ablate is not None and ablate not in ABLATIONS:
             raise ValueError(f"ablate must be one of {ABLATIONS}, got {ablate!r}")
         self.policy, self.ablate, self.joint = policy, ablate, joint

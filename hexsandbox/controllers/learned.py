@@ -133,7 +133,9 @@ def _arch(meta: dict[str, Any], source: str) -> dict[str, Any] | None:
         return None
     if isinstance(arch, dict) and arch.get("name") == "stance":
         if set(arch) != {"name", "shield"}:
-            raise CheckpointError(f"{source}: meta 'arch' of a stance network must be {{'name', 'shield'}}, got {arch!r}")
+            raise CheckpointError(
+                f"{source}: meta 'arch' of a stance network must be {{'name', 'shield'}}, got {arch!r}"
+            )
         try:
             ShieldConfig.from_dict(arch["shield"])
         except ValueError as err:
@@ -175,7 +177,8 @@ class LearnedPolicy:
     policy in it (``hexsandbox.controllers.safety.SafePolicy``)."""
 
     def __init__(
-        self, actor: Actor | CellActor | StanceActor, name: str, config: str, reward: str, run: dict[str, Any],
+        self, actor: Actor | CellActor | StanceActor, name: str, config: str, reward: str,
+        run: dict[str, Any],
         correction: FootholdCorrectionConfig | None = None,
     ) -> None:  # fmt: skip
         self.actor = actor.eval()
@@ -207,7 +210,8 @@ class LearnedPolicy:
         if arch is None:
             actor = Actor(OBS_SIZE, ACT_SIZE, tuple(meta["hidden"]), *scaling, low_gain=low_gain)
         elif arch["name"] == "stance":
-            actor = StanceActor(tuple(meta["hidden"]), *scaling, low_gain, ShieldConfig.from_dict(arch["shield"]))
+            shield = ShieldConfig.from_dict(arch["shield"])
+            actor = StanceActor(tuple(meta["hidden"]), *scaling, low_gain, shield)
         else:
             try:
                 actor = CellActor(tuple(meta["hidden"]), *scaling, low_gain=low_gain,

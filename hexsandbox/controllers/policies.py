@@ -42,8 +42,9 @@ SHIPPED = {"shipped": "hlc.pt", "start": "hlc-start.pt", "paper": "hlc-paper.pt"
 
 def load_policy(name: str | Path, correction: bool = True) -> Policy:
     """``"greedy"``, ``"rules"``, a planner (``hexsandbox.controllers.planner.PLANNERS``), a shipped
-    policy by name (:data:`SHIPPED`: ``"shipped"`` is ``policies/hlc.pt``) or a path to an HLC checkpoint. A learned policy comes with the safety
-    layer its file names, unless ``correction`` is False."""
+    policy by name (:data:`SHIPPED`: ``"shipped"`` is ``policies/hlc.pt``) or a path to an HLC
+    checkpoint. A learned policy comes with the safety layer its file names, unless ``correction``
+    is False."""
     if name == "greedy":
         return Greedy()
     if name == "rules":

@@ -67,11 +67,15 @@ class ShieldConfig:
         keys = {"margin_cells", "tall_cells", "spacing", "plan"}
         if not isinstance(data, dict) or set(data) != keys:
             raise ValueError(f"shield must name exactly {sorted(keys)}, got {data!r}")
-        if not all(isinstance(data[k], int) and not isinstance(data[k], bool) for k in ("margin_cells", "tall_cells")):
+        if not all(
+            isinstance(data[k], int) and not isinstance(data[k], bool) for k in ("margin_cells", "tall_cells")
+        ):
             raise ValueError(f"shield margin_cells and tall_cells must be ints, got {data!r}")
         if not isinstance(data["spacing"], (int, float)) or isinstance(data["spacing"], bool):
             raise ValueError(f"shield spacing must be a number, got {data['spacing']!r}")
-        return cls(data["margin_cells"], data["tall_cells"], float(data["spacing"]), Margins.from_dict(data["plan"]))
+        return cls(
+            data["margin_cells"], data["tall_cells"], float(data["spacing"]), Margins.from_dict(data["plan"])
+        )
 
 
 class Shield:
@@ -90,7 +94,9 @@ class Shield:
         allowed, clear = self.cells.mask_numpy(o, phase)
         return allowed & clear[..., None]
 
-    def in_place(self, o: np.ndarray, phase: np.ndarray, allowed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def in_place(
+        self, o: np.ndarray, phase: np.ndarray, allowed: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Each swing leg's step in place ``(B, 3, 2)`` [m]: where its foot stands, or where the
         action's range ends nearest to it where it stands past that range (the clipped action puts
         it there); and whether the shield allows it ``(B, 3)``: always where the foot stays, and

@@ -12,7 +12,8 @@ shield allows; scoring the combinations lets the shield mask exactly the action 
 network samples from. So:
 
 1. each swing leg proposes the :data:`TOP` peaks of its per-leg scores (:func:`_proposals`,
-   refined as ``CellActor``'s), and stepping in place (a learned score, ``in_place``), among those the shield's
+   refined as ``CellActor``'s), and stepping in place (a learned score, ``in_place``), among those
+   the shield's
    foothold rule allows;
 2. of the ``(TOP + 1) ** 3`` combinations, those the shield's stance rules pass get a score: the
    three legs' scores plus a learned term ``combo`` read off the stance (the body's move and turn,
@@ -91,7 +92,8 @@ _NEAR = _separation()
 
 
 def _best(logit: np.ndarray, n: int) -> np.ndarray:
-    """``(B, n)``: the indices of the ``n`` largest of ``logit (B, C)`` (``-inf``: not offered), largest first."""
+    """``(B, n)``: the indices of the ``n`` largest of ``logit (B, C)`` (``-inf``: not offered),
+    largest first."""
     return np.argsort(-logit, -1, kind="stable")[:, :n]
 
 
@@ -145,7 +147,9 @@ class StanceActor(nn.Module):
         super().__init__()
         self.shield = Shield(shield)
         s = self.shield.config
-        self.legs = CellActor(hidden, obs_offset, obs_scale, low_gain, s.margin_cells, s.tall_cells, s.spacing)
+        self.legs = CellActor(
+            hidden, obs_offset, obs_scale, low_gain, s.margin_cells, s.tall_cells, s.spacing
+        )
         self.in_place = nn.Parameter(torch.tensor(0.0))  # a leg's score of stepping in place
         self.context = nn.Linear(hidden[-1], CONTEXT)
         self.combo = mlp(FEATURES + CONTEXT, (64,), 1)
@@ -194,7 +198,9 @@ class StanceActor(nn.Module):
         goal = o[:, OBS_SLICES["goal"]].astype(np.float64)
         feet = o[:, OBS_SLICES["feet"]].reshape(b, 6, 2).astype(np.float64)
         standing = feet[np.arange(b)[:, None], cells.swing[ph]]
-        feats = stance_features(goal[w], standing[w], new[w, k], t1, yaw1, margin[w, k], (combo == p - 1).sum(-1)[k])
+        feats = stance_features(
+            goal[w], standing[w], new[w, k], t1, yaw1, margin[w, k], (combo == p - 1).sum(-1)[k]
+        )
         if ablate is None:
             ctx = last @ self._np("context.weight").T + self._np("context.bias")
             stance_score = self._combo_numpy(feats, ctx[w])
@@ -208,8 +214,14 @@ class StanceActor(nn.Module):
         rows = np.arange(b)[:, None]
         chosen = logit[rows, order]
         # (where a group has fewer stances than its places, the rest is padding, out of the set)
-        in_set = np.concatenate([np.isfinite(groups[0][rows, first]), np.isfinite(groups[1][rows, second])], -1)
-        table = np.zeros((b, len(combo), FEATURES), np.float32), np.zeros((b, len(combo), 2)), np.zeros((b, len(combo)))
+        in_set = np.concatenate(
+            [np.isfinite(groups[0][rows, first]), np.isfinite(groups[1][rows, second])], -1
+        )
+        table = (
+            np.zeros((b, len(combo), FEATURES), np.float32),
+            np.zeros((b, len(combo), 2)),
+            np.zeros((b, len(combo))),
+        )
         table[0][w, k], table[1][w, k], table[2][w, k] = feats, t1, yaw1
         return Proposals(ph, idx, leg_ok, footholds, combo[order], table[0][rows, order], in_set,
                          in_set & passing[rows, order], np.where(in_set, chosen, 0.0),
@@ -271,7 +283,8 @@ class StanceActor(nn.Module):
         return out.astype(np.float32)
 
     def act_numpy(
-        self, o: np.ndarray, ablate: str | None = None, joint: bool = True, rng: np.random.Generator | None = None
+        self, o: np.ndarray, ablate: str | None = None, joint: bool = True,
+        rng: np.random.Generator | None = None,
     ) -> np.ndarray:  # fmt: skip
         """Actions ``(B, 6)`` float32 of observations ``o (B, 1759)`` float32: the most likely stance
         the shield allows. ``ablate``, ``rng``: as for :meth:`propose`; ``joint`` False acts without

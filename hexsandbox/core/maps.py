@@ -313,7 +313,8 @@ def map_schema() -> dict[str, Any]:
     return exactly({
         "format": {"type": "string", "enum": [FORMAT]},
         # (?!.*\n): Python's $ also matches before a final newline, ECMA's does not
-        "name": {"type": "string", "minLength": 1, "maxLength": MAX_NAME, "pattern": f"^(?!.*\\n){_NAME_CHAR}*$"},
+        "name": {"type": "string", "minLength": 1, "maxLength": MAX_NAME,
+                 "pattern": f"^(?!.*\\n){_NAME_CHAR}*$"},
         "start": exactly(numbers(Pose2)),
         "targets": {"type": "array", "maxItems": MAX_TARGETS, "items": exactly(numbers(Target))},
         "obstacles": {"type": "array", "maxItems": MAX_OBSTACLES, "items": {"oneOf": kinds}},

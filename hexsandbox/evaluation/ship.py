@@ -77,9 +77,10 @@ def _provenance(path: Path) -> dict[str, Any] | None:
     if (path.parent / "metrics.jsonl").exists():
         start, end = _run_lines(path.parent)
         keys = ("command", "config", "reward", "seed", "init_from", "git_commit", "time")
+        before = Path(start["init_from"]) if start.get("init_from") else None
         return {"run": {k: start.get(k) for k in keys},
                 "end": None if end is None else {k: end.get(k) for k in ("episodes", "env_steps", "wall_s")},
-                "policy": path.name, "made_by": _provenance(Path(start["init_from"])) if start.get("init_from") else None}  # fmt: skip
+                "policy": path.name, "made_by": None if before is None else _provenance(before)}  # fmt: skip
     if path.with_suffix(".json").exists():
         return json.loads(path.with_suffix(".json").read_text())
     return None

@@ -153,15 +153,16 @@ class CloneLearner:
         with torch.no_grad():
             props = self.actor.propose(o)
             rows = np.arange(len(o))[:, None, None]
-            chosen = props.footholds[rows, np.arange(3)[:, None], props.combos.transpose(0, 2, 1)]  # (B, 3, M, 2)
+            legs = np.arange(3)[:, None]
+            chosen = props.footholds[rows, legs, props.combos.transpose(0, 2, 1)]  # (B, 3, M, 2)
             d2 = torch.from_numpy((chosen - target.numpy()[:, :, None].astype(np.float64)) ** 2).sum((1, 3))
             offered, shielded = torch.from_numpy(props.offered), torch.from_numpy(props.shielded)
             d2 = d2.masked_fill(~shielded, float("inf"))
             d2 = d2 - d2.min(-1, keepdim=True).values
             q = torch.softmax(-d2 / (2 * self.config.algo.clone_sigma**2), -1).float()
         some = shielded.any(-1)
-        logits = self.actor.logits(obs, torch.from_numpy(props.cells), torch.from_numpy(props.combos),
-                                   torch.from_numpy(props.features), torch.from_numpy(props.phase))  # fmt: skip
+        parts = (props.cells, props.combos, props.features, props.phase)
+        logits = self.actor.logits(obs, *(torch.from_numpy(a) for a in parts))
         logp = torch.log_softmax(logits.masked_fill(~offered, -1e9), -1)
         loss = -(q * logp.masked_fill(~offered, 0.0)).sum(-1)[some].mean()
         agree = (logits.detach().masked_fill(~shielded, -1e9).argmax(-1) == q.argmax(-1))[some].float().mean()

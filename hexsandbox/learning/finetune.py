@@ -2,7 +2,8 @@
 
 ``hexsandbox train --init-from POLICY.pt`` starts the actor (and its target) from a policy file
 instead of random weights; the critic starts fresh. A stance network (``--config stance-ppo``) may
-also start from a ``cells`` policy: its network becomes the per-leg scores, the stance score 0. The file must be a policy of the same make as
+also start from a ``cells`` policy: its network becomes the per-leg scores, the stance score 0.
+The file must be a policy of the same make as
 the config asks for -- hidden widths, ``low_gain`` and safety layer -- because a policy runs inside
 its safety layer and sees through its gain: a mismatch would fine-tune a different controller from
 the one that was shipped, so it is refused, naming the field and both values.

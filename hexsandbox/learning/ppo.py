@@ -34,7 +34,6 @@ from torch import nn
 
 from hexsandbox.controllers.footholds import CELL_PAD
 from hexsandbox.controllers.networks import _scaling_buffers, mlp, obs_scaling, run, scaled
-from hexsandbox.controllers.stance_net import StanceActor
 from hexsandbox.core.obs import FINE_CELLS, FINE_SIZE, OBS_SIZE
 from hexsandbox.learning.buffer import ReplaySample
 from hexsandbox.learning.clone import stance_actor
@@ -93,8 +92,8 @@ class PPOLearner:
         self.critic = ValueNet(p.hidden, *obs_scaling(), low_gain=p.low_gain)
         legs = list(self.actor.legs.parameters())
         stance = [t for n, t in self.actor.named_parameters() if not n.startswith("legs.")]
-        self.actor_opt = torch.optim.Adam([{"params": legs, "lr": a.actor_lr},
-                                           {"params": stance, "lr": a.stance_lr}], betas=a.adam_betas)  # fmt: skip
+        groups = [{"params": legs, "lr": a.actor_lr}, {"params": stance, "lr": a.stance_lr}]
+        self.actor_opt = torch.optim.Adam(groups, betas=a.adam_betas)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=a.critic_lr, betas=a.adam_betas)
         self.correction = None
         self.updates = 0  # gradient steps of the actor
@@ -188,7 +187,8 @@ class PPOLearner:
         p = self.config.ppo
         adv, ret = self._advantages(last)
         cat = {name: np.concatenate([getattr(s, name) for s in self._steps]) for name in
-               ("obs", "phase", "cells", "combos", "features", "offered", "allowed", "choice", "logp")}  # fmt: skip
+               ("obs", "phase", "cells", "combos", "features", "offered", "allowed", "choice",
+                "logp")}  # fmt: skip
         adv, ret = adv.reshape(-1), ret.reshape(-1)
         chose = cat["choice"] >= 0
         if chose.sum() > 1:

@@ -105,7 +105,8 @@ from hexsandbox.world.rewards import REWARDS
 
 __all__ = ["LEARNERS", "TRAIN_KIND", "TrainResult", "Trainer", "add_arguments", "default_out", "run", "train"]
 
-LEARNERS: dict[str, type[HLCLearner]] = {"ddpg": Learner, "clone": CloneLearner, "ppo": PPOLearner}  # by algo.method
+# by ``algo.method``
+LEARNERS: dict[str, type[HLCLearner]] = {"ddpg": Learner, "clone": CloneLearner, "ppo": PPOLearner}
 
 
 @dataclass(frozen=True)
