@@ -2,8 +2,8 @@
 
 A fine-tune starts from a policy of the menu (the shipped one or a run's) and trains it on the map
 being played -- alone or mixed with random maps -- with the recipe that made that policy (the preset
-its file names: ``stance-ppo`` for the shipped one, PPO on the stance network inside its shield;
-files of an unknown preset get :data:`FINE_TUNE_CONFIG`).
+its file names: ``cells`` for the shipped one, DAgger on the candidate-cell network, and for a stance
+network its own, e.g. ``stance-ppo``; files of an unknown preset get :data:`FINE_TUNE_CONFIG`).
 It validates on the map every two minutes (a PPO run every 2,048 env steps), starting before the
 first step: the first validation is the
 policy's success on the map *before*, the best one is the policy it offers to the menu, *after*.
@@ -19,7 +19,7 @@ from hexsandbox.core.paths import POLICY_DIR
 from hexsandbox.learning.config import CONFIGS, get_config, override
 from hexsandbox.learning.finetune import check_compatible
 
-FINE_TUNE_CONFIG = "stance-ppo"  # the shipped policy's recipe: for files whose preset is not known
+FINE_TUNE_CONFIG = "cells"  # the shipped policy's recipe: for files whose preset is not known
 FINE_TUNE_SETTINGS = (
     "eval_every_s=120",  # validate on the map every two minutes: the curves' validation success
     "eval_episodes=4",  # episodes on the map per validation (a few: each is up to 200 policy steps)
