@@ -34,6 +34,12 @@ controller left it), ``llc_ticks``, ``foot_slip`` [m], ``target`` (x, y), ``step
 ``record_ticks=True`` also ``ticks``: the tick-by-tick ``body_pose`` (T, 6), ``feet_body``
 (T, 6, 3), ``actuator_lengths`` (T, 6, 3) of the step; in the physics world (``world="physics"``)
 also ``physics``: what only it measures (``hexsandbox.physics.step.PhysicsStepInfo.measures``).
+
+Randomized physics (``randomize=True`` or a ``hexsandbox.physics.randomize.PhysicsRandomization``,
+physics world only): each episode's masses, friction, servo gains, force limit, latency and contact
+softness are drawn from its seed (``draw_physics(episode_seed(rng))``, the generator its targets
+come from, not drawn from); ``NavCore.draws`` holds each world's draw, and the single env's reset
+info has it as ``physics_draw``.
 """
 
 from __future__ import annotations
@@ -52,6 +58,7 @@ from hexsandbox.core.families import draw_family_map, named_map
 from hexsandbox.core.maps import Map, load_map, random_map, random_target
 from hexsandbox.core.obs import ACT_SIZE, OBS_SIZE, action_to_footholds, build_obs
 from hexsandbox.core.robot import Robot, load_robot
+from hexsandbox.physics.randomize import PhysicsDraw, PhysicsRandomization, draw_physics, episode_seed
 from hexsandbox.physics.step import PhysicsWorld
 from hexsandbox.world import step as world
 from hexsandbox.world.heightmap import height_map
@@ -110,11 +117,15 @@ class NavCore:
         config: EnvConfig | None = None,
         record_ticks: bool = False,
         world_kind: str = "kinematic",
+        randomize: bool | PhysicsRandomization | None = None,
     ) -> None:
         self.robot = load_robot()
         self.config = config or EnvConfig()
         self.world_kind = world_kind
-        self.world = world_step(world_kind, self.robot)
+        self.physics = PhysicsWorld(self.robot) if world_kind == "physics" else None
+        self.world = world_step(world_kind, self.robot) if self.physics is None else self.physics.step
+        self.randomize = physics_ranges(randomize, world_kind)
+        self.draws: list[PhysicsDraw | None] = [None] * n  # each world's drawn physics (randomized)
         self.controller = make_leg_controller(leg_controller, self.robot)
         self.reward = _check_reward(reward)
         self.record_ticks = record_ticks
@@ -142,6 +153,9 @@ class NavCore:
         for i, m, rng in zip(idx, maps, rngs, strict=True):
             self.maps[i], self.rngs[i] = m, rng
             self.queues[i] = [(t.x, t.y) for t in m.targets]
+            if self.physics is not None and self.randomize is not None:
+                self.draws[i] = draw_physics(episode_seed(rng), self.randomize, self.physics.cfg)
+                self.physics.set_draw(i, self.draws[i])
         starts = np.array([[m.start.x, m.start.y, m.start.yaw] for m in maps])
         obstacles = self.state.obstacles.set_worlds(idx, maps)
         fresh = world.reset_state(self.robot, starts, obstacles.take(idx), self.config.world)
@@ -272,6 +286,18 @@ def world_step(name: str, robot: Robot) -> Callable[..., tuple[world.WorldState,
     raise ValueError(f"world must be one of {WORLDS}, got {name!r}")
 
 
+def physics_ranges(
+    randomize: bool | PhysicsRandomization | None, world_kind: str
+) -> PhysicsRandomization | None:
+    """The randomization ranges the envs' ``randomize`` option means: True, the default ranges; a
+    ``PhysicsRandomization``, those; False or None, none. Only the physics world has them."""
+    if randomize is None or randomize is False:
+        return None
+    if world_kind != "physics":
+        raise ValueError(f"randomize needs world='physics' (MuJoCo's parameters), not {world_kind!r}")
+    return PhysicsRandomization() if randomize is True else randomize
+
+
 def _check_reward(reward: str) -> str:
     if reward not in REWARDS:
         raise ValueError(f"reward must be one of {REWARDS}, got {reward!r}")
@@ -336,6 +362,9 @@ class HexapodNavEnv(gym.Env):
         world: ``"kinematic"`` (the toy world, default) or ``"physics"`` (MuJoCo, the optional extra
             ``[physics]``; about 25x slower; the same spaces, and ``info["physics"]``: see
             ``hexsandbox.physics.step.PhysicsStepInfo``).
+        randomize: in the physics world, draw each episode's physics from its seed: True (the
+            default ranges) or a ``hexsandbox.physics.randomize.PhysicsRandomization``; the draw is
+            in the reset info as ``physics_draw`` (``PhysicsDraw.as_dict``).
     """
 
     metadata = {"render_modes": []}  # noqa: RUF012 (gymnasium's convention)
@@ -350,10 +379,12 @@ class HexapodNavEnv(gym.Env):
         render_mode: str | None = None,
         world: str = "kinematic",
         maps: str = "random",
+        randomize: bool | PhysicsRandomization = False,
     ) -> None:
         _check_render_mode(render_mode)
         self._draw = _check_draw(maps)
-        self.core = NavCore(1, leg_controller, reward, config, record_ticks, world_kind=world)
+        self.core = NavCore(1, leg_controller, reward, config, record_ticks, world_kind=world,
+                            randomize=randomize)  # fmt: skip
         self.observation_space = observation_space()
         self.action_space = action_space()
         self._map = None if map is None else _as_map(map)
@@ -386,10 +417,10 @@ class HexapodNavEnv(gym.Env):
             m = draw_map(self._draw, self.np_random, self.core.config.density)
         rng = np.random.default_rng(int(self.np_random.integers(2**63)))
         self.core.reset_worlds([0], [m], [rng])
-        return self.core.observe()[0], {
-            "target": self.core.target[0].copy(),
-            "body_pose": self.state.body_pose[0],
-        }
+        info = {"target": self.core.target[0].copy(), "body_pose": self.state.body_pose[0]}
+        if self.core.draws[0] is not None:
+            info["physics_draw"] = self.core.draws[0].as_dict()
+        return self.core.observe()[0], info
 
     def step(self, action: np.ndarray):
         obs, reward, terminated, truncated, info = self.core.step(np.asarray(action)[None])
@@ -414,7 +445,8 @@ class HexapodNavVectorEnv(VectorEnv):
             drawn uniformly, then a map of it; ``density`` does not apply); a sequence of maps
             (Map, dict, shipped or family map name, or path) is cycled through, one per episode.
         map: one map for every episode (``HexapodNavEnv``'s argument; ``maps=[map]``).
-        reward, leg_controller, config, record_ticks, render_mode, world: as for :class:`HexapodNavEnv`.
+        reward, leg_controller, config, record_ticks, render_mode, world, randomize: as for
+            :class:`HexapodNavEnv` (the draws: ``core.draws``).
         density, max_steps: override those fields of ``config``.
         max_episode_steps: gymnasium's name for ``max_steps`` (what ``gym.make`` takes).
         seed: seeds the maps and targets; ``reset(seed=...)`` reseeds.
@@ -437,6 +469,7 @@ class HexapodNavVectorEnv(VectorEnv):
         max_episode_steps: int | None = None,
         render_mode: str | None = None,
         world: str = "kinematic",
+        randomize: bool | PhysicsRandomization = False,
     ) -> None:
         _check_render_mode(render_mode)
         if map is not None:
@@ -450,7 +483,8 @@ class HexapodNavVectorEnv(VectorEnv):
         cfg = config or EnvConfig()
         overrides = {k: v for k, v in (("density", density), ("max_steps", max_steps)) if v is not None}
         cfg = EnvConfig(**{**cfg.__dict__, **overrides})
-        self.core = NavCore(num_envs, leg_controller, reward, cfg, record_ticks, world_kind=world)
+        self.core = NavCore(num_envs, leg_controller, reward, cfg, record_ticks, world_kind=world,
+                            randomize=randomize)  # fmt: skip
         self.num_envs = num_envs
         self.single_observation_space = observation_space()
         self.single_action_space = action_space()

@@ -4,10 +4,14 @@ index tables the step reads (actuator slides, feet, soles, clash shells, obstacl
 Robot state in and out is the kinematic world's (``WorldState`` rows): :meth:`Sim.set_pose` puts
 the robot where a state says (the joints from the IK of its feet, at rest), and :meth:`Sim.lengths`,
 :meth:`Sim.feet_world`, :meth:`Sim.feet_body` read the simulated actuator lengths and feet.
+
+Given a ``PhysicsDraw`` (``randomize.py``), the model is built from its config and scaled by it, and
+:meth:`Sim.advance` applies each command ``latency_ticks`` periods late (a queue of set-points).
 """
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Sequence
 
 import numpy as np
@@ -17,6 +21,7 @@ from hexsandbox.core.robot import LEG_NAMES, Robot, body_to_leg, ik_leg
 from hexsandbox.physics import require_mujoco
 from hexsandbox.physics.config import PhysicsConfig
 from hexsandbox.physics.mjcf import ACTUATOR_PARTS, BODY_NAME, quat, robot_mjcf
+from hexsandbox.physics.randomize import PhysicsDraw, scale_model
 from hexsandbox.world.obstacles import CYLINDER, WALL, Obstacles
 from hexsandbox.world.step import BODY, WorldConfig
 
@@ -40,18 +45,25 @@ def obstacles_of(obstacles: Obstacles, i: int) -> list[Obstacle]:
 
 
 class Sim:
-    """A MuJoCo model and data of the robot among ``obstacles``."""
+    """A MuJoCo model and data of the robot among ``obstacles``; with ``draw``, of that draw's
+    physics (its config replaces ``cfg``)."""
 
     def __init__(
-        self, robot: Robot, obstacles: Sequence[Obstacle], cfg: PhysicsConfig, world: WorldConfig
-    ) -> None:
+        self, robot: Robot, obstacles: Sequence[Obstacle], cfg: PhysicsConfig, world: WorldConfig,
+        draw: PhysicsDraw | None = None,
+    ) -> None:  # fmt: skip
         mujoco = require_mujoco()
         self.mj = mujoco
-        self.robot, self.cfg, self.world = robot, cfg, world
+        cfg = cfg if draw is None else draw.config
+        self.robot, self.cfg, self.world, self.draw = robot, cfg, world, draw
         self.xml = robot_mjcf(robot, obstacles, cfg=cfg, world=world)
         self.model = mujoco.MjModel.from_xml_string(self.xml)
         self.data = mujoco.MjData(self.model)
+        if draw is not None:
+            scale_model(mujoco, self.model, self.data, draw)
         self._clock = 0.0  # the simulated time before the last period [s]
+        self.latency = 0 if draw is None else draw.latency_ticks
+        self._queue: deque[np.ndarray] = deque()  # the commands not yet applied, oldest first
         m = self.model
         self.body = m.body(BODY_NAME).id
         self.root_qpos = int(m.jnt_qposadr[m.joint("root").id])
@@ -105,6 +117,7 @@ class Sim:
         d.ctrl[:] = 0.0
         self.mj.mj_forward(m, d)
         self._clock = d.time
+        self._queue.clear()
 
     # --- state out -----------------------------------------------------------------------
 
@@ -150,9 +163,14 @@ class Sim:
 
     def advance(self, lengths: np.ndarray) -> None:
         """Run one controller period with the actuators' set-points ramping from where they are to
-        ``lengths`` ``(6, 3)`` [m] (within the stroke)."""
+        ``lengths`` ``(6, 3)`` [m] (within the stroke); with a latency of k ticks, towards the
+        lengths commanded k periods before instead."""
         d = self.data
         self._clock = d.time
+        if self.latency:
+            self._queue.append(np.array(lengths, dtype=np.float64))
+            # Until the first command arrives, the drives hold their set-points.
+            lengths = self._queue.popleft() if len(self._queue) > self.latency else self.setpoints()
         rate = (lengths.ravel() - d.act) / self.cfg.control_period  # (mjcf.py's actuator order)
         d.ctrl[:18] = rate
         d.ctrl[18:] = rate

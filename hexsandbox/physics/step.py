@@ -15,7 +15,8 @@ A world stops at its first event (``events.py``; ``"unsafe"`` when its targets h
 outside the workspace, as in the kinematic world) and is frozen there. MuJoCo data persist between
 steps: a world goes on from where its last step left it, velocities and all, unless the state it is
 given is not the one it returned (a reset, a map edit); then it is put at rest where that state
-says (and rebuilt if its obstacles changed).
+says (and rebuilt if its obstacles changed). :meth:`PhysicsWorld.set_draw` gives a world its
+episode's randomized physics (``randomize.py``); that world is rebuilt at its next step.
 
 Besides ``StepInfo``, :attr:`PhysicsStepInfo.measures` holds what only physics measures.
 """
@@ -29,6 +30,7 @@ import numpy as np
 from hexsandbox.core.robot import Robot, body_to_leg
 from hexsandbox.physics.config import PhysicsConfig
 from hexsandbox.physics.events import FallCheck, obstacle_contact
+from hexsandbox.physics.randomize import PhysicsDraw
 from hexsandbox.physics.sim import Sim, obstacles_of
 from hexsandbox.physics.timing import Schedule, schedule
 from hexsandbox.world import step as kinematic
@@ -83,6 +85,11 @@ class PhysicsWorld:
         self._maps: list[list] = []
         self._world: WorldConfig | None = None
         self._last: tuple[np.ndarray, np.ndarray] | None = None  # position, lengths last returned
+        self._draws: dict[int, PhysicsDraw | None] = {}  # world -> its drawn physics (None: nominal)
+
+    def set_draw(self, i: int, draw: PhysicsDraw | None) -> None:
+        """World ``i``'s physics from its next step on: ``draw`` (randomized), or ``cfg`` (None)."""
+        self._draws[i] = draw
 
     def sync(self, state: WorldState, world: WorldConfig) -> None:
         """Make each MuJoCo world stand where ``state`` says unless it already does (module docstring)."""
@@ -90,12 +97,12 @@ class PhysicsWorld:
             self.sims, self._maps, self._world, self._last = [], [], world, None
         last = self._last
         for i in range(state.n):
-            obstacles = obstacles_of(state.obstacles, i)
+            obstacles, draw = obstacles_of(state.obstacles, i), self._draws.get(i)
             if i >= len(self.sims):
-                self.sims.append(Sim(self.robot, obstacles, self.cfg, world))
+                self.sims.append(Sim(self.robot, obstacles, self.cfg, world, draw))
                 self._maps.append(obstacles)
-            elif self._maps[i] != obstacles:
-                self.sims[i], self._maps[i] = Sim(self.robot, obstacles, self.cfg, world), obstacles
+            elif self._maps[i] != obstacles or self.sims[i].draw is not draw:
+                self.sims[i], self._maps[i] = Sim(self.robot, obstacles, self.cfg, world, draw), obstacles
             elif last is not None and i < len(last[0]) and np.array_equal(last[0][i], state.position[i]) \
                     and np.array_equal(last[1][i], state.lengths[i]):  # fmt: skip
                 continue
