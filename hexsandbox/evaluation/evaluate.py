@@ -28,6 +28,9 @@ Metrics (:meth:`EvalResult.metrics`, the ``--json`` keys):
 With ``world="physics"`` (``--world physics``: MuJoCo, ``hexsandbox.physics``) the same episodes
 run in the physics world, and the metrics add what only it measures
 (``hexsandbox.evaluation.physics_metrics.PHYSICS_KEYS``: slip, pose errors, tracking, forces, cost).
+With ``randomize`` too (``--randomize``), each episode's physics is drawn from its seed
+(``hexsandbox.physics.randomize``: episode ``k``'s draw is ``draw_physics((seed, k))``); the JSON
+then lists every episode's draw under ``physics_draws``.
 
 Besides, :meth:`EvalResult.outcomes` counts how the episodes went: the first target reached, or
 each kind of clash before it (a foothold on a low or a tall obstacle, a part of the robot touching
@@ -66,6 +69,7 @@ from hexsandbox.evaluation.episodes import SHUFFLE_RADIUS, SHUFFLE_STEPS, Episod
 from hexsandbox.evaluation.physics_metrics import PHYSICS_KEYS, physics_metrics
 from hexsandbox.evaluation.suite import held_out_maps, suite_maps
 from hexsandbox.evaluation.topview import EpisodeRecord, plot_topview
+from hexsandbox.physics.randomize import PhysicsRandomization, draw_physics
 from hexsandbox.world.step import CLASH_EVENTS
 from hexsandbox.world.track import LegController
 
@@ -182,13 +186,15 @@ def evaluate(
     config: EnvConfig | None = None,
     world: str = "kinematic",
     part: tuple[int, int] | None = None,
+    randomize: bool | PhysicsRandomization = False,
 ) -> EvalResult:
     """Run ``episodes`` episodes (default ``len(maps)``; episode ``k`` on ``maps[k % len(maps)]``)
     of ``policy``, ``num_envs`` at a time. ``seed`` seeds the random targets (episode ``k`` draws
     from ``default_rng([seed, k])``). ``record=True`` keeps each episode's trajectory in
     ``EvalResult.records`` (for :func:`hexsandbox.evaluation.topview.plot_topview`). ``world``:
     ``"kinematic"`` (the toy world) or ``"physics"`` (MuJoCo, ``hexsandbox.physics``; each episode
-    then carries its ``measures``). ``part=(a, b)``
+    then carries its ``measures``); ``randomize`` (physics only): each episode's physics drawn from
+    its seed (True: the default ranges, or a ``PhysicsRandomization``). ``part=(a, b)``
     runs only episodes ``a .. b-1`` of the evaluation, still ``min(num_envs, episodes)`` worlds at a
     time (the surplus idle): torch's float32 matmul rounds differently for other batch sizes, so only
     the same batch size gives each episode bit for bit the numbers of the whole run
@@ -207,7 +213,9 @@ def evaluate(
     lo, hi = (0, episodes) if part is None else part
     if not 0 <= lo < hi <= episodes:
         raise ValueError(f"evaluate: part must be (a, b) with 0 <= a < b <= {episodes}, got {part}")
-    core = NavCore(min(num_envs, episodes), leg_controller, "paper", cfg, world_kind=world)
+    core = NavCore(
+        min(num_envs, episodes), leg_controller, "paper", cfg, world_kind=world, randomize=randomize
+    )
     batch = EpisodeBatch(core, maps, range(lo, hi), seed, record)
     batch.run(policy)
     return EvalResult(policy.name, list(batch.summaries), list(batch.records) if record else None)
@@ -349,6 +357,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         choices=("kinematic", "physics"),
         help="the toy world (default) or MuJoCo (pip install 'hexsandbox[physics]'; about 25x slower)",
     )
+    parser.add_argument(
+        "--randomize",
+        action="store_true",
+        help="with --world physics: each episode's masses, friction, servo gains, force limit, latency "
+        "and contact softness drawn from its seed (hexsandbox.physics.randomize)",
+    )
     parser.add_argument("--num-envs", type=int, default=16, help="worlds stepped together")
     parser.add_argument(
         "--workers",
@@ -398,6 +412,7 @@ def _report(result: EvalResult, maps_label: str, args: argparse.Namespace) -> st
     lines = [
         f"policy {result.policy} on {maps_label}: {m['episodes']} episodes, "
         f"leg controller {args.leg_controller}, up to {args.max_steps} steps, {args.world} world"
+        + (", randomized" if args.randomize else "")
     ]
     labels = {
         "success_rate": "success rate",
@@ -466,6 +481,10 @@ def run(args: argparse.Namespace) -> int:
     if args.compare and args.plot:
         print("hexsandbox eval: --plot draws one policy's episodes; use it with --policy", file=sys.stderr)
         return 2
+    if args.randomize and args.world != "physics":
+        print("hexsandbox eval: --randomize draws the physics world's parameters; add --world physics",
+              file=sys.stderr)  # fmt: skip
+        return 2
     try:
         maps = resolve_maps(args.maps, args.episodes, args.seed, EnvConfig().density)
         policies = [load_policy(name, correction=not args.no_correction) for name in names]
@@ -500,6 +519,7 @@ def run(args: argparse.Namespace) -> int:
             num_envs=args.num_envs,
             world=args.world,
             record=bool(args.plot),
+            randomize=args.randomize,
         )
         results[name] = result
     if pool is not None:
@@ -508,10 +528,13 @@ def run(args: argparse.Namespace) -> int:
         path = plot_topview(results[names[0]].records, Path(args.plot))
         print(f"top view written to {path}", file=sys.stderr)
     if args.json:
+        # Each episode's drawn physics: the draw is a function of the episode's seed alone.
+        n = len(results[names[0]].episodes) if args.randomize else 0
+        draws = {"physics_draws": [draw_physics((args.seed, k)).as_dict() for k in range(n)]} if n else {}
         if args.compare:
-            print(json.dumps({k: r.metrics(by_family=True) for k, r in results.items()}))
+            print(json.dumps({k: {**r.metrics(by_family=True), **draws} for k, r in results.items()}))
         else:
-            print(json.dumps(results[names[0]].metrics(by_family=True)))
+            print(json.dumps({**results[names[0]].metrics(by_family=True), **draws}))
     elif args.compare:
         print(metrics_table({k: r.metrics() for k, r in results.items()}))
         if len(next(iter(results.values())).family_metrics()) > 1:
