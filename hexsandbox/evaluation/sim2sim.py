@@ -14,6 +14,9 @@ what ended it in physics and how far each world's body was from the target it pu
 
 Physics is about 25 times slower than the kinematic world, so the default is a part of the suite:
 its first 12 maps (the four hand-made ones and eight random ones), 60 steps each.
+
+``--randomize``: the physics episodes with randomized physics (``hexsandbox.physics.randomize``:
+episode ``k``'s parameters drawn from ``(seed, k)``), listed in the JSON under ``physics_draws``.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ from hexsandbox.core.robot import load_robot
 from hexsandbox.evaluation.episodes import EpisodeSummary
 from hexsandbox.evaluation.evaluate import EvalResult, evaluate
 from hexsandbox.evaluation.suite import suite_maps
+from hexsandbox.physics.randomize import draw_physics
 
 PAPER_LLC_ERROR = 0.0403  # the paper's mean LLC error in V-REP [m]
 DEFAULT_POLICIES = "shipped,planner,greedy"
@@ -127,6 +131,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--leg-controller", default="learned", choices=LEG_CONTROLLERS,
                         help="the learned LLC (default) or exact IK")  # fmt: skip
     parser.add_argument("--num-envs", type=int, default=12, help="worlds stepped together")
+    parser.add_argument("--randomize", action="store_true",
+                        help="randomized physics: each episode's parameters drawn from its seed")  # fmt: skip
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
@@ -148,16 +154,22 @@ def run(args: argparse.Namespace) -> int:
             world: timed_evaluate(
                 policy, maps, args.episodes, seed=args.seed, leg_controller=controller,
                 max_steps=args.max_steps, num_envs=args.num_envs, world=world,
+                randomize=args.randomize and world == "physics",
             )
             for world in ("kinematic", "physics")
         }  # fmt: skip
         rows[name] = compare(runs["kinematic"][0], runs["physics"][0], {w: r[1] for w, r in runs.items()})
+        if args.randomize:  # each episode's drawn physics, a function of its seed alone
+            n = len(runs["physics"][0].episodes)
+            rows[name]["physics_draws"] = [draw_physics((args.seed, k)).as_dict() for k in range(n)]
         print(f"sim2sim: {name} done", file=sys.stderr)
     if args.json:
         print(json.dumps(rows, indent=1))
         return 0
+    randomized = ", randomized physics" if args.randomize else ""
     print(f"sim2sim: the suite's first {args.episodes} maps, up to {args.max_steps} steps, seed {args.seed}, "
-          f"leg controller {args.leg_controller}; CPU per HLC step over the whole run (policy, world, task); "
+          f"leg controller {args.leg_controller}{randomized}; CPU per HLC step over the whole run "
+          f"(policy, world, task); "
           f"the paper's LLC error in V-REP: {1e3 * PAPER_LLC_ERROR:.1f} mm\n")  # fmt: skip
     print(table(rows))
     print()
