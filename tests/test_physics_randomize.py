@@ -9,9 +9,11 @@ import pytest
 
 pytest.importorskip("mujoco")
 
+from hexsandbox.controllers.greedy import Greedy
 from hexsandbox.core.maps import Map
 from hexsandbox.core.robot import load_robot
-from hexsandbox.env import NavCore
+from hexsandbox.env import HexapodNavEnv, NavCore
+from hexsandbox.evaluation.evaluate import evaluate
 from hexsandbox.evaluation.suite import suite_maps
 from hexsandbox.physics.config import PhysicsConfig
 from hexsandbox.physics.randomize import (
@@ -116,3 +118,18 @@ def test_a_randomized_episode_runs_with_its_seed_s_draw():
     assert np.array_equal(nominal.target, core.target[:1])  # the draw takes nothing from the targets' stream
     with pytest.raises(ValueError, match="physics"):
         NavCore(1, "exact", randomize=True)
+
+
+def test_the_env_and_the_evaluator_take_randomize():
+    env = HexapodNavEnv(map=suite_maps(1)[0], leg_controller="exact", world="physics", randomize=True)
+    _, info = env.reset(seed=5)
+    assert info["physics_draw"] == env.core.draws[0].as_dict()
+    _, _, _, _, step_info = env.step(np.zeros(6, dtype=np.float32))
+    assert "physics" in step_info
+    _, again = HexapodNavEnv(map=suite_maps(1)[0], leg_controller="exact", world="physics",
+                             randomize=True).reset(seed=5)  # fmt: skip
+    assert again["physics_draw"] == info["physics_draw"]
+    assert "physics_draw" not in HexapodNavEnv(leg_controller="exact", world="physics").reset(seed=5)[1]
+    result = evaluate(Greedy(), suite_maps(2), leg_controller="exact", max_steps=2, world="physics",
+                      randomize=True)  # fmt: skip
+    assert [e.steps for e in result.episodes] == [2, 2]
