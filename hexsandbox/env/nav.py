@@ -40,6 +40,11 @@ physics world only): each episode's masses, friction, servo gains, force limit, 
 softness are drawn from its seed (``draw_physics(episode_seed(rng))``, the generator its targets
 come from, not drawn from); ``NavCore.draws`` holds each world's draw, and the single env's reset
 info has it as ``physics_draw``.
+
+Noisy perception (``perception="noisy"`` or a ``hexsandbox.world.perception.PerceptionConfig``, either
+world): the observation's height map and target as a robot's body camera and drifting pose
+estimate give them, drawn from the episode's seed (``NavCore.pose_error`` holds each world's pose
+error); the world's own checks still use the true state.
 """
 
 from __future__ import annotations
@@ -63,6 +68,7 @@ from hexsandbox.physics.step import PhysicsWorld
 from hexsandbox.world import step as world
 from hexsandbox.world.heightmap import height_map
 from hexsandbox.world.obstacles import Obstacles
+from hexsandbox.world.perception import PerceptionConfig, drift, perceive, perception_config
 from hexsandbox.world.rewards import REWARDS, RewardConfig, reward_terms
 from hexsandbox.world.track import LegController
 
@@ -118,6 +124,7 @@ class NavCore:
         record_ticks: bool = False,
         world_kind: str = "kinematic",
         randomize: bool | PhysicsRandomization | None = None,
+        perception: str | PerceptionConfig | None = None,
     ) -> None:
         self.robot = load_robot()
         self.config = config or EnvConfig()
@@ -126,6 +133,9 @@ class NavCore:
         self.world = world_step(world_kind, self.robot) if self.physics is None else self.physics.step
         self.randomize = physics_ranges(randomize, world_kind)
         self.draws: list[PhysicsDraw | None] = [None] * n  # each world's drawn physics (randomized)
+        self.perception = perception_config(perception)
+        self.pose_error = np.zeros((n, 3))  # the pose estimate's error (x, y [m], yaw [rad]) when noisy
+        self.perception_seeds: list[tuple[int, ...]] = [(i,) for i in range(n)]  # each episode's seed
         self.controller = make_leg_controller(leg_controller, self.robot)
         self.reward = _check_reward(reward)
         self.record_ticks = record_ticks
@@ -156,12 +166,14 @@ class NavCore:
             if self.physics is not None and self.randomize is not None:
                 self.draws[i] = draw_physics(episode_seed(rng), self.randomize, self.physics.cfg)
                 self.physics.set_draw(i, self.draws[i])
+            self.perception_seeds[i] = episode_seed(rng)
         starts = np.array([[m.start.x, m.start.y, m.start.yaw] for m in maps])
         obstacles = self.state.obstacles.set_worlds(idx, maps)
         fresh = world.reset_state(self.robot, starts, obstacles.take(idx), self.config.world)
         self.state = _merge(self.state, fresh, idx, obstacles)
         self.steps[idx] = 0
         self.targets_reached[idx] = 0
+        self.pose_error[idx] = 0.0
         for i in idx:
             self._next_target(i)
 
@@ -206,9 +218,18 @@ class NavCore:
         s = self.state if idx is None else self.state.take(idx)
         target = self.target if idx is None else self.target[idx]
         yaw = np.arctan2(s.rotation[:, 1, 0], s.rotation[:, 0, 0])
-        hm = height_map(s.obstacles, s.position[:, :2], yaw)
-        rel = np.concatenate([target - s.position[:, :2], -s.position[:, 2:]], -1)
-        goal = np.matmul(rel[:, None], s.rotation)[:, 0, :2]  # R^T rel
+        xy, rotation = s.position[:, :2], s.rotation
+        if self.perception is None:
+            hm = height_map(s.obstacles, xy, yaw)
+        else:  # the map and the target placed by the pose estimate (hexsandbox.world.perception)
+            idx = np.arange(self.n) if idx is None else idx
+            err = self.pose_error[idx]
+            xy, yaw = xy + err[:, :2], yaw + err[:, 2]
+            rotation = np.matmul(_yaw_rotation(err[:, 2]), rotation)
+            seeds = [self.perception_seeds[i] for i in idx]
+            hm = perceive(self.perception, s.obstacles, xy, yaw, self.steps[idx], seeds)
+        rel = np.concatenate([target - xy, -s.position[:, 2:]], -1)
+        goal = np.matmul(rel[:, None], rotation)[:, 0, :2]  # R^T rel
         return build_obs(hm, s.feet_body, s.phase, goal)
 
     def step(
@@ -242,6 +263,8 @@ class NavCore:
             self.targets_reached[i] += 1
             self._next_target(i)
         self.steps += 1
+        if self.perception is not None:
+            self.pose_error = drift(self.perception, self.pose_error, self.steps, self.perception_seeds)
         terminated = clash
         truncated = ~clash & (self.steps >= self.config.max_steps)
         out = {
@@ -296,6 +319,12 @@ def physics_ranges(
     if world_kind != "physics":
         raise ValueError(f"randomize needs world='physics' (MuJoCo's parameters), not {world_kind!r}")
     return PhysicsRandomization() if randomize is True else randomize
+
+
+def _yaw_rotation(yaw: np.ndarray) -> np.ndarray:
+    """Rotations ``(N, 3, 3)`` about the world's z by ``yaw`` ``(N,)`` [rad]."""
+    c, s, z, o = np.cos(yaw), np.sin(yaw), np.zeros_like(yaw), np.ones_like(yaw)
+    return np.stack([np.stack([c, -s, z], -1), np.stack([s, c, z], -1), np.stack([z, z, o], -1)], -2)
 
 
 def _check_reward(reward: str) -> str:
@@ -365,6 +394,9 @@ class HexapodNavEnv(gym.Env):
         randomize: in the physics world, draw each episode's physics from its seed: True (the
             default ranges) or a ``hexsandbox.physics.randomize.PhysicsRandomization``; the draw is
             in the reset info as ``physics_draw`` (``PhysicsDraw.as_dict``).
+        perception: ``"exact"`` (the true height map and target, default) or ``"noisy"`` (as a
+            robot's camera and drifting pose estimate give them: ``hexsandbox.world.perception``,
+            drawn from the episode's seed), or a ``PerceptionConfig``; only the observation changes.
     """
 
     metadata = {"render_modes": []}  # noqa: RUF012 (gymnasium's convention)
@@ -380,11 +412,12 @@ class HexapodNavEnv(gym.Env):
         world: str = "kinematic",
         maps: str = "random",
         randomize: bool | PhysicsRandomization = False,
+        perception: str | PerceptionConfig = "exact",
     ) -> None:
         _check_render_mode(render_mode)
         self._draw = _check_draw(maps)
         self.core = NavCore(1, leg_controller, reward, config, record_ticks, world_kind=world,
-                            randomize=randomize)  # fmt: skip
+                            randomize=randomize, perception=perception)  # fmt: skip
         self.observation_space = observation_space()
         self.action_space = action_space()
         self._map = None if map is None else _as_map(map)
@@ -445,7 +478,7 @@ class HexapodNavVectorEnv(VectorEnv):
             drawn uniformly, then a map of it; ``density`` does not apply); a sequence of maps
             (Map, dict, shipped or family map name, or path) is cycled through, one per episode.
         map: one map for every episode (``HexapodNavEnv``'s argument; ``maps=[map]``).
-        reward, leg_controller, config, record_ticks, render_mode, world, randomize: as for
+        reward, leg_controller, config, record_ticks, render_mode, world, randomize, perception: as for
             :class:`HexapodNavEnv` (the draws: ``core.draws``).
         density, max_steps: override those fields of ``config``.
         max_episode_steps: gymnasium's name for ``max_steps`` (what ``gym.make`` takes).
@@ -470,6 +503,7 @@ class HexapodNavVectorEnv(VectorEnv):
         render_mode: str | None = None,
         world: str = "kinematic",
         randomize: bool | PhysicsRandomization = False,
+        perception: str | PerceptionConfig = "exact",
     ) -> None:
         _check_render_mode(render_mode)
         if map is not None:
@@ -484,7 +518,7 @@ class HexapodNavVectorEnv(VectorEnv):
         overrides = {k: v for k, v in (("density", density), ("max_steps", max_steps)) if v is not None}
         cfg = EnvConfig(**{**cfg.__dict__, **overrides})
         self.core = NavCore(num_envs, leg_controller, reward, cfg, record_ticks, world_kind=world,
-                            randomize=randomize)  # fmt: skip
+                            randomize=randomize, perception=perception)  # fmt: skip
         self.num_envs = num_envs
         self.single_observation_space = observation_space()
         self.single_action_space = action_space()

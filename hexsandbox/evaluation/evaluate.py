@@ -70,6 +70,7 @@ from hexsandbox.evaluation.physics_metrics import PHYSICS_KEYS, physics_metrics
 from hexsandbox.evaluation.suite import held_out_maps, suite_maps
 from hexsandbox.evaluation.topview import EpisodeRecord, plot_topview
 from hexsandbox.physics.randomize import PhysicsRandomization, draw_physics
+from hexsandbox.world.perception import PERCEPTIONS
 from hexsandbox.world.step import CLASH_EVENTS
 from hexsandbox.world.track import LegController
 
@@ -187,6 +188,7 @@ def evaluate(
     world: str = "kinematic",
     part: tuple[int, int] | None = None,
     randomize: bool | PhysicsRandomization = False,
+    perception: str = "exact",
 ) -> EvalResult:
     """Run ``episodes`` episodes (default ``len(maps)``; episode ``k`` on ``maps[k % len(maps)]``)
     of ``policy``, ``num_envs`` at a time. ``seed`` seeds the random targets (episode ``k`` draws
@@ -194,7 +196,8 @@ def evaluate(
     ``EvalResult.records`` (for :func:`hexsandbox.evaluation.topview.plot_topview`). ``world``:
     ``"kinematic"`` (the toy world) or ``"physics"`` (MuJoCo, ``hexsandbox.physics``; each episode
     then carries its ``measures``); ``randomize`` (physics only): each episode's physics drawn from
-    its seed (True: the default ranges, or a ``PhysicsRandomization``). ``part=(a, b)``
+    its seed (True: the default ranges, or a ``PhysicsRandomization``); ``perception``: ``"exact"`` or
+    ``"noisy"`` (``hexsandbox.world.perception``, drawn from each episode's seed). ``part=(a, b)``
     runs only episodes ``a .. b-1`` of the evaluation, still ``min(num_envs, episodes)`` worlds at a
     time (the surplus idle): torch's float32 matmul rounds differently for other batch sizes, so only
     the same batch size gives each episode bit for bit the numbers of the whole run
@@ -214,7 +217,13 @@ def evaluate(
     if not 0 <= lo < hi <= episodes:
         raise ValueError(f"evaluate: part must be (a, b) with 0 <= a < b <= {episodes}, got {part}")
     core = NavCore(
-        min(num_envs, episodes), leg_controller, "paper", cfg, world_kind=world, randomize=randomize
+        min(num_envs, episodes),
+        leg_controller,
+        "paper",
+        cfg,
+        world_kind=world,
+        randomize=randomize,
+        perception=perception,
     )
     batch = EpisodeBatch(core, maps, range(lo, hi), seed, record)
     batch.run(policy)
@@ -363,6 +372,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="with --world physics: each episode's masses, friction, servo gains, force limit, latency "
         "and contact softness drawn from its seed (hexsandbox.physics.randomize)",
     )
+    parser.add_argument(
+        "--perception",
+        default="exact",
+        choices=PERCEPTIONS,
+        help="the observation: the true height map (exact, default) or as a robot's body camera and drifting "
+        "pose estimate give it (noisy: hexsandbox.world.perception, drawn from each episode's seed)",
+    )
     parser.add_argument("--num-envs", type=int, default=16, help="worlds stepped together")
     parser.add_argument(
         "--workers",
@@ -413,6 +429,7 @@ def _report(result: EvalResult, maps_label: str, args: argparse.Namespace) -> st
         f"policy {result.policy} on {maps_label}: {m['episodes']} episodes, "
         f"leg controller {args.leg_controller}, up to {args.max_steps} steps, {args.world} world"
         + (", randomized" if args.randomize else "")
+        + (f", {args.perception} perception" if args.perception != "exact" else "")
     ]
     labels = {
         "success_rate": "success rate",
@@ -520,6 +537,7 @@ def run(args: argparse.Namespace) -> int:
             world=args.world,
             record=bool(args.plot),
             randomize=args.randomize,
+            perception=args.perception,
         )
         results[name] = result
     if pool is not None:
