@@ -555,14 +555,14 @@ PAPER = TrainConfig(name="paper")
 the paper's numbers."""
 
 PAPER_OPEN = override(TrainConfig(name="paper-open"), ["ou_sigma=0.05", "twin_critics=true"])
-"""``paper`` with the two changes without which it learns nothing on open ground (issue 33; train
+"""``paper`` with two changes against its training-time failures on open ground (issue 33; train
 with ``--density 0``), the reward (eq. 1, -20 per refused stance) and the 6-D action unchanged.
-OU sigma 0.05, not 0.2: under the paper's noise (sd 0.38 of the action range) every episode ends
-unsafe or fallen within ~30 steps whatever the actor does (greedy's walk plus that noise: 11 steps,
-the 3-6 m target in 2 % of episodes, -18 per episode against standing's -20); with 0.05 greedy's
-walk reaches it every time (+30). Twin critics (TD3's clipped double Q, no delay or smoothing):
-with one, the small noise let Q climb to +25 while episodes returned -17, and the actor followed
-it to the action range's corners (36 % of actions beyond 0.95; 85 % of corners are refused)."""
+OU sigma 0.05, not 0.2: under the paper's noise every episode ends unsafe or fallen within ~30
+steps whatever the actor does (greedy's walk with it: 11 steps, -18 per episode against standing's
+-20); with 0.05 greedy's walk reaches its target every time. Twin critics (clipped double Q): with
+one, Q climbed to +22 while episodes returned -20. Both fix those symptoms, not the result: at 600
+episodes the noise-free policy reaches a 3-6 m target in 5 % of open-ground episodes (seed 0; seed
+1: 0 %), as ``paper``'s own final policy does (6 %)."""
 
 FAST = override(TrainConfig(name="fast"), [
     "num_envs=16", "buffer_size=100000", "twin_critics=true", "policy_delay=2", "target_noise=0.2",
