@@ -59,6 +59,7 @@ class PerceptionConfig:
     camera_x: float = 0.25  # the camera's place on the body's front, along BCS x [m]
     camera_height: float = 1.0  # the camera above the ground (the hip plane is at 0.96 m) [m]
     hfov: float = float(np.radians(87.0))  # the camera's horizontal field of view (D435 depth) [rad]
+    occlusion: bool = True  # hide the cells behind taller ones along the camera's rays
     # What an unseen cell reads [m]: 0, bare ground. A tall value would wall the robot in on every
     # side its camera does not face; the tallest low obstacle (0.10 m) marks every unseen cell as an
     # obstacle to the foothold checks, which leaves no foothold beside or behind the body.
@@ -127,6 +128,8 @@ def _visible(cfg: PerceptionConfig, grid: np.ndarray, cells: int, res: float) ->
     sees: inside its field of view, and no other cell along the ray to the cell's top above the ray."""
     in_fov, ray_cells, ray_t, own = _rays(cfg, cells, res)
     n = len(grid)
+    if not cfg.occlusion:
+        return np.broadcast_to(in_fov, (n, len(in_fov)))
     flat = grid.reshape(n, -1)
     top = flat[:, :, None]  # (N, C, 1) the target cells' tops
     ray_z = cfg.camera_height + ray_t * (top - cfg.camera_height)  # (N, C, K) the ray's height
