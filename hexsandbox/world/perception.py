@@ -44,12 +44,12 @@ class PerceptionConfig:
       2 m; Intel's "Tuning depth cameras for best performance" white paper gives the stereo RMS error
       as ``range² × subpixel / (focal × baseline)``, growing with the range squared. Hence the sd
       ``depth_sd_2m × (r / 2 m)²`` with 2 % of 2 m. D435 depth field of view 87° × 58°.
-    - Visual SLAM / VIO drift of the order of 1 % of the distance travelled (ORB-SLAM2, Mur-Artal &
-      Tardós 2017, KITTI stereo: about 1 % translation error; VINS-Mono on EuRoC of the same order).
-      With about 0.2 m per HLC step and a correction every 25 steps (5 m), 1 % of 5 m is 0.05 m, a
-      random walk's sd after 25 steps: 0.05 / sqrt(25) = 0.01 m per step. The yaw's 0.2° per step
-      (1° at a correction) is our choice, larger than KITTI's rotation errors (hundredths of a
-      degree per metre), as a legged body's shaking makes yaw the weak axis of VIO.
+    - Visual SLAM drift of the order of 1 % of the distance travelled (ORB-SLAM2, Mur-Artal &
+      Tardós 2017, KITTI stereo: a translation error of the order of 1 %). At about 0.2 m per HLC
+      step (``ACTION_SCALE`` allows 0.27 m) and a correction every 25 steps (5 m), 1 % of 5 m is
+      0.05 m, a random walk's sd after 25 steps: 0.05 / sqrt(25) = 0.01 m per step. The yaw's 0.2°
+      per step (1° at a correction) is our choice, far above ORB-SLAM2's KITTI rotation error (under
+      0.01° per metre), as a walking body's shaking makes yaw the weak axis of a robot's estimate.
     """
 
     pose_sd_xy: float = 0.01  # sd of the pose error's increment per HLC step, each of x, y [m]
@@ -62,7 +62,8 @@ class PerceptionConfig:
     occlusion: bool = True  # hide the cells behind taller ones along the camera's rays
     # What an unseen cell reads [m]: 0, bare ground. A tall value would wall the robot in on every
     # side its camera does not face; the tallest low obstacle (0.10 m) marks every unseen cell as an
-    # obstacle to the foothold checks, which leaves no foothold beside or behind the body.
+    # obstacle to the foothold checks, which leaves no foothold beside or behind the body (the shipped
+    # policy then does not move at all).
     unknown_height: float = 0.0
 
 
