@@ -70,7 +70,7 @@ from hexsandbox.evaluation.physics_metrics import PHYSICS_KEYS, physics_metrics
 from hexsandbox.evaluation.suite import held_out_maps, suite_maps
 from hexsandbox.evaluation.topview import EpisodeRecord, plot_topview
 from hexsandbox.physics.randomize import PhysicsRandomization, draw_physics
-from hexsandbox.world.perception import PERCEPTIONS
+from hexsandbox.world.perception import PERCEPTIONS, PerceptionConfig
 from hexsandbox.world.step import CLASH_EVENTS
 from hexsandbox.world.track import LegController
 
@@ -188,7 +188,7 @@ def evaluate(
     world: str = "kinematic",
     part: tuple[int, int] | None = None,
     randomize: bool | PhysicsRandomization = False,
-    perception: str = "exact",
+    perception: str | PerceptionConfig = "exact",
 ) -> EvalResult:
     """Run ``episodes`` episodes (default ``len(maps)``; episode ``k`` on ``maps[k % len(maps)]``)
     of ``policy``, ``num_envs`` at a time. ``seed`` seeds the random targets (episode ``k`` draws
@@ -197,10 +197,10 @@ def evaluate(
     ``"kinematic"`` (the toy world) or ``"physics"`` (MuJoCo, ``hexsandbox.physics``; each episode
     then carries its ``measures``); ``randomize`` (physics only): each episode's physics drawn from
     its seed (True: the default ranges, or a ``PhysicsRandomization``); ``perception``: ``"exact"`` or
-    ``"noisy"`` (``hexsandbox.world.perception``, drawn from each episode's seed). ``part=(a, b)``
-    runs only episodes ``a .. b-1`` of the evaluation, still ``min(num_envs, episodes)`` worlds at a
-    time (the surplus idle): torch's float32 matmul rounds differently for other batch sizes, so only
-    the same batch size gives each episode bit for bit the numbers of the whole run
+    ``"noisy"`` or a ``PerceptionConfig`` (``hexsandbox.world.perception``, from each episode's seed).
+    ``part=(a, b)`` runs only episodes ``a .. b-1`` of the evaluation, still ``min(num_envs, episodes)``
+    worlds at a time (the surplus idle): torch's float32 matmul rounds differently for other batch
+    sizes, so only the same batch size gives each episode bit for bit the numbers of the whole run
     (``hexsandbox.evaluation.parallel`` merges the parts)."""
     maps = list(maps)
     if not maps:
