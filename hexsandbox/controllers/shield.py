@@ -113,6 +113,20 @@ class Shield:
             ok[moved] = (allowed[moved] | ~near).all(-1)
         return spot, ok
 
+    def _after(
+        self, o: np.ndarray, phase: np.ndarray, new: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The feet now ``(B, 6, 2)`` float64, the swing legs ``(B, 3)``, the feet that stand
+        ``(B, 3, 2)`` and the body target of each combination ``new (B, C, 3, 2)``: the centroid of
+        the six feet after the step ``(B, C, 2)``."""
+        b = len(o)
+        feet = o[:, OBS_SLICES["feet"]].reshape(b, 6, 2).astype(np.float64)
+        swing = self.cells.swing[phase]
+        standing = np.ones((b, 6), dtype=bool)
+        standing[np.arange(b)[:, None], swing] = False
+        stance = feet[standing].reshape(b, 3, 2)
+        return feet, swing, stance, (stance.sum(1)[:, None] + new.sum(2)) / 6.0
+
     def plan(
         self, o: np.ndarray, phase: np.ndarray, new: np.ndarray, offered: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -121,13 +135,7 @@ class Shield:
         (``passing_stances``). Returns the body target ``(B, C, 2)``, its depth in the shallower
         triangle ``(B, C)``, and of those that pass their flat indices ``w, k`` and the body's end
         pose ``t1 (P, 2)``, ``yaw1 (P,)``."""
-        b = len(o)
-        feet = o[:, OBS_SLICES["feet"]].reshape(b, 6, 2).astype(np.float64)
-        swing = self.cells.swing[phase]
-        standing = np.ones((b, 6), dtype=bool)
-        standing[np.arange(b)[:, None], swing] = False
-        stance = feet[standing].reshape(b, 3, 2)
-        centre = (stance.sum(1)[:, None] + new.sum(2)) / 6.0
+        feet, swing, stance, centre = self._after(o, phase, new)
         margin, w, k, t1, yaw1 = passing_stances(feet, swing, stance, new, centre, offered, self.robot,
                                                  self.config.plan)  # fmt: skip
         return centre, margin, w, k, t1, yaw1
@@ -135,15 +143,10 @@ class Shield:
     def unchecked(
         self, o: np.ndarray, phase: np.ndarray, new: np.ndarray, offered: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """:meth:`plan`'s results without its checks: every offered combination passes (for the
-        ``--no-shield`` ablation), with its depth and end pose worked out the same way."""
-        b = len(o)
-        feet = o[:, OBS_SLICES["feet"]].reshape(b, 6, 2).astype(np.float64)
-        swing = self.cells.swing[phase]
-        standing = np.ones((b, 6), dtype=bool)
-        standing[np.arange(b)[:, None], swing] = False
-        stance = feet[standing].reshape(b, 3, 2)
-        centre = (stance.sum(1)[:, None] + new.sum(2)) / 6.0
+        """:meth:`plan`'s results without its checks: every offered combination, with its depth and
+        end pose worked out the same way (what the stance network's features read of each stance,
+        refused ones included)."""
+        feet, swing, stance, centre = self._after(o, phase, new)
         w, k = np.nonzero(offered)
         margin = np.full(offered.shape, -np.inf)
         margin[w, k] = stability_margin(centre[w, k], np.stack([stance[w], new[w, k]])).min(0)
