@@ -7,7 +7,8 @@ Per core: steps over the process's CPU seconds, so that other work on a shared m
 count. Each step includes the policy, the physics world's step (planning, every controller tick,
 MuJoCo at 2 ms, the events, the kinematic prediction it runs for the pose errors) and the next
 observation; ``env_only`` leaves the policy out. The real-time factor is simulated seconds over the
-env steps' CPU seconds.
+env steps' CPU seconds. ``--randomize`` draws each episode's physics (``hexsandbox.physics.randomize``),
+as ``hexsandbox eval --world physics --randomize`` does.
 """
 
 from __future__ import annotations
@@ -43,11 +44,13 @@ def _walk(core: NavCore, seconds: float, rng: np.random.Generator) -> dict[str, 
             "sim_s": sim_time, "env_cpu_s": env_cpu}  # fmt: skip
 
 
-def bench(sizes: list[int], seconds: float, leg_controller: str, seed: int) -> dict[str, Any]:
-    result: dict[str, Any] = {"leg_controller": leg_controller, "sizes": {}}
+def bench(
+    sizes: list[int], seconds: float, leg_controller: str, seed: int, randomize: bool = False
+) -> dict[str, Any]:
+    result: dict[str, Any] = {"leg_controller": leg_controller, "randomize": randomize, "sizes": {}}
     for n in sizes:
         rng = np.random.default_rng(seed)
-        core = NavCore(n, leg_controller, "paper", EnvConfig(), world_kind="physics")
+        core = NavCore(n, leg_controller, "paper", EnvConfig(), world_kind="physics", randomize=randomize)
         maps = [random_map(int(rng.integers(2**31)), density=core.config.density) for _ in range(n)]
         rngs = [np.random.default_rng(int(rng.integers(2**31))) for _ in range(n)]
         core.reset_worlds(np.arange(n), maps, rngs)
@@ -70,6 +73,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seconds", type=float, default=10.0, help="CPU seconds per size (default 10)")
     parser.add_argument("--leg-controller", default="learned", help="'learned' (default) or 'exact'")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--randomize", action="store_true",
+                        help="draw each episode's masses, friction, servos, latency and contacts")  # fmt: skip
 
 
 def run(args: argparse.Namespace) -> int:
@@ -80,11 +85,13 @@ def run(args: argparse.Namespace) -> int:
     except ImportError as err:
         print(f"hexsandbox bench physics: {err}")
         return 2
-    result = bench([int(s) for s in args.sizes.split(",")], args.seconds, args.leg_controller, args.seed)
+    sizes = [int(s) for s in args.sizes.split(",")]
+    result = bench(sizes, args.seconds, args.leg_controller, args.seed, args.randomize)
     if args.json:
         print(json.dumps(result, indent=2))
         return 0
-    print(f"hexsandbox bench physics — leg controller: {result['leg_controller']}")
+    randomized = ", randomized physics" if result["randomize"] else ""
+    print(f"hexsandbox bench physics — leg controller: {result['leg_controller']}{randomized}")
     for n, r in result["sizes"].items():
         print(f"N = {n}: {r['steps_per_s_per_core']:.1f} HLC steps/s per core "
               f"({r['steps_per_s_wall']:.1f} wall), env step only {r['env_only_steps_per_s_per_core']:.1f}; "
