@@ -73,8 +73,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seconds", type=float, default=10.0, help="CPU seconds per size (default 10)")
     parser.add_argument("--leg-controller", default="learned", help="'learned' (default) or 'exact'")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--randomize", action="store_true",
-                        help="draw each episode's masses, friction, servos, latency and contacts")  # fmt: skip
+    parser.add_argument(
+        "--randomize", action="store_true", help="draw each episode's masses, friction, servos, latency, contacts"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
