@@ -74,7 +74,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--leg-controller", default="learned", help="'learned' (default) or 'exact'")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
-        "--randomize", action="store_true", help="draw each episode's masses, friction, servos, latency, contacts"
+        "--randomize", action="store_true",
+        help="draw each episode's masses, friction, servos, latency and contacts (hexsandbox.physics.randomize)",
     )
 
 
