@@ -75,7 +75,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
         "--randomize", action="store_true",
-        help="draw each episode's masses, friction, servos, latency and contacts (hexsandbox.physics.randomize)",
+        help="draw each episode's masses, friction, servos, latency and contacts",
     )
 
 
