@@ -31,10 +31,16 @@ from typing import Any
 import numpy as np
 
 from hexsandbox.controllers.footholds import FootholdCells, cells_round
-from hexsandbox.controllers.stance_checks import Margins, dilate_cells, passing_stances, robot_contacts
+from hexsandbox.controllers.stance_checks import (
+    Margins,
+    apart_and_uncrossed,
+    depths,
+    dilate_cells,
+    end_poses,
+    robot_contacts,
+)
 from hexsandbox.core.obs import OBS_SLICES
 from hexsandbox.core.robot import Robot, load_robot
-from hexsandbox.world.gait import fit_planar, stability_margin
 from hexsandbox.world.step import WorldConfig
 
 
@@ -127,33 +133,25 @@ class Shield:
         stance = feet[standing].reshape(b, 3, 2)
         return feet, swing, stance, (stance.sum(1)[:, None] + new.sum(2)) / 6.0
 
-    def plan(
+    def stances(
         self, o: np.ndarray, phase: np.ndarray, new: np.ndarray, offered: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The stance checks of the combinations ``new (B, C, 3, 2)`` (the swing legs' footholds)
-        that are ``offered (B, C)``: stability, the feet apart, no legs crossing
-        (``passing_stances``). Returns the body target ``(B, C, 2)``, its depth in the shallower
-        triangle ``(B, C)``, and of those that pass their flat indices ``w, k`` and the body's end
-        pose ``t1 (P, 2)``, ``yaw1 (P,)``."""
-        feet, swing, stance, centre = self._after(o, phase, new)
-        margin, w, k, t1, yaw1 = passing_stances(feet, swing, stance, new, centre, offered, self.robot,
-                                                 self.config.plan)  # fmt: skip
-        return centre, margin, w, k, t1, yaw1
-
-    def unchecked(
-        self, o: np.ndarray, phase: np.ndarray, new: np.ndarray, offered: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """:meth:`plan`'s results without its checks: every offered combination, with its depth and
-        end pose worked out the same way (what the stance network's features read of each stance,
-        refused ones included)."""
+        """The combinations ``new (B, C, 3, 2)`` (the swing legs' footholds) that are ``offered (B,
+        C)``, and the shield's stance rules on them: stability (the body target's depth in both
+        support triangles), the feet apart, no legs crossing (``stance_checks``, as
+        ``passing_stances`` checks them). Returns the depth ``(B, C)`` (``-inf`` where not offered),
+        the offered combinations' flat indices ``w, k (P,)``, their body's end pose ``t1 (P, 2)``,
+        ``yaw1 (P,)`` -- worked out on every one of them, refused ones too, since the stance
+        network's features read them -- and which of them pass ``(P,)``."""
         feet, swing, stance, centre = self._after(o, phase, new)
         w, k = np.nonzero(offered)
         margin = np.full(offered.shape, -np.inf)
-        margin[w, k] = stability_margin(centre[w, k], np.stack([stance[w], new[w, k]])).min(0)
-        after = feet[w].copy()
-        after[np.arange(len(w))[:, None], swing[w]] = new[w, k]
-        t1, yaw1 = fit_planar(self.robot.reference_feet[:, :2], after)
-        return centre, margin, w, k, t1, yaw1
+        margin[w, k] = depths(stance, new, centre, w, k)
+        after, t1, yaw1 = end_poses(feet, swing, new, w, k, self.robot)
+        m = self.config.plan
+        passing = margin[w, k] >= m.stability
+        passing &= apart_and_uncrossed(stance, new, w, k, after, t1, yaw1, self.robot, m.foot_distance)
+        return margin, w, k, t1, yaw1, passing
 
     def obstacle_heights(self, o: np.ndarray) -> np.ndarray:
         """``(B, S, S)``: the padded fine maps' heights of the obstacles the robot check counts (the

@@ -10,13 +10,11 @@ Numpy, batched over observations.
 
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 from scipy.ndimage import distance_transform_edt
 
 from hexsandbox.controllers.footholds import LOW_KNEE
-from hexsandbox.controllers.stance_checks import dilate_cells, passing_stances, robot_contacts
+from hexsandbox.controllers.stance_checks import combinations, dilate_cells, passing_stances, robot_contacts
 from hexsandbox.core.obs import COARSE_CELLS, COARSE_RES, FINE_CELLS, FINE_RES, FINE_SIZE, OBS_SLICES
 from hexsandbox.core.robot import Robot
 from hexsandbox.world.step import WorldConfig
@@ -150,7 +148,7 @@ def stance_choice(
     world = world or WorldConfig()
     b, _, p, _ = candidates.shape
     rows = np.arange(b)
-    combo = _combinations(p)  # (C, 3)
+    combo = combinations(p)  # (C, 3)
     c = len(combo)
     legs = np.arange(3)
     new = candidates[:, legs, combo]  # (B, C, 3, 2)
@@ -199,15 +197,6 @@ def _norm(v: np.ndarray) -> np.ndarray:
     return np.sqrt(np.add.reduce(v * v, axis=-1))
 
 
-@functools.cache
-def _combinations(p: int) -> np.ndarray:
-    """``(p ** 3, 3)``: every choice of one of ``p`` candidates for each of three legs (the first
-    leg's slowest)."""
-    out = np.stack(np.meshgrid(*(np.arange(p),) * 3, indexing="ij"), -1).reshape(-1, 3)
-    out.flags.writeable = False
-    return out
-
-
 def _check_robot(
     passed: np.ndarray, combo: np.ndarray, p: int, feet: np.ndarray, swing: np.ndarray, new: np.ndarray,
     tall_height: np.ndarray, robot: Robot, world: WorldConfig,
@@ -236,7 +225,7 @@ def _check_robot(
             w, k = np.repeat(rows[todo], order.shape[1] - 1), order[todo, 1:].ravel()
         else:
             top = combo[order[todo, 0]]  # (b', 3) the best one's candidates
-            variant = np.where(_combinations(2) == 0, top[:, None], p - 1)  # (b', 8, 3): 1 steps in place
+            variant = np.where(combinations(2) == 0, top[:, None], p - 1)  # (b', 8, 3): 1 steps in place
             w = np.repeat(rows[todo], len(variant[0]))
             k = np.ravel_multi_index(tuple(np.moveaxis(variant, -1, 0)), (p, p, p)).ravel()  # as combo
         keep = np.isfinite(passed[w, k]) & (count[w, k] < 0)

@@ -30,6 +30,51 @@ STABILITY_MARGIN = 0.05  # [m] the body target's least depth in a support triang
 MIN_FOOT_DISTANCE = 0.17  # [m] the world's 0.15 m and 2 cm to spare
 
 
+@functools.cache
+def combinations(p: int) -> np.ndarray:
+    """``(p ** 3, 3)``: every choice of one of ``p`` candidates for each of three legs (the first
+    leg's slowest)."""
+    out = np.stack(np.meshgrid(*(np.arange(p),) * 3, indexing="ij"), -1).reshape(-1, 3)
+    out.flags.writeable = False
+    return out
+
+
+def depths(
+    stance: np.ndarray, new: np.ndarray, centre: np.ndarray, w: np.ndarray, k: np.ndarray
+) -> np.ndarray:
+    """``(P,)`` [m]: the depth of the body target ``centre (B, C, 2)`` in the shallower of the two
+    support triangles (the feet ``stance (B, 3, 2)`` standing during the step, the new footholds
+    ``new (B, C, 3, 2)`` during the next) of the combinations ``w, k (P,)``."""
+    return stability_margin(centre[w, k], np.stack([stance[w], new[w, k]])).min(0)
+
+
+def end_poses(
+    feet: np.ndarray, swing: np.ndarray, new: np.ndarray, w: np.ndarray, k: np.ndarray, robot: Robot
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The six feet after the steps ``w, k (P,)`` ``(P, 6, 2)`` and the body's end pose there
+    (``fit_planar`` of the nominal stance: ``(P, 2)`` and ``(P,)``); ``feet (B, 6, 2)`` now,
+    ``swing (B, 3)`` the swing legs, ``new (B, C, 3, 2)`` their footholds."""
+    after = feet[w].copy()  # (P, 6, 2)
+    after[np.arange(len(w))[:, None], swing[w]] = new[w, k]
+    return (after, *fit_planar(robot.reference_feet[:, :2], after))
+
+
+def apart_and_uncrossed(
+    stance: np.ndarray, new: np.ndarray, w: np.ndarray, k: np.ndarray, after: np.ndarray, t1: np.ndarray,
+    yaw1: np.ndarray, robot: Robot, foot_distance: float,
+) -> np.ndarray:  # fmt: skip
+    """``(P,)`` bool: whether the steps ``w, k`` keep the feet ``foot_distance`` apart (each new
+    foothold from the standing feet and from the other new ones) and no neighbouring legs'
+    hip-to-foot lines crossing in the body's end pose (``after``, ``t1``, ``yaw1``: :func:`end_poses`)."""
+    moved = new[w, k]  # (P, 3, 2)
+    pairs = np.concatenate([
+        (moved[:, :, None] - stance[w][:, None]).reshape(-1, 9, 2),  # a new foothold and a standing foot
+        moved[:, [0, 0, 1]] - moved[:, [1, 2, 2]],  # two new footholds
+    ], 1)  # fmt: skip
+    ok = np.einsum("pqi,pqi->pq", pairs, pairs).min(-1) >= foot_distance**2
+    return ok & ~legs_cross(robot, after, t1, yaw1)
+
+
 def passing_stances(
     feet: np.ndarray, swing: np.ndarray, stance: np.ndarray, new: np.ndarray, centre: np.ndarray,
     offered: np.ndarray, robot: Robot, margins: Margins | None = None,
@@ -47,21 +92,12 @@ def passing_stances(
     on every offered combination, the other checks only on those it passes. ``margins``: the
     checks' margins (default: this module's constants)."""
     m = margins or Margins.defaults()
-    b, c = offered.shape
     fw, fk = np.nonzero(offered)
-    margin = np.full((b, c), -np.inf)
-    margin[fw, fk] = stability_margin(centre[fw, fk], np.stack([stance[fw], new[fw, fk]])).min(0)
+    margin = np.full(offered.shape, -np.inf)
+    margin[fw, fk] = depths(stance, new, centre, fw, fk)
     w, k = np.nonzero(margin >= m.stability)
-    moved = new[w, k]  # (P, 3, 2)
-    pairs = np.concatenate([
-        (moved[:, :, None] - stance[w][:, None]).reshape(-1, 9, 2),  # a new foothold and a standing foot
-        moved[:, [0, 0, 1]] - moved[:, [1, 2, 2]],  # two new footholds
-    ], 1)  # fmt: skip
-    ok = np.einsum("pqi,pqi->pq", pairs, pairs).min(-1) >= m.foot_distance**2
-    after = feet[w].copy()  # (P, 6, 2)
-    after[np.arange(len(w))[:, None], swing[w]] = moved
-    t1, yaw1 = fit_planar(robot.reference_feet[:, :2], after)
-    ok &= ~legs_cross(robot, after, t1, yaw1)
+    after, t1, yaw1 = end_poses(feet, swing, new, w, k, robot)
+    ok = apart_and_uncrossed(stance, new, w, k, after, t1, yaw1, robot, m.foot_distance)
     return margin, w[ok], k[ok], t1[ok], yaw1[ok]
 
 

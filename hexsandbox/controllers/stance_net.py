@@ -31,7 +31,6 @@ cloned start).
 from __future__ import annotations
 
 import dataclasses
-import functools
 
 import numpy as np
 import torch
@@ -40,6 +39,7 @@ from torch import nn
 from hexsandbox.controllers.footholds import CELL_REACH
 from hexsandbox.controllers.networks import CellActor, _masked, mlp
 from hexsandbox.controllers.shield import Shield, ShieldConfig
+from hexsandbox.controllers.stance_checks import combinations
 from hexsandbox.core.obs import OBS_SLICES
 from hexsandbox.world.gait import rotate2
 
@@ -48,14 +48,6 @@ CHOICES = 16  # stances the policy chooses among, the best-scoring ones that pas
 REFUSED = 8  # and the best-scoring ones they refuse, which training teaches the network to rank lower
 FEATURES = 12  # stance_features per stance
 CONTEXT = 16  # what the stance score reads of the observation (from the per-leg head)
-
-
-@functools.cache
-def combinations(p: int) -> np.ndarray:
-    """``(p ** 3, 3)``: every choice of one of ``p`` proposals for each of three legs."""
-    out = np.stack(np.meshgrid(*(np.arange(p),) * 3, indexing="ij"), -1).reshape(-1, 3)
-    out.flags.writeable = False
-    return out
 
 
 def stance_features(
@@ -192,9 +184,9 @@ class StanceActor(nn.Module):
         combo, ar = combinations(p), np.arange(3)
         new = footholds[:, ar, combo]  # (B, C, 3, 2)
         offered = leg_ok[:, ar, combo].all(-1)  # (B, C)
-        _, margin, w, k, t1, yaw1 = sh.unchecked(o, ph, new, offered)
+        margin, w, k, t1, yaw1, passes = sh.stances(o, ph, new, offered)
         passing = np.zeros(offered.shape, dtype=bool)
-        passing[sh.plan(o, ph, new, offered)[2:4]] = True
+        passing[w[passes], k[passes]] = True
         goal = o[:, OBS_SLICES["goal"]].astype(np.float64)
         feet = o[:, OBS_SLICES["feet"]].reshape(b, 6, 2).astype(np.float64)
         standing = feet[np.arange(b)[:, None], cells.swing[ph]]
