@@ -318,6 +318,23 @@ class FootholdCells:
         ok |= ~ok.any(-1, keepdims=True)
         return ok, (ok & ~(hit[:, 0] | hit[:, 1])).any(-1)
 
+    def in_place(
+        self, standing: np.ndarray, phase: np.ndarray, allowed: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Each swing leg's step in place ``(B, 3, 2)`` [m], for the swing feet ``standing (B, 3,
+        2)`` now: where the foot stands, or where the action's range ends nearest to it where it
+        stands past that range (the clipped action puts it there); and whether ``allowed (B, 3, K)``
+        allows it ``(B, 3)``: always where the foot stays, and where it moves only with every
+        candidate round the spot allowed (:func:`cells_round`), whose margins together keep it as
+        far from the obstacles as a candidate's centre."""
+        spot = np.clip(standing, self.reach_lo[phase], self.reach_hi[phase])
+        ok = np.ones(spot.shape[:2], dtype=bool)
+        moved = np.nonzero((spot != standing).any(-1))
+        if len(moved[0]):
+            near = cells_round(self.points_np[phase[moved[0]], moved[1]], spot[moved])  # (n, K)
+            ok[moved] = (allowed[moved] | ~near).all(-1)
+        return spot, ok
+
     def to_action_numpy(self, footholds: np.ndarray, phase: np.ndarray) -> np.ndarray:
         """:meth:`FootholdGeometry.to_action` on numpy arrays: actions ``(B, 6)`` of swing footholds
         ``(B, 3, 2)`` float32 [m] (clipped to the action range) and their observations' phases

@@ -9,7 +9,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from hexsandbox.controllers.footholds import CELL_PAD, CELL_REACH, LOW_KNEE, FootholdCells, cells_round
+from hexsandbox.controllers.footholds import CELL_PAD, CELL_REACH, LOW_KNEE, FootholdCells
 from hexsandbox.controllers.greedy import greedy_footholds
 from hexsandbox.controllers.stance import APPROACH, PULL_RADIUS, stance_choice, target_pull, way_clear
 from hexsandbox.controllers.stance_checks import KNEE_OBSTACLE
@@ -423,12 +423,8 @@ class CellActor(nn.Module):
         # candidate's centre; with only its nearest one, a spot half a cell off it kept 0.05 m
         # where the mask keeps 0.075 m (as ``FootholdCells`` does for the cells past the range).
         reach_lo, reach_hi = cells.reach_lo[ph], cells.reach_hi[ph]
-        in_place = np.clip(standing, reach_lo, reach_hi)
-        in_place_score = np.full((b, 3), IN_PLACE)
-        moved = np.nonzero((in_place != standing).any(-1))
-        if len(moved[0]):
-            round_it = cells_round(cells.points_np[ph[moved[0]], moved[1]], in_place[moved])  # (n, K)
-            in_place_score[moved] = np.where((allowed[moved] | ~round_it).all(-1), IN_PLACE, -np.inf)
+        in_place, place_ok = cells.in_place(standing, ph, allowed)
+        in_place_score = np.where(place_ok, IN_PLACE, -np.inf)
         # Toward the target, within APPROACH of it or within PULL_RADIUS and in sight: each leg's
         # allowed candidate nearest to where the foot would go if the body moved straight onto the
         # target (the swing feet move twice the body), scored 0 (the approach and the pull choose

@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from hexsandbox.controllers.footholds import FootholdCells, cells_round
+from hexsandbox.controllers.footholds import FootholdCells
 from hexsandbox.controllers.stance_checks import (
     Margins,
     apart_and_uncrossed,
@@ -103,21 +103,11 @@ class Shield:
     def in_place(
         self, o: np.ndarray, phase: np.ndarray, allowed: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Each swing leg's step in place ``(B, 3, 2)`` [m]: where its foot stands, or where the
-        action's range ends nearest to it where it stands past that range (the clipped action puts
-        it there); and whether the shield allows it ``(B, 3)``: always where the foot stays, and
-        where it moves only with every candidate cell round the spot allowed (``cells_round``),
-        which keeps it as far from the obstacles as a candidate's centre."""
+        """Each swing leg's step in place ``(B, 3, 2)`` [m] and whether the footholds the shield
+        ``allowed`` allow it ``(B, 3)`` (``FootholdCells.in_place``)."""
         cells, b = self.cells, len(o)
         feet = o[:, OBS_SLICES["feet"]].reshape(b, 6, 2)
-        standing = feet[np.arange(b)[:, None], cells.swing[phase]]
-        spot = np.clip(standing, cells.reach_lo[phase], cells.reach_hi[phase])
-        ok = np.ones((b, 3), dtype=bool)
-        moved = np.nonzero((spot != standing).any(-1))
-        if len(moved[0]):
-            near = cells_round(cells.points_np[phase[moved[0]], moved[1]], spot[moved])  # (n, K)
-            ok[moved] = (allowed[moved] | ~near).all(-1)
-        return spot, ok
+        return cells.in_place(feet[np.arange(b)[:, None], cells.swing[phase]], phase, allowed)
 
     def _after(
         self, o: np.ndarray, phase: np.ndarray, new: np.ndarray
