@@ -247,7 +247,8 @@ class FootholdCells:
                 out.append(np.where(ok, a * ny + b, i * ny + j))
         return torch.as_tensor(np.stack(out, -1), dtype=torch.long)
 
-    def padded(self, obs: torch.Tensor) -> torch.Tensor:
+    @staticmethod
+    def padded(obs: torch.Tensor) -> torch.Tensor:
         """``(B, 52 * 52)``: the fine height maps of ``obs`` with a bare border of :data:`CELL_PAD`
         cells each side, flattened: what the networks read (``CellActor``)."""
         fine = obs[:, :FINE_SIZE].reshape(-1, FINE_CELLS, FINE_CELLS)

@@ -5,6 +5,8 @@ learner that trains them is
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import torch
 from torch import nn
@@ -82,6 +84,34 @@ def _im2col(source: np.ndarray, zero: int, conv: nn.Conv2d) -> tuple[np.ndarray,
     j = (s * np.arange(wo))[None, :, None, None, None] + np.arange(k)  # (1, Wo, 1, 1, k)
     index = padded[np.arange(c)[:, None, None], i, j].reshape(ho * wo, c * k * k)
     return index, np.arange(ho * wo * conv.out_channels).reshape(ho, wo, -1).transpose(2, 0, 1)
+
+
+Views = tuple[list[torch.Tensor], list[int], dict[str, np.ndarray]]  # tensors, their data_ptrs, arrays
+
+
+def numpy_views(views: Views, named: Callable[[], list[tuple[str, torch.Tensor]]]) -> Views:
+    """Numpy arrays sharing the memory of the tensors ``named()`` lists, by name (so they follow
+    the optimiser's and ``load_state_dict``'s updates in place): ``views`` as it is while none of
+    its tensors was replaced, else made again."""
+    tensors, ptrs, _ = views
+    if tensors and [t.data_ptr() for t in tensors] == ptrs:
+        return views
+    pairs = named()
+    tensors = [t for _, t in pairs]
+    return tensors, [t.data_ptr() for t in tensors], {n: t.detach().numpy() for n, t in pairs}
+
+
+def cell_encoder() -> nn.Sequential:
+    """The convolutional encoder of the padded fine height map (52 x 52 -> 32 x 7 x 7 features)."""
+    return nn.Sequential(
+        nn.Conv2d(1, 8, 4, stride=2, padding=1), nn.ReLU(),  # 26 x 26
+        nn.Conv2d(8, 16, 3, stride=2, padding=1), nn.ReLU(),  # 13 x 13
+        nn.Conv2d(16, 32, 3, stride=2, padding=1), nn.ReLU(),  # 7 x 7
+        nn.Flatten(),
+    )  # fmt: skip
+
+
+ENCODED = 32 * 7 * 7  # features of cell_encoder
 
 
 def mlp(in_size: int, hidden: tuple[int, ...], out_size: int) -> nn.Sequential:
@@ -201,14 +231,9 @@ class CellActor(nn.Module):
         self.cells = FootholdCells(margin_cells, tall_cells, spacing, leg_check)
         self.robot, self.world = load_robot(), WorldConfig()  # the stance reading's robot and world
         k = self.cells.index.shape[-1]
-        self.encoder = nn.Sequential(
-            nn.Conv2d(1, 8, 4, stride=2, padding=1), nn.ReLU(),  # 26 x 26
-            nn.Conv2d(8, 16, 3, stride=2, padding=1), nn.ReLU(),  # 13 x 13
-            nn.Conv2d(16, 32, 3, stride=2, padding=1), nn.ReLU(),  # 7 x 7
-            nn.Flatten(),
-        )  # fmt: skip
+        self.encoder = cell_encoder()
         rest = OBS_SIZE - FINE_SIZE
-        self.head = mlp(32 * 7 * 7 + rest, hidden, 3 * k + 6)
+        self.head = mlp(ENCODED + rest, hidden, 3 * k + 6)
         self.local = mlp(PATCH, (16,), 1)  # the 5 x 5 cells round a candidate -> its local score
         self.log_width = nn.Parameter(torch.tensor(float(np.log(0.1))))  # of the aim's score [m]
         self._gathers, self._patches = self._numpy_plan()
@@ -217,7 +242,7 @@ class CellActor(nn.Module):
         geometry = self.cells.geometry
         points = np.ascontiguousarray(self.cells.points.numpy().transpose(0, 1, 3, 2))  # (phase, 3, x y, K)
         self._aim = geometry.nominal.numpy(), geometry.scale.numpy(), points
-        self._views: tuple[list[torch.Tensor], list[int], dict[str, np.ndarray]] = ([], [], {})
+        self._views: Views = ([], [], {})
 
     def _numpy_plan(self) -> tuple[list[np.ndarray], np.ndarray]:
         """The gathers of :meth:`scores_numpy`, fixed by the architecture: for each convolution the
@@ -258,14 +283,8 @@ class CellActor(nn.Module):
         return (out, last) if hidden else out
 
     def _numpy_weights(self) -> dict[str, np.ndarray]:
-        """The parameters and buffers as numpy arrays sharing their memory (so they follow the
-        optimiser's and ``load_state_dict``'s updates in place), made again only where a tensor was
-        replaced."""
-        tensors, ptrs, _ = self._views
-        if not tensors or [t.data_ptr() for t in tensors] != ptrs:
-            named = [*self.named_parameters(), *self.named_buffers()]
-            tensors = [t for _, t in named]
-            self._views = tensors, [t.data_ptr() for t in tensors], {n: t.detach().numpy() for n, t in named}
+        """The parameters and buffers as numpy arrays (:func:`numpy_views`)."""
+        self._views = numpy_views(self._views, lambda: [*self.named_parameters(), *self.named_buffers()])
         return self._views[2]
 
     def scores_numpy(

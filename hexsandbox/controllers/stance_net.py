@@ -37,7 +37,7 @@ import torch
 from torch import nn
 
 from hexsandbox.controllers.footholds import CELL_REACH
-from hexsandbox.controllers.networks import CellActor, _masked, mlp
+from hexsandbox.controllers.networks import CellActor, Views, _masked, mlp, numpy_views
 from hexsandbox.controllers.shield import Shield, ShieldConfig
 from hexsandbox.controllers.stance_checks import combinations
 from hexsandbox.core.obs import OBS_SLICES
@@ -147,7 +147,7 @@ class StanceActor(nn.Module):
         self.combo = mlp(FEATURES + CONTEXT, (64,), 1)
         nn.init.zeros_(self.combo[-1].weight)  # the stance score starts at 0: the per-leg scores alone
         nn.init.zeros_(self.combo[-1].bias)
-        self._views: tuple[list[torch.Tensor], list[int], dict[str, np.ndarray]] = ([], [], {})
+        self._views: Views = ([], [], {})
 
     # --- the choice set, in numpy -----------------------------------------------------------------
 
@@ -220,14 +220,14 @@ class StanceActor(nn.Module):
                          (table[1][rows, order], table[2][rows, order]))  # fmt: skip
 
     def _np(self, name: str) -> np.ndarray:
-        """The stance score's parameter ``name`` as a numpy array sharing its memory (made again
-        only where a tensor was replaced, as ``CellActor._numpy_weights``)."""
-        tensors, ptrs, views = self._views
-        if not tensors or [t.data_ptr() for t in tensors] != ptrs:
-            named = [(n, t) for n, t in self.named_parameters() if not n.startswith("legs.")]
-            tensors = [t for _, t in named]
-            self._views = tensors, [t.data_ptr() for t in tensors], {n: t.detach().numpy() for n, t in named}
+        """The stance score's parameter ``name`` as a numpy array (``networks.numpy_views``)."""
+        self._views = numpy_views(self._views, self.stance_parameters)
         return self._views[2][name]
+
+    def stance_parameters(self) -> list[tuple[str, nn.Parameter]]:
+        """The parameters besides the per-leg scorer's, by name: the stance score's and stepping in
+        place's (trained at ``algo.stance_lr``)."""
+        return [(n, t) for n, t in self.named_parameters() if not n.startswith("legs.")]
 
     def _combo_numpy(self, feats: np.ndarray, ctx: np.ndarray) -> np.ndarray:
         z = np.concatenate([feats, ctx], -1) @ self._np("combo.0.weight").T + self._np("combo.0.bias")

@@ -35,7 +35,8 @@ from hexsandbox.controllers.shield import ShieldConfig
 from hexsandbox.controllers.stance_net import StanceActor
 from hexsandbox.core.obs import OBS_SLICES
 from hexsandbox.learning.buffer import ReplaySample
-from hexsandbox.learning.config import TrainConfig
+from hexsandbox.learning.config import AlgoConfig, TrainConfig
+from hexsandbox.learning.learner import require_networks
 
 
 def cell_actor(config: TrainConfig) -> CellActor:
@@ -54,6 +55,23 @@ def stance_actor(config: TrainConfig) -> StanceActor:
     return StanceActor(p.hidden, *obs_scaling(), low_gain=p.low_gain, shield=shield)
 
 
+def _near(d2: torch.Tensor, allowed: torch.Tensor, sigma: float) -> torch.Tensor:
+    """The cloning target over the last axis: a Gaussian of sd ``sigma`` [m] in the squared
+    distances ``d2`` to the teacher's choice, over the ``allowed`` entries only (shifted by the
+    nearest allowed one's, so that a teacher far from all of them still gives a target)."""
+    d2 = d2.masked_fill(~allowed, float("inf"))
+    return torch.softmax(-(d2 - d2.min(-1, keepdim=True).values) / (2 * sigma**2), -1)
+
+
+def actor_param_groups(actor: CellActor | StanceActor, algo: AlgoConfig) -> list[dict[str, Any]]:
+    """The actor's parameters for Adam, by learning rate: all at ``algo.actor_lr``, but a stance
+    network's own (the stance score and stepping in place's) at ``algo.stance_lr``."""
+    if not isinstance(actor, StanceActor):
+        return [{"params": list(actor.parameters()), "lr": algo.actor_lr}]
+    return [{"params": list(actor.legs.parameters()), "lr": algo.actor_lr},
+            {"params": [t for _, t in actor.stance_parameters()], "lr": algo.stance_lr}]  # fmt: skip
+
+
 class CloneLearner:
     """A :class:`CellActor` (or a :class:`StanceActor`, ``policy.arch = stance``), its optimiser,
     and the cloning update."""
@@ -66,13 +84,9 @@ class CloneLearner:
         if config.policy.arch == "stance":
             self.actor: CellActor | StanceActor = stance_actor(config)
             self.cells_net = self.actor.legs
-            legs = list(self.actor.legs.parameters())
-            stance = [t for n, t in self.actor.named_parameters() if not n.startswith("legs.")]
-            groups = [{"params": legs, "lr": a.actor_lr}, {"params": stance, "lr": a.stance_lr}]
         else:
             self.actor = self.cells_net = cell_actor(config)
-            groups = [{"params": list(self.actor.parameters()), "lr": a.actor_lr}]
-        self.actor_opt = torch.optim.Adam(groups, betas=a.adam_betas)
+        self.actor_opt = torch.optim.Adam(actor_param_groups(self.actor, a), betas=a.adam_betas)
         self.correction = (
             None if config.policy.correction is None else FootholdCorrection(config.policy.correction)
         )
@@ -119,9 +133,8 @@ class CloneLearner:
             feasible = net.feasible(obs)
             target = cells.geometry.footholds(obs, teacher)  # (B, 3, 2)
             points = cells.points[cells.geometry.phase(obs)]  # (B, 3, K, 2)
-            d2 = (points - target[:, :, None, :]).square().sum(-1).masked_fill(~feasible, float("inf"))
-            d2 = d2 - d2.min(-1, keepdim=True).values
-            q = torch.softmax(-d2 / (2 * self.config.algo.clone_sigma**2), -1)
+            d2 = (points - target[:, :, None, :]).square().sum(-1)
+            q = _near(d2, feasible, self.config.algo.clone_sigma)
         scores = net.scores(obs)
         logp = torch.log_softmax(scores.masked_fill(~feasible, -1e9), -1)
         per_leg = -(q * logp).sum(-1)  # (B, 3)
@@ -157,9 +170,7 @@ class CloneLearner:
             chosen = props.footholds[rows, legs, props.combos.transpose(0, 2, 1)]  # (B, 3, M, 2)
             d2 = torch.from_numpy((chosen - target.numpy()[:, :, None].astype(np.float64)) ** 2).sum((1, 3))
             offered, shielded = torch.from_numpy(props.offered), torch.from_numpy(props.shielded)
-            d2 = d2.masked_fill(~shielded, float("inf"))
-            d2 = d2 - d2.min(-1, keepdim=True).values
-            q = torch.softmax(-d2 / (2 * self.config.algo.clone_sigma**2), -1).float()
+            q = _near(d2, shielded, self.config.algo.clone_sigma).float()
         some = shielded.any(-1)
         parts = (props.cells, props.combos, props.features, props.phase)
         logits = self.actor.logits(obs, *(torch.from_numpy(a) for a in parts))
@@ -183,13 +194,7 @@ class CloneLearner:
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore :meth:`state_dict` output; other networks are refused by name."""
-        mine = {f"actor.{k}" for k in self.actor.state_dict()}
-        theirs = set(state["networks"])
-        if mine != theirs:
-            raise ValueError(
-                f"learner state networks differ: missing {sorted(mine - theirs)}, "
-                f"unexpected {sorted(theirs - mine)}"
-            )
+        require_networks((f"actor.{k}" for k in self.actor.state_dict()), state["networks"])
         self.actor.load_state_dict({k[len("actor.") :]: v for k, v in state["networks"].items()})
         self.actor_opt.load_state_dict(state["optimizers"]["actor"])
         self.updates = int(state["counters"]["updates"])

@@ -28,6 +28,7 @@ from hexsandbox.controllers.safety import FootholdCorrection
 from hexsandbox.core.obs import ACT_SIZE, OBS_SIZE, mirror_layout
 from hexsandbox.learning.buffer import ReplaySample
 from hexsandbox.learning.config import TrainConfig
+from hexsandbox.learning.learner import require_networks
 
 
 class FootholdTerm:
@@ -294,11 +295,7 @@ class Learner:
         number of worlds matches, else restarted."""
         mine = self.networks()
         theirs = state["networks"]
-        if set(theirs) != set(mine):
-            raise ValueError(
-                f"learner state networks differ: missing {sorted(set(mine) - set(theirs))}, "
-                f"unexpected {sorted(set(theirs) - set(mine))}"
-            )
+        require_networks(mine, theirs)
         for k, v in mine.items():
             if theirs[k].shape != v.shape:
                 raise ValueError(

@@ -9,6 +9,7 @@ algorithm is a third class with these methods, not a branch inside the loop.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from typing import Any, Protocol
 
 import numpy as np
@@ -63,3 +64,14 @@ class HLCLearner(Protocol):
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore :meth:`state_dict` output (a mismatch of networks raises ``ValueError``)."""
         ...
+
+
+def require_networks(mine: Iterable[str], theirs: Iterable[str]) -> None:
+    """Refuse a saved learner state whose networks' tensor names are not this learner's, naming
+    the missing and the unexpected ones (``ValueError``)."""
+    ours, saved = set(mine), set(theirs)
+    if ours != saved:
+        raise ValueError(
+            f"learner state networks differ: missing {sorted(ours - saved)}, "
+            f"unexpected {sorted(saved - ours)}"
+        )

@@ -32,12 +32,21 @@ import numpy as np
 import torch
 from torch import nn
 
-from hexsandbox.controllers.footholds import CELL_PAD
-from hexsandbox.controllers.networks import _scaling_buffers, mlp, obs_scaling, run, scaled
+from hexsandbox.controllers.footholds import CELL_PAD, FootholdCells
+from hexsandbox.controllers.networks import (
+    ENCODED,
+    _scaling_buffers,
+    cell_encoder,
+    mlp,
+    obs_scaling,
+    run,
+    scaled,
+)
 from hexsandbox.core.obs import FINE_CELLS, FINE_SIZE, OBS_SIZE
 from hexsandbox.learning.buffer import ReplaySample
-from hexsandbox.learning.clone import stance_actor
+from hexsandbox.learning.clone import actor_param_groups, stance_actor
 from hexsandbox.learning.config import TrainConfig
+from hexsandbox.learning.learner import require_networks
 
 
 class ValueNet(nn.Module):
@@ -48,17 +57,13 @@ class ValueNet(nn.Module):
                  low_gain: float = 0.0) -> None:  # fmt: skip
         super().__init__()
         _scaling_buffers(self, obs_offset, obs_scale, low_gain)
-        self.encoder = nn.Sequential(
-            nn.Conv2d(1, 8, 4, stride=2, padding=1), nn.ReLU(),
-            nn.Conv2d(8, 16, 3, stride=2, padding=1), nn.ReLU(),
-            nn.Conv2d(16, 32, 3, stride=2, padding=1), nn.ReLU(),
-            nn.Flatten(),
-        )  # fmt: skip
-        self.head = mlp(32 * 7 * 7 + OBS_SIZE - FINE_SIZE, hidden, 1)
+        self.encoder = cell_encoder()
+        self.head = mlp(ENCODED + OBS_SIZE - FINE_SIZE, hidden, 1)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         x = scaled(self, obs)
-        fine = nn.functional.pad(x[:, :FINE_SIZE].reshape(-1, 1, FINE_CELLS, FINE_CELLS), (CELL_PAD,) * 4)
+        size = FINE_CELLS + 2 * CELL_PAD
+        fine = FootholdCells.padded(x).reshape(-1, 1, size, size)
         return run(self.head, torch.cat([run(self.encoder, fine), x[:, FINE_SIZE:]], -1))[:, 0]
 
 
@@ -90,10 +95,7 @@ class PPOLearner:
         self.actor = stance_actor(config)
         p, a = config.policy, config.algo
         self.critic = ValueNet(p.hidden, *obs_scaling(), low_gain=p.low_gain)
-        legs = list(self.actor.legs.parameters())
-        stance = [t for n, t in self.actor.named_parameters() if not n.startswith("legs.")]
-        groups = [{"params": legs, "lr": a.actor_lr}, {"params": stance, "lr": a.stance_lr}]
-        self.actor_opt = torch.optim.Adam(groups, betas=a.adam_betas)
+        self.actor_opt = torch.optim.Adam(actor_param_groups(self.actor, a), betas=a.adam_betas)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=a.critic_lr, betas=a.adam_betas)
         self.correction = None
         self.updates = 0  # gradient steps of the actor
@@ -123,8 +125,7 @@ class PPOLearner:
                 logz = np.log(np.maximum(np.exp(logits - top).sum(-1), 1e-300)) + top[:, 0]
                 gumbel = -np.log(-np.log(self.rng.random(logits.shape)))
                 choice = np.where(some, np.argmax(logits + gumbel, -1), -1)
-                picked = logits[np.arange(len(o)), np.maximum(choice, 0)]
-                logp = np.where(some, np.where(some, picked, 0.0) - logz, 0.0)
+                logp = np.where(some, logits[np.arange(len(o)), np.maximum(choice, 0)] - logz, 0.0)
                 value = self.critic(torch.from_numpy(o)).numpy()
                 self._pending = _Step(o.copy(), props.phase, props.cells, props.combos, props.features,
                                       props.offered, allowed, choice, logp, value)  # fmt: skip
@@ -268,13 +269,7 @@ class PPOLearner:
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore :meth:`state_dict` output; other networks are refused by name."""
-        mine = set(self.state_dict()["networks"])
-        theirs = set(state["networks"])
-        if mine != theirs:
-            raise ValueError(
-                f"learner state networks differ: missing {sorted(mine - theirs)}, "
-                f"unexpected {sorted(theirs - mine)}"
-            )
+        require_networks(self.state_dict()["networks"], state["networks"])
         nets = state["networks"]
         self.actor.load_state_dict({k[6:]: v for k, v in nets.items() if k.startswith("actor.")})
         self.critic.load_state_dict({k[7:]: v for k, v in nets.items() if k.startswith("critic.")})
