@@ -135,7 +135,8 @@ class NavCore:
         self.draws: list[PhysicsDraw | None] = [None] * n  # each world's drawn physics (randomized)
         self.perception = perception_config(perception)
         self.pose_error = np.zeros((n, 3))  # the pose estimate's error (x, y [m], yaw [rad]) when noisy
-        self.perception_seeds: list[tuple[int, ...]] = [(i,) for i in range(n)]  # each episode's seed
+        # each world's episode seed (its generator's): its drawn physics and perception noise
+        self.episode_seeds: list[tuple[int, ...]] = [(i,) for i in range(n)]
         self.controller = make_leg_controller(leg_controller, self.robot)
         self.reward = _check_reward(reward)
         self.record_ticks = record_ticks
@@ -163,10 +164,10 @@ class NavCore:
         for i, m, rng in zip(idx, maps, rngs, strict=True):
             self.maps[i], self.rngs[i] = m, rng
             self.queues[i] = [(t.x, t.y) for t in m.targets]
+            self.episode_seeds[i] = episode_seed(rng)
             if self.physics is not None and self.randomize is not None:
-                self.draws[i] = draw_physics(episode_seed(rng), self.randomize, self.physics.cfg)
+                self.draws[i] = draw_physics(self.episode_seeds[i], self.randomize, self.physics.cfg)
                 self.physics.set_draw(i, self.draws[i])
-            self.perception_seeds[i] = episode_seed(rng)
         starts = np.array([[m.start.x, m.start.y, m.start.yaw] for m in maps])
         obstacles = self.state.obstacles.set_worlds(idx, maps)
         fresh = world.reset_state(self.robot, starts, obstacles.take(idx), self.config.world)
@@ -226,7 +227,7 @@ class NavCore:
             err = self.pose_error[idx]
             xy, yaw = xy + err[:, :2], yaw + err[:, 2]
             rotation = np.matmul(_yaw_rotation(err[:, 2]), rotation)
-            seeds = [self.perception_seeds[i] for i in idx]
+            seeds = [self.episode_seeds[i] for i in idx]
             hm = perceive(self.perception, s.obstacles, xy, yaw, self.steps[idx], seeds)
         rel = np.concatenate([target - xy, -s.position[:, 2:]], -1)
         goal = np.matmul(rel[:, None], rotation)[:, 0, :2]  # R^T rel
@@ -264,7 +265,7 @@ class NavCore:
             self._next_target(i)
         self.steps += 1
         if self.perception is not None:
-            self.pose_error = drift(self.perception, self.pose_error, self.steps, self.perception_seeds)
+            self.pose_error = drift(self.perception, self.pose_error, self.steps, self.episode_seeds)
         terminated = clash
         truncated = ~clash & (self.steps >= self.config.max_steps)
         out = {

@@ -69,7 +69,7 @@ from hexsandbox.evaluation.episodes import SHUFFLE_RADIUS, SHUFFLE_STEPS, Episod
 from hexsandbox.evaluation.physics_metrics import PHYSICS_KEYS, physics_metrics
 from hexsandbox.evaluation.suite import held_out_maps, suite_maps
 from hexsandbox.evaluation.topview import EpisodeRecord, plot_topview
-from hexsandbox.physics.randomize import PhysicsRandomization, draw_physics
+from hexsandbox.physics.randomize import PhysicsRandomization, episode_draws
 from hexsandbox.world.perception import PERCEPTIONS, PerceptionConfig
 from hexsandbox.world.step import CLASH_EVENTS
 from hexsandbox.world.track import LegController
@@ -332,8 +332,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--policy",
         default="shipped",
-        help="'shipped' (policies/hlc.pt), 'start' (its cloned start, policies/hlc-start.pt), 'paper' (the "
-        "paper's DDPG, policies/hlc-paper.pt), 'greedy', 'planner', 'planner-step', 'planner-local', "
+        help="'shipped' (policies/hlc.pt), 'start' (its start, policies/hlc-start.pt, where one is "
+        "shipped), 'paper' (the paper's DDPG, policies/hlc-paper.pt), 'greedy', 'planner', 'planner-step', "
+        "'planner-local', "
         "'planner-step-local' (the planners seeing only the height map's square), 'rules' (the cell "
         "network's mask and joint reading with every score 0: no network) or a checkpoint path",
     )
@@ -548,7 +549,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         # Each episode's drawn physics: the draw is a function of the episode's seed alone.
         n = len(results[names[0]].episodes) if args.randomize else 0
-        draws = {"physics_draws": [draw_physics((args.seed, k)).as_dict() for k in range(n)]} if n else {}
+        draws = {"physics_draws": episode_draws(args.seed, n)} if n else {}
         if args.compare:
             print(json.dumps({k: {**r.metrics(by_family=True), **draws} for k, r in results.items()}))
         else:

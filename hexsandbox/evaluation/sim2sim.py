@@ -34,7 +34,7 @@ from hexsandbox.core.robot import load_robot
 from hexsandbox.evaluation.episodes import EpisodeSummary
 from hexsandbox.evaluation.evaluate import EvalResult, evaluate
 from hexsandbox.evaluation.suite import suite_maps
-from hexsandbox.physics.randomize import draw_physics
+from hexsandbox.physics.randomize import episode_draws
 
 PAPER_LLC_ERROR = 0.0403  # the paper's mean LLC error in V-REP [m]
 DEFAULT_POLICIES = "shipped,planner,greedy"
@@ -161,7 +161,7 @@ def run(args: argparse.Namespace) -> int:
         rows[name] = compare(runs["kinematic"][0], runs["physics"][0], {w: r[1] for w, r in runs.items()})
         if args.randomize:  # each episode's drawn physics, a function of its seed alone
             n = len(runs["physics"][0].episodes)
-            rows[name]["physics_draws"] = [draw_physics((args.seed, k)).as_dict() for k in range(n)]
+            rows[name]["physics_draws"] = episode_draws(args.seed, n)
         print(f"sim2sim: {name} done", file=sys.stderr)
     if args.json:
         print(json.dumps(rows, indent=1))

@@ -20,6 +20,7 @@ import numpy as np
 
 from hexsandbox.core.robot import LEG_NAMES
 from hexsandbox.physics.config import PhysicsConfig
+from hexsandbox.physics.mjcf import BODY_NAME
 
 STREAM = 0x5EED35  # appended to an episode's seed: the draw's own random stream
 Range = tuple[float, float]
@@ -112,6 +113,13 @@ def draw_physics(
     return PhysicsDraw(key, config, body, legs, stiffness, damping, latency)
 
 
+def episode_draws(seed: int, episodes: int) -> list[dict[str, Any]]:
+    """What ``hexsandbox eval`` and ``hexsandbox sim2sim`` with ``--randomize`` report: episode
+    ``k``'s draw (the default ranges round the default config, from ``(seed, k)``, the seed its
+    targets come from), as :meth:`PhysicsDraw.as_dict`, for ``k < episodes``."""
+    return [draw_physics((seed, k)).as_dict() for k in range(episodes)]
+
+
 def episode_seed(rng: np.random.Generator) -> tuple[int, ...]:
     """The seed an episode's generator was made from (``default_rng([seed, k])`` gives ``(seed, k)``),
     read without drawing from it, so the episode's targets stay as they are."""
@@ -125,7 +133,7 @@ def scale_model(mujoco: Any, model: Any, data: Any, draw: PhysicsDraw) -> None:
     MuJoCo's derived constants (subtree masses, inverse weights) are recomputed."""
     body_names = [model.body(b).name for b in range(model.nbody)]
     scale = np.ones(model.nbody)
-    scale[model.body("body").id] = draw.body_mass_scale
+    scale[model.body(BODY_NAME).id] = draw.body_mass_scale
     for leg, name in enumerate(LEG_NAMES):
         scale[[b for b, n in enumerate(body_names) if n.startswith(f"{name}_")]] = draw.leg_mass_scale[leg]
     model.body_mass[:] *= scale
