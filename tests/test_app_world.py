@@ -32,7 +32,8 @@ def test_switch_to_physics_and_back(app) -> None:
     state = client.get("/api/state").json()
     assert state["world"] == "kinematic"
     assert state["physics_slip"] is None and state["physics_tracking"] is None
-    assert client.get("/api/world").json() == {"current": "kinematic", "available": ["kinematic", "physics"],
+    available = ["kinematic", "physics", "physics-randomized"]
+    assert client.get("/api/world").json() == {"current": "kinematic", "available": available,
                                                "physics_missing": None}  # fmt: skip
     policy, the_map = state["policy"], client.get("/api/map").json()
 
@@ -108,8 +109,8 @@ def test_the_world_menu_without_physics_says_so_and_is_kinematic(tmp_path: Path,
         snap = sb.snapshot()
         later = dataclasses.replace(snap, time=snap.time + panel_module.WORLD_CHECK_S)
         panel.update(later, refresh=True)
-        assert menu.options == ("kinematic", "physics") and not menu.disabled and menu.hint != why
-        assert sb.worlds()["available"] == ["kinematic", "physics"]
+        assert menu.options == ("kinematic", "physics", "physics-randomized") and not menu.disabled
+        assert menu.hint != why and sb.worlds()["available"] == ["kinematic", "physics", "physics-randomized"]
         panel.update(dataclasses.replace(later, world="physics"), refresh=True)
         assert menu.value == "physics"
     finally:
@@ -133,7 +134,7 @@ def test_page_world_menu_plays_physics_and_shows_slip(tmp_path: Path) -> None:
             frame = view.frame
             assert frame.get_by_text("stance-foot slip").count() == 0  # kinematic: no physics measures
             frame.get_by_label("World", exact=True).click(timeout=60_000)
-            frame.get_by_role("option", name="physics").click(timeout=60_000)
+            frame.get_by_role("option", name="physics", exact=True).click(timeout=60_000)
             wait_until(lambda: sb.snapshot().world == "physics", 30, "the world switch")
             frame.get_by_text("stance-foot slip").first.wait_for(timeout=60_000)
             frame.get_by_text("restarts from the map's start").first.wait_for(timeout=30_000)  # the notice

@@ -44,12 +44,13 @@ from hexsandbox.app.guard import CSRF_HEADER, TOKEN_COOKIE, Access, AccessMiddle
 from hexsandbox.app.loop import SPEEDS, Busy, EditError, SaveError
 from hexsandbox.app.runs import CONFIGS, MAX_MINUTES, REWARDS, RunConflict, RunError, RunInfo, RunRequest
 from hexsandbox.app.sandbox import RUN_PREFIX, PolicyError, Sandbox
+from hexsandbox.app.sim2real import WORLD_CHOICES
 from hexsandbox.app.store import StoreError
 from hexsandbox.app.tuning import fine_tune_request
 from hexsandbox.core.maps import NUMBERS, MapError, map_schema
 from hexsandbox.core.paths import STATIC_DIR
-from hexsandbox.env.nav import WORLDS
 from hexsandbox.learning.config import CONTINUING
+from hexsandbox.world.perception import PERCEPTIONS
 
 DOCS_ASSETS = FilePath(fastapi_offline.__file__).parent / "static"  # Swagger UI from a wheel
 SSE_POLL_S = 0.25  # how often the metrics stream looks for new lines [s]
@@ -123,9 +124,18 @@ class PolicyIn(_Strict):
 
 
 class WorldIn(_Strict):
-    world: Literal[WORLDS] = Field(  # type: ignore[valid-type]
-        description="kinematic (the toy world) or physics (MuJoCo, the [physics] extra); a switch keeps the "
-        "map and the policy and restarts the episode from the map's start")
+    world: Literal[WORLD_CHOICES] = Field(  # type: ignore[valid-type]
+        description="kinematic (the toy world), physics (MuJoCo, the [physics] extra) or physics-randomized "
+        "(MuJoCo with masses, friction, servo gains, force limit, latency and contact softness drawn per "
+        "episode); a switch keeps the map, the policy and the perception and restarts the episode from "
+        "the map's start")
+
+
+class PerceptionIn(_Strict):
+    perception: Literal[PERCEPTIONS] = Field(  # type: ignore[valid-type]
+        description="exact (the true height map and target) or noisy (a body camera's view placed by a "
+        "drifting pose estimate: depth noise, unseen cells); a switch keeps the map, the policy and the "
+        "world and restarts the episode from the map's start")
 
 
 class PlaybackActionIn(_Strict):
@@ -388,7 +398,8 @@ def _object_routes(sandbox: Sandbox) -> APIRouter:
 
 
 def _control_routes(sandbox: Sandbox) -> APIRouter:
-    """The world's state, its playback, the policy in control and the world (kinematic or physics)."""
+    """The world's state, its playback, the policy in control, the world (kinematic, physics or
+    randomized physics) and the robot's perception (exact or noisy)."""
     router = APIRouter()
 
     @router.get("/api/state", summary="counters, pose, playback and objects at the latest frame")
@@ -427,6 +438,17 @@ def _control_routes(sandbox: Sandbox) -> APIRouter:
         except EditError as e:  # physics without MuJoCo installed
             raise _refused(e) from None
         return {"current": sandbox.loop.world}
+
+    @router.get("/api/perception", summary="the robot's perception, those it can have, and the noisy "
+                "one's parameters")  # fmt: skip
+    def get_perception() -> dict[str, Any]:
+        return sandbox.perceptions()
+
+    @router.put("/api/perception", summary="let the robot see exactly or as a camera and SLAM would, from "
+                "the map's start")  # fmt: skip
+    def set_perception(body: PerceptionIn) -> dict[str, str]:
+        sandbox.set_perception(body.perception)
+        return {"current": sandbox.loop.perception}
 
     return router
 

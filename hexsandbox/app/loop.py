@@ -45,6 +45,7 @@ import numpy as np
 from hexsandbox.app.editing import EditError, MapEditing
 from hexsandbox.app.playback import SPEEDS, Playback
 from hexsandbox.app.records import Counters, MapItem, Snapshot, StepRecord
+from hexsandbox.app.sim2real import belief_of, perception_choice, physics_draw, world_choice
 from hexsandbox.controllers.base import Policy
 from hexsandbox.core.maps import AREA, Map
 from hexsandbox.core.obs import OBS_SLICES
@@ -225,18 +226,25 @@ class WorldLoop(MapEditing, Playback):
     def set_policy(self, policy: Policy, name: str) -> None:
         self.policy, self.policy_name = policy, name
 
-    def set_env(self, env: HexapodNavEnv) -> None:
-        """Play ``env`` (another world, ``env.core.world_kind``) from now on: the same map and policy,
-        a new episode from the map's start (the old world's state means nothing in the new one)."""
+    def set_env(self, env: HexapodNavEnv, why: str | None = None) -> None:
+        """Play ``env`` (another world or perception) from now on: the same map and policy, a new
+        episode from the map's start (the old world's state means nothing in the new one); ``why``: the
+        status's reason, by default the world switched to. The snapshot has the new world at once."""
         self.env = env
         self._counters = dataclasses.replace(self._counters, physics_slip=None, physics_tracking=None)
         self._latencies.clear()  # the step times shown are the new world's
-        self._reset_episode(why=f"world switched to {env.core.world_kind}")
+        self._reset_episode(why=why or f"world switched to {self.world}")
+        self._publish()  # a script reading the state after the switch sees the new world's episode
 
     @property
     def world(self) -> str:
-        """The world being played: ``"kinematic"`` or ``"physics"``."""
-        return self.env.core.world_kind
+        """The world being played: one of ``sim2real.WORLD_CHOICES``."""
+        return world_choice(self.env.core)
+
+    @property
+    def perception(self) -> str:
+        """The robot's perception: ``"exact"`` or ``"noisy"``."""
+        return perception_choice(self.env.core)
 
     # --- the world thread -----------------------------------------------------------------
 
@@ -408,6 +416,8 @@ class WorldLoop(MapEditing, Playback):
             footholds=landed,
             reset=False,
             end=(s.position.copy(), s.rotation.copy(), s.feet_body.copy()),
+            belief=belief_of(self.env.core),
+            physics_draw=physics_draw(self.env.core),
         )
         if terminated or truncated:  # the step is shown to its end, then the robot starts over
             why = event if terminated else f"out of steps ({self._counters.episode_steps})"
@@ -428,7 +438,8 @@ class WorldLoop(MapEditing, Playback):
             body_pose=pose[None], feet_body=s.feet_body[:1].copy(), swing=(), duration_s=0.0, hold_s=hold_s,
             counters=self._counters, target=np.asarray(info["target"], dtype=np.float64),
             height_map=obs[OBS_SLICES["height_map"]], obs_pose=pose, footholds=np.zeros((0, 3)), reset=True,
-            end=(s.position.copy(), s.rotation.copy(), s.feet_body.copy()),
+            end=(s.position.copy(), s.rotation.copy(), s.feet_body.copy()), belief=belief_of(self.env.core),
+            physics_draw=physics_draw(self.env.core),
         )  # fmt: skip
 
     def _reset_episode(self, why: str, hold_s: float = START_HOLD_S) -> None:

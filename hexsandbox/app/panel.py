@@ -1,5 +1,8 @@
 """The panel's status line, Playback and Map folders, and the notices everyone watching gets.
 
+The Playback folder also holds the World and Perception menus and, while either is not nominal, what
+they drew: the episode's physics parameters and the pose estimate's drift (``sim2real_text``).
+
 Notices go to every page because what they report does not depend on who caused it: a clash
 (naming the obstacle by the id the panel and the API use), a policy switch and a map load, whether
 they came from this page, another one or a script on the API.
@@ -15,7 +18,9 @@ import viser
 from hexsandbox.app.feedback import notify, notify_all, safe_call
 from hexsandbox.app.loop import SPEEDS, Snapshot
 from hexsandbox.app.sandbox import Sandbox
+from hexsandbox.app.sim2real import WORLD_CHOICES
 from hexsandbox.core.maps import builtin_map, builtin_map_names
+from hexsandbox.world.perception import PERCEPTIONS
 
 TRAIL_FOOTHOLDS = 300  # footholds drawn by default (the trail: a third as many body positions)
 WORLD_CHECK_S = 1.0  # how often the World menu asks whether MuJoCo imports now (an extra installed live) [s]
@@ -25,11 +30,51 @@ def _world_menu(missing: str | None) -> dict[str, Any]:
     """The World menu's options, ``disabled`` and hint when physics cannot be played (``missing``:
     why) or can (None): then the menu says so and stays on kinematic."""
     return {
-        "options": ("kinematic", "physics" if missing is None else "physics (not installed)"),
+        "options": WORLD_CHOICES if missing is None else ("kinematic", "physics (not installed)"),
         "disabled": missing is not None,
-        "hint": missing or "kinematic: the toy world; physics: MuJoCo, at whatever rate it reaches. "
-        "A switch keeps the map and the policy and restarts from the map's start",
+        "hint": missing or "kinematic: the toy world; physics: MuJoCo, at whatever rate it reaches; "
+        "physics-randomized: MuJoCo with each episode's masses, friction, servo gains, force limit, latency "
+        "and ground softness drawn (shown below). A switch keeps the map, the policy and the perception and "
+        "restarts from the map's start",
     }
+
+
+PERCEPTION_HINT = ("exact: the policy sees the true height map; noisy: as a body camera placed by a drifting "
+                   "pose estimate sees it (depth noise, unseen cells, SLAM drift set back every few steps). "
+                   "A switch restarts from the map's start")  # fmt: skip
+HEIGHT_VIEWS = ("belief", "truth", "both")  # the height map drawn: the policy's, the true one, or both
+HEIGHT_VIEW_HINT = ("belief: the height map the policy sees, unseen cells in magenta; truth: the terrain "
+                    "round the true pose; both: the belief's small dots on the truth's large ones (they "
+                    "differ only with noisy perception)")  # fmt: skip
+
+
+def sim2real_text(snap: Snapshot) -> str:
+    """The drawn physics of the episode on screen and the perception's noise state, as markdown; empty
+    in the nominal world with exact perception."""
+    parts = []
+    d = snap.physics_draw
+    if d is not None:
+        legs = d["leg_mass_scale"]
+        parts.append(
+            f"**Drawn physics** (episode {snap.counters.episode}) body mass ×{d['body_mass_scale']:.2f} · "
+            f"leg masses ×{min(legs):.2f}–{max(legs):.2f} · friction {d['friction']:.2f} · servo stiffness "
+            f"×{d['stiffness_scale']:.2f} (kp {d['kp']:.2g} N/m) · damping ×{d['damping_scale']:.2f} · force "
+            f"limit {d['force_limit_n'] / 1e3:.1f} kN · latency {d['latency_s'] * 1e3:.0f} ms · contact time "
+            f"constant {d['contact_timeconst_s'] * 1e3:.1f} ms"
+        )
+    b = snap.belief
+    if b is not None:
+        n = b.as_dict()
+        x, y, _ = n["pose_error"]
+        parts.append(
+            f"**Perception** noisy: pose error {x * 1e3:+.0f}, {y * 1e3:+.0f} mm, {n['yaw_error_deg']:+.2f}° "
+            f"(drift {n['drift_m'] * 1e3:.0f} mm over {n['steps_since_correction']} of "
+            f"{n['correction_steps']} steps to a correction) · {n['unknown_cells']} of {n['cells']} cells "
+            "unseen"
+        )
+    elif snap.perception == "noisy":
+        parts.append("**Perception** noisy")
+    return "\n\n".join(parts)
 
 
 def _mm(value: float | None) -> str:
@@ -43,7 +88,7 @@ def status_text(snap: Snapshot, perf: dict[str, float]) -> str:
     last = "—" if c.last_event is None else f"**{c.last_event}** at step {c.last_event_step}"
     if c.last_detail:
         last += f": {c.last_detail}"
-    if snap.world == "physics":  # what only MuJoCo measures, of the step on screen
+    if snap.world != "kinematic":  # what only MuJoCo measures, of the step on screen
         measures = f"**Physics** stance-foot slip {_mm(c.physics_slip)} · " \
                    f"LLC tracking {_mm(c.physics_tracking)}"  # fmt: skip
     else:
@@ -51,7 +96,7 @@ def status_text(snap: Snapshot, perf: dict[str, float]) -> str:
     return (
         f"**Step** {c.step} · episode {c.episode} ({c.episode_steps} steps) · "
         f"{'playing' if snap.playing else 'paused'} ×{snap.speed:g} · policy `{snap.policy}` · "
-        f"world `{snap.world}`\n\n"
+        f"world `{snap.world}` · perception `{snap.perception}`\n\n"
         f"**Targets** {c.targets_reached} this episode, {c.targets_total} in all · **Clashes** {clashes}\n\n"
         f"{measures} · step {perf['step_mean_ms']:.0f} ms · scene updates {perf['fps']:.0f}/s (server)\n\n"
         f"**Last event** {last}\n\n"
@@ -69,6 +114,8 @@ class ControlPanel:
         self._episode = snap.counters.episode
         self._policy = snap.policy
         self._world = snap.world
+        self._perception = snap.perception
+        self._sim2real_text = ""
         self._map_loads = snap.map_loads
         self._speed = snap.speed
 
@@ -94,7 +141,12 @@ class ControlPanel:
                                            disabled=menu["disabled"], hint=menu["hint"])  # fmt: skip
         self._worlds_checked = 0.0
         self.world_menu.on_update(self._world_changed)
+        self.perception_menu = gui.add_dropdown("Perception", PERCEPTIONS, hint=PERCEPTION_HINT,
+                                                initial_value=self.sb.loop.perception)  # fmt: skip
+        self.perception_menu.on_update(self._perception_changed)
+        self.sim2real = gui.add_markdown("", visible=False)  # the drawn physics, the perception's drift
         self.show_heights = gui.add_checkbox("Show height map", False)
+        self.height_view = gui.add_dropdown("Height map shows", HEIGHT_VIEWS, hint=HEIGHT_VIEW_HINT)
         self.show_trail = gui.add_checkbox("Show trail and footholds", True)
         self.trail_footholds = gui.add_slider("Trail [footholds]", min=30, max=3000, step=30,
                                               initial_value=TRAIL_FOOTHOLDS)  # fmt: skip
@@ -138,9 +190,15 @@ class ControlPanel:
             self._show_worlds()  # before the value: the menu must offer the world being played
         if snap.world != self._world:
             self._world = self.world_menu.value = snap.world
-            what = "MuJoCo, at whatever rate it reaches" if snap.world == "physics" else "the toy world"
+            what = {"kinematic": "the toy world", "physics": "MuJoCo, at whatever rate it reaches"}.get(
+                snap.world, "MuJoCo with each episode's physics drawn")
             notify_all(self.server, "World", f"{snap.world} ({what}): the same map and policy; the episode "
                        "restarts from the map's start", seconds=5.0)  # fmt: skip
+        if snap.perception != self._perception:
+            self._perception = self.perception_menu.value = snap.perception
+            what = "the true height map" if snap.perception == "exact" else "a camera's view, placed by SLAM"
+            notify_all(self.server, "Perception", f"{snap.perception} ({what}): the episode restarts from "
+                       "the map's start", seconds=5.0)  # fmt: skip
         if snap.map_loads != self._map_loads:
             self._map_loads = snap.map_loads
             m = snap.map
@@ -151,6 +209,10 @@ class ControlPanel:
             if text != self._status_text:
                 self._status_text = text
                 self.status.content = text
+            extra = sim2real_text(snap)
+            if extra != self._sim2real_text:
+                self._sim2real_text = extra
+                self.sim2real.content, self.sim2real.visible = extra, bool(extra)
 
     # --- callbacks (viser's thread pool) ---------------------------------------------------------
 
@@ -173,6 +235,10 @@ class ControlPanel:
             safe_call(event.client, self.sb.set_world, self.world_menu.value)
             if self.sb.loop.world != self.world_menu.value:  # refused: the menu shows the world played
                 self.world_menu.value = self.sb.loop.world
+
+    def _perception_changed(self, event: viser.GuiEvent) -> None:
+        if event.client is not None and self.perception_menu.value != self.sb.loop.perception:
+            safe_call(event.client, self.sb.set_perception, self.perception_menu.value)
 
     def _map_choices(self) -> tuple[str, ...]:
         return tuple(self.sb.store.list_maps()) + tuple(f"shipped:{n}" for n in builtin_map_names())

@@ -21,6 +21,7 @@ import numpy as np
 
 from hexsandbox.app.editing import EditError
 from hexsandbox.app.records import Snapshot, StepRecord, interpolate
+from hexsandbox.app.sim2real import perception_choice, world_choice
 
 SPEEDS = (0.1, 10.0)  # allowed playback speed range, times real time
 
@@ -147,5 +148,8 @@ class Playback:
                 playing=self.playing,
                 speed=self.speed,
                 policy=self.policy_name,
-                world=self.env.core.world_kind,
+                world=world_choice(self.env.core),
+                perception=perception_choice(self.env.core),
+                belief=rec.belief,
+                physics_draw=rec.physics_draw,
             )

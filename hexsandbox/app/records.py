@@ -9,9 +9,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
+from hexsandbox.app.sim2real import Belief
 from hexsandbox.core.maps import Cylinder, Map, Target, Wall
 from hexsandbox.world.step import CLASH_EVENTS
 
@@ -56,6 +58,8 @@ class StepRecord:
     footholds: np.ndarray  # (3, 3) x, y [m], leg index of the feet this step put down; (0, 3) if none
     reset: bool  # a new episode starts here: the trail starts over
     end: tuple[np.ndarray, np.ndarray, np.ndarray]  # (1, 3), (1, 3, 3), (1, 6, 3) robot after the step
+    belief: Belief | None = None  # noisy perception: the truth beside the height map, the drift
+    physics_draw: dict[str, Any] | None = None  # randomized physics: the episode's draw (PhysicsDraw.as_dict)
 
 
 @dataclass(frozen=True)
@@ -81,7 +85,10 @@ class Snapshot:
     playing: bool
     speed: float
     policy: str  # menu name of the policy in control
-    world: str = "kinematic"  # the world being played: "kinematic" or "physics" (hexsandbox.env.nav.WORLDS)
+    world: str = "kinematic"  # the world being played: one of hexsandbox.app.sim2real.WORLD_CHOICES
+    perception: str = "exact"  # the robot's perception: "exact" or "noisy"
+    belief: Belief | None = None  # noisy perception, of the height map shown: the truth and the drift
+    physics_draw: dict[str, Any] | None = None  # randomized physics: the episode's draw on screen
 
 
 def interpolate(rec: StepRecord, t: float) -> tuple[np.ndarray, np.ndarray]:

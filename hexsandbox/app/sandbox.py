@@ -1,4 +1,5 @@
-"""The sandbox's headless core: data dir, world loop, policy menu and training runs in one object.
+"""The sandbox's headless core: data dir, world loop, policy, world and perception menus and training
+runs in one object.
 
 Both faces of the app -- the HTTP API (``api.py``) and the viser scene (``scene.py``) -- call the
 methods here, so an edit made in the page and one made with ``curl`` go through the same
@@ -10,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import threading
 import warnings
 from collections.abc import Callable
 from pathlib import Path
@@ -20,6 +22,7 @@ import numpy as np
 from hexsandbox.app.editing import check_map
 from hexsandbox.app.loop import EditError, MapItem, Snapshot, WorldLoop
 from hexsandbox.app.runs import RunInfo, RunManager, RunRequest, train_command
+from hexsandbox.app.sim2real import WORLD_CHOICES, env_world, noisy_config
 from hexsandbox.app.store import DataStore
 from hexsandbox.controllers.base import Policy
 from hexsandbox.controllers.llc import DEFAULT_WEIGHTS
@@ -27,8 +30,8 @@ from hexsandbox.controllers.policies import BASELINES, SHIPPED, load_policy
 from hexsandbox.core.maps import OBSTACLE_KINDS, Map, MapError, Target, builtin_map, load_map, save_map
 from hexsandbox.core.paths import POLICY_DIR
 from hexsandbox.env import EnvConfig, HexapodNavEnv
-from hexsandbox.env.nav import WORLDS
 from hexsandbox.physics import require_mujoco
+from hexsandbox.world.perception import PERCEPTIONS
 
 SANDBOX_MAX_STEPS = 1000  # HLC steps before an episode is cut and the robot starts over
 AHEAD = {"cylinder": 2.0, "wall": 2.0, "target": 3.5}  # placement ahead of the body when no x, y [m]
@@ -102,6 +105,7 @@ class Sandbox:
         fps: float | None = None,
     ) -> None:
         self.store = DataStore(data_dir)
+        self._switching = threading.Lock()  # one world or perception switch at a time
         self.warnings: list[str] = []  # said once at start-up (printed by ``serve``)
         self._legs = self._leg_controller(leg_controller)
         self._first_env: HexapodNavEnv | None = self._make_env("kinematic")
@@ -120,9 +124,12 @@ class Sandbox:
         """The env the world loop plays (a new one after every world switch)."""
         return self._first_env if self._first_env is not None else self.loop.env
 
-    def _make_env(self, world: str) -> HexapodNavEnv:
+    def _make_env(self, world: str, perception: str = "exact") -> HexapodNavEnv:
+        """An env of the world choice ``world`` (``WORLD_CHOICES``) seeing through ``perception``."""
+        kind, randomize = env_world(world)
         return HexapodNavEnv(leg_controller=self._legs, record_ticks=True,
-                             config=EnvConfig(max_steps=SANDBOX_MAX_STEPS), world=world)  # fmt: skip
+                             config=EnvConfig(max_steps=SANDBOX_MAX_STEPS), world=kind, randomize=randomize,
+                             perception=perception)  # fmt: skip
 
     def start(self) -> None:
         self.loop.start()
@@ -188,6 +195,9 @@ class Sandbox:
             "speed": s.speed,
             "policy": s.policy,
             "world": self.loop.world,  # live, as "playing": a script reads it right after a switch
+            "perception": self.loop.perception,  # live, as "world"
+            "physics_draw": s.physics_draw,  # the episode on screen's drawn physics (randomized), or None
+            "perception_noise": None if s.belief is None else s.belief.as_dict(),  # noisy perception's drift
             "map_version": s.map_version,
             "objects": self.objects(s),
             "performance": self.loop.latency_stats(),
@@ -287,23 +297,42 @@ class Sandbox:
     # --- worlds -------------------------------------------------------------------------------
 
     def worlds(self) -> dict[str, Any]:
-        """The world being played, the worlds it can play now, and why physics cannot be played (or
-        None); asked afresh each time, so that an extra installed while the server runs shows."""
+        """The world being played, the worlds it can play now (``WORLD_CHOICES``: the physics ones only
+        with MuJoCo), and why physics cannot be played (or None); asked afresh each time, so that an
+        extra installed while the server runs shows."""
         missing = physics_missing()
-        available = [w for w in WORLDS if w != "physics" or missing is None]
+        available = [w for w in WORLD_CHOICES if w == "kinematic" or missing is None]
         return {"current": self.loop.world, "available": available, "physics_missing": missing}
 
     def set_world(self, name: str) -> None:
-        """Play the same map with the same policy in the world ``name`` (``WORLDS``), from the map's
-        start; :class:`EditError` names the field when the world is unknown or cannot be played."""
-        if name not in WORLDS:
-            raise EditError(f"world: unknown world {name!r}, expected one of {list(WORLDS)}")
-        if name == "physics" and (why := physics_missing()) is not None:
+        """Play the same map with the same policy and perception in the world ``name``
+        (``WORLD_CHOICES``), from the map's start; :class:`EditError` names the field when the world is
+        unknown or cannot be played."""
+        if name not in WORLD_CHOICES:
+            raise EditError(f"world: unknown world {name!r}, expected one of {list(WORLD_CHOICES)}")
+        if name != "kinematic" and (why := physics_missing()) is not None:
             raise EditError(f"world: {why}; the world stays {self.loop.world}")
-        if name == self.loop.world:
-            return
-        env = self._make_env(name)  # the leg controller's weights load here, not on the loop thread
-        self.loop.call(lambda: self.loop.set_env(env))
+        with self._switching:  # a perception switch meanwhile must not build on the old world
+            if name == self.loop.world:
+                return
+            env = self._make_env(name, self.loop.perception)  # the LLC's weights load here, not in the loop
+            self.loop.call(lambda: self.loop.set_env(env))
+
+    def perceptions(self) -> dict[str, Any]:
+        """The perception the robot has, those it can have, and the noisy one's parameters."""
+        return {"current": self.loop.perception, "available": list(PERCEPTIONS), "noisy": noisy_config()}
+
+    def set_perception(self, name: str) -> None:
+        """Let the robot see through ``name`` (``PERCEPTIONS``): the same map, policy and world, from the
+        map's start (the pose estimate starts at the truth); :class:`EditError` names the field when the
+        name is unknown. The noisy perception costs only while chosen."""
+        if name not in PERCEPTIONS:
+            raise EditError(f"perception: unknown perception {name!r}, expected one of {list(PERCEPTIONS)}")
+        with self._switching:
+            if name == self.loop.perception:
+                return
+            env = self._make_env(self.loop.world, name)
+            self.loop.call(lambda: self.loop.set_env(env, why=f"perception switched to {name}"))
 
     # --- runs -------------------------------------------------------------------------------
 

@@ -11,7 +11,9 @@ Drawn: the ground grid; the robot (hexagonal body plate, the eighteen actuators 
 knee, u2 to s2, u3 to s3 --, the six lower legs knee to foot, the feet) in batched meshes updated in
 place every frame; the current target; the body's trail and the last footholds coloured by leg
 (paper Fig. 4), as many as the panel's *Trail* slider keeps; on demand the height map the policy
-sees (the observation's cells, placed with the pose it was taken at).
+sees (the observation's cells, placed with the pose it was taken at), the true terrain beside it, or
+both: with noisy perception the two differ by the pose estimate's drift, the depth noise and the
+cells the camera did not see.
 """
 
 from __future__ import annotations
@@ -41,6 +43,9 @@ SHANK_RADIUS = 0.025  # drawn radius of the lower leg [m]
 FOOT_RADIUS = 0.04  # [m]
 BODY_THICKNESS = 0.08  # [m]
 STATUS_PERIOD_S = 0.25  # status text and curves refresh period [s]
+GROUND_COLOR = (120, 180, 255)  # a height-map cell of bare ground
+UNKNOWN_COLOR = (220, 40, 220)  # a cell the robot's camera did not see (noisy perception)
+TRUTH_SHADE = 0.6  # the true height map's colours, darker than the belief's
 
 
 def _unit_cylinder() -> trimesh.Trimesh:
@@ -89,7 +94,7 @@ class WorldDrawing:
         self.server = server
         self.robot = load_robot()
         self._trail_key: tuple[int, bool, int] = (-1, False, 0)
-        self._height_map_id = 0
+        self._height_map_key: tuple[int, str | None] = (0, None)
         sc = server.scene
         sc.add_grid("/ground", width=60.0, height=60.0, cell_size=0.5, section_size=5.0, plane="xy")
         verts, faces = _hexagon_plate(self.robot.hips[:, :2], BODY_THICKNESS)
@@ -114,11 +119,14 @@ class WorldDrawing:
         self.trail = sc.add_point_cloud("/trail", colors=(60, 60, 60), point_size=0.05, **cloud)  # type: ignore[arg-type]
         self.contacts = sc.add_point_cloud("/contacts", colors=(0, 0, 0), point_size=0.07, **cloud)  # type: ignore[arg-type]
         self.heights = sc.add_point_cloud("/height_map", colors=(0, 0, 0), point_size=0.04, **cloud)  # type: ignore[arg-type]
+        # The truth's dots are larger, under the belief's: where both agree one dot shows, a ring elsewhere.
+        self.true_heights = sc.add_point_cloud("/height_map_true", colors=(0, 0, 0), point_size=0.07, **cloud)  # type: ignore[arg-type]
         self.current_target = sc.add_icosphere(
             "/current_target", radius=0.18, color=(30, 200, 90), position=(0.0, 0.0, 0.18)
         )
 
-    def update(self, snap: Snapshot, show_trail: bool, footholds: int, show_heights: bool) -> None:
+    def update(self, snap: Snapshot, show_trail: bool, footholds: int, heights: str | None) -> None:
+        """Draw ``snap``; ``heights``: which height maps (``panel.HEIGHT_VIEWS``), None for none."""
         pose = snap.body_pose
         pts = self.robot_points(snap)
         a = np.concatenate([pts["u1"], pts["u2"], pts["u3"]])
@@ -135,7 +143,7 @@ class WorldDrawing:
         if key != self._trail_key:
             self._trail_key = key
             self._draw_marks(snap, show_trail, footholds)
-        self._draw_height_map(snap, show_heights)
+        self._draw_height_maps(snap, heights)
 
     def robot_points(self, snap: Snapshot) -> dict[str, np.ndarray]:
         """Joint points of every leg in the world, each ``(6, 3)`` [m]."""
@@ -157,23 +165,38 @@ class WorldDrawing:
             ).astype(np.float32)
             self.contacts.colors = LEG_COLORS[contacts[:, 2].astype(int)].astype(np.uint8)
 
-    def _draw_height_map(self, snap: Snapshot, show: bool) -> None:
-        if self.heights.visible != show:
-            self.heights.visible = show
-        if not show or id(snap.height_map) == self._height_map_id:
+    def _draw_height_maps(self, snap: Snapshot, view: str | None) -> None:
+        """The belief (the policy's height map, unseen cells marked) and the truth (the terrain round
+        the true pose), each placed with the true pose: what the policy reads at a body-frame cell
+        beside what its foot would find there."""
+        belief, truth = view in ("belief", "both"), view in ("truth", "both")
+        for cloud, show in ((self.heights, belief), (self.true_heights, truth)):
+            if cloud.visible != show:
+                cloud.visible = show
+        key = (id(snap.height_map), view)
+        if view is None or key == self._height_map_key:
             return
-        self._height_map_id = id(snap.height_map)
+        self._height_map_key = key
         x, y, yaw = snap.height_map_pose[[0, 1, 5]]
         cells = np.concatenate([g.reshape(-1, 2) for g in cell_centers()])  # (1744, 2) in BCS, obs order
         c, s = math.cos(yaw), math.sin(yaw)
         wx = x + c * cells[:, 0] - s * cells[:, 1]
         wy = y + s * cells[:, 0] + c * cells[:, 1]
-        h = snap.height_map.astype(np.float64)
-        self.heights.points = np.stack([wx, wy, h + 0.01], -1).astype(np.float32)
-        colors = np.where(
-            h[:, None] <= 0.0, (120, 180, 255), np.where(h[:, None] <= LOW_MAX, LOW_COLOR, TALL_COLOR)
-        )
-        self.heights.colors = colors.astype(np.uint8)
+        if belief:
+            h = snap.height_map.astype(np.float64)
+            self.heights.points = np.stack([wx, wy, h + 0.02], -1).astype(np.float32)
+            unknown = np.zeros(len(h), bool) if snap.belief is None else snap.belief.unknown
+            colors = np.where(unknown[:, None], UNKNOWN_COLOR, _height_colors(h))
+            self.heights.colors = colors.astype(np.uint8)
+        if truth:  # with exact perception the policy's map is the truth
+            h = (snap.height_map if snap.belief is None else snap.belief.true_height_map).astype(np.float64)
+            self.true_heights.points = np.stack([wx, wy, h + 0.005], -1).astype(np.float32)
+            self.true_heights.colors = (_height_colors(h) * TRUTH_SHADE).astype(np.uint8)
+
+
+def _height_colors(h: np.ndarray) -> np.ndarray:
+    """``(C, 3)`` colours of heights ``h`` ``(C,)`` [m]: ground, low obstacle, tall obstacle."""
+    return np.where(h[:, None] <= 0.0, GROUND_COLOR, np.where(h[:, None] <= LOW_MAX, LOW_COLOR, TALL_COLOR))
 
 
 class SceneView:
@@ -211,8 +234,8 @@ class SceneView:
         """One frame (the world loop's frame thread)."""
         p = self.panel
         with self.server.atomic():
-            self.drawing.update(snap, bool(p.show_trail.value), int(p.trail_footholds.value),
-                                bool(p.show_heights.value))  # fmt: skip
+            heights = str(p.height_view.value) if p.show_heights.value else None
+            self.drawing.update(snap, bool(p.show_trail.value), int(p.trail_footholds.value), heights)
             self.objects.update(snap)
         self.camera.update(snap)
         self.frames_pushed += 1

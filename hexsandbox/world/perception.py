@@ -104,14 +104,21 @@ def perceive(
     ``(N, 2)`` [m], ``yaw`` ``(N,)`` [rad]: occluded cells ``unknown_height``, the seen obstacle
     cells noisy (module docstring); the noise of world ``n`` drawn from its seed and step."""
     hm = height_map(obstacles, xy, yaw)
-    fine, coarse = split(hm)
-    seen = np.concatenate(
-        [_visible(cfg, fine, FINE_CELLS, FINE_RES), _visible(cfg, coarse, COARSE_CELLS, COARSE_RES)], axis=1
-    )
+    seen = seen_cells(cfg, hm)
     rngs = [step_seed(s, _NOISE, int(k)) for s, k in zip(seeds, steps, strict=True)]
     noise = np.stack([rng.standard_normal(hm.shape[1]) for rng in rngs])
     noisy = np.where(hm > 0, np.maximum(hm + noise * _depth_sd(cfg), 0.0), 0.0)
     return np.where(seen, noisy, cfg.unknown_height).astype(np.float32)
+
+
+def seen_cells(cfg: PerceptionConfig, hm: np.ndarray) -> np.ndarray:
+    """``(N, 1744)`` bool: the cells of the exact height maps ``hm`` ``(N, 1744)``, taken round the
+    estimated poses, that the camera sees; the others are what :func:`perceive` reads as
+    ``unknown_height`` (public so that a viewer can mark them)."""
+    fine, coarse = split(hm)
+    return np.concatenate(
+        [_visible(cfg, fine, FINE_CELLS, FINE_RES), _visible(cfg, coarse, COARSE_CELLS, COARSE_RES)], axis=1
+    )
 
 
 @lru_cache(maxsize=8)
