@@ -701,7 +701,7 @@ def test_near_the_target_the_robot_steps_round_a_tree_rather_than_in_beside_it(
 
     def clearance(new: np.ndarray) -> float:  # the body target's, from the tree's cells
         centre = (standing.sum(0) + new.sum(0))[None] / 6
-        return float(stance._tall_distance(tall, np.array([0]), centre)[0])
+        return float(stance.tall_distance(tall, np.array([0]), centre)[0])
 
     assert clearance(ahead) < stance.HARD_CLEARANCE < clearance(left)
     chosen, ok = stance.stance_choice(feet, swing, candidates, scores, tall, robot, goal=goal)

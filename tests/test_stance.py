@@ -108,6 +108,16 @@ def test_the_torch_scores_are_the_numpy_ones(actor, observations) -> None:
     assert props.combos.shape == (12, CHOICES + REFUSED, 3) and props.cells.shape == (12, 3, TOP)
 
 
+def test_all_three_legs_in_place_is_never_offered(actor, observations) -> None:
+    """The stance that leaves every swing foot where it stands leaves the observation as it was, so
+    a network that reads only the observation would take it for ever: it is not in the set (the robot
+    steps in place only where the shield refuses everything)."""
+    props = actor.propose(observations)
+    in_place = (props.combos == TOP).all(-1)
+    assert not (in_place & props.offered).any()
+    assert ((props.combos == TOP) & props.offered[..., None]).any()  # one or two legs in place are
+
+
 def test_proposals_are_the_peaks_of_the_scores() -> None:
     """Non-maximum suppression: the best cell, then the best one more than SEPARATION cells away."""
     masked = np.full((1, 3, 187), -1e9, np.float32)

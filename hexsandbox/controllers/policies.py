@@ -37,7 +37,7 @@ from hexsandbox.core.paths import POLICY_DIR
 
 BASELINES = ("greedy", "planner", "planner-step", "planner-local", "planner-step-local", "rules")
 # The shipped learned policies by name, the files of policies/ (those present are offered)
-SHIPPED = {"shipped": "hlc.pt", "start": "hlc-start.pt", "paper": "hlc-paper.pt"}
+SHIPPED = {"shipped": "hlc.pt", "start": "hlc-start.pt", "cells": "hlc-cells.pt", "paper": "hlc-paper.pt"}
 
 
 def load_policy(name: str | Path, correction: bool = True) -> Policy:

@@ -175,7 +175,7 @@ def _preferred(
     """``(P,)``: the ranking of :func:`stance_choice` of the stances that passed (flat indices ``w,
     k``): their candidates' ``total (B, C)`` score, less the body target's (``centre (B, C, 2)``)
     clearance and depth (``margin (B, C)``) terms and, with ``goal``, the approach or the pull."""
-    clearance = _tall_distance(tall, w, centre[w, k])
+    clearance = tall_distance(tall, w, centre[w, k])
     out = (total[w, k] - CLEARANCE_WEIGHT * np.maximum(BODY_CLEARANCE - clearance, 0.0)
            - HARD_CLEARANCE_WEIGHT * np.maximum(HARD_CLEARANCE - clearance, 0.0)
            - DEPTH_WEIGHT * np.maximum(DEEP_MARGIN - margin[w, k], 0.0))  # fmt: skip
@@ -239,7 +239,7 @@ def _check_robot(
                          np.where(checked, passed - CONTACT_WEIGHT * count, -np.inf), passed)  # fmt: skip
 
 
-def _tall_distance(tall: np.ndarray, row: np.ndarray, points: np.ndarray) -> np.ndarray:
+def tall_distance(tall: np.ndarray, row: np.ndarray, points: np.ndarray) -> np.ndarray:
     """``(P,)`` [m]: from each point ``(P, 2)`` (BCS) of observation ``row (P,)`` to the nearest tall
     cell's centre of its fine map (``tall (B, 40, 40)``), read off a Euclidean distance transform at
     the point's cell (``inf`` without tall cells)."""

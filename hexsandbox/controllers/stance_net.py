@@ -17,8 +17,11 @@ network samples from. So:
    foothold rule allows;
 2. of the ``(TOP + 1) ** 3`` combinations, those the shield's stance rules pass get a score: the
    three legs' scores plus a learned term ``combo`` read off the stance (the body's move and turn,
-   the target as seen from the body's end pose, the depth of the stance, the legs' strides:
-   :func:`stance_features`) and of the observation (the per-leg head's last hidden layer);
+   the target as seen from the body's end pose, the depth of the stance, the legs' strides, the
+   body's clearance from the tall obstacles, whether the target is in sight: :func:`stance_features`)
+   and of the observation (the per-leg head's last hidden layer); all three legs stepping in place
+   is not offered (it leaves the observation as it was, so a network that chose it once would
+   choose it for ever);
 3. the policy is the softmax over the :data:`CHOICES` best-scoring of them that the shield's robot
    check passes; acting takes its most likely stance. Where the shield refuses every one, the robot
    steps in place.
@@ -36,37 +39,44 @@ import numpy as np
 import torch
 from torch import nn
 
-from hexsandbox.controllers.footholds import CELL_REACH
+from hexsandbox.controllers.footholds import CELL_REACH, LOW_KNEE
 from hexsandbox.controllers.networks import CellActor, Views, _masked, mlp, numpy_views
 from hexsandbox.controllers.shield import Shield, ShieldConfig
+from hexsandbox.controllers.stance import tall_distance, target_pull
 from hexsandbox.controllers.stance_checks import combinations
-from hexsandbox.core.obs import OBS_SLICES
+from hexsandbox.core.obs import FINE_CELLS, FINE_SIZE, OBS_SLICES
 from hexsandbox.world.gait import rotate2
 
 TOP = 4  # candidates per leg by its own score (and stepping in place)
 CHOICES = 16  # stances the policy chooses among, the best-scoring ones that pass the stance rules
 REFUSED = 8  # and the best-scoring ones they refuse, which training teaches the network to rank lower
-FEATURES = 12  # stance_features per stance
+FEATURES = 15  # stance_features per stance
 CONTEXT = 16  # what the stance score reads of the observation (from the per-leg head)
 
 
 def stance_features(
     goal: np.ndarray, standing: np.ndarray, new: np.ndarray, t1: np.ndarray, yaw1: np.ndarray,
-    margin: np.ndarray, in_place: np.ndarray,
+    margin: np.ndarray, in_place: np.ndarray, clearance: np.ndarray, sight: np.ndarray,
 ) -> np.ndarray:  # fmt: skip
     """``(P, FEATURES)`` float32: what a stance does, of order 1, for the stance score. For ``P``
     stances: ``goal (P, 2)`` the target (BCS now), ``standing (P, 3, 2)`` the swing feet now,
     ``new (P, 3, 2)`` their footholds, ``t1 (P, 2)``, ``yaw1 (P,)`` the body's end pose, ``margin
-    (P,)`` the stance's depth [m], ``in_place (P,)`` how many legs step in place. The features: the
-    body's move (2) and turn (1), the target from the end pose (2, /4 m), its bearing there (/pi),
-    the progress toward it (1), the depth (1), the legs in place (/3), each leg's stride (3)."""
+    (P,)`` the stance's depth [m], ``in_place (P,)`` how many legs step in place, ``clearance (P,)``
+    [m] from the end pose to the nearest tall cell of the fine map, ``sight (P,)`` whether the
+    straight line to the target crosses no tall cell of the coarse map. The features: the body's
+    move (2) and turn (1), the target from the end pose (2, /4 m), its bearing there (/pi), the
+    progress toward it (1), the depth (1), the legs in place (/3), each leg's stride (3), the
+    distance to the target from the end pose (up to 2 m, /2 m: fine near it), the clearance (up to
+    1.5 m, /1.5 m) and the sight (1)."""
     ahead = rotate2(goal - t1, -yaw1)
-    progress = np.linalg.norm(goal, axis=-1) - np.linalg.norm(goal - t1, axis=-1)
+    left = np.linalg.norm(goal - t1, axis=-1)
+    progress = np.linalg.norm(goal, axis=-1) - left
     stride = np.linalg.norm(new - standing, axis=-1)
     out = np.concatenate([
         t1 / 0.3, yaw1[:, None] / 0.3, ahead / 4.0, np.arctan2(ahead[:, 1], ahead[:, 0])[:, None] / np.pi,
         progress[:, None] / 0.3, np.clip(margin, 0.0, 0.2)[:, None] * 10.0, in_place[:, None] / 3.0,
-        stride / 0.3,
+        stride / 0.3, np.minimum(left, 2.0)[:, None] / 2.0, np.minimum(clearance, 1.5)[:, None] / 1.5,
+        sight[:, None].astype(np.float64),
     ], -1)  # fmt: skip
     return out.astype(np.float32)
 
@@ -144,7 +154,7 @@ class StanceActor(nn.Module):
         )
         self.in_place = nn.Parameter(torch.tensor(0.0))  # a leg's score of stepping in place
         self.context = nn.Linear(hidden[-1], CONTEXT)
-        self.combo = mlp(FEATURES + CONTEXT, (64,), 1)
+        self.combo = mlp(FEATURES + CONTEXT, (128,), 1)
         nn.init.zeros_(self.combo[-1].weight)  # the stance score starts at 0: the per-leg scores alone
         nn.init.zeros_(self.combo[-1].bias)
         self._views: Views = ([], [], {})
@@ -184,14 +194,20 @@ class StanceActor(nn.Module):
         combo, ar = combinations(p), np.arange(3)
         new = footholds[:, ar, combo]  # (B, C, 3, 2)
         offered = leg_ok[:, ar, combo].all(-1)  # (B, C)
+        # Not offered: all three legs in place, which leaves the observation as it was, so that a policy
+        # that reads only the observation would take it again at every step after (it is what the robot
+        # does where the shield refuses everything else).
+        offered[:, -1] = False
         margin, w, k, t1, yaw1, passes = sh.stances(o, ph, new, offered)
         passing = np.zeros(offered.shape, dtype=bool)
         passing[w[passes], k[passes]] = True
         goal = o[:, OBS_SLICES["goal"]].astype(np.float64)
         feet = o[:, OBS_SLICES["feet"]].reshape(b, 6, 2).astype(np.float64)
         standing = feet[np.arange(b)[:, None], cells.swing[ph]]
+        tall = o[:, :FINE_SIZE].reshape(b, FINE_CELLS, FINE_CELLS) > LOW_KNEE
         feats = stance_features(
-            goal[w], standing[w], new[w, k], t1, yaw1, margin[w, k], (combo == p - 1).sum(-1)[k]
+            goal[w], standing[w], new[w, k], t1, yaw1, margin[w, k], (combo == p - 1).sum(-1)[k],
+            tall_distance(tall, w, t1), (target_pull(o) > 0.0)[w],
         )
         if ablate is None:
             ctx = last @ self._np("context.weight").T + self._np("context.bias")

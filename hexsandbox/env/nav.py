@@ -218,20 +218,17 @@ class NavCore:
         """Observations ``(N, 1759)`` of the current state (of the worlds ``idx`` only, if given)."""
         s = self.state if idx is None else self.state.take(idx)
         target = self.target if idx is None else self.target[idx]
-        yaw = np.arctan2(s.rotation[:, 1, 0], s.rotation[:, 0, 0])
-        xy, rotation = s.position[:, :2], s.rotation
         if self.perception is None:
-            hm = height_map(s.obstacles, xy, yaw)
-        else:  # the map and the target placed by the pose estimate (hexsandbox.world.perception)
-            idx = np.arange(self.n) if idx is None else idx
-            err = self.pose_error[idx]
-            xy, yaw = xy + err[:, :2], yaw + err[:, 2]
-            rotation = np.matmul(_yaw_rotation(err[:, 2]), rotation)
-            seeds = [self.episode_seeds[i] for i in idx]
-            hm = perceive(self.perception, s.obstacles, xy, yaw, self.steps[idx], seeds)
-        rel = np.concatenate([target - xy, -s.position[:, 2:]], -1)
-        goal = np.matmul(rel[:, None], rotation)[:, 0, :2]  # R^T rel
-        return build_obs(hm, s.feet_body, s.phase, goal)
+            return exact_observation(s, target)
+        # the map and the target placed by the pose estimate (hexsandbox.world.perception)
+        yaw = np.arctan2(s.rotation[:, 1, 0], s.rotation[:, 0, 0])
+        idx = np.arange(self.n) if idx is None else idx
+        err = self.pose_error[idx]
+        xy, yaw = s.position[:, :2] + err[:, :2], yaw + err[:, 2]
+        rotation = np.matmul(_yaw_rotation(err[:, 2]), s.rotation)
+        seeds = [self.episode_seeds[i] for i in idx]
+        hm = perceive(self.perception, s.obstacles, xy, yaw, self.steps[idx], seeds)
+        return _observation(hm, s, target, xy, rotation)
 
     def step(
         self, actions: np.ndarray
@@ -297,6 +294,24 @@ _EMPTY = {"format": "hexsandbox.map/1", "name": "empty", "start": {"x": 0.0, "y"
 
 
 WORLDS = ("kinematic", "physics")
+
+
+def exact_observation(state: world.WorldState, target: np.ndarray) -> np.ndarray:
+    """Observations ``(N, 1759)`` of worlds ``state`` pursuing targets ``target (N, 2)`` (world
+    frame), with perception exact: what :meth:`NavCore.observe` gives without noise, for any state
+    (a lookahead's branches, ``hexsandbox.learning.lookahead``)."""
+    yaw = np.arctan2(state.rotation[:, 1, 0], state.rotation[:, 0, 0])
+    xy = state.position[:, :2]
+    return _observation(height_map(state.obstacles, xy, yaw), state, target, xy, state.rotation)
+
+
+def _observation(
+    hm: np.ndarray, s: world.WorldState, target: np.ndarray, xy: np.ndarray, rotation: np.ndarray
+) -> np.ndarray:  # fmt: skip
+    """The observation of height map ``hm`` and the target seen from the body at ``xy``, ``rotation``."""
+    rel = np.concatenate([target - xy, -s.position[:, 2:]], -1)
+    goal = np.matmul(rel[:, None], rotation)[:, 0, :2]  # R^T rel
+    return build_obs(hm, s.feet_body, s.phase, goal)
 
 
 def world_step(name: str, robot: Robot) -> Callable[..., tuple[world.WorldState, world.StepInfo]]:

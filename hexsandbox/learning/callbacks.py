@@ -173,6 +173,7 @@ class TrainingLoop(Protocol):
     best_score: float | None  # the best validation score (None: no validation yet)
     budget: Budget  # this session's
     stopped: str  # why the session stopped; "" while it runs
+    lookahead: Any  # the lookahead teacher (hexsandbox.learning.lookahead.Lookahead), or None
 
     @property
     def learning(self) -> bool:
@@ -263,12 +264,14 @@ class MetricsLogger(Callback):
         now = time.monotonic()
         if now - self.last >= self.every_s:
             self.sps = (loop.env_steps - self.steps_at) / (now - self.last)
-            memory, learner = loop.buffer, loop.learner
+            memory, learner, ahead = loop.buffer, loop.learner, loop.lookahead
+            extra = {} if ahead is None else {  # its branches' world steps; its labels not the network's
+                "lookahead_steps": ahead.steps, "lookahead_switched": ahead.switched / max(ahead.labelled, 1)}
             loop.log.write({"type": "train", "env_steps": loop.env_steps, "episodes": loop.episodes,
                             "sps": self.sps, "wall_s": loop.wall_s(), "updates": learner.updates,
                             "buffer": len(memory), "taught": float(memory.taught[: len(memory)].mean()),
                             "actor_lr": learner.actor_opt.param_groups[0]["lr"],
-                            **{k: float(np.mean(v)) for k, v in self.losses.items()}})  # fmt: skip
+                            **extra, **{k: float(np.mean(v)) for k, v in self.losses.items()}})  # fmt: skip
             self.losses.clear()
             self.last, self.steps_at = now, loop.env_steps
         return True

@@ -34,6 +34,7 @@ from typing import Any
 
 from hexsandbox.controllers.footholds import CELL_PAD
 from hexsandbox.controllers.planner import PLANNERS as TEACHERS
+from hexsandbox.controllers.policies import SHIPPED
 from hexsandbox.controllers.safety import MAX_MARGIN, FootholdCorrectionConfig
 
 METHODS = ("ddpg", "clone", "ppo")  # algo.method
@@ -178,13 +179,19 @@ class RunnerConfig:
         _at_least(self, 0, "checkpoint_every_s", "log_every_s")
 
 
+LOOKAHEAD = "lookahead"  # the teacher that is the learner's own network looked ahead in the world
+
+
 @dataclass(frozen=True)
 class TeacherConfig:
     """The baseline that teaches: demonstrations before training, labels during it."""
 
     name: str = "planner"
     """``planner`` (round every obstacle), ``planner-step`` (steps over the low ones), or either with
-    ``-local`` (sees only what the height map shows); see ``hexsandbox.controllers.planner``"""
+    ``-local`` (sees only what the height map shows); see ``hexsandbox.controllers.planner``; a
+    learned policy (a shipped name or a ``.pt`` file: distillation); or ``lookahead``, the learner's
+    own stance network looked ahead in the world (``hexsandbox.learning.lookahead``: policy
+    improvement on eq. 1)"""
     demo_transitions: int = 0
     """transitions of the teacher collected before training into a permanent demonstration memory
     (DDPGfD, Vecerik et al. 2017); 0: none, as in the paper"""
@@ -204,13 +211,27 @@ class TeacherConfig:
     of the learner's action (DAgger's beta): the memory then holds the teacher's own paths beside the
     learner's mistakes; needs ``label_every = 1``; 0: the learner always acts"""
 
+    lookahead_candidates: int = 4
+    """teacher ``lookahead``: the stances tried in each state, the network's best-scoring ones that
+    the shield allows (``hexsandbox.learning.lookahead``)"""
+    lookahead_horizon: int = 12
+    """teacher ``lookahead``: steps of each branch (the tried stance, then the network's own)"""
+    lookahead_margin: float = 0.05
+    """teacher ``lookahead``: how much more of eq. 1 another stance's branch must earn than the
+    network's own choice's to be the label"""
+
     def __post_init__(self) -> None:
         if not 0.0 <= self.mix <= 1.0:
             raise ValueError(f"TeacherConfig.mix must be in [0, 1], got {self.mix}")
         if self.mix > 0.0 and self.label_every != 1:
             raise ValueError("TeacherConfig.mix needs label_every = 1 (a label at every step)")
-        if self.name not in TEACHERS:
-            raise ValueError(f"TeacherConfig.name must be one of {TEACHERS}, got {self.name!r}")
+        known = self.name in TEACHERS or self.name in SHIPPED or self.name == LOOKAHEAD
+        if not known and not self.name.endswith(".pt"):
+            raise ValueError(
+                f"TeacherConfig.name must be one of {TEACHERS}, a shipped policy ({', '.join(SHIPPED)}), "
+                f"{LOOKAHEAD!r} or a policy file (.pt), got {self.name!r}"
+            )
+        _at_least(self, 1, "lookahead_candidates", "lookahead_horizon")
         _at_least(self, 0, "demo_transitions", "demo_noise", "label_every", "pretrain_updates")
         if not 0.0 <= self.demo_fraction <= 1.0:
             raise ValueError(f"TeacherConfig.demo_fraction must be in [0, 1], got {self.demo_fraction}")
@@ -649,6 +670,15 @@ score cloned too -- the cross-entropy of the network's scores over its choice se
 teacher's stance (``hexsandbox.learning.clone``) -- the teacher acting in a quarter of the steps,
 and validation every 8,192 env steps."""
 
+STANCE_IMPROVE = override(dataclasses.replace(STANCE_CLONE, name="stance-improve"), [
+    "teacher=lookahead", "mix=0", "demo_transitions=0", "demo_fraction=0", "label_every=1",
+])  # fmt: skip
+"""Reinforcement learning past the teacher by policy iteration (``--init-from``, which it needs: a
+``stance`` policy, e.g. one ``stance-clone`` made): in every state the network walks into, its
+best stances are tried in copies of the world and the one whose branch earns most of eq. 1 is the
+label (teacher ``lookahead``, ``hexsandbox.learning.lookahead``); ``stance-clone``'s update fits
+the network to it. No demonstrations: there is no teacher besides the reward."""
+
 STANCE_PPO = override(TrainConfig(name="stance-ppo"), [
     "method=ppo", "arch=stance", "hidden=256,256", "low_gain=5", "actor_lr=3e-5", "critic_lr=3e-4",
     "updates_per_transition=0", "learning_starts=0", "buffer_size=1000", "batch_size=256", "num_envs=16",
@@ -662,12 +692,12 @@ actor learning rate so that the policy moves from where it stands. Validation ev
 steps on 27 held-out family maps (the ``cells`` preset's), so a seed and a step budget give the
 same best.pt on any machine."""
 
-CONTINUING = frozenset({CELLS_ONPOLICY.name, STANCE_CLONE.name, STANCE_PPO.name})
+CONTINUING = frozenset({CELLS_ONPOLICY.name, STANCE_CLONE.name, STANCE_IMPROVE.name, STANCE_PPO.name})
 """Presets that continue a trained policy: they need ``--init-from`` (or ``--resume``)."""
 
 CONFIGS: dict[str, TrainConfig] = {
     c.name: c for c in (PAPER, PAPER_OPEN, FAST, DEMO, DAGGER, DAGGER_STEP, CELLS, CELLS_ONPOLICY,
-                        STANCE_CLONE, STANCE_PPO)
+                        STANCE_CLONE, STANCE_IMPROVE, STANCE_PPO)
 }
 """The presets, by name: the one list the CLI, the API and the page offer."""
 

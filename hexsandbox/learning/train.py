@@ -91,6 +91,7 @@ from hexsandbox.learning.config import (
     CONFIGS,
     CONTINUING,
     FIELD_DOCS,
+    LOOKAHEAD,
     TEACHERS,
     TrainConfig,
     get_config,
@@ -100,6 +101,7 @@ from hexsandbox.learning.ddpg import Learner
 from hexsandbox.learning.demos import collect_demonstrations
 from hexsandbox.learning.finetune import init_from_policy, load_maps, map_cycle
 from hexsandbox.learning.learner import HLCLearner
+from hexsandbox.learning.lookahead import Lookahead
 from hexsandbox.learning.ppo import PPOLearner
 from hexsandbox.world.rewards import REWARDS
 
@@ -260,6 +262,7 @@ class Trainer:
         self.stopped = ""
         self.budget = Budget()
         self.callbacks = CallbackList([])
+        self.lookahead: Lookahead | None = None  # the lookahead teacher, if the config's
         self.t0 = time.monotonic()
 
     @property
@@ -285,7 +288,7 @@ class Trainer:
         self._demonstrations()
         self.callbacks.on_training_start(self)
         c = self.config
-        teacher = load_policy(c.teacher.name) if c.teacher.label_every > 0 else None
+        teacher = self._teacher() if c.teacher.label_every > 0 else None
         obs, _ = self.env.reset(seed=self.env_seed)
         try:
             with _StopOnSignal() as stop:
@@ -298,6 +301,17 @@ class Trainer:
             self.env.close()
         self.callbacks.on_training_end(self)
         return self.stopped
+
+    def _teacher(self) -> Policy:
+        """The labelling teacher: a baseline or policy by name, or the learner's own lookahead."""
+        t = self.config.teacher
+        if t.name != LOOKAHEAD:
+            return load_policy(t.name)
+        self.lookahead = Lookahead(
+            self.learner.actor, self.env.core, t.lookahead_candidates, t.lookahead_horizon,
+            t.lookahead_margin, self.config.algo.gamma,
+        )  # fmt: skip
+        return self.lookahead
 
     def _demonstrations(self) -> None:
         """The teacher's demonstrations, if the config asks for them, and the updates on them alone."""
