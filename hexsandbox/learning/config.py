@@ -672,12 +672,15 @@ and validation every 8,192 env steps."""
 
 STANCE_IMPROVE = override(dataclasses.replace(STANCE_CLONE, name="stance-improve"), [
     "teacher=lookahead", "mix=0", "demo_transitions=0", "demo_fraction=0", "label_every=1",
+    "lookahead_horizon=8", "lookahead_margin=0.1",
 ])  # fmt: skip
 """Reinforcement learning past the teacher by policy iteration (``--init-from``, which it needs: a
 ``stance`` policy, e.g. one ``stance-clone`` made): in every state the network walks into, its
 best stances are tried in copies of the world and the one whose branch earns most of eq. 1 is the
-label (teacher ``lookahead``, ``hexsandbox.learning.lookahead``); ``stance-clone``'s update fits
-the network to it. No demonstrations: there is no teacher besides the reward."""
+label (teacher ``lookahead``, ``hexsandbox.learning.lookahead``: 4 stances, branches of 8 steps, a
+stance replaces the network's own where its branch earns 0.1 more, 5 cm of progress);
+``stance-clone``'s update fits the network to it. No demonstrations: there is no teacher besides
+the reward."""
 
 STANCE_PPO = override(TrainConfig(name="stance-ppo"), [
     "method=ppo", "arch=stance", "hidden=256,256", "low_gain=5", "actor_lr=3e-5", "critic_lr=3e-4",
