@@ -173,7 +173,7 @@ def test_an_evaluation_runs_in_physics_with_the_kinematic_outcomes():
     assert set(METRIC_KEYS) | set(PHYSICS_KEYS) == set(phys)
     assert set(runs["kinematic"].metrics()) == set(METRIC_KEYS)
     assert all(np.isfinite(phys[k]) for k in PHYSICS_KEYS)
-    assert phys["tracking_p95_m"] < 2e-3 and phys["slip_p95_m"] < 7e-3
+    assert phys["tracking_p95_m"] < 5e-3 and phys["slip_p95_m"] < 7e-3  # issue 35: p95 < 5 mm
     assert [outcome(e) for e in runs["physics"].episodes] == [outcome(e) for e in runs["kinematic"].episodes]
     row = compare(runs["kinematic"], runs["physics"], {"kinematic": 0.01, "physics": 0.1})
     assert row["same_outcome"] == 1.0 and row["differing"] == []

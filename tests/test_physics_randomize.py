@@ -85,7 +85,9 @@ def test_off_leaves_the_model_unchanged_and_a_draw_scales_it():
 @pytest.mark.parametrize("k", [0, 2])
 def test_latency_delays_the_applied_command_by_k_ticks(k):
     base = draw_physics((0, 0))
-    draw = dataclasses.replace(base, latency_ticks=k)
+    # The latency alone: the drive's lag, backlash and velocity limit off.
+    ideal = dataclasses.replace(base.config, servo_bandwidth=np.inf, backlash=0.0, velocity_limit=np.inf)
+    draw = dataclasses.replace(base, latency_ticks=k, config=ideal)
     sim = _sim(draw)
     empty = Map.from_dict({"format": "hexsandbox.map/1", "name": "empty", "targets": [], "obstacles": [],
                            "start": {"x": 0.0, "y": 0.0, "yaw": 0.0}})  # fmt: skip

@@ -3,11 +3,25 @@
 Values follow ``shared/reference/mujoco-notes.md`` (checked on this robot): MuJoCo's default
 solref / solimp let the loop closures sag by centimetres, so the connects and the foot contacts get
 stiff ones; 2 ms with ``implicitfast`` and Newton keeps 5e6 N/m position servos stable.
+
+The drive model (issue 35) is that of a ball-screw electric cylinder of the leg's stroke and force,
+with figures from a datasheet (:data:`DRIVE_SOURCE`): a velocity limit, a finite servo bandwidth,
+a tick of latency, friction loss, backlash, and encoders with noise that the leg controller reads
+through its own forward kinematics. :meth:`PhysicsConfig.ideal_drives` is the model before it
+(ideal position servos, the simulated feet fed to the controller).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, replace
+
+DRIVE_SOURCE = (
+    "Parker Hannifin, Electro Thrust Cylinder ETH, catalogue 192-550011 (size ETH050, 20 mm lead: "
+    "about 1.3 m/s top speed, several kN of thrust, strokes to 1.6 m); Nook Industries, Electric "
+    "Cylinder Glossary (backlash of ball-screw cylinders .003-.005 in, about 0.1 mm); JIS B 1192 "
+    "(ball-screw lead variation, grade C7: 0.05 mm per 300 mm)"
+)
 
 
 @dataclass(frozen=True)
@@ -32,10 +46,35 @@ class PhysicsConfig:
     """Position-servo stiffness of each actuator [N/m] (critically damped)."""
     force_limit: float = 2e4
     """Largest force an actuator can push or pull with [N]."""
-    armature: float = 40.0
-    """Reflected inertia of each actuator's drive (motor and ball screw) on its slide [kg]. At 20 kg a
-    swing leg driven by a feedback controller (the learned LLC, fed the simulated feet) rings and
-    diverges when it holds still; at 40 kg it does not, and exact IK tracks as well."""
+    armature: float = 20.0
+    """Reflected inertia of each actuator's drive (motor and ball screw) on its slide [kg]: a motor
+    rotor of about 1e-4 kg m^2 through a 20 mm lead, (2 pi / 0.02)^2 x 1e-4 ~ 10 kg, and the screw.
+    Fed the simulated feet, the learned LLC rang at this inertia: it put the loop closures' elastic
+    give (the simulated foot against the foot of the simulated lengths) back into the set-point with
+    a gain of one. Fed its own forward kinematics of the encoders it holds still (``sense_encoders``);
+    below about 12 kg the 5e6 N/m servo itself rings at 2 ms steps, whatever the controller."""
+    velocity_limit: float = 1.3
+    """Largest actuator speed [m/s] (``DRIVE_SOURCE``: ETH050, 20 mm lead): the set-point's rate is
+    clipped to it; ``inf``, none."""
+    servo_bandwidth: float = 40.0
+    """Bandwidth of the drive's position loop [Hz]: the set-point follows the command as a first-order
+    lag of time constant ``1 / (2 pi f)`` (a servo drive's position loop: tens of hertz); ``inf``, none."""
+    latency_ticks: int = 1
+    """Control ticks between the controller's reading of the encoders and its command reaching the
+    drives (sensing, the bus, the drive's cycle); randomized physics draws its own."""
+    friction_loss: float = 60.0
+    """Dry friction of each actuator [N] (MuJoCo ``frictionloss``): a preloaded nut's drag torque of
+    about 0.2 N m through a 20 mm lead, 2 pi 0.2 / 0.02."""
+    backlash: float = 1e-4
+    """Lost motion between the motor and the rod [m] (``DRIVE_SOURCE``: 0.003-0.005 in): the rod's
+    set-point follows the motor's only once the motor has taken up the play (a play operator)."""
+    encoder_noise: float = 2e-5
+    """Standard deviation of each actuator length the controller reads [m]: the motor encoder's
+    quantisation is far finer; what it cannot see is the screw's lead variation (C7: 0.05 mm per 300
+    mm) and the backlash, so the reading is the rod's length, the play taken up, and this noise."""
+    sense_encoders: bool = True
+    """Feed the leg controller the encoder lengths and their forward kinematics (its own, from
+    ``robot.fk_leg``), as a robot has them; False: the simulated lengths and feet."""
     sole_radius: float = 0.01
     """Radius of the foot's ground-contact sphere, centred on robot.py's foot point [m]; the ground
     plane lies this far below z = 0, so a standing foot point is at z = 0 as in the kinematic world."""
@@ -57,6 +96,17 @@ class PhysicsConfig:
     """The hip plane this far below the nominal hip height is a fall [m]."""
     support_force: float = 5.0
     """A foot carries weight (counts in the support polygon) above this normal force [N]."""
+    stance_stiffness: float = 1.0
+    """The compliant stance: the servo stiffness of a leg on the ground, times this (its damping
+    times the square root, so it stays critically damped); a leg in the air keeps ``kp``."""
+    margin_falls: bool = False
+    """Whether the centre of mass within the gait's stability margin of the support polygon's edge
+    is a fall that ends the episode (as before the drive model), or a warning (``margin_warning``
+    in the step's measures) while the robot stands: a true fall is a tilt, a drop, or the body or a
+    shin on the ground."""
+    shin_clearance: float = 0.05
+    """The shin (the lower-leg capsule) touches the ground when its part more than this far from the
+    foot point comes within its radius of the ground [m]: the part next to the sole is always near it."""
 
     def __post_init__(self) -> None:
         ratio = self.control_period / self.timestep
@@ -71,11 +121,26 @@ class PhysicsConfig:
                 f"PhysicsConfig: seconds_per_waypoint {self.seconds_per_waypoint} must be two or more "
                 f"control periods {self.control_period}"
             )
+        if min(self.velocity_limit, self.servo_bandwidth) <= 0 or self.latency_ticks < 0 \
+                or min(self.friction_loss, self.backlash, self.encoder_noise) < 0:  # fmt: skip
+            raise ValueError(
+                "PhysicsConfig: need velocity_limit and servo_bandwidth > 0, and latency_ticks, "
+                "friction_loss, backlash, encoder_noise >= 0"
+            )
         if not 0 <= self.settle_fraction < 1 or not 0 < self.double_support_fraction < 0.5:
             raise ValueError(
                 f"PhysicsConfig: need settle_fraction in [0, 1) and double_support_fraction in (0, 0.5), "
                 f"got {self.settle_fraction}, {self.double_support_fraction}"
             )
+
+    def ideal_drives(self) -> PhysicsConfig:
+        """This config with the drives before the drive model: ideal servos (no velocity limit,
+        bandwidth, latency, friction, backlash or noise), 40 kg of reflected inertia, the simulated
+        lengths and feet fed to the controller, and a centre of mass near the support polygon's edge
+        counted as a fall."""
+        return replace(self, armature=40.0, velocity_limit=math.inf, servo_bandwidth=math.inf,
+                       latency_ticks=0, friction_loss=0.0, backlash=0.0, encoder_noise=0.0,
+                       sense_encoders=False, margin_falls=True)  # fmt: skip
 
     @property
     def substeps(self) -> int:

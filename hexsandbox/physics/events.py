@@ -3,10 +3,13 @@
 - collision: the first contact of a robot geom (a clash shell or a sole) with an obstacle, named as
   the kinematic world names it: ``"body"`` or ``"leg"`` (a stance leg's actuator or foot), or
   ``"swing foot"`` (the foot of a leg in swing), with the obstacle's index;
-- fall: the body tilted past ``PhysicsConfig.fall_tilt``, dropped ``fall_drop`` below the nominal
-  hip height, or its centre of mass (the BCS origin, as in the kinematic world) within the gait's
-  stability margin of the edge of the support polygon: the convex hull of the feet that carry
-  weight, from the real contacts (normal force above ``support_force``).
+- fall (a true one): the body tilted past ``PhysicsConfig.fall_tilt``, dropped ``fall_drop`` below
+  the nominal hip height, or the body's disc or a shin on the ground (read from the geoms' poses: robot
+  parts do not collide with the ground, the soles stand on it);
+- support-margin warning: the centre of mass (the BCS origin, as in the kinematic world) within the
+  gait's stability margin of the edge of the support polygon, the convex hull of the feet that carry
+  weight, from the real contacts (normal force above ``support_force``). A warning while the robot
+  stands; with ``PhysicsConfig.margin_falls``, a fall (the rule before the drive model).
 """
 
 from __future__ import annotations
@@ -107,6 +110,8 @@ class FallCheck:
         self.cfg, self.hip_height, self.margin = cfg, hip_height, margin
         self._upright = math.cos(cfg.fall_tilt)  # the body's z axis's z component at the tilt limit
         self._hulls: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}  # feet down -> (their xy, edges)
+        self.least_margin = math.inf  # the smallest support margin seen [m]
+        self.warned = False  # whether it came within the stability margin
 
     def __call__(self, sim: Sim, pos: np.ndarray, rot: np.ndarray, feet_world: np.ndarray) -> Event | None:
         """The fall of ``sim`` with its body at ``pos``, ``rot``, feet ``feet_world`` ``(6, 3)``; or None."""
@@ -116,6 +121,9 @@ class FallCheck:
             return Event("fall", "fall", f"the body tilted {tilt:.2f} rad")
         if pos[2] < self.hip_height - cfg.fall_drop:
             return Event("fall", "fall", f"the body dropped to {pos[2]:.3f} m")
+        grounded = ground_touch(sim, cfg, feet_world) if sim is not None else None
+        if grounded is not None:
+            return Event("fall", "fall", f"{grounded} touched the ground")
         down = support_feet(sim, cfg)
         feet = feet_world[down, :2]
         key = down.tobytes()
@@ -123,7 +131,27 @@ class FallCheck:
         if hull is None or (len(feet) and np.abs(hull[0] - feet).max() > HULL_MOVE):
             hull = self._hulls[key] = feet, hull_edges(feet)
         m = support_margin(pos[:2], feet, hull[1])
+        self.least_margin = min(self.least_margin, m)
         if m < self.margin:
-            why = f"the centre of mass left the support polygon of {len(feet)} feet (margin {m:.3f} m)"
-            return Event("fall", "fall", why)
+            self.warned = True
+            if cfg.margin_falls:
+                why = f"the centre of mass left the support polygon of {len(feet)} feet (margin {m:.3f} m)"
+                return Event("fall", "fall", why)
         return None
+
+
+def ground_touch(sim: Sim, cfg: PhysicsConfig, feet_world: np.ndarray | None = None) -> str | None:
+    """The robot part on the ground (within its radius of the ground plane), or None: the body's disc
+    (its lowest rim point), or a shin (the lower leg from the knee, the rod's end, to the foot point
+    ``feet_world`` ``(6, 3)``), its part more than ``shin_clearance`` from the foot point."""
+    d, ground = sim.data, -cfg.sole_radius
+    up = float(d.xmat[sim.body, 8])  # the body's z axis's z component
+    rim = sim.shell_radius * math.sqrt(max(0.0, 1.0 - up * up))  # how far the tilted rim reaches down
+    if d.xpos[sim.body, 2] - sim.shell_depth * up - rim <= ground:
+        return BODY
+    foot = d.site_xpos[sim.foot_sites, 2] if feet_world is None else feet_world[:, 2]
+    knee = d.xpos[sim.knees, 2]
+    # The shin's lowest point above the part next to the sole: its knee or its point shin_clearance up.
+    low = np.minimum(knee, foot + (knee - foot) * sim.shin_share) - sim.shin_radius
+    hit = np.flatnonzero(low <= ground)
+    return f"the {LEG_NAMES[hit[0]]} shin" if hit.size else None

@@ -5,12 +5,18 @@ Robot state in and out is the kinematic world's (``WorldState`` rows): :meth:`Si
 the robot where a state says (the joints from the IK of its feet, at rest), and :meth:`Sim.lengths`,
 :meth:`Sim.feet_world`, :meth:`Sim.feet_body` read the simulated actuator lengths and feet.
 
-Given a ``PhysicsDraw`` (``randomize.py``), the model is built from its config and scaled by it, and
-:meth:`Sim.advance` applies each command ``latency_ticks`` periods late (a queue of set-points).
+The drive (``PhysicsConfig``'s drive model): :meth:`Sim.advance` applies each command
+``latency_ticks`` periods late (a queue), through the position loop's bandwidth (a first-order lag:
+the motor's set-point), the backlash (a play operator: the rod's set-point), and the velocity limit
+(the set-point's rate); :meth:`Sim.encoders` reads the lengths as the drives' encoders give them.
+Given a ``PhysicsDraw`` (``randomize.py``), the model is built from its config and scaled by it,
+with the draw's latency.
 """
 
 from __future__ import annotations
 
+import math
+import zlib
 from collections import deque
 from collections.abc import Sequence
 
@@ -62,8 +68,13 @@ class Sim:
         if draw is not None:
             scale_model(mujoco, self.model, self.data, draw)
         self._clock = 0.0  # the simulated time before the last period [s]
-        self.latency = 0 if draw is None else draw.latency_ticks
+        self.latency = cfg.latency_ticks if draw is None else draw.latency_ticks
         self._queue: deque[np.ndarray] = deque()  # the commands not yet applied, oldest first
+        # The first-order lag's share of the way per period; 1: none.
+        self._follow = 1.0 - math.exp(-2 * math.pi * cfg.servo_bandwidth * cfg.control_period)
+        self._motor = np.zeros((6, 3))  # the motor side's set-point (after the lag) [m]
+        self._rod = np.zeros((6, 3))  # the rod side's (after the backlash) [m]
+        self._noise = np.random.default_rng(0)
         m = self.model
         self.body = m.body(BODY_NAME).id
         self.root_qpos = int(m.jnt_qposadr[m.joint("root").id])
@@ -76,9 +87,24 @@ class Sim:
         order = (self.rates.ravel(), self.actuators.ravel() - 18, self.act_of.ravel())
         if not all(np.array_equal(o, np.arange(18)) for o in order):
             raise ValueError("Sim: the model's actuators are not in mjcf.py's order")
+        # The servos' gains as built (and scaled by a draw): the stance legs' are these, times
+        # PhysicsConfig.stance_stiffness (set_stance).
+        self._kp = m.actuator_gainprm[self.actuators, 0].copy()
+        self._kv = m.actuator_gainprm[self.rates, 0].copy()
+        self._stance = np.ones(6, dtype=bool)
+        self.set_stance(self._stance, force=True)
         self.foot_sites = np.array([m.site(f"{leg}_foot").id for leg in LEG_NAMES])
         self.soles = np.array([m.geom(f"{leg}_sole").id for leg in LEG_NAMES])
         self.ground = m.geom("ground").id
+        # What events.ground_touch reads: the body's disc (its radius, and how far its bottom lies
+        # below the hips), the knees (each thigh rod's end: the lower leg's top), the lower legs'
+        # radius and how far up them the part that must not touch the ground begins.
+        shell, shin = m.geom("body_shell").id, m.geom(f"{LEG_NAMES[0]}_foot").id
+        self.shell_radius = float(m.geom_size[shell, 0])
+        self.shell_depth = float(m.geom_size[shell, 1] - m.geom_pos[shell, 2])
+        self.knees = np.array([m.body(f"{leg}_a1_rod").id for leg in LEG_NAMES])
+        self.shin_radius = float(m.geom_size[shin, 0])
+        self.shin_share = cfg.shin_clearance / (2 * float(m.geom_size[shin, 1]))
         self.sole_leg = np.full(m.ngeom, -1)  # geom id -> the leg whose sole it is, or -1
         self.sole_leg[self.soles] = np.arange(6)
         self.n_obstacles = len(obstacles)
@@ -95,6 +121,19 @@ class Sim:
                     self.part_of[m.geom(f"{name}_a{i}_{piece}").id] = (leg, part)
 
     # --- state in ------------------------------------------------------------------------
+
+    def set_stance(self, stance: np.ndarray, force: bool = False) -> None:
+        """Give the legs on the ground (``stance`` ``(6,)`` bool) the compliant stance's servo gains
+        (stiffness times ``PhysicsConfig.stance_stiffness``, damping kept critical: times its
+        square root) and the others the stiff ones, as built."""
+        if not force and np.array_equal(stance, self._stance):
+            return
+        self._stance = stance.copy()
+        m, s = self.model, self.cfg.stance_stiffness
+        scale = np.where(stance[:, None], s, 1.0)
+        kp, kv = self._kp * scale, self._kv * np.sqrt(scale)
+        m.actuator_gainprm[self.actuators, 0], m.actuator_biasprm[self.actuators, 1] = kp, -kp
+        m.actuator_gainprm[self.rates, 0], m.actuator_biasprm[self.rates, 2] = kv, -kv
 
     def set_pose(self, position: np.ndarray, rotation: np.ndarray, feet_body: np.ndarray) -> None:
         """Put the robot at rest with its body at ``position`` ``(3,)``, ``rotation`` ``(3, 3)`` and
@@ -118,6 +157,13 @@ class Sim:
         self.mj.mj_forward(m, d)
         self._clock = d.time
         self._queue.clear()
+        self._motor[:], self._rod[:] = sol.lengths, sol.lengths
+
+    def seed_noise(self, *state: np.ndarray) -> None:
+        """Seed the encoder noise from the bytes of ``state`` (a step's start position and lengths):
+        a step from the same state reads the same noise, whatever ran before it."""
+        key = b"".join(np.ascontiguousarray(a, dtype=np.float64).tobytes() for a in state)
+        self._noise = np.random.default_rng(zlib.crc32(key))
 
     # --- state out -----------------------------------------------------------------------
 
@@ -138,6 +184,16 @@ class Sim:
         """Foot points ``(6, 3)`` in BCS [m]."""
         pos, rot = self.pose()
         return (self.feet_world() - pos) @ rot
+
+    def encoders(self, lengths: np.ndarray | None = None) -> np.ndarray:
+        """The actuator lengths ``(6, 3)`` [m] as the drives' motor encoders read them: the rods'
+        (``lengths``, the simulated ones by default), the backlash's play as it stands (the motor
+        side against the rod side), and the encoder noise (``PhysicsConfig.encoder_noise``)."""
+        out = self.lengths() if lengths is None else np.array(lengths, dtype=np.float64)
+        out += self._motor - self._rod
+        if self.cfg.encoder_noise > 0:
+            out += self._noise.normal(0.0, self.cfg.encoder_noise, out.shape)
+        return out
 
     def forces(self) -> np.ndarray:
         """Actuator forces ``(6, 3)`` [N] (positive pushes; both servos of a slide, as limited)."""
@@ -162,16 +218,24 @@ class Sim:
         return self.data.act[self.act_of].copy()
 
     def advance(self, lengths: np.ndarray) -> None:
-        """Run one controller period with the actuators' set-points ramping from where they are to
-        ``lengths`` ``(6, 3)`` [m] (within the stroke); with a latency of k ticks, towards the
-        lengths commanded k periods before instead."""
-        d = self.data
+        """Run one controller period with the actuators' set-points ramping from where they are
+        towards ``lengths`` ``(6, 3)`` [m] (within the stroke) through the drive (module docstring):
+        with a latency of k ticks, the lengths commanded k periods before; the motor's set-point a
+        first-order lag behind them, the rod's the backlash behind the motor's, its rate within
+        the velocity limit."""
+        d, cfg = self.data, self.cfg
         self._clock = d.time
+        command = np.array(lengths, dtype=np.float64)
         if self.latency:
-            self._queue.append(np.array(lengths, dtype=np.float64))
+            self._queue.append(command)
             # Until the first command arrives, the drives hold their set-points.
-            lengths = self._queue.popleft() if len(self._queue) > self.latency else self.setpoints()
-        rate = (lengths.ravel() - d.act) / self.cfg.control_period  # (mjcf.py's actuator order)
+            command = self._queue.popleft() if len(self._queue) > self.latency else self._motor.copy()
+        self._motor += self._follow * (command - self._motor)
+        half = cfg.backlash / 2
+        np.clip(self._rod, self._motor - half, self._motor + half, out=self._rod)
+        rate = (self._rod.ravel() - d.act) / cfg.control_period  # (mjcf.py's actuator order)
+        if math.isfinite(cfg.velocity_limit):
+            np.clip(rate, -cfg.velocity_limit, cfg.velocity_limit, out=rate)
         d.ctrl[:18] = rate
         d.ctrl[18:] = rate
         self.mj.mj_step(self.model, d, nstep=self.cfg.substeps)

@@ -5,11 +5,13 @@ MuJoCo worlds.
 the kinematic world does (``plan_step``: footholds, the body's target pose, the plan checks, every
 foot's waypoints), turns the plan into a target per foot per controller tick (``timing.py``: one
 HLC step is ``K * seconds_per_waypoint`` of simulated time), and every ``control_period`` gives the
-leg controller the *simulated* actuator lengths and feet (leg frames) and the targets. The lengths
-it returns, clipped to the stroke, are the actuators' set-points for the next period. Exact IK and
-the learned LLC fill the same slot. (Adding the controller's change to the last set-point instead,
-an integral loop, would cancel the servos' sag under load, but rings with the stance legs' large
-reflected mass.)
+leg controller the actuator lengths as the encoders read them, the feet of its own forward
+kinematics of those (``PhysicsConfig.sense_encoders``; else the simulated lengths and feet, leg
+frames), and the targets of the tick its command will act in (``latency_ticks`` ahead: the plan is
+known in advance). The lengths it returns, clipped to the stroke, are the drives' commands for the
+next period (``Sim.advance``). Exact IK and the learned LLC fill the same slot. (Adding the
+controller's change to the last set-point instead, an integral loop, would cancel the servos' sag
+under load, but rings with the stance legs' large reflected mass.)
 
 A world stops at its first event (``events.py``; ``"unsafe"`` when its targets head for a waypoint
 outside the workspace, as in the kinematic world) and is frozen there. MuJoCo data persist between
@@ -27,7 +29,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from hexsandbox.core.robot import Robot, body_to_leg
+from hexsandbox.core.robot import Robot, body_to_leg, fk_leg, ik_leg
 from hexsandbox.physics.config import PhysicsConfig
 from hexsandbox.physics.events import FallCheck, obstacle_contact
 from hexsandbox.physics.randomize import PhysicsDraw
@@ -47,7 +49,10 @@ class PhysicsStepInfo(StepInfo):
     event); ``body_error`` (3-D), ``height_error`` [m] and ``yaw_error`` [rad] ``(N,)``, the body
     against the kinematic world's step from the same state (NaN where either had an event);
     ``peak_force (N,)`` the largest actuator force [N]; ``sim_time (N,)`` the step's simulated time
-    [s]. (No CPU times: the same state and footholds give the same info.)"""
+    [s]; ``support_margin (N,)`` the least margin of the centre of mass inside the support polygon
+    during the step [m] (NaN where no tick ran) and ``margin_warning (N,)`` whether it came within the
+    gait's stability margin (a warning, not a fall: ``events.py``). (No CPU times: the same state
+    and footholds give the same info.)"""
 
     measures: dict[str, np.ndarray] | None = None
 
@@ -67,6 +72,9 @@ class _Run:
     feet_leg: np.ndarray  # (N, 6, 3) the same, leg frames [m]
     history: np.ndarray  # (T, N, 6, 3) the feet after each tick, leg frames [m]
     peak: np.ndarray  # (N,) largest actuator force so far [N]
+    sensed: np.ndarray  # (N, 6, 3) the lengths as the encoders read them [m]
+    estimate: np.ndarray  # (N, 6, 3) the feet of their forward kinematics, leg frames [m]
+    margin: np.ndarray | None = None  # (N,) the least support margin of the step [m]
 
     def stop(self, w: int, event: str, part: str, detail: str, obstacle: int, tick: int) -> None:
         self.event[w], self.part[w], self.detail[w], self.obstacle[w] = event, part, detail, obstacle
@@ -107,6 +115,8 @@ class PhysicsWorld:
                     and np.array_equal(last[1][i], state.lengths[i]):  # fmt: skip
                 continue
             self.sims[i].set_pose(state.position[i], state.rotation[i], state.feet_body[i])
+        for i in range(state.n):
+            self.sims[i].seed_noise(state.position[i], state.lengths[i])
 
     def step(
         self, robot: Robot, state: WorldState, footholds: np.ndarray, controller: LegController,
@@ -126,8 +136,10 @@ class PhysicsWorld:
         new_state, slip = self._finish(state, plan, run)
         ticks = run.end + 1
         errors = self._errors(robot, state, footholds, controller, cfg, new_state, run.event)
+        margin = np.where(ticks > 0, run.margin, np.nan)
         measures = {"slip": slip, "tracking": tracking, "peak_force": run.peak,
-                    "sim_time": ticks * self.cfg.control_period, **errors}  # fmt: skip
+                    "sim_time": ticks * self.cfg.control_period, "support_margin": margin,
+                    "margin_warning": margin < cfg.gait.stability_margin, **errors}  # fmt: skip
         self._last = (new_state.position.copy(), new_state.lengths.copy())
         flat = tracking.reshape(n, -1)
         seen = np.isfinite(flat).any(1)
@@ -153,7 +165,13 @@ class PhysicsWorld:
             alive, plan.event.copy(), plan.detail.copy(), plan.part.copy(), plan.obstacle.copy(),
             np.where(alive, t_total - 1, -1), np.array([s.lengths() for s in sims]), feet_body,
             body_to_leg(robot, feet_body), np.empty((t_total, n, 6, 3)), np.zeros(n),
+            np.array([s.encoders() for s in sims]), body_to_leg(robot, feet_body),
         )  # fmt: skip
+        sense = self.cfg.sense_encoders
+        if sense:  # each tick's feet estimated about where the plan has them as the tick starts
+            around = np.concatenate([run.feet_leg[None], targets.targets[:-1]])
+            lin = _linearize(robot, around)
+        ahead = np.array([s.latency for s in sims], dtype=np.int64)  # each world's latency [ticks]
         falls = [FallCheck(self.cfg, gait.hip_height, gait.stability_margin) for _ in range(n)]
         lo, hi = robot.home, robot.home + robot.stroke
         trajectory: list[tuple[np.ndarray, ...]] = []
@@ -164,17 +182,27 @@ class PhysicsWorld:
             idx = np.flatnonzero(run.alive)
             if idx.size == 0:
                 break
-            new = controller.tick(run.lengths[idx].reshape(-1, 3), run.feet_leg[idx].reshape(-1, 3),
-                                  targets.targets[t, idx].reshape(-1, 3))  # fmt: skip
+            if sense:
+                run.estimate[idx] = _estimate(robot, run.sensed[idx], around[t, idx], lin[0][t, idx],
+                                              lin[1][t, idx], run.estimate[idx])  # fmt: skip
+            lengths, feet = (run.sensed, run.estimate) if sense else (run.lengths, run.feet_leg)
+            goal = targets.targets[np.minimum(t + ahead[idx], t_total - 1), idx]
+            new = controller.tick(lengths[idx].reshape(-1, 3), feet[idx].reshape(-1, 3), goal.reshape(-1, 3))
             command = np.minimum(np.maximum(new.reshape(-1, 6, 3), lo), hi)  # (np.clip is slower)
             bad = ~np.isfinite(command)  # a target the controller has no answer for: hold the legs
             if bad.any():
                 held = np.array([sims[w].setpoints() for w in idx])
                 command[bad] = held[bad]
+            on_ground = np.ones((n, 6), dtype=bool)
+            if targets.lifted[t]:
+                on_ground[np.arange(n)[:, None], plan.swing] = False
             for j, w in enumerate(idx):
                 sim = sims[w]
+                sim.set_stance(on_ground[w])
                 sim.advance(command[j])
                 pos, rot, run.lengths[w], feet_world, force = sim.read()
+                if sense:
+                    run.sensed[w] = sim.encoders(run.lengths[w])
                 run.feet_body[w] = (feet_world - pos) @ rot
                 run.peak[w] = max(run.peak[w], force)
                 if sim.diverged():  # not the robot's doing: a modelling failure, shown as such
@@ -189,6 +217,7 @@ class PhysicsWorld:
                 poses = [s.pose() for s in sims]
                 pose = np.array([np.concatenate([p, matrix_to_rpy(r)]) for p, r in poses])
                 trajectory.append((pose, run.feet_body.copy(), run.lengths.copy()))
+        run.margin = np.array([f.least_margin for f in falls])
         return run, trajectory
 
     def _finish(self, state: WorldState, plan: StepPlan, run: _Run) -> tuple[WorldState, np.ndarray]:
@@ -227,6 +256,40 @@ class PhysicsWorld:
             "height_error": np.where(both, d[:, 2], np.nan),
             "yaw_error": np.where(both, (yaw + np.pi) % (2 * np.pi) - np.pi, np.nan),
         }
+
+
+FD_STEP = 1e-6  # [m] the finite difference of the IK that gives the kinematics' Jacobian
+
+
+def _linearize(robot: Robot, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The IK lengths ``(..., 3)`` of feet ``points`` ``(..., 3)`` (leg frames) and the forward
+    kinematics' Jacobian there, ``d foot / d lengths`` ``(..., 3, 3)``: the inverse of the IK's, from
+    finite differences (one batched IK call per axis for a whole step, much cheaper than a Newton
+    solve per tick; NaN where a point is out of reach)."""
+    lengths = ik_leg(robot, points).lengths
+    moved = [ik_leg(robot, points + FD_STEP * e).lengths for e in np.eye(3)]
+    d_ik = np.stack([(m - lengths) / FD_STEP for m in moved], -1)
+    with np.errstate(invalid="ignore"):
+        ok = np.isfinite(d_ik).all((-2, -1))
+        jac = np.full_like(d_ik, np.nan)
+        jac[ok] = np.linalg.inv(d_ik[ok])
+    return lengths, jac
+
+
+def _estimate(
+    robot: Robot, sensed: np.ndarray, points: np.ndarray, lengths: np.ndarray, jac: np.ndarray,
+    last: np.ndarray,
+) -> np.ndarray:  # fmt: skip
+    """The feet ``(M, 6, 3)`` (leg frames) of the ``sensed`` lengths by forward kinematics, linearized
+    about ``points`` (their IK ``lengths``, Jacobian ``jac``: :func:`_linearize`): millimetres from a
+    plan point the linearization's error is micrometres. Where it has none (a point out of reach),
+    Newton's method from the ``last`` estimate (kept where that does not converge either)."""
+    feet = points + np.einsum("...ij,...j->...i", jac, sensed - lengths)
+    bad = ~np.isfinite(feet).all(-1)
+    if bad.any():
+        solved, ok = fk_leg(robot, sensed[bad], last[bad], tol=1e-9)
+        feet[bad] = np.where(ok[..., None], solved, last[bad])
+    return feet
 
 
 def _trajectory(ticks: list[tuple[np.ndarray, ...]], n: int) -> dict[str, np.ndarray]:

@@ -72,6 +72,7 @@ class Schedule:
     unsafe_tick: np.ndarray  # (N,) the first tick heading for a waypoint outside the workspace, or T
     unsafe_waypoint: np.ndarray  # (N,) that waypoint (-1 if none)
     record_tick: np.ndarray  # (N, K, 6) the tick at which each foot's target passes each waypoint
+    lifted: np.ndarray  # (T,) bool: the ticks in which the swing feet are off the ground (lift to landing)
 
 
 def schedule(
@@ -110,4 +111,6 @@ def schedule(
         record[row] = np.searchsorted(law + 1e-9, np.arange(1, k + 1))
     record[:, -1] = t_total - 1
     record_tick = np.where(is_swing[:, None, :], record[1][None, :, None], record[0][None, :, None])
-    return Schedule(targets, unsafe_tick, unsafe_waypoint, np.minimum(record_tick, t_total - 1))
+    landed = np.concatenate([[0.0], swing_x[:-1]]) >= k - 1e-9  # down by the tick's start
+    lifted = (swing_x > 1e-9) & ~landed
+    return Schedule(targets, unsafe_tick, unsafe_waypoint, np.minimum(record_tick, t_total - 1), lifted)
