@@ -120,7 +120,8 @@ def test_the_installed_package_is_the_wheel_not_the_checkout(installed: Installe
     assert Path(info["static"]).is_relative_to(installed.site)
     assert (Path(info["static"]) / "index.html").is_file()
     assert Path(info["policies"]).is_relative_to(installed.site)
-    for name in ("hlc.pt", "hlc.json", "hlc-paper.pt", "hlc-paper.json", "llc.pt", "llc.json"):
+    for name in ("hlc.pt", "hlc.json", "hlc-cells.pt", "hlc-cells.json", "hlc-paper.pt", "hlc-paper.json",
+                 "llc.pt", "llc.json"):
         assert (Path(info["policies"]) / name).is_file(), name
     assert info["repo"] is None and info["ship"] is None and info["commit"] == "unknown"
 

@@ -15,7 +15,7 @@ from hexsandbox.learning.config import get_config, override
 from hexsandbox.learning.ppo import PPOLearner
 from hexsandbox.learning.train import train
 
-START = POLICY_DIR / "hlc.pt"  # a cloned cells policy: its network becomes the per-leg scores
+START = POLICY_DIR / "hlc-cells.pt"  # a cloned cells policy: its network becomes the per-leg scores
 TINY = (
     "num_envs=2",
     "log_every_s=0",

@@ -333,7 +333,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--policy",
         default="shipped",
         help="'shipped' (policies/hlc.pt), 'start' (its start, policies/hlc-start.pt, where one is "
-        "shipped), 'paper' (the paper's DDPG, policies/hlc-paper.pt), 'greedy', 'planner', 'planner-step', "
+        "shipped), 'cells' (the cell network with its hand-written joint reading, policies/hlc-cells.pt: "
+        "the stance network's teacher), 'paper' (the paper's DDPG, policies/hlc-paper.pt), 'greedy', "
+        "'planner', 'planner-step', "
         "'planner-local', "
         "'planner-step-local' (the planners seeing only the height map's square), 'rules' (the cell "
         "network's mask and joint reading with every score 0: no network) or a checkpoint path",
