@@ -93,7 +93,7 @@ def test_stepping_in_place_tracks_and_settles(robot):
     assert np.abs(sim.data.qvel[sim.slide_dof]).max() < 0.01
 
 
-def test_the_velocity_limit_holds_and_the_backlash_is_lost_motion(robot):
+def test_the_velocity_limit_holds_friction_opposes_and_the_backlash_is_lost_motion(robot):
     cfg = dataclasses.replace(PhysicsConfig(), latency_ticks=0, servo_bandwidth=np.inf, encoder_noise=0.0)
     sim, feet = _standing(robot, cfg)
     # The robot in the air without gravity: the thigh's motion is the drive's alone.
@@ -106,6 +106,8 @@ def test_the_velocity_limit_holds_and_the_backlash_is_lost_motion(robot):
         before = sim.setpoints()[0, 0]
         sim.advance(far)
         rates.append((sim.setpoints()[0, 0] - before) / cfg.control_period)
+        if rates[-1] > 0.1:  # moving out: the nut's friction pulls back
+            assert sim.data.qfrc_applied[sim.slide_dof[0, 0]] == pytest.approx(-cfg.friction_loss, rel=1e-3)
         fastest = max(fastest, float(np.abs(sim.data.qvel[sim.slide_dof[0, 0]])))
     # The set-point moves at the limit, no faster, until it is there; the rod, its force saturated at
     # the start, overshoots that speed briefly as it catches up.

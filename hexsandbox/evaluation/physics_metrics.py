@@ -13,6 +13,8 @@ sums the episodes up under the keys of :data:`PHYSICS_KEYS` (the eval JSON's ext
 - ``tracking_mean_m`` / ``tracking_p95_m``: the leg controller's tracking error under load, each
   foot's distance from its target as the target passes each waypoint (the last one settled);
 - ``peak_force_n``: the largest actuator force of the evaluation; ``peak_force_p95_n`` over steps;
+- ``margin_warning_rate``: the share of steps in which the centre of mass came within the gait's
+  stability margin of the real support polygon's edge (a warning, not a fall: ``physics/events.py``);
 - ``cpu_per_step_s``: CPU time of the env's step per HLC step and episode (the physics world and
   its kinematic prediction, rewards, the next observation; not the policy); ``real_time_factor``:
   simulated time over that CPU time.
@@ -28,7 +30,7 @@ import numpy as np
 PHYSICS_KEYS = (
     "slip_mean_m", "slip_p95_m", "height_error_mean_m", "pose_error_mean_m", "pose_error_p95_m",
     "yaw_error_mean_rad", "tracking_mean_m", "tracking_p95_m", "peak_force_n", "peak_force_p95_n",
-    "cpu_per_step_s", "real_time_factor",
+    "margin_warning_rate", "cpu_per_step_s", "real_time_factor",
 )  # fmt: skip
 
 
@@ -42,6 +44,7 @@ class EpisodeMeasures:
     yaw: list[float] = field(default_factory=list)  # [rad]
     tracking: list[np.ndarray] = field(default_factory=list)  # [m] each step's finite values
     peak: list[float] = field(default_factory=list)  # [N]
+    warning: list[float] = field(default_factory=list)  # 1 where the step had a support-margin warning
     cpu: list[float] = field(default_factory=list)  # [s] the env step's CPU time
     sim_time: list[float] = field(default_factory=list)  # [s]
 
@@ -55,6 +58,7 @@ class EpisodeMeasures:
         t = measures["tracking"][w].ravel()
         self.tracking.append(t[np.isfinite(t)])
         self.peak.append(float(measures["peak_force"][w]))
+        self.warning.append(float(measures["margin_warning"][w]))
         self.cpu.append(cpu)
         self.sim_time.append(float(measures["sim_time"][w]))
 
@@ -85,6 +89,7 @@ def physics_metrics(episodes: Sequence[EpisodeMeasures]) -> dict[str, float]:
         "tracking_p95_m": _stat(tracking, "p95"),
         "peak_force_n": _stat(cat("peak"), "max"),
         "peak_force_p95_n": _stat(cat("peak"), "p95"),
+        "margin_warning_rate": _stat(cat("warning"), "mean"),
         "cpu_per_step_s": _stat(cpu, "mean"),
         "real_time_factor": float(sim_time.sum() / cpu.sum()) if cpu.sum() > 0 else float("nan"),
     }

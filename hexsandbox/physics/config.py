@@ -56,6 +56,12 @@ class PhysicsConfig:
     velocity_limit: float = 1.3
     """Largest actuator speed [m/s] (``DRIVE_SOURCE``: ETH050, 20 mm lead): the set-point's rate is
     clipped to it; ``inf``, none."""
+    acceleration_limit: float = 60.0
+    """Largest change of the set-point's rate [m/s^2], with braking ahead of the target (a drive's
+    motion profile): a rate clipped at the velocity limit would otherwise stop dead in one tick, a
+    shove of the force limit's size through the leg. Well above the gait's own 25 m/s^2: at 30 the
+    limit binds in ordinary walking and the controller's loop through the lagging drive bounces the
+    robot; ``inf``, none."""
     servo_bandwidth: float = 40.0
     """Bandwidth of the drive's position loop [Hz]: the set-point follows the command as a first-order
     lag of time constant ``1 / (2 pi f)`` (a servo drive's position loop: tens of hertz); ``inf``, none."""
@@ -99,6 +105,9 @@ class PhysicsConfig:
     stance_stiffness: float = 1.0
     """The compliant stance: the servo stiffness of a leg on the ground, times this (its damping
     times the square root, so it stays critically damped); a leg in the air keeps ``kp``."""
+    stance_damping: float = 1.0
+    """The damping of a leg on the ground, times this: the servos are critically damped for the
+    drive's own moving mass, but a stance leg carries its share of the body's."""
     margin_falls: bool = False
     """Whether the centre of mass within the gait's stability margin of the support polygon's edge
     is a fall that ends the episode (as before the drive model), or a warning (``margin_warning``
@@ -121,11 +130,12 @@ class PhysicsConfig:
                 f"PhysicsConfig: seconds_per_waypoint {self.seconds_per_waypoint} must be two or more "
                 f"control periods {self.control_period}"
             )
-        if min(self.velocity_limit, self.servo_bandwidth) <= 0 or self.latency_ticks < 0 \
-                or min(self.friction_loss, self.backlash, self.encoder_noise) < 0:  # fmt: skip
+        limits = (self.velocity_limit, self.acceleration_limit, self.servo_bandwidth)
+        flaws = (self.latency_ticks, self.friction_loss, self.backlash, self.encoder_noise)
+        if min(limits) <= 0 or min(flaws) < 0:
             raise ValueError(
-                "PhysicsConfig: need velocity_limit and servo_bandwidth > 0, and latency_ticks, "
-                "friction_loss, backlash, encoder_noise >= 0"
+                "PhysicsConfig: need velocity_limit, acceleration_limit, servo_bandwidth > 0 and "
+                "latency_ticks, friction_loss, backlash, encoder_noise >= 0"
             )
         if not 0 <= self.settle_fraction < 1 or not 0 < self.double_support_fraction < 0.5:
             raise ValueError(
@@ -138,7 +148,8 @@ class PhysicsConfig:
         bandwidth, latency, friction, backlash or noise), 40 kg of reflected inertia, the simulated
         lengths and feet fed to the controller, and a centre of mass near the support polygon's edge
         counted as a fall."""
-        return replace(self, armature=40.0, velocity_limit=math.inf, servo_bandwidth=math.inf,
+        return replace(self, armature=40.0, velocity_limit=math.inf, acceleration_limit=math.inf,
+                       servo_bandwidth=math.inf,
                        latency_ticks=0, friction_loss=0.0, backlash=0.0, encoder_noise=0.0,
                        sense_encoders=False, margin_falls=True)  # fmt: skip
 

@@ -31,8 +31,8 @@ integrated from a commanded rate (``intvelocity``: the set-point ramps smoothly 
 the stroke), and a velocity servo (critically damped for the actuator's own moving mass) at that
 same rate, so a moving set-point is tracked without the damper dragging on it. Both take the same
 control, the rate [m/s]; the joint clamps their summed force to the force limit. Each slide has
-the drive's reflected inertia (``armature``) and dry friction (``frictionloss``); the velocity
-limit, bandwidth, latency and backlash act on the set-point (``sim.py``).
+the drive's reflected inertia (``armature``); its friction loss, velocity limit, bandwidth, latency
+and backlash are the drive model's (``sim.py``).
 
 Masses: ``data/masses.json`` (an assumption stated there; 290 kg in all).
 """
@@ -123,7 +123,6 @@ class _Leg:
                       diaginertia=_rod_inertia(rod_kg, home, radius))  # fmt: skip
         ET.SubElement(rod, "joint", name=f"{name}_slide", type="slide", axis="1 0 0", ref=_f(length),
                       range=_f([home, home + r.stroke]), armature=_f(self.cfg.armature),
-                      frictionloss=_f(self.cfg.friction_loss),
                       actuatorfrcrange=_f([-self.cfg.force_limit, self.cfg.force_limit]))  # fmt: skip
         ET.SubElement(rod, "geom", name=f"{name}_rod", type="capsule", size=_f(radius),
                       fromto=_f([-home, 0, 0, 0, 0, 0]), **shell)  # fmt: skip

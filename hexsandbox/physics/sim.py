@@ -31,6 +31,8 @@ from hexsandbox.physics.randomize import PhysicsDraw, scale_model
 from hexsandbox.world.obstacles import CYLINDER, WALL, Obstacles
 from hexsandbox.world.step import BODY, WorldConfig
 
+FRICTION_SPEED = 0.005  # [m/s] the drive's friction loss reaches 76 % of its size at this rate
+
 
 def obstacles_of(obstacles: Obstacles, i: int) -> list[Obstacle]:
     """World ``i``'s obstacles as map objects, in the order of their ``source`` index (so that the
@@ -74,6 +76,8 @@ class Sim:
         self._follow = 1.0 - math.exp(-2 * math.pi * cfg.servo_bandwidth * cfg.control_period)
         self._motor = np.zeros((6, 3))  # the motor side's set-point (after the lag) [m]
         self._rod = np.zeros((6, 3))  # the rod side's (after the backlash) [m]
+        self._rate = np.zeros(18)  # the set-points' rate in the last period [m/s]
+        self._vmax, self._amax = cfg.velocity_limit, cfg.acceleration_limit
         self._noise = np.random.default_rng(0)
         m = self.model
         self.body = m.body(BODY_NAME).id
@@ -81,6 +85,7 @@ class Sim:
         names = [[f"{leg}_a{i}" for i in (1, 2, 3)] for leg in LEG_NAMES]
         self.slide_qpos = np.array([[m.jnt_qposadr[m.joint(f"{a}_slide").id] for a in row] for row in names])
         self.slide_dof = np.array([[m.jnt_dofadr[m.joint(f"{a}_slide").id] for a in row] for row in names])
+        self._slide_dofs = self.slide_dof.ravel()
         self.actuators = np.array([[m.actuator(a).id for a in row] for row in names])
         self.rates = np.array([[m.actuator(f"{a}_rate").id for a in row] for row in names])
         self.act_of = m.actuator_actadr[self.actuators]  # (6, 3) each set-point's place in data.act
@@ -123,15 +128,15 @@ class Sim:
     # --- state in ------------------------------------------------------------------------
 
     def set_stance(self, stance: np.ndarray, force: bool = False) -> None:
-        """Give the legs on the ground (``stance`` ``(6,)`` bool) the compliant stance's servo gains
-        (stiffness times ``PhysicsConfig.stance_stiffness``, damping kept critical: times its
-        square root) and the others the stiff ones, as built."""
+        """Give the legs on the ground (``stance`` ``(6,)`` bool) the stance's servo gains (stiffness
+        times ``PhysicsConfig.stance_stiffness``, damping times its square root and times
+        ``stance_damping``) and the others those built for the drive alone."""
         if not force and np.array_equal(stance, self._stance):
             return
         self._stance = stance.copy()
-        m, s = self.model, self.cfg.stance_stiffness
+        m, s, damping = self.model, self.cfg.stance_stiffness, self.cfg.stance_damping
         scale = np.where(stance[:, None], s, 1.0)
-        kp, kv = self._kp * scale, self._kv * np.sqrt(scale)
+        kp, kv = self._kp * scale, self._kv * np.sqrt(scale) * np.where(stance[:, None], damping, 1.0)
         m.actuator_gainprm[self.actuators, 0], m.actuator_biasprm[self.actuators, 1] = kp, -kp
         m.actuator_gainprm[self.rates, 0], m.actuator_biasprm[self.rates, 2] = kv, -kv
 
@@ -158,6 +163,7 @@ class Sim:
         self._clock = d.time
         self._queue.clear()
         self._motor[:], self._rod[:] = sol.lengths, sol.lengths
+        self._rate[:] = 0.0
 
     def seed_noise(self, *state: np.ndarray) -> None:
         """Seed the encoder noise from the bytes of ``state`` (a step's start position and lengths):
@@ -222,20 +228,33 @@ class Sim:
         towards ``lengths`` ``(6, 3)`` [m] (within the stroke) through the drive (module docstring):
         with a latency of k ticks, the lengths commanded k periods before; the motor's set-point a
         first-order lag behind them, the rod's the backlash behind the motor's, its rate within
-        the velocity limit."""
+        the velocity and acceleration limits."""
         d, cfg = self.data, self.cfg
         self._clock = d.time
-        command = np.array(lengths, dtype=np.float64)
+        command = lengths
         if self.latency:
-            self._queue.append(command)
+            self._queue.append(np.array(lengths, dtype=np.float64))
             # Until the first command arrives, the drives hold their set-points.
             command = self._queue.popleft() if len(self._queue) > self.latency else self._motor.copy()
-        self._motor += self._follow * (command - self._motor)
-        half = cfg.backlash / 2
-        np.clip(self._rod, self._motor - half, self._motor + half, out=self._rod)
-        rate = (self._rod.ravel() - d.act) / cfg.control_period  # (mjcf.py's actuator order)
-        if math.isfinite(cfg.velocity_limit):
-            np.clip(rate, -cfg.velocity_limit, cfg.velocity_limit, out=rate)
+        motor, rod, half = self._motor, self._rod, cfg.backlash / 2
+        motor += self._follow * (command - motor)
+        # (np.minimum / np.maximum: np.clip costs several times more on arrays this small.)
+        np.minimum(np.maximum(rod, motor - half, out=rod), motor + half, out=rod)
+        gap = rod.ravel() - d.act  # (mjcf.py's actuator order)
+        rate = gap / cfg.control_period
+        if self._vmax < math.inf:
+            np.minimum(np.maximum(rate, -self._vmax, out=rate), self._vmax, out=rate)
+        if self._amax < math.inf:
+            # No faster than it can still stop from at the target, and within a tick's change of rate.
+            brake = np.sqrt(np.abs(gap) * (2 * self._amax))
+            np.minimum(np.maximum(rate, -brake, out=rate), brake, out=rate)
+            step = self._amax * cfg.control_period
+            np.minimum(np.maximum(rate, self._rate - step, out=rate), self._rate + step, out=rate)
+        self._rate = rate
+        if cfg.friction_loss > 0:
+            # The nut's dry friction against the drive's motion, smoothed over FRICTION_SPEED (MuJoCo's
+            # frictionloss would be exact but doubles the solver's iterations).
+            d.qfrc_applied[self._slide_dofs] = np.tanh(rate / FRICTION_SPEED) * -cfg.friction_loss
         d.ctrl[:18] = rate
         d.ctrl[18:] = rate
         self.mj.mj_step(self.model, d, nstep=self.cfg.substeps)
