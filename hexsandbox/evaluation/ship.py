@@ -59,7 +59,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-baselines", action="store_true", help="skip evaluating the baselines")
     parser.add_argument("--baselines", default=",".join(BASELINES),
                         help="baselines to evaluate beside it, comma-separated (default: all of "
-                             f"{','.join(BASELINES)})")  # fmt: skip
+                             f"{','.join(BASELINES)}; also 'cells', the cell network with its joint "
+                             "reading, policies/hlc-cells.pt)")  # fmt: skip
 
 
 def _run_lines(run: Path) -> tuple[dict[str, Any], dict[str, Any] | None]:
@@ -86,6 +87,11 @@ def _provenance(path: Path) -> dict[str, Any] | None:
     return None
 
 
+# what may be evaluated beside a shipped policy: the baselines and the cell policy with its joint
+# reading (``cells``, policies/hlc-cells.pt: the stance network's teacher)
+COMPARED = (*BASELINES, "cells")
+
+
 def ship(
     run: Path,
     policy_name: str,
@@ -98,9 +104,9 @@ def ship(
     (none) or the names to evaluate beside it."""
     if baselines is True:
         baselines = BASELINES
-    unknown = [b for b in baselines or () if b not in BASELINES]
+    unknown = [b for b in baselines or () if b not in COMPARED]
     if unknown:
-        raise ValueError(f"unknown baselines {unknown}; choose from {list(BASELINES)}")
+        raise ValueError(f"unknown baselines {unknown}; choose from {list(COMPARED)}")
     start, end = _run_lines(run)
     source = run / policy_name
     learned = load_policy(source)  # with its safety layer; refuses a bad file before anything is written
