@@ -81,6 +81,14 @@ def stance_features(
     return out.astype(np.float32)
 
 
+def _combo_numpy(wt: dict[str, np.ndarray], feats: np.ndarray, ctx: np.ndarray) -> np.ndarray:
+    """``(P,)``: the stance score ``combo`` of ``feats (P, FEATURES)`` and ``ctx (P, CONTEXT)`` in
+    numpy, with the weights ``wt`` (:meth:`StanceActor._weights`)."""
+    z = np.concatenate([feats, ctx], -1) @ wt["combo.0.weight"].T + wt["combo.0.bias"]
+    np.maximum(z, 0.0, out=z)
+    return (z @ wt["combo.2.weight"].T + wt["combo.2.bias"])[:, 0]
+
+
 def _separation() -> np.ndarray:
     """``(K, K)`` bool: which candidates of a leg (its block of cells, x-major) lie within
     :data:`SEPARATION` cells of each other each way."""
@@ -175,7 +183,8 @@ class StanceActor(nn.Module):
         ph = legs.cells.geometry.phase_numpy(o)
         allowed = sh.footholds(o, ph)
         scores, last = legs.scores_numpy(o, ph, hidden=True)
-        place = np.broadcast_to(self._np("in_place"), (b, 3, 1)).astype(np.float32)
+        wt = self._weights()
+        place = np.broadcast_to(wt["in_place"], (b, 3, 1)).astype(np.float32)
         if ablate == "zero":
             scores, place = np.zeros_like(scores), np.zeros_like(place)
         elif ablate == "random" and rng is not None:
@@ -210,8 +219,8 @@ class StanceActor(nn.Module):
             tall_distance(tall, w, t1), (target_pull(o) > 0.0)[w],
         )
         if ablate is None:
-            ctx = last @ self._np("context.weight").T + self._np("context.bias")
-            stance_score = self._combo_numpy(feats, ctx[w])
+            ctx = last @ wt["context.weight"].T + wt["context.bias"]
+            stance_score = _combo_numpy(wt, feats, ctx[w])
         else:
             stance_score = np.zeros(len(w), np.float32) if ablate == "zero" else rng.standard_normal(len(w))
         logit = np.full(offered.shape, -np.inf, np.float32)
@@ -235,20 +244,17 @@ class StanceActor(nn.Module):
                          in_set & passing[rows, order], np.where(in_set, chosen, 0.0),
                          (table[1][rows, order], table[2][rows, order]))  # fmt: skip
 
-    def _np(self, name: str) -> np.ndarray:
-        """The stance score's parameter ``name`` as a numpy array (``networks.numpy_views``)."""
-        self._views = numpy_views(self._views, self.stance_parameters)
-        return self._views[2][name]
+    def _weights(self) -> dict[str, np.ndarray]:
+        """The stance score's parameters as numpy arrays, by name (``networks.numpy_views``)."""
+        views = numpy_views(self._views, self.stance_parameters)
+        if views is not self._views:  # (a module attribute: set only when the tensors were replaced)
+            self._views = views
+        return views[2]
 
     def stance_parameters(self) -> list[tuple[str, nn.Parameter]]:
         """The parameters besides the per-leg scorer's, by name: the stance score's and stepping in
         place's (trained at ``algo.stance_lr``)."""
         return [(n, t) for n, t in self.named_parameters() if not n.startswith("legs.")]
-
-    def _combo_numpy(self, feats: np.ndarray, ctx: np.ndarray) -> np.ndarray:
-        z = np.concatenate([feats, ctx], -1) @ self._np("combo.0.weight").T + self._np("combo.0.bias")
-        np.maximum(z, 0.0, out=z)
-        return (z @ self._np("combo.2.weight").T + self._np("combo.2.bias"))[:, 0]
 
     def robot_ok(self, o: np.ndarray, props: Proposals, rows: np.ndarray, k: np.ndarray) -> np.ndarray:
         """``(P,)`` bool: the shield's robot check of stances ``k`` of observations ``rows``."""
