@@ -160,8 +160,10 @@ class CloneLearner:
         """The stance network's choice cloned: the cross-entropy of its scores over its whole choice
         set (refused stances included, so that it learns to rank them lower) against a Gaussian of
         sd ``algo.clone_sigma`` per leg round the teacher's stance ``target (B, 3, 2)`` over the
-        stances the shield's stance rules pass; and the share of samples whose best-scoring passing
-        stance is the one nearest to the teacher's."""
+        stances the shield's stance rules pass, plus ``algo.shield_weight`` times the shield's
+        refusals taught (minus the log of the probability the scores give to the stances it passes);
+        and the share of samples whose best-scoring passing stance is the one nearest to the
+        teacher's."""
         o = obs.numpy()
         with torch.no_grad():
             props = self.actor.propose(o)
@@ -177,7 +179,12 @@ class CloneLearner:
         logp = torch.log_softmax(logits.masked_fill(~offered, -1e9), -1)
         loss = -(q * logp.masked_fill(~offered, 0.0)).sum(-1)[some].mean()
         agree = (logits.detach().masked_fill(~shielded, -1e9).argmax(-1) == q.argmax(-1))[some].float().mean()
-        return loss, {"stance_loss": loss.item(), "stance_agreement": agree.item()}
+        # the shield's refusals taught: -log of the probability the scores give to what it passes
+        refused = (torch.logsumexp(logits.masked_fill(~offered, -1e9), -1)
+                   - torch.logsumexp(logits.masked_fill(~shielded, -1e9), -1))[some].mean()  # fmt: skip
+        figures = {"stance_loss": loss.item(), "stance_agreement": agree.item(),
+                   "refused_nll": refused.item()}  # fmt: skip
+        return loss + self.config.algo.shield_weight * refused, figures
 
     def observe(self, *outcome: np.ndarray) -> list[dict[str, float]]:
         """Nothing: this learner learns from the replay memory (:meth:`update`)."""

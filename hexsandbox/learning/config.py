@@ -83,6 +83,11 @@ class AlgoConfig:
     stance_lr: float = 3e-4
     """``policy.arch = stance``: Adam learning rate of the stance score and of stepping in place's
     (the per-leg scores learn at ``actor_lr``)"""
+    shield_weight: float = 0.0
+    """``clone``, ``policy.arch = stance``: weight of the shield's refusals taught, minus the log of
+    the probability the network's scores give, over its whole choice set, to the stances the
+    shield's stance rules pass (as ``ppo.shield_coef``): so that its own choice, without the
+    shield, is one the shield would pass; 0: only the cloning loss's own push"""
     adam_betas: tuple[float, float] = (0.9, 0.999)
     """Adam momentum factors beta1, beta2 (actor and critics)"""
     tau: float = 0.005
@@ -127,7 +132,8 @@ class AlgoConfig:
             raise ValueError(f"AlgoConfig.turn_weight must be >= 0, got {self.turn_weight}")
         _at_least(self, 1, "buffer_size", "batch_size", "policy_delay")
         _at_least(self, 0, "learning_starts", "ou_sigma", "input_noise", "output_noise", "target_noise",
-                  "target_noise_clip", "bc_weight", "actor_lr", "critic_lr", "stance_lr")  # fmt: skip
+                  "target_noise_clip", "bc_weight", "actor_lr", "critic_lr", "stance_lr",
+                  "shield_weight")  # fmt: skip
         if self.actor_lr_final > self.actor_lr:
             raise ValueError(
                 f"AlgoConfig.actor_lr_final {self.actor_lr_final} > actor_lr {self.actor_lr}: "
