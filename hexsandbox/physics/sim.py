@@ -7,10 +7,12 @@ the robot where a state says (the joints from the IK of its feet, at rest), and 
 
 The drive (``PhysicsConfig``'s drive model): :meth:`Sim.advance` applies each command
 ``latency_ticks`` periods late (a queue), through the position loop's bandwidth (a first-order lag:
-the motor's set-point), the backlash (a play operator: the rod's set-point), and the velocity limit
-(the set-point's rate); :meth:`Sim.encoders` reads the lengths as the drives' encoders give them.
-Given a ``PhysicsDraw`` (``randomize.py``), the model is built from its config and scaled by it,
-with the draw's latency.
+the motor's set-point), the backlash (a play operator: the rod's set-point), and the velocity and
+acceleration limits (the set-point's rate), with the friction loss as a force against the drive's
+motion; :meth:`Sim.encoders` reads the lengths as the drives' encoders give them, and
+:meth:`Sim.set_stance` gives the legs on the ground the stance's servo gains. Given a
+``PhysicsDraw`` (``randomize.py``), the model is built from its config and scaled by it, with the
+draw's latency.
 """
 
 from __future__ import annotations
