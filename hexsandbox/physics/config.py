@@ -33,9 +33,12 @@ class PhysicsConfig:
     the same to 0.1 mm, 0.1 shakes the robot)."""
     settle_fraction: float = 0.1
     """Last share of the step's time in which every target holds still, so the feet settle."""
-    double_support_fraction: float = 0.2
+    double_support_fraction: float = 0.15
     """Share of the moving time at each of its ends in which all six feet are down while the body
-    speeds up or slows down (``timing.py``)."""
+    speeds up or slows down (``timing.py``). At 0.2 the swing's lift asked the thigh drives for 1.43
+    m/s, past their 1.3 m/s limit; a drive held at its limit lags, catches up, and its jolt unloaded
+    a stance foot (support-margin warnings in 7 of the suite's first 24 episodes); at 0.15 the swing
+    has 17 % more time and none."""
     control_period: float = 0.01
     """Leg-controller tick [s] (the paper's dt, 10 ms): 100 Hz."""
     timestep: float = 0.002
@@ -144,12 +147,12 @@ class PhysicsConfig:
             )
 
     def ideal_drives(self) -> PhysicsConfig:
-        """This config with the drives before the drive model: ideal servos (no velocity limit,
-        bandwidth, latency, friction, backlash or noise), 40 kg of reflected inertia, the simulated
-        lengths and feet fed to the controller, and a centre of mass near the support polygon's edge
-        counted as a fall."""
+        """This config as the physics world was before the drive model: ideal servos (no velocity or
+        acceleration limit, bandwidth, latency, friction, backlash or noise), 40 kg of reflected
+        inertia, the simulated lengths and feet fed to the controller, double support of 0.2, and a
+        centre of mass near the support polygon's edge counted as a fall."""
         return replace(self, armature=40.0, velocity_limit=math.inf, acceleration_limit=math.inf,
-                       servo_bandwidth=math.inf,
+                       servo_bandwidth=math.inf, double_support_fraction=0.2,
                        latency_ticks=0, friction_loss=0.0, backlash=0.0, encoder_noise=0.0,
                        sense_encoders=False, margin_falls=True)  # fmt: skip
 
