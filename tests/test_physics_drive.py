@@ -145,3 +145,16 @@ def test_a_margin_warning_is_not_a_fall_but_the_body_on_the_ground_is(robot, mon
     assert events.ground_touch(sim, PhysicsConfig()) == "the body"
     fall = check(sim, *sim.pose(), sim.feet_world())
     assert fall is not None and fall.event == "fall" and "body" in fall.detail
+
+
+def test_the_compliant_stance_softens_the_legs_on_the_ground_only(robot):
+    cfg = dataclasses.replace(PhysicsConfig(), stance_stiffness=0.3, stance_damping=2.0)
+    sim, _ = _standing(robot, cfg)
+    built = _standing(robot, PhysicsConfig())[0].model
+    kp, kv = built.actuator_gainprm[sim.actuators, 0], built.actuator_gainprm[sim.rates, 0]
+    sim.set_stance(np.array([0, 1, 0, 1, 0, 1], dtype=bool))  # tripod A in the air
+    gain = sim.model.actuator_gainprm
+    np.testing.assert_allclose(gain[sim.actuators[[1, 3, 5]], 0], 0.3 * kp[[1, 3, 5]])
+    np.testing.assert_allclose(gain[sim.rates[[1, 3, 5]], 0], 2.0 * np.sqrt(0.3) * kv[[1, 3, 5]])
+    np.testing.assert_allclose(gain[sim.actuators[[0, 2, 4]], 0], kp[[0, 2, 4]])
+    np.testing.assert_allclose(sim.model.actuator_biasprm[sim.actuators, 1], -gain[sim.actuators, 0])

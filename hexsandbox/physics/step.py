@@ -172,6 +172,7 @@ class PhysicsWorld:
             around = np.concatenate([run.feet_leg[None], targets.targets[:-1]])
             lin = _linearize(robot, around)
         ahead = np.array([s.latency for s in sims], dtype=np.int64)  # each world's latency [ticks]
+        compliant = self.cfg.stance_stiffness != 1.0 or self.cfg.stance_damping != 1.0
         falls = [FallCheck(self.cfg, gait.hip_height, gait.stability_margin) for _ in range(n)]
         lo, hi = robot.home, robot.home + robot.stroke
         trajectory: list[tuple[np.ndarray, ...]] = []
@@ -193,12 +194,14 @@ class PhysicsWorld:
             if bad.any():
                 held = np.array([sims[w].setpoints() for w in idx])
                 command[bad] = held[bad]
-            on_ground = np.ones((n, 6), dtype=bool)
-            if targets.lifted[t]:
-                on_ground[np.arange(n)[:, None], plan.swing] = False
+            if compliant:  # the legs on the ground get the stance's gains (Sim.set_stance)
+                on_ground = np.ones((n, 6), dtype=bool)
+                if targets.lifted[t]:
+                    on_ground[np.arange(n)[:, None], plan.swing] = False
             for j, w in enumerate(idx):
                 sim = sims[w]
-                sim.set_stance(on_ground[w])
+                if compliant:
+                    sim.set_stance(on_ground[w])
                 sim.advance(command[j])
                 pos, rot, run.lengths[w], feet_world, force = sim.read()
                 if sense:
