@@ -147,11 +147,12 @@ def ground_touch(sim: Sim, cfg: PhysicsConfig, feet_world: np.ndarray | None = N
     d, ground = sim.data, -cfg.sole_radius
     up = float(d.xmat[sim.body, 8])  # the body's z axis's z component
     rim = sim.shell_radius * math.sqrt(max(0.0, 1.0 - up * up))  # how far the tilted rim reaches down
-    if d.xpos[sim.body, 2] - sim.shell_depth * up - rim <= ground:
+    if float(d.xpos[sim.body, 2]) - sim.shell_depth * up - rim <= ground:
         return BODY
     foot = d.site_xpos[sim.foot_sites, 2] if feet_world is None else feet_world[:, 2]
     knee = d.xpos[sim.knees, 2]
     # The shin's lowest point above the part next to the sole: its knee or its point shin_clearance up.
-    low = np.minimum(knee, foot + (knee - foot) * sim.shin_share) - sim.shin_radius
-    hit = np.flatnonzero(low <= ground)
-    return f"the {LEG_NAMES[hit[0]]} shin" if hit.size else None
+    low = np.minimum(knee, foot + (knee - foot) * sim.shin_share)
+    if low.min() > ground + sim.shin_radius:
+        return None
+    return f"the {LEG_NAMES[int(np.argmin(low))]} shin"

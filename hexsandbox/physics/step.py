@@ -287,7 +287,9 @@ def _estimate(
     about ``points`` (their IK ``lengths``, Jacobian ``jac``: :func:`_linearize`): millimetres from a
     plan point the linearization's error is micrometres. Where it has none (a point out of reach),
     Newton's method from the ``last`` estimate (kept where that does not converge either)."""
-    feet = points + np.einsum("...ij,...j->...i", jac, sensed - lengths)
+    feet = points + np.matmul(jac, (sensed - lengths)[..., None])[..., 0]
+    if np.isfinite(feet).all():
+        return feet
     bad = ~np.isfinite(feet).all(-1)
     if bad.any():
         solved, ok = fk_leg(robot, sensed[bad], last[bad], tol=1e-9)
