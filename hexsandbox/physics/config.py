@@ -55,7 +55,7 @@ class PhysicsConfig:
     Fed the simulated feet, the learned LLC rang at this inertia: it put the loop closures' elastic
     give (the simulated foot against the foot of the simulated lengths) back into the set-point with
     a gain of one. Fed its own forward kinematics of the encoders it holds still (``sense_encoders``);
-    below about 12 kg the 5e6 N/m servo itself rings at 2 ms steps, whatever the controller."""
+    at 10 kg the 5e6 N/m servo itself rings at 2 ms steps, exact IK as well."""
     velocity_limit: float = 1.3
     """Largest actuator speed [m/s] (``DRIVE_SOURCE``: ETH050, 20 mm lead): the set-point's rate is
     clipped to it; ``inf``, none."""
