@@ -18,7 +18,8 @@ from hexsandbox.evaluation.evaluate import _ablated, evaluate
 
 @pytest.fixture(scope="module")
 def shipped() -> LearnedPolicy:
-    policy = load_policy("shipped")
+    """The cell policy (policies/hlc-cells.pt), whose joint reading ``rules`` is."""
+    policy = load_policy("cells")
     assert isinstance(policy, LearnedPolicy)
     return policy
 
@@ -71,8 +72,8 @@ def test_ablations_refuse_what_they_cannot_ablate(shipped) -> None:
         AblatedPolicy(shipped, "ones")
     with pytest.raises(ValueError, match="needs a learned cell or stance policy"):
         _ablated(["planner"], [load_policy("planner")], "zero", True, 0)
-    names, policies = _ablated(["planner", "shipped"], [load_policy("planner"), shipped], None, False, 0)
-    assert names == ["planner", "shipped --no-shield"] and isinstance(policies[1], AblatedPolicy)
+    names, policies = _ablated(["planner", "cells"], [load_policy("planner"), shipped], None, False, 0)
+    assert names == ["planner", "cells --no-shield"] and isinstance(policies[1], AblatedPolicy)
 
 
 def test_rules_walk_without_clashing() -> None:
