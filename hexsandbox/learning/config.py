@@ -676,6 +676,14 @@ score cloned too -- the cross-entropy of the network's scores over its choice se
 teacher's stance (``hexsandbox.learning.clone``) -- the teacher acting in a quarter of the steps,
 and validation every 8,192 env steps."""
 
+STANCE_DISTILL = override(dataclasses.replace(STANCE_CLONE, name="stance-distill"), [
+    "teacher=cells", "stance_lr=3e-3",
+])  # fmt: skip
+"""The shipped stance network's recipe (``--init-from policies/hlc-cells.pt``): ``stance-clone``
+with the cell policy and its joint reading as the teacher (``policies/hlc-cells.pt``, whose stances
+are made of the same candidate cells as the network's proposals, so the choice set holds them) and
+the stance score learning at 3e-3."""
+
 STANCE_IMPROVE = override(dataclasses.replace(STANCE_CLONE, name="stance-improve"), [
     "teacher=lookahead", "mix=0", "demo_transitions=0", "demo_fraction=0", "label_every=1",
     "lookahead_horizon=8", "lookahead_margin=0.1",
@@ -701,12 +709,13 @@ actor learning rate so that the policy moves from where it stands. Validation ev
 steps on 27 held-out family maps (the ``cells`` preset's), so a seed and a step budget give the
 same best.pt on any machine."""
 
-CONTINUING = frozenset({CELLS_ONPOLICY.name, STANCE_CLONE.name, STANCE_IMPROVE.name, STANCE_PPO.name})
+CONTINUING = frozenset({CELLS_ONPOLICY.name, STANCE_CLONE.name, STANCE_DISTILL.name, STANCE_IMPROVE.name,
+                        STANCE_PPO.name})
 """Presets that continue a trained policy: they need ``--init-from`` (or ``--resume``)."""
 
 CONFIGS: dict[str, TrainConfig] = {
     c.name: c for c in (PAPER, PAPER_OPEN, FAST, DEMO, DAGGER, DAGGER_STEP, CELLS, CELLS_ONPOLICY,
-                        STANCE_CLONE, STANCE_IMPROVE, STANCE_PPO)
+                        STANCE_CLONE, STANCE_DISTILL, STANCE_IMPROVE, STANCE_PPO)
 }
 """The presets, by name: the one list the CLI, the API and the page offer."""
 
