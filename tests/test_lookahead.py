@@ -55,6 +55,13 @@ def test_without_a_better_branch_the_label_is_the_networks_own_stance(actor, cor
     assert teacher.steps > 0 and teacher.switched == 0
 
 
+def test_with_an_anchor_the_label_without_a_better_branch_is_the_anchors(actor, core) -> None:
+    obs = core.observe()
+    anchor = LearnedPolicy.load(CELLS)
+    teacher = Lookahead(actor, core, candidates=4, horizon=2, margin=1e9, gamma=0.99, anchor=anchor)
+    np.testing.assert_array_equal(teacher.act(obs, core.state), anchor.act(obs, core.state))
+
+
 def test_the_label_earns_at_least_what_the_networks_own_stance_earns(actor, core) -> None:
     """With a one-step horizon the label is the tried stance of the best eq. 1 reward: stepping a
     copy of the world with it earns no less than with the network's own choice (checked here with

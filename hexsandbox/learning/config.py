@@ -225,6 +225,9 @@ class TeacherConfig:
     lookahead_margin: float = 0.05
     """teacher ``lookahead``: how much more of eq. 1 another stance's branch must earn than the
     network's own choice's to be the label"""
+    lookahead_anchor: str = ""
+    """teacher ``lookahead``: a policy (as ``--policy``: ``cells``, a planner, a file) whose answer is
+    the label where no stance beat the network's own; "": the network's own choice"""
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.mix <= 1.0:

@@ -18,7 +18,10 @@ step left, its own mean reward per step so far (it would walk on to the next tar
 eq. 1 alone would pay nothing once the target is reached, and so prefer a slow approach that
 reaches it on the horizon's last step). A stance replaces the network's own choice only if its
 branch earns more by ``lookahead_margin`` (ties keep the network's choice, so that the labels
-move the policy only where the reward says so).
+move the policy only where the reward says so). With an ``anchor`` (``teacher.lookahead_anchor``,
+a policy by name), the label where no stance beat the network's own is the anchor's answer
+instead: the lookahead's improvements on top of a teacher's labels, which keep the cloning update
+from narrowing onto the network's own choices.
 
 The branches' world steps are counted in :attr:`Lookahead.steps` (the run logs them: they are the
 run's simulated experience besides its env steps). Perception is exact in the branches.
@@ -31,6 +34,7 @@ import dataclasses
 import numpy as np
 import torch
 
+from hexsandbox.controllers.base import Policy
 from hexsandbox.controllers.stance_net import Proposals, StanceActor
 from hexsandbox.core.obs import action_to_footholds
 from hexsandbox.env.nav import NavCore, exact_observation
@@ -46,12 +50,12 @@ class Lookahead:
     name = "lookahead"
 
     def __init__(self, actor: StanceActor, core: NavCore, candidates: int, horizon: int, margin: float,
-                 gamma: float) -> None:  # fmt: skip
+                 gamma: float, anchor: Policy | None = None) -> None:  # fmt: skip
         if not isinstance(actor, StanceActor):
             raise ValueError("teacher lookahead needs a stance network (policy.arch = stance)")
         if core.world_kind != "kinematic" or core.perception is not None:
             raise ValueError("teacher lookahead needs the kinematic world with exact perception")
-        self.actor, self.core = actor, core
+        self.actor, self.core, self.anchor = actor, core, anchor
         self.candidates, self.horizon, self.margin, self.gamma = candidates, horizon, margin, gamma
         self.steps = 0  # world steps of the branches, all calls
         self.switched = 0  # labels that differ from the network's own choice
@@ -79,7 +83,10 @@ class Lookahead:
         self.labelled += int((tried[:, 0] >= 0).sum())
         self.switched += int((best > 0).sum())
         chosen = actor.footholds_of(o, props, choice)
-        return actor.legs.cells.to_action_numpy(chosen, props.phase)
+        out = actor.legs.cells.to_action_numpy(chosen, props.phase)
+        if self.anchor is not None and keep.any():  # where no stance beat the network's own: the anchor's
+            out[keep] = np.asarray(self.anchor.act(o, state), dtype=np.float32)[keep]
+        return out
 
     def _candidates(self, o: np.ndarray, props: Proposals) -> np.ndarray:
         """``(N, K)``: the best-scoring stances the shield allows (its robot check too), best first,

@@ -307,9 +307,10 @@ class Trainer:
         t = self.config.teacher
         if t.name != LOOKAHEAD:
             return load_policy(t.name)
+        anchor = load_policy(t.lookahead_anchor) if t.lookahead_anchor else None
         self.lookahead = Lookahead(
             self.learner.actor, self.env.core, t.lookahead_candidates, t.lookahead_horizon,
-            t.lookahead_margin, self.config.algo.gamma,
+            t.lookahead_margin, self.config.algo.gamma, anchor,
         )  # fmt: skip
         return self.lookahead
 
