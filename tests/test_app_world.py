@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 import viser
 from test_app_api import wait_for
-from test_browser import CHROMIUM, Page
+from test_browser import CHROMIUM, sandbox_page
 from test_browser import wait_for as wait_until
 
 from hexsandbox.app import panel as panel_module
@@ -21,7 +21,7 @@ from hexsandbox.app import sandbox as sandbox_module
 from hexsandbox.app.panel import status_text
 from hexsandbox.app.sandbox import Sandbox
 from hexsandbox.app.scene import SceneView
-from hexsandbox.app.server import free_port, start_servers
+from hexsandbox.app.server import free_port
 from hexsandbox.core.maps import builtin_map
 
 
@@ -124,22 +124,13 @@ def test_the_world_menu_without_physics_says_so_and_is_kinematic(tmp_path: Path,
 @pytest.mark.skipif(not CHROMIUM.exists(), reason="/usr/bin/chromium is not installed")
 def test_page_world_menu_plays_physics_and_shows_slip(tmp_path: Path) -> None:
     pytest.importorskip("mujoco")
-    from playwright.sync_api import sync_playwright
-
-    sb = Sandbox(tmp_path, policy="greedy", leg_controller="exact")
-    servers = start_servers(sb, port=0)
-    try:
-        with sync_playwright() as p:
-            view = Page(p, servers)
-            frame = view.frame
-            assert frame.get_by_text("stance-foot slip").count() == 0  # kinematic: no physics measures
-            frame.get_by_label("World", exact=True).click(timeout=60_000)
-            frame.get_by_role("option", name="physics", exact=True).click(timeout=60_000)
-            wait_until(lambda: sb.snapshot().world == "physics", 30, "the world switch")
-            frame.get_by_text("stance-foot slip").first.wait_for(timeout=60_000)
-            frame.get_by_text("restarts from the map's start").first.wait_for(timeout=30_000)  # the notice
-            wait_until(lambda: sb.snapshot().counters.physics_slip is not None, 60, "a physics step shown")
-            frame.get_by_text("LLC tracking").first.wait_for(timeout=30_000)
-            view.close()
-    finally:
-        servers.stop()
+    with sandbox_page(tmp_path) as (sb, servers, view):
+        frame = view.frame
+        assert frame.get_by_text("stance-foot slip").count() == 0  # kinematic: no physics measures
+        frame.get_by_label("World", exact=True).click(timeout=60_000)
+        frame.get_by_role("option", name="physics", exact=True).click(timeout=60_000)
+        wait_until(lambda: sb.snapshot().world == "physics", 30, "the world switch")
+        frame.get_by_text("stance-foot slip").first.wait_for(timeout=60_000)
+        frame.get_by_text("restarts from the map's start").first.wait_for(timeout=30_000)  # the notice
+        wait_until(lambda: sb.snapshot().counters.physics_slip is not None, 60, "a physics step shown")
+        frame.get_by_text("LLC tracking").first.wait_for(timeout=30_000)

@@ -5,8 +5,10 @@ purpose only, with ``HEXSANDBOX_SCREENSHOT=docs/screenshot.png``."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -74,8 +76,9 @@ class Page:
         self.browser.close()
 
 
-@pytest.mark.skipif(not CHROMIUM.exists(), reason="/usr/bin/chromium is not installed")
-def test_page_edit_and_drag(tmp_path: Path) -> None:
+@contextlib.contextmanager
+def sandbox_page(tmp_path: Path) -> Iterator[tuple[Sandbox, Servers, Page]]:
+    """A sandbox (greedy, exact IK) served on free ports and a Chromium page on it, both closed after."""
     from playwright.sync_api import sync_playwright
 
     sb = Sandbox(tmp_path, policy="greedy", leg_controller="exact")
@@ -83,82 +86,81 @@ def test_page_edit_and_drag(tmp_path: Path) -> None:
     try:
         with sync_playwright() as p:
             view = Page(p, servers)
-            page, frame, scene = view.page, view.frame, view.scene
-
-            # A still robot: the cylinder goes in ahead of it, and a robot that walked on before the
-            # click (the faster the page loads, the farther) left it, and its gizmo, out of the view
-            # (every grab point left of the page, x < 0: 2 of 4 CI runs, 2026-12-21).
-            sb.playback("pause")
-            n_before = len(sb.snapshot().map.obstacles)
-            frame.get_by_role("button", name="Add cylinder").click()
-            wait_for(lambda: len(sb.snapshot().map.obstacles) == n_before + 1, 10, "the new cylinder")
-            assert len(sb.env.world_map.obstacles) == n_before + 1  # the world has it, not only the page
-            added = [o for o in sb.objects() if o["kind"] == "cylinder"][-1]
-            name = f"/objects/o{added['id']}"
-            wait_for(lambda: scene.evaluate(PROJECT, [name, [[0, 0, 0]]]) is not None, 10, "its scene node")
-
-            # Drag the gizmo's X arrow by 0.5 m. The arrow is grabbed near its tip (0.75 of the gizmo's
-            # scale); a miss orbits the camera instead, so a few grab points are tried.
-            sb.playback("pause")  # a still scene: the gizmo stays where it was projected
-            time.sleep(1.0)  # and a still camera: a step or a camera move under way finishes first
-            # Slowly, as a hand would: on a loaded machine the software-rendered page draws a few
-            # frames a second, and the gizmo is hit-tested against what it last drew (with both cores
-            # busy, a quick drag failed this test in 1 of 2 runs, this one in 1 of 10; 2026-12-18).
-            moved, tries = False, []
-            for grab in (0.6, 0.75, 0.9) * 3:
-                camera = scene.evaluate(CAMERA)
-                (x1, y1), (x2, y2) = scene.evaluate(PROJECT, [name, [[grab, 0, 0], [grab + 0.5, 0, 0]]])
-                page.mouse.move(x1, y1)
-                page.wait_for_timeout(400)  # the hover reaches the arrow
-                page.mouse.down()
-                page.wait_for_timeout(300)
-                for k in range(1, 13):
-                    page.mouse.move(x1 + (x2 - x1) * k / 12, y1 + (y2 - y1) * k / 12)
-                    page.wait_for_timeout(80)
-                page.wait_for_timeout(300)
-                page.mouse.up()
-                deadline = time.monotonic() + 3.0
-                while time.monotonic() < deadline and not moved:
-                    moved = sb.object(added["id"])["x"] > added["x"] + 0.2
-                    time.sleep(0.1)
-                if moved:
-                    break
-                turned = max(abs(a - b) for a, b in zip(camera, scene.evaluate(CAMERA), strict=True)) > 1e-3
-                what = "the camera turned" if turned else "nothing moved"
-                tries.append(f"grab {grab} at ({x1:.0f}, {y1:.0f}): {what}")
-                if not turned:  # the gizmo was not where the page hit-tested it yet: give it a second
-                    page.wait_for_timeout(1000)  # (all six grabs missed so on a quiet machine, 2026-12-18)
-            assert moved, f"the drag on the gizmo did not move the cylinder: {'; '.join(tries)}"
-            now = sb.object(added["id"])
-            assert abs(now["y"] - added["y"]) < 0.05  # X arrow only
-            world = [o for o in sb.env.world_map.obstacles if o.kind == "cylinder"]
-            assert any(abs(o.x - now["x"]) < 1e-9 for o in world)
-
-            sb.playback("play")
-            step0 = sb.snapshot().counters.step
-            wait_for(lambda: sb.snapshot().counters.step >= step0 + 2, 20, "the world to keep stepping")
-            page.wait_for_timeout(500)
-            shot = Path(os.environ.get("HEXSANDBOX_SCREENSHOT") or tmp_path / "screenshot.png")
-            shot.parent.mkdir(parents=True, exist_ok=True)
-            page.screenshot(path=str(shot))
-            # Issue 34: the page asked for /favicon.ico and listed [::1] in its CSP (console errors).
-            assert view.errors == []
-            view.close()
+            try:
+                yield sb, servers, view
+            finally:
+                view.close()
     finally:
         servers.stop()
+
+
+@pytest.mark.skipif(not CHROMIUM.exists(), reason="/usr/bin/chromium is not installed")
+def test_page_edit_and_drag(tmp_path: Path) -> None:
+    with sandbox_page(tmp_path) as (sb, servers, view):
+        page, frame, scene = view.page, view.frame, view.scene
+
+        # A still robot: the cylinder goes in ahead of it, and a robot that walked on before the
+        # click (the faster the page loads, the farther) left it, and its gizmo, out of the view
+        # (every grab point left of the page, x < 0: 2 of 4 CI runs, 2026-12-21).
+        sb.playback("pause")
+        n_before = len(sb.snapshot().map.obstacles)
+        frame.get_by_role("button", name="Add cylinder").click()
+        wait_for(lambda: len(sb.snapshot().map.obstacles) == n_before + 1, 10, "the new cylinder")
+        assert len(sb.env.world_map.obstacles) == n_before + 1  # the world has it, not only the page
+        added = [o for o in sb.objects() if o["kind"] == "cylinder"][-1]
+        name = f"/objects/o{added['id']}"
+        wait_for(lambda: scene.evaluate(PROJECT, [name, [[0, 0, 0]]]) is not None, 10, "its scene node")
+
+        # Drag the gizmo's X arrow by 0.5 m. The arrow is grabbed near its tip (0.75 of the gizmo's
+        # scale); a miss orbits the camera instead, so a few grab points are tried.
+        sb.playback("pause")  # a still scene: the gizmo stays where it was projected
+        time.sleep(1.0)  # and a still camera: a step or a camera move under way finishes first
+        # Slowly, as a hand would: on a loaded machine the software-rendered page draws a few
+        # frames a second, and the gizmo is hit-tested against what it last drew (with both cores
+        # busy, a quick drag failed this test in 1 of 2 runs, this one in 1 of 10; 2026-12-18).
+        moved, tries = False, []
+        for grab in (0.6, 0.75, 0.9) * 3:
+            camera = scene.evaluate(CAMERA)
+            (x1, y1), (x2, y2) = scene.evaluate(PROJECT, [name, [[grab, 0, 0], [grab + 0.5, 0, 0]]])
+            page.mouse.move(x1, y1)
+            page.wait_for_timeout(400)  # the hover reaches the arrow
+            page.mouse.down()
+            page.wait_for_timeout(300)
+            for k in range(1, 13):
+                page.mouse.move(x1 + (x2 - x1) * k / 12, y1 + (y2 - y1) * k / 12)
+                page.wait_for_timeout(80)
+            page.wait_for_timeout(300)
+            page.mouse.up()
+            deadline = time.monotonic() + 3.0
+            while time.monotonic() < deadline and not moved:
+                moved = sb.object(added["id"])["x"] > added["x"] + 0.2
+                time.sleep(0.1)
+            if moved:
+                break
+            turned = max(abs(a - b) for a, b in zip(camera, scene.evaluate(CAMERA), strict=True)) > 1e-3
+            what = "the camera turned" if turned else "nothing moved"
+            tries.append(f"grab {grab} at ({x1:.0f}, {y1:.0f}): {what}")
+            if not turned:  # the gizmo was not where the page hit-tested it yet: give it a second
+                page.wait_for_timeout(1000)  # (all six grabs missed so on a quiet machine, 2026-12-18)
+        assert moved, f"the drag on the gizmo did not move the cylinder: {'; '.join(tries)}"
+        now = sb.object(added["id"])
+        assert abs(now["y"] - added["y"]) < 0.05  # X arrow only
+        world = [o for o in sb.env.world_map.obstacles if o.kind == "cylinder"]
+        assert any(abs(o.x - now["x"]) < 1e-9 for o in world)
+
+        sb.playback("play")
+        step0 = sb.snapshot().counters.step
+        wait_for(lambda: sb.snapshot().counters.step >= step0 + 2, 20, "the world to keep stepping")
+        page.wait_for_timeout(500)
+        shot = Path(os.environ.get("HEXSANDBOX_SCREENSHOT") or tmp_path / "screenshot.png")
+        shot.parent.mkdir(parents=True, exist_ok=True)
+        page.screenshot(path=str(shot))
+        # Issue 34: the page asked for /favicon.ico and listed [::1] in its CSP (console errors).
+        assert view.errors == []
 
 
 @pytest.mark.skipif(not CHROMIUM.exists(), reason="/usr/bin/chromium is not installed")
 def test_page_loads_without_console_errors(tmp_path: Path) -> None:
-    from playwright.sync_api import sync_playwright
-
-    sb = Sandbox(tmp_path, policy="greedy", leg_controller="exact")
-    servers = start_servers(sb, port=0)
-    try:
-        with sync_playwright() as p:
-            view = Page(p, servers)
-            view.page.wait_for_timeout(1000)  # the icon, fetched after the load
-            assert view.errors == []
-            view.close()
-    finally:
-        servers.stop()
+    with sandbox_page(tmp_path) as (_, _, view):
+        view.page.wait_for_timeout(1000)  # the icon, fetched after the load
+        assert view.errors == []

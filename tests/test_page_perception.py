@@ -6,25 +6,20 @@ chosen."""
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
-import io
 import math
 from pathlib import Path
 
 import numpy as np
 import pytest
-import viser
 from test_app_api import wait_for
-from test_browser import CHROMIUM, Page
+from test_browser import CHROMIUM, sandbox_page
 from test_browser import wait_for as wait_until
 
 from hexsandbox.app import sandbox as sandbox_module
 from hexsandbox.app import sim2real
 from hexsandbox.app.panel import sim2real_text, status_text
-from hexsandbox.app.sandbox import Sandbox
-from hexsandbox.app.scene import UNKNOWN_COLOR, SceneView
-from hexsandbox.app.server import free_port, start_servers
+from hexsandbox.app.scene import UNKNOWN_COLOR
 from hexsandbox.core.maps import builtin_map
 from hexsandbox.physics.randomize import PhysicsRandomization
 from hexsandbox.world.heightmap import height_map
@@ -192,19 +187,6 @@ def test_exact_perception_computes_no_belief(app, monkeypatch) -> None:
     assert sim2real_text(snap) == ""
 
 
-@pytest.fixture
-def view(tmp_path: Path):
-    sb = Sandbox(tmp_path, policy="greedy", leg_controller="exact")
-    with contextlib.redirect_stdout(io.StringIO()):
-        server = viser.ViserServer(port=free_port(), verbose=False)
-    try:
-        yield SceneView(server, sb), sb
-    finally:
-        sb.stop()
-        with contextlib.redirect_stdout(io.StringIO()):
-            server.stop()
-
-
 def test_the_height_map_view_shows_the_belief_beside_the_truth(view) -> None:
     scene, sb = view
     sb.start()
@@ -267,27 +249,18 @@ def test_the_panel_menus_follow_a_switch_made_elsewhere(view) -> None:
 @pytest.mark.skipif(not CHROMIUM.exists(), reason="/usr/bin/chromium is not installed")
 def test_page_menus_switch_perception_and_randomized_physics(tmp_path: Path) -> None:
     pytest.importorskip("mujoco")
-    from playwright.sync_api import sync_playwright
-
-    sb = Sandbox(tmp_path, policy="greedy", leg_controller="exact")
-    servers = start_servers(sb, port=0)
-    try:
-        with sync_playwright() as p:
-            view = Page(p, servers)
-            frame = view.frame
-            frame.get_by_label("Perception", exact=True).click(timeout=60_000)
-            frame.get_by_role("option", name="noisy").click(timeout=60_000)
-            wait_until(lambda: sb.loop.perception == "noisy", 30, "the perception switch")
-            frame.get_by_text("cells unseen").first.wait_for(timeout=60_000)  # the drift in the panel
-            frame.get_by_label("World", exact=True).click(timeout=60_000)
-            frame.get_by_role("option", name="physics-randomized").click(timeout=60_000)
-            wait_until(lambda: sb.loop.world == "physics-randomized", 30, "the world switch")
-            frame.get_by_text("Drawn physics").first.wait_for(timeout=60_000)
-            frame.get_by_text("servo stiffness").first.wait_for(timeout=30_000)
-            assert sb.loop.perception == "noisy"  # kept across the world switch
-            frame.get_by_text("Show height map", exact=True).click(timeout=60_000)
-            wait_until(lambda: bool(servers.scene.panel.show_heights.value), 30, "the height map shown")
-            assert view.errors == []
-            view.close()
-    finally:
-        servers.stop()
+    with sandbox_page(tmp_path) as (sb, servers, view):
+        frame = view.frame
+        frame.get_by_label("Perception", exact=True).click(timeout=60_000)
+        frame.get_by_role("option", name="noisy").click(timeout=60_000)
+        wait_until(lambda: sb.loop.perception == "noisy", 30, "the perception switch")
+        frame.get_by_text("cells unseen").first.wait_for(timeout=60_000)  # the drift in the panel
+        frame.get_by_label("World", exact=True).click(timeout=60_000)
+        frame.get_by_role("option", name="physics-randomized").click(timeout=60_000)
+        wait_until(lambda: sb.loop.world == "physics-randomized", 30, "the world switch")
+        frame.get_by_text("Drawn physics").first.wait_for(timeout=60_000)
+        frame.get_by_text("servo stiffness").first.wait_for(timeout=30_000)
+        assert sb.loop.perception == "noisy"  # kept across the world switch
+        frame.get_by_text("Show height map", exact=True).click(timeout=60_000)
+        wait_until(lambda: bool(servers.scene.panel.show_heights.value), 30, "the height map shown")
+        assert view.errors == []

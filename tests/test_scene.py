@@ -26,18 +26,6 @@ from hexsandbox.app.training import before_after_text
 from hexsandbox.core.maps import Target
 
 
-@pytest.fixture
-def view(tmp_path: Path):
-    sb = Sandbox(tmp_path, policy="greedy", leg_controller="exact")
-    with contextlib.redirect_stdout(io.StringIO()):
-        server = viser.ViserServer(port=free_port(), verbose=False)
-    try:
-        yield SceneView(server, sb), sb
-    finally:
-        with contextlib.redirect_stdout(io.StringIO()):
-            server.stop()
-
-
 def test_the_trail_keeps_the_last_footholds(view) -> None:
     """Issue 15, item 2: after ten minutes the ground was covered in foothold squares."""
     scene, sb = view
