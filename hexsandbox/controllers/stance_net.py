@@ -263,13 +263,21 @@ class StanceActor(nn.Module):
 
     def choose(self, o: np.ndarray, props: Proposals, robot: bool = True) -> np.ndarray:
         """``(B,)`` int: each observation's most likely stance the shield allows, ``-1`` where it
-        allows none: the robot check of the best-scoring stances in turn until one passes
-        (``robot`` False: the best-scoring stance offered, unchecked)."""
-        b, m = props.offered.shape
-        out = np.full(b, -1)
+        allows none (:meth:`best_allowed`; ``robot`` False: the best-scoring stance offered,
+        unchecked)."""
         if not robot:  # the network's own choice among all it was offered, refused ones too
+            b = len(props.offered)
             first = np.where(props.offered, props.logits, -np.inf).argmax(-1)
             return np.where(props.offered[np.arange(b), first], first, -1)
+        return self.best_allowed(o, props, 1)[:, 0]
+
+    def best_allowed(self, o: np.ndarray, props: Proposals, n: int) -> np.ndarray:
+        """``(B, n)`` int: each observation's ``n`` most likely stances the shield allows, best
+        first, ``-1`` past the last: the robot check of the best-scoring stances that pass the stance
+        rules in turn, until ``n`` pass or none is left."""
+        b, m = props.offered.shape
+        out = np.full((b, n), -1)
+        taken = np.zeros(b, dtype=np.int64)
         order = np.argsort(-np.where(props.shielded, props.logits, -np.inf), -1, kind="stable")
         todo = np.arange(b)
         heights = self.shield.obstacle_heights(o)
@@ -281,8 +289,10 @@ class StanceActor(nn.Module):
                 break
             fit = props.fits[0][todo, k], props.fits[1][todo, k]
             ok = self.shield.robot_clear(o, props.phase, todo, props.new(todo, k), fit, heights)
-            out[todo[ok]] = k[ok]
-            todo = todo[~ok]
+            passed = todo[ok]
+            out[passed, taken[passed]] = k[ok]
+            taken[passed] += 1
+            todo = todo[taken[todo] < n]
         return out
 
     def footholds_of(self, o: np.ndarray, props: Proposals, choice: np.ndarray) -> np.ndarray:

@@ -236,24 +236,12 @@ class NavCore:
         """One HLC step in every world. Returns obs, reward, terminated, truncated, info (batched)."""
         s0 = self.state
         footholds = action_to_footholds(self.robot, actions, s0.phase)
-        to_target = self.target - s0.position[:, :2]
-        d_prev = np.linalg.norm(to_target, axis=-1)
-        toward = to_target / np.maximum(d_prev, 1e-9)[:, None]
         self.state, info = self.world(
             self.robot, s0, footholds, self.controller, self.config.world, self.record_ticks
         )
         s1 = self.state
-        d_new = np.linalg.norm(self.target - s1.position[:, :2], axis=-1)
         clash = np.isin(info.event, world.CLASH_EVENTS)
-        terms = reward_terms(
-            d_prev,
-            d_new,
-            self.d_best,
-            clash,
-            s1.position[:, :2] - s0.position[:, :2],
-            toward,
-            self.config.rewards,
-        )
+        terms, d_new = step_rewards(self.target, s0, s1, self.d_best, clash, self.config.rewards)
         self.d_best = np.minimum(self.d_best, d_new)
         event = info.event.copy()
         for i in np.flatnonzero(~clash & (d_new < self.config.target_radius)):
@@ -294,6 +282,21 @@ _EMPTY = {"format": "hexsandbox.map/1", "name": "empty", "start": {"x": 0.0, "y"
 
 
 WORLDS = ("kinematic", "physics")
+
+
+def step_rewards(
+    target: np.ndarray, s0: world.WorldState, s1: world.WorldState, d_best: np.ndarray, clash: np.ndarray,
+    rewards: RewardConfig,
+) -> tuple[dict[str, np.ndarray], np.ndarray]:  # fmt: skip
+    """The reward terms of one step of worlds from ``s0`` to ``s1`` pursuing ``target (N, 2)``
+    (``reward_terms``: ``d_best`` the best distance so far, ``clash (N,)`` bool), and the distance
+    to the target after it ``(N,)`` [m]: for :meth:`NavCore.step` and a lookahead's branches."""
+    to_target = target - s0.position[:, :2]
+    d_prev = np.linalg.norm(to_target, axis=-1)
+    toward = to_target / np.maximum(d_prev, 1e-9)[:, None]
+    d_new = np.linalg.norm(target - s1.position[:, :2], axis=-1)
+    moved = s1.position[:, :2] - s0.position[:, :2]
+    return reward_terms(d_prev, d_new, d_best, clash, moved, toward, rewards), d_new
 
 
 def exact_observation(state: world.WorldState, target: np.ndarray) -> np.ndarray:

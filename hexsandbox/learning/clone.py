@@ -63,6 +63,14 @@ def _near(d2: torch.Tensor, allowed: torch.Tensor, sigma: float) -> torch.Tensor
     return torch.softmax(-(d2 - d2.min(-1, keepdim=True).values) / (2 * sigma**2), -1)
 
 
+def refused_nll(logits: torch.Tensor, offered: torch.Tensor, allowed: torch.Tensor) -> torch.Tensor:
+    """``(B,)``: the shield's refusals taught, minus the log of the probability that the scores
+    ``logits (B, M)`` give, over the stances ``offered``, to those the shield ``allowed``: in
+    cloning (``algo.shield_weight``) and in PPO (``ppo.shield_coef``)."""
+    return (torch.logsumexp(logits.masked_fill(~offered, -1e9), -1)
+            - torch.logsumexp(logits.masked_fill(~allowed, -1e9), -1))  # fmt: skip
+
+
 def actor_param_groups(actor: CellActor | StanceActor, algo: AlgoConfig) -> list[dict[str, Any]]:
     """The actor's parameters for Adam, by learning rate: all at ``algo.actor_lr``, but a stance
     network's own (the stance score and stepping in place's) at ``algo.stance_lr``."""
@@ -179,9 +187,7 @@ class CloneLearner:
         logp = torch.log_softmax(logits.masked_fill(~offered, -1e9), -1)
         loss = -(q * logp.masked_fill(~offered, 0.0)).sum(-1)[some].mean()
         agree = (logits.detach().masked_fill(~shielded, -1e9).argmax(-1) == q.argmax(-1))[some].float().mean()
-        # the shield's refusals taught: -log of the probability the scores give to what it passes
-        refused = (torch.logsumexp(logits.masked_fill(~offered, -1e9), -1)
-                   - torch.logsumexp(logits.masked_fill(~shielded, -1e9), -1))[some].mean()  # fmt: skip
+        refused = refused_nll(logits, offered, shielded)[some].mean()
         figures = {"stance_loss": loss.item(), "stance_agreement": agree.item(),
                    "refused_nll": refused.item()}  # fmt: skip
         return loss + self.config.algo.shield_weight * refused, figures

@@ -37,8 +37,7 @@ import torch
 from hexsandbox.controllers.base import Policy
 from hexsandbox.controllers.stance_net import Proposals, StanceActor
 from hexsandbox.core.obs import action_to_footholds
-from hexsandbox.env.nav import NavCore, exact_observation
-from hexsandbox.world.rewards import reward_terms
+from hexsandbox.env.nav import NavCore, exact_observation, step_rewards
 from hexsandbox.world.step import CLASH_EVENTS, WorldState
 
 
@@ -69,7 +68,7 @@ class Lookahead:
         actor, n = self.actor, len(o)
         with torch.no_grad():
             props = actor.propose(o)
-            tried = self._candidates(o, props)  # (N, K), -1: none
+            tried = actor.best_allowed(o, props, self.candidates)  # (N, K), the network's own first; -1: none
             rows, slot = np.nonzero(tried >= 0)
             first = actor.footholds_of(o[rows], _subset(props, rows), tried[rows, slot])
             value = self._branches(state.take(rows), rows, actor.legs.cells.to_action_numpy(
@@ -88,28 +87,6 @@ class Lookahead:
             out[keep] = np.asarray(self.anchor.act(o, state), dtype=np.float32)[keep]
         return out
 
-    def _candidates(self, o: np.ndarray, props: Proposals) -> np.ndarray:
-        """``(N, K)``: the best-scoring stances the shield allows (its robot check too), best first,
-        the network's own choice in column 0; -1 past the last allowed."""
-        k = self.candidates
-        order = np.argsort(-np.where(props.shielded, props.logits, -np.inf), -1, kind="stable")
-        out = np.full((len(o), k), -1)
-        taken = np.zeros(len(o), dtype=np.int64)
-        heights = self.actor.shield.obstacle_heights(o)
-        for r in range(order.shape[1]):
-            todo = np.flatnonzero((taken < k) & props.shielded[np.arange(len(o)), order[:, r]])
-            if not len(todo):
-                if (taken >= k).all() or not props.shielded[:, r:].any():
-                    break
-                continue
-            kk = order[todo, r]
-            fit = props.fits[0][todo, kk], props.fits[1][todo, kk]
-            ok = self.actor.shield.robot_clear(o, props.phase, todo, props.new(todo, kk), fit, heights)
-            w = todo[ok]
-            out[w, taken[w]] = kk[ok]
-            taken[w] += 1
-        return out
-
     def _branches(self, state: WorldState, rows: np.ndarray, first: np.ndarray) -> np.ndarray:
         """``(B,)``: the discounted eq. 1 return of each branch (a copy of world ``rows[b]`` in
         ``state``), its first action ``first (B, 6)``, then the network's greedy choices."""
@@ -121,16 +98,11 @@ class Lookahead:
         action = first
         for t in range(self.horizon):
             s0 = state
-            footholds = _footholds(core, action, s0)
-            to_target = target[live] - s0.position[:, :2]
-            d_prev = np.linalg.norm(to_target, axis=-1)
+            footholds = action_to_footholds(core.robot, np.asarray(action, dtype=np.float64), s0.phase)
             state, info = core.world(core.robot, s0, footholds, core.controller, cfg.world, False)
             self.steps += len(live)
-            d_new = np.linalg.norm(target[live] - state.position[:, :2], axis=-1)
             clash = np.isin(info.event, CLASH_EVENTS)
-            moved = state.position[:, :2] - s0.position[:, :2]
-            toward = to_target / np.maximum(d_prev, 1e-9)[:, None]
-            terms = reward_terms(d_prev, d_new, d_best[live], clash, moved, toward, cfg.rewards)
+            terms, d_new = step_rewards(target[live], s0, state, d_best[live], clash, cfg.rewards)
             r = terms[core.reward]
             value[live] += self.gamma**t * r
             earned[live] += r
@@ -147,11 +119,6 @@ class Lookahead:
             obs = exact_observation(state, target[live])
             action = self.actor.act_numpy(obs)
         return value
-
-
-def _footholds(core: NavCore, action: np.ndarray, state: WorldState) -> np.ndarray:
-    """The swing footholds ``(B, 3, 3)`` of actions ``action (B, 6)`` in ``state``."""
-    return action_to_footholds(core.robot, np.asarray(action, dtype=np.float64), state.phase)
 
 
 def _subset(props: Proposals, rows: np.ndarray) -> Proposals:

@@ -44,7 +44,7 @@ from hexsandbox.controllers.networks import (
 )
 from hexsandbox.core.obs import FINE_CELLS, FINE_SIZE, OBS_SIZE
 from hexsandbox.learning.buffer import ReplaySample
-from hexsandbox.learning.clone import actor_param_groups, stance_actor
+from hexsandbox.learning.clone import actor_param_groups, refused_nll, stance_actor
 from hexsandbox.learning.config import TrainConfig
 from hexsandbox.learning.learner import require_networks
 
@@ -238,8 +238,7 @@ class PPOLearner:
         entropy = -(logp_all.exp() * logp_all).masked_fill(~allowed, 0.0).sum(-1).mean()
         # the shield's refusals taught: the probability the scores give, over the whole set, to what it allows
         offered = t["offered"][rows]
-        refused = (torch.logsumexp(logits.masked_fill(~offered, -1e9), -1)
-                   - torch.logsumexp(logits.masked_fill(~allowed, -1e9), -1)).mean()  # fmt: skip
+        refused = refused_nll(logits, offered, allowed).mean()
         loss = -surrogate.mean() - p.entropy_coef * entropy + p.shield_coef * refused
         self.actor_opt.zero_grad(set_to_none=True)
         loss.backward()
