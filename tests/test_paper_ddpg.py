@@ -5,11 +5,14 @@ paper's numbers but for the change its docstring states)."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from hexsandbox.controllers.greedy import Greedy
+from hexsandbox.controllers.learned import LearnedPolicy, save_policy
 from hexsandbox.core.families import (
     FAMILIES,
     FIRST_TARGET_DISTANCE,
@@ -18,9 +21,12 @@ from hexsandbox.core.families import (
     family_of,
     named_map,
 )
+from hexsandbox.core.obs import OBS_SIZE, action_to_footholds
+from hexsandbox.core.robot import load_robot, swing_legs
 from hexsandbox.evaluation.evaluate import evaluate, family_table, resolve_maps
 from hexsandbox.evaluation.suite import held_out_maps, suite_maps
 from hexsandbox.learning.config import CONFIGS, PAPER, PAPER_OPEN
+from hexsandbox.learning.ddpg import Learner
 
 
 def test_empty_maps_are_open_ground_with_the_first_target_3_to_6_m_away() -> None:
@@ -65,4 +71,36 @@ def test_paper_open_is_the_paper_but_for_its_stated_change() -> None:
     assert (a.ou_theta, a.ou_sigma, a.twin_critics, a.updates_per_transition) == (0.15, 0.2, False, 1.0)
 
 
-PAPER_OPEN_CHANGES = {("algo", "ou_sigma"): (0.2, 0.05), ("algo", "twin_critics"): (False, True)}
+PAPER_OPEN_CHANGES = {
+    ("algo", "ou_sigma"): (0.2, 0.05),
+    ("algo", "twin_critics"): (False, True),
+    ("policy", "action_range"): (0.1, 0.0),  # made before the paper's output range was read right
+}
+
+
+def test_the_papers_actor_puts_its_footholds_within_a_tenth_of_a_metre_noise_and_all(tmp_path: Path) -> None:
+    """§VI: "The value of output actions of the network are in range of [-0.1, 0.1]": the actor's
+    tanh is scaled to ±0.1 m about the nominal footholds, the OU noise is in those units and clipped
+    to them, and the policy file carries the range (an older file, without it, acts on the whole)."""
+    assert PAPER.policy.action_range == 0.1
+    learner = Learner(PAPER.with_fields(hidden=(16, 16, 16)))
+    torch.nn.init.constant_(learner.actor.net[-1].bias, 5.0)  # a saturated actor: every output at its end
+    robot = load_robot()
+    obs = np.zeros((1, OBS_SIZE), np.float32)
+    for explore in (False, True, True, True):
+        action = learner.act(obs, explore)
+        offsets = (
+            action_to_footholds(robot, action, np.zeros(1, int))
+            - robot.reference_feet[swing_legs(np.zeros(1, int)), :2]
+        )
+        assert np.abs(offsets).max() <= 0.1 + 1e-6
+    assert np.abs(offsets).max() == pytest.approx(0.1, abs=1e-6)  # it reaches the range's end
+    path = save_policy(tmp_path / "p.pt", learner.actor, (16, 16, 16), "paper", "paper", {})
+    loaded = LearnedPolicy.load(path)
+    np.testing.assert_allclose(loaded.act(obs), learner.act(obs, False), rtol=1e-6)
+    whole = Learner(PAPER.with_fields(hidden=(16, 16, 16), action_range=0.0))
+    assert "action_gain" not in whole.actor.state_dict()
+    torch.nn.init.constant_(whole.actor.net[-1].bias, 5.0)
+    assert np.abs(whole.act(obs, False)).min() > 0.99  # the env's range: 0.40 m along, 0.25 m across
+    with pytest.raises(ValueError, match="action_range"):
+        PAPER.with_fields(action_range=0.1, arch="cells")

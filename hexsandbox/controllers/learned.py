@@ -208,7 +208,12 @@ class LearnedPolicy:
         scaling = state[at + "obs_offset"].numpy(), state[at + "obs_scale"].numpy()
         low_gain = float(state[at + "low_gain"]) if at + "low_gain" in state else 0.0
         if arch is None:
-            actor = Actor(OBS_SIZE, ACT_SIZE, tuple(meta["hidden"]), *scaling, low_gain=low_gain)
+            gain = state["action_gain"].numpy() if "action_gain" in state else None  # the output's range
+            try:
+                actor = Actor(OBS_SIZE, ACT_SIZE, tuple(meta["hidden"]), *scaling, low_gain=low_gain,
+                              action_gain=gain)  # fmt: skip
+            except ValueError as err:
+                raise CheckpointError(f"{source}: {err}") from err
         elif arch["name"] == "stance":
             shield = ShieldConfig.from_dict(arch["shield"])
             actor = StanceActor(tuple(meta["hidden"]), *scaling, low_gain, shield)

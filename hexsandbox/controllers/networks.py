@@ -15,7 +15,15 @@ from hexsandbox.controllers.footholds import CELL_PAD, CELL_REACH, LOW_KNEE, Foo
 from hexsandbox.controllers.greedy import greedy_footholds
 from hexsandbox.controllers.stance import APPROACH, PULL_RADIUS, stance_choice, target_pull, way_clear
 from hexsandbox.controllers.stance_checks import KNEE_OBSTACLE
-from hexsandbox.core.obs import FINE_CELLS, FINE_SIZE, HEIGHT_MAP_SIZE, OBS_SIZE, OBS_SLICES
+from hexsandbox.core.obs import (
+    ACT_SIZE,
+    ACTION_SCALE,
+    FINE_CELLS,
+    FINE_SIZE,
+    HEIGHT_MAP_SIZE,
+    OBS_SIZE,
+    OBS_SLICES,
+)
 from hexsandbox.core.robot import load_robot
 from hexsandbox.world.step import WorldConfig
 
@@ -129,9 +137,12 @@ class Actor(nn.Module):
 
     The observation scaling is a fixed (non-learned) part of the network, kept as buffers
     (``obs_offset``, ``obs_scale`` and, if set, ``low_gain``: see :func:`scaled`) so that checkpoints
-    carry it with the weights. In training mode the paper's Gaussian noise is added to input and
-    output. Rules applied to its actions afterwards (the foothold correction) are not part of it:
-    see ``hexsandbox.controllers.safety``.
+    carry it with the weights. So is the output's range: with ``action_gain`` ``(act_size,)`` (a
+    buffer), the network's tanh output ``u`` in [-1, 1] becomes the action ``u * action_gain``, a part
+    of the env's range (the paper's ±0.1 m footholds: :func:`action_gain`). In training mode the
+    paper's Gaussian noise is added to input and output (the output's in ``u``'s units). Rules
+    applied to its actions afterwards (the foothold correction) are not part of it: see
+    ``hexsandbox.controllers.safety``.
     """
 
     def __init__(
@@ -144,12 +155,20 @@ class Actor(nn.Module):
         input_noise: float = 0.0,
         output_noise: float = 0.0,
         low_gain: float = 0.0,
+        action_gain: np.ndarray | None = None,
     ) -> None:
         super().__init__()
         _scaling_buffers(self, obs_offset, obs_scale, low_gain)
         self.net = mlp(obs_size, hidden, act_size)
         self.input_noise = input_noise
         self.output_noise = output_noise
+        if action_gain is None:  # only a buffer when set, so that files from before the option load unchanged
+            self.action_gain: torch.Tensor | None = None
+        else:
+            gain = torch.as_tensor(np.asarray(action_gain), dtype=torch.float32)
+            if gain.shape != (act_size,) or not bool(((gain > 0) & (gain <= 1)).all()):
+                raise ValueError(f"Actor: action_gain must be {act_size} values in (0, 1], got {action_gain}")
+            self.register_buffer("action_gain", gain)
 
     def act_numpy(self, obs: np.ndarray) -> np.ndarray:
         """The actions ``(B, 6)`` float32 of observations ``(B, 1759)`` float32, in numpy."""
@@ -161,7 +180,21 @@ class Actor(nn.Module):
         action = torch.tanh(self.net(scaled(self, obs)))
         if self.training and self.output_noise > 0.0:
             action = (action + self.output_noise * torch.randn_like(action)).clamp(-1.0, 1.0)
-        return action
+        return action if self.action_gain is None else action * self.action_gain
+
+    def limit(self) -> torch.Tensor:
+        """The largest action ``(act_size,)`` this actor outputs, per dimension (1: the env's whole
+        range): exploration noise is added in these units and clipped to them."""
+        return torch.ones(self.net[-1].out_features) if self.action_gain is None else self.action_gain
+
+
+def action_gain(action_range: float) -> np.ndarray | None:
+    """The :class:`Actor`'s ``action_gain`` ``(6,)`` for footholds within ``action_range`` [m] of the
+    nominal stance along each axis (the paper, §VI: "in range of [-0.1, 0.1]"), as a fraction of the
+    env's ``ACTION_SCALE``; None for 0 or a range at least the env's (its whole range)."""
+    if action_range <= 0.0 or bool((action_range >= ACTION_SCALE).all()):
+        return None
+    return np.tile(np.minimum(action_range, ACTION_SCALE) / ACTION_SCALE, ACT_SIZE // 2).astype(np.float32)
 
 
 class Critic(nn.Module):

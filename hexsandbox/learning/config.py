@@ -336,6 +336,11 @@ class PolicyConfig:
     ``stance``: the same per-leg scores and a learned score over whole stances, inside the shield
     (``hexsandbox.controllers.stance_net``; trained by ``algo.method = ppo``; ``cell_margin``,
     ``cell_margin_tall`` and ``cell_spacing`` are its shield's foothold margins)"""
+    action_range: float = 0.0
+    """``mlp``: the largest foothold offset [m] from the nominal stance the actor outputs along each
+    axis, its tanh scaled to it (``hexsandbox.controllers.networks.action_gain``; exploration noise is
+    in its units). The paper (§VI): "The value of output actions of the network are in range of
+    [-0.1, 0.1]". 0: the env's whole range (``ACTION_SCALE``: 0.40 m along the body, 0.25 m across)"""
     hidden: tuple[int, ...] = (256, 256, 256)
     """hidden layer widths of actor and critic (``cells``: of the actor's fully connected head);
     len(hidden) + 1 linear layers"""
@@ -372,7 +377,9 @@ class PolicyConfig:
             )
         if not self.hidden or min(self.hidden) < 1:
             raise ValueError(f"PolicyConfig.hidden must be non-empty positive widths, got {self.hidden}")
-        _at_least(self, 0, "low_gain", "foothold_correction")
+        _at_least(self, 0, "low_gain", "foothold_correction", "action_range")
+        if self.action_range > 0.0 and self.arch != "mlp":
+            raise ValueError(f"PolicyConfig.action_range is for arch 'mlp', not {self.arch!r}")
         if self.foothold_correction > MAX_MARGIN:
             raise ValueError(
                 f"PolicyConfig.foothold_correction must be at most {MAX_MARGIN:g} m (the reach of the "
@@ -580,9 +587,12 @@ def _replace(config: TrainConfig, changes: dict[str, dict[str, Any]]) -> TrainCo
     return dataclasses.replace(config, **sections)
 
 
-PAPER = TrainConfig(name="paper")
+PAPER = override(TrainConfig(name="paper"), ["action_range=0.1"])
 """DDPG exactly as the paper (§VI), one world, one update per env step: the sections' defaults are
-the paper's numbers."""
+the paper's numbers, and so is the actor's output range, footholds within ±0.1 m of the nominal
+stance ("The value of output actions of the network are in range of [-0.1, 0.1]"; the env's own
+range is 0.40 m along the body and 0.25 m across, and under the paper's OU noise in that range
+every episode ended refused within ~30 steps: issue 33)."""
 
 PAPER_OPEN = override(TrainConfig(name="paper-open"), ["ou_sigma=0.05", "twin_critics=true"])
 """``paper`` with two changes against its training-time failures on open ground (issue 33; train

@@ -23,7 +23,7 @@ import torch
 from torch import nn
 
 from hexsandbox.controllers.footholds import FootholdGeometry
-from hexsandbox.controllers.networks import Actor, Critic, obs_scaling
+from hexsandbox.controllers.networks import Actor, Critic, action_gain, obs_scaling
 from hexsandbox.controllers.safety import FootholdCorrection
 from hexsandbox.core.obs import ACT_SIZE, OBS_SIZE, mirror_layout
 from hexsandbox.learning.buffer import ReplaySample
@@ -129,8 +129,12 @@ class Learner:
         if c.policy.correction is not None:
             self.correction = FootholdCorrection(c.policy.correction)
         a = c.algo
+        gain = action_gain(c.policy.action_range)
+        if gain is not None and act_size != ACT_SIZE:
+            raise ValueError("policy.action_range needs the HLC's action layout")
         self.actor = Actor(obs_size, act_size, c.policy.hidden, *scaling, a.input_noise, a.output_noise,
-                           c.policy.low_gain)  # fmt: skip
+                           c.policy.low_gain, gain)  # fmt: skip
+        self.limit = self.actor.limit()  # (act_size,) the actor's largest action: noise is clipped to it
         self.actor_target = copy.deepcopy(self.actor).eval()
         self.critics = nn.ModuleList(
             Critic(obs_size, act_size, c.policy.hidden, *scaling, c.policy.low_gain)
@@ -167,7 +171,9 @@ class Learner:
                         f"Learner.act: {action.shape[0]} observations, but OU noise is for "
                         f"{self.ou.x.shape[0]} worlds"
                     )
-                action = (action + torch.from_numpy(self.ou.sample()).float()).clamp(-1.0, 1.0)
+                # OU noise in the actor's own units (its output range), clipped to that range
+                noise = torch.from_numpy(self.ou.sample()).float() * self.limit
+                action = torch.clamp(action + noise, -self.limit, self.limit)
             action = self.correct(obs_t, action)  # the noisy action's footholds too
         self.actor.train(True)
         return action.numpy().astype(np.float32)
@@ -197,7 +203,7 @@ class Learner:
                 noise = (c.algo.target_noise * torch.randn_like(next_action)).clamp(
                     -c.algo.target_noise_clip, c.algo.target_noise_clip
                 )
-                next_action = (next_action + noise).clamp(-1.0, 1.0)
+                next_action = torch.clamp(next_action + noise * self.limit, -self.limit, self.limit)
             next_action = self.correct(batch.next_obs, next_action)
             next_q = (
                 torch.stack([q(batch.next_obs, next_action) for q in self.critic_targets]).min(dim=0).values
