@@ -23,6 +23,7 @@ from hexsandbox.core.families import (
 )
 from hexsandbox.core.obs import OBS_SIZE, action_to_footholds
 from hexsandbox.core.robot import load_robot, swing_legs
+from hexsandbox.env.nav import HexapodNavVectorEnv
 from hexsandbox.evaluation.evaluate import evaluate, family_table, resolve_maps
 from hexsandbox.evaluation.suite import held_out_maps, suite_maps
 from hexsandbox.learning.config import CONFIGS, PAPER, PAPER_OPEN
@@ -104,3 +105,30 @@ def test_the_papers_actor_puts_its_footholds_within_a_tenth_of_a_metre_noise_and
     assert np.abs(whole.act(obs, False)).min() > 0.99  # the env's range: 0.40 m along, 0.25 m across
     with pytest.raises(ValueError, match="action_range"):
         PAPER.with_fields(action_range=0.1, arch="cells")
+
+
+def _clash_steps(action_range: float) -> list[int | None]:
+    """The step at which each of 4 open-ground episodes ended on a clash under the paper's OU noise
+    around a zero actor (None: it ran its 200 steps), the actor's range ``action_range`` [m]."""
+    learner = Learner(PAPER.with_fields(hidden=(16, 16, 16), num_envs=4, action_range=action_range), seed=0)
+    torch.nn.init.zeros_(learner.actor.net[-1].weight)
+    torch.nn.init.zeros_(learner.actor.net[-1].bias)
+    maps = [family_map("empty", 1000 + k) for k in range(4)]
+    env = HexapodNavVectorEnv(4, maps=maps, leg_controller="exact", max_steps=200, seed=0)
+    obs, _ = env.reset(seed=0)
+    ended: list[int | None] = [None] * 4
+    for t in range(200):
+        obs, _, terminated, _, info = env.step(learner.act(obs, explore=True))
+        for w in np.flatnonzero(terminated):
+            ended[w] = t if ended[w] is None else ended[w]
+        if all(e is not None for e in ended):
+            break
+    return ended
+
+
+def test_under_the_papers_noise_its_own_range_keeps_episodes_going_and_the_whole_range_ends_them() -> None:
+    """What stopped the paper's DDPG (issue 33): with the actor spanning the env's whole range
+    (0.40 m along, 0.25 m across) the paper's OU noise (sigma 0.2) draws refused stances and ends
+    every episode early; within the paper's ±0.1 m it ends none on open ground."""
+    assert all(e is not None and e < 120 for e in _clash_steps(0.0))
+    assert _clash_steps(0.1) == [None] * 4
