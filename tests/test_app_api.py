@@ -285,10 +285,13 @@ def test_restart_brings_the_map_back(tmp_path: Path) -> None:
 
 def test_run_start_stream_stop_and_crash(app) -> None:
     sb, client = app
-    r = client.post("/api/runs", json={"config": "fast", "reward": "deeploco", "minutes": 1, "name": "fake1"})
+    r = client.post("/api/runs", json={"config": "fast", "reward": "deeploco", "minutes": 1, "name": "fake1",
+                                       "density": 0})  # fmt: skip
     assert r.status_code == 201, r.text
     assert client.post("/api/runs", json={"minutes": 1}).status_code == 409  # one at a time
     assert client.post("/api/runs", json={"minutes": 31}).status_code == 422  # budget capped
+    assert client.post("/api/runs", json={"minutes": 1, "density": -1}).status_code == 422
+    assert sb.runs.get("fake1").request.density == 0.0  # open ground
     wait_for(lambda: len(sb.runs.read_metrics("fake1")[0]) >= 3)
     body = client.get("/api/runs/fake1/metrics", params={"follow": "false"}).text
     events = [json.loads(line[6:]) for line in body.splitlines() if line.startswith("data: {\"type\"")]

@@ -80,6 +80,8 @@ def test_first_run_curves_draw(tmp_path: Path) -> None:
             page.open_folder("From scratch")
             page.press("Start run")
             wait_for(lambda: sb.runs.active() is not None, 10, "the run to start")
+            request = sb.runs.active().request  # the panel's defaults: the paper's DDPG, on open ground
+            assert (request.config, request.density, request.init_from) == ("paper", 0.0, None)
             t0 = time.monotonic()
             pixels: list[int] = []
 

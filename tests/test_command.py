@@ -7,7 +7,9 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from hexsandbox.app.runs import RunRequest
+import pytest
+
+from hexsandbox.app.runs import RunError, RunRequest
 from hexsandbox.app.runs import train_command as run_command
 from hexsandbox.cli import build_parser
 from hexsandbox.learning.command import THIS_PYTHON, train_command
@@ -71,6 +73,11 @@ def test_a_sandbox_run_is_this_python_s_trainer(tmp_path: Path) -> None:
     assert args["map_fraction"] == 0.5 and args["set"] == ["eval_every_s=120"]
     plain = _parse(run_command(RunRequest(), tmp_path)[3:])  # from scratch, on random maps
     assert plain["init_from"] is None and plain["maps"] is None and plain["map_fraction"] == 1.0
+    assert plain["config"] == "paper" and plain["density"] is None  # the env's own density
+    open_ground = _parse(run_command(RunRequest(density=0.0), tmp_path)[3:])
+    assert open_ground["density"] == 0.0
+    with pytest.raises(RunError, match="density"):
+        RunRequest(density=-0.1).check()
 
 
 def test_a_sweep_trial_is_the_command_a_user_types(tmp_path: Path) -> None:

@@ -42,7 +42,16 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from hexsandbox.app.editing import WorldRefusal
 from hexsandbox.app.guard import CSRF_HEADER, TOKEN_COOKIE, Access, AccessMiddleware
 from hexsandbox.app.loop import SPEEDS, Busy, EditError, SaveError
-from hexsandbox.app.runs import CONFIGS, MAX_MINUTES, REWARDS, RunConflict, RunError, RunInfo, RunRequest
+from hexsandbox.app.runs import (
+    CONFIGS,
+    MAX_DENSITY,
+    MAX_MINUTES,
+    REWARDS,
+    RunConflict,
+    RunError,
+    RunInfo,
+    RunRequest,
+)
 from hexsandbox.app.sandbox import RUN_PREFIX, PolicyError, Sandbox
 from hexsandbox.app.sim2real import WORLD_CHOICES
 from hexsandbox.app.store import StoreError
@@ -160,7 +169,7 @@ PlaybackIn = Annotated[Annotated[PlaybackActionIn, Tag("action")] | Annotated[Pl
 
 class RunIn(_Strict):
     config: Literal[FROM_SCRATCH] = Field(  # type: ignore[valid-type]
-        "fast", description="the preset of a run from scratch (those that continue a trained policy are a "
+        "paper", description="the preset of a run from scratch (those that continue a trained policy are a "
         "fine-tune's: init_from)")
     reward: Literal[REWARDS] = "paper"  # type: ignore[valid-type]
     minutes: float = Field(5.0, gt=0, le=MAX_MINUTES, description="wall-clock budget [min]")
@@ -171,6 +180,9 @@ class RunIn(_Strict):
         "the run trains on the map being played with the shipped policy's recipe (config is ignored)")
     map_fraction: float = Field(1.0, gt=0, le=1, description="share of a fine-tune's episodes on the map "
                                 "being played; the rest on random maps")  # fmt: skip
+    density: float | None = Field(None, ge=0, le=MAX_DENSITY,
+                                  description="a run from scratch: obstacles per m² of its random maps, 0 "
+                                  "for open ground (default: the env's)")  # fmt: skip
 
 
 class Error(BaseModel):
@@ -463,7 +475,7 @@ def _run_routes(sandbox: Sandbox) -> APIRouter:
     def start_run(body: RunIn) -> dict[str, Any]:
         if body.init_from is None:
             try:
-                request = RunRequest(body.config, body.reward, body.minutes)
+                request = RunRequest(body.config, body.reward, body.minutes, density=body.density)
             except RunError as e:
                 raise _refused(e) from None
         else:  # train on this map; the schema has the name's form, what it names is the runs' state

@@ -45,6 +45,7 @@ from hexsandbox.world.rewards import REWARDS
 
 CONFIGS = tuple(PRESETS)  # the training presets, the same list as hexsandbox train --config
 MAX_MINUTES = 30.0  # budget cap of a run started from the page [min]
+MAX_DENSITY = 0.5  # densest random maps a run from the page may ask for [obstacles per m^2]
 STOP_GRACE_S = 15.0  # time between SIGINT and SIGKILL when a run is stopped [s]
 STDERR_TAIL = 2000  # characters of stderr kept in the report of a failed run
 REAP_WAIT_S = 5.0  # how long a restart waits for a leftover trainer to die after SIGKILL [s]
@@ -84,13 +85,14 @@ class RunRequest:
     """What the page asks for. A fine-tune names a policy file to start from and a map to train on
     (``hexsandbox train --init-from``, ``--maps``; see ``hexsandbox.learning.finetune``)."""
 
-    config: str = "fast"  # trainer configuration, one of CONFIGS
+    config: str = "paper"  # trainer configuration, one of CONFIGS
     reward: str = "paper"  # reward, one of REWARDS (eq. 1 or eq. 2-3)
     minutes: float = 5.0  # wall-clock budget, (0, MAX_MINUTES] [min]
     init_from: str | None = None  # policy file the actor starts from; None: from scratch
     train_map: dict[str, Any] | None = None  # a map (hexsandbox.map/1) to train and validate on
     map_fraction: float = 1.0  # share of the episodes on train_map, the rest on random maps
     overrides: tuple[str, ...] = ()  # FIELD=VALUE settings of the config (hexsandbox train --set)
+    density: float | None = None  # obstacles per m^2 of the random maps (0: open ground); None: the env's
 
     def check(self) -> None:
         if self.config not in CONFIGS:
@@ -101,6 +103,8 @@ class RunRequest:
             raise RunError(f"minutes must be in (0, {MAX_MINUTES:g}], got {self.minutes!r}")
         if not 0.0 < self.map_fraction <= 1.0:
             raise RunError(f"map_fraction must be in (0, 1], got {self.map_fraction!r}")
+        if self.density is not None and not 0.0 <= self.density <= MAX_DENSITY:
+            raise RunError(f"density must be in [0, {MAX_DENSITY:g}] obstacles per m^2, got {self.density!r}")
         if self.config in CONTINUING and self.init_from is None:
             raise RunError(f"config {self.config!r} continues a trained policy: fine-tune one instead")
         if self.init_from is not None and not Path(self.init_from).is_file():
@@ -140,6 +144,7 @@ def train_command(request: RunRequest, out: Path) -> list[str]:
         out,
         config=request.config,
         reward=request.reward,
+        density=request.density,
         init_from=request.init_from,
         maps=() if request.train_map is None else (out / "map.json",),
         map_fraction=None if request.train_map is None else request.map_fraction,

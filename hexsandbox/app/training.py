@@ -20,6 +20,9 @@ from hexsandbox.app.tuning import fine_tune_request, fine_tune_sources
 from hexsandbox.learning.config import CONTINUING
 
 MIXES = {"this map only": 1.0, "this map + random maps": 0.5}  # share of the episodes on the map
+# What a run from scratch walks on: obstacles per m^2 of its random maps (None: the env's, 0.08). Open
+# ground first: there the default preset (the paper's DDPG) reaches targets within a few minutes.
+GROUNDS: dict[str, float | None] = {"open ground": 0.0, "random obstacles": None}
 
 
 def before_after_text(curves: RunCurves) -> str:
@@ -59,8 +62,9 @@ class TrainingPanel:
             gui.add_button("Train on this map").on_click(lambda e: self._fine_tune(e.client))
         with gui.add_folder("From scratch", expand_by_default=False):
             fresh = tuple(c for c in CONFIGS if c not in CONTINUING)  # the others need a policy to start from
-            self.config = gui.add_dropdown("Config", fresh, initial_value="fast")
+            self.config = gui.add_dropdown("Config", fresh, initial_value=RunRequest().config)
             self.reward = gui.add_dropdown("Reward", REWARDS, initial_value="paper")
+            self.ground = gui.add_dropdown("Ground", tuple(GROUNDS), initial_value=next(iter(GROUNDS)))
             gui.add_button("Start run").on_click(lambda e: self._start(e.client))
         gui.add_button("Stop run").on_click(lambda e: self._stop(e.client))
         self.status = gui.add_markdown("*No run yet*")
@@ -69,7 +73,8 @@ class TrainingPanel:
     # --- callbacks (viser's thread pool) ---------------------------------------------------------
 
     def _start(self, client: viser.ClientHandle | None) -> None:
-        request = RunRequest(self.config.value, self.reward.value, float(self.minutes.value))
+        request = RunRequest(self.config.value, self.reward.value, float(self.minutes.value),
+                             density=GROUNDS[self.ground.value])  # fmt: skip
         info = safe_call(client, self.sb.start_run, request)
         if info is not None:
             self.follow(info.name)
