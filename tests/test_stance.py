@@ -161,3 +161,32 @@ def test_ablations_take_a_stance_policy(actor, observations) -> None:
     for ablate, joint in (("zero", True), ("random", True), (None, False)):
         out = AblatedPolicy(policy, ablate, joint, seed=0).act(o)
         assert out.shape == (20, 6) and np.isfinite(out).all() and np.abs(out).max() <= 1.0
+
+
+def test_the_robot_checks_refusals_are_the_stances_ranked_above_the_choice() -> None:
+    """``best_allowed``'s ``refused``: exactly the stances that pass the stance rules, score above the
+    one chosen (all of them, where the shield passes none) and fail the robot check -- what acting
+    without the robot check would have taken, taught as refusals with ``algo.shield_robot``. Along
+    the shipped network's walk, where such stances come up."""
+    actor = LearnedPolicy.load(POLICY_DIR / "hlc.pt").actor
+    maps = [family_map(f, 5002) for f in ("forest", "wall_gaps", "low_field", "dead_end")]
+    env = HexapodNavVectorEnv(4, maps=maps, leg_controller="exact", seed=1)
+    obs, _ = env.reset(seed=1)
+    seen = 0
+    with torch.inference_mode():
+        for _ in range(60):
+            props = actor.propose(obs)
+            refused = np.zeros_like(props.shielded)
+            choice = actor.best_allowed(obs, props, 1, refused)[:, 0]
+            np.testing.assert_array_equal(choice, actor.choose(obs, props))  # recording changes nothing
+            for b in range(len(obs)):
+                bar = props.logits[b, choice[b]] if choice[b] >= 0 else -np.inf
+                above = props.shielded[b] & (props.logits[b] > bar)
+                np.testing.assert_array_equal(refused[b], above)
+                k = np.flatnonzero(above)
+                if len(k):
+                    seen += 1
+                    assert not actor.robot_ok(obs, props, np.full(len(k), b), k).any()
+            obs, *_ = env.step(actor.act_numpy(obs))
+    env.close()
+    assert seen >= 2  # states where the robot check refused the network's first choices

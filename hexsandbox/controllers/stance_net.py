@@ -271,10 +271,14 @@ class StanceActor(nn.Module):
             return np.where(props.offered[np.arange(b), first], first, -1)
         return self.best_allowed(o, props, 1)[:, 0]
 
-    def best_allowed(self, o: np.ndarray, props: Proposals, n: int) -> np.ndarray:
+    def best_allowed(
+        self, o: np.ndarray, props: Proposals, n: int, refused: np.ndarray | None = None
+    ) -> np.ndarray:
         """``(B, n)`` int: each observation's ``n`` most likely stances the shield allows, best
         first, ``-1`` past the last: the robot check of the best-scoring stances that pass the stance
-        rules in turn, until ``n`` pass or none is left."""
+        rules in turn, until ``n`` pass or none is left. ``refused`` ``(B, M)`` bool, if given, is
+        set where the robot check refused a stance on the way (those that would have been taken,
+        had the shield no robot check)."""
         b, m = props.offered.shape
         out = np.full((b, n), -1)
         taken = np.zeros(b, dtype=np.int64)
@@ -289,6 +293,8 @@ class StanceActor(nn.Module):
                 break
             fit = props.fits[0][todo, k], props.fits[1][todo, k]
             ok = self.shield.robot_clear(o, props.phase, todo, props.new(todo, k), fit, heights)
+            if refused is not None:
+                refused[todo[~ok], k[~ok]] = True
             passed = todo[ok]
             out[passed, taken[passed]] = k[ok]
             taken[passed] += 1

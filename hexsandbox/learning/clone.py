@@ -169,7 +169,10 @@ class CloneLearner:
         set (refused stances included, so that it learns to rank them lower) against a Gaussian of
         sd ``algo.clone_sigma`` per leg round the teacher's stance ``target (B, 3, 2)`` over the
         stances the shield's stance rules pass, plus ``algo.shield_weight`` times the shield's
-        refusals taught (minus the log of the probability the scores give to the stances it passes);
+        refusals taught (minus the log of the probability the scores give to the stances it passes;
+        with ``algo.shield_robot`` its robot check's too, of the stances ranked above the best one it
+        passes, which acting checks anyway: the robot check of every stance offered costs ~50 ms a
+        sample);
         and the share of samples whose best-scoring passing stance is the one nearest to the
         teacher's."""
         o = obs.numpy()
@@ -179,7 +182,12 @@ class CloneLearner:
             legs = np.arange(3)[:, None]
             chosen = props.footholds[rows, legs, props.combos.transpose(0, 2, 1)]  # (B, 3, M, 2)
             d2 = torch.from_numpy((chosen - target.numpy()[:, :, None].astype(np.float64)) ** 2).sum((1, 3))
-            offered, shielded = torch.from_numpy(props.offered), torch.from_numpy(props.shielded)
+            allowed = props.shielded
+            if self.config.algo.shield_robot:  # the robot check's refusals ranked above its first pass
+                refused = np.zeros_like(allowed)
+                self.actor.best_allowed(o, props, 1, refused)
+                allowed = allowed & ~refused
+            offered, shielded = torch.from_numpy(props.offered), torch.from_numpy(allowed)
             q = _near(d2, shielded, self.config.algo.clone_sigma).float()
         some = shielded.any(-1)
         parts = (props.cells, props.combos, props.features, props.phase)

@@ -88,6 +88,11 @@ class AlgoConfig:
     the probability the network's scores give, over its whole choice set, to the stances the
     shield's stance rules pass (as ``ppo.shield_coef``): so that its own choice, without the
     shield, is one the shield would pass; 0: only the cloning loss's own push"""
+    shield_robot: bool = False
+    """``clone``, ``policy.arch = stance``: the refusals taught (and the cloning target) also leave
+    out the stances the shield's robot check refuses (a leg or the body against a tall obstacle, a
+    leg out of its workspace) among those ranked above the best one it passes, the ones acting would
+    have taken without it; False: the stance rules' refusals only"""
     adam_betas: tuple[float, float] = (0.9, 0.999)
     """Adam momentum factors beta1, beta2 (actor and critics)"""
     tau: float = 0.005
