@@ -326,6 +326,11 @@ def test_plot_writes_a_png(smoke_run: Path, tmp_path: Path) -> None:
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     with pytest.raises(ValueError, match="metric"):
         plot_runs([smoke_run], tmp_path / "x.png", metric="nope")
+    steps = plot_runs([smoke_run], tmp_path / "steps.png", window=3, x_axis="steps")  # env steps along x
+    assert steps.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(ValueError, match="x axis"):
+        plot_runs([smoke_run], tmp_path / "x.png", x_axis="hours")
+    assert cli.main(["plot", str(smoke_run), "--x", "steps", "--out", str(tmp_path / "cli.png")]) == 0
     np.testing.assert_allclose(smooth(np.array([1.0, 3.0, 5.0, 7.0]), 2), [1.0, 2.0, 4.0, 6.0])
 
 

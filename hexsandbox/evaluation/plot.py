@@ -61,10 +61,20 @@ def smooth(values: np.ndarray, window: int) -> np.ndarray:
     return (csum[idx] - csum[lo]) / (idx - lo)
 
 
+X_AXES = {
+    "episodes": ("episode", "train_episodes", "episode"),
+    "steps": ("env_steps", "env_steps", "env steps"),
+}
+"""The x axis: each episode's key, each validation's key, the axis label. Env steps compare learners
+whose episodes differ in length (a run of 16 worlds, one whose episodes end early)."""
+
+
 def plot_runs(
-    runs: list[str | os.PathLike], out: str | os.PathLike, metric: str = "return", window: int = 50
-) -> Path:
-    """Draw the learning curves of ``runs`` (run directories or metrics.jsonl files) into ``out``."""
+    runs: list[str | os.PathLike], out: str | os.PathLike, metric: str = "return", window: int = 50,
+    x_axis: str = "episodes",
+) -> Path:  # fmt: skip
+    """Draw the learning curves of ``runs`` (run directories or metrics.jsonl files) into ``out``,
+    against episodes or env steps (``x_axis``: ``episodes`` or ``steps``)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -74,6 +84,9 @@ def plot_runs(
         raise ValueError(f"metric must be one of {EPISODE_METRICS}, got {metric!r}")
     if window < 1:
         raise ValueError(f"smoothing window must be >= 1, got {window}")
+    if x_axis not in X_AXES:
+        raise ValueError(f"x axis must be one of {tuple(X_AXES)}, got {x_axis!r}")
+    episode_key, eval_key, x_label = X_AXES[x_axis]
     if not runs:
         raise ValueError("give at least one run")
     panels = (
@@ -94,12 +107,12 @@ def plot_runs(
         episodes = [line for line in lines if line.get("type") == "episode"]
         if not episodes:
             raise ValueError(f"{run}: no finished episodes in metrics.jsonl yet")
-        x = np.array([e["episode"] for e in episodes])
+        x = np.array([e[episode_key] for e in episodes])
         colour = f"C{k % 10}"
         for ax, (key, _) in zip(axes, panels, strict=True):
             if key == "validation":
                 evals = [line for line in lines if line.get("type") == "eval"]
-                ex = [e["train_episodes"] for e in evals]
+                ex = [e[eval_key] for e in evals]
                 ax.plot(ex, [e["success_rate"] for e in evals], color=colour, marker="o", markersize=3)
                 ax.plot(ex, [e["clash_rate"] for e in evals], color=colour, linestyle="--")
                 continue
@@ -120,7 +133,7 @@ def plot_runs(
         ax.grid(alpha=0.3)
         if key in ("clash", "validation"):  # rates
             ax.set_ylim(-0.02, 1.02)
-    axes[-1].set_xlabel("episode")
+    axes[-1].set_xlabel(x_label)
     axes[0].set_title(f"HLC learning curves (moving average over {window} episodes)")
     axes[0].legend(loc="best", fontsize="small")
     fig.tight_layout()
@@ -143,11 +156,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="episode metric of the first panel (default: the training return)",
     )
     parser.add_argument("--smooth", type=int, default=50, help="moving-average window [episodes]")
+    parser.add_argument(
+        "--x", choices=tuple(X_AXES), default="episodes", dest="x_axis",
+        help="the x axis: episodes (default) or env steps, which compares learners whose episodes differ "
+        "in length",
+    )  # fmt: skip
 
 
 def run(args: argparse.Namespace) -> int:
     try:
-        out = plot_runs(args.runs, args.out, args.metric, args.smooth)
+        out = plot_runs(args.runs, args.out, args.metric, args.smooth, args.x_axis)
     except (ValueError, FileNotFoundError) as err:
         print(f"hexsandbox plot: {err}", file=sys.stderr)
         return 2
