@@ -13,8 +13,10 @@ from fastapi.testclient import TestClient
 from hexsandbox.app.api import create_app
 from hexsandbox.app.runs import RunRequest, train_command
 from hexsandbox.app.sandbox import Sandbox
+from hexsandbox.app.tuning import fine_tune_request
 from hexsandbox.controllers.learned import LearnedPolicy
 from hexsandbox.core.paths import POLICY_DIR
+from hexsandbox.learning.config import TrainConfig, get_config, override
 
 RECORD = ("import json, pathlib, sys; "
           "pathlib.Path(sys.argv[1], 'argv.json').write_text(json.dumps(sys.argv[2:]))")
@@ -51,6 +53,11 @@ def test_a_run_can_start_from_a_policy_on_this_map(app) -> None:
     assert argv[argv.index("--map-fraction") + 1] == "0.5"
     assert argv[argv.index("--config") + 1] == shipped_config
     assert "eval_every_s=120" in argv  # validated on the map: before and after
+    # The recipe as its run set it on the preset, from the shipped file's metadata (hlc.json):
+    recorded = TrainConfig.from_dict(json.loads((POLICY_DIR / "hlc.json").read_text())["training"]["config"])
+    sets = [argv[k + 1] for k, a in enumerate(argv) if a == "--set"]
+    tuned = override(get_config(shipped_config), sets)
+    assert (tuned.teacher.name, tuned.algo) == (recorded.teacher.name, recorded.algo)  # teacher, rates
     again = RunRequest(**{**json.loads((run_dir / "run.json").read_text())["request"]})
     assert again.train_map == info.request.train_map  # run.json keeps the request (a restart lists it)
 
@@ -67,7 +74,8 @@ def test_a_fine_tune_from_something_else_is_refused(app) -> None:
 
 
 def test_a_policy_of_another_make_is_refused_before_the_run_starts(tmp_path: Path) -> None:
-    """A run's policy from the ``fast`` preset with other layer widths: the recipe its file names
+    """A run's policy from the ``fast`` preset with other layer widths: its fine-tune takes the
+    settings its run recorded (``config.json``); without that record the recipe its file names
     (``fast``) cannot fine-tune it, and the page says so at once instead of a failed run later."""
     from hexsandbox.learning.config import CONFIGS
     from hexsandbox.learning.train import train
@@ -84,6 +92,8 @@ def test_a_policy_of_another_make_is_refused_before_the_run_starts(tmp_path: Pat
     try:
         with TestClient(create_app(sb)) as client:
             assert "run:small" in client.get("/api/policies").json()["available"]
+            assert "policy.hidden=16,16" in fine_tune_request(sb, "run:small", 1.0).overrides  # as recorded
+            (run_dir / "config.json").unlink()
             r = client.post("/api/runs", json={"init_from": "run:small", "minutes": 1})
             assert r.status_code == 409 and "policy.hidden" in r.json()["detail"], r.text  # the file's make
             assert sb.runs.active() is None  # nothing was started

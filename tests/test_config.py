@@ -11,7 +11,15 @@ import pytest
 
 from hexsandbox import cli
 from hexsandbox.app.runs import CONFIGS as APP_CONFIGS
-from hexsandbox.learning.config import CONFIGS, FIELD_DOCS, FIELDS, SECTIONS, TrainConfig, override
+from hexsandbox.learning.config import (
+    CONFIGS,
+    FIELD_DOCS,
+    FIELDS,
+    SECTIONS,
+    TrainConfig,
+    differences,
+    override,
+)
 
 DAGGER = CONFIGS["dagger"]
 
@@ -110,3 +118,16 @@ def test_the_shipped_recipe_is_a_preset_that_every_front_end_offers() -> None:
     presets = [dataclasses.replace(c, name=recipe.name) for c in CONFIGS.values()]
     assert recipe in presets  # the shipped command is one preset, as the page and the API offer it
     assert tuple(APP_CONFIGS) == tuple(CONFIGS)
+
+
+def test_differences_are_the_set_items_that_make_one_preset_into_another() -> None:
+    """``differences(a, b)`` as ``--set`` items on ``a`` give every field of ``b``, for every pair of
+    presets (a fine-tune re-applies what a run set on its preset)."""
+    for a in CONFIGS.values():
+        for b in CONFIGS.values():
+            items = differences(a, b)
+            assert override(a, items).to_dict() == {**b.to_dict(), "name": a.name}
+    assert differences(CONFIGS["stance-clone"], CONFIGS["stance-distill"]) == [
+        "algo.stance_lr=0.003", "teacher.name=cells"
+    ]  # fmt: skip
+    assert differences(CONFIGS["paper"], CONFIGS["paper"]) == []

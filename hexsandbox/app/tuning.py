@@ -1,9 +1,10 @@
 """Train on this map: the run request of a fine-tune, shared by the page and ``POST /api/runs``.
 
 A fine-tune starts from a policy of the menu (the shipped one or a run's) and trains it on the map
-being played -- alone or mixed with random maps -- with the recipe that made that policy (the preset
-its file names: ``cells`` for the shipped one, DAgger on the candidate-cell network, and for a stance
-network its own, e.g. ``stance-ppo``; files of an unknown preset get :data:`FINE_TUNE_CONFIG`).
+being played -- alone or mixed with random maps -- with the recipe that made that policy: the preset
+its file names, with the settings its run changed on it where they are recorded beside the file
+(:func:`recorded_recipe`: for the shipped stance network, ``stance-clone`` distilling the cell
+policy, ``policies/hlc-cells.pt``); files of an unknown preset get :data:`FINE_TUNE_CONFIG`.
 It validates on the map every two minutes (a PPO run every 2,048 env steps), starting before the
 first step: the first validation is the
 policy's success on the map *before*, the best one is the policy it offers to the menu, *after*.
@@ -11,12 +12,16 @@ policy's success on the map *before*, the best one is the policy it offers to th
 
 from __future__ import annotations
 
+import json
+import os
+from pathlib import Path
+
 from hexsandbox.app.runs import RunError, RunRequest
 from hexsandbox.app.sandbox import RUN_PREFIX, Sandbox
 from hexsandbox.controllers.learned import LearnedPolicy
 from hexsandbox.core.checkpoint import CheckpointError
 from hexsandbox.core.paths import POLICY_DIR
-from hexsandbox.learning.config import CONFIGS, get_config, override
+from hexsandbox.learning.config import CONFIGS, TrainConfig, differences, field_of, get_config, override
 from hexsandbox.learning.finetune import check_compatible
 
 FINE_TUNE_CONFIG = "cells"  # the shipped policy's recipe: for files whose preset is not known
@@ -43,13 +48,45 @@ def policy_file(sandbox: Sandbox, name: str) -> str:
         return str(path)
     if name.startswith(RUN_PREFIX):
         try:
-            run = sandbox.runs.get(name[len(RUN_PREFIX):])
+            run = sandbox.runs.get(name[len(RUN_PREFIX) :])
         except KeyError:
-            raise RunError(f"init_from: no run named {name[len(RUN_PREFIX):]!r}") from None
+            raise RunError(f"init_from: no run named {name[len(RUN_PREFIX) :]!r}") from None
         if not run.policy:
             raise RunError(f"init_from: run {run.name!r} has no policy yet")
         return run.policy
     raise RunError(f"init_from: {name!r} is not a learned policy (shipped or run:NAME)")
+
+
+def recorded_recipe(path: str | os.PathLike) -> TrainConfig | None:
+    """The whole training config that made the policy file ``path``, as recorded beside it: a shipped
+    file's metadata (``hlc.json``'s ``training.config``) or its run's ``config.json``; None when
+    neither holds one (the file names only its preset)."""
+    path = Path(path)
+    for meta, keys in (
+        (path.with_suffix(".json"), ("training", "config")),
+        (path.parent / "config.json", ("config",)),
+    ):
+        try:
+            data = json.loads(meta.read_text())
+            for key in keys:
+                data = data[key]
+            return TrainConfig.from_dict(data)
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+    return None
+
+
+def recipe_settings(config: str, path: str | os.PathLike) -> tuple[str, ...]:
+    """The ``--set`` items of a fine-tune of the policy file ``path`` with preset ``config``: what its
+    own run set on that preset (the shipped stance network's teacher and stance rate), then the
+    fine-tune's own settings, which take the place of any the run set too."""
+    own = fine_tune_settings(config)
+    recorded = recorded_recipe(path)
+    if recorded is None or recorded.name != config:
+        return own
+    mine = {field_of(item.partition("=")[0]) for item in own}
+    kept = [i for i in differences(get_config(config), recorded) if field_of(i.partition("=")[0]) not in mine]
+    return (*kept, *own)
 
 
 def fine_tune_request(
@@ -61,7 +98,8 @@ def fine_tune_request(
     try:
         policy = LearnedPolicy.load(path)
         config = policy.config if policy.config in CONFIGS else FINE_TUNE_CONFIG
-        check_compatible(policy, override(get_config(config), list(fine_tune_settings(config))), init_from)
+        settings = recipe_settings(config, path)
+        check_compatible(policy, override(get_config(config), list(settings)), init_from)
     except (ValueError, CheckpointError) as e:
         raise RunError(f"init_from: {e}") from None
     return RunRequest(
@@ -71,7 +109,7 @@ def fine_tune_request(
         init_from=path,
         train_map=sandbox.snapshot().map.to_dict(),
         map_fraction=map_fraction,
-        overrides=fine_tune_settings(config),
+        overrides=settings,
     )
 
 

@@ -587,6 +587,29 @@ def override(config: TrainConfig, items: list[str]) -> TrainConfig:
     return _replace(config, changes)
 
 
+def differences(base: TrainConfig, config: TrainConfig) -> list[str]:
+    """The ``section.field=VALUE`` items that make ``base`` into ``config`` (its name aside), in
+    field order: ``override(base, differences(base, config))`` has ``config``'s every field. A
+    policy's recipe as ``--set`` items on its preset (a fine-tune of a run that set some)."""
+    items = []
+    for section in SECTIONS:
+        mine, theirs = getattr(base, section), getattr(config, section)
+        for f in dataclasses.fields(mine):
+            value = getattr(theirs, f.name)
+            if value != getattr(mine, f.name):
+                items.append(f"{section}.{f.name}={_as_text(value)}")
+    return items
+
+
+def _as_text(value: Any) -> str:
+    """A field's value as ``--set`` reads it back (:func:`_from_text`)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, tuple):
+        return ",".join(_as_text(v) for v in value)
+    return value if isinstance(value, str) else repr(value)
+
+
 def _replace(config: TrainConfig, changes: dict[str, dict[str, Any]]) -> TrainConfig:
     sections = {s: dataclasses.replace(getattr(config, s), **values) for s, values in changes.items()}
     return dataclasses.replace(config, **sections)
