@@ -190,3 +190,30 @@ def test_the_robot_checks_refusals_are_the_stances_ranked_above_the_choice() -> 
             obs, *_ = env.step(actor.act_numpy(obs))
     env.close()
     assert seen >= 2  # states where the robot check refused the network's first choices
+
+
+def test_a_sample_where_nothing_passes_leaves_the_stance_loss_and_its_gradients_finite(observations) -> None:
+    """With ``algo.shield_robot`` a sample can lose every stance (the robot check refuses all that the
+    stance rules pass: the robot steps in place). It has no cloning target; its NaN once reached
+    every weight through the backward pass and ended a run's learning (``runs/dist-4``)."""
+    import dataclasses as dc
+
+    from hexsandbox.learning.clone import CloneLearner
+    from hexsandbox.learning.config import CONFIGS
+
+    learner = CloneLearner(CONFIGS["stance-distill"].with_fields(shield_weight=10.0, shield_robot=True))
+    o = observations[:8]
+    propose = learner.actor.propose
+
+    def nothing_passes_in_the_first(obs, *args, **kwargs):
+        props = propose(obs, *args, **kwargs)
+        shielded = props.shielded.copy()
+        shielded[0] = False
+        return dc.replace(props, shielded=shielded)
+
+    learner.actor.propose = nothing_passes_in_the_first
+    target = torch.from_numpy(learner.actor.footholds_of(o, propose(o), learner.actor.choose(o, propose(o))))
+    loss, figures = learner._stance_loss(torch.from_numpy(o), target)
+    loss.backward()
+    assert np.isfinite(loss.item()) and all(np.isfinite(v) for v in figures.values())
+    assert all(bool(torch.isfinite(p.grad).all()) for p in learner.actor.parameters() if p.grad is not None)

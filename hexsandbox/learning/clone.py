@@ -188,8 +188,10 @@ class CloneLearner:
                 self.actor.best_allowed(o, props, 1, refused)
                 allowed = allowed & ~refused
             offered, shielded = torch.from_numpy(props.offered), torch.from_numpy(allowed)
-            q = _near(d2, shielded, self.config.algo.clone_sigma).float()
-        some = shielded.any(-1)
+            some = shielded.any(-1)
+            # A sample where nothing passes (the robot steps in place) has no target: 0, not the NaN
+            # that would reach every weight through the backward pass of the masked mean below.
+            q = torch.where(some[:, None], _near(d2, shielded, self.config.algo.clone_sigma), 0.0).float()
         parts = (props.cells, props.combos, props.features, props.phase)
         logits = self.actor.logits(obs, *(torch.from_numpy(a) for a in parts))
         logp = torch.log_softmax(logits.masked_fill(~offered, -1e9), -1)
