@@ -466,6 +466,14 @@ def test_ship_copies_the_policy_with_its_provenance(smoke_run: Path, tmp_path: P
     with pytest.raises(CheckpointError):
         ship(smoke_run, "checkpoint.pt", tmp_path / "bad.pt", 1, "x", False)  # a training state, not a policy
     assert not (tmp_path / "bad.pt").exists()
+    assert "more" not in saved["evaluation"]
+    also = ship(smoke_run, "best.pt", tmp_path / "also.pt", 1, "x", False, also={"open": "empty-7 empty-8"})
+    more = also["evaluation"]["more"]["open"]  # the shipped policy on more maps, as eval --maps names them
+    assert more["maps"] == "empty-7 empty-8" and more["figures"]["episodes"] == 2
+    assert set(more["figures"]["families"]) == {"empty"}
+    with pytest.raises(ValueError, match="map"):
+        ship(smoke_run, "best.pt", tmp_path / "bad.pt", 1, "x", False, also={"x": "nowhere-map"})
+    assert not (tmp_path / "bad.pt").exists()
 
 
 def test_validation_picks_best_pt_by_held_out_episodes(tmp_path: Path) -> None:

@@ -12,6 +12,8 @@ within it the policy was saved (``policy_saved``: time, episodes, transitions, t
 and, with validation, the validation score that chose it), and the
 evaluation figures (the keys of ``hexsandbox eval --json``), beside those of the baselines
 (``hexsandbox.controllers.policies.BASELINES``: greedy and the planners) on the same episodes.
+``--also NAME=MAPS`` evaluates the shipped policy on more maps (``eval --maps``'s names: the paper's
+policy on open ground, ``empty=empty-1000..1099``), into ``evaluation.more``.
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ from hexsandbox.core.maps import builtin_map
 from hexsandbox.core.paths import PACKAGE_DIR, SHIP_DIR
 from hexsandbox.core.provenance import command_line, git_commit
 from hexsandbox.core.robot import load_robot
-from hexsandbox.evaluation.evaluate import evaluate
+from hexsandbox.evaluation.evaluate import evaluate, resolve_maps
 from hexsandbox.evaluation.suite import HANDMADE, suite_maps
 
 # The policy file's own record of the moment it was saved (``hexsandbox.learning.train``).
@@ -57,6 +59,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="the run's training command, for runs whose metrics do not record it",
     )
     parser.add_argument("--no-baselines", action="store_true", help="skip evaluating the baselines")
+    parser.add_argument(
+        "--also", action="append", default=[], metavar="NAME=MAPS",
+        help="also evaluate the shipped policy on these maps (as eval --maps names them, space-separated), "
+        "recorded under evaluation.more.NAME; repeatable: --also empty=empty-1000..1099 --also ho=held-out",
+    )  # fmt: skip
     parser.add_argument("--baselines", default=",".join(BASELINES),
                         help="baselines to evaluate beside it, comma-separated (default: all of "
                              f"{','.join(BASELINES)}; also 'cells', the cell network with its joint "
@@ -99,9 +106,11 @@ def ship(
     episodes: int | None,
     command: str | None,
     baselines: bool | tuple[str, ...],
+    also: dict[str, str] | None = None,
 ) -> dict:
     """Ship ``run / policy_name`` as ``out``; ``baselines``: True (all of ``BASELINES``), False
-    (none) or the names to evaluate beside it."""
+    (none) or the names to evaluate beside it; ``also``: name -> maps (``eval --maps``'s names,
+    space-separated) the shipped policy is evaluated on too."""
     if baselines is True:
         baselines = BASELINES
     unknown = [b for b in baselines or () if b not in COMPARED]
@@ -113,6 +122,7 @@ def ship(
     command = command or start.get("command")
     if not command:
         raise ValueError(f"{run}: its metrics do not record the training command; pass --train-command")
+    more_maps = {name: resolve_maps(spec.split(), None, 0, 0.0) for name, spec in (also or {}).items()}
     controller = make_leg_controller(start["leg_controller"], load_robot())
     started = run / "start.pt" if (run / "start.pt").exists() else None  # the policy the run started from
     rows: dict[str, Any] = {"learned": learned}
@@ -132,6 +142,12 @@ def ship(
         figures[name] = row
         m = row["suite"]
         print(f"{name}: suite success {m['success_rate']:.2f}, clash {m['clash_rate']:.2f}", file=sys.stderr)
+    more = {}
+    for name, maps in more_maps.items():
+        m = evaluate(learned, maps, leg_controller=controller).metrics(by_family=True)
+        more[name] = {"maps": (also or {})[name], "figures": m}
+        print(f"learned on {name}: success {m['success_rate']:.2f}, clash {m['clash_rate']:.2f}",
+              file=sys.stderr)  # fmt: skip
     out.parent.mkdir(parents=True, exist_ok=True)
     start_meta = None
     if started is not None:  # shipped beside it, with its own provenance, before hlc.json is replaced
@@ -167,12 +183,20 @@ def ship(
             "(the hand-made maps, then the map families in turn; 'families': per family)",
             "handmade": "one episode on each hand-made map",
             "figures": figures,
+            **({"more": more} if more else {}),
             "shipped_by": command_line(),
             "shipped_at_commit": git_commit(),
         },
     }
     out.with_suffix(".json").write_text(json.dumps(meta, indent=1) + "\n")
     return meta
+
+
+def _also(item: str) -> tuple[str, str]:
+    name, sep, maps = item.partition("=")
+    if not sep or not name.strip() or not maps.strip():
+        raise ValueError(f"--also expects NAME=MAPS, got {item!r}")
+    return name.strip(), maps.strip()
 
 
 def run(args: argparse.Namespace) -> int:
@@ -185,7 +209,8 @@ def run(args: argparse.Namespace) -> int:
         return 2
     try:
         baselines = () if args.no_baselines else tuple(b for b in args.baselines.split(",") if b)
-        ship(args.run, args.policy, args.out, args.episodes, args.train_command, baselines)
+        also = dict(_also(item) for item in args.also)
+        ship(args.run, args.policy, args.out, args.episodes, args.train_command, baselines, also)
     except (ValueError, OSError) as err:
         print(f"hexsandbox ship: {err}", file=sys.stderr)
         return 2
