@@ -1,6 +1,6 @@
 """The paper's DDPG on open ground: the ``empty`` map family it is checked on (named like the other
-families, outside the suite, validation and training draws) and the ``paper-open`` preset (the
-paper's numbers but for the change its docstring states)."""
+families, outside the suite, validation and training draws) and the ``paper`` preset (the paper's
+numbers, its output range among them)."""
 
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ from hexsandbox.core.robot import load_robot, swing_legs
 from hexsandbox.env.nav import HexapodNavVectorEnv
 from hexsandbox.evaluation.evaluate import evaluate, family_table, resolve_maps
 from hexsandbox.evaluation.suite import held_out_maps, suite_maps
-from hexsandbox.learning.config import CONFIGS, PAPER, PAPER_OPEN
+from hexsandbox.learning.config import CONFIGS, PAPER
 from hexsandbox.learning.ddpg import Learner
 
 
@@ -59,24 +59,12 @@ def test_greedy_reaches_the_first_target_on_open_ground_and_the_table_has_a_row_
     assert "| empty | greedy |" in family_table({"greedy": result})
 
 
-def test_paper_open_is_the_paper_but_for_its_stated_change() -> None:
-    assert CONFIGS["paper-open"] is PAPER_OPEN and CONFIGS["paper"] is PAPER
-    paper, changed = PAPER.to_dict(), PAPER_OPEN.to_dict()
-    differs = {(section, name): (value, changed[section][name])
-               for section, fields in paper.items() if isinstance(fields, dict)
-               for name, value in fields.items() if value != changed[section][name]}  # fmt: skip
-    assert differs == PAPER_OPEN_CHANGES
-    # The paper's own numbers stay the paper's.
+def test_paper_is_the_papers_numbers() -> None:
+    assert CONFIGS["paper"] is PAPER
     a = PAPER.algo
     assert (a.batch_size, a.buffer_size, a.actor_lr, a.critic_lr, a.gamma) == (128, 10_000, 1e-4, 1e-3, 0.99)
     assert (a.ou_theta, a.ou_sigma, a.twin_critics, a.updates_per_transition) == (0.15, 0.2, False, 1.0)
-
-
-PAPER_OPEN_CHANGES = {
-    ("algo", "ou_sigma"): (0.2, 0.05),
-    ("algo", "twin_critics"): (False, True),
-    ("policy", "action_range"): (0.1, 0.0),  # made before the paper's output range was read right
-}
+    assert (a.input_noise, a.output_noise, PAPER.policy.hidden) == (0.01, 0.01, (256, 256, 256))
 
 
 def test_the_papers_actor_puts_its_footholds_within_a_tenth_of_a_metre_noise_and_all(tmp_path: Path) -> None:

@@ -622,16 +622,6 @@ stance ("The value of output actions of the network are in range of [-0.1, 0.1]"
 range is 0.40 m along the body and 0.25 m across, and under the paper's OU noise in that range
 every episode ended refused within ~30 steps: issue 33)."""
 
-PAPER_OPEN = override(TrainConfig(name="paper-open"), ["ou_sigma=0.05", "twin_critics=true"])
-"""``paper`` with two changes against its training-time failures on open ground (issue 33; train
-with ``--density 0``), the reward (eq. 1, -20 per refused stance) and the 6-D action unchanged.
-OU sigma 0.05, not 0.2: under the paper's noise every episode ends unsafe or fallen within ~30
-steps whatever the actor does (greedy's walk with it: 11 steps, -18 per episode against standing's
--20); with 0.05 greedy's walk reaches its target every time. Twin critics (clipped double Q): with
-one, Q climbed to +22 while episodes returned -20. Both fix those symptoms, not the result: at 600
-episodes the noise-free policy reaches a 3-6 m target in 5 % of open-ground episodes (seed 0; seed
-1: 0 %), as ``paper``'s own final policy does (6 %)."""
-
 FAST = override(TrainConfig(name="fast"), [
     "num_envs=16", "buffer_size=100000", "twin_critics=true", "policy_delay=2", "target_noise=0.2",
     "target_noise_clip=0.5", "ou_sigma=0.1", "updates_per_transition=0.25", "learning_starts=5000",
@@ -755,7 +745,7 @@ CONTINUING = frozenset({CELLS_ONPOLICY.name, STANCE_CLONE.name, STANCE_DISTILL.n
 """Presets that continue a trained policy: they need ``--init-from`` (or ``--resume``)."""
 
 CONFIGS: dict[str, TrainConfig] = {
-    c.name: c for c in (PAPER, PAPER_OPEN, FAST, DEMO, DAGGER, DAGGER_STEP, CELLS, CELLS_ONPOLICY,
+    c.name: c for c in (PAPER, FAST, DEMO, DAGGER, DAGGER_STEP, CELLS, CELLS_ONPOLICY,
                         STANCE_CLONE, STANCE_DISTILL, STANCE_IMPROVE, STANCE_PPO)
 }
 """The presets, by name: the one list the CLI, the API and the page offer."""
