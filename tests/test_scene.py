@@ -87,7 +87,15 @@ def test_before_after_is_the_first_and_the_best_validation() -> None:
            {"type": "eval", "train_episodes": 50, "success_rate": 0.9, "clash_rate": 0.1},
            {"type": "eval", "train_episodes": 90, "success_rate": 0.6, "clash_rate": 0.0}])  # fmt: skip
     text = before_after_text(c)
-    assert "before: success 0.10" in text and "after (best of 3 validations): success 0.90" in text
+    assert "before: success 0.10" in text and "after: success 0.90, clash 0.10" in text
+    assert "validation 2 of 3, after 50 episodes" in text and c.kept == 1
+    # The trainer's own score decides (ties keep the earlier), and nothing better than the start is
+    # "unchanged": the run's best.pt is the policy it started from.
+    same = RunCurves()
+    perfect = {"type": "eval", "success_rate": 1.0, "clash_rate": 0.0}
+    same.add([{**perfect, "train_episodes": at, "score": score}
+              for at, score in ((0, 1.004), (40, 1.004), (80, 1.003))])  # fmt: skip
+    assert same.kept == 0 and "**unchanged**" in before_after_text(same)
 
 
 def test_frame_the_map_sees_every_point() -> None:

@@ -59,6 +59,7 @@ class RunCurves:
     def __init__(self) -> None:
         self.episode: dict[str, list[float]] = {k: [] for k in EPISODE_KEYS}
         self.evals: list[tuple[int, float, float]] = []  # (train episodes, success rate, clash rate)
+        self.scores: list[float] = []  # each validation's score, as the trainer ranks them for best.pt
         self.updates: list[float] = []
         self.losses: dict[str, list[float]] = {k: [] for k in LOSS_KEYS}
         self.reward = "paper"  # the run's training reward, from its start line
@@ -70,6 +71,16 @@ class RunCurves:
     @property
     def last_eval(self) -> tuple[int, float, float] | None:
         return self.evals[-1] if self.evals else None
+
+    @property
+    def kept(self) -> int | None:
+        """The validation whose policy is the run's best.pt (the trainer keeps the first and replaces
+        it only by a higher score), or None before the first."""
+        best = None
+        for k, score in enumerate(self.scores):
+            if best is None or score > self.scores[best]:
+                best = k
+        return best
 
     def add(self, lines: Iterable[dict[str, Any]]) -> bool:
         """Take in metrics lines; True when a curve changed."""
@@ -90,6 +101,7 @@ class RunCurves:
             elif kind == "eval":
                 self.evals.append((int(line.get("train_episodes", self.episodes)),
                                    _num(line.get("success_rate")), _num(line.get("clash_rate"))))  # fmt: skip
+                self.scores.append(_num(line.get("score", self.evals[-1][1] - self.evals[-1][2])))
                 changed = True
             elif kind == "train" and any(k in line for k in LOSS_KEYS):
                 self.updates.append(_num(line.get("updates", len(self.updates))))

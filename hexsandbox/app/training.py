@@ -26,15 +26,22 @@ GROUNDS: dict[str, float | None] = {"open ground": 0.0, "random obstacles": None
 
 
 def before_after_text(curves: RunCurves) -> str:
-    """Success on the map before the fine-tune (its first validation) and after (its best one)."""
+    """Success on the map before the fine-tune (its first validation) and after: the validation
+    whose policy the run kept as best.pt, or *unchanged* when none beat the first."""
     if not curves.evals:
         return ""
     before = curves.evals[0]
-    best = max(curves.evals, key=lambda e: e[1] - e[2])  # best.pt's: success minus clash rate
     text = f"**On this map** before: success {before[1]:.2f}, clash {before[2]:.2f}"
     if len(curves.evals) > 1:
-        text += (f" · after (best of {len(curves.evals)} validations): success {best[1]:.2f}, "
-                 f"clash {best[2]:.2f}")  # fmt: skip
+        kept = curves.kept or 0
+        if kept == 0:
+            later = len(curves.evals) - 1
+            text += (f" · after: **unchanged**, no later validation of {later} beat it, so the run's "
+                     "policy is the one it started from")  # fmt: skip
+        else:
+            best = curves.evals[kept]
+            text += (f" · after: success {best[1]:.2f}, clash {best[2]:.2f} (the policy kept, from "
+                     f"validation {kept + 1} of {len(curves.evals)}, after {best[0]} episodes)")  # fmt: skip
     return text
 
 
