@@ -52,7 +52,7 @@ def test_a_run_can_start_from_a_policy_on_this_map(app) -> None:
     assert argv[argv.index("--maps") + 1] == str(run_dir / "map.json")
     assert argv[argv.index("--map-fraction") + 1] == "0.5"
     assert argv[argv.index("--config") + 1] == shipped_config
-    assert "eval_every_s=120" in argv  # validated on the map: before and after
+    assert "eval_every_steps=1024" in argv and "eval_every_s=0" in argv  # on the map, by env steps
     # The recipe as its run set it on the preset, from the shipped file's metadata (hlc.json):
     recorded = TrainConfig.from_dict(json.loads((POLICY_DIR / "hlc.json").read_text())["training"]["config"])
     sets = [argv[k + 1] for k, a in enumerate(argv) if a == "--set"]

@@ -60,8 +60,8 @@ class TrainingPanel:
         self.minutes = gui.add_slider("Minutes", min=1.0, max=MAX_MINUTES, step=1.0, initial_value=5.0)
         with gui.add_folder("Train on this map"):
             gui.add_markdown(
-                "Fine-tune a policy on the map being played, with the shipped policy's recipe; it is "
-                "validated on the map before it starts and every two minutes."
+                "Fine-tune a policy on the map being played, with the recipe that made it; it is "
+                "validated on the map before it starts and every 1,024 env steps."
             )
             sources = fine_tune_sources(self.sb) or ["shipped"]
             self.source = gui.add_dropdown("Start from", sources, initial_value=sources[0])

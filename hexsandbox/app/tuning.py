@@ -5,9 +5,11 @@ being played -- alone or mixed with random maps -- with the recipe that made tha
 its file names, with the settings its run changed on it where they are recorded beside the file
 (:func:`recorded_recipe`: for the shipped stance network, ``stance-clone`` distilling the cell
 policy, ``policies/hlc-cells.pt``); files of an unknown preset get :data:`FINE_TUNE_CONFIG`.
-It validates on the map every two minutes (a PPO run every 2,048 env steps), starting before the
-first step: the first validation is the
-policy's success on the map *before*, the best one is the policy it offers to the menu, *after*.
+It validates on the map every 1,024 env steps (a PPO run every 2,048), starting before the first
+step -- by env steps, so that the same fine-tune keeps the same policy on any machine: the first
+validation is the policy's success on the map *before*, the best one is the policy it offers to
+the menu, *after*. Measured on 4 fresh family maps the shipped policy failed: every fine-tune of
+4,096 env steps (about two minutes here) got through its map (``docs/results/hlc.md``).
 """
 
 from __future__ import annotations
@@ -26,17 +28,20 @@ from hexsandbox.learning.finetune import check_compatible
 
 FINE_TUNE_CONFIG = "cells"  # the shipped policy's recipe: for files whose preset is not known
 FINE_TUNE_SETTINGS = (
-    "eval_every_s=120",  # validate on the map every two minutes: the curves' validation success
+    "eval_every_s=0",  # validation by env steps only (``EVAL_EVERY_STEPS``), not by the clock
     "eval_episodes=4",  # episodes on the map per validation (a few: each is up to 200 policy steps)
 )
+EVAL_EVERY_STEPS = {"ppo": 2048}  # env steps between validations on the map, by method (else 1,024)
 # what each method adds: a cloning run a small demonstration memory (a fine-tune of minutes cannot
-# wait for 30k); PPO validation by env steps (its preset's 16,384 are most of a fine-tune)
-METHOD_SETTINGS = {"clone": ("demo_transitions=4000",), "ppo": ("eval_every_steps=2048",)}
+# wait for 30k)
+METHOD_SETTINGS = {"clone": ("demo_transitions=4000",)}
 
 
 def fine_tune_settings(config: str) -> tuple[str, ...]:
     """The overrides of a fine-tune with preset ``config``."""
-    return FINE_TUNE_SETTINGS + METHOD_SETTINGS.get(get_config(config).algo.method, ())
+    method = get_config(config).algo.method
+    every = EVAL_EVERY_STEPS.get(method, 1024)
+    return (*FINE_TUNE_SETTINGS, f"eval_every_steps={every}", *METHOD_SETTINGS.get(method, ()))
 
 
 def policy_file(sandbox: Sandbox, name: str) -> str:
