@@ -83,12 +83,11 @@ def test_smoothing_and_padding() -> None:
 def test_before_after_is_the_first_and_the_best_validation() -> None:
     c = RunCurves()
     assert before_after_text(c) == ""
-    c.add([{"type": "eval", "train_episodes": 0, "success_rate": 0.1, "clash_rate": 0.0},
-           {"type": "eval", "train_episodes": 50, "success_rate": 0.9, "clash_rate": 0.1},
-           {"type": "eval", "train_episodes": 90, "success_rate": 0.6, "clash_rate": 0.0}])  # fmt: skip
+    c.add([{"type": "eval", "train_episodes": at, "env_steps": n, "success_rate": ok, "clash_rate": clash}
+           for at, n, ok, clash in ((0, 0, 0.1, 0.0), (50, 2048, 0.9, 0.1), (90, 4096, 0.6, 0.0))])
     text = before_after_text(c)
     assert "before: success 0.10" in text and "after: success 0.90, clash 0.10" in text
-    assert "validation 2 of 3, after 50 episodes" in text and c.kept == 1
+    assert "validation 2 of 3, at env step 2,048" in text and c.kept == 1
     # The trainer's own score decides (ties keep the earlier), and nothing better than the start is
     # "unchanged": the run's best.pt is the policy it started from.
     same = RunCurves()

@@ -60,6 +60,7 @@ class RunCurves:
         self.episode: dict[str, list[float]] = {k: [] for k in EPISODE_KEYS}
         self.evals: list[tuple[int, float, float]] = []  # (train episodes, success rate, clash rate)
         self.scores: list[float] = []  # each validation's score, as the trainer ranks them for best.pt
+        self.eval_steps: list[int] = []  # each validation's env steps into the run
         self.updates: list[float] = []
         self.losses: dict[str, list[float]] = {k: [] for k in LOSS_KEYS}
         self.reward = "paper"  # the run's training reward, from its start line
@@ -102,6 +103,7 @@ class RunCurves:
                 self.evals.append((int(line.get("train_episodes", self.episodes)),
                                    _num(line.get("success_rate")), _num(line.get("clash_rate"))))  # fmt: skip
                 self.scores.append(_num(line.get("score", self.evals[-1][1] - self.evals[-1][2])))
+                self.eval_steps.append(int(line.get("env_steps", 0)))
                 changed = True
             elif kind == "train" and any(k in line for k in LOSS_KEYS):
                 self.updates.append(_num(line.get("updates", len(self.updates))))

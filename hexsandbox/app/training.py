@@ -39,9 +39,9 @@ def before_after_text(curves: RunCurves) -> str:
             text += (f" · after: **unchanged**, no later validation of {later} beat it, so the run's "
                      "policy is the one it started from")  # fmt: skip
         else:
-            best = curves.evals[kept]
+            best, at = curves.evals[kept], curves.eval_steps[kept]
             text += (f" · after: success {best[1]:.2f}, clash {best[2]:.2f} (the policy kept, from "
-                     f"validation {kept + 1} of {len(curves.evals)}, after {best[0]} episodes)")  # fmt: skip
+                     f"validation {kept + 1} of {len(curves.evals)}, at env step {at:,})")  # fmt: skip
     return text
 
 
