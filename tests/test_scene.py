@@ -69,6 +69,16 @@ def test_run_curves_read_episodes_validations_and_losses() -> None:
     assert c.episode_series(window=4)["return"][-1] == pytest.approx(np.mean([6, 7, 8, 9]))
     loss = c.loss_series()
     assert loss["x"].tolist() == [100.0] and loss["actor_loss"].tolist() == [-1.0]
+    # A cloning run logs other losses (issue 34: the chart was empty for it): whatever the recipe logs,
+    # the first two, a loss that starts later padded before it.
+    clone = RunCurves()
+    clone.add([{"type": "train", "updates": 10, "clone_loss": 4.0, "foothold_error": 0.05},
+               {"type": "train", "updates": 20, "clone_loss": 3.0, "stance_loss": 1.2, "refused_nll": 0.01},
+               {"type": "train", "updates": 30, "clone_loss": 2.0, "stance_loss": 1.0, "third_loss": 9.0}])
+    assert list(clone.losses) == ["clone_loss", "stance_loss"]
+    series = clone.loss_series()
+    assert series["x"].tolist() == [10.0, 20.0, 30.0] and series["clone_loss"].tolist() == [4.0, 3.0, 2.0]
+    assert np.isnan(series["stance_loss"][0]) and series["stance_loss"][1:].tolist() == [1.2, 1.0]
 
 
 def test_smoothing_and_padding() -> None:

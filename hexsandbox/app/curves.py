@@ -26,7 +26,8 @@ import viser
 CURVE_POINTS = 2000  # points sent per curve; longer runs are decimated (after smoothing)
 CLASH_EVENTS = ("collision", "fall", "unsafe")
 EPISODE_KEYS = ("return", "success", "clash", "targets")
-LOSS_KEYS = ("critic_loss", "actor_loss")
+LOSS_SUFFIX = "_loss"  # a train line's losses: every key that ends so (critic / actor, clone / stance, ...)
+LOSSES_DRAWN = 2  # the Losses chart's two axes: the first two a run logs
 
 
 def smooth(values: np.ndarray, window: int) -> np.ndarray:
@@ -62,7 +63,7 @@ class RunCurves:
         self.scores: list[float] = []  # each validation's score, as the trainer ranks them for best.pt
         self.eval_steps: list[int] = []  # each validation's env steps into the run
         self.updates: list[float] = []
-        self.losses: dict[str, list[float]] = {k: [] for k in LOSS_KEYS}
+        self.losses: dict[str, list[float]] = {}  # the first LOSSES_DRAWN losses the run logs, in order
         self.reward = "paper"  # the run's training reward, from its start line
 
     @property
@@ -105,10 +106,13 @@ class RunCurves:
                 self.scores.append(_num(line.get("score", self.evals[-1][1] - self.evals[-1][2])))
                 self.eval_steps.append(int(line.get("env_steps", 0)))
                 changed = True
-            elif kind == "train" and any(k in line for k in LOSS_KEYS):
+            elif kind == "train" and any(k.endswith(LOSS_SUFFIX) for k in line):
+                for k in line:
+                    if k.endswith(LOSS_SUFFIX) and k not in self.losses and len(self.losses) < LOSSES_DRAWN:
+                        self.losses[k] = [math.nan] * len(self.updates)  # a loss that starts later
                 self.updates.append(_num(line.get("updates", len(self.updates))))
-                for k in LOSS_KEYS:
-                    self.losses[k].append(_num(line.get(k)))
+                for k, values in self.losses.items():
+                    values.append(_num(line.get(k)))
                 changed = True
         return changed
 
@@ -127,6 +131,7 @@ class RunCurves:
         return out
 
     def loss_series(self) -> dict[str, np.ndarray]:
+        """``x`` (gradient updates) and each loss the run logs (:attr:`losses`' names)."""
         n = min(len(self.updates), *(len(v) for v in self.losses.values()))
         keep = _decimate(n)
         out = {k: np.array(v[:n], dtype=float)[keep] for k, v in self.losses.items()}
@@ -175,13 +180,13 @@ class CurvePlots:
         self.targets = plot("Targets reached per episode", "episode", {"label": "targets", "stroke": "teal"},
                             scales=xs)  # fmt: skip
         self.losses = plot(
-            "Losses", "update", {"label": "critic loss", "stroke": "red"},
-            {"label": "actor loss (right axis)", "stroke": "blue", "scale": "actor"},
-            scales={**xs, "y": {"auto": True}, "actor": {"auto": True}},
-            axes=({}, {"scale": "y"}, {"scale": "actor", "side": 1, "grid": {"show": False}}),
+            "Losses", "update", *_loss_series(()),
+            scales={**xs, "y": {"auto": True}, "second": {"auto": True}},
+            axes=({}, {"scale": "y"}, {"scale": "second", "side": 1, "grid": {"show": False}}),
         )  # fmt: skip
         self.curves = RunCurves()
         self._reward = "paper"
+        self._losses: tuple[str, ...] = ()
 
     def show(self, curves: RunCurves) -> None:
         """Draw ``curves`` (a new run, or the same one grown)."""
@@ -197,8 +202,25 @@ class CurvePlots:
         self.returns.data = _at_least_two(ep["x"], ep["return"])
         self.rates.data = _at_least_two(ep["x"], ep["success"], ep["clash"], ep["validation"])
         self.targets.data = _at_least_two(ep["x"], ep["targets"])
+        names = tuple(c.losses)
+        if names != self._losses:  # the losses the recipe logs: name them
+            self._losses = names
+            self.losses.series = (self.losses.series[0], *_loss_series(names))
         loss = c.loss_series()
-        self.losses.data = _at_least_two(loss["x"], loss["critic_loss"], loss["actor_loss"])
+        none = np.full(len(loss["x"]), math.nan)
+        self.losses.data = _at_least_two(loss["x"], *(loss[k] if k in loss else none for k in _padded(names)))
+
+
+def _padded(names: tuple[str, ...]) -> tuple[str, ...]:
+    """``names`` with empty places up to the chart's :data:`LOSSES_DRAWN` series."""
+    return (*names, *("",) * (LOSSES_DRAWN - len(names)))
+
+
+def _loss_series(names: tuple[str, ...]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The Losses chart's two series: the run's first loss on the left axis, its second on the right."""
+    first, second = (n.replace("_", " ") if n else "loss" for n in _padded(names))
+    return ({"label": first, "stroke": "red", "width": 2},
+            {"label": f"{second} (right axis)", "stroke": "blue", "scale": "second", "width": 2})  # fmt: skip
 
 
 def _return_series(reward: str) -> dict[str, Any]:
