@@ -16,7 +16,7 @@ import pytest
 import viser
 
 from hexsandbox.app.camera import frame_points, orbit_offset
-from hexsandbox.app.curves import RunCurves, _at_least_two, smooth
+from hexsandbox.app.curves import RunCurves, _at_least_two, losses_text, smooth
 from hexsandbox.app.editing import name_obstacles
 from hexsandbox.app.panel import TRAIL_FOOTHOLDS
 from hexsandbox.app.sandbox import Sandbox
@@ -71,6 +71,8 @@ def test_run_curves_read_episodes_validations_and_losses() -> None:
     assert loss["x"].tolist() == [100.0] and loss["actor_loss"].tolist() == [-1.0]
     # A cloning run logs other losses (issue 34: the chart was empty for it): whatever the recipe logs,
     # the first two, a loss that starts later padded before it.
+    empty = RunCurves().loss_series()  # a run that has logged no loss yet (a new run's first frame)
+    assert list(empty) == ["x"] and len(empty["x"]) == 0
     clone = RunCurves()
     clone.add([{"type": "train", "updates": 10, "clone_loss": 4.0, "foothold_error": 0.05},
                {"type": "train", "updates": 20, "clone_loss": 3.0, "stance_loss": 1.2, "refused_nll": 0.01},
@@ -79,6 +81,8 @@ def test_run_curves_read_episodes_validations_and_losses() -> None:
     series = clone.loss_series()
     assert series["x"].tolist() == [10.0, 20.0, 30.0] and series["clone_loss"].tolist() == [4.0, 3.0, 2.0]
     assert np.isnan(series["stance_loss"][0]) and series["stance_loss"][1:].tolist() == [1.2, 1.0]
+    assert losses_text(clone) == "Losses: clone loss (red, left axis), stance loss (blue, right axis)"
+    assert losses_text(RunCurves()) == ""
 
 
 def test_smoothing_and_padding() -> None:

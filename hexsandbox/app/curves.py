@@ -132,7 +132,7 @@ class RunCurves:
 
     def loss_series(self) -> dict[str, np.ndarray]:
         """``x`` (gradient updates) and each loss the run logs (:attr:`losses`' names)."""
-        n = min(len(self.updates), *(len(v) for v in self.losses.values()))
+        n = min([len(self.updates), *(len(v) for v in self.losses.values())])  # a run with no loss yet too
         keep = _decimate(n)
         out = {k: np.array(v[:n], dtype=float)[keep] for k, v in self.losses.items()}
         out["x"] = np.array(self.updates[:n], dtype=float)[keep]
@@ -144,14 +144,17 @@ def _num(value: Any) -> float:
 
 
 def run_status_text(
-    name: str, status: str, episodes: int, last_eval: tuple[int, float, float] | None, error: str | None
-) -> str:
+    name: str, status: str, episodes: int, last_eval: tuple[int, float, float] | None, error: str | None,
+    losses: str = "",
+) -> str:  # fmt: skip
     """The Training panel's markdown: the run, its state and episodes, its latest validation (runs
     trained with ``eval_every_s``) and the tail of its error."""
     text = f"**{name}**: {status} · {episodes} episodes"
     if last_eval is not None:
         at, success, clash = last_eval
         text += f"\n\nvalidation at episode {at}: success {success:.2f}, clash {clash:.2f}"
+    if losses:
+        text += f"\n\n{losses}"
     if error:
         text += f"\n\n```\n{error[-600:]}\n```"
     return text
@@ -180,13 +183,12 @@ class CurvePlots:
         self.targets = plot("Targets reached per episode", "episode", {"label": "targets", "stroke": "teal"},
                             scales=xs)  # fmt: skip
         self.losses = plot(
-            "Losses", "update", *_loss_series(()),
+            "Losses", "update", *_loss_series(),
             scales={**xs, "y": {"auto": True}, "second": {"auto": True}},
             axes=({}, {"scale": "y"}, {"scale": "second", "side": 1, "grid": {"show": False}}),
         )  # fmt: skip
         self.curves = RunCurves()
         self._reward = "paper"
-        self._losses: tuple[str, ...] = ()
 
     def show(self, curves: RunCurves) -> None:
         """Draw ``curves`` (a new run, or the same one grown)."""
@@ -202,10 +204,9 @@ class CurvePlots:
         self.returns.data = _at_least_two(ep["x"], ep["return"])
         self.rates.data = _at_least_two(ep["x"], ep["success"], ep["clash"], ep["validation"])
         self.targets.data = _at_least_two(ep["x"], ep["targets"])
+        # The series stay as built (their labels generic; the status text names the losses drawn):
+        # a chart whose series change while a run streams in stopped drawing in the browser.
         names = tuple(c.losses)
-        if names != self._losses:  # the losses the recipe logs: name them
-            self._losses = names
-            self.losses.series = (self.losses.series[0], *_loss_series(names))
         loss = c.loss_series()
         none = np.full(len(loss["x"]), math.nan)
         self.losses.data = _at_least_two(loss["x"], *(loss[k] if k in loss else none for k in _padded(names)))
@@ -216,11 +217,20 @@ def _padded(names: tuple[str, ...]) -> tuple[str, ...]:
     return (*names, *("",) * (LOSSES_DRAWN - len(names)))
 
 
-def _loss_series(names: tuple[str, ...]) -> tuple[dict[str, Any], dict[str, Any]]:
-    """The Losses chart's two series: the run's first loss on the left axis, its second on the right."""
-    first, second = (n.replace("_", " ") if n else "loss" for n in _padded(names))
-    return ({"label": first, "stroke": "red", "width": 2},
-            {"label": f"{second} (right axis)", "stroke": "blue", "scale": "second", "width": 2})  # fmt: skip
+def _loss_series() -> tuple[dict[str, Any], dict[str, Any]]:
+    """The Losses chart's two series: the run's first loss on the left axis, its second on the right
+    (:func:`losses_text` names them)."""
+    return ({"label": "first loss", "stroke": "red", "width": 2},
+            {"label": "second loss (right)", "stroke": "blue", "scale": "second", "width": 2})  # fmt: skip
+
+
+def losses_text(curves: RunCurves) -> str:
+    """What the Losses chart draws, named: ``Losses: clone loss (red, left), stance loss (blue, right)``."""
+    names = [n.replace("_", " ") for n in curves.losses]
+    if not names:
+        return ""
+    sides = ("red, left axis", "blue, right axis")
+    return "Losses: " + ", ".join(f"{n} ({side})" for n, side in zip(names, sides, strict=False))
 
 
 def _return_series(reward: str) -> dict[str, Any]:

@@ -12,7 +12,7 @@ from collections.abc import Callable
 
 import viser
 
-from hexsandbox.app.curves import CurvePlots, RunCurves, run_status_text
+from hexsandbox.app.curves import CurvePlots, RunCurves, losses_text, run_status_text
 from hexsandbox.app.feedback import notify_all, safe_call
 from hexsandbox.app.runs import CONFIGS, MAX_MINUTES, REWARDS, RunInfo, RunRequest
 from hexsandbox.app.sandbox import Sandbox
@@ -133,7 +133,7 @@ class TrainingPanel:
             return
         changed = self._curves.add(lines)
         c = self._curves
-        text = run_status_text(info.name, info.status, c.episodes, c.last_eval, info.error)
+        text = run_status_text(info.name, info.status, c.episodes, c.last_eval, info.error, losses_text(c))
         if info.request.train_map is not None:
             text += "\n\n" + before_after_text(c)
         if text != self.status.content:
