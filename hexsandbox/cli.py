@@ -12,7 +12,8 @@ import sys
 COMMANDS: dict[str, tuple[str, str]] = {
     "serve": ("hexsandbox.app.server", "run the browser sandbox: world, 3-D scene, editing, training"),
     "train": ("hexsandbox.learning.train",
-              "train a high-level controller (DDPG / TD3 on the reward, or cloning a planner by DAgger)"),
+              "train a high-level controller: the paper's DDPG or TD3 on the reward, DAgger from a teacher "
+              "(the cell and stance networks), PPO or lookahead policy iteration on the stance network"),
     "eval": ("hexsandbox.evaluation.evaluate",
              "evaluate a policy on maps; print a table and how the episodes went (which clashes, "
              "which ran out of steps, how many low obstacles it stepped over, whether it shuffled in "
@@ -24,7 +25,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "sim2sim": ("hexsandbox.evaluation.sim2sim",
                 "the controllers in the physics world (MuJoCo) beside the kinematic one, same episodes"),
     "train-llc": ("hexsandbox.learning.llc_train", "train the learned low-level (leg) controller"),
-    "bench": ("hexsandbox.bench", "benchmarks: env, llc, serve"),
+    "bench": ("hexsandbox.bench", "benchmarks: env, geometry, hlc, llc, physics, serve"),
 }
 
 

@@ -52,3 +52,12 @@ def test_bench_hlc_times_every_controller(capsys: pytest.CaptureFixture[str]) ->
     with pytest.raises(SystemExit):
         cli.main(["bench", "hlc", "--help"])
     assert "per-step compute" in capsys.readouterr().out.lower()
+
+
+def test_the_top_level_help_names_every_benchmark_and_learner() -> None:
+    """Issue 34: ``bench``'s line named 3 of its 6 benchmarks, ``train``'s only DDPG / TD3."""
+    from hexsandbox.bench import TARGETS
+    from hexsandbox.cli import COMMANDS
+
+    assert all(name in COMMANDS["bench"][1] for name in TARGETS)
+    assert all(word in COMMANDS["train"][1] for word in ("DDPG", "DAgger", "PPO", "stance"))
