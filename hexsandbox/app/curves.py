@@ -206,15 +206,10 @@ class CurvePlots:
         self.targets.data = _at_least_two(ep["x"], ep["targets"])
         # The series stay as built (their labels generic; the status text names the losses drawn):
         # a chart whose series change while a run streams in stopped drawing in the browser.
-        names = tuple(c.losses)
         loss = c.loss_series()
-        none = np.full(len(loss["x"]), math.nan)
-        self.losses.data = _at_least_two(loss["x"], *(loss[k] if k in loss else none for k in _padded(names)))
-
-
-def _padded(names: tuple[str, ...]) -> tuple[str, ...]:
-    """``names`` with empty places up to the chart's :data:`LOSSES_DRAWN` series."""
-    return (*names, *("",) * (LOSSES_DRAWN - len(names)))
+        drawn = [loss[k] for k in c.losses]
+        drawn += [np.full(len(loss["x"]), math.nan)] * (LOSSES_DRAWN - len(drawn))  # a series not logged
+        self.losses.data = _at_least_two(loss["x"], *drawn)
 
 
 def _loss_series() -> tuple[dict[str, Any], dict[str, Any]]:
@@ -225,7 +220,8 @@ def _loss_series() -> tuple[dict[str, Any], dict[str, Any]]:
 
 
 def losses_text(curves: RunCurves) -> str:
-    """What the Losses chart draws, named: ``Losses: clone loss (red, left), stance loss (blue, right)``."""
+    """What the Losses chart draws, named: ``Losses: clone loss (red, left axis), stance loss (blue,
+    right axis)``."""
     names = [n.replace("_", " ") for n in curves.losses]
     if not names:
         return ""

@@ -122,7 +122,9 @@ def ship(
     command = command or start.get("command")
     if not command:
         raise ValueError(f"{run}: its metrics do not record the training command; pass --train-command")
-    more_maps = {name: resolve_maps(spec.split(), None, 0, 0.0) for name, spec in (also or {}).items()}
+    # each named map set resolved before anything runs, so that a bad name is refused at once
+    more_maps = {name: (spec, resolve_maps(spec.split(), None, 0, 0.0))
+                 for name, spec in (also or {}).items()}  # fmt: skip
     controller = make_leg_controller(start["leg_controller"], load_robot())
     started = run / "start.pt" if (run / "start.pt").exists() else None  # the policy the run started from
     rows: dict[str, Any] = {"learned": learned}
@@ -143,9 +145,9 @@ def ship(
         m = row["suite"]
         print(f"{name}: suite success {m['success_rate']:.2f}, clash {m['clash_rate']:.2f}", file=sys.stderr)
     more = {}
-    for name, maps in more_maps.items():
+    for name, (spec, maps) in more_maps.items():
         m = evaluate(learned, maps, leg_controller=controller).metrics(by_family=True)
-        more[name] = {"maps": (also or {})[name], "figures": m}
+        more[name] = {"maps": spec, "figures": m}
         print(f"learned on {name}: success {m['success_rate']:.2f}, clash {m['clash_rate']:.2f}",
               file=sys.stderr)  # fmt: skip
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -291,9 +291,8 @@ def _estimate(
     if np.isfinite(feet).all():
         return feet
     bad = ~np.isfinite(feet).all(-1)
-    if bad.any():
-        solved, ok = fk_leg(robot, sensed[bad], last[bad], tol=1e-9)
-        feet[bad] = np.where(ok[..., None], solved, last[bad])
+    solved, ok = fk_leg(robot, sensed[bad], last[bad], tol=1e-9)
+    feet[bad] = np.where(ok[..., None], solved, last[bad])
     return feet
 
 
