@@ -61,3 +61,20 @@ def test_the_top_level_help_names_every_benchmark_and_learner() -> None:
 
     assert all(name in COMMANDS["bench"][1] for name in TARGETS)
     assert all(word in COMMANDS["train"][1] for word in ("DDPG", "DAgger", "PPO", "stance"))
+
+
+def test_bench_geometry_help_works_without_pymunk() -> None:
+    """pymunk is in the test extra only: --help answers without it, a run says what is missing."""
+    import subprocess
+
+    code = ("import sys; sys.modules['pymunk'] = None\n"
+            "from hexsandbox import cli\n"
+            "sys.exit(cli.main(sys.argv[1:]))")  # fmt: skip
+    shown = subprocess.run([sys.executable, "-c", code, "bench", "geometry", "--help"],
+                           capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert shown.returncode == 0, shown.stderr
+    assert "--sizes" in shown.stdout
+    refused = subprocess.run([sys.executable, "-c", code, "bench", "geometry", "--steps", "1"],
+                             capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert refused.returncode == 1
+    assert "needs pymunk" in refused.stderr

@@ -239,3 +239,38 @@ def test_docs_load_nothing_from_the_internet(tmp_path: Path) -> None:
             browser.close()
     finally:
         servers.stop()
+
+
+# A page closes while the server still holds its handle (the camera follows every page each frame,
+# news goes to every page): what the server's console shows.
+LATE_SEND = """
+import sys, tempfile
+from pathlib import Path
+sys.path.insert(0, sys.argv[1])
+from playwright.sync_api import sync_playwright
+from test_browser import Page, wait_for
+from hexsandbox.app.sandbox import Sandbox
+from hexsandbox.app.server import start_servers
+sb = Sandbox(Path(tempfile.mkdtemp()), policy="greedy", leg_controller="exact")
+servers = start_servers(sb, port=0)
+with sync_playwright() as p:
+    page = Page(p, servers)
+    client = next(iter(servers.viser.get_clients().values()))
+    page.close()
+    wait_for(lambda: not servers.viser.get_clients(), 30, "the page to leave")
+    client.add_notification("late", "news", auto_close_seconds=1.0)
+    client.camera.position = (1.0, 2.0, 3.0)
+print("sent")
+"""
+
+
+@pytest.mark.skipif(not CHROMIUM.exists(), reason="/usr/bin/chromium is not installed")
+def test_a_closed_tab_leaves_the_console_quiet() -> None:
+    """Messages to a page that has just closed are dropped without a warning on the console."""
+    import subprocess
+
+    done = subprocess.run([sys.executable, "-c", LATE_SEND, str(REPO / "tests")], capture_output=True,
+                          text=True, timeout=180)  # fmt: skip
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "sent" in done.stdout
+    assert "Warning" not in done.stderr, done.stderr[-2000:]

@@ -33,6 +33,7 @@ import signal
 import socket
 import sys
 import threading
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -45,6 +46,13 @@ from hexsandbox.app.sandbox import Sandbox
 from hexsandbox.app.scene import SceneView
 from hexsandbox.app.store import DEFAULT_DATA_DIR
 from hexsandbox.controllers.leg import LEG_CONTROLLERS
+
+# A page may close between the moment the world loop lists the connected pages and the moment it
+# sends one of them a view or a notification (the camera follows every page each frame; news goes
+# to every page). viser then drops the message, as it should, but warns once per closed page on the
+# server's console, where a user reads it as a fault. That one warning is benign and is silenced;
+# every other warning still shows.
+warnings.filterwarnings("ignore", message=r"Queued a \w+ on a closed connection", category=UserWarning)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -42,8 +42,10 @@ from hexsandbox.world.obstacles import CYLINDER, Obstacles
 
 try:
     import pymunk
-except ImportError as exc:  # pymunk is in the test extra only
-    raise SystemExit("hexsandbox bench geometry needs pymunk: pip install -e '.[test]'") from exc
+except ImportError:  # pymunk is in the test extra only: --help works without it, run() says what is missing
+    pymunk = None
+
+NEEDS_PYMUNK = "hexsandbox bench geometry needs pymunk: pip install 'hexsandbox[test]' (or pip install pymunk)"
 
 FUNCTIONS = ("segment_hits", "disc_hits", "footprint_hits")
 
@@ -278,6 +280,8 @@ def bench(sizes: list[int], steps: int, seconds: float, seed: int) -> dict[str, 
 
 
 def run(args: argparse.Namespace) -> int:
+    if pymunk is None:
+        raise SystemExit(NEEDS_PYMUNK)
     sizes = [int(s) for s in args.sizes.split(",")]
     result = bench(sizes, args.steps, args.seconds, args.seed)
     if args.json:
