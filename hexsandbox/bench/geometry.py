@@ -45,7 +45,7 @@ try:
 except ImportError:  # pymunk is in the test extra only: --help works without it, run() says what is missing
     pymunk = None
 
-NEEDS_PYMUNK = "hexsandbox bench geometry needs pymunk: pip install 'hexsandbox[test]' (or pip install pymunk)"
+NEEDS_PYMUNK = "hexsandbox bench geometry needs pymunk: pip install pymunk (it is in the test extra)"
 
 FUNCTIONS = ("segment_hits", "disc_hits", "footprint_hits")
 
