@@ -24,6 +24,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "sweep": ("hexsandbox.learning.sweep", "grid or random search over training settings x seeds (Ray Tune)"),
     "sim2sim": ("hexsandbox.evaluation.sim2sim",
                 "the controllers in the physics world (MuJoCo) beside the kinematic one, same episodes"),
+    "robustness": ("hexsandbox.evaluation.robustness",
+                   "how far each controller falls as the world stops being the model: randomized physics, "
+                   "noisy perception"),
     "train-llc": ("hexsandbox.learning.llc_train", "train the learned low-level (leg) controller"),
     "bench": ("hexsandbox.bench", "benchmarks: env, geometry, hlc, llc, physics, serve"),
 }

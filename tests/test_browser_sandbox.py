@@ -169,10 +169,11 @@ def test_camera_keeps_the_robot_in_view(tmp_path: Path) -> None:
 @pytest.mark.xfail(
     raises=AssertionError,
     strict=False,
-    reason="a known defect (2026-12-24): while the world plays, the page's camera reports during a "
-    "drag are taken for echoes of the views sent (hexsandbox.app.camera.ECHO_TOLERANCE), so the "
-    "next view sent undoes the drag; paused, the same drag is kept and the hand detected. It passed "
-    "only on a loaded machine, where fewer views are sent",
+    reason="a known defect (2026-12-24): in headless Chromium's software rendering (a frame every "
+    "0.3-0.5 s) the server's next view reaches the page before it renders the drag, so the page never "
+    "reports a dragged view (every report during the drag matched a view sent, to 0.002 deg) and the "
+    "drag is undone; paused, the same drag is kept and the hand detected. It passed only on a loaded "
+    "machine, where fewer views are sent",
 )
 def test_a_drag_while_following_is_kept(tmp_path: Path) -> None:
     """The user orbits with the mouse while the camera follows the robot: the drag is not undone,

@@ -33,7 +33,10 @@ START_DISTANCE = 5.5  # camera to body at the start [m]
 START_ELEVATION = math.radians(38.0)  # above the horizon
 START_ANGLE = math.radians(-150.0)  # round the body from its heading: behind it, on its right
 LOOK_Z = 0.25  # height of the point looked at [m]
-ECHO_TOLERANCE = math.radians(0.3)  # a page's report this close to a view set lately is its echo
+# A page's report this close to a view set lately is its echo. Echoes come back exact to 0.002 deg
+# (measured in Chromium, 2026-12-24), so anything the hand moves by more than 0.02 deg between two
+# reports is taken for the hand (it was 0.3 deg: a slow drag's reports passed for echoes).
+ECHO_TOLERANCE = math.radians(0.02)
 SENT_KEPT = 40  # views set lately, per page (a second of frames)
 HOLD_S = 1.0  # the camera is left alone this long after the user's hand last moved it [s]
 FOV = math.radians(75.0)  # the page's vertical field of view (viser's default), for framing the map
