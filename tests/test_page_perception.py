@@ -178,7 +178,7 @@ def test_exact_perception_computes_no_belief(app, monkeypatch) -> None:
     def forbidden(*args, **kwargs):
         raise AssertionError("the noisy perception ran with exact perception chosen")
 
-    monkeypatch.setattr(sim2real, "seen_cells", forbidden)
+    monkeypatch.setattr(sim2real, "known_cells", forbidden)
     monkeypatch.setattr(sim2real, "height_map", forbidden)
     step = sb.snapshot().counters.step
     wait_for(lambda: sb.snapshot().counters.step >= step + 3, timeout=30.0)

@@ -134,3 +134,46 @@ def test_the_world_checks_use_the_true_pose() -> None:
             core.step(a)
     np.testing.assert_array_equal(cores[0].state.position, cores[1].state.position)
     assert np.any(cores[1].pose_error != 0.0)
+
+
+def test_memory_keeps_what_the_camera_saw_and_forgets_at_a_new_episode() -> None:
+    """A low wall seen ahead stays known once the robot has turned its back on it (memory), and is
+    unknown without memory or after a reset."""
+    from hexsandbox.world.perception import SeenMemory
+
+    cfg = PerceptionConfig(depth_sd_2m=0.0, pose_sd_xy=0.0, pose_sd_yaw=0.0, unknown_height=UNKNOWN)
+    obstacles = Obstacles.from_maps([[Wall(0.6, 0.0, np.pi / 2, 0.6, 0.1, 0.08)]])
+    memory = SeenMemory(1)
+    memory.reset(np.array([0]), np.zeros((1, 2)))
+    xy, steps, seeds = np.zeros((1, 2)), np.zeros(1, dtype=int), [(0,)]
+
+    def look(yaw: float, mem: SeenMemory | None) -> tuple[np.ndarray, np.ndarray]:
+        seen = perceive(cfg, obstacles, xy, np.array([yaw]), steps, seeds, mem)
+        return split(seen)[0][0], split(height_map(obstacles, xy, np.array([yaw])))[0][0]
+
+    ahead, true = look(0.0, memory)
+    assert np.all(ahead[true > 0] == true[true > 0])  # seen: the camera faces it
+    back, true = look(np.pi, None)
+    assert np.all(back[true > 0] == UNKNOWN)  # a single frame: behind the body is unknown
+    back, true = look(np.pi, memory)
+    assert (true > 0).any() and np.all(back[true > 0] == true[true > 0])  # remembered
+    x = cell_centers()[0][..., 0]
+    assert np.all(back[(x < -1.5) & (true == 0)] == UNKNOWN)  # what was never seen stays unknown
+    memory.reset(np.array([0]), np.zeros((1, 2)))
+    back, true = look(np.pi, memory)
+    assert np.all(back[true > 0] == UNKNOWN)
+
+
+def test_a_noisy_episode_remembers_by_default() -> None:
+    from hexsandbox.world.perception import MEMORY_SIDE
+
+    core = NavCore(2, "exact", perception="noisy")
+    assert core.memory is not None
+    assert NavCore(1, "exact", perception=PerceptionConfig(memory=False)).memory is None
+    m = Map(name="t", start=Pose2(1.0, 2.0, 0.0), targets=(), obstacles=())
+    core.reset_worlds([0, 1], [m, m], [np.random.default_rng([0, k]) for k in range(2)])
+    core.observe()
+    assert core.memory.grid[0].any() and core.memory.grid[1].any()
+    np.testing.assert_allclose(core.memory.origin[0], np.array([1.0, 2.0]) - MEMORY_SIDE / 2)
+    core.reset_worlds([1], [m], [np.random.default_rng([0, 5])])
+    assert not core.memory.grid[1].any() and core.memory.grid[0].any()

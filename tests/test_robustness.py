@@ -44,6 +44,7 @@ def test_each_perception_row_turns_on_one_part() -> None:
         cfg = c.perception
         on = [cfg.pose_sd_xy > 0, cfg.depth_sd_2m > 0, cfg.occlusion, cfg.hfov < 6.28]
         assert sum(on) == 1, c.name
+        assert cfg.memory == ("no memory" not in c.name)
     fov = next(c.perception for c in conds if c.name.startswith("field of view"))
     assert fov.hfov == full.hfov
 
@@ -74,7 +75,7 @@ def test_the_command_prints_tables_and_json(capsys: pytest.CaptureFixture[str]) 
     assert cli.main([*args, "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
     rows = result["policies"]["greedy"]["perception"]
-    assert next(iter(rows)) == "exact" and len(rows) == 6
+    assert next(iter(rows)) == "exact" and len(rows) == 7
     assert all(set(robustness.KEYS) <= set(r) for r in rows.values())
 
 

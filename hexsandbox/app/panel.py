@@ -40,7 +40,8 @@ def _world_menu(missing: str | None) -> dict[str, Any]:
 
 
 PERCEPTION_HINT = ("exact: the policy sees the true height map; noisy: as a body camera placed by a drifting "
-                   "pose estimate sees it (depth noise, unseen cells, SLAM drift set back every few steps). "
+                   "pose estimate sees it (depth noise, unseen cells, SLAM drift set back every few steps), "
+                   "with a memory of the places seen this episode. "
                    "A switch restarts from the map's start")  # fmt: skip
 HEIGHT_VIEWS = ("belief", "truth", "both")  # the height map drawn: the policy's, the true one, or both
 HEIGHT_VIEW_HINT = ("belief: the height map the policy sees, unseen cells in magenta; truth: the terrain "

@@ -22,7 +22,7 @@ import numpy as np
 
 from hexsandbox.env.nav import WORLDS, NavCore
 from hexsandbox.world.heightmap import height_map
-from hexsandbox.world.perception import PerceptionConfig, seen_cells
+from hexsandbox.world.perception import PerceptionConfig, known_cells
 
 RANDOMIZED = "physics-randomized"  # the world menu's name of the physics world with drawn physics
 WORLD_CHOICES = (*WORLDS, RANDOMIZED)  # what the world menu and PUT /api/world offer
@@ -86,10 +86,12 @@ def belief_of(core: NavCore) -> Belief | None:
     xy = s.position[:, :2]
     yaw = np.arctan2(s.rotation[:, 1, 0], s.rotation[:, 0, 0])
     err = core.pose_error[:1]
-    estimated = height_map(s.obstacles, xy + err[:, :2], yaw + err[:, 2])  # what the camera looked at
+    est_xy, est_yaw = xy + err[:, :2], yaw + err[:, 2]
+    estimated = height_map(s.obstacles, est_xy, est_yaw)  # what the camera looked at
+    known = known_cells(cfg, estimated, est_xy, est_yaw, core.memory, np.array([0]))  # seen now or before
     return Belief(
         true_height_map=height_map(s.obstacles, xy, yaw)[0],
-        unknown=~seen_cells(cfg, estimated)[0],
+        unknown=~known[0],
         pose_error=err[0].copy(),
         steps_since_correction=int(core.steps[0] % cfg.correction_steps),
         correction_steps=cfg.correction_steps,

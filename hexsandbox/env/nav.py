@@ -68,7 +68,7 @@ from hexsandbox.physics.step import PhysicsWorld
 from hexsandbox.world import step as world
 from hexsandbox.world.heightmap import height_map
 from hexsandbox.world.obstacles import Obstacles
-from hexsandbox.world.perception import PerceptionConfig, drift, perceive, perception_config
+from hexsandbox.world.perception import PerceptionConfig, SeenMemory, drift, perceive, perception_config
 from hexsandbox.world.rewards import REWARDS, RewardConfig, reward_terms
 from hexsandbox.world.track import LegController
 
@@ -135,6 +135,8 @@ class NavCore:
         self.draws: list[PhysicsDraw | None] = [None] * n  # each world's drawn physics (randomized)
         self.perception = perception_config(perception)
         self.pose_error = np.zeros((n, 3))  # the pose estimate's error (x, y [m], yaw [rad]) when noisy
+        # the places each world's camera has seen this episode, when noisy perception remembers them
+        self.memory = SeenMemory(n) if self.perception is not None and self.perception.memory else None
         # each world's episode seed (its generator's): its drawn physics and perception noise
         self.episode_seeds: list[tuple[int, ...]] = [(i,) for i in range(n)]
         self.controller = make_leg_controller(leg_controller, self.robot)
@@ -175,6 +177,8 @@ class NavCore:
         self.steps[idx] = 0
         self.targets_reached[idx] = 0
         self.pose_error[idx] = 0.0
+        if self.memory is not None:
+            self.memory.reset(idx, starts[:, :2])
         for i in idx:
             self._next_target(i)
 
@@ -227,7 +231,7 @@ class NavCore:
         xy, yaw = s.position[:, :2] + err[:, :2], yaw + err[:, 2]
         rotation = np.matmul(_yaw_rotation(err[:, 2]), s.rotation)
         seeds = [self.episode_seeds[i] for i in idx]
-        hm = perceive(self.perception, s.obstacles, xy, yaw, self.steps[idx], seeds)
+        hm = perceive(self.perception, s.obstacles, xy, yaw, self.steps[idx], seeds, self.memory, idx)
         return _observation(hm, s, target, xy, rotation)
 
     def step(

@@ -12,8 +12,9 @@ Two groups of conditions, each on the same maps and episode seeds for every poli
   once``, every parameter drawn per episode from its whole range (``--randomize``'s draws).
 - **perception** (the kinematic world, ``hexsandbox.world.perception``): ``exact`` (the true height
   map); each part of the noisy perception alone at its default (the pose estimate's drift, the depth
-  noise, the occlusion behind taller cells with a 360° view, the camera's field of view); and
-  ``noisy``, all of them (``--perception noisy``).
+  noise, the occlusion behind taller cells with a 360° view, the camera's field of view, and the
+  field of view with a single frame, no memory of what the camera saw before); and ``noisy``, all of
+  them (``--perception noisy``).
 
 A range's end is reached by a range of one value (``(v, v)``): the condition is a
 ``PhysicsRandomization`` like any other, so a row is what ``hexsandbox eval --world physics
@@ -101,12 +102,14 @@ def perception_conditions() -> list[Condition]:
     full = PerceptionConfig()
     quiet = PerceptionConfig(pose_sd_xy=0.0, pose_sd_yaw=0.0, depth_sd_2m=0.0, hfov=2 * math.pi,
                              occlusion=False)  # fmt: skip
+    fov = f"field of view ({math.degrees(full.hfov):.0f} deg)"
     parts = {
         f"pose drift ({full.pose_sd_xy * 100:g} cm, {math.degrees(full.pose_sd_yaw):g} deg per step)":
             replace(quiet, pose_sd_xy=full.pose_sd_xy, pose_sd_yaw=full.pose_sd_yaw),
         f"depth noise ({full.depth_sd_2m * 100:g} cm at 2 m)": replace(quiet, depth_sd_2m=full.depth_sd_2m),
         "occlusion (a 360 deg view)": replace(quiet, occlusion=True),
-        f"field of view ({math.degrees(full.hfov):.0f} deg)": replace(quiet, hfov=full.hfov),
+        fov: replace(quiet, hfov=full.hfov),
+        f"{fov}, no memory": replace(quiet, hfov=full.hfov, memory=False),
     }  # fmt: skip
     out = [Condition("perception", "exact", "kinematic")]
     out += [Condition("perception", name, "kinematic", perception=cfg) for name, cfg in parts.items()]

@@ -346,9 +346,10 @@ class Validator(Callback):
         leg_controller: str,
         before: bool,
         every_steps: int = 0,
+        perception: str = "exact",
     ) -> None:
         self.maps, self.episodes, self.every_s, self.every_steps = list(maps), episodes, every_s, every_steps
-        self.leg_controller, self.before = leg_controller, before
+        self.leg_controller, self.before, self.perception = leg_controller, before, perception
 
     def on_training_start(self, loop: TrainingLoop) -> None:
         if self.before:
@@ -380,7 +381,8 @@ class Validator(Callback):
         if learner.correction is not None:
             policy = SafePolicy(policy, learner.correction)
         episodes = max(self.episodes, len(self.maps))
-        m = evaluate(policy, self.maps, episodes, leg_controller=self.leg_controller).metrics()
+        m = evaluate(policy, self.maps, episodes, leg_controller=self.leg_controller,
+                     perception=self.perception).metrics()
         # ties (in episodes, 1 / eval_episodes apart) go to the more targets per episode
         score = m["success_rate"] - m["clash_rate"] + 1e-3 * m["targets_per_episode"]
         loop.log.write({"type": "eval", "env_steps": loop.env_steps, "train_episodes": loop.episodes,

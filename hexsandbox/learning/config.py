@@ -36,6 +36,7 @@ from hexsandbox.controllers.footholds import CELL_PAD
 from hexsandbox.controllers.planner import PLANNERS as TEACHERS
 from hexsandbox.controllers.policies import SHIPPED
 from hexsandbox.controllers.safety import MAX_MARGIN, FootholdCorrectionConfig
+from hexsandbox.world.perception import PERCEPTIONS
 
 METHODS = ("ddpg", "clone", "ppo")  # algo.method
 ARCHS = ("mlp", "cells", "stance")  # policy.arch
@@ -182,10 +183,16 @@ class RunnerConfig:
     """the training maps (unless ``--maps`` gives files): ``random`` (``hexsandbox.core.maps.random_map``,
     the paper's kind) or ``families`` (``hexsandbox.core.families``: corridors, dead ends, low
     fields, wall gaps, forests, ... drawn in turn)"""
+    perception: str = "exact"
+    """what the policy sees, in training and in validation: ``exact`` (the true height map) or
+    ``noisy`` (``hexsandbox.world.perception``: a body camera placed by a drifting pose estimate, its
+    memory of the places seen), to train for the sim-to-real gap"""
 
     def __post_init__(self) -> None:
         if self.maps not in TRAIN_MAPS:
             raise ValueError(f"RunnerConfig.maps must be one of {TRAIN_MAPS}, got {self.maps!r}")
+        if self.perception not in PERCEPTIONS:
+            raise ValueError(f"RunnerConfig.perception must be one of {PERCEPTIONS}, got {self.perception!r}")
         _at_least(self, 1, "num_envs", "best_window")
         _at_least(self, 0, "checkpoint_every_s", "log_every_s")
 

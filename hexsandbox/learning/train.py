@@ -427,7 +427,8 @@ def _trainer(
     density = EnvConfig().density if s.density is None else s.density
     train_maps = c.runner.maps if given is None else map_cycle(given, map_fraction, env_seed, density)
     env = HexapodNavVectorEnv(n, maps=train_maps, reward=s.reward, leg_controller=s.leg_controller,
-                              density=s.density, max_steps=s.max_steps, seed=env_seed)  # fmt: skip
+                              density=s.density, max_steps=s.max_steps, seed=env_seed,
+                              perception=c.runner.perception)  # fmt: skip
     run_info = {"config": c.to_dict(), "reward": s.reward, "seed": s.seed, "leg_controller": s.leg_controller,
                 "density": env.core.config.density, "max_steps": env.core.config.max_steps,
                 "init_from": None if init_from is None else str(init_from),
@@ -516,7 +517,8 @@ def train(
         validation = validation_maps(v.eval_episodes) if given is None else given
         before = init_from is not None and ckpt is None  # the policy it starts from: the "before"
         run_callbacks.append(Validator(validation, v.eval_episodes, v.eval_every_s, s.leg_controller, before,
-                                       every_steps=v.eval_every_steps))  # fmt: skip
+                                       every_steps=v.eval_every_steps,
+                                       perception=c.runner.perception))  # fmt: skip
     run_callbacks.append(Checkpointer(c.runner.checkpoint_every_s, best_by_return=not validating))
     try:
         stopped = trainer.learn(budget, [*run_callbacks, *callbacks])

@@ -13,7 +13,16 @@ parts, each switched by :class:`PerceptionConfig`:
   pipeline's ground-plane fit, averaged over thousands of points, is far more precise than one cell;
 - **occlusion**: cells the camera cannot see, outside its horizontal field of view or behind a
   taller cell along the ray from the camera to the cell's top (2.5-D ray casting on the same grid),
-  read ``unknown_height``.
+  read ``unknown_height``;
+- **memory** (``memory``, on by default): what the camera saw earlier in the episode stays known, as
+  a robot's elevation map keeps it (Fankhauser et al., "Robot-centric elevation mapping with
+  uncertainty estimates", CLAWAR 2014; "Probabilistic terrain mapping for mobile robots with
+  uncertain localization", RA-L 2018): a raster of the places seen (:class:`SeenMemory`, 0.1 m
+  cells in the world frame, placed by the pose estimate), and a cell of the height map is known if
+  its place was seen, now or before. Its height is read from the terrain round the estimated pose,
+  so a remembered place drifts with the estimate, as a robot-centric map does. Without memory a
+  front-facing camera never sees the ground under the feet (a front foot is about 69° off its
+  axis): every foothold check reads unknown cells.
 
 The occlusion is cast in the estimated frame on the true heights, before the noise: the drift
 moves the map, not what the camera's optics can see. Everything is deterministic in the episode's
@@ -28,7 +37,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from hexsandbox.core.obs import COARSE_CELLS, COARSE_RES, FINE_CELLS, FINE_RES
+from hexsandbox.core.obs import COARSE_CELLS, COARSE_RES, FINE_CELLS, FINE_RES, FINE_SIZE
 from hexsandbox.world.heightmap import cell_centers, height_map, split
 from hexsandbox.world.obstacles import Obstacles
 
@@ -65,6 +74,7 @@ class PerceptionConfig:
     # obstacle to the foothold checks, which leaves no foothold beside or behind the body (the shipped
     # policy then does not move at all).
     unknown_height: float = 0.0
+    memory: bool = True  # cells seen earlier in the episode stay known (module docstring)
 
 
 def perception_config(perception: str | PerceptionConfig | None) -> PerceptionConfig | None:
@@ -98,17 +108,101 @@ def drift(
 
 def perceive(
     cfg: PerceptionConfig, obstacles: Obstacles, xy: np.ndarray, yaw: np.ndarray, steps: np.ndarray,
-    seeds: list[tuple[int, ...]],
+    seeds: list[tuple[int, ...]], memory: SeenMemory | None = None, idx: np.ndarray | None = None,
 ) -> np.ndarray:  # fmt: skip
     """Height maps ``(N, 1744)`` float32 as the camera sees them from the (estimated) poses ``xy``
-    ``(N, 2)`` [m], ``yaw`` ``(N,)`` [rad]: occluded cells ``unknown_height``, the seen obstacle
-    cells noisy (module docstring); the noise of world ``n`` drawn from its seed and step."""
+    ``(N, 2)`` [m], ``yaw`` ``(N,)`` [rad]: unknown cells ``unknown_height``, the known obstacle
+    cells noisy (module docstring); the noise of world ``n`` drawn from its seed and step. With
+    ``memory`` (``cfg.memory``), the places seen now are added to worlds ``idx`` of it (default all)
+    and a cell is known if its place was ever seen; else only the cells seen now are."""
     hm = height_map(obstacles, xy, yaw)
-    seen = seen_cells(cfg, hm)
+    seen = known_cells(cfg, hm, xy, yaw, memory, idx)
     rngs = [step_seed(s, _NOISE, int(k)) for s, k in zip(seeds, steps, strict=True)]
     noise = np.stack([rng.standard_normal(hm.shape[1]) for rng in rngs])
     noisy = np.where(hm > 0, np.maximum(hm + noise * _depth_sd(cfg), 0.0), 0.0)
     return np.where(seen, noisy, cfg.unknown_height).astype(np.float32)
+
+
+def known_cells(
+    cfg: PerceptionConfig, hm: np.ndarray, xy: np.ndarray, yaw: np.ndarray, memory: SeenMemory | None,
+    idx: np.ndarray | None = None,
+) -> np.ndarray:  # fmt: skip
+    """``(N, 1744)`` bool: the cells of the exact height maps ``hm`` round the estimated poses ``xy``,
+    ``yaw`` that the robot knows: seen now, or (with ``memory`` and ``cfg.memory``) seen before in
+    worlds ``idx`` of the memory, to which the places seen now are added first."""
+    seen = seen_cells(cfg, hm)
+    if memory is None or not cfg.memory:
+        return seen
+    idx = np.arange(len(hm)) if idx is None else np.asarray(idx)
+    memory.mark(idx, xy, yaw, seen)
+    return memory.recall(idx, xy, yaw)
+
+
+class SeenMemory:
+    """The places each of ``n`` worlds' cameras has seen this episode: a boolean raster per world in
+    the world frame (as the pose estimate places it), :data:`MEMORY_RES` cells over a square of side
+    :data:`MEMORY_SIDE` centred on the episode's start; places outside it are never remembered.
+
+    A fine cell (0.05 m) marks the raster cell under its centre; a coarse cell (0.4 m) the raster
+    cells under a 4 x 4 grid of points across it. A cell of the height map is recalled by the raster
+    cell under its centre. The raster's cells are twice the fine cells, so that a rotated fine grid
+    leaves no raster cell unmarked between its centres."""
+
+    def __init__(self, n: int) -> None:
+        side = round(MEMORY_SIDE / MEMORY_RES)
+        self.grid = np.zeros((n, side, side), dtype=bool)
+        self.origin = np.zeros((n, 2))  # each raster's lower corner, world frame [m]
+
+    def reset(self, idx: np.ndarray, start_xy: np.ndarray) -> None:
+        """Forget worlds ``idx``; their rasters centred on ``start_xy`` ``(len(idx), 2)`` [m]."""
+        self.grid[idx] = False
+        self.origin[idx] = np.asarray(start_xy, dtype=np.float64) - MEMORY_SIDE / 2
+
+    def _cells(self, idx: np.ndarray, world: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Raster indices of points ``world (K, P, 2)`` of worlds ``idx (K,)``, and which lie inside."""
+        ij = np.floor((world - self.origin[idx][:, None]) / MEMORY_RES).astype(np.int64)
+        side = self.grid.shape[1]
+        inside = ((ij >= 0) & (ij < side)).all(-1)
+        ij = np.clip(ij, 0, side - 1)
+        return np.broadcast_to(np.asarray(idx)[:, None], inside.shape), ij[..., 0], ij[..., 1], inside
+
+    def mark(self, idx: np.ndarray, xy: np.ndarray, yaw: np.ndarray, seen: np.ndarray) -> None:
+        """Add the places of the cells ``seen (K, 1744)`` of height maps round poses ``xy``, ``yaw``."""
+        fine, coarse = _memory_points()
+        world = _to_world(np.concatenate([fine, coarse.reshape(-1, 2)]), xy, yaw)
+        coarse_seen = np.repeat(seen[:, FINE_SIZE:], coarse.shape[1], axis=1)  # each of its points
+        hit = np.concatenate([seen[:, :FINE_SIZE], coarse_seen], 1)
+        w, i, j, inside = self._cells(idx, world)
+        keep = hit & inside
+        self.grid[w[keep], i[keep], j[keep]] = True
+
+    def recall(self, idx: np.ndarray, xy: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+        """``(K, 1744)`` bool: the cells of height maps round poses ``xy``, ``yaw`` whose places
+        worlds ``idx`` have seen."""
+        fine, coarse = (c.reshape(-1, 2) for c in cell_centers())
+        w, i, j, inside = self._cells(idx, _to_world(np.concatenate([fine, coarse]), xy, yaw))
+        return self.grid[w, i, j] & inside
+
+
+MEMORY_RES = 0.1  # the memory raster's cell [m]
+MEMORY_SIDE = 80.0  # the memory raster's side, centred on the episode's start [m]
+
+
+def _to_world(points: np.ndarray, xy: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+    """Body-frame points ``(P, 2)`` placed by poses ``xy (K, 2)``, ``yaw (K,)``: ``(K, P, 2)``."""
+    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    x, y = points[:, 0][None], points[:, 1][None]
+    return np.stack([xy[:, :1] + c * x - s * y, xy[:, 1:] + s * x + c * y], -1)
+
+
+@lru_cache(maxsize=1)
+def _memory_points() -> tuple[np.ndarray, np.ndarray]:
+    """The body-frame points a seen cell marks: each fine centre ``(1600, 2)``, and a 4 x 4 grid
+    across each coarse cell ``(144, 16, 2)``."""
+    fine, coarse = cell_centers()
+    k = (np.arange(4) + 0.5) / 4 - 0.5
+    sub = np.stack(np.meshgrid(k, k, indexing="ij"), -1).reshape(-1, 2) * COARSE_RES
+    return fine.reshape(-1, 2), coarse.reshape(-1, 1, 2) + sub[None]
 
 
 def seen_cells(cfg: PerceptionConfig, hm: np.ndarray) -> np.ndarray:
