@@ -177,3 +177,20 @@ def test_a_noisy_episode_remembers_by_default() -> None:
     np.testing.assert_allclose(core.memory.origin[0], np.array([1.0, 2.0]) - MEMORY_SIDE / 2)
     core.reset_worlds([1], [m], [np.random.default_rng([0, 5])])
     assert not core.memory.grid[1].any() and core.memory.grid[0].any()
+
+
+def test_memory_recalls_every_cell_seen_now() -> None:
+    """With nothing hidden (a 360° view, no occlusion), memory changes no reading, at any pose: every
+    cell seen now is recalled, the coarse ones too (they mark the raster under points across them)."""
+    from hexsandbox.world.perception import SeenMemory
+
+    cfg = PerceptionConfig(pose_sd_xy=0.0, pose_sd_yaw=0.0, hfov=2 * np.pi, occlusion=False)
+    obstacles = Obstacles.from_maps([random_map(s, density=0.15).obstacles for s in range(4)])
+    memory = SeenMemory(4)
+    memory.reset(np.arange(4), np.zeros((4, 2)))
+    rng = np.random.default_rng(0)
+    for t in range(10):
+        xy, yaw = rng.uniform(-30.0, 30.0, (4, 2)), rng.uniform(-np.pi, np.pi, 4)
+        steps, seeds = np.full(4, t), [(k,) for k in range(4)]
+        np.testing.assert_array_equal(perceive(cfg, obstacles, xy, yaw, steps, seeds),
+                                      perceive(cfg, obstacles, xy, yaw, steps, seeds, memory))  # fmt: skip

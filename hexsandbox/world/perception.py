@@ -144,7 +144,7 @@ class SeenMemory:
     :data:`MEMORY_SIDE` centred on the episode's start; places outside it are never remembered.
 
     A fine cell (0.05 m) marks the raster cell under its centre; a coarse cell (0.4 m) the raster
-    cells under a 4 x 4 grid of points across it. A cell of the height map is recalled by the raster
+    cells under a 5 x 5 grid of points across it, its centre among them. A cell of the height map is recalled by the raster
     cell under its centre. The raster's cells are twice the fine cells, so that a rotated fine grid
     leaves no raster cell unmarked between its centres."""
 
@@ -197,10 +197,11 @@ def _to_world(points: np.ndarray, xy: np.ndarray, yaw: np.ndarray) -> np.ndarray
 
 @lru_cache(maxsize=1)
 def _memory_points() -> tuple[np.ndarray, np.ndarray]:
-    """The body-frame points a seen cell marks: each fine centre ``(1600, 2)``, and a 4 x 4 grid
-    across each coarse cell ``(144, 16, 2)``."""
+    """The body-frame points a seen cell marks: each fine centre ``(1600, 2)``, and a 5 x 5 grid
+    across each coarse cell ``(144, 25, 2)``, its centre and points 0.08 m apart (closer than the
+    raster's cells, so that every raster cell under it is marked)."""
     fine, coarse = cell_centers()
-    k = (np.arange(4) + 0.5) / 4 - 0.5
+    k = np.linspace(-0.4, 0.4, 5)  # its centre among them (the point it is recalled by), 0.08 m apart
     sub = np.stack(np.meshgrid(k, k, indexing="ij"), -1).reshape(-1, 2) * COARSE_RES
     return fine.reshape(-1, 2), coarse.reshape(-1, 1, 2) + sub[None]
 
