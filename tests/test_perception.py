@@ -190,7 +190,7 @@ def test_memory_recalls_every_cell_seen_now() -> None:
     memory.reset(np.arange(4), np.zeros((4, 2)))
     rng = np.random.default_rng(0)
     for t in range(10):
-        xy, yaw = rng.uniform(-30.0, 30.0, (4, 2)), rng.uniform(-np.pi, np.pi, 4)
+        xy, yaw = rng.uniform(-4.0, 4.0, (4, 2)), rng.uniform(-np.pi, np.pi, 4)  # among the obstacles
         steps, seeds = np.full(4, t), [(k,) for k in range(4)]
         np.testing.assert_array_equal(perceive(cfg, obstacles, xy, yaw, steps, seeds),
                                       perceive(cfg, obstacles, xy, yaw, steps, seeds, memory))  # fmt: skip

@@ -144,9 +144,9 @@ class SeenMemory:
     :data:`MEMORY_SIDE` centred on the episode's start; places outside it are never remembered.
 
     A fine cell (0.05 m) marks the raster cell under its centre; a coarse cell (0.4 m) the raster
-    cells under a 5 x 5 grid of points across it, its centre among them. A cell of the height map is recalled by the raster
-    cell under its centre. The raster's cells are twice the fine cells, so that a rotated fine grid
-    leaves no raster cell unmarked between its centres."""
+    cells under a 5 x 5 grid of points across it, its centre among them. A cell of the height map
+    is recalled by the raster cell under its centre. The raster's cells are twice the fine cells,
+    so that a rotated fine grid leaves no raster cell unmarked between its centres."""
 
     def __init__(self, n: int) -> None:
         side = round(MEMORY_SIDE / MEMORY_RES)
