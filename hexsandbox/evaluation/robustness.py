@@ -215,10 +215,11 @@ def plot(result: dict[str, Any], path: str) -> None:
         ax.set_xlim(0, 1.05)
         ax.set_xlabel("success (first target reached)")
         ax.set_title(group)
-        ax.legend(fontsize=8, loc="lower left")
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(policies), fontsize=9, frameon=False)
     s = result["settings"]
     fig.suptitle(f"robustness: {s['maps']} maps, {s['max_steps']} steps, seed {s['seed']}")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
