@@ -881,3 +881,37 @@ def test_a_far_target_off_the_heading_offers_the_greedy_rules_stride(monkeypatch
     assert np.isneginf(scores[:, top]).all() and np.isfinite(scores[:, top - 1]).all()
     _, scores, _ = offered(goal, tree=(0.23, 1.28))  # 0.5 m beside the way, 1.2 m along it
     assert np.isneginf(scores[:, top]).all()
+
+
+def test_with_noisy_perception_the_teacher_sees_the_true_observation(tmp_path: Path, monkeypatch) -> None:
+    """Teacher-student training for the sim-to-real gap: the learner acts on the noisy observation,
+    the teacher labels from the true one (``NavCore.true_observation``)."""
+    from hexsandbox.controllers import planner
+    from hexsandbox.env.nav import NavCore
+
+    seen: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    original = planner.Planner.act
+
+    def act(self, obs, state=None):
+        core = active[0]
+        seen.append((obs.copy(), core.true_observation(), core.observe()))
+        return original(self, obs, state)
+
+    active: list[NavCore] = []
+    init = NavCore.__init__
+
+    def keep(self, *args, **kwargs):
+        init(self, *args, **kwargs)
+        active.insert(0, self)
+
+    monkeypatch.setattr(planner.Planner, "act", act)
+    monkeypatch.setattr(NavCore, "__init__", keep)
+    config = CELLS.with_fields(num_envs=2, buffer_size=256, batch_size=16, hidden=(16,), demo_transitions=0,
+                               demo_fraction=0.0, pretrain_updates=0, log_every_s=0.0,
+                               updates_per_transition=0.5, eval_every_s=0.0, perception="noisy")  # fmt: skip
+    train(config, "paper", seed=0, out=tmp_path, episodes=2, leg_controller="exact", max_steps=8,
+          progress=False)  # fmt: skip
+    assert seen
+    for given, true, _ in seen:
+        np.testing.assert_array_equal(given, true)
+    assert any(not np.array_equal(true, noisy) for _, true, noisy in seen)  # the learner's differed

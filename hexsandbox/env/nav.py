@@ -234,6 +234,11 @@ class NavCore:
         hm = perceive(self.perception, s.obstacles, xy, yaw, self.steps[idx], seeds, self.memory, idx)
         return _observation(hm, s, target, xy, rotation)
 
+    def true_observation(self) -> np.ndarray:
+        """Observations ``(N, 1759)`` of the current state with perception exact, whatever
+        ``perception`` is: what a privileged teacher sees (``hexsandbox.learning.train``)."""
+        return exact_observation(self.state, self.target)
+
     def step(
         self, actions: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:

@@ -337,7 +337,11 @@ class Trainer:
         action = self.learner.act(obs, explore=True)
         labels = None
         if teacher is not None and self.vector_steps % c.teacher.label_every == 0:
-            labels = teacher.act(obs, self.env.state)
+            # With noisy perception the teacher is privileged: it sees the true observation, the
+            # learner the noisy one (teacher-student training for the sim-to-real gap)
+            core = self.env.core
+            seen = obs if core.perception is None else core.true_observation()
+            labels = teacher.act(seen, self.env.state)
             if c.teacher.mix > 0.0:  # DAgger's beta: the teacher acts in these worlds
                 led = self.learner.rng.random(n) < c.teacher.mix
                 action = np.where(led[:, None], labels, action).astype(np.float32)
