@@ -314,6 +314,14 @@ def test_resume_continues_the_run(smoke_run: Path) -> None:
         train(CONFIGS["fast"], resume=smoke_run / "checkpoint.pt", episodes=100, progress=False)
 
 
+def test_a_new_run_refuses_a_directory_that_holds_one(smoke_run: Path) -> None:
+    """A second run into the same --out would append its curves to the first one's metrics.jsonl."""
+    before = (smoke_run / "metrics.jsonl").read_bytes()
+    with pytest.raises(ValueError, match=r"already holds a run.*--resume"):
+        train(CONFIGS["fast"], "paper", seed=0, out=smoke_run, episodes=1, progress=False)
+    assert (smoke_run / "metrics.jsonl").read_bytes() == before
+
+
 def test_train_needs_a_budget(capsys: pytest.CaptureFixture[str]) -> None:
     assert cli.main(["train", "--config", "paper"]) == 2
     assert "budget" in capsys.readouterr().err

@@ -510,6 +510,9 @@ def train(
             f"config {c.name!r} continues a trained policy: give --init-from POLICY "
             "(e.g. the best.pt of a --config cells run) or --resume a run of it"
         )
+    if ckpt is None and (s.out / "metrics.jsonl").exists():  # a new run would mix its curves with those
+        raise ValueError(f"{s.out} already holds a run (metrics.jsonl): give another --out, or continue "
+                         f"it with --resume {s.out / 'checkpoint.pt'}")  # fmt: skip
     set_threads(threads)  # torch's and numpy's products' (hexsandbox.core.threads)
     s.out.mkdir(parents=True, exist_ok=True)
     trainer = _trainer(s, ckpt, resume, init_from, maps, given, map_fraction, on_metrics)
