@@ -217,3 +217,29 @@ def test_a_sample_where_nothing_passes_leaves_the_stance_loss_and_its_gradients_
     loss.backward()
     assert np.isfinite(loss.item()) and all(np.isfinite(v) for v in figures.values())
     assert all(bool(torch.isfinite(p.grad).all()) for p in learner.actor.parameters() if p.grad is not None)
+
+
+def test_unshielded_acting_in_training_is_the_no_shield_choice(observations) -> None:
+    """``algo.unshielded``: in that share of the worlds the learner acts as ``--no-shield`` does."""
+    from hexsandbox.learning.clone import CloneLearner
+    from hexsandbox.learning.config import CONFIGS
+
+    o = observations  # 40
+    for share, unshielded in ((0.0, 0), (1.0, len(o)), (0.5, None)):
+        learner = CloneLearner(CONFIGS["stance-distill"].with_fields(unshielded=share), seed=3)
+        calls: list[bool] = []
+        act_numpy = learner.actor.act_numpy
+
+        def marked(obs, ablate=None, joint=True, rng=None, act_numpy=act_numpy, calls=calls):
+            calls.append(joint)
+            return np.full((len(obs), 6), 0.5 if joint else -0.5, dtype=np.float32)
+
+        learner.actor.act_numpy = marked
+        action = learner.act(o, explore=True)
+        own = int((action[:, 0] == -0.5).sum())
+        if unshielded is not None:
+            assert own == unshielded
+        else:
+            assert 8 < own < 32  # about half, drawn per world
+    with pytest.raises(ValueError, match="unshielded"):
+        CONFIGS["stance-distill"].with_fields(unshielded=1.5)

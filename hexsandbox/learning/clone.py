@@ -109,6 +109,12 @@ class CloneLearner:
             action = self.actor(obs_t)
             if self.correction is not None:
                 action = self.correction(obs_t, action)
+            share = self.config.algo.unshielded
+            if share > 0.0 and isinstance(self.actor, StanceActor):  # as --no-shield acts, in some worlds
+                own = self.rng.random(len(obs_t)) < share
+                if own.any():
+                    o = obs_t.numpy()[own]
+                    action[torch.from_numpy(own)] = torch.from_numpy(self.actor.act_numpy(o, joint=False))
         self.actor.train()
         return action.numpy().astype(np.float32)
 

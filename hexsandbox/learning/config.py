@@ -94,6 +94,11 @@ class AlgoConfig:
     out the stances the shield's robot check refuses (a leg or the body against a tall obstacle, a
     leg out of its workspace) among those ranked above the best one it passes, the ones acting would
     have taken without it; False: the stance rules' refusals only"""
+    unshielded: float = 0.0
+    """``clone``, ``policy.arch = stance``: the share of the worlds, drawn afresh every step, in which
+    the learner acts as ``--no-shield`` does (its own best stance among those its foothold mask
+    allows, without the stance and robot checks), so that DAgger's data holds the states the
+    network walks into on its own, the shield's refusals taught in them; 0: always with the shield"""
     adam_betas: tuple[float, float] = (0.9, 0.999)
     """Adam momentum factors beta1, beta2 (actor and critics)"""
     tau: float = 0.005
@@ -140,6 +145,8 @@ class AlgoConfig:
         _at_least(self, 0, "learning_starts", "ou_sigma", "input_noise", "output_noise", "target_noise",
                   "target_noise_clip", "bc_weight", "actor_lr", "critic_lr", "stance_lr",
                   "shield_weight")  # fmt: skip
+        if not 0.0 <= self.unshielded <= 1.0:
+            raise ValueError(f"AlgoConfig.unshielded must be in [0, 1], got {self.unshielded}")
         if self.actor_lr_final > self.actor_lr:
             raise ValueError(
                 f"AlgoConfig.actor_lr_final {self.actor_lr_final} > actor_lr {self.actor_lr}: "
