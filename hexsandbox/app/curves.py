@@ -78,11 +78,7 @@ class RunCurves:
     def kept(self) -> int | None:
         """The validation whose policy is the run's best.pt (the trainer keeps the first and replaces
         it only by a higher score), or None before the first."""
-        best = None
-        for k, score in enumerate(self.scores):
-            if best is None or score > self.scores[best]:
-                best = k
-        return best
+        return max(range(len(self.scores)), key=self.scores.__getitem__, default=None)  # the first best
 
     def add(self, lines: Iterable[dict[str, Any]]) -> bool:
         """Take in metrics lines; True when a curve changed."""

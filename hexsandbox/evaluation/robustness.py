@@ -262,6 +262,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from hexsandbox.controllers.policies import load_policy
+    from hexsandbox.core.provenance import command_line
 
     groups = tuple(g.strip() for g in args.groups.split(",") if g.strip())
     bad = [g for g in groups if g not in GROUPS]
@@ -289,9 +290,7 @@ def run(args: argparse.Namespace) -> int:
             return 2
     result = measure(policies, conditions(groups), args.episodes, args.max_steps, args.seed,
                      args.leg_controller, args.jobs, progress=not args.no_progress)  # fmt: skip
-    result["command"] = (
-        "hexsandbox robustness " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["robustness"] else None
-    )
+    result["command"] = command_line()
     if args.plot:
         plot(result, args.plot)
     if args.json:

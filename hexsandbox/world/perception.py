@@ -38,6 +38,7 @@ from functools import lru_cache
 import numpy as np
 
 from hexsandbox.core.obs import COARSE_CELLS, COARSE_RES, FINE_CELLS, FINE_RES, FINE_SIZE
+from hexsandbox.world.gait import rotate2
 from hexsandbox.world.heightmap import cell_centers, height_map, split
 from hexsandbox.world.obstacles import Obstacles
 
@@ -134,8 +135,7 @@ def known_cells(
     if memory is None or not cfg.memory:
         return seen
     idx = np.arange(len(hm)) if idx is None else np.asarray(idx)
-    memory.mark(idx, xy, yaw, seen)
-    return memory.recall(idx, xy, yaw)
+    return memory.see(idx, xy, yaw, seen)
 
 
 class SeenMemory:
@@ -166,22 +166,18 @@ class SeenMemory:
         ij = np.clip(ij, 0, side - 1)
         return np.broadcast_to(np.asarray(idx)[:, None], inside.shape), ij[..., 0], ij[..., 1], inside
 
-    def mark(self, idx: np.ndarray, xy: np.ndarray, yaw: np.ndarray, seen: np.ndarray) -> None:
-        """Add the places of the cells ``seen (K, 1744)`` of height maps round poses ``xy``, ``yaw``."""
-        fine, coarse = _memory_points()
+    def see(self, idx: np.ndarray, xy: np.ndarray, yaw: np.ndarray, seen: np.ndarray) -> np.ndarray:
+        """Add to worlds ``idx`` the places of the cells ``seen (K, 1744)`` of height maps round poses
+        ``xy``, ``yaw``; then ``(K, 1744)`` bool: the cells of those maps whose places the worlds have
+        seen, now or before (each by its centre, one of the points it marks)."""
+        fine, coarse, centres = _memory_points()
         world = _to_world(np.concatenate([fine, coarse.reshape(-1, 2)]), xy, yaw)
         coarse_seen = np.repeat(seen[:, FINE_SIZE:], coarse.shape[1], axis=1)  # each of its points
         hit = np.concatenate([seen[:, :FINE_SIZE], coarse_seen], 1)
         w, i, j, inside = self._cells(idx, world)
         keep = hit & inside
         self.grid[w[keep], i[keep], j[keep]] = True
-
-    def recall(self, idx: np.ndarray, xy: np.ndarray, yaw: np.ndarray) -> np.ndarray:
-        """``(K, 1744)`` bool: the cells of height maps round poses ``xy``, ``yaw`` whose places
-        worlds ``idx`` have seen."""
-        fine, coarse = (c.reshape(-1, 2) for c in cell_centers())
-        w, i, j, inside = self._cells(idx, _to_world(np.concatenate([fine, coarse]), xy, yaw))
-        return self.grid[w, i, j] & inside
+        return self.grid[w[:, centres], i[:, centres], j[:, centres]] & inside[:, centres]
 
 
 MEMORY_RES = 0.1  # the memory raster's cell [m]
@@ -190,20 +186,22 @@ MEMORY_SIDE = 80.0  # the memory raster's side, centred on the episode's start [
 
 def _to_world(points: np.ndarray, xy: np.ndarray, yaw: np.ndarray) -> np.ndarray:
     """Body-frame points ``(P, 2)`` placed by poses ``xy (K, 2)``, ``yaw (K,)``: ``(K, P, 2)``."""
-    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
-    x, y = points[:, 0][None], points[:, 1][None]
-    return np.stack([xy[:, :1] + c * x - s * y, xy[:, 1:] + s * x + c * y], -1)
+    return xy[:, None] + rotate2(points[None], yaw[:, None])
 
 
 @lru_cache(maxsize=1)
-def _memory_points() -> tuple[np.ndarray, np.ndarray]:
+def _memory_points() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The body-frame points a seen cell marks: each fine centre ``(1600, 2)``, and a 5 x 5 grid
     across each coarse cell ``(144, 25, 2)``, its centre and points 0.08 m apart (closer than the
-    raster's cells, so that every raster cell under it is marked)."""
+    raster's cells, so that every raster cell under it is marked); and ``(1744,)`` the index, among
+    them all (fine, then coarse flattened), of each cell's centre, the point it is recalled by."""
     fine, coarse = cell_centers()
-    k = np.linspace(-0.4, 0.4, 5)  # its centre among them (the point it is recalled by), 0.08 m apart
+    k = np.linspace(-0.4, 0.4, 5)  # its centre among them, 0.08 m apart
     sub = np.stack(np.meshgrid(k, k, indexing="ij"), -1).reshape(-1, 2) * COARSE_RES
-    return fine.reshape(-1, 2), coarse.reshape(-1, 1, 2) + sub[None]
+    middle = int(np.flatnonzero((sub == 0.0).all(-1))[0])
+    coarse_centres = FINE_SIZE + np.arange(COARSE_CELLS**2) * len(sub) + middle
+    centres = np.concatenate([np.arange(FINE_SIZE), coarse_centres])
+    return fine.reshape(-1, 2), coarse.reshape(-1, 1, 2) + sub[None], centres
 
 
 def seen_cells(cfg: PerceptionConfig, hm: np.ndarray) -> np.ndarray:
